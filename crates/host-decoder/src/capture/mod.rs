@@ -1,0 +1,1 @@
+//! Reading and writing camera captures (MCAP, frame folders) as borrowed frames.
