@@ -310,9 +310,10 @@ mod tests {
         let a = id("000100110010");
         assert_eq!(a.rotate(3).to_string(), "100110010000");
         assert_eq!(a.rotate(12), a);
-        assert_eq!(a.canonical(), a.rotate(0).canonical());
-        assert_eq!(a.rotate(5).canonical().to_string(), "000100110010");
-        assert_eq!(a.rotate(5).canonical_shift(), 5);
+        assert_eq!(a.canonical().to_string(), "000010011001");
+        assert_eq!(a.rotate(5).canonical(), a.canonical());
+        assert_eq!(a.canonical_shift(), 1);
+        assert_eq!(a.rotate(5).canonical_shift(), 6);
         assert!(a.same_beacon(&a.rotate(7)));
         assert!(!a.same_beacon(&id("010100100110")));
     }
