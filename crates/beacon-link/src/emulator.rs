@@ -1,0 +1,442 @@
+//! The beacon emulator: `beacon-fw`'s logic on the host clock, served over a pseudo terminal,
+//! with its flash emulated in memory or in a file.
+
+use std::io::{ErrorKind, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use beacon_fw::config::RECORD_LEN;
+use beacon_fw::{Beacon, ConfigStore, RamStore, Session};
+
+use crate::Error;
+
+/// Longest the serve loop sleeps without looking at the stop flag.
+const POLL: Duration = Duration::from_millis(50);
+
+/// A flash store in a file of exactly one record; a missing or empty file is an erased
+/// store. Saves go to a temporary file that is then renamed, so a crash never leaves half a
+/// record.
+#[derive(Debug, Clone)]
+pub struct FileStore {
+    path: PathBuf,
+}
+
+impl FileStore {
+    /// A store kept in `path`.
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        FileStore { path: path.into() }
+    }
+
+    /// Reads the record, saying what is wrong with the file if it is not one.
+    pub fn read(&self) -> Result<[u8; RECORD_LEN], Error> {
+        let bytes = match std::fs::read(&self.path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == ErrorKind::NotFound => Vec::new(),
+            Err(source) => {
+                return Err(Error::Store {
+                    path: self.path.clone(),
+                    source,
+                })
+            }
+        };
+        if bytes.is_empty() {
+            return Ok([0xFF; RECORD_LEN]);
+        }
+        bytes.as_slice().try_into().map_err(|_| Error::StoreSize {
+            path: self.path.clone(),
+            len: bytes.len() as u64,
+            expected: RECORD_LEN,
+        })
+    }
+
+    /// Writes the record (temporary file, then rename).
+    pub fn write(&self, record: &[u8; RECORD_LEN]) -> Result<(), Error> {
+        let tmp = self.path.with_extension("tmp");
+        let io = |source| Error::Store {
+            path: self.path.clone(),
+            source,
+        };
+        std::fs::write(&tmp, record).map_err(io)?;
+        std::fs::rename(&tmp, &self.path).map_err(io)
+    }
+
+    /// The file path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl ConfigStore for FileStore {
+    fn load(&mut self, buf: &mut [u8; RECORD_LEN]) -> Result<(), beacon_fw::Error> {
+        // A file that is not one record boots with defaults and `GetInfo` says "corrupt".
+        *buf = self.read().map_err(|_| beacon_fw::Error::Store)?;
+        Ok(())
+    }
+
+    fn save(&mut self, record: &[u8; RECORD_LEN]) -> Result<(), beacon_fw::Error> {
+        self.write(record).map_err(|_| beacon_fw::Error::Store)
+    }
+}
+
+#[derive(Debug, Clone)]
+enum Flash {
+    Ram(RamStore),
+    File(FileStore),
+}
+
+impl ConfigStore for Flash {
+    fn load(&mut self, buf: &mut [u8; RECORD_LEN]) -> Result<(), beacon_fw::Error> {
+        match self {
+            Flash::Ram(s) => s.load(buf),
+            Flash::File(s) => s.load(buf),
+        }
+    }
+
+    fn save(&mut self, record: &[u8; RECORD_LEN]) -> Result<(), beacon_fw::Error> {
+        match self {
+            Flash::Ram(s) => s.save(record),
+            Flash::File(s) => s.save(record),
+        }
+    }
+}
+
+/// The portable firmware running on the host clock.
+#[derive(Debug)]
+pub struct Emulator {
+    beacon: Beacon,
+    flash: Flash,
+    session: Session,
+    clock: Instant,
+}
+
+impl Emulator {
+    /// Boots with an in-memory (erased) flash, or with the record in `flash_file`.
+    pub fn new(flash_file: Option<&Path>) -> Emulator {
+        let mut flash = match flash_file {
+            Some(p) => Flash::File(FileStore::new(p)),
+            None => Flash::Ram(RamStore::erased()),
+        };
+        let clock = Instant::now();
+        let beacon = Beacon::boot(&mut flash, 0);
+        Emulator {
+            beacon,
+            flash,
+            session: Session::new(),
+            clock,
+        }
+    }
+
+    /// Microseconds since the emulator started (the beacon's monotonic clock).
+    pub fn now_us(&self) -> u64 {
+        u64::try_from(self.clock.elapsed().as_micros()).unwrap_or(u64::MAX)
+    }
+
+    /// The emulated beacon.
+    pub fn beacon(&self) -> &Beacon {
+        &self.beacon
+    }
+
+    /// Feeds received bytes; encoded replies go to `send`.
+    pub fn feed(&mut self, bytes: &[u8], send: impl FnMut(&[u8])) {
+        let now = self.now_us();
+        self.session
+            .feed(bytes, &mut self.beacon, &mut self.flash, now, send);
+    }
+
+    /// One trace line for what is shown at `now_us`:
+    /// `t_us=.. id=.. bit=.. mask=0x.... mode=..`.
+    pub fn trace_line(&self, now_us: u64) -> String {
+        let b = &self.beacon;
+        format!(
+            "t_us={now_us} id={} bit={} mask=0x{:04x} mode={}",
+            b.config().id,
+            b.bit_index_at(now_us),
+            b.mask_at(now_us),
+            b.mode_at(now_us)
+        )
+    }
+
+    /// Serves the protocol on `port` (the master side of a pty, or any serial port) until
+    /// `stop` is set. With `trace`, every change of the shown mask is written there as a
+    /// [`trace_line`](Self::trace_line). Garbage on the wire gets error answers; only an I/O
+    /// error of the port itself ends the loop early.
+    pub fn serve(
+        &mut self,
+        port: &mut dyn serialport::SerialPort,
+        mut trace: Option<&mut dyn Write>,
+        stop: &AtomicBool,
+    ) -> Result<(), Error> {
+        let mut shown = None;
+        let mut buf = [0u8; 256];
+        let mut out = Vec::new();
+        while !stop.load(Ordering::Relaxed) {
+            let now = self.now_us();
+            let mask = self.beacon.mask_at(now);
+            if shown != Some((mask, self.beacon.config().id)) {
+                shown = Some((mask, self.beacon.config().id));
+                if let Some(t) = trace.as_mut() {
+                    // A closed trace pipe must not stop the beacon.
+                    let _ = writeln!(t, "{}", self.trace_line(now)).and_then(|()| t.flush());
+                }
+            }
+            let wait = self
+                .beacon
+                .next_change_after(now)
+                .map_or(POLL, |t| Duration::from_micros(t.saturating_sub(now)))
+                .clamp(Duration::from_millis(1), POLL);
+            port.set_timeout(wait).map_err(|e| Error::Pty(e.into()))?;
+            let n = match port.read(&mut buf) {
+                Ok(n) => n,
+                Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => 0,
+                Err(e) if e.kind() == ErrorKind::Interrupted => 0,
+                Err(e) => return Err(Error::Pty(e)),
+            };
+            if n > 0 {
+                out.clear();
+                self.feed(&buf[..n], |reply| out.extend_from_slice(reply));
+                if !out.is_empty() {
+                    port.write_all(&out).map_err(Error::Pty)?;
+                    port.flush().map_err(Error::Pty)?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A pseudo terminal for the emulator: the master it serves, the slave it keeps open (so the
+/// pty stays usable while no client has it open), and the slave's path for clients.
+#[cfg(unix)]
+#[derive(Debug)]
+pub struct Pty {
+    /// The emulator's side.
+    pub master: serialport::TTYPort,
+    /// Held open for the pty's lifetime.
+    pub slave: serialport::TTYPort,
+    /// Path clients open (`/dev/pts/N`).
+    pub path: String,
+}
+
+#[cfg(unix)]
+impl Pty {
+    /// Creates a pty pair in raw mode.
+    pub fn open() -> Result<Pty, Error> {
+        // `pair` takes no lock on the slave, so clients can still open it exclusively
+        // (`set_exclusive(false)` would take a shared lock and lock them out).
+        let (master, slave) = serialport::TTYPort::pair().map_err(|e| Error::Pty(e.into()))?;
+        let path = serialport::SerialPort::name(&slave)
+            .ok_or_else(|| Error::Pty(std::io::Error::other("pty slave has no name")))?;
+        Ok(Pty {
+            master,
+            slave,
+            path,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::transport::{SerialTransport, Transport};
+    use crate::Client;
+    use beacon_core::{Id, Symbol};
+    use beacon_proto::{Error as ProtoError, Mode, StoreStatus};
+    use std::sync::Arc;
+
+    /// Runs an emulator on a fresh pty in a thread; returns the client side and a stop handle.
+    fn start(
+        flash: Option<PathBuf>,
+    ) -> (
+        Client<SerialTransport>,
+        Arc<AtomicBool>,
+        std::thread::JoinHandle<Vec<u8>>,
+    ) {
+        let pty = Pty::open().unwrap();
+        let client_port = serialport::new(&pty.path, 115_200).open().unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let stop2 = stop.clone();
+        let handle = std::thread::spawn(move || {
+            let Pty {
+                mut master, slave, ..
+            } = pty;
+            let mut emu = Emulator::new(flash.as_deref());
+            let mut trace = Vec::new();
+            emu.serve(&mut master, Some(&mut trace), &stop2).unwrap();
+            drop(slave);
+            trace
+        });
+        let client = Client::new(SerialTransport::from_port(client_port, "pty"))
+            .with_timeout(Duration::from_millis(1000));
+        (client, stop, handle)
+    }
+
+    fn stop(stop: Arc<AtomicBool>, h: std::thread::JoinHandle<Vec<u8>>) -> String {
+        stop.store(true, Ordering::Relaxed);
+        String::from_utf8(h.join().unwrap()).unwrap()
+    }
+
+    #[test]
+    fn set_id_read_back_and_the_scheduler_switches() {
+        let (mut c, s, h) = start(None);
+        let i = c.info().unwrap();
+        assert_eq!(
+            (i.id.to_string(), i.store, i.mode),
+            ("000100110010".into(), StoreStatus::Blank, Mode::Run)
+        );
+        let new = Id::parse("010100100110").unwrap();
+        c.set_id(new).unwrap();
+        c.set_bit_period_us(10_000).unwrap();
+        let i = c.info().unwrap();
+        assert_eq!((i.id, i.bit_period_us, i.unsaved), (new, 10_000, true));
+        assert_eq!(
+            i.shown_mask,
+            Symbol::from_bit(new.bit(i.bit_index as usize)).mask()
+        );
+        // Let the emulator show a couple of loops (12 bits x 10 ms).
+        std::thread::sleep(Duration::from_millis(300));
+        let trace = stop(s, h);
+        let lines: Vec<&str> = trace
+            .lines()
+            .filter(|l| l.contains("id=010100100110"))
+            .collect();
+        assert!(lines.len() >= 10, "{trace}");
+        let mut bits_seen = std::collections::BTreeSet::new();
+        for l in &lines {
+            let field = |k: &str| l.split(' ').find_map(|f| f.strip_prefix(k)).unwrap();
+            let bit: usize = field("bit=").parse().unwrap();
+            let mask = u16::from_str_radix(field("mask=0x"), 16).unwrap();
+            assert_eq!(mask, Symbol::from_bit(new.bit(bit)).mask(), "{l}");
+            bits_seen.insert(bit);
+        }
+        // Every edge of 010100100110 starts one of bits 1, 2, 3, 4, 5, 7, 9, 11.
+        assert!(bits_seen.len() >= 6, "{bits_seen:?}");
+    }
+
+    #[test]
+    fn garbage_and_truncated_frames_get_errors_and_the_emulator_keeps_running() {
+        let (mut c, s, h) = start(None);
+        let t = c.transport_mut();
+        // Truncated frame (a COBS block that runs past the delimiter), then garbage, then an
+        // over-long run.
+        t.send(&[0x06, 0x01, 0x00]).unwrap();
+        t.send(&[0x55, 0xAA, 0x13, 0x00]).unwrap();
+        t.send(&[0x41; 100]).unwrap();
+        t.send(&[0x00]).unwrap();
+        let mut got = Vec::new();
+        let mut d = beacon_proto::Deframer::new();
+        let deadline = Instant::now() + Duration::from_secs(2);
+        while got.len() < 3 && Instant::now() < deadline {
+            let mut buf = [0u8; 256];
+            let n = t.recv(&mut buf, Duration::from_millis(100)).unwrap();
+            for &b in &buf[..n] {
+                if let Some(f) = d.push(b) {
+                    let f = f.unwrap();
+                    got.push((f.seq(), beacon_proto::Response::parse(&f).unwrap()));
+                }
+            }
+        }
+        assert!(
+            matches!(
+                got[0],
+                (0, beacon_proto::Response::Error(ProtoError::Cobs { .. }))
+            ),
+            "{got:?}"
+        );
+        assert!(
+            matches!(got[1], (0, beacon_proto::Response::Error(_))),
+            "{got:?}"
+        );
+        assert!(
+            matches!(
+                got[2],
+                (
+                    0,
+                    beacon_proto::Response::Error(ProtoError::Oversized { .. })
+                )
+            ),
+            "{got:?}"
+        );
+        // Still alive and unchanged.
+        let i = c.info().unwrap();
+        assert_eq!(i.id.to_string(), "000100110010");
+        // A rejected request reports the beacon's reason.
+        let e = c.set_bit_period_us(5).unwrap_err();
+        assert!(e.to_string().contains("out of range"), "{e}");
+        assert_eq!(c.info().unwrap().bit_period_us, 70_000);
+        stop(s, h);
+    }
+
+    #[test]
+    fn save_persists_in_the_flash_file_and_corrupt_files_boot_with_defaults() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("flash.bin");
+        let (mut c, s, h) = start(Some(file.clone()));
+        c.set_id(Id::parse("000101010100").unwrap()).unwrap();
+        c.set_brightness(30).unwrap();
+        c.save().unwrap();
+        let i = c.info().unwrap();
+        assert_eq!((i.store, i.unsaved), (StoreStatus::Loaded, false));
+        c.set_brightness(90).unwrap();
+        c.reset().unwrap();
+        let i = c.info().unwrap();
+        assert_eq!(
+            (i.id.to_string(), i.brightness),
+            ("000101010100".into(), 30)
+        );
+        stop(s, h);
+        assert_eq!(std::fs::metadata(&file).unwrap().len(), RECORD_LEN as u64);
+
+        // A fresh emulator on the same file boots the saved configuration.
+        let (mut c, s, h) = start(Some(file.clone()));
+        let i = c.info().unwrap();
+        assert_eq!(
+            (i.id.to_string(), i.store, i.config_crc),
+            ("000101010100".into(), StoreStatus::Loaded, i.config_crc)
+        );
+        stop(s, h);
+
+        // Flip one byte: corrupt, defaults, and it says so.
+        let mut rec = std::fs::read(&file).unwrap();
+        rec[7] ^= 0x20;
+        std::fs::write(&file, &rec).unwrap();
+        let (mut c, s, h) = start(Some(file.clone()));
+        let i = c.info().unwrap();
+        assert_eq!(
+            (i.id.to_string(), i.store),
+            ("000100110010".into(), StoreStatus::Corrupt)
+        );
+        stop(s, h);
+        // Wrong size is corrupt too.
+        std::fs::write(&file, [1u8, 2, 3]).unwrap();
+        let (mut c, s, h) = start(Some(file.clone()));
+        assert_eq!(c.info().unwrap().store, StoreStatus::Corrupt);
+        stop(s, h);
+    }
+
+    #[test]
+    fn no_answer_is_a_clear_timeout() {
+        // A pty with nobody serving it.
+        let pty = Pty::open().unwrap();
+        let port = serialport::new(&pty.path, 115_200).open().unwrap();
+        let mut c = Client::new(SerialTransport::from_port(port, &pty.path))
+            .with_timeout(Duration::from_millis(60))
+            .with_retries(1);
+        let e = c.info().unwrap_err();
+        assert!(
+            matches!(
+                e,
+                Error::NoAnswer {
+                    attempts: 2,
+                    timeout_ms: 60,
+                    ..
+                }
+            ),
+            "{e:?}"
+        );
+        assert!(
+            e.to_string().starts_with("no beacon answered on /dev/"),
+            "{e}"
+        );
+    }
+}
