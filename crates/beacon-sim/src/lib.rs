@@ -1,0 +1,39 @@
+//! Physically based simulator of what the irbeacon camera sees.
+//!
+//! A [`Scenario`] (TOML-able: camera, sensor, optics, LEDs, beacons, road, trajectory,
+//! vibration, scene) and a seed make a [`Simulator`], which renders frame `i` of the run into
+//! an 8-bit mono buffer with its [`FrameTruth`], deterministically in `(seed, i)`:
+//!
+//! - [`scenario`]: the data and the presets ([`Scenario::standstill`], [`Scenario::drive`],
+//!   [`Scenario::street`]);
+//! - [`road`]: straight/arc road centrelines and speed profiles;
+//! - [`optics`]: radiometry and the pixel-integrated point-spread function;
+//! - [`sensor`]: shot/read/dark noise, gain, black level, saturation, quantisation;
+//! - [`scene`]: background texture, sun, glints, street lamps, headlights;
+//! - [`render`]: the [`Simulator`] itself.
+//!
+//! ```
+//! use beacon_sim::{Lighting, Scenario, Simulator};
+//! let mut sc = Scenario::standstill(20.0, 0.02, Lighting::Night);
+//! sc.camera.width = 320;
+//! sc.camera.height = 240;
+//! let sim = Simulator::new(sc, 1).unwrap();
+//! let mut img = vec![0u8; 320 * 240];
+//! let truth = sim.render(0, &mut img);
+//! let [u, v] = truth.beacons[0].pixel.unwrap();
+//! assert!(img[v.round() as usize * 320 + u.round() as usize] > 50);
+//! ```
+#![deny(missing_docs)]
+
+pub mod error;
+pub mod optics;
+pub mod render;
+pub mod rng;
+pub mod road;
+pub mod scenario;
+pub mod scene;
+pub mod sensor;
+
+pub use error::SimError;
+pub use render::{BeaconTruth, FrameTruth, Pose, Scratch, SimFrames, Simulator};
+pub use scenario::{Lighting, Scenario};

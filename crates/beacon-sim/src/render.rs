@@ -1,0 +1,1131 @@
+//! The simulator: camera pose per frame, beacons and distractors through the optics, the
+//! sensor noise, and the ground truth beside every frame.
+
+use std::cell::RefCell;
+
+use beacon_core::{symbol_at, Id, LineCode, Symbol};
+use nalgebra::{Matrix3, Rotation3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::error::SimError;
+use crate::optics::{emission, PointSource, Psf, Radiometry, Rect};
+use crate::rng::{hash3, mix64, NormalTable, SplitMix, GOLDEN};
+use crate::road::{Motion, Road};
+use crate::scenario::Scenario;
+use crate::scene::{Background, Layout, PROFILE_HALF, TEX_SIZE};
+use crate::sensor::{LevelTables, Sensor, LEVELS};
+
+/// A pose in the world frame (`x` forward along the road at the start, `y` left, `z` up).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Pose {
+    /// Position x (m).
+    pub x: f64,
+    /// Position y (m).
+    pub y: f64,
+    /// Position z (m).
+    pub z: f64,
+    /// Yaw about z (rad, counter-clockwise from x).
+    pub yaw: f64,
+    /// Pitch about y (rad, positive nose down).
+    pub pitch: f64,
+    /// Roll about x (rad).
+    pub roll: f64,
+    /// Speed (m/s).
+    pub speed: f64,
+}
+
+/// Ground truth of one beacon in one frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BeaconTruth {
+    /// Index of the beacon in the scenario.
+    pub index: usize,
+    /// Its identifier as a `0`/`1` string.
+    pub id: String,
+    /// Centre of the LED square (world, m).
+    pub position: [f64; 3],
+    /// Distance from the camera centre (m).
+    pub distance_m: f64,
+    /// Projected centre in pixels (pixel centres at integer coordinates); `None` if behind
+    /// the camera or outside the image.
+    pub pixel: Option<[f64; 2]>,
+    /// Whether the beacon can be seen: centre in the image and its front towards the camera.
+    pub in_view: bool,
+    /// The bit shown for the larger part of the exposure (`None` if the beacon is dark:
+    /// brightness 0).
+    pub bit: Option<u8>,
+    /// Noise-free DN at the brightest pixel of the beacon's image (including the background
+    /// and any overlapping source); 0 if not rendered.
+    pub peak_dn: f64,
+}
+
+/// Ground truth of one frame (written as JSON on `/irbeacon/ground_truth`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct FrameTruth {
+    /// Frame index.
+    pub frame: usize,
+    /// Frame time (start of the exposure) in ns.
+    pub t_ns: u64,
+    /// Vehicle reference point (on the ground) and attitude, with its speed.
+    pub vehicle: Pose,
+    /// Camera centre and attitude of the camera body (x forward, y left, z up), vibration
+    /// included.
+    pub camera: Pose,
+    /// Every beacon of the scenario, in scenario order.
+    pub beacons: Vec<BeaconTruth>,
+}
+
+#[derive(Debug, Clone)]
+struct BeaconModel {
+    id: Id,
+    id_str: String,
+    code: LineCode,
+    clock_scale: f64,
+    position: Vector3<f64>,
+    normal: Vector3<f64>,
+    right: Vector3<f64>,
+    up: Vector3<f64>,
+    intensity: f64,
+}
+
+/// Per-frame camera geometry.
+#[derive(Debug, Clone)]
+struct FrameGeom {
+    index: usize,
+    t: f64,
+    t_ns: u64,
+    vehicle: Pose,
+    camera: Pose,
+    centre: Vector3<f64>,
+    world_to_body: Matrix3<f64>,
+    /// Vehicle travel since t = 0 (m).
+    travel: f64,
+    /// Horizon row at column 0 and its slope per column.
+    horizon0: f64,
+    horizon_slope: f64,
+    /// Texture column shift (world-fixed texture).
+    tex_shift: i64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Ellipse {
+    u: f64,
+    v: f64,
+    a: f64,
+    b: f64,
+    cos: f64,
+    sin: f64,
+    peak_e: f64,
+    edge: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct SunSpot {
+    u: f64,
+    v: f64,
+    disc_px: f64,
+    disc_e: f64,
+    glare_e: f64,
+    glare_px: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Kind {
+    Points { start: usize, len: usize },
+    Ellipse(Ellipse),
+    Sun(SunSpot),
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Item {
+    rect: Rect,
+    kind: Kind,
+    beacon: Option<usize>,
+}
+
+/// Reusable per-thread working memory of [`Simulator::render_into`] (no allocation per frame
+/// once it has grown to the scene's needs).
+#[derive(Debug, Default)]
+pub struct Scratch {
+    items: Vec<Item>,
+    points: Vec<PointSource>,
+    clusters: Vec<Rect>,
+    acc: Vec<f32>,
+    tmp: Vec<f32>,
+}
+
+thread_local! {
+    static SCRATCH: RefCell<Scratch> = RefCell::new(Scratch::default());
+}
+
+/// Contribution (electrons) below which the sun's glare is not rendered.
+const SUN_CUTOFF_E: f64 = 0.5;
+
+/// A deterministic renderer of a scenario: frame `i` depends only on the scenario, the seed
+/// and `i`.
+#[derive(Debug)]
+pub struct Simulator {
+    scenario: Scenario,
+    seed: u64,
+    width: u32,
+    height: u32,
+    focal: f64,
+    cx: f64,
+    cy: f64,
+    frames: usize,
+    fps: f64,
+    exposure_ns: f64,
+    vignetting: f64,
+    extinction_per_m: f64,
+    mount_t: Vector3<f64>,
+    mount_r: Rotation3<f64>,
+    road: Road,
+    motion: Motion,
+    vib_phases: Vec<(f64, f64)>,
+    beacons: Vec<BeaconModel>,
+    radiometry: Radiometry,
+    psf: Psf,
+    sensor: Sensor,
+    levels: LevelTables,
+    normals: NormalTable,
+    background: Background,
+    /// Row profile in level units scaled for the texture product (see `render_background`).
+    profile_q: Vec<u32>,
+    hot_pixels: Vec<(u32, u8)>,
+    layout: Layout,
+}
+
+fn finite(field: &str, v: f64) -> Result<f64, SimError> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(SimError::invalid(field, v, "must be a finite number"))
+    }
+}
+
+fn positive(field: &str, v: f64) -> Result<f64, SimError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(SimError::invalid(field, v, "must be a positive number"))
+    }
+}
+
+fn non_negative(field: &str, v: f64) -> Result<f64, SimError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(SimError::invalid(field, v, "must be zero or positive"))
+    }
+}
+
+fn validate(sc: &Scenario) -> Result<(), SimError> {
+    let c = &sc.camera;
+    if !(1..=16384).contains(&c.width) {
+        return Err(SimError::invalid("camera.width", c.width, "must be 1..=16384"));
+    }
+    if !(1..=16384).contains(&c.height) {
+        return Err(SimError::invalid("camera.height", c.height, "must be 1..=16384"));
+    }
+    positive("camera.focal_px", c.focal_px)?;
+    positive("camera.fps", c.fps)?;
+    positive("camera.exposure_us", c.exposure_us)?;
+    if c.exposure_us * 1e-6 > 1.0 / c.fps {
+        return Err(SimError::invalid("camera.exposure_us", c.exposure_us, "is longer than a frame"));
+    }
+    if let Some(p) = c.principal_point {
+        finite("camera.principal_point[0]", p[0])?;
+        finite("camera.principal_point[1]", p[1])?;
+    }
+    positive("camera.pixel_pitch_um", c.pixel_pitch_um)?;
+    positive("camera.f_number", c.f_number)?;
+    non_negative("camera.transmission", c.transmission)?;
+    non_negative("camera.quantum_efficiency", c.quantum_efficiency)?;
+    positive("camera.wavelength_nm", c.wavelength_nm)?;
+    non_negative("camera.vignetting_exponent", c.vignetting_exponent)?;
+    let m = &c.mount;
+    for (f, v) in [
+        ("camera.mount.forward_m", m.forward_m),
+        ("camera.mount.left_m", m.left_m),
+        ("camera.mount.height_m", m.height_m),
+        ("camera.mount.yaw_deg", m.yaw_deg),
+        ("camera.mount.pitch_deg", m.pitch_deg),
+        ("camera.mount.roll_deg", m.roll_deg),
+    ] {
+        finite(f, v)?;
+    }
+    let s = &sc.sensor;
+    positive("sensor.gain_dn_per_e", s.gain_dn_per_e)?;
+    non_negative("sensor.read_noise_e", s.read_noise_e)?;
+    finite("sensor.black_level_dn", s.black_level_dn)?;
+    non_negative("sensor.dark_current_e_per_s", s.dark_current_e_per_s)?;
+    positive("sensor.full_well_e", s.full_well_e)?;
+    if !(0.0..=0.01).contains(&s.hot_pixel_fraction) {
+        return Err(SimError::invalid("sensor.hot_pixel_fraction", s.hot_pixel_fraction, "must be in 0..=0.01"));
+    }
+    non_negative("sensor.hot_pixel_mean_dn", s.hot_pixel_mean_dn)?;
+    let o = &sc.optics;
+    positive("optics.core_sigma_px", o.core_sigma_px)?;
+    positive("optics.halo_sigma_px", o.halo_sigma_px)?;
+    positive("optics.glare_alpha_px", o.glare_alpha_px)?;
+    non_negative("optics.extinction_per_km", o.extinction_per_km)?;
+    let wsum = o.halo_weight + o.glare_weight;
+    if !(o.halo_weight >= 0.0 && o.glare_weight >= 0.0 && wsum < 1.0) {
+        return Err(SimError::invalid(
+            "optics.halo_weight",
+            o.halo_weight,
+            "halo and glare weights must be >= 0 with a sum below 1",
+        ));
+    }
+    positive("led.pitch_m", sc.led.pitch_m)?;
+    non_negative("led.group_radius_m", sc.led.group_radius_m)?;
+    non_negative("led.group_intensity_w_sr", sc.led.group_intensity_w_sr)?;
+    if !(sc.led.half_angle_deg > 0.0 && sc.led.half_angle_deg < 90.0) {
+        return Err(SimError::invalid("led.half_angle_deg", sc.led.half_angle_deg, "must be in (0, 90)"));
+    }
+    positive("duration_s", sc.duration_s)?;
+    if sc.duration_s * c.fps > 10_000_000.0 {
+        return Err(SimError::invalid("duration_s", sc.duration_s, "gives more than 10 million frames"));
+    }
+    for (k, b) in sc.beacons.iter().enumerate() {
+        for (j, &p) in b.position.iter().enumerate() {
+            finite(&format!("beacons[{k}].position[{j}]"), p)?;
+        }
+        if let Some(y) = b.facing_yaw_deg {
+            finite(&format!("beacons[{k}].facing_yaw_deg"), y)?;
+        }
+        non_negative(&format!("beacons[{k}].phase_ms"), b.phase_ms)?;
+        if !(b.clock_ppm.is_finite() && b.clock_ppm.abs() < 100_000.0) {
+            return Err(SimError::invalid(format!("beacons[{k}].clock_ppm"), b.clock_ppm, "must be within +-100000"));
+        }
+        non_negative(&format!("beacons[{k}].brightness"), b.brightness)?;
+        positive(&format!("beacons[{k}].bit_period_ms"), b.bit_period_ms)?;
+    }
+    for (k, seg) in sc.road.segments.iter().enumerate() {
+        let (len, radius) = match *seg {
+            crate::scenario::RoadSegment::Straight { length_m } => (length_m, 1.0),
+            crate::scenario::RoadSegment::Arc { length_m, radius_m } => (length_m, radius_m),
+        };
+        positive(&format!("road.segments[{k}].length_m"), len)?;
+        if !(radius.is_finite() && radius.abs() >= 1.0) {
+            return Err(SimError::invalid(format!("road.segments[{k}].radius_m"), radius, "must be finite with |radius| >= 1"));
+        }
+    }
+    finite("trajectory.start_s_m", sc.trajectory.start_s_m)?;
+    finite("trajectory.lane_offset_m", sc.trajectory.lane_offset_m)?;
+    match &sc.trajectory.speed {
+        crate::scenario::SpeedProfile::Constant { speed_mps } => {
+            non_negative("trajectory.speed.speed_mps", *speed_mps)?;
+        }
+        crate::scenario::SpeedProfile::Accelerate { start_mps, accel_mps2, max_mps } => {
+            non_negative("trajectory.speed.start_mps", *start_mps)?;
+            non_negative("trajectory.speed.accel_mps2", *accel_mps2)?;
+            non_negative("trajectory.speed.max_mps", *max_mps)?;
+        }
+        crate::scenario::SpeedProfile::Points { points } => {
+            let mut prev = f64::NEG_INFINITY;
+            for (k, p) in points.iter().enumerate() {
+                finite(&format!("trajectory.speed.points[{k}][0]"), p[0])?;
+                non_negative(&format!("trajectory.speed.points[{k}][1]"), p[1])?;
+                if p[0] <= prev {
+                    return Err(SimError::invalid(format!("trajectory.speed.points[{k}][0]"), p[0], "times must increase"));
+                }
+                prev = p[0];
+            }
+        }
+    }
+    let v = &sc.vibration;
+    for (f, x) in [
+        ("vibration.pitch_rms_deg_idle", v.pitch_rms_deg_idle),
+        ("vibration.pitch_rms_deg_at_ref", v.pitch_rms_deg_at_ref),
+        ("vibration.yaw_rms_deg_idle", v.yaw_rms_deg_idle),
+        ("vibration.yaw_rms_deg_at_ref", v.yaw_rms_deg_at_ref),
+    ] {
+        non_negative(f, x)?;
+    }
+    positive("vibration.ref_speed_mps", v.ref_speed_mps)?;
+    for (k, &f) in v.frequencies_hz.iter().enumerate() {
+        non_negative(&format!("vibration.frequencies_hz[{k}]"), f)?;
+    }
+    let sc_ = &sc.scene;
+    non_negative("scene.sky_radiance", sc_.sky_radiance)?;
+    non_negative("scene.ground_radiance", sc_.ground_radiance)?;
+    if !(0.0..=1.5).contains(&sc_.texture_contrast) {
+        return Err(SimError::invalid("scene.texture_contrast", sc_.texture_contrast, "must be in 0..=1.5"));
+    }
+    if let Some(sun) = &sc_.sun {
+        finite("scene.sun.azimuth_deg", sun.azimuth_deg)?;
+        finite("scene.sun.elevation_deg", sun.elevation_deg)?;
+        positive("scene.sun.disc_radius_deg", sun.disc_radius_deg)?;
+        non_negative("scene.sun.radiance", sun.radiance)?;
+        positive("scene.sun.glare_radius_deg", sun.glare_radius_deg)?;
+        non_negative("scene.sun.glare_level", sun.glare_level)?;
+    }
+    let g = &sc_.glints;
+    positive("scene.glints.min_size_m", g.min_size_m)?;
+    positive("scene.glints.max_size_m", g.max_size_m)?;
+    non_negative("scene.glints.min_radiance", g.min_radiance)?;
+    non_negative("scene.glints.max_radiance", g.max_radiance)?;
+    if g.static_count + g.moving_count > 100_000 {
+        return Err(SimError::invalid("scene.glints.static_count", g.static_count, "too many glints (limit 100000)"));
+    }
+    if let Some(l) = &sc_.street_lamps {
+        finite("scene.street_lamps.first_s_m", l.first_s_m)?;
+        non_negative("scene.street_lamps.spacing_m", l.spacing_m)?;
+        if l.spacing_m > 0.0 && l.spacing_m < 1.0 {
+            return Err(SimError::invalid("scene.street_lamps.spacing_m", l.spacing_m, "must be 0 (none) or >= 1"));
+        }
+        finite("scene.street_lamps.lateral_m", l.lateral_m)?;
+        finite("scene.street_lamps.height_m", l.height_m)?;
+        non_negative("scene.street_lamps.intensity_w_sr", l.intensity_w_sr)?;
+        non_negative("scene.street_lamps.size_m", l.size_m)?;
+    }
+    let h = &sc_.headlights;
+    if h.count > 10_000 {
+        return Err(SimError::invalid("scene.headlights.count", h.count, "too many vehicles (limit 10000)"));
+    }
+    non_negative("scene.headlights.speed_mps", h.speed_mps)?;
+    finite("scene.headlights.lane_offset_m", h.lane_offset_m)?;
+    non_negative("scene.headlights.intensity_w_sr", h.intensity_w_sr)?;
+    if !(h.half_angle_deg > 0.0 && h.half_angle_deg < 90.0) {
+        return Err(SimError::invalid("scene.headlights.half_angle_deg", h.half_angle_deg, "must be in (0, 90)"));
+    }
+    Ok(())
+}
+
+impl Simulator {
+    /// Builds the simulator: validates the scenario, lays out the scene from the seed and
+    /// precomputes the noise tables.
+    pub fn new(scenario: Scenario, seed: u64) -> Result<Simulator, SimError> {
+        validate(&scenario)?;
+        let cam = &scenario.camera;
+        let (width, height) = (cam.width, cam.height);
+        let [cx, cy] = cam
+            .principal_point
+            .unwrap_or([(f64::from(width) - 1.0) / 2.0, (f64::from(height) - 1.0) / 2.0]);
+        let frames = (scenario.duration_s * cam.fps + 1e-9).floor() as usize;
+        let road = Road::new(&scenario.road);
+        let motion = Motion::new(&scenario.trajectory.speed);
+        let m = &cam.mount;
+        let mount_t = Vector3::new(m.forward_m, m.left_m, m.height_m);
+        let mount_r = Rotation3::from_euler_angles(
+            m.roll_deg.to_radians(),
+            m.pitch_deg.to_radians(),
+            m.yaw_deg.to_radians(),
+        );
+        let mut rng = SplitMix::new(seed, 0x7168);
+        let vib_phases = scenario
+            .vibration
+            .frequencies_hz
+            .iter()
+            .map(|_| (rng.range(0.0, std::f64::consts::TAU), rng.range(0.0, std::f64::consts::TAU)))
+            .collect();
+        let mut beacons = Vec::with_capacity(scenario.beacons.len());
+        for (k, b) in scenario.beacons.iter().enumerate() {
+            let id = Id::parse(&b.id).map_err(|source| SimError::BadId { index: k, id: b.id.clone(), source })?;
+            let position = Vector3::new(b.position[0], b.position[1], b.position[2]);
+            let yaw = match b.facing_yaw_deg {
+                Some(y) => y.to_radians(),
+                None => {
+                    let s = road.project(position.x, position.y);
+                    let target = road.at(s - 50.0);
+                    (target.y - position.y).atan2(target.x - position.x)
+                }
+            };
+            let normal = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
+            let up = Vector3::z();
+            let right = up.cross(&normal);
+            let bit_period_ns = (b.bit_period_ms * 1e6).round().max(1.0) as u64;
+            let loop_ns = bit_period_ns * u64::from(id.len());
+            let phase_ns = ((b.phase_ms * 1e6).round() as u64) % loop_ns.max(1);
+            beacons.push(BeaconModel {
+                id_str: id.to_string(),
+                id,
+                code: LineCode { bit_period_ns, phase_ns },
+                clock_scale: 1.0 + b.clock_ppm * 1e-6,
+                position,
+                normal,
+                right,
+                up,
+                intensity: scenario.led.group_intensity_w_sr * b.brightness,
+            });
+        }
+        let radiometry = Radiometry::new(cam);
+        let psf = Psf::new(&scenario.optics);
+        let exposure_s = cam.exposure_us * 1e-6;
+        let sensor = Sensor::new(&scenario.sensor, exposure_s);
+        let background = Background::new(
+            scenario.scene.sky_radiance * radiometry.extended_e,
+            scenario.scene.ground_radiance * radiometry.extended_e,
+            scenario.scene.texture_contrast,
+            mix64(seed ^ 0x7e47),
+        );
+        let levels = LevelTables::new(&sensor, background.max_e());
+        // Fixed point: level = (profile_q * texture + 2^15) >> 16.
+        let profile_q = background
+            .profile_e
+            .iter()
+            .map(|&e| {
+                (e / levels.step_e * 65536.0 / f64::from(crate::scene::TEX_ONE)).round().max(0.0) as u32
+            })
+            .collect();
+        let n_hot = (f64::from(width) * f64::from(height) * scenario.sensor.hot_pixel_fraction).round() as usize;
+        let mut hot_rng = SplitMix::new(seed, 0x407);
+        let npix = u64::from(width) * u64::from(height);
+        let hot_pixels = (0..n_hot)
+            .map(|_| {
+                let idx = hot_rng.below(npix) as u32;
+                let dn = -scenario.sensor.hot_pixel_mean_dn * (1.0 - hot_rng.unit()).ln();
+                (idx, dn.round().clamp(1.0, 255.0) as u8)
+            })
+            .collect();
+        let layout = Layout::new(
+            &scenario.scene,
+            &road,
+            &scenario.trajectory,
+            &motion,
+            scenario.duration_s,
+            seed,
+        );
+        Ok(Simulator {
+            seed,
+            width,
+            height,
+            focal: cam.focal_px,
+            cx,
+            cy,
+            frames,
+            fps: cam.fps,
+            exposure_ns: exposure_s * 1e9,
+            vignetting: cam.vignetting_exponent,
+            extinction_per_m: scenario.optics.extinction_per_km / 1000.0,
+            mount_t,
+            mount_r,
+            road,
+            motion,
+            vib_phases,
+            beacons,
+            radiometry,
+            psf,
+            sensor,
+            levels,
+            normals: NormalTable::new(),
+            background,
+            profile_q,
+            hot_pixels,
+            layout,
+            scenario,
+        })
+    }
+
+    /// The scenario being rendered.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The seed.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// Image width in pixels.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Image height in pixels.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// Number of frames in the run.
+    pub fn frame_count(&self) -> usize {
+        self.frames
+    }
+
+    /// Time of frame `i` (start of its exposure) in ns.
+    pub fn frame_time_ns(&self, i: usize) -> u64 {
+        (i as f64 * 1e9 / self.fps).round() as u64
+    }
+
+    /// The radiometric conversion in use (electrons per W/sr at 1 m, per W m^-2 sr^-1).
+    pub fn radiometry(&self) -> Radiometry {
+        self.radiometry
+    }
+
+    /// Renders frame `i` into `buf` (`width * height` bytes, row-major, no padding) and
+    /// returns its ground truth. Deterministic in `(seed, i)`: frames may be rendered on any
+    /// thread in any order.
+    ///
+    /// # Panics
+    /// If `buf.len() != width * height`.
+    pub fn render(&self, i: usize, buf: &mut [u8]) -> FrameTruth {
+        let mut truth = FrameTruth::default();
+        SCRATCH.with(|s| self.render_into(i, buf, &mut truth, &mut s.borrow_mut()));
+        truth
+    }
+
+    /// A stream of all frames that reuses one image buffer and one truth value.
+    pub fn frames(&self) -> SimFrames<'_> {
+        SimFrames {
+            sim: self,
+            next: 0,
+            buf: vec![0; self.width as usize * self.height as usize],
+            truth: FrameTruth::default(),
+            scratch: Scratch::default(),
+        }
+    }
+
+    fn vibration(&self, t: f64, speed: f64) -> (f64, f64) {
+        let v = &self.scenario.vibration;
+        let k = (speed / v.ref_speed_mps).max(0.0);
+        let n = self.vib_phases.len().max(1) as f64;
+        let amp = (2.0 / n).sqrt();
+        let pitch_rms = (v.pitch_rms_deg_idle + (v.pitch_rms_deg_at_ref - v.pitch_rms_deg_idle) * k).max(0.0);
+        let yaw_rms = (v.yaw_rms_deg_idle + (v.yaw_rms_deg_at_ref - v.yaw_rms_deg_idle) * k).max(0.0);
+        let (mut p, mut y) = (0.0, 0.0);
+        for (&f, &(pp, py)) in v.frequencies_hz.iter().zip(&self.vib_phases) {
+            let w = std::f64::consts::TAU * f * t;
+            p += (w + pp).sin();
+            y += (w * 1.13 + py).sin();
+        }
+        ((p * amp * pitch_rms).to_radians(), (y * amp * yaw_rms).to_radians())
+    }
+
+    fn geometry(&self, i: usize) -> FrameGeom {
+        let t_ns = self.frame_time_ns(i);
+        let t = t_ns as f64 * 1e-9;
+        let (speed, travel) = self.motion.at(t);
+        let s = self.scenario.trajectory.start_s_m + travel;
+        let rp = self.road.at(s);
+        let [x, y] = self.road.point(s, self.scenario.trajectory.lane_offset_m);
+        let (vp, vy) = self.vibration(t, speed);
+        let vehicle = Pose { x, y, z: 0.0, yaw: rp.heading + vy, pitch: vp, roll: 0.0, speed };
+        let r_vehicle = Rotation3::from_euler_angles(vehicle.roll, vehicle.pitch, vehicle.yaw);
+        let centre = Vector3::new(x, y, 0.0) + r_vehicle * self.mount_t;
+        let r_cam = r_vehicle * self.mount_r;
+        let (roll, pitch, yaw) = r_cam.euler_angles();
+        let camera = Pose { x: centre.x, y: centre.y, z: centre.z, yaw, pitch, roll, speed };
+        let world_to_body = *r_cam.matrix();
+        let world_to_body = world_to_body.transpose();
+        let mut g = FrameGeom {
+            index: i,
+            t,
+            t_ns,
+            vehicle,
+            camera,
+            centre,
+            world_to_body,
+            travel,
+            horizon0: 0.0,
+            horizon_slope: 0.0,
+            tex_shift: 0,
+        };
+        // Horizon: where level directions around the camera's heading project.
+        let row_at = |az: f64| -> Option<(f64, f64)> {
+            let d = Vector3::new(az.cos(), az.sin(), 0.0);
+            self.project_dir(&g, &d).map(|(u, v, _)| (u, v))
+        };
+        match (row_at(yaw - 0.2), row_at(yaw + 0.2)) {
+            (Some((u0, v0)), Some((u1, v1))) if (u1 - u0).abs() > 1e-9 => {
+                g.horizon_slope = (v1 - v0) / (u1 - u0);
+                g.horizon0 = v0 - g.horizon_slope * u0;
+            }
+            _ => g.horizon0 = self.cy,
+        }
+        g.tex_shift = (-self.focal * yaw).round() as i64;
+        g
+    }
+
+    /// Body-frame direction to optical pixel coordinates and depth.
+    fn project_body(&self, b: &Vector3<f64>) -> Option<(f64, f64, f64)> {
+        // Optical frame: x right = -body y, y down = -body z, z forward = body x.
+        let (xo, yo, zo) = (-b.y, -b.z, b.x);
+        if zo <= 1e-3 {
+            return None;
+        }
+        Some((self.cx + self.focal * xo / zo, self.cy + self.focal * yo / zo, zo))
+    }
+
+    fn project(&self, g: &FrameGeom, p: &Vector3<f64>) -> Option<(f64, f64, f64)> {
+        self.project_body(&(g.world_to_body * (p - g.centre)))
+    }
+
+    fn project_dir(&self, g: &FrameGeom, d: &Vector3<f64>) -> Option<(f64, f64, f64)> {
+        self.project_body(&(g.world_to_body * d))
+    }
+
+    /// Natural vignetting at an image point.
+    fn vignette(&self, u: f64, v: f64) -> f64 {
+        let (dx, dy) = ((u - self.cx) / self.focal, (v - self.cy) / self.focal);
+        let cos2 = 1.0 / (1.0 + dx * dx + dy * dy);
+        cos2.powf(0.5 * self.vignetting)
+    }
+
+    fn inside(&self, u: f64, v: f64) -> bool {
+        u >= -0.5 && v >= -0.5 && u < f64::from(self.width) - 0.5 && v < f64::from(self.height) - 0.5
+    }
+
+    /// Renders frame `i` into `buf`, filling `truth` (its vectors reused) and using `scratch`
+    /// for working memory. Deterministic in `(seed, i)`.
+    ///
+    /// # Panics
+    /// If `buf.len() != width * height`.
+    pub fn render_into(&self, i: usize, buf: &mut [u8], truth: &mut FrameTruth, scratch: &mut Scratch) {
+        let (w, h) = (self.width as usize, self.height as usize);
+        assert_eq!(buf.len(), w * h, "frame buffer must hold width * height = {} bytes", w * h);
+        let g = self.geometry(i);
+        truth.frame = i;
+        truth.t_ns = g.t_ns;
+        truth.vehicle = g.vehicle;
+        truth.camera = g.camera;
+        truth.beacons.truncate(self.beacons.len());
+        for (k, b) in self.beacons.iter().enumerate() {
+            if truth.beacons.len() <= k {
+                truth.beacons.push(BeaconTruth {
+                    index: k,
+                    id: b.id_str.clone(),
+                    position: [0.0; 3],
+                    distance_m: 0.0,
+                    pixel: None,
+                    in_view: false,
+                    bit: None,
+                    peak_dn: 0.0,
+                });
+            } else if truth.beacons[k].id != b.id_str {
+                truth.beacons[k].id.clone_from(&b.id_str);
+            }
+            truth.beacons[k].index = k;
+        }
+        self.render_background(&g, buf);
+        scratch.items.clear();
+        scratch.points.clear();
+        self.collect_beacons(&g, truth, scratch);
+        self.collect_distractors(&g, scratch);
+        self.render_items(&g, buf, truth, scratch);
+        for &(idx, dn) in &self.hot_pixels {
+            let p = &mut buf[idx as usize];
+            *p = p.saturating_add(dn);
+        }
+    }
+
+    /// Level index of the background at a pixel, exactly as the fast path computes it.
+    #[inline]
+    fn background_level(&self, g: &FrameGeom, x: usize, y: usize) -> usize {
+        let x_mid = (x & !15) + 8;
+        let y_rel = (y as f64 - (g.horizon0 + g.horizon_slope * x_mid as f64)).round() as i64;
+        let pi = (y_rel + i64::from(PROFILE_HALF)).clamp(0, 2 * i64::from(PROFILE_HALF) - 1) as usize;
+        let ty = (y_rel.rem_euclid(TEX_SIZE as i64)) as usize;
+        let tx = ((x as i64 + g.tex_shift).rem_euclid(TEX_SIZE as i64)) as usize;
+        let tex = u32::from(self.background.texture[ty * TEX_SIZE + tx]);
+        (((self.profile_q[pi] * tex + 32768) >> 16) as usize).min(LEVELS - 1)
+    }
+
+    /// The fast path: every pixel from its background level and 32 hashed bits, two pixels per
+    /// hash, through the level's quantile table.
+    fn render_background(&self, g: &FrameGeom, buf: &mut [u8]) {
+        let w = self.width as usize;
+        let frame_seed = hash3(self.seed, g.index as u64, 0xb6, 0);
+        let tex = &self.background.texture;
+        for (y, row) in buf.chunks_exact_mut(w).enumerate() {
+            let row_seed = mix64(frame_seed ^ (y as u64).wrapping_mul(GOLDEN));
+            for (c, chunk) in row.chunks_mut(16).enumerate() {
+                let x0 = c * 16;
+                let x_mid = x0 + 8;
+                let y_rel = (y as f64 - (g.horizon0 + g.horizon_slope * x_mid as f64)).round() as i64;
+                let pi = (y_rel + i64::from(PROFILE_HALF)).clamp(0, 2 * i64::from(PROFILE_HALF) - 1) as usize;
+                let pq = self.profile_q[pi];
+                let ty = (y_rel.rem_euclid(TEX_SIZE as i64)) as usize;
+                let trow = &tex[ty * TEX_SIZE..(ty + 1) * TEX_SIZE];
+                let tx0 = (x0 as i64 + g.tex_shift).rem_euclid(TEX_SIZE as i64) as usize;
+                for (pair, px) in chunk.chunks_mut(2).enumerate() {
+                    let hsh = mix64(row_seed.wrapping_add((((x0 >> 1) + pair) as u64).wrapping_mul(GOLDEN)));
+                    for (k, p) in px.iter_mut().enumerate() {
+                        let tx = (tx0 + pair * 2 + k) & (TEX_SIZE - 1);
+                        let level = (((pq * u32::from(trow[tx]) + 32768) >> 16) as usize).min(LEVELS - 1);
+                        *p = self.levels.sample(level, (hsh >> (32 * k)) as u32);
+                    }
+                }
+            }
+        }
+    }
+
+    fn push_points(&self, scratch: &mut Scratch, start: usize, beacon: Option<usize>) {
+        let len = scratch.points.len() - start;
+        if len == 0 {
+            return;
+        }
+        let mut rect: Option<Rect> = None;
+        for p in &scratch.points[start..] {
+            let r = self.psf.radius(p);
+            let b = Rect::around(p.u, p.v, r, r);
+            rect = Some(rect.map_or(b, |a| a.union(b)));
+        }
+        match rect.and_then(|r| r.clip(self.width, self.height)) {
+            Some(rect) => scratch.items.push(Item { rect, kind: Kind::Points { start, len }, beacon }),
+            None => scratch.points.truncate(start),
+        }
+    }
+
+    fn collect_beacons(&self, g: &FrameGeom, truth: &mut FrameTruth, scratch: &mut Scratch) {
+        let pitch = self.scenario.led.pitch_m;
+        let half = self.scenario.led.half_angle_deg;
+        let t0 = g.t_ns as f64;
+        for (k, b) in self.beacons.iter().enumerate() {
+            let bt = &mut truth.beacons[k];
+            bt.position = [b.position.x, b.position.y, b.position.z];
+            let to_cam = g.centre - b.position;
+            let d = to_cam.norm().max(1e-6);
+            bt.distance_m = d;
+            bt.peak_dn = 0.0;
+            let proj = self.project(g, &b.position);
+            bt.pixel = proj.filter(|&(u, v, _)| self.inside(u, v)).map(|(u, v, _)| [u, v]);
+            let cos_theta = b.normal.dot(&to_cam) / d;
+            bt.in_view = bt.pixel.is_some() && cos_theta > 0.0;
+            // Symbol shown during the exposure: at most one edge inside 100 us.
+            let tb0 = (t0 * b.clock_scale).round().max(0.0) as u64;
+            let tb1 = ((t0 + self.exposure_ns) * b.clock_scale).round().max(0.0) as u64;
+            let s0 = symbol_at(&b.id, &b.code, tb0);
+            let edge = b.code.next_edge_after(tb0);
+            let (f0, s1) = if edge < tb1 && tb1 > tb0 {
+                ((edge - tb0) as f64 / (tb1 - tb0) as f64, symbol_at(&b.id, &b.code, edge))
+            } else {
+                (1.0, s0)
+            };
+            let shown = if f0 >= 0.5 { s0 } else { s1 };
+            bt.bit = (b.intensity > 0.0).then_some(u8::from(shown == Symbol::One));
+            let Some((u, v, _)) = proj else { continue };
+            let e = emission(cos_theta, half);
+            if e <= 0.0 || b.intensity <= 0.0 {
+                continue;
+            }
+            // Skip beacons whose image cannot reach the frame.
+            let margin = 64.0 + 2.0 * pitch * self.focal / d;
+            if u < -margin || v < -margin || u > f64::from(self.width) + margin || v > f64::from(self.height) + margin {
+                continue;
+            }
+            let base = b.intensity * e * self.radiometry.point_e * (-self.extinction_per_m * d).exp() / (d * d)
+                * self.vignette(u, v);
+            let (m0, m1) = (s0.mask(), s1.mask());
+            let start = scratch.points.len();
+            for r in 0..4 {
+                for c in 0..4 {
+                    let bit = 1u16 << (4 * r + c);
+                    let wgt = if m0 & bit != 0 { f0 } else { 0.0 } + if m1 & bit != 0 { 1.0 - f0 } else { 0.0 };
+                    if wgt <= 0.0 {
+                        continue;
+                    }
+                    let p = b.position
+                        + b.right * ((c as f64 - 1.5) * pitch)
+                        + b.up * ((1.5 - r as f64) * pitch);
+                    let Some((gu, gv, depth)) = self.project(g, &p) else { continue };
+                    scratch.points.push(PointSource {
+                        u: gu,
+                        v: gv,
+                        electrons: base * wgt,
+                        spread_px: self.scenario.led.group_radius_m * self.focal / depth,
+                    });
+                }
+            }
+            self.push_points(scratch, start, Some(k));
+        }
+    }
+
+    fn collect_distractors(&self, g: &FrameGeom, scratch: &mut Scratch) {
+        let scene = &self.scenario.scene;
+        let ext_e = self.radiometry.extended_e;
+        // Sun.
+        if let Some(sun) = &scene.sun {
+            let (az, el) = (sun.azimuth_deg.to_radians(), sun.elevation_deg.to_radians());
+            let d = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+            if let Some((u, v, _)) = self.project_dir(g, &d) {
+                let disc_px = self.focal * sun.disc_radius_deg.to_radians().tan();
+                let glare_px = self.focal * sun.glare_radius_deg.to_radians().tan();
+                let disc_e = sun.radiance * ext_e * self.vignette(u, v);
+                let glare_e = sun.glare_level * disc_e;
+                let r = disc_px + 1.0 + glare_px * (glare_e / SUN_CUTOFF_E).max(1.0).ln();
+                if let Some(rect) = Rect::around(u, v, r, r).clip(self.width, self.height) {
+                    scratch.items.push(Item {
+                        rect,
+                        kind: Kind::Sun(SunSpot { u, v, disc_px, disc_e, glare_e, glare_px }),
+                        beacon: None,
+                    });
+                }
+            }
+        }
+        // Glints.
+        for gl in &self.layout.glints {
+            let (world, x_twinkle) = match gl.vehicle {
+                None => {
+                    let p = self.road.point(gl.s, gl.lateral);
+                    (Vector3::new(p[0], p[1], gl.height), g.travel)
+                }
+                Some(vi) => {
+                    let veh = &self.layout.vehicles[vi];
+                    let Some(sv) = veh.s_at(g.t) else { continue };
+                    let p = self.road.point(sv + gl.s, veh.lane + gl.lateral);
+                    (Vector3::new(p[0], p[1], gl.height), sv)
+                }
+            };
+            let Some((u, v, depth)) = self.project(g, &world) else { continue };
+            if depth > 800.0 {
+                continue;
+            }
+            let size_px = gl.size * self.focal / depth;
+            if u < -size_px - 8.0
+                || v < -size_px - 8.0
+                || u > f64::from(self.width) + size_px + 8.0
+                || v > f64::from(self.height) + size_px + 8.0
+            {
+                continue;
+            }
+            let tw = gl.twinkle.map_or(1.0, |(period, phase, sharp)| {
+                (std::f64::consts::TAU * x_twinkle / period + phase).cos().max(0.0).powf(sharp)
+            });
+            let peak_e = gl.radiance * ext_e * tw * self.vignette(u, v);
+            if peak_e < 0.2 {
+                continue;
+            }
+            for lobe in &gl.lobes {
+                let lu = u + size_px * lobe.offset[0];
+                let lv = v - size_px * lobe.offset[1];
+                let (mut a, mut b) = (lobe.axes[0] * size_px, lobe.axes[1] * size_px);
+                let mut pk = peak_e;
+                if a < 0.6 && b < 0.6 {
+                    let start = scratch.points.len();
+                    scratch.points.push(PointSource {
+                        u: lu,
+                        v: lv,
+                        electrons: pk * std::f64::consts::PI * a * b,
+                        spread_px: (a * b).sqrt() * 0.5,
+                    });
+                    self.push_points(scratch, start, None);
+                    continue;
+                }
+                if b < 0.6 {
+                    pk *= b / 0.6;
+                    b = 0.6;
+                }
+                if a < 0.6 {
+                    pk *= a / 0.6;
+                    a = 0.6;
+                }
+                let edge = (0.7 / a.min(b)).clamp(0.15, 0.8);
+                let r = a.max(b) * (1.0 + edge) + 1.0;
+                if let Some(rect) = Rect::around(lu, lv, r, r).clip(self.width, self.height) {
+                    scratch.items.push(Item {
+                        rect,
+                        kind: Kind::Ellipse(Ellipse {
+                            u: lu,
+                            v: lv,
+                            a,
+                            b,
+                            cos: lobe.angle.cos(),
+                            sin: lobe.angle.sin(),
+                            peak_e: pk,
+                            edge,
+                        }),
+                        beacon: None,
+                    });
+                }
+            }
+        }
+        // Street lamps (isotropic towards the road).
+        if let Some(cfg) = &scene.street_lamps {
+            for lamp in &self.layout.lamps {
+                let p = Vector3::new(lamp.position[0], lamp.position[1], lamp.position[2]);
+                let Some((u, v, depth)) = self.project(g, &p) else { continue };
+                let d = (p - g.centre).norm();
+                if d > 800.0 || !self.inside(u, v) && (u < -200.0 || v < -200.0 || u > f64::from(self.width) + 200.0 || v > f64::from(self.height) + 200.0) {
+                    continue;
+                }
+                let start = scratch.points.len();
+                scratch.points.push(PointSource {
+                    u,
+                    v,
+                    electrons: cfg.intensity_w_sr * self.radiometry.point_e * (-self.extinction_per_m * d).exp()
+                        / (d * d)
+                        * self.vignette(u, v),
+                    spread_px: 0.5 * cfg.size_m * self.focal / depth,
+                });
+                self.push_points(scratch, start, None);
+            }
+        }
+        // Headlights of oncoming vehicles.
+        let hl = &scene.headlights;
+        for veh in self.layout.vehicles.iter().filter(|v| v.headlights) {
+            let Some(sv) = veh.s_at(g.t) else { continue };
+            let rp = self.road.at(sv);
+            let heading = rp.heading + if veh.speed < 0.0 { std::f64::consts::PI } else { 0.0 };
+            let axis = Vector3::new(heading.cos(), heading.sin(), 0.0);
+            let start = scratch.points.len();
+            for side in [-0.75, 0.75] {
+                let q = self.road.point(sv, veh.lane + side);
+                let p = Vector3::new(q[0], q[1], 0.7);
+                let to_cam = g.centre - p;
+                let d = to_cam.norm().max(1e-3);
+                let e = emission(axis.dot(&to_cam) / d, hl.half_angle_deg);
+                if e <= 0.0 || d > 1000.0 {
+                    continue;
+                }
+                let Some((u, v, depth)) = self.project(g, &p) else { continue };
+                if u < -300.0 || v < -300.0 || u > f64::from(self.width) + 300.0 || v > f64::from(self.height) + 300.0 {
+                    continue;
+                }
+                scratch.points.push(PointSource {
+                    u,
+                    v,
+                    electrons: hl.intensity_w_sr * e * self.radiometry.point_e * (-self.extinction_per_m * d).exp()
+                        / (d * d)
+                        * self.vignette(u, v),
+                    spread_px: 0.08 * self.focal / depth,
+                });
+            }
+            self.push_points(scratch, start, None);
+        }
+    }
+
+    /// Merges overlapping item boxes, accumulates every source's mean electrons over its
+    /// cluster on top of the background, and samples the sensor exactly there.
+    fn render_items(&self, g: &FrameGeom, buf: &mut [u8], truth: &mut FrameTruth, scratch: &mut Scratch) {
+        let Scratch { items, points, clusters, acc, tmp } = scratch;
+        clusters.clear();
+        for it in items.iter() {
+            let mut r = it.rect;
+            loop {
+                let mut merged = false;
+                let mut j = 0;
+                while j < clusters.len() {
+                    if clusters[j].touches(r) {
+                        r = r.union(clusters.swap_remove(j));
+                        merged = true;
+                    } else {
+                        j += 1;
+                    }
+                }
+                if !merged {
+                    break;
+                }
+            }
+            clusters.push(r);
+        }
+        let w = self.width as usize;
+        let frame_seed = hash3(self.seed, g.index as u64, 0xc1, 0);
+        for cl in clusters.iter() {
+            let (cw, ch) = (cl.width(), cl.height());
+            acc.clear();
+            acc.resize(cw * ch, 0.0);
+            for (j, row) in acc.chunks_exact_mut(cw).enumerate() {
+                let y = cl.y0 as usize + j;
+                for (i, a) in row.iter_mut().enumerate() {
+                    *a = (self.background_level(g, cl.x0 as usize + i, y) as f64 * self.levels.step_e) as f32;
+                }
+            }
+            for it in items.iter().filter(|it| cl.contains(it.rect)) {
+                match it.kind {
+                    Kind::Points { start, len } => {
+                        for p in &points[start..start + len] {
+                            self.psf.add(p, *cl, acc, tmp);
+                        }
+                    }
+                    Kind::Ellipse(e) => add_ellipse(&e, it.rect, *cl, acc),
+                    Kind::Sun(s) => add_sun(&s, it.rect, *cl, acc),
+                }
+            }
+            for it in items.iter().filter(|it| cl.contains(it.rect)) {
+                if let Some(k) = it.beacon {
+                    let r = it.rect;
+                    let mut peak = 0.0f32;
+                    for y in r.y0..r.y1 {
+                        let row = (y - cl.y0) as usize * cw;
+                        for x in r.x0..r.x1 {
+                            peak = peak.max(acc[row + (x - cl.x0) as usize]);
+                        }
+                    }
+                    truth.beacons[k].peak_dn = self.sensor.mean_dn(f64::from(peak));
+                }
+            }
+            for (j, row) in acc.chunks_exact(cw).enumerate() {
+                let y = cl.y0 as usize + j;
+                let out = &mut buf[y * w + cl.x0 as usize..y * w + cl.x0 as usize + cw];
+                for (i, (&a, o)) in row.iter().zip(out.iter_mut()).enumerate() {
+                    let idx = (y * w + cl.x0 as usize + i) as u64;
+                    let hsh = mix64(frame_seed ^ idx.wrapping_mul(GOLDEN));
+                    *o = self.sensor.sample(f64::from(a), hsh, &self.normals);
+                }
+            }
+        }
+    }
+}
+
+fn add_ellipse(e: &Ellipse, own: Rect, cl: Rect, acc: &mut [f32]) {
+    let cw = cl.width();
+    let (ia, ib) = (1.0 / e.a, 1.0 / e.b);
+    for y in own.y0..own.y1 {
+        let row = (y - cl.y0) as usize * cw;
+        let dy = f64::from(y) - e.v;
+        for x in own.x0..own.x1 {
+            let dx = f64::from(x) - e.u;
+            let p = (dx * e.cos + dy * e.sin) * ia;
+            let q = (-dx * e.sin + dy * e.cos) * ib;
+            let s = (p * p + q * q).sqrt();
+            let lo = 1.0 - e.edge;
+            let z = ((s - lo) / (2.0 * e.edge)).clamp(0.0, 1.0);
+            let fall = 1.0 - z * z * (3.0 - 2.0 * z);
+            if fall > 0.0 {
+                acc[row + (x - cl.x0) as usize] += (e.peak_e * fall) as f32;
+            }
+        }
+    }
+}
+
+fn add_sun(s: &SunSpot, own: Rect, cl: Rect, acc: &mut [f32]) {
+    let cw = cl.width();
+    let inv_l = 1.0 / s.glare_px;
+    for y in own.y0..own.y1 {
+        let row = (y - cl.y0) as usize * cw;
+        let dy = f64::from(y) - s.v;
+        for x in own.x0..own.x1 {
+            let dx = f64::from(x) - s.u;
+            let r = (dx * dx + dy * dy).sqrt();
+            let cover = (s.disc_px + 0.5 - r).clamp(0.0, 1.0);
+            let glare = if r > s.disc_px { s.glare_e * (-(r - s.disc_px) * inv_l).exp() } else { s.glare_e };
+            let e = cover * s.disc_e + glare;
+            if e > SUN_CUTOFF_E {
+                acc[row + (x - cl.x0) as usize] += e as f32;
+            }
+        }
+    }
+}
+
+/// A stream of rendered frames that reuses one buffer (a lending iterator).
+#[derive(Debug)]
+pub struct SimFrames<'a> {
+    sim: &'a Simulator,
+    next: usize,
+    buf: Vec<u8>,
+    truth: FrameTruth,
+    scratch: Scratch,
+}
+
+impl SimFrames<'_> {
+    /// The next frame and its truth, `None` after the last.
+    #[allow(clippy::should_implement_trait)]
+    pub fn next_frame(&mut self) -> Option<(&FrameTruth, &[u8])> {
+        if self.next >= self.sim.frames {
+            return None;
+        }
+        self.sim.render_into(self.next, &mut self.buf, &mut self.truth, &mut self.scratch);
+        self.next += 1;
+        Some((&self.truth, &self.buf))
+    }
+
+    /// Index of the frame the next call renders.
+    pub fn position(&self) -> usize {
+        self.next
+    }
+
+    /// Frames left.
+    pub fn remaining(&self) -> usize {
+        self.sim.frames - self.next
+    }
+}

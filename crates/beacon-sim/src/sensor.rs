@@ -1,0 +1,283 @@
+//! Sensor model: shot noise, read noise, dark current, gain, black level, saturation, 8-bit
+//! quantisation; exact samplers and the per-level lookup tables of the fast background path.
+
+use crate::rng::{normal_cdf, NormalTable};
+use crate::scenario::SensorConfig;
+
+/// The sensor's conversion from mean electrons to a digital number.
+#[derive(Debug, Clone)]
+pub struct Sensor {
+    /// DN per electron.
+    pub gain: f64,
+    /// Read noise (electrons RMS).
+    pub read_e: f64,
+    /// Black level (DN).
+    pub black: f64,
+    /// Dark electrons accumulated in one exposure.
+    pub dark_e: f64,
+    /// Full-well capacity (electrons).
+    pub full_well: f64,
+}
+
+/// Means below this are sampled as exact Poisson counts; above, the normal approximation
+/// (error of the variance below 1 %, far below the read and quantisation noise).
+const POISSON_EXACT_BELOW: f64 = 40.0;
+
+impl Sensor {
+    /// The sensor of a configuration and exposure time (s).
+    pub fn new(cfg: &SensorConfig, exposure_s: f64) -> Sensor {
+        Sensor {
+            gain: cfg.gain_dn_per_e,
+            read_e: cfg.read_noise_e.max(1e-6),
+            black: cfg.black_level_dn,
+            dark_e: cfg.dark_current_e_per_s * exposure_s,
+            full_well: cfg.full_well_e,
+        }
+    }
+
+    /// DN of `electrons` collected (plus read noise already included), saturated and
+    /// quantised.
+    #[inline]
+    pub fn quantise(&self, electrons: f64) -> u8 {
+        let dn = self.black + self.gain * electrons.min(self.full_well);
+        (dn + 0.5).clamp(0.0, 255.0) as u8
+    }
+
+    /// Noise-free DN of a mean signal (for ground-truth peak values), not rounded.
+    pub fn mean_dn(&self, mean_e: f64) -> f64 {
+        (self.black + self.gain * (mean_e + self.dark_e).min(self.full_well)).clamp(0.0, 255.0)
+    }
+
+    /// Exact sample of the DN of a pixel with mean signal `mean_e` (without dark current,
+    /// which is added here), from 64 random bits.
+    #[inline]
+    pub fn sample(&self, mean_e: f64, h: u64, normals: &NormalTable) -> u8 {
+        let mu = (mean_e + self.dark_e).max(0.0);
+        let u_shot = (h >> 32) as u32;
+        let u_read = h as u32;
+        let k = if mu < POISSON_EXACT_BELOW {
+            poisson_inverse(mu, f64::from(u_shot) * (1.0 / 4_294_967_296.0))
+        } else {
+            (mu + mu.sqrt() * f64::from(normals.sample(u_shot))).max(0.0)
+        };
+        self.quantise(k.min(self.full_well) + self.read_e * f64::from(normals.sample(u_read)))
+    }
+
+    /// The distribution of the DN of a pixel with mean signal `mean_e` (dark current added
+    /// here): `(lowest DN, CDF)` where `cdf[j] = P(DN <= lowest + j)`, exact (Poisson sum with
+    /// Gaussian read noise and rounding), trimmed where the CDF is within 1e-13 of 0 or 1.
+    pub fn dn_distribution(&self, mean_e: f64) -> (u8, Vec<f64>) {
+        let mu = (mean_e + self.dark_e).max(0.0);
+        let spread = mu.sqrt() * 12.0 + 12.0;
+        let k_lo = (mu - spread).floor().max(0.0) as u64;
+        let k_hi = (mu + spread).ceil() as u64;
+        let ln_mu = if mu > 0.0 { mu.ln() } else { f64::NEG_INFINITY };
+        let terms: Vec<(f64, f64)> = (k_lo..=k_hi)
+            .map(|k| {
+                let kf = k as f64;
+                let p = if mu == 0.0 {
+                    if k == 0 {
+                        1.0
+                    } else {
+                        0.0
+                    }
+                } else {
+                    (kf * ln_mu - mu - libm::lgamma(kf + 1.0)).exp()
+                };
+                (kf.min(self.full_well), p)
+            })
+            .filter(|&(_, p)| p > 1e-300)
+            .collect();
+        let cdf_at = |j: u8| -> f64 {
+            if j == 255 {
+                return 1.0;
+            }
+            // DN <= j  <=>  black + gain (k + r) < j + 0.5
+            let limit = (f64::from(j) + 0.5 - self.black) / self.gain;
+            terms.iter().map(|&(k, p)| p * normal_cdf((limit - k) / self.read_e)).sum::<f64>()
+        };
+        let mut lo = 0u8;
+        while lo < 255 && cdf_at(lo) < 1e-13 {
+            lo += 1;
+        }
+        let mut cdf = Vec::new();
+        let mut j = lo;
+        loop {
+            let c = cdf_at(j).min(1.0);
+            cdf.push(c);
+            if j == 255 || c > 1.0 - 1e-13 {
+                break;
+            }
+            j += 1;
+        }
+        if let Some(last) = cdf.last_mut() {
+            *last = 1.0;
+        }
+        (lo, cdf)
+    }
+}
+
+/// Poisson sample by inversion of the CDF at `u` in `[0, 1)`.
+#[inline]
+fn poisson_inverse(mu: f64, u: f64) -> f64 {
+    let mut p = (-mu).exp();
+    let mut cdf = p;
+    let mut k = 0u32;
+    while u > cdf && k < 1000 {
+        k += 1;
+        p *= mu / f64::from(k);
+        cdf += p;
+    }
+    f64::from(k)
+}
+
+/// Bits of the noise index of the fast background path.
+pub const LUT_BITS: u32 = 10;
+const LUT_SIZE: usize = 1 << LUT_BITS;
+
+/// Table marker for "invert the CDF exactly" (255 itself is then found by the inversion).
+const EXACT: u8 = 255;
+
+/// Number of background levels.
+pub const LEVELS: usize = 64;
+
+/// Quantile tables of the DN for a ladder of background levels: the fast background path
+/// looks a pixel's DN up by (level, 10 random bits); the two outermost bins of each table fall
+/// back to exact inversion of the level's CDF with more random bits, and so do the bins that
+/// straddle a DN boundary, so the distribution is exact (to 2^-32), tails included (they decide
+/// how often plain background crosses a threshold).
+#[derive(Debug, Clone)]
+pub struct LevelTables {
+    /// Mean electrons (without dark current) of level `l` is `l * step_e`.
+    pub step_e: f64,
+    table: Vec<u8>,
+    dists: Vec<(u8, Vec<f64>)>,
+}
+
+impl LevelTables {
+    /// Tables for levels `0, step, .., (LEVELS-1) * step` electrons with `step` chosen so the
+    /// top level is `max_mean_e`.
+    pub fn new(sensor: &Sensor, max_mean_e: f64) -> LevelTables {
+        let step_e = (max_mean_e.max(1e-3)) / (LEVELS - 1) as f64;
+        let mut table = vec![0u8; LEVELS * LUT_SIZE];
+        let mut dists = Vec::with_capacity(LEVELS);
+        for l in 0..LEVELS {
+            let (lo, cdf) = sensor.dn_distribution(l as f64 * step_e);
+            for i in 0..LUT_SIZE {
+                let a = invert(lo, &cdf, i as f64 / LUT_SIZE as f64);
+                let b = invert(lo, &cdf, (i as f64 + 1.0) / LUT_SIZE as f64 - 1e-15);
+                // Bins that straddle a DN boundary (and the two outermost bins) are marked
+                // for exact inversion; the rest hold the one DN their whole bin maps to.
+                let exact = a != b || i == 0 || i == LUT_SIZE - 1;
+                table[l * LUT_SIZE + i] = if exact { EXACT } else { a };
+            }
+            dists.push((lo, cdf));
+        }
+        LevelTables { step_e, table, dists }
+    }
+
+    /// The DN for `level` from 32 random bits.
+    #[inline(always)]
+    pub fn sample(&self, level: usize, bits: u32) -> u8 {
+        let i = (bits & (LUT_SIZE as u32 - 1)) as usize;
+        let v = self.table[level * LUT_SIZE + i];
+        if v == EXACT {
+            return self.sample_tail(level, i, bits >> LUT_BITS);
+        }
+        v
+    }
+
+    #[cold]
+    fn sample_tail(&self, level: usize, bin: usize, more: u32) -> u8 {
+        let frac = (f64::from(more) + 0.5) / f64::from(1u32 << (32 - LUT_BITS));
+        let u = (bin as f64 + frac) / LUT_SIZE as f64;
+        let (lo, cdf) = &self.dists[level];
+        invert(*lo, cdf, u)
+    }
+
+    /// The level index nearest to a mean (electrons, without dark current).
+    pub fn level_of(&self, mean_e: f64) -> usize {
+        ((mean_e / self.step_e).round().max(0.0) as usize).min(LEVELS - 1)
+    }
+}
+
+fn invert(lo: u8, cdf: &[f64], u: f64) -> u8 {
+    let j = cdf.partition_point(|&c| c < u).min(cdf.len() - 1);
+    lo.saturating_add(j as u8)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::mix64;
+
+    fn sensor() -> Sensor {
+        Sensor::new(&SensorConfig::default(), 100e-6)
+    }
+
+    #[test]
+    fn distribution_matches_the_exact_sampler() {
+        let s = sensor();
+        let normals = NormalTable::new();
+        for &mu in &[0.0, 3.0, 25.0, 120.0] {
+            let (lo, cdf) = s.dn_distribution(mu);
+            let n = 100_000u64;
+            let mut counts = vec![0u64; 256];
+            for k in 0..n {
+                counts[s.sample(mu, mix64(k * 7 + 1), &normals) as usize] += 1;
+            }
+            let mut acc = 0u64;
+            for (j, &c) in cdf.iter().enumerate() {
+                acc += counts[lo as usize + j];
+                let emp = acc as f64 / n as f64;
+                assert!((emp - c).abs() < 0.006, "mu {mu} dn {} emp {emp} cdf {c}", lo as usize + j);
+            }
+        }
+    }
+
+    #[test]
+    fn mean_and_variance_follow_the_noise_model() {
+        let s = sensor();
+        let mu = 200.0;
+        let (lo, cdf) = s.dn_distribution(mu);
+        let mut prev = 0.0;
+        let (mut m1, mut m2) = (0.0, 0.0);
+        for (j, &c) in cdf.iter().enumerate() {
+            let p = c - prev;
+            prev = c;
+            let dn = f64::from(lo) + j as f64;
+            m1 += p * dn;
+            m2 += p * dn * dn;
+        }
+        let var = m2 - m1 * m1;
+        let want_mean = s.black + s.gain * (mu + s.dark_e);
+        // Shot + read noise in DN^2, plus 1/12 for the rounding.
+        let want_var = s.gain * s.gain * (mu + s.read_e * s.read_e) + 1.0 / 12.0;
+        assert!((m1 - want_mean).abs() < 0.01, "{m1} {want_mean}");
+        assert!((var - want_var).abs() < 0.01, "{var} {want_var}");
+    }
+
+    #[test]
+    fn saturates_and_clips() {
+        let s = sensor();
+        let normals = NormalTable::new();
+        assert_eq!(s.sample(1e7, 12345, &normals), 255);
+        assert_eq!(s.quantise(-1e6), 0);
+        assert_eq!(s.mean_dn(1e9), 255.0);
+    }
+
+    #[test]
+    fn level_tables_have_exact_tails() {
+        let s = sensor();
+        let t = LevelTables::new(&s, 30.0);
+        let level = t.level_of(20.0);
+        let (lo, cdf) = s.dn_distribution(level as f64 * t.step_e);
+        // P(DN >= 5) from the distribution vs. the table sampler.
+        let want = 1.0 - cdf[(4 - lo) as usize];
+        let n = 2_000_000u64;
+        let hits = (0..n).filter(|&k| t.sample(level, (mix64(k) >> 32) as u32) >= 5).count();
+        let got = hits as f64 / n as f64;
+        assert!(want > 1e-4, "test level too dark: {want}");
+        assert!((got - want).abs() < 4.0 * (want / n as f64).sqrt() + 1e-5, "{got} {want}");
+    }
+}
