@@ -1,0 +1,519 @@
+//! The camera: pinhole intrinsics with radial (Brown) distortion, the image size, and the
+//! camera's pose on the vehicle; projection and iterative undistortion of pixel coordinates.
+//!
+//! # Frames
+//!
+//! - **vehicle**: x forward, y left, z up; the origin is on the ground below the vehicle's
+//!   reference point (the point whose position the localizer reports).
+//! - **camera body**: the same axes attached to the camera, x along the optical axis. Its
+//!   orientation in the vehicle frame is `Rz(yaw) * Ry(pitch) * Rx(roll)`: a positive pitch
+//!   tilts the camera down, a positive yaw turns it left.
+//! - **optical**: x right, y down, z along the optical axis (the usual computer-vision frame);
+//!   pixel `(u, v)` has u to the right and v down, with the centre of the top-left pixel at
+//!   `(0, 0)`.
+//!
+//! # File
+//!
+//! ```toml
+//! [image]
+//! width = 1280
+//! height = 1024
+//!
+//! [intrinsics]       # pixels
+//! fx = 1400.0
+//! fy = 1400.0
+//! cx = 639.5
+//! cy = 511.5
+//!
+//! [distortion]       # optional; x_d = x (1 + k1 r^2 + k2 r^4 + k3 r^6)
+//! k1 = -0.12
+//! k2 = 0.03
+//! k3 = 0.0           # optional
+//!
+//! [mount]
+//! translation = [1.8, 0.0, 1.3]   # metres in the vehicle frame (forward, left, up)
+//! roll_deg = 0.0
+//! pitch_deg = 1.5                 # positive tilts the camera down
+//! yaw_deg = 0.0                   # positive turns it left
+//! ```
+
+use std::path::Path;
+
+use nalgebra::{Matrix2, Matrix3, Vector3};
+use serde::Deserialize;
+
+use crate::error::{LocalizeError, Location};
+
+/// Pinhole intrinsics in pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Intrinsics {
+    /// Focal length along x, pixels.
+    pub fx: f64,
+    /// Focal length along y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels.
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+}
+
+/// Radial distortion coefficients of the Brown model on normalized coordinates.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Distortion {
+    /// Coefficient of r^2.
+    pub k1: f64,
+    /// Coefficient of r^4.
+    pub k2: f64,
+    /// Coefficient of r^6.
+    #[serde(default)]
+    pub k3: f64,
+}
+
+impl Distortion {
+    /// The distortion factor `1 + k1 r^2 + k2 r^4 + k3 r^6` at squared radius `r2`.
+    fn factor(&self, r2: f64) -> f64 {
+        1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
+    }
+
+    /// Distorted radius of an undistorted radius.
+    fn radius(&self, r: f64) -> f64 {
+        r * self.factor(r * r)
+    }
+
+    /// Derivative of [`Distortion::radius`].
+    fn slope(&self, r: f64) -> f64 {
+        let r2 = r * r;
+        1.0 + r2 * (3.0 * self.k1 + r2 * (5.0 * self.k2 + r2 * 7.0 * self.k3))
+    }
+}
+
+/// The camera's pose on the vehicle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mount {
+    /// Position of the optical centre in the vehicle frame, metres (forward, left, up).
+    pub translation: Vector3<f64>,
+    /// Roll about the camera's optical axis, radians.
+    pub roll: f64,
+    /// Pitch, radians; positive tilts the camera down.
+    pub pitch: f64,
+    /// Yaw, radians; positive turns the camera left.
+    pub yaw: f64,
+}
+
+/// A calibrated camera mounted on the vehicle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Camera {
+    width: u32,
+    height: u32,
+    intrinsics: Intrinsics,
+    distortion: Distortion,
+    mount: Mount,
+    /// Camera body -> vehicle rotation.
+    mount_rotation: Matrix3<f64>,
+    /// Largest undistorted radius up to which the distortion is monotonic (capped).
+    max_radius: f64,
+}
+
+/// Largest normalized radius considered (about 84 degrees off axis).
+const RADIUS_CAP: f64 = 10.0;
+
+/// `Rz(yaw) * Ry(pitch) * Rx(roll)`.
+pub(crate) fn rotation_zyx(yaw: f64, pitch: f64, roll: f64) -> Matrix3<f64> {
+    let (sy, cy) = yaw.sin_cos();
+    let (sp, cp) = pitch.sin_cos();
+    let (sr, cr) = roll.sin_cos();
+    #[rustfmt::skip]
+    let m = Matrix3::new(
+        cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+        sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+        -sp,     cp * sr,                cp * cr,
+    );
+    m
+}
+
+impl Camera {
+    /// A camera, validated: positive finite focal lengths and image size, finite values, and a
+    /// distortion that does not fold over inside the image.
+    pub fn new(
+        width: u32,
+        height: u32,
+        intrinsics: Intrinsics,
+        distortion: Distortion,
+        mount: Mount,
+    ) -> Result<Camera, LocalizeError> {
+        let bad =
+            |key: &'static str, reason: String| LocalizeError::invalid(Location::Key(key), reason);
+        if width == 0 || height == 0 {
+            return Err(bad(
+                "image",
+                format!("image size {width} x {height} is empty"),
+            ));
+        }
+        for (key, v) in [("fx", intrinsics.fx), ("fy", intrinsics.fy)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(
+                    key,
+                    format!("focal length must be positive and finite, got {v}"),
+                ));
+            }
+        }
+        let finite = [
+            ("cx", intrinsics.cx),
+            ("cy", intrinsics.cy),
+            ("k1", distortion.k1),
+            ("k2", distortion.k2),
+            ("k3", distortion.k3),
+            ("translation", mount.translation.x),
+            ("translation", mount.translation.y),
+            ("translation", mount.translation.z),
+            ("roll_deg", mount.roll),
+            ("pitch_deg", mount.pitch),
+            ("yaw_deg", mount.yaw),
+        ];
+        for (key, v) in finite {
+            if !v.is_finite() {
+                return Err(bad(key, format!("{v} is not a finite number")));
+            }
+        }
+        // The distortion must be invertible over the whole image: find where its radius
+        // function stops increasing and check that every image corner lies inside.
+        let mut max_radius = RADIUS_CAP;
+        let steps = 20_000;
+        for i in 1..=steps {
+            let r = RADIUS_CAP * i as f64 / steps as f64;
+            if distortion.slope(r) <= 0.0 {
+                max_radius = RADIUS_CAP * (i - 1) as f64 / steps as f64;
+                break;
+            }
+        }
+        let corner_radius = [
+            (0.0, 0.0),
+            (width as f64, 0.0),
+            (0.0, height as f64),
+            (width as f64, height as f64),
+        ]
+        .iter()
+        .map(|&(u, v)| {
+            let x = (u - 0.5 - intrinsics.cx) / intrinsics.fx;
+            let y = (v - 0.5 - intrinsics.cy) / intrinsics.fy;
+            (x * x + y * y).sqrt()
+        })
+        .fold(0.0, f64::max);
+        if distortion.radius(max_radius) < corner_radius {
+            return Err(bad(
+                "distortion",
+                format!(
+                    "k1 = {}, k2 = {}, k3 = {} fold over inside the image (the distortion stops \
+                     increasing at normalized radius {max_radius:.3}), so pixels cannot be undistorted",
+                    distortion.k1, distortion.k2, distortion.k3
+                ),
+            ));
+        }
+        let mount_rotation = rotation_zyx(mount.yaw, mount.pitch, mount.roll);
+        Ok(Camera {
+            width,
+            height,
+            intrinsics,
+            distortion,
+            mount,
+            mount_rotation,
+            max_radius,
+        })
+    }
+
+    /// Parses the TOML camera file (see the module docs).
+    pub fn from_toml_str(text: &str) -> Result<Camera, LocalizeError> {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct File {
+            image: Image,
+            intrinsics: Intrinsics,
+            #[serde(default)]
+            distortion: Distortion,
+            mount: MountFile,
+        }
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Image {
+            width: u32,
+            height: u32,
+        }
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct MountFile {
+            translation: [f64; 3],
+            #[serde(default)]
+            roll_deg: f64,
+            #[serde(default)]
+            pitch_deg: f64,
+            #[serde(default)]
+            yaw_deg: f64,
+        }
+        let f: File = toml::from_str(text).map_err(|source| LocalizeError::Toml {
+            what: "camera",
+            source,
+        })?;
+        let mount = Mount {
+            translation: Vector3::from(f.mount.translation),
+            roll: f.mount.roll_deg.to_radians(),
+            pitch: f.mount.pitch_deg.to_radians(),
+            yaw: f.mount.yaw_deg.to_radians(),
+        };
+        Camera::new(
+            f.image.width,
+            f.image.height,
+            f.intrinsics,
+            f.distortion,
+            mount,
+        )
+    }
+
+    /// Reads and parses a TOML camera file.
+    pub fn load(path: &Path) -> Result<Camera, LocalizeError> {
+        let text = std::fs::read_to_string(path).map_err(|source| LocalizeError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Camera::from_toml_str(&text)
+    }
+
+    /// The camera as a TOML file that [`Camera::from_toml_str`] reads back.
+    pub fn to_toml_string(&self) -> String {
+        let (i, d, m) = (&self.intrinsics, &self.distortion, &self.mount);
+        format!(
+            "[image]\nwidth = {}\nheight = {}\n\n[intrinsics]\nfx = {:?}\nfy = {:?}\ncx = {:?}\ncy = {:?}\n\n\
+             [distortion]\nk1 = {:?}\nk2 = {:?}\nk3 = {:?}\n\n[mount]\ntranslation = [{:?}, {:?}, {:?}]\n\
+             roll_deg = {:?}\npitch_deg = {:?}\nyaw_deg = {:?}\n",
+            self.width,
+            self.height,
+            i.fx,
+            i.fy,
+            i.cx,
+            i.cy,
+            d.k1,
+            d.k2,
+            d.k3,
+            m.translation.x,
+            m.translation.y,
+            m.translation.z,
+            m.roll.to_degrees(),
+            m.pitch.to_degrees(),
+            m.yaw.to_degrees()
+        )
+    }
+
+    /// Image width in pixels.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Image height in pixels.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// The pinhole intrinsics.
+    pub fn intrinsics(&self) -> &Intrinsics {
+        &self.intrinsics
+    }
+
+    /// The distortion coefficients.
+    pub fn distortion(&self) -> &Distortion {
+        &self.distortion
+    }
+
+    /// The pose on the vehicle.
+    pub fn mount(&self) -> &Mount {
+        &self.mount
+    }
+
+    /// The rotation from the camera body frame into the vehicle frame.
+    pub fn mount_rotation(&self) -> &Matrix3<f64> {
+        &self.mount_rotation
+    }
+
+    /// Whether a pixel position lies on the image.
+    pub fn contains(&self, pixel: [f64; 2]) -> bool {
+        (-0.5..self.width as f64 - 0.5).contains(&pixel[0])
+            && (-0.5..self.height as f64 - 0.5).contains(&pixel[1])
+    }
+
+    /// The pixel of an undistorted normalized image point `(x / z, y / z)`.
+    pub fn normalized_to_pixel(&self, n: [f64; 2]) -> [f64; 2] {
+        let f = self.distortion.factor(n[0] * n[0] + n[1] * n[1]);
+        let i = &self.intrinsics;
+        [i.fx * n[0] * f + i.cx, i.fy * n[1] * f + i.cy]
+    }
+
+    /// The pixel of a point in the optical frame, if it is in front of the camera and within
+    /// the range where the distortion model is valid (it may still be off the image).
+    pub fn project(&self, p: &Vector3<f64>) -> Option<[f64; 2]> {
+        if p.z.is_nan() || p.z <= 0.0 {
+            return None;
+        }
+        let n = [p.x / p.z, p.y / p.z];
+        if (n[0] * n[0] + n[1] * n[1]).sqrt() > self.max_radius {
+            return None;
+        }
+        Some(self.normalized_to_pixel(n))
+    }
+
+    /// The undistorted normalized image point of a pixel (safeguarded Newton iteration on the
+    /// radius), or `None` where the distortion model cannot be inverted.
+    pub fn undistort(&self, pixel: [f64; 2]) -> Option<[f64; 2]> {
+        let i = &self.intrinsics;
+        let xd = (pixel[0] - i.cx) / i.fx;
+        let yd = (pixel[1] - i.cy) / i.fy;
+        if !(xd.is_finite() && yd.is_finite()) {
+            return None;
+        }
+        let rd = (xd * xd + yd * yd).sqrt();
+        if rd == 0.0 {
+            return Some([0.0, 0.0]);
+        }
+        let d = &self.distortion;
+        let (mut lo, mut hi) = (0.0, self.max_radius);
+        if d.radius(hi) < rd {
+            return None;
+        }
+        let mut r = rd.clamp(lo, hi);
+        for _ in 0..100 {
+            let f = d.radius(r) - rd;
+            if f.abs() <= 1e-15 * rd.max(1.0) {
+                break;
+            }
+            if f > 0.0 {
+                hi = r;
+            } else {
+                lo = r;
+            }
+            let next = r - f / d.slope(r);
+            r = if next > lo && next < hi {
+                next
+            } else {
+                0.5 * (lo + hi)
+            };
+            if hi - lo < 1e-16 {
+                break;
+            }
+        }
+        let s = r / rd;
+        Some([xd * s, yd * s])
+    }
+
+    /// The Jacobian of [`Camera::undistort`] with respect to the pixel position (central
+    /// differences), used to carry pixel noise into normalized coordinates.
+    pub fn undistort_jacobian(&self, pixel: [f64; 2]) -> Option<Matrix2<f64>> {
+        const H: f64 = 0.25;
+        let mut j = Matrix2::zeros();
+        for k in 0..2 {
+            let mut a = pixel;
+            let mut b = pixel;
+            a[k] += H;
+            b[k] -= H;
+            let (pa, pb) = (self.undistort(a)?, self.undistort(b)?);
+            j[(0, k)] = (pa[0] - pb[0]) / (2.0 * H);
+            j[(1, k)] = (pa[1] - pb[1]) / (2.0 * H);
+        }
+        Some(j)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const FILE: &str = r#"
+        [image]
+        width = 1280
+        height = 1024
+        [intrinsics]
+        fx = 1400.0
+        fy = 1390.0
+        cx = 639.5
+        cy = 511.5
+        [distortion]
+        k1 = -0.25
+        k2 = 0.08
+        [mount]
+        translation = [1.8, 0.1, 1.3]
+        pitch_deg = 2.0
+        yaw_deg = -1.0
+    "#;
+
+    #[test]
+    fn parses_the_file() {
+        let c = Camera::from_toml_str(FILE).unwrap();
+        assert_eq!((c.width(), c.height()), (1280, 1024));
+        assert_eq!(c.distortion().k3, 0.0);
+        assert!((c.mount().pitch - 2f64.to_radians()).abs() < 1e-15);
+        let again = Camera::from_toml_str(&c.to_toml_string()).unwrap();
+        assert_eq!(again, c);
+    }
+
+    #[test]
+    fn undistortion_inverts_distortion_across_the_image() {
+        let c = Camera::from_toml_str(FILE).unwrap();
+        for v in (0..1024).step_by(37) {
+            for u in (0..1280).step_by(41) {
+                let px = [u as f64, v as f64];
+                let n = c.undistort(px).unwrap();
+                let back = c.normalized_to_pixel(n);
+                assert!(
+                    (back[0] - px[0]).abs() < 1e-9 && (back[1] - px[1]).abs() < 1e-9,
+                    "{px:?} {back:?}"
+                );
+            }
+        }
+        // Barrel distortion (k1 < 0) pulls the corner in, so undistortion pushes it out.
+        let corner = c.undistort([0.0, 0.0]).unwrap();
+        let pinhole = [(0.0 - 639.5) / 1400.0, (0.0 - 511.5) / 1390.0];
+        assert!(corner[0] < pinhole[0] && corner[1] < pinhole[1]);
+        assert_eq!(c.undistort([639.5, 511.5]), Some([0.0, 0.0]));
+    }
+
+    #[test]
+    fn projection_of_a_known_point() {
+        let c = Camera::from_toml_str(FILE).unwrap();
+        // A point 10 m ahead, 1 m right and 0.5 m down in the optical frame.
+        let p = c.project(&Vector3::new(1.0, 0.5, 10.0)).unwrap();
+        let r2 = 0.1f64.powi(2) + 0.05f64.powi(2);
+        let f = 1.0 - 0.25 * r2 + 0.08 * r2 * r2;
+        assert!((p[0] - (1400.0 * 0.1 * f + 639.5)).abs() < 1e-9);
+        assert!((p[1] - (1390.0 * 0.05 * f + 511.5)).abs() < 1e-9);
+        assert!(c.project(&Vector3::new(1.0, 0.5, -10.0)).is_none());
+    }
+
+    #[test]
+    fn mount_rotation_follows_the_documented_convention() {
+        let c = Camera::from_toml_str(FILE).unwrap();
+        let axis = c.mount_rotation() * Vector3::x();
+        // Pitched down by 2 degrees and turned right by 1 degree.
+        assert!(axis.z < 0.0 && (axis.z + 2f64.to_radians().sin()).abs() < 1e-12);
+        assert!(axis.y < 0.0);
+    }
+
+    #[test]
+    fn errors_name_the_problem() {
+        let e = Camera::from_toml_str(&FILE.replace("fx = 1400.0", "fx = -1400.0")).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "key `fx`: focal length must be positive and finite, got -1400"
+        );
+        let e = Camera::from_toml_str(&FILE.replace("fy = 1390.0", "fy = nan")).unwrap_err();
+        assert!(e.to_string().starts_with("key `fy`: focal length"), "{e}");
+        let e = Camera::from_toml_str(&FILE.replace("k1 = -0.25", "k1 = -2.5")).unwrap_err();
+        assert!(e.to_string().contains("fold over inside the image"), "{e}");
+        let e = Camera::from_toml_str(&FILE.replace("[image]\n", "")).unwrap_err();
+        assert!(
+            e.to_string().starts_with("not a valid camera TOML file"),
+            "{e}"
+        );
+        let e = Camera::from_toml_str(&FILE.replace("width = 1280", "width = 0")).unwrap_err();
+        assert!(e.to_string().contains("is empty"), "{e}");
+        let e = Camera::from_toml_str(&FILE.replace("yaw_deg", "yaw")).unwrap_err();
+        assert!(e.to_string().contains("yaw"), "{e}");
+    }
+}

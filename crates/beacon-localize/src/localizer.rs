@@ -1,0 +1,745 @@
+//! The localizer: an extended Kalman filter over bearings to identified beacons, with a
+//! constant velocity and yaw rate vehicle model, chi-square gating, resection to start and to
+//! recover, and optional wheel-speed and yaw-rate inputs.
+//!
+//! State: `x, y` (m, map frame), `heading` (rad, counter-clockwise from the map's x axis),
+//! `speed` (m/s along the heading), `yaw_rate` (rad/s), and the body's `pitch` and `roll`
+//! (rad, small deviations from level such as suspension travel; first-order Gauss-Markov).
+//! Measurements: the undistorted normalized image point of each identified beacon, with the
+//! pixel noise carried through the undistortion Jacobian.
+
+use beacon_core::Id;
+use nalgebra::{Matrix2, SMatrix, SVector, Vector2};
+use serde::Serialize;
+
+use crate::camera::Camera;
+use crate::error::LocalizeError;
+use crate::map::BeaconMap;
+use crate::model::{wrap_angle, BodyPose, Geometry};
+use crate::resection::{resect, Bearing};
+
+const N: usize = 7;
+type State = SVector<f64, N>;
+type Cov = SMatrix<f64, N, N>;
+const X: usize = 0;
+const Y: usize = 1;
+const HEADING: usize = 2;
+const SPEED: usize = 3;
+const YAW_RATE: usize = 4;
+const PITCH: usize = 5;
+const ROLL: usize = 6;
+
+/// Chi-square 99.9 % quantile for one degree of freedom (scalar odometry gate).
+const GATE_1DOF: f64 = 10.83;
+/// Chi-square 99.9 % quantile for three degrees of freedom (filter vs. resection).
+const CONSISTENT_3DOF: f64 = 16.27;
+
+/// One identified beacon in one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    /// The identifier the decoder matched (any rotation of the map's identifier).
+    pub id: Id,
+    /// The beacon's centroid in the (distorted) image, pixels.
+    pub pixel: [f64; 2],
+}
+
+/// What the localizer is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// The estimate was (re)started from a resection in this frame.
+    Init,
+    /// The filter is tracking: a beacon was used within `max_coast_s`.
+    Tracking,
+    /// No beacon was used for longer than `max_coast_s` (or the position uncertainty grew
+    /// too large): the estimate is dead reckoning and is not a fix.
+    Lost,
+}
+
+/// The pose estimate after a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PoseEstimate {
+    /// Frame time, ns.
+    pub t_ns: u64,
+    /// East (map x), metres.
+    pub x: f64,
+    /// North (map y), metres.
+    pub y: f64,
+    /// Heading, radians counter-clockwise from the map x axis (east), in `(-pi, pi]`.
+    pub heading: f64,
+    /// Speed along the heading, m/s.
+    pub speed: f64,
+    /// Yaw rate, rad/s.
+    pub yaw_rate: f64,
+    /// Covariance of `(x, y, heading)`.
+    pub covariance: [[f64; 3]; 3],
+    /// Observations that updated the estimate in this frame.
+    pub beacons_used: usize,
+    /// Observations of mapped beacons rejected by the gate (or superseded by a better one of
+    /// the same beacon) in this frame.
+    pub beacons_rejected: usize,
+    /// What the localizer is doing.
+    pub mode: Mode,
+}
+
+impl PoseEstimate {
+    /// Whether this estimate counts as a fix (not [`Mode::Lost`]).
+    pub fn has_fix(&self) -> bool {
+        self.mode != Mode::Lost
+    }
+
+    /// Standard deviation of the position along its worst direction, metres.
+    pub fn position_sigma(&self) -> f64 {
+        let c = &self.covariance;
+        let m = Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]);
+        m.symmetric_eigenvalues().max().max(0.0).sqrt()
+    }
+}
+
+/// What happened to one observation of the last frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Outcome {
+    /// It updated the estimate.
+    Used,
+    /// The gate rejected it (squared Mahalanobis distance of its innovation).
+    Rejected {
+        /// Squared Mahalanobis distance.
+        nis: f64,
+    },
+    /// Another observation of the same beacon in this frame fitted better.
+    Superseded,
+    /// Its identifier is not on the map.
+    UnknownId,
+    /// Its pixel could not be undistorted, or the mapped beacon is behind the camera.
+    Unusable,
+    /// No estimate existed and no resection succeeded, so it was not judged.
+    Unused,
+}
+
+/// Tuning of the localizer. The defaults describe a road vehicle and a centroid accuracy of
+/// about half a pixel; none is fitted to a particular data set.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalizerConfig {
+    /// Standard deviation of a beacon centroid, pixels.
+    pub pixel_sigma: f64,
+    /// White-noise longitudinal acceleration, m/s^2 (spectral density sqrt).
+    pub accel_sigma: f64,
+    /// White-noise yaw acceleration, rad/s^2.
+    pub yaw_accel_sigma: f64,
+    /// Lateral random walk (side slip, reference point mismatch), m/sqrt(s).
+    pub lateral_sigma: f64,
+    /// Stationary standard deviation of the body pitch and roll, radians.
+    pub attitude_sigma: f64,
+    /// Correlation time of the body pitch and roll, seconds.
+    pub attitude_tau_s: f64,
+    /// Chi-square gate on a bearing's innovation (2 degrees of freedom); 13.82 is the 99.9 %
+    /// quantile.
+    pub gate_chi2: f64,
+    /// Fewest agreeing beacons for a resection (start and recovery); at least 2.
+    pub min_resection_beacons: usize,
+    /// How long the filter may run without a used beacon before it reports [`Mode::Lost`].
+    pub max_coast_s: f64,
+    /// Position standard deviation above which the estimate is [`Mode::Lost`], metres.
+    pub max_position_sigma_m: f64,
+    /// After this many consecutive frames in which every mapped observation (at least two)
+    /// was rejected, the filter tries a resection to recover from divergence.
+    pub reinit_after_frames: u32,
+    /// Beacons closer than this along the optical axis are ignored, metres.
+    pub min_depth_m: f64,
+    /// Initial speed standard deviation after a resection, m/s.
+    pub initial_speed_sigma: f64,
+    /// Initial yaw-rate standard deviation after a resection, rad/s.
+    pub initial_yaw_rate_sigma: f64,
+}
+
+impl Default for LocalizerConfig {
+    fn default() -> Self {
+        LocalizerConfig {
+            pixel_sigma: 0.5,
+            accel_sigma: 2.0,
+            yaw_accel_sigma: 0.5,
+            lateral_sigma: 0.05,
+            attitude_sigma: 0.01,
+            attitude_tau_s: 1.0,
+            gate_chi2: 13.82,
+            min_resection_beacons: 3,
+            max_coast_s: 1.0,
+            max_position_sigma_m: 3.0,
+            reinit_after_frames: 10,
+            min_depth_m: 1.0,
+            initial_speed_sigma: 20.0,
+            initial_yaw_rate_sigma: 0.5,
+        }
+    }
+}
+
+impl LocalizerConfig {
+    fn validate(&self) -> Result<(), LocalizeError> {
+        let positive = [
+            ("pixel_sigma", self.pixel_sigma),
+            ("accel_sigma", self.accel_sigma),
+            ("yaw_accel_sigma", self.yaw_accel_sigma),
+            ("attitude_tau_s", self.attitude_tau_s),
+            ("gate_chi2", self.gate_chi2),
+            ("max_coast_s", self.max_coast_s),
+            ("max_position_sigma_m", self.max_position_sigma_m),
+            ("initial_speed_sigma", self.initial_speed_sigma),
+            ("initial_yaw_rate_sigma", self.initial_yaw_rate_sigma),
+        ];
+        for (field, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(LocalizeError::Config {
+                    field,
+                    reason: format!("must be positive, got {v}"),
+                });
+            }
+        }
+        let non_negative = [
+            ("lateral_sigma", self.lateral_sigma),
+            ("attitude_sigma", self.attitude_sigma),
+            ("min_depth_m", self.min_depth_m),
+        ];
+        for (field, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(LocalizeError::Config {
+                    field,
+                    reason: format!("must be >= 0, got {v}"),
+                });
+            }
+        }
+        if self.min_resection_beacons < 2 {
+            return Err(LocalizeError::Config {
+                field: "min_resection_beacons",
+                reason: format!("must be at least 2, got {}", self.min_resection_beacons),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// A usable observation of a mapped beacon in the current frame.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    observation: usize,
+    beacon: usize,
+    bearing: Bearing,
+    nis: f64,
+}
+
+/// Absolute localization from identified beacons (see the module docs).
+#[derive(Debug)]
+pub struct Localizer {
+    map: BeaconMap,
+    geometry: Geometry,
+    camera: Camera,
+    config: LocalizerConfig,
+    state: State,
+    cov: Cov,
+    /// Time of the state; `None` before the first fix.
+    t_ns: Option<u64>,
+    last_used_ns: u64,
+    rejected_streak: u32,
+    outcomes: Vec<Outcome>,
+    candidates: Vec<Candidate>,
+    bearings: Vec<Bearing>,
+    inliers: Vec<bool>,
+    used_ids: Vec<Id>,
+}
+
+impl Localizer {
+    /// A localizer for this map and camera.
+    pub fn new(
+        map: BeaconMap,
+        camera: Camera,
+        config: LocalizerConfig,
+    ) -> Result<Localizer, LocalizeError> {
+        config.validate()?;
+        Ok(Localizer {
+            geometry: Geometry::new(&camera, config.min_depth_m),
+            camera,
+            map,
+            config,
+            state: State::zeros(),
+            cov: Cov::identity(),
+            t_ns: None,
+            last_used_ns: 0,
+            rejected_streak: 0,
+            outcomes: Vec::new(),
+            candidates: Vec::new(),
+            bearings: Vec::new(),
+            inliers: Vec::new(),
+            used_ids: Vec::new(),
+        })
+    }
+
+    /// The beacon map.
+    pub fn map(&self) -> &BeaconMap {
+        &self.map
+    }
+
+    /// What happened to each observation of the last frame passed to [`Localizer::update`],
+    /// in the order given.
+    pub fn outcomes(&self) -> &[Outcome] {
+        &self.outcomes
+    }
+
+    /// The map identifiers of the beacons used in the last frame.
+    pub fn used_ids(&self) -> &[Id] {
+        &self.used_ids
+    }
+
+    /// Forgets the estimate; the next frame with enough beacons starts from a resection.
+    pub fn reset(&mut self) {
+        self.t_ns = None;
+        self.rejected_streak = 0;
+    }
+
+    /// Processes one frame: predicts to `t_ns`, updates with the observations, and returns
+    /// the estimate; `None` before the first fix, or when `t_ns` is older than the estimate
+    /// (such a frame is ignored).
+    pub fn update(&mut self, t_ns: u64, observations: &[Observation]) -> Option<PoseEstimate> {
+        self.outcomes.clear();
+        self.outcomes.resize(observations.len(), Outcome::Unused);
+        self.used_ids.clear();
+        if self.t_ns.is_some_and(|t| t_ns < t) {
+            return None;
+        }
+        if self.t_ns.is_some() {
+            self.predict_to(t_ns);
+        }
+        self.collect_candidates(observations);
+
+        let lost = self.t_ns.is_none_or(|_| self.mode(t_ns) == Mode::Lost);
+        let diverged = self.rejected_streak >= self.config.reinit_after_frames;
+        if lost || diverged {
+            // A filter that merely rejects a lot (say, a persistent reflection) is kept unless
+            // the resection contradicts it.
+            if self.try_resection(t_ns, diverged && !lost) {
+                return Some(self.estimate(t_ns, Mode::Init));
+            }
+            if diverged {
+                self.rejected_streak = 0;
+            }
+        }
+        self.t_ns?;
+        if self.position_sigma() > self.config.max_position_sigma_m {
+            // Linearizing around a position this uncertain lets a single bearing pull the
+            // estimate into a wrong but confident state: only a resection may restart it.
+            return Some(self.estimate(t_ns, Mode::Lost));
+        }
+        let (used, rejected) = self.kalman_update();
+        if used > 0 {
+            self.last_used_ns = t_ns;
+        }
+        if used > rejected {
+            self.rejected_streak = 0;
+        } else if rejected > 0 {
+            self.rejected_streak = self.rejected_streak.saturating_add(1);
+        }
+        Some(self.estimate(t_ns, self.mode(t_ns)))
+    }
+
+    /// A wheel-speed measurement (m/s along the heading, with its standard deviation).
+    /// Returns whether it was applied: not before the first fix, not out of time order, and
+    /// not when the gate rejects it.
+    pub fn update_speed(&mut self, t_ns: u64, speed: f64, sigma: f64) -> bool {
+        self.scalar_update(t_ns, SPEED, speed, sigma)
+    }
+
+    /// A yaw-rate measurement (rad/s, counter-clockwise positive, e.g. from an IMU's z gyro),
+    /// with its standard deviation. Applied under the same conditions as
+    /// [`Localizer::update_speed`].
+    pub fn update_yaw_rate(&mut self, t_ns: u64, yaw_rate: f64, sigma: f64) -> bool {
+        self.scalar_update(t_ns, YAW_RATE, yaw_rate, sigma)
+    }
+
+    fn scalar_update(&mut self, t_ns: u64, index: usize, value: f64, sigma: f64) -> bool {
+        let Some(t) = self.t_ns else { return false };
+        if t_ns < t || !value.is_finite() || !(sigma.is_finite() && sigma > 0.0) {
+            return false;
+        }
+        self.predict_to(t_ns);
+        let innovation = value - self.state[index];
+        let s = self.cov[(index, index)] + sigma * sigma;
+        if innovation * innovation / s > GATE_1DOF {
+            return false;
+        }
+        let k = self.cov.column(index) / s;
+        self.state += k * innovation;
+        // Joseph form with H = e_index: P - K H P - P H^T K^T + K (H P H^T + R) K^T.
+        let ph = self.cov.column(index).into_owned();
+        self.cov = self.cov - k * ph.transpose() - ph * k.transpose() + k * k.transpose() * s;
+        self.symmetrize();
+        true
+    }
+
+    fn mode(&self, t_ns: u64) -> Mode {
+        let coast = t_ns.saturating_sub(self.last_used_ns) as f64 * 1e-9;
+        let sigma = self.position_sigma();
+        if coast > self.config.max_coast_s || sigma > self.config.max_position_sigma_m {
+            Mode::Lost
+        } else {
+            Mode::Tracking
+        }
+    }
+
+    fn position_sigma(&self) -> f64 {
+        let m = self.cov.fixed_view::<2, 2>(X, X).into_owned();
+        m.symmetric_eigenvalues().max().max(0.0).sqrt()
+    }
+
+    fn collect_candidates(&mut self, observations: &[Observation]) {
+        self.candidates.clear();
+        let sigma = self.config.pixel_sigma;
+        let pixel_cov = Matrix2::identity() * (sigma * sigma);
+        for (k, o) in observations.iter().enumerate() {
+            let Some((beacon, b)) = self.map.get(&o.id) else {
+                self.outcomes[k] = Outcome::UnknownId;
+                continue;
+            };
+            let camera = &self.camera;
+            let (Some(n), Some(j)) = (
+                camera.undistort(o.pixel),
+                camera.undistort_jacobian(o.pixel),
+            ) else {
+                self.outcomes[k] = Outcome::Unusable;
+                continue;
+            };
+            let covariance = j * pixel_cov * j.transpose();
+            let Some(information) = covariance.try_inverse() else {
+                self.outcomes[k] = Outcome::Unusable;
+                continue;
+            };
+            self.candidates.push(Candidate {
+                observation: k,
+                beacon,
+                bearing: Bearing {
+                    world: b.position,
+                    seen: Vector2::new(n[0], n[1]),
+                    information,
+                },
+                nis: f64::INFINITY,
+            });
+        }
+    }
+
+    /// The camera.
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    fn symmetrize(&mut self) {
+        self.cov = (self.cov + self.cov.transpose()) * 0.5;
+    }
+
+    fn body_pose(state: &State) -> BodyPose {
+        BodyPose {
+            x: state[X],
+            y: state[Y],
+            heading: state[HEADING],
+            pitch: state[PITCH],
+            roll: state[ROLL],
+        }
+    }
+
+    /// The constant velocity and yaw rate motion over `dt` seconds.
+    fn transition(&self, s: &State, dt: f64) -> State {
+        let (th, v, w) = (s[HEADING], s[SPEED], s[YAW_RATE]);
+        let mut n = *s;
+        if w.abs() > 1e-6 {
+            n[X] += v / w * ((th + w * dt).sin() - th.sin());
+            n[Y] += v / w * (th.cos() - (th + w * dt).cos());
+        } else {
+            // Second-order expansion of the arc for a vanishing yaw rate.
+            n[X] += v * dt * th.cos() - 0.5 * v * w * dt * dt * th.sin();
+            n[Y] += v * dt * th.sin() + 0.5 * v * w * dt * dt * th.cos();
+        }
+        n[HEADING] = wrap_angle(th + w * dt);
+        let decay = (-dt / self.config.attitude_tau_s).exp();
+        n[PITCH] *= decay;
+        n[ROLL] *= decay;
+        n
+    }
+
+    fn predict_to(&mut self, t_ns: u64) {
+        let Some(t) = self.t_ns else { return };
+        let dt = t_ns.saturating_sub(t) as f64 * 1e-9;
+        self.t_ns = Some(t_ns.max(t));
+        if dt <= 0.0 {
+            return;
+        }
+        let s = self.state;
+        let mut f = Cov::zeros();
+        for k in 0..N {
+            let h = 1e-6 * s[k].abs().max(1.0);
+            let (mut a, mut b) = (s, s);
+            a[k] += h;
+            b[k] -= h;
+            let mut d = self.transition(&a, dt) - self.transition(&b, dt);
+            d[HEADING] = wrap_angle(d[HEADING]);
+            f.set_column(k, &(d / (2.0 * h)));
+        }
+        self.state = self.transition(&s, dt);
+
+        let c = &self.config;
+        let th = s[HEADING];
+        let along = Vector2::new(th.cos(), th.sin());
+        let across = Vector2::new(-along.y, along.x);
+        let (qa, qy) = (
+            c.accel_sigma * c.accel_sigma,
+            c.yaw_accel_sigma * c.yaw_accel_sigma,
+        );
+        let (dt2, dt3) = (dt * dt, dt * dt * dt);
+        let mut q = Cov::zeros();
+        let pos = along * along.transpose() * (qa * dt3 / 3.0)
+            + across * across.transpose() * (c.lateral_sigma * c.lateral_sigma * dt);
+        q.fixed_view_mut::<2, 2>(X, X).copy_from(&pos);
+        let pv = along * (qa * dt2 / 2.0);
+        q.fixed_view_mut::<2, 1>(X, SPEED).copy_from(&pv);
+        q.fixed_view_mut::<1, 2>(SPEED, X)
+            .copy_from(&pv.transpose());
+        q[(SPEED, SPEED)] = qa * dt;
+        q[(HEADING, HEADING)] = qy * dt3 / 3.0;
+        q[(HEADING, YAW_RATE)] = qy * dt2 / 2.0;
+        q[(YAW_RATE, HEADING)] = qy * dt2 / 2.0;
+        q[(YAW_RATE, YAW_RATE)] = qy * dt;
+        let decay = (-dt / c.attitude_tau_s).exp();
+        let qatt = c.attitude_sigma * c.attitude_sigma * (1.0 - decay * decay);
+        q[(PITCH, PITCH)] = qatt;
+        q[(ROLL, ROLL)] = qatt;
+        self.cov = f * self.cov * f.transpose() + q;
+        self.symmetrize();
+    }
+
+    /// Innovation and measurement Jacobian of one bearing at the current state.
+    fn innovation(&self, b: &Bearing) -> Option<(Vector2<f64>, SMatrix<f64, 2, N>)> {
+        let pose = Self::body_pose(&self.state);
+        let predicted = self.geometry.project(&pose, &b.world)?;
+        let mut h = SMatrix::<f64, 2, N>::zeros();
+        for k in [X, Y, HEADING, PITCH, ROLL] {
+            let step = if k == X || k == Y { 1e-5 } else { 1e-7 };
+            let (mut a, mut c) = (self.state, self.state);
+            a[k] += step;
+            c[k] -= step;
+            let pa = self.geometry.project(&Self::body_pose(&a), &b.world)?;
+            let pc = self.geometry.project(&Self::body_pose(&c), &b.world)?;
+            h.set_column(k, &((pa - pc) / (2.0 * step)));
+        }
+        Some((b.seen - predicted, h))
+    }
+
+    fn nis(&self, b: &Bearing, covariance: &Matrix2<f64>) -> Option<f64> {
+        let (y, h) = self.innovation(b)?;
+        let s = h * self.cov * h.transpose() + covariance;
+        let inv = s.try_inverse()?;
+        Some((y.transpose() * inv * y)[(0, 0)])
+    }
+
+    /// Gated sequential EKF update with the frame's candidates; returns (used, rejected).
+    fn kalman_update(&mut self) -> (usize, usize) {
+        let gate = self.config.gate_chi2;
+        let mut candidates = std::mem::take(&mut self.candidates);
+        for c in candidates.iter_mut() {
+            let covariance = c
+                .bearing
+                .information
+                .try_inverse()
+                .unwrap_or_else(Matrix2::zeros);
+            match self.nis(&c.bearing, &covariance) {
+                Some(nis) => c.nis = nis,
+                None => {
+                    c.nis = f64::NAN;
+                    self.outcomes[c.observation] = Outcome::Unusable;
+                }
+            }
+        }
+        candidates.retain(|c| !c.nis.is_nan());
+        // Best-fitting observations first, so that a reflection or a wrong identification of
+        // an already seen beacon is judged against a state the good ones have corrected.
+        candidates.sort_by(|a, b| a.nis.total_cmp(&b.nis));
+        let (mut used, mut rejected) = (0, 0);
+        for i in 0..candidates.len() {
+            let c = candidates[i];
+            if candidates[..i].iter().any(|o| o.beacon == c.beacon) {
+                self.outcomes[c.observation] = Outcome::Superseded;
+                rejected += 1;
+                continue;
+            }
+            if c.nis >= gate {
+                self.outcomes[c.observation] = Outcome::Rejected { nis: c.nis };
+                rejected += 1;
+                continue;
+            }
+            let Some(covariance) = c.bearing.information.try_inverse() else {
+                continue;
+            };
+            let Some((y, h)) = self.innovation(&c.bearing) else {
+                self.outcomes[c.observation] = Outcome::Unusable;
+                continue;
+            };
+            let s = h * self.cov * h.transpose() + covariance;
+            let Some(s_inv) = s.try_inverse() else {
+                continue;
+            };
+            let nis = (y.transpose() * s_inv * y)[(0, 0)];
+            if nis >= gate {
+                self.outcomes[c.observation] = Outcome::Rejected { nis };
+                rejected += 1;
+                continue;
+            }
+            let k = self.cov * h.transpose() * s_inv;
+            self.state += k * y;
+            self.state[HEADING] = wrap_angle(self.state[HEADING]);
+            let i_kh = Cov::identity() - k * h;
+            self.cov = i_kh * self.cov * i_kh.transpose() + k * covariance * k.transpose();
+            self.symmetrize();
+            self.outcomes[c.observation] = Outcome::Used;
+            self.used_ids.push(self.map.beacons()[c.beacon].id);
+            used += 1;
+        }
+        self.candidates = candidates;
+        (used, rejected)
+    }
+
+    /// Starts (or restarts) the estimate from a resection of this frame's candidates.
+    fn try_resection(&mut self, t_ns: u64, only_if_inconsistent: bool) -> bool {
+        let c = self.config;
+        let distinct = |cands: &[Candidate]| {
+            let mut n = 0;
+            for (i, a) in cands.iter().enumerate() {
+                n += usize::from(!cands[..i].iter().any(|b| b.beacon == a.beacon));
+            }
+            n
+        };
+        if distinct(&self.candidates) < c.min_resection_beacons {
+            return false;
+        }
+        // Without a prior on the body attitude, its spread adds to the bearing noise.
+        let att = c.attitude_sigma * c.attitude_sigma;
+        self.bearings.clear();
+        for cand in &self.candidates {
+            let mut b = cand.bearing;
+            let Some(mut cov) = b.information.try_inverse() else {
+                continue;
+            };
+            let (u, v) = (b.seen.x, b.seen.y);
+            cov[(0, 0)] += att * (v * v + (u * v).powi(2));
+            cov[(1, 1)] += att * (1.0 + v * v).powi(2);
+            let Some(information) = cov.try_inverse() else {
+                continue;
+            };
+            b.information = information;
+            self.bearings.push(b);
+        }
+        if self.bearings.len() != self.candidates.len() {
+            return false;
+        }
+        self.inliers.clear();
+        self.inliers.resize(self.bearings.len(), false);
+        let Some(fix) = resect(
+            &self.geometry,
+            &self.bearings,
+            c.gate_chi2,
+            c.min_resection_beacons,
+            &mut self.inliers,
+        ) else {
+            return false;
+        };
+        if only_if_inconsistent {
+            let d = nalgebra::Vector3::new(
+                fix.x - self.state[X],
+                fix.y - self.state[Y],
+                wrap_angle(fix.heading - self.state[HEADING]),
+            );
+            let s = fix.covariance + self.cov.fixed_view::<3, 3>(X, X);
+            let consistent = s
+                .try_inverse()
+                .is_some_and(|inv| (d.transpose() * inv * d)[(0, 0)] < CONSISTENT_3DOF);
+            if consistent {
+                return false;
+            }
+        }
+        let agreeing: Vec<Candidate> = self
+            .candidates
+            .iter()
+            .zip(&self.inliers)
+            .filter(|(_, &ok)| ok)
+            .map(|(c, _)| *c)
+            .collect();
+        if distinct(&agreeing) < c.min_resection_beacons {
+            return false;
+        }
+        let (speed, yaw_rate) = match self.t_ns {
+            Some(_) => (self.state[SPEED], self.state[YAW_RATE]),
+            None => (0.0, 0.0),
+        };
+        self.state = State::from_column_slice(&[
+            fix.x,
+            fix.y,
+            wrap_angle(fix.heading),
+            speed,
+            yaw_rate,
+            0.0,
+            0.0,
+        ]);
+        self.cov = Cov::zeros();
+        self.cov
+            .fixed_view_mut::<3, 3>(X, X)
+            .copy_from(&fix.covariance);
+        self.cov[(SPEED, SPEED)] = c.initial_speed_sigma.powi(2);
+        self.cov[(YAW_RATE, YAW_RATE)] = c.initial_yaw_rate_sigma.powi(2);
+        self.cov[(PITCH, PITCH)] = att;
+        self.cov[(ROLL, ROLL)] = att;
+        self.t_ns = Some(t_ns);
+        self.last_used_ns = t_ns;
+        self.rejected_streak = 0;
+        self.used_ids.clear();
+        for (k, cand) in self.candidates.iter().enumerate() {
+            if self.inliers[k] && !self.used_ids.contains(&self.map.beacons()[cand.beacon].id) {
+                self.outcomes[cand.observation] = Outcome::Used;
+                self.used_ids.push(self.map.beacons()[cand.beacon].id);
+            } else if self.inliers[k] {
+                self.outcomes[cand.observation] = Outcome::Superseded;
+            } else {
+                let nis = crate::resection::chi2(
+                    &self.geometry,
+                    &nalgebra::Vector3::new(fix.x, fix.y, fix.heading),
+                    &self.bearings[k],
+                );
+                self.outcomes[cand.observation] = Outcome::Rejected { nis };
+            }
+        }
+        true
+    }
+
+    fn estimate(&self, t_ns: u64, mode: Mode) -> PoseEstimate {
+        let mut covariance = [[0.0; 3]; 3];
+        for (r, row) in covariance.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = self.cov[(r, c)];
+            }
+        }
+        let used = self
+            .outcomes
+            .iter()
+            .filter(|o| **o == Outcome::Used)
+            .count();
+        let rejected = self
+            .outcomes
+            .iter()
+            .filter(|o| matches!(o, Outcome::Rejected { .. } | Outcome::Superseded))
+            .count();
+        PoseEstimate {
+            t_ns,
+            x: self.state[X],
+            y: self.state[Y],
+            heading: self.state[HEADING],
+            speed: self.state[SPEED],
+            yaw_rate: self.state[YAW_RATE],
+            covariance,
+            beacons_used: used,
+            beacons_rejected: rejected,
+            mode,
+        }
+    }
+}

@@ -1,0 +1,175 @@
+//! The bearing measurement model: where a mapped beacon appears, in undistorted normalized
+//! image coordinates, for a given vehicle pose; and the inverse, a viewing ray in the vehicle
+//! frame from an observed image point.
+//!
+//! The vehicle moves on the ground plane `z = 0` of the map frame; its body may pitch and roll
+//! slightly (suspension, road camber), which the filter carries as two small extra angles.
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+
+use crate::camera::{rotation_zyx, Camera};
+
+/// The vehicle pose the measurement model depends on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct BodyPose {
+    pub x: f64,
+    pub y: f64,
+    pub heading: f64,
+    pub pitch: f64,
+    pub roll: f64,
+}
+
+impl BodyPose {
+    pub fn level(x: f64, y: f64, heading: f64) -> BodyPose {
+        BodyPose {
+            x,
+            y,
+            heading,
+            pitch: 0.0,
+            roll: 0.0,
+        }
+    }
+}
+
+/// The camera geometry relative to the vehicle, prepared for fast projection.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Geometry {
+    /// Vehicle frame -> optical frame rotation.
+    vehicle_to_optical: Matrix3<f64>,
+    /// Optical centre in the vehicle frame.
+    camera_in_vehicle: Vector3<f64>,
+    /// Points closer than this along the optical axis are not projected.
+    min_depth: f64,
+}
+
+impl Geometry {
+    pub fn new(camera: &Camera, min_depth: f64) -> Geometry {
+        // Camera body (x forward, y left, z up) -> optical (x right, y down, z forward).
+        #[rustfmt::skip]
+        let body_to_optical = Matrix3::new(
+            0.0, -1.0,  0.0,
+            0.0,  0.0, -1.0,
+            1.0,  0.0,  0.0,
+        );
+        Geometry {
+            vehicle_to_optical: body_to_optical * camera.mount_rotation().transpose(),
+            camera_in_vehicle: camera.mount().translation,
+            min_depth,
+        }
+    }
+
+    pub fn camera_in_vehicle(&self) -> &Vector3<f64> {
+        &self.camera_in_vehicle
+    }
+
+    /// The beacon at world position `p` in the optical frame.
+    pub fn optical(&self, pose: &BodyPose, p: &Vector3<f64>) -> Vector3<f64> {
+        let r = rotation_zyx(pose.heading, pose.pitch, pose.roll);
+        let in_vehicle = r.transpose() * (p - Vector3::new(pose.x, pose.y, 0.0));
+        self.vehicle_to_optical * (in_vehicle - self.camera_in_vehicle)
+    }
+
+    /// Undistorted normalized image coordinates of the world point `p`, or `None` if it is
+    /// not in front of the camera.
+    pub fn project(&self, pose: &BodyPose, p: &Vector3<f64>) -> Option<Vector2<f64>> {
+        let o = self.optical(pose, p);
+        if o.z < self.min_depth {
+            return None;
+        }
+        Some(Vector2::new(o.x / o.z, o.y / o.z))
+    }
+
+    /// The viewing ray of an undistorted normalized image point, in the vehicle frame (not
+    /// normalized; its forward component is positive for points in front of the camera).
+    pub fn ray_in_vehicle(&self, n: &Vector2<f64>) -> Vector3<f64> {
+        self.vehicle_to_optical.transpose() * Vector3::new(n.x, n.y, 1.0)
+    }
+}
+
+/// Wraps an angle into `(-pi, pi]`.
+pub(crate) fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let w = a.rem_euclid(TAU);
+    if w > PI {
+        w - TAU
+    } else {
+        w
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::{Distortion, Intrinsics, Mount};
+
+    fn camera(pitch_deg: f64, yaw_deg: f64) -> Camera {
+        Camera::new(
+            1280,
+            1024,
+            Intrinsics {
+                fx: 1000.0,
+                fy: 1000.0,
+                cx: 640.0,
+                cy: 512.0,
+            },
+            Distortion::default(),
+            Mount {
+                translation: Vector3::new(2.0, 0.0, 1.5),
+                roll: 0.0,
+                pitch: pitch_deg.to_radians(),
+                yaw: yaw_deg.to_radians(),
+            },
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_beacon_straight_ahead_projects_to_the_centre() {
+        let g = Geometry::new(&camera(0.0, 0.0), 0.5);
+        // Vehicle at (10, 5) heading north; camera 2 m ahead and 1.5 m up.
+        let pose = BodyPose::level(10.0, 5.0, std::f64::consts::FRAC_PI_2);
+        let n = g.project(&pose, &Vector3::new(10.0, 57.0, 1.5)).unwrap();
+        assert!(n.norm() < 1e-12, "{n}");
+        // 5 m to the left of the axis at 50 m is x = -0.1; 1 m above the camera is y = -0.02.
+        let n = g.project(&pose, &Vector3::new(5.0, 57.0, 2.5)).unwrap();
+        assert!((n - Vector2::new(-0.1, -0.02)).norm() < 1e-12, "{n}");
+        assert!(g.project(&pose, &Vector3::new(10.0, 0.0, 1.5)).is_none());
+    }
+
+    #[test]
+    fn mount_pitch_and_body_pitch_move_the_image_the_same_way() {
+        let down = Geometry::new(&camera(1.0, 0.0), 0.5);
+        let level = Geometry::new(&camera(0.0, 0.0), 0.5);
+        let p = Vector3::new(50.0, 0.0, 1.5);
+        let a = down.project(&BodyPose::level(0.0, 0.0, 0.0), &p).unwrap();
+        // Pitching the camera down makes a point at its height appear higher (y < 0).
+        assert!(
+            a.y < 0.0 && (a.y + 1f64.to_radians().tan()).abs() < 1e-3,
+            "{a}"
+        );
+        let pitched = BodyPose {
+            pitch: 1f64.to_radians(),
+            ..BodyPose::level(0.0, 0.0, 0.0)
+        };
+        let b = level.project(&pitched, &p).unwrap();
+        assert!((a.y - b.y).abs() < 2e-3, "{a} {b}");
+    }
+
+    #[test]
+    fn rays_invert_projection() {
+        let g = Geometry::new(&camera(3.0, 10.0), 0.5);
+        let pose = BodyPose::level(0.0, 0.0, 0.0);
+        let p = Vector3::new(40.0, 9.0, 4.0);
+        let n = g.project(&pose, &p).unwrap();
+        let ray = g.ray_in_vehicle(&n);
+        let to_p = p - g.camera_in_vehicle();
+        assert!((ray.normalize() - to_p.normalize()).norm() < 1e-12);
+    }
+
+    #[test]
+    fn angles_wrap() {
+        assert!((wrap_angle(3.0 * std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);
+        assert!((wrap_angle(-0.5) + 0.5).abs() < 1e-15);
+        assert!((wrap_angle(7.0) - (7.0 - std::f64::consts::TAU)).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,574 @@
+//! The localizer on synthetic drives: beacons along a curved road projected through the camera
+//! with an independent projection written here, pixel noise, wrong identifications,
+//! reflections and outages.
+
+use beacon_core::Id;
+use beacon_localize::{
+    BeaconMap, Camera, Distortion, Intrinsics, Localizer, LocalizerConfig, MapBeacon, MapOptions,
+    Mode, Mount, Observation, Outcome, PoseEstimate,
+};
+use nalgebra::{Matrix3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A road: 150 m straight east, a left curve of radius 120 m through 90 degrees, 150 m north.
+struct Road;
+
+const STRAIGHT: f64 = 150.0;
+const RADIUS: f64 = 120.0;
+const ARC: f64 = RADIUS * std::f64::consts::FRAC_PI_2;
+
+impl Road {
+    fn length(&self) -> f64 {
+        2.0 * STRAIGHT + ARC
+    }
+
+    /// Position and heading at arc length `s` (beyond the ends the straights continue).
+    fn at(&self, s: f64) -> (f64, f64, f64) {
+        if s <= STRAIGHT {
+            (s, 0.0, 0.0)
+        } else if s <= STRAIGHT + ARC {
+            let a = (s - STRAIGHT) / RADIUS;
+            (STRAIGHT + RADIUS * a.sin(), RADIUS * (1.0 - a.cos()), a)
+        } else {
+            let d = s - STRAIGHT - ARC;
+            (STRAIGHT + RADIUS, RADIUS + d, std::f64::consts::FRAC_PI_2)
+        }
+    }
+
+    fn curvature(&self, s: f64) -> f64 {
+        if s > STRAIGHT && s <= STRAIGHT + ARC {
+            1.0 / RADIUS
+        } else {
+            0.0
+        }
+    }
+}
+
+fn ids(n: usize) -> Vec<Id> {
+    let mut out: Vec<Id> = Vec::new();
+    for w in 0..4096u16 {
+        if let Ok(id) = Id::new(w, 12) {
+            if id.canonical() == id && id.self_distance() >= 2 {
+                out.push(id);
+            }
+        }
+        if out.len() == n {
+            break;
+        }
+    }
+    out
+}
+
+/// Beacons every 40 m on alternating sides, 5 m from the centre line, 2.5 to 3.5 m high.
+fn beacon_map() -> BeaconMap {
+    let road = Road;
+    let n = ((road.length() + 120.0) / 40.0) as usize;
+    let beacons = ids(n)
+        .into_iter()
+        .enumerate()
+        .map(|(k, id)| {
+            let s = 20.0 + 40.0 * k as f64;
+            let (x, y, th) = road.at(s);
+            let side = if k % 2 == 0 { 5.0 } else { -5.0 };
+            let z = 2.5 + 0.25 * (k % 5) as f64;
+            MapBeacon {
+                id,
+                position: Vector3::new(x - side * th.sin(), y + side * th.cos(), z),
+                name: None,
+            }
+        })
+        .collect();
+    BeaconMap::new(beacons, None, &MapOptions::default()).unwrap()
+}
+
+fn camera() -> Camera {
+    Camera::new(
+        1280,
+        1024,
+        Intrinsics {
+            fx: 1400.0,
+            fy: 1400.0,
+            cx: 639.5,
+            cy: 511.5,
+        },
+        Distortion {
+            k1: -0.2,
+            k2: 0.05,
+            k3: 0.0,
+        },
+        Mount {
+            translation: Vector3::new(1.6, 0.1, 1.4),
+            roll: 0.0,
+            pitch: 1f64.to_radians(),
+            yaw: -0.5f64.to_radians(),
+        },
+    )
+    .unwrap()
+}
+
+fn rot_z(a: f64) -> Matrix3<f64> {
+    let (s, c) = a.sin_cos();
+    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+}
+
+fn rot_y(a: f64) -> Matrix3<f64> {
+    let (s, c) = a.sin_cos();
+    Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
+}
+
+/// The pixel of a world point seen from the vehicle pose, computed independently of the
+/// library's model (only its distortion function is shared).
+fn pixel_of(camera: &Camera, pose: (f64, f64, f64), p: &Vector3<f64>) -> Option<[f64; 2]> {
+    let m = camera.mount();
+    let in_vehicle = rot_z(pose.2).transpose() * (p - Vector3::new(pose.0, pose.1, 0.0));
+    let r_mount = rot_z(m.yaw) * rot_y(m.pitch);
+    let c = r_mount.transpose() * (in_vehicle - m.translation);
+    if c.x < 1.0 || c.norm() > 150.0 {
+        return None;
+    }
+    let px = camera.normalized_to_pixel([-c.y / c.x, -c.z / c.x]);
+    camera.contains(px).then_some(px)
+}
+
+fn gauss(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.random::<f64>().max(1e-300);
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// How the observations of a drive are corrupted.
+#[derive(Clone, Copy, Default)]
+struct Corruption {
+    pixel_sigma: f64,
+    /// Share of observations reported with the identifier of another mapped beacon.
+    wrong_id: f64,
+    /// Share of observations accompanied by a reflection (same identifier, mirrored below).
+    reflection: f64,
+    /// No observations at all in this time span (seconds).
+    outage: Option<(f64, f64)>,
+}
+
+struct Frame {
+    t_ns: u64,
+    truth: (f64, f64, f64),
+    speed: f64,
+    yaw_rate: f64,
+    observations: Vec<Observation>,
+    /// For each observation: whether it is a corrupted one (wrong id or reflection).
+    corrupt: Vec<bool>,
+}
+
+const SPEED: f64 = 12.0;
+
+fn drive(corruption: Corruption, seed: u64) -> Vec<Frame> {
+    let road = Road;
+    let map = beacon_map();
+    let cam = camera();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut frames = Vec::new();
+    let mut k = 0u64;
+    loop {
+        let t = k as f64 * 0.01;
+        let s = SPEED * t;
+        if s > road.length() {
+            break;
+        }
+        let truth = road.at(s);
+        let mut observations = Vec::new();
+        let mut corrupt = Vec::new();
+        let dark = corruption.outage.is_some_and(|(a, b)| t >= a && t < b);
+        for (i, b) in map.beacons().iter().enumerate() {
+            if dark {
+                break;
+            }
+            let Some(px) = pixel_of(&cam, truth, &b.position) else {
+                continue;
+            };
+            let noisy = [
+                px[0] + corruption.pixel_sigma * gauss(&mut rng),
+                px[1] + corruption.pixel_sigma * gauss(&mut rng),
+            ];
+            let wrong = rng.random::<f64>() < corruption.wrong_id;
+            let id = if wrong {
+                let others = map.beacons().len() - 1;
+                let j = (i + 1 + rng.random_range(0..others)) % map.beacons().len();
+                map.beacons()[j].id
+            } else {
+                b.id
+            };
+            observations.push(Observation { id, pixel: noisy });
+            corrupt.push(wrong);
+            if rng.random::<f64>() < corruption.reflection {
+                // A reflection on a wet road: the mirror image below the ground plane.
+                let mirrored = Vector3::new(b.position.x, b.position.y, -b.position.z);
+                if let Some(r) = pixel_of(&cam, truth, &mirrored) {
+                    observations.push(Observation { id: b.id, pixel: r });
+                    corrupt.push(true);
+                }
+            }
+        }
+        frames.push(Frame {
+            t_ns: k * 10_000_000,
+            truth,
+            speed: SPEED,
+            yaw_rate: SPEED * road.curvature(s),
+            observations,
+            corrupt,
+        });
+        k += 1;
+    }
+    frames
+}
+
+struct Run {
+    estimates: Vec<(usize, PoseEstimate)>,
+    /// Outcomes of corrupted observations once tracking.
+    corrupt_outcomes: Vec<Outcome>,
+    /// Outcomes of clean observations once tracking.
+    clean_outcomes: Vec<Outcome>,
+}
+
+fn run(frames: &[Frame], config: LocalizerConfig, odometry: bool) -> Run {
+    let mut loc = Localizer::new(beacon_map(), camera(), config).unwrap();
+    let mut run = Run {
+        estimates: Vec::new(),
+        corrupt_outcomes: Vec::new(),
+        clean_outcomes: Vec::new(),
+    };
+    for (i, f) in frames.iter().enumerate() {
+        if odometry {
+            loc.update_speed(f.t_ns, f.speed, 0.05);
+            loc.update_yaw_rate(f.t_ns, f.yaw_rate, 0.005);
+        }
+        if let Some(e) = loc.update(f.t_ns, &f.observations) {
+            if e.mode == Mode::Tracking {
+                for (o, &c) in loc.outcomes().iter().zip(&f.corrupt) {
+                    if c {
+                        run.corrupt_outcomes.push(*o);
+                    } else {
+                        run.clean_outcomes.push(*o);
+                    }
+                }
+            }
+            run.estimates.push((i, e));
+        }
+    }
+    run
+}
+
+/// Lateral and longitudinal error (m) and heading error (rad) of an estimate.
+fn errors(f: &Frame, e: &PoseEstimate) -> (f64, f64, f64) {
+    let (dx, dy) = (e.x - f.truth.0, e.y - f.truth.1);
+    let th = f.truth.2;
+    let longitudinal = dx * th.cos() + dy * th.sin();
+    let lateral = -dx * th.sin() + dy * th.cos();
+    let dh = (e.heading - th + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+        - std::f64::consts::PI;
+    (lateral, longitudinal, dh)
+}
+
+fn rms(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x * x, n + 1));
+    (s / n as f64).sqrt()
+}
+
+#[test]
+fn the_projection_used_here_agrees_with_the_camera_model() {
+    // A point on the optical axis must land on the principal point: checks that the test's
+    // independent projection and the camera agree on conventions.
+    let cam = camera();
+    let m = cam.mount();
+    let dir = rot_z(m.yaw) * rot_y(m.pitch) * Vector3::x();
+    let p = m.translation + dir * 50.0;
+    let px = pixel_of(&cam, (0.0, 0.0, 0.0), &p).unwrap();
+    assert!(
+        (px[0] - 639.5).abs() < 1e-9 && (px[1] - 511.5).abs() < 1e-9,
+        "{px:?}"
+    );
+}
+
+#[test]
+fn converges_and_tracks_a_curved_drive() {
+    let frames = drive(
+        Corruption {
+            pixel_sigma: 0.3,
+            ..Default::default()
+        },
+        1,
+    );
+    let r = run(&frames, LocalizerConfig::default(), false);
+    // The first frame already shows several beacons: the resection starts at once.
+    assert_eq!(r.estimates[0].0, 0);
+    assert_eq!(r.estimates[0].1.mode, Mode::Init);
+    assert_eq!(r.estimates.len(), frames.len());
+    let settled: Vec<_> = r.estimates.iter().filter(|(i, _)| *i >= 200).collect();
+    assert!(settled.iter().all(|(_, e)| e.mode == Mode::Tracking));
+    let errs: Vec<_> = settled
+        .iter()
+        .map(|(i, e)| errors(&frames[*i], e))
+        .collect();
+    let lat = rms(errs.iter().map(|e| e.0));
+    let lon = rms(errs.iter().map(|e| e.1));
+    let head = rms(errs.iter().map(|e| e.2));
+    let worst = errs.iter().map(|e| e.0.hypot(e.1)).fold(0.0, f64::max);
+    eprintln!("lateral rms {lat:.4} m, longitudinal rms {lon:.4} m, heading rms {:.4} deg, max {worst:.3} m", head.to_degrees());
+    assert!(lat < 0.05, "lateral rms {lat}");
+    assert!(lon < 0.15, "longitudinal rms {lon}");
+    assert!(head.to_degrees() < 0.2, "heading rms {}", head.to_degrees());
+    assert!(worst < 0.5, "max error {worst}");
+    // Speed and yaw rate are learnt from the bearings alone.
+    let (i, last) = settled.last().unwrap();
+    assert!(
+        (last.speed - frames[*i].speed).abs() < 0.3,
+        "{}",
+        last.speed
+    );
+}
+
+#[test]
+fn the_covariance_describes_the_error() {
+    let frames = drive(
+        Corruption {
+            pixel_sigma: 0.3,
+            ..Default::default()
+        },
+        2,
+    );
+    let r = run(
+        &frames,
+        LocalizerConfig {
+            pixel_sigma: 0.3,
+            ..Default::default()
+        },
+        false,
+    );
+    let mut nees = Vec::new();
+    for (i, e) in r.estimates.iter().filter(|(i, _)| *i >= 200) {
+        let f = &frames[*i];
+        let d = nalgebra::Vector2::new(e.x - f.truth.0, e.y - f.truth.1);
+        let c = &e.covariance;
+        let p = nalgebra::Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]);
+        nees.push((d.transpose() * p.try_inverse().unwrap() * d)[(0, 0)]);
+    }
+    let mean = nees.iter().sum::<f64>() / nees.len() as f64;
+    eprintln!("mean position NEES {mean:.2} (2 for a consistent filter)");
+    // Consistent to within a factor of a few (time-correlated errors make it noisy).
+    assert!(mean > 0.2 && mean < 10.0, "mean NEES {mean}");
+}
+
+#[test]
+fn gating_rejects_wrong_identifications_and_reflections() {
+    let corruption = Corruption {
+        pixel_sigma: 0.3,
+        wrong_id: 0.05,
+        reflection: 0.1,
+        outage: None,
+    };
+    let frames = drive(corruption, 3);
+    let r = run(&frames, LocalizerConfig::default(), false);
+    let rejected = r
+        .corrupt_outcomes
+        .iter()
+        .filter(|o| **o != Outcome::Used)
+        .count();
+    let share = rejected as f64 / r.corrupt_outcomes.len() as f64;
+    let clean_used = r
+        .clean_outcomes
+        .iter()
+        .filter(|o| **o == Outcome::Used)
+        .count() as f64
+        / r.clean_outcomes.len() as f64;
+    eprintln!(
+        "{} corrupted observations, {:.1} % rejected; {:.1} % of clean ones used",
+        r.corrupt_outcomes.len(),
+        100.0 * share,
+        100.0 * clean_used
+    );
+    assert!(r.corrupt_outcomes.len() > 500);
+    assert!(
+        share > 0.99,
+        "only {share} of corrupted observations rejected"
+    );
+    assert!(
+        clean_used > 0.98,
+        "only {clean_used} of clean observations used"
+    );
+    let worst = r
+        .estimates
+        .iter()
+        .filter(|(i, _)| *i >= 200)
+        .map(|(i, e)| {
+            let (a, b, _) = errors(&frames[*i], e);
+            a.hypot(b)
+        })
+        .fold(0.0, f64::max);
+    assert!(worst < 0.5, "max error {worst} with gating");
+
+    // Without the gate the same data pulls the estimate far off.
+    let open = LocalizerConfig {
+        gate_chi2: 1e12,
+        ..Default::default()
+    };
+    let r = run(&frames, open, false);
+    let worst_open = r
+        .estimates
+        .iter()
+        .filter(|(i, _)| *i >= 200)
+        .map(|(i, e)| {
+            let (a, b, _) = errors(&frames[*i], e);
+            a.hypot(b)
+        })
+        .fold(0.0, f64::max);
+    assert!(
+        worst_open > 4.0 * worst,
+        "without gating max error {worst_open}, with {worst}"
+    );
+}
+
+#[test]
+fn a_start_among_wrong_identifications_is_still_right() {
+    // Every fifth observation is wrong from the first frame on: the resection must pick the
+    // consistent subset.
+    let corruption = Corruption {
+        pixel_sigma: 0.3,
+        wrong_id: 0.2,
+        ..Default::default()
+    };
+    let frames = drive(corruption, 4);
+    let r = run(&frames, LocalizerConfig::default(), false);
+    let (i, first) = r.estimates[0];
+    let (a, b, _) = errors(&frames[i], &first);
+    assert!(a.hypot(b) < 0.5, "initial error {}", a.hypot(b));
+}
+
+#[test]
+fn an_outage_goes_lost_then_recovers_by_resection() {
+    let corruption = Corruption {
+        pixel_sigma: 0.3,
+        outage: Some((4.0, 8.0)),
+        ..Default::default()
+    };
+    let frames = drive(corruption, 5);
+    let r = run(&frames, LocalizerConfig::default(), false);
+    let mode_at = |t: f64| {
+        r.estimates
+            .iter()
+            .find(|(i, _)| frames[*i].t_ns as f64 * 1e-9 >= t)
+            .unwrap()
+            .1
+    };
+    assert_eq!(
+        mode_at(4.5).mode,
+        Mode::Tracking,
+        "short coasting is still a fix"
+    );
+    assert_eq!(mode_at(6.0).mode, Mode::Lost);
+    assert_eq!(mode_at(8.0).mode, Mode::Init);
+    let (i, e) = r
+        .estimates
+        .iter()
+        .find(|(i, _)| frames[*i].t_ns as f64 * 1e-9 >= 9.0)
+        .unwrap();
+    assert_eq!(e.mode, Mode::Tracking);
+    let (a, b, _) = errors(&frames[*i], e);
+    assert!(a.hypot(b) < 0.3, "error after recovery {}", a.hypot(b));
+}
+
+#[test]
+fn odometry_bridges_an_outage() {
+    let corruption = Corruption {
+        pixel_sigma: 0.3,
+        outage: Some((10.0, 10.9)),
+        ..Default::default()
+    };
+    let frames = drive(corruption, 6);
+    let error_at_end_of_outage = |odometry| {
+        let r = run(&frames, LocalizerConfig::default(), odometry);
+        let (i, e) = r
+            .estimates
+            .iter()
+            .find(|(i, _)| frames[*i].t_ns as f64 * 1e-9 >= 10.89)
+            .unwrap();
+        let (a, b, _) = errors(&frames[*i], e);
+        a.hypot(b)
+    };
+    let without = error_at_end_of_outage(false);
+    let with = error_at_end_of_outage(true);
+    eprintln!("error after 0.9 s without beacons: {without:.3} m alone, {with:.3} m with odometry");
+    assert!(with < 0.3, "{with}");
+    assert!(with <= without, "{with} > {without}");
+}
+
+#[test]
+fn out_of_order_frames_are_ignored_and_unknown_ids_reported() {
+    let frames = drive(Corruption::default(), 7);
+    let mut loc = Localizer::new(beacon_map(), camera(), LocalizerConfig::default()).unwrap();
+    assert!(loc
+        .update(frames[5].t_ns, &frames[5].observations)
+        .is_some());
+    assert!(loc
+        .update(frames[4].t_ns, &frames[4].observations)
+        .is_none());
+    let stranger = Observation {
+        id: Id::parse("111111111110").unwrap(),
+        pixel: [600.0, 500.0],
+    };
+    let mut obs = frames[6].observations.clone();
+    obs.push(stranger);
+    let e = loc.update(frames[6].t_ns, &obs).unwrap();
+    assert_eq!(loc.outcomes().last(), Some(&Outcome::UnknownId));
+    assert_eq!(e.beacons_used, frames[6].observations.len());
+    assert_eq!(loc.used_ids().len(), e.beacons_used);
+}
+
+#[test]
+fn no_fix_from_too_few_beacons() {
+    let frames = drive(Corruption::default(), 8);
+    let mut loc = Localizer::new(beacon_map(), camera(), LocalizerConfig::default()).unwrap();
+    let two = &frames[0].observations[..2];
+    assert!(loc.update(0, two).is_none());
+    assert!(loc.outcomes().iter().all(|o| *o == Outcome::Unused));
+    let e = Localizer::new(
+        beacon_map(),
+        camera(),
+        LocalizerConfig {
+            pixel_sigma: -1.0,
+            ..Default::default()
+        },
+    )
+    .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "configuration `pixel_sigma`: must be positive, got -1"
+    );
+}
+
+#[test]
+fn a_fix_is_never_confidently_wrong() {
+    // An outage ending in the curve, where the camera sees only one or two beacons at a
+    // time: whatever the filter reports as a fix must lie within a few sigma of the truth.
+    let corruption = Corruption {
+        pixel_sigma: 0.3,
+        outage: Some((10.0, 14.0)),
+        wrong_id: 0.02,
+        ..Default::default()
+    };
+    let frames = drive(corruption, 9);
+    let r = run(&frames, LocalizerConfig::default(), false);
+    for (i, e) in r.estimates.iter().filter(|(_, e)| e.has_fix()) {
+        let (a, b, _) = errors(&frames[*i], e);
+        let err = a.hypot(b);
+        assert!(
+            err < 6.0 * e.position_sigma() + 0.05,
+            "frame {i}: error {err} m, sigma {}",
+            e.position_sigma()
+        );
+    }
+    let fixes = r.estimates.iter().filter(|(_, e)| e.has_fix()).count();
+    assert!(
+        fixes as f64 > 0.8 * frames.len() as f64,
+        "{fixes} fixes of {}",
+        frames.len()
+    );
+}
