@@ -16,6 +16,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Configure a beacon over USB, or emulate one on a pseudo terminal.
+    Beacon(cmd::beacon::Args),
     /// Generate or check a codebook of cyclic identifiers.
     Codebook(cmd::codebook::Args),
 }
@@ -29,6 +31,7 @@ fn main() -> ExitCode {
         }
     };
     let result = match cli.command {
+        Command::Beacon(a) => cmd::beacon::run(a),
         Command::Codebook(a) => cmd::codebook::run(a),
     };
     match result {

@@ -1,5 +1,6 @@
 //! One module per subcommand; each has an `Args` (clap) and a `run` returning the exit code.
 
+pub mod beacon;
 pub mod codebook;
 
 use anyhow::{bail, Context, Result};

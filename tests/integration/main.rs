@@ -1,4 +1,5 @@
 //! End-to-end tests of the `irbeacon` binary and the libraries, one module per topic.
 
+mod beacon;
 mod codebook;
 mod util;

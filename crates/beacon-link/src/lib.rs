@@ -31,7 +31,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// Opening or using a serial port failed.
-    #[error("serial port {port}: {source}")]
+    #[error("serial port {port}")]
     Serial {
         /// Port path.
         port: String,
@@ -40,7 +40,7 @@ pub enum Error {
         source: serialport::Error,
     },
     /// Reading or writing a serial port failed.
-    #[error("serial port {port}: {source}")]
+    #[error("serial port {port} I/O")]
     SerialIo {
         /// Port path.
         port: String,
@@ -49,7 +49,7 @@ pub enum Error {
         source: std::io::Error,
     },
     /// Opening or using the HID interface failed.
-    #[error("HID {what}: {source}")]
+    #[error("HID: {what}")]
     Hid {
         /// What was being done.
         what: String,
@@ -109,7 +109,7 @@ pub enum Error {
         ports: Vec<String>,
     },
     /// The emulator's flash file could not be read or written.
-    #[error("flash file {}: {source}", path.display())]
+    #[error("flash file {}", path.display())]
     Store {
         /// File path.
         path: PathBuf,
@@ -128,6 +128,6 @@ pub enum Error {
         expected: usize,
     },
     /// The pseudo terminal could not be created or served.
-    #[error("pseudo terminal: {0}")]
+    #[error("pseudo terminal")]
     Pty(#[source] std::io::Error),
 }

@@ -18,6 +18,20 @@ pub trait Transport {
     fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> Result<usize, Error>;
 }
 
+impl<T: Transport + ?Sized> Transport for Box<T> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+
+    fn send(&mut self, bytes: &[u8]) -> Result<(), Error> {
+        (**self).send(bytes)
+    }
+
+    fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> Result<usize, Error> {
+        (**self).recv(buf, timeout)
+    }
+}
+
 /// A serial port: the beacon's CDC-ACM interface or the emulator's pseudo terminal.
 pub struct SerialTransport {
     port: Box<dyn serialport::SerialPort>,
