@@ -20,6 +20,8 @@ enum Command {
     Beacon(cmd::beacon::Args),
     /// Generate or check a codebook of cyclic identifiers.
     Codebook(cmd::codebook::Args),
+    /// Show what a capture holds: image topic, frames, size, times, pixel checksums.
+    Info(cmd::info::Args),
 }
 
 fn main() -> ExitCode {
@@ -33,6 +35,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Beacon(a) => cmd::beacon::run(a),
         Command::Codebook(a) => cmd::codebook::run(a),
+        Command::Info(a) => cmd::info::run(a),
     };
     match result {
         Ok(code) => code,

@@ -2,6 +2,7 @@
 
 pub mod beacon;
 pub mod codebook;
+pub mod info;
 
 use anyhow::{bail, Context, Result};
 use beacon_core::Id;

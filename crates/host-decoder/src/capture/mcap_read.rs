@@ -518,6 +518,11 @@ impl McapCapture {
         Some(self.plan.entries.len())
     }
 
+    /// How many chunks the file has.
+    pub fn chunk_count(&self) -> usize {
+        self.chunks.len()
+    }
+
     /// The selected image topic.
     pub fn topic(&self) -> &str {
         &self.topic
