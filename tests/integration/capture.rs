@@ -30,7 +30,12 @@ fn info_error(path: &Path, extra: &[&str]) -> String {
     let mut args = vec!["info", p];
     args.extend_from_slice(extra);
     let o = irbeacon(&args);
-    assert_eq!(o.status.code(), Some(2), "info {p} should fail: {}", stdout(&o));
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "info {p} should fail: {}",
+        stdout(&o)
+    );
     let e = stderr(&o);
     assert!(!e.contains("panicked"), "{e}");
     e
@@ -51,7 +56,11 @@ struct Read {
 fn read_all(path: &Path, o: &OpenOptions) -> Result<Read, Error> {
     let cap = open_capture(path, o)?;
     let mut frames = cap.frames();
-    let mut r = Read { t: Vec::new(), rows: Vec::new(), sums: Vec::new() };
+    let mut r = Read {
+        t: Vec::new(),
+        rows: Vec::new(),
+        sums: Vec::new(),
+    };
     while let Some(f) = frames.next_frame() {
         let f = f?;
         r.t.push(f.t_ns);
@@ -74,7 +83,11 @@ fn good_fixtures_match_their_readme() {
         let v = info_json(&shared_fixture(name), &[]);
         assert_eq!(v["topic"], "/camera/image_raw", "{name}");
         assert_eq!(v["frames"], 10, "{name}");
-        assert_eq!((v["width"].as_u64(), v["height"].as_u64()), (Some(w), Some(h)), "{name}");
+        assert_eq!(
+            (v["width"].as_u64(), v["height"].as_u64()),
+            (Some(w), Some(h)),
+            "{name}"
+        );
         assert_eq!(v["step"], step, "{name}");
         assert_eq!(v["first_t_ns"], T0, "{name}");
         assert_eq!(v["last_t_ns"], T0 + 90_000_000, "{name}");
@@ -112,7 +125,10 @@ fn info_text_output_names_topic_size_and_sums() {
 fn two_cameras_need_a_topic() {
     let path = shared_fixture("two-cameras.mcap");
     let e = info_error(&path, &[]);
-    assert!(e.contains("/cam_left/image_raw") && e.contains("/cam_right/image_raw"), "{e}");
+    assert!(
+        e.contains("/cam_left/image_raw") && e.contains("/cam_right/image_raw"),
+        "{e}"
+    );
     assert!(e.contains("--topic"), "{e}");
 
     let v = info_json(&path, &["--topic", "/cam_right/image_raw"]);
@@ -120,12 +136,19 @@ fn two_cameras_need_a_topic() {
     assert_eq!(v["frames"], 10);
     assert_eq!(v["pixel_sum"], 86193);
     assert!(
-        v["channels"].as_array().unwrap().iter().any(|c| c["topic"] == "/cam_left/image_raw"),
+        v["channels"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|c| c["topic"] == "/cam_left/image_raw"),
         "other channel listed: {v}"
     );
 
     let e = info_error(&path, &["--topic", "/nope"]);
-    assert!(e.contains("/nope") && e.contains("/cam_left/image_raw"), "{e}");
+    assert!(
+        e.contains("/nope") && e.contains("/cam_left/image_raw"),
+        "{e}"
+    );
     match McapCapture::open(&path, &opts()) {
         Err(Error::AmbiguousTopic { candidates, .. }) => {
             assert_eq!(candidates, ["/cam_left/image_raw", "/cam_right/image_raw"])
@@ -139,7 +162,9 @@ fn rgb8_is_rejected_naming_the_encoding() {
     let e = info_error(&shared_fixture("rgb8.mcap"), &[]);
     assert!(e.contains("`rgb8`") && e.contains("mono8"), "{e}");
     match read_all(&shared_fixture("rgb8.mcap"), &opts()) {
-        Err(Error::NotMono8 { encoding, index: 0, .. }) => assert_eq!(encoding, "rgb8"),
+        Err(Error::NotMono8 {
+            encoding, index: 0, ..
+        }) => assert_eq!(encoding, "rgb8"),
         other => panic!("expected NotMono8, got {other:?}"),
     }
 }
@@ -148,7 +173,10 @@ fn rgb8_is_rejected_naming_the_encoding() {
 fn short_data_names_message_4_and_its_time() {
     let path = shared_fixture("short-data.mcap");
     let e = info_error(&path, &[]);
-    assert!(e.contains("message 4") && e.contains("1700000000040000000"), "{e}");
+    assert!(
+        e.contains("message 4") && e.contains("1700000000040000000"),
+        "{e}"
+    );
     assert!(e.contains("shorter than step*height"), "{e}");
 
     let cap = McapCapture::open(&path, &opts()).unwrap();
@@ -158,21 +186,37 @@ fn short_data_names_message_4_and_its_time() {
         assert_eq!((f.index, f.t_ns), (i, T0 + i as u64 * 10_000_000));
     }
     match frames.next_frame() {
-        Some(Err(Error::ShortData { index: 4, t_ns, step: 64, height: 48, len, .. })) => {
+        Some(Err(Error::ShortData {
+            index: 4,
+            t_ns,
+            step: 64,
+            height: 48,
+            len,
+            ..
+        })) => {
             assert_eq!(t_ns, T0 + 40_000_000);
             assert!(len < 64 * 48);
         }
         other => panic!("expected ShortData at 4, got {other:?}"),
     }
-    assert!(frames.next_frame().is_none(), "a source stops after its first error");
+    assert!(
+        frames.next_frame().is_none(),
+        "a source stops after its first error"
+    );
 }
 
 #[test]
 fn truncated_needs_the_flag_and_then_reads_the_good_part() {
     let path = shared_fixture("truncated.mcap");
     let e = info_error(&path, &[]);
-    assert!(e.contains("truncated") && e.contains("--allow-truncated"), "{e}");
-    assert!(matches!(McapCapture::open(&path, &opts()), Err(Error::Truncated { .. })));
+    assert!(
+        e.contains("truncated") && e.contains("--allow-truncated"),
+        "{e}"
+    );
+    assert!(matches!(
+        McapCapture::open(&path, &opts()),
+        Err(Error::Truncated { .. })
+    ));
 
     let v = info_json(&path, &["--allow-truncated"]);
     let n = v["frames"].as_u64().unwrap();
@@ -181,7 +225,10 @@ fn truncated_needs_the_flag_and_then_reads_the_good_part() {
     assert!(v["truncated_at"].as_u64().is_some());
 
     // The frames read are exactly the first frames of the file it was cut from.
-    let o = OpenOptions { allow_truncated: true, ..opts() };
+    let o = OpenOptions {
+        allow_truncated: true,
+        ..opts()
+    };
     let part = read_all(&path, &o).unwrap();
     let whole = read_all(&shared_fixture("plain.mcap"), &opts()).unwrap();
     assert_eq!(part.t[..], whole.t[..part.t.len()]);
@@ -191,7 +238,10 @@ fn truncated_needs_the_flag_and_then_reads_the_good_part() {
 #[test]
 fn not_an_mcap_is_bad_magic() {
     let e = info_error(&shared_fixture("not-an-mcap.bin"), &[]);
-    assert!(e.contains("not an MCAP file") && e.contains("bad magic"), "{e}");
+    assert!(
+        e.contains("not an MCAP file") && e.contains("bad magic"),
+        "{e}"
+    );
     assert!(matches!(
         McapCapture::open(&shared_fixture("not-an-mcap.bin"), &opts()),
         Err(Error::NotMcap { .. })
@@ -207,7 +257,10 @@ fn a_flipped_pixel_byte_fails_the_chunk_crc() {
     let first = read_all(&shared_fixture("plain.mcap"), &opts()).unwrap();
     // A run of first-frame pixels is found in the file and its middle byte changed.
     let needle = &first.rows[0][1000..1016];
-    let at = bytes.windows(16).position(|w| w == needle).expect("pixels stored uncompressed");
+    let at = bytes
+        .windows(16)
+        .position(|w| w == needle)
+        .expect("pixels stored uncompressed");
     bytes[at + 8] ^= 0x40;
     let path = dir.path().join("flipped.mcap");
     std::fs::write(&path, &bytes).unwrap();
@@ -233,7 +286,10 @@ fn test_frame(k: u64, width: u32, height: u32, step: u32) -> Vec<u8> {
 }
 
 fn unpadded(data: &[u8], width: u32, height: u32, step: u32) -> Vec<u8> {
-    (0..height).flat_map(|y| &data[(y * step) as usize..(y * step + width) as usize]).copied().collect()
+    (0..height)
+        .flat_map(|y| &data[(y * step) as usize..(y * step + width) as usize])
+        .copied()
+        .collect()
 }
 
 #[test]
@@ -243,14 +299,24 @@ fn round_trip_every_compression_with_padded_rows() {
     let (w, h, step) = (300, 240, 304);
     for compression in [Compression::None, Compression::Lz4, Compression::Zstd] {
         let path = dir.path().join(format!("{compression:?}.mcap"));
-        let wo = WriterOptions { compression, chunk_size: Some(200_000), ..Default::default() };
+        let wo = WriterOptions {
+            compression,
+            chunk_size: Some(200_000),
+            ..Default::default()
+        };
         let mut writer = CaptureWriter::create(&path, &wo).unwrap();
         let times: Vec<u64> = (0..7).map(|k| T0 + k * 10_000_000).collect();
         for (k, &t) in times.iter().enumerate() {
-            writer.write_frame(t, w, h, step, &test_frame(k as u64, w, h, step)).unwrap();
-            writer.write_ground_truth(t, &format!("{{\"frame\":{k}}}")).unwrap();
+            writer
+                .write_frame(t, w, h, step, &test_frame(k as u64, w, h, step))
+                .unwrap();
+            writer
+                .write_ground_truth(t, &format!("{{\"frame\":{k}}}"))
+                .unwrap();
             if k % 2 == 0 {
-                writer.write_annotations(t, "{\"circles\":[],\"points\":[],\"texts\":[]}").unwrap();
+                writer
+                    .write_annotations(t, "{\"circles\":[],\"points\":[],\"texts\":[]}")
+                    .unwrap();
             }
         }
         writer.finish().unwrap();
@@ -262,9 +328,16 @@ fn round_trip_every_compression_with_padded_rows() {
         let mut k = 0;
         while let Some(f) = frames.next_frame() {
             let f = f.unwrap();
-            assert_eq!((f.index, f.t_ns, f.width, f.height, f.step), (k, times[k], w, h, step));
+            assert_eq!(
+                (f.index, f.t_ns, f.width, f.height, f.step),
+                (k, times[k], w, h, step)
+            );
             let expected = test_frame(k as u64, w, h, step);
-            assert_eq!(f.data, &expected[..], "{compression:?} frame {k} incl. padding");
+            assert_eq!(
+                f.data,
+                &expected[..],
+                "{compression:?} frame {k} incl. padding"
+            );
             k += 1;
         }
         assert_eq!(k, 7, "{compression:?}");
@@ -273,23 +346,43 @@ fn round_trip_every_compression_with_padded_rows() {
         assert_eq!(gt.len(), 7);
         assert_eq!(gt[3], (times[3], "{\"frame\":3}".to_string()));
         assert_eq!(cap.json_messages("/irbeacon/annotations").unwrap().len(), 4);
-        assert!(matches!(cap.json_messages("/nope"), Err(Error::MissingTopic { .. })));
+        assert!(matches!(
+            cap.json_messages("/nope"),
+            Err(Error::MissingTopic { .. })
+        ));
 
-        let by_topic = |t: &str| cap.channels().iter().find(|c| c.topic == t).unwrap().clone();
+        let by_topic = |t: &str| {
+            cap.channels()
+                .iter()
+                .find(|c| c.topic == t)
+                .unwrap()
+                .clone()
+        };
         let img = by_topic("/camera/image_raw");
         assert_eq!(
-            (img.schema_name.as_str(), img.schema_encoding.as_str(), img.message_encoding.as_str()),
+            (
+                img.schema_name.as_str(),
+                img.schema_encoding.as_str(),
+                img.message_encoding.as_str()
+            ),
             ("sensor_msgs/msg/Image", "ros2msg", "cdr")
         );
         let ann = by_topic("/irbeacon/annotations");
         assert_eq!(
-            (ann.schema_name.as_str(), ann.schema_encoding.as_str(), ann.message_encoding.as_str()),
+            (
+                ann.schema_name.as_str(),
+                ann.schema_encoding.as_str(),
+                ann.message_encoding.as_str()
+            ),
             ("foxglove.ImageAnnotations", "jsonschema", "json")
         );
         assert_eq!(by_topic("/irbeacon/ground_truth").message_count, Some(7));
 
         let v = info_json(&path, &[]);
-        let sum: u64 = (0..7).map(|k| unpadded(&test_frame(k, w, h, step), w, h, step)).flatten().map(u64::from).sum();
+        let sum: u64 = (0..7)
+            .flat_map(|k| unpadded(&test_frame(k, w, h, step), w, h, step))
+            .map(u64::from)
+            .sum();
         assert_eq!(v["pixel_sum"], sum, "{compression:?}");
         assert_eq!(v["step"], step);
     }
@@ -304,24 +397,38 @@ fn overlapping_chunks_are_read_in_log_time_order() {
         // About two frames a chunk; written out of order so that chunk time ranges overlap:
         // [0, 20] [10, 30] [50, 40] [60, 70], with a tie at 70.
         let chunk = Some(2 * u64::from(w * h) + 100);
-        let wo = WriterOptions { compression, chunk_size: chunk, ..Default::default() };
+        let wo = WriterOptions {
+            compression,
+            chunk_size: chunk,
+            ..Default::default()
+        };
         let mut writer = CaptureWriter::create(&path, &wo).unwrap();
         let order = [0u64, 20, 10, 30, 50, 40, 60, 70, 70];
         for (k, &ms) in order.iter().enumerate() {
-            writer.write_frame(ms * 1_000_000, w, h, w, &test_frame(k as u64, w, h, w)).unwrap();
+            writer
+                .write_frame(ms * 1_000_000, w, h, w, &test_frame(k as u64, w, h, w))
+                .unwrap();
         }
         writer.finish().unwrap();
 
         let chunks = McapCapture::open(&path, &opts()).unwrap().chunk_count();
-        assert!(chunks >= 4, "{compression:?}: {chunks} chunks, the test needs several");
+        assert!(
+            chunks >= 4,
+            "{compression:?}: {chunks} chunks, the test needs several"
+        );
         let r = read_all(&path, &opts()).unwrap();
         let t_ms: Vec<u64> = r.t.iter().map(|t| t / 1_000_000).collect();
         assert_eq!(t_ms, [0, 10, 20, 30, 40, 50, 60, 70, 70], "{compression:?}");
         // Each frame carries the pixels written with its time (ties in file order).
-        let mut by_time: Vec<(u64, usize)> = order.iter().enumerate().map(|(k, &t)| (t, k)).collect();
+        let mut by_time: Vec<(u64, usize)> =
+            order.iter().enumerate().map(|(k, &t)| (t, k)).collect();
         by_time.sort();
         for (i, &(_, k)) in by_time.iter().enumerate() {
-            assert_eq!(r.rows[i], test_frame(k as u64, w, h, w), "{compression:?} position {i}");
+            assert_eq!(
+                r.rows[i],
+                test_frame(k as u64, w, h, w),
+                "{compression:?} position {i}"
+            );
         }
     }
 }
@@ -331,8 +438,14 @@ fn writer_rejects_bad_frames() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.mcap");
     let mut writer = CaptureWriter::create(&path, &WriterOptions::default()).unwrap();
-    assert!(matches!(writer.write_frame(0, 4, 2, 3, &[0; 8]), Err(Error::BadWriteFrame { .. })));
-    assert!(matches!(writer.write_frame(0, 4, 2, 4, &[0; 7]), Err(Error::BadWriteFrame { .. })));
+    assert!(matches!(
+        writer.write_frame(0, 4, 2, 3, &[0; 8]),
+        Err(Error::BadWriteFrame { .. })
+    ));
+    assert!(matches!(
+        writer.write_frame(0, 4, 2, 4, &[0; 7]),
+        Err(Error::BadWriteFrame { .. })
+    ));
     writer.write_frame(5, 4, 2, 4, &[9; 8]).unwrap();
     writer.finish().unwrap();
     let r = read_all(&path, &opts()).unwrap();
@@ -358,7 +471,11 @@ fn folder_of_png_round_trip() {
     std::fs::write(dir.path().join("notes.txt"), "not a frame").unwrap();
 
     let r = read_all(dir.path(), &opts()).unwrap();
-    assert_eq!(r.t, [T0, T0 + 10_000_000, T0 + 20_000_000], "ordered by the times in the names");
+    assert_eq!(
+        r.t,
+        [T0, T0 + 10_000_000, T0 + 20_000_000],
+        "ordered by the times in the names"
+    );
     assert_eq!(r.rows[0], test_frame(1, w, h, w));
     assert_eq!(r.rows[1], test_frame(2, w, h, w));
     assert_eq!(r.rows[2], test_frame(0, w, h, w));
@@ -366,7 +483,14 @@ fn folder_of_png_round_trip() {
     let v = info_json(dir.path(), &[]);
     assert_eq!(v["kind"], "folder");
     assert_eq!(v["frames"], 3);
-    assert_eq!((v["width"].as_u64(), v["height"].as_u64(), v["step"].as_u64()), (Some(20), Some(10), Some(20)));
+    assert_eq!(
+        (
+            v["width"].as_u64(),
+            v["height"].as_u64(),
+            v["step"].as_u64()
+        ),
+        (Some(20), Some(10), Some(20))
+    );
     assert_eq!(v["first_t_ns"], T0);
     assert_eq!(v["pixel_sum"], r.sums.iter().sum::<u64>());
 
@@ -382,13 +506,20 @@ fn folder_of_png_round_trip() {
 #[test]
 fn folder_with_fps_orders_names_naturally() {
     let dir = tempfile::tempdir().unwrap();
-    for (name, v) in [("frame_10.pgm", 10u8), ("frame_2.pgm", 2), ("frame_1.pgm", 1)] {
+    for (name, v) in [
+        ("frame_10.pgm", 10u8),
+        ("frame_2.pgm", 2),
+        ("frame_1.pgm", 1),
+    ] {
         write_pgm(&dir.path().join(name), 3, 2, &[v; 6]);
     }
     let e = info_error(dir.path(), &[]);
     assert!(e.contains("frame_") && e.contains("--fps"), "{e}");
 
-    let o = OpenOptions { fps: Some(100.0), ..opts() };
+    let o = OpenOptions {
+        fps: Some(100.0),
+        ..opts()
+    };
     let r = read_all(dir.path(), &o).unwrap();
     assert_eq!(r.t, [0, 10_000_000, 20_000_000]);
     assert_eq!(r.sums, [6, 12, 60]);
@@ -405,14 +536,21 @@ fn folder_errors_name_the_file() {
     write_pgm(&dir.path().join("100.pgm"), 3, 2, &[1; 6]);
     write_pgm(&dir.path().join("200.pgm"), 4, 2, &[1; 8]);
     match read_all(dir.path(), &opts()) {
-        Err(Error::FrameSizeMismatch { path, width: 4, first_width: 3, .. }) => {
+        Err(Error::FrameSizeMismatch {
+            path,
+            width: 4,
+            first_width: 3,
+            ..
+        }) => {
             assert!(path.ends_with("200.pgm"))
         }
         other => panic!("expected FrameSizeMismatch, got {other:?}"),
     }
 
     let rgb = tempfile::tempdir().unwrap();
-    image::RgbImage::new(2, 2).save(rgb.path().join("5.png")).unwrap();
+    image::RgbImage::new(2, 2)
+        .save(rgb.path().join("5.png"))
+        .unwrap();
     let e = info_error(rgb.path(), &[]);
     assert!(e.contains("5.png") && e.contains("not 8-bit grey"), "{e}");
 
@@ -443,9 +581,14 @@ fn read_without_panic(dir: &Path, bytes: &[u8], case: &str) {
     let path: PathBuf = dir.join("case.mcap");
     std::fs::write(&path, bytes).unwrap();
     for allow_truncated in [false, true] {
-        let o = OpenOptions { allow_truncated, ..opts() };
+        let o = OpenOptions {
+            allow_truncated,
+            ..opts()
+        };
         let result = std::panic::catch_unwind(|| {
-            let Ok(cap) = McapCapture::open(&path, &o) else { return };
+            let Ok(cap) = McapCapture::open(&path, &o) else {
+                return;
+            };
             let _ = cap.json_messages("/irbeacon/ground_truth");
             let mut frames = cap.frames();
             let mut n = 0;
@@ -457,7 +600,10 @@ fn read_without_panic(dir: &Path, bytes: &[u8], case: &str) {
                 assert!(n <= cap.frame_count().unwrap());
             }
         });
-        assert!(result.is_ok(), "reader panicked on {case} (allow_truncated {allow_truncated})");
+        assert!(
+            result.is_ok(),
+            "reader panicked on {case} (allow_truncated {allow_truncated})"
+        );
     }
 }
 
@@ -465,10 +611,16 @@ fn read_without_panic(dir: &Path, bytes: &[u8], case: &str) {
 fn truncated_and_mutated_files_never_panic() {
     let dir = tempfile::tempdir().unwrap();
     let written = dir.path().join("written-lz4.mcap");
-    let wo = WriterOptions { compression: Compression::Lz4, chunk_size: Some(3000), ..Default::default() };
+    let wo = WriterOptions {
+        compression: Compression::Lz4,
+        chunk_size: Some(3000),
+        ..Default::default()
+    };
     let mut writer = CaptureWriter::create(&written, &wo).unwrap();
     for k in 0..4 {
-        writer.write_frame(k * 10, 40, 30, 41, &test_frame(k, 40, 30, 41)).unwrap();
+        writer
+            .write_frame(k * 10, 40, 30, 41, &test_frame(k, 40, 30, 41))
+            .unwrap();
         writer.write_ground_truth(k * 10, "{}").unwrap();
     }
     writer.finish().unwrap();
@@ -485,9 +637,15 @@ fn truncated_and_mutated_files_never_panic() {
         let original = std::fs::read(&src).unwrap();
         let n = original.len();
         // Every cut near both ends, and a spread of cuts in between.
-        let cuts = (0..n.min(300)).chain((n.saturating_sub(300)..n).rev()).chain((0..n).step_by(97));
+        let cuts = (0..n.min(300))
+            .chain((n.saturating_sub(300)..n).rev())
+            .chain((0..n).step_by(97));
         for cut in cuts {
-            read_without_panic(dir.path(), &original[..cut], &format!("{name} cut at {cut}"));
+            read_without_panic(
+                dir.path(),
+                &original[..cut],
+                &format!("{name} cut at {cut}"),
+            );
         }
         for case in 0..300 {
             let mut bytes = original.clone();

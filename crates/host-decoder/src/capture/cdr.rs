@@ -53,18 +53,28 @@ impl<'a> Reader<'a> {
             .and_then(|b| b.try_into().ok())
             .ok_or("message ends inside a 32-bit field")?;
         self.pos += 4;
-        Ok(if self.little { u32::from_le_bytes(bytes) } else { u32::from_be_bytes(bytes) })
+        Ok(if self.little {
+            u32::from_le_bytes(bytes)
+        } else {
+            u32::from_be_bytes(bytes)
+        })
     }
 
     fn u8(&mut self) -> Result<u8, &'static str> {
-        let b = *self.body.get(self.pos).ok_or("message ends inside an 8-bit field")?;
+        let b = *self
+            .body
+            .get(self.pos)
+            .ok_or("message ends inside an 8-bit field")?;
         self.pos += 1;
         Ok(b)
     }
 
     fn bytes(&mut self, n: usize) -> Result<&'a [u8], &'static str> {
         let end = self.pos.checked_add(n).ok_or("length overflows")?;
-        let b = self.body.get(self.pos..end).ok_or("message ends inside a string")?;
+        let b = self
+            .body
+            .get(self.pos..end)
+            .ok_or("message ends inside a string")?;
         self.pos = end;
         Ok(b)
     }
@@ -96,7 +106,11 @@ pub fn parse_image(msg: &[u8]) -> Result<ImageMsg<'_>, &'static str> {
         [0, 2] | [0, 3] => return Err("parameter-list CDR encapsulation is not supported"),
         _ => return Err("unknown CDR encapsulation (expected 00 01 or 00 00)"),
     };
-    let mut r = Reader { body, pos: 0, little };
+    let mut r = Reader {
+        body,
+        pos: 0,
+        little,
+    };
     let sec = r.u32()? as i32;
     let nanosec = r.u32()?;
     let frame_id = r.string()?;
@@ -116,7 +130,16 @@ pub fn parse_image(msg: &[u8]) -> Result<ImageMsg<'_>, &'static str> {
     } else {
         (sec as u64) * 1_000_000_000 + u64::from(nanosec)
     };
-    Ok(ImageMsg { stamp_ns, frame_id, height, width, encoding, is_bigendian, step, data })
+    Ok(ImageMsg {
+        stamp_ns,
+        frame_id,
+        height,
+        width,
+        encoding,
+        is_bigendian,
+        step,
+        data,
+    })
 }
 
 /// Appends `v` to `out` after padding to `align` relative to byte 4 (the body start).
@@ -215,14 +238,26 @@ mod tests {
     #[test]
     fn encoder_matches_the_hand_written_vector() {
         let mut out = Vec::new();
-        encode_image(&mut out, 1_500_000_000, "cam", 2, 3, "mono8", 4, &[1, 2, 3, 0, 4, 5, 6, 0]);
+        encode_image(
+            &mut out,
+            1_500_000_000,
+            "cam",
+            2,
+            3,
+            "mono8",
+            4,
+            &[1, 2, 3, 0, 4, 5, 6, 0],
+        );
         assert_eq!(out, LE_IMAGE);
     }
 
     #[test]
     fn every_truncation_is_an_error() {
         for n in 0..LE_IMAGE.len() {
-            assert!(parse_image(&LE_IMAGE[..n]).is_err(), "prefix of {n} bytes parsed");
+            assert!(
+                parse_image(&LE_IMAGE[..n]).is_err(),
+                "prefix of {n} bytes parsed"
+            );
         }
     }
 

@@ -27,9 +27,11 @@ pub struct FolderCapture {
 
 fn is_frame_file(p: &Path) -> bool {
     p.is_file()
-        && p.extension()
-            .and_then(|e| e.to_str())
-            .is_some_and(|e| ["png", "pgm", "pnm"].iter().any(|x| e.eq_ignore_ascii_case(x)))
+        && p.extension().and_then(|e| e.to_str()).is_some_and(|e| {
+            ["png", "pgm", "pnm"]
+                .iter()
+                .any(|x| e.eq_ignore_ascii_case(x))
+        })
 }
 
 /// A time in ns from a file stem, per the module rule.
@@ -60,7 +62,11 @@ fn natural_cmp(a: &str, b: &str) -> Ordering {
                 let (da, db) = (&a[..na], &b[..nb]);
                 let strip = |d: &'_ [u8]| -> usize { d.iter().take_while(|&&c| c == b'0').count() };
                 let (ta, tb) = (&da[strip(da)..], &db[strip(db)..]);
-                let ord = ta.len().cmp(&tb.len()).then_with(|| ta.cmp(tb)).then(na.cmp(&nb));
+                let ord = ta
+                    .len()
+                    .cmp(&tb.len())
+                    .then_with(|| ta.cmp(tb))
+                    .then(na.cmp(&nb));
                 if ord != Ordering::Equal {
                     return ord;
                 }
@@ -79,9 +85,15 @@ fn natural_cmp(a: &str, b: &str) -> Ordering {
 }
 
 fn decoder(path: &Path) -> Result<impl ImageDecoder, Error> {
-    let image_err = |source| Error::Image { path: path.to_path_buf(), source };
+    let image_err = |source| Error::Image {
+        path: path.to_path_buf(),
+        source,
+    };
     image::ImageReader::open(path)
-        .map_err(|source| Error::Io { path: path.to_path_buf(), source })?
+        .map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?
         .into_decoder()
         .map_err(image_err)
 }
@@ -90,7 +102,10 @@ impl FolderCapture {
     /// Lists the frames of `dir` and their times (see the module documentation for the rule)
     /// and reads the first frame's size.
     pub fn open(dir: &Path, opts: &OpenOptions) -> Result<Self, Error> {
-        let io = |source| Error::Io { path: dir.to_path_buf(), source };
+        let io = |source| Error::Io {
+            path: dir.to_path_buf(),
+            source,
+        };
         let mut names: Vec<PathBuf> = std::fs::read_dir(dir)
             .map_err(io)?
             .map(|e| e.map(|e| e.path()))
@@ -98,9 +113,15 @@ impl FolderCapture {
             .map_err(io)?;
         names.retain(|p| is_frame_file(p));
         if names.is_empty() {
-            return Err(Error::EmptyFolder { path: dir.to_path_buf() });
+            return Err(Error::EmptyFolder {
+                path: dir.to_path_buf(),
+            });
         }
-        let name = |p: &Path| p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = |p: &Path| {
+            p.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default()
+        };
         let files: Vec<(PathBuf, u64)> = match opts.fps {
             Some(fps) => {
                 if !(fps.is_finite() && fps > 0.0) {
@@ -136,12 +157,22 @@ impl FolderCapture {
             }
         };
         let (width, height) = decoder(&files[0].0)?.dimensions();
-        Ok(FolderCapture { path: dir.to_path_buf(), files, width, height })
+        Ok(FolderCapture {
+            path: dir.to_path_buf(),
+            files,
+            width,
+            height,
+        })
     }
 
     /// The frames in time order, decoded one at a time into a reused buffer.
     pub fn frames(&self) -> FolderFrames<'_> {
-        FolderFrames { cap: self, next: 0, buf: Vec::new(), failed: false }
+        FolderFrames {
+            cap: self,
+            next: 0,
+            buf: Vec::new(),
+            failed: false,
+        }
     }
 
     /// The number of frame files.
@@ -181,7 +212,12 @@ impl FolderFrames<'_> {
         let (width, height) = dec.dimensions();
         let color = dec.color_type();
         if color != image::ColorType::L8 {
-            return Err(Error::NotGray8 { path: path.clone(), color: format!("{color:?}"), width, height });
+            return Err(Error::NotGray8 {
+                path: path.clone(),
+                color: format!("{color:?}"),
+                width,
+                height,
+            });
         }
         if (width, height) != (self.cap.width, self.cap.height) {
             return Err(Error::FrameSizeMismatch {
@@ -193,7 +229,11 @@ impl FolderFrames<'_> {
             });
         }
         self.buf.resize(width as usize * height as usize, 0);
-        dec.read_image(&mut self.buf).map_err(|source| Error::Image { path: path.clone(), source })
+        dec.read_image(&mut self.buf)
+            .map_err(|source| Error::Image {
+                path: path.clone(),
+                source,
+            })
     }
 }
 
@@ -209,7 +249,14 @@ impl FrameSource for FolderFrames<'_> {
             return Some(Err(e));
         }
         let (w, h) = (self.cap.width, self.cap.height);
-        Some(Frame::new_checked(index, self.cap.files[index].1, w, h, w, &self.buf))
+        Some(Frame::new_checked(
+            index,
+            self.cap.files[index].1,
+            w,
+            h,
+            w,
+            &self.buf,
+        ))
     }
 
     fn len_hint(&self) -> Option<usize> {
@@ -223,7 +270,10 @@ mod tests {
 
     #[test]
     fn file_name_times() {
-        assert_eq!(stem_time("1700000000010000000"), Some(1_700_000_000_010_000_000));
+        assert_eq!(
+            stem_time("1700000000010000000"),
+            Some(1_700_000_000_010_000_000)
+        );
         assert_eq!(stem_time("1700000000.01"), Some(1_700_000_000_010_000_000));
         assert_eq!(stem_time("12.000000001"), Some(12_000_000_001));
         assert_eq!(stem_time("1.0000000001"), None); // more than ns resolution

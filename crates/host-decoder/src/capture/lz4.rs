@@ -28,7 +28,9 @@ pub fn decompress_frames(input: &[u8], out: &mut [u8]) -> Result<(), &'static st
         let magic = u32_at(input, at)?;
         if magic & SKIPPABLE_MASK == SKIPPABLE {
             let n = u32_at(input, at + 4)? as usize;
-            at = at.checked_add(8 + n).ok_or("skippable frame length overflows")?;
+            at = at
+                .checked_add(8 + n)
+                .ok_or("skippable frame length overflows")?;
             if at > input.len() {
                 return Err("input ends inside a skippable frame");
             }
@@ -38,8 +40,12 @@ pub fn decompress_frames(input: &[u8], out: &mut [u8]) -> Result<(), &'static st
             return Err("bad LZ4 frame magic");
         }
         at += 4;
-        let flg = *input.get(at).ok_or("input ends inside the frame descriptor")?;
-        let bd = *input.get(at + 1).ok_or("input ends inside the frame descriptor")?;
+        let flg = *input
+            .get(at)
+            .ok_or("input ends inside the frame descriptor")?;
+        let bd = *input
+            .get(at + 1)
+            .ok_or("input ends inside the frame descriptor")?;
         if flg >> 6 != 1 {
             return Err("unsupported LZ4 frame version");
         }
@@ -130,8 +136,11 @@ mod tests {
     fn decodes_a_frame_written_by_another_implementation() {
         let mut out = [0u8; 184];
         decompress_frames(&PY_FRAME, &mut out).unwrap();
-        let expected: Vec<u8> =
-            b"abcabcabcabcabcabc".repeat(8).into_iter().chain(0u8..40).collect();
+        let expected: Vec<u8> = b"abcabcabcabcabcabc"
+            .repeat(8)
+            .into_iter()
+            .chain(0u8..40)
+            .collect();
         assert_eq!(out.as_slice(), expected.as_slice());
     }
 
@@ -155,7 +164,10 @@ mod tests {
         assert!(decompress_frames(&input, &mut long).is_err());
         for n in 0..input.len() {
             let mut out = [0u8; 11];
-            assert!(decompress_frames(&input[..n], &mut out).is_err(), "prefix {n} accepted");
+            assert!(
+                decompress_frames(&input[..n], &mut out).is_err(),
+                "prefix {n} accepted"
+            );
         }
     }
 }

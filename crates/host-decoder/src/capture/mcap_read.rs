@@ -15,8 +15,8 @@ use std::fs::File;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-use memmap2::Mmap;
 use mcap::records::{op, Record};
+use memmap2::Mmap;
 
 use super::{cdr, lz4, Frame, FrameSource, OpenOptions, DEFAULT_IMAGE_TOPIC, IMAGE_SCHEMA_NAME};
 use crate::Error;
@@ -145,15 +145,26 @@ pub struct McapCapture {
 }
 
 fn malformed(path: &Path, what: &'static str, offset: u64, detail: impl ToString) -> Error {
-    Error::Malformed { path: path.to_path_buf(), what, offset, detail: detail.to_string() }
+    Error::Malformed {
+        path: path.to_path_buf(),
+        what,
+        offset,
+        detail: detail.to_string(),
+    }
 }
 
 fn le_u64(b: &[u8], at: usize) -> Option<u64> {
-    b.get(at..at.checked_add(8)?)?.try_into().ok().map(u64::from_le_bytes)
+    b.get(at..at.checked_add(8)?)?
+        .try_into()
+        .ok()
+        .map(u64::from_le_bytes)
 }
 
 fn le_u32(b: &[u8], at: usize) -> Option<u32> {
-    b.get(at..at.checked_add(4)?)?.try_into().ok().map(u32::from_le_bytes)
+    b.get(at..at.checked_add(4)?)?
+        .try_into()
+        .ok()
+        .map(u32::from_le_bytes)
 }
 
 /// Walks the records of a byte range; each item is (offset of the record, opcode, body).
@@ -195,7 +206,11 @@ impl<'b> Iterator for RecordWalker<'b> {
 }
 
 fn walk(buf: &[u8], range: Range<usize>) -> RecordWalker<'_> {
-    RecordWalker { buf, pos: range.start, end: range.end.min(buf.len()) }
+    RecordWalker {
+        buf,
+        pos: range.start,
+        end: range.end.min(buf.len()),
+    }
 }
 
 /// A message record's channel, log time and payload; the error says what is wrong.
@@ -232,7 +247,9 @@ fn parse_chunk(
     let uncompressed_size = le_u64(body, 16).ok_or_else(|| bad("header cut short"))?;
     let uncompressed_crc = le_u32(body, 24).ok_or_else(|| bad("header cut short"))?;
     let name_len = le_u32(body, 28).ok_or_else(|| bad("header cut short"))? as usize;
-    let name = body.get(32..32 + name_len).ok_or_else(|| bad("compression name cut short"))?;
+    let name = body
+        .get(32..32 + name_len)
+        .ok_or_else(|| bad("compression name cut short"))?;
     let size_at = 32 + name_len;
     let compressed_size = le_u64(body, size_at).ok_or_else(|| bad("header cut short"))?;
     let data_at = size_at + 8;
@@ -291,13 +308,21 @@ struct Unpacker {
 
 impl std::fmt::Debug for Unpacker {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Unpacker").field("zstd", &self.zstd.is_some()).finish()
+        f.debug_struct("Unpacker")
+            .field("zstd", &self.zstd.is_some())
+            .finish()
     }
 }
 
 impl Unpacker {
     /// Makes `slot` hold the chunk's records and checks the chunk CRC.
-    fn load(&mut self, path: &Path, map: &[u8], c: &ChunkInfo, slot: &mut Slot) -> Result<(), Error> {
+    fn load(
+        &mut self,
+        path: &Path,
+        map: &[u8],
+        c: &ChunkInfo,
+        slot: &mut Slot,
+    ) -> Result<(), Error> {
         let packed = &map[c.data.clone()];
         let n = c.uncompressed_size;
         let fail = |detail: String| Error::Decompress {
@@ -309,7 +334,8 @@ impl Unpacker {
         // A compressed stream cannot expand beyond these ratios (lz4: one length byte per 255
         // output bytes; zstd: a 4-byte RLE block per 128 KiB), so a larger claim is corrupt and
         // must not make us allocate it.
-        let plausible = |ratio: usize| n <= packed.len().saturating_mul(ratio).saturating_add(1 << 20);
+        let plausible =
+            |ratio: usize| n <= packed.len().saturating_mul(ratio).saturating_add(1 << 20);
         match c.codec {
             Codec::None => {
                 if packed.len() != n {
@@ -346,13 +372,17 @@ impl Unpacker {
                     .map_err(|e| fail(format!("cannot allocate {n} bytes: {e}")))?;
                 let dctx = match &mut self.zstd {
                     Some(d) => d,
-                    None => self.zstd.insert(
-                        zstd::bulk::Decompressor::new().map_err(|e| fail(e.to_string()))?,
-                    ),
+                    None => self
+                        .zstd
+                        .insert(zstd::bulk::Decompressor::new().map_err(|e| fail(e.to_string()))?),
                 };
-                let got = dctx.decompress_to_buffer(packed, &mut slot.buf).map_err(|e| fail(e.to_string()))?;
+                let got = dctx
+                    .decompress_to_buffer(packed, &mut slot.buf)
+                    .map_err(|e| fail(e.to_string()))?;
                 if got != n {
-                    return Err(fail(format!("decompressed to {got} bytes, the chunk says {n}")));
+                    return Err(fail(format!(
+                        "decompressed to {got} bytes, the chunk says {n}"
+                    )));
                 }
             }
         }
@@ -386,13 +416,19 @@ impl Catalog {
         if opcode != op::SCHEMA && opcode != op::CHANNEL {
             return Ok(());
         }
-        let what = if opcode == op::SCHEMA { "schema record" } else { "channel record" };
+        let what = if opcode == op::SCHEMA {
+            "schema record"
+        } else {
+            "channel record"
+        };
         match mcap::parse_record(opcode, body).map_err(|e| malformed(path, what, at, e))? {
             Record::Schema { header, .. } => {
-                self.schemas.insert(header.id, (header.name, header.encoding));
+                self.schemas
+                    .insert(header.id, (header.name, header.encoding));
             }
             Record::Channel(c) => {
-                self.channels.insert(c.id, (c.schema_id, c.topic, c.message_encoding));
+                self.channels
+                    .insert(c.id, (c.schema_id, c.topic, c.message_encoding));
             }
             _ => {}
         }
@@ -405,8 +441,16 @@ impl Catalog {
             .map(|(id, (schema_id, topic, message_encoding))| {
                 let (schema_name, schema_encoding) =
                     self.schemas.get(&schema_id).cloned().unwrap_or_default();
-                let message_count = counts_known.then(|| self.counts.get(&id).copied().unwrap_or(0));
-                ChannelInfo { id, topic, message_encoding, schema_name, schema_encoding, message_count }
+                let message_count =
+                    counts_known.then(|| self.counts.get(&id).copied().unwrap_or(0));
+                ChannelInfo {
+                    id,
+                    topic,
+                    message_encoding,
+                    schema_name,
+                    schema_encoding,
+                    message_count,
+                }
             })
             .collect()
     }
@@ -424,11 +468,16 @@ impl McapCapture {
     /// contracts §1 says: `opts.topic`, else `/camera/image_raw`, else the only
     /// `sensor_msgs/msg/Image` channel.
     pub fn open(path: &Path, opts: &OpenOptions) -> Result<Self, Error> {
-        let io = |source| Error::Io { path: path.to_path_buf(), source };
+        let io = |source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        };
         let file = File::open(path).map_err(io)?;
         let len = file.metadata().map_err(io)?.len();
         if len == 0 {
-            return Err(Error::NotMcap { path: path.to_path_buf() });
+            return Err(Error::NotMcap {
+                path: path.to_path_buf(),
+            });
         }
         // SAFETY: the map is read-only and private to this process; like every mmap reader
         // (the mcap crate's own examples included) we rely on nobody truncating the file while it
@@ -444,7 +493,9 @@ impl McapCapture {
                     detail: "file ends inside the leading magic".into(),
                 });
             }
-            return Err(Error::NotMcap { path: path.to_path_buf() });
+            return Err(Error::NotMcap {
+                path: path.to_path_buf(),
+            });
         }
 
         let mut chunks = Vec::new();
@@ -491,8 +542,11 @@ impl McapCapture {
 
         let channel = select_topic(path, &channels, opts.topic.as_deref())?;
         let topic = channel.topic.clone();
-        let image_channels: Vec<u16> =
-            channels.iter().filter(|c| c.topic == topic).map(|c| c.id).collect();
+        let image_channels: Vec<u16> = channels
+            .iter()
+            .filter(|c| c.topic == topic)
+            .map(|c| c.id)
+            .collect();
         let mut cap = McapCapture {
             path: path.to_path_buf(),
             map,
@@ -510,7 +564,9 @@ impl McapCapture {
 
     /// The frames of the image topic in `log_time` order.
     pub fn frames(&self) -> McapFrames<'_> {
-        McapFrames { cursor: Cursor::new(self, &self.plan) }
+        McapFrames {
+            cursor: Cursor::new(self, &self.plan),
+        }
     }
 
     /// How many image messages the topic has (each becomes a frame or an error).
@@ -547,7 +603,12 @@ impl McapCapture {
     /// All messages on `topic` as (log time, text), in log-time order: for the JSON channels
     /// (`/irbeacon/ground_truth`, `/irbeacon/annotations`).
     pub fn json_messages(&self, topic: &str) -> Result<Vec<(u64, String)>, Error> {
-        let ids: Vec<u16> = self.channels.iter().filter(|c| c.topic == topic).map(|c| c.id).collect();
+        let ids: Vec<u16> = self
+            .channels
+            .iter()
+            .filter(|c| c.topic == topic)
+            .map(|c| c.id)
+            .collect();
         if ids.is_empty() {
             return Err(Error::MissingTopic {
                 path: self.path.clone(),
@@ -585,22 +646,35 @@ impl McapCapture {
                     unpacker.load(&self.path, &self.map, c, &mut slot)?;
                     let records = slot.bytes(&self.map);
                     for item in walk(records, 0..records.len()) {
-                        let (at, opcode, body) = item
-                            .map_err(|_| malformed(&self.path, "chunk", c.offset, "chunk ends inside a record"))?;
+                        let (at, opcode, body) = item.map_err(|_| {
+                            malformed(&self.path, "chunk", c.offset, "chunk ends inside a record")
+                        })?;
                         if opcode == op::MESSAGE {
                             let (channel, t, _) = message_body(body)
                                 .map_err(|d| malformed(&self.path, "message", c.offset, d))?;
                             if ids.contains(&channel) {
-                                found.push(ScannedMessage { channel, t, chunk: k as u32, offset: at as u64 });
+                                found.push(ScannedMessage {
+                                    channel,
+                                    t,
+                                    chunk: k as u32,
+                                    offset: at as u64,
+                                });
                             }
                         }
                     }
                     continue;
                 }
                 for id in ids {
-                    let Some(&at) = c.message_index_offsets.get(id) else { continue };
+                    let Some(&at) = c.message_index_offsets.get(id) else {
+                        continue;
+                    };
                     for e in self.message_index(at, *id)? {
-                        found.push(ScannedMessage { channel: *id, t: e.log_time, chunk: k as u32, offset: e.offset });
+                        found.push(ScannedMessage {
+                            channel: *id,
+                            t: e.log_time,
+                            chunk: k as u32,
+                            offset: e.offset,
+                        });
                     }
                 }
             }
@@ -609,7 +683,11 @@ impl McapCapture {
     }
 
     /// Reads the MessageIndex record at `at` (of channel `id`).
-    fn message_index(&self, at: u64, id: u16) -> Result<Vec<mcap::records::MessageIndexEntry>, Error> {
+    fn message_index(
+        &self,
+        at: u64,
+        id: u16,
+    ) -> Result<Vec<mcap::records::MessageIndexEntry>, Error> {
         let bad = |d: &str| malformed(&self.path, "message index", at, d);
         let start = usize::try_from(at).map_err(|_| bad("offset out of range"))?;
         let (_, opcode, body) = walk(&self.map, start..self.map.len())
@@ -617,7 +695,9 @@ impl McapCapture {
             .ok_or_else(|| bad("offset past the end of the file"))?
             .map_err(|_| bad("record runs past the end of the file"))?;
         if opcode != op::MESSAGE_INDEX {
-            return Err(bad("chunk index points at a record that is not a message index"));
+            return Err(bad(
+                "chunk index points at a record that is not a message index",
+            ));
         }
         match mcap::parse_record(opcode, body).map_err(|e| bad(&e.to_string()))? {
             Record::MessageIndex(mi) if mi.channel_id == id => Ok(mi.records),
@@ -646,11 +726,21 @@ impl McapCapture {
         let mut per_chunk: HashMap<u32, usize> = HashMap::new();
         for m in &found {
             if m.chunk == TOP_LEVEL {
-                items.push(Item { t0: m.t, t1: m.t, pos: m.offset, chunk: TOP_LEVEL });
+                items.push(Item {
+                    t0: m.t,
+                    t1: m.t,
+                    pos: m.offset,
+                    chunk: TOP_LEVEL,
+                });
                 continue;
             }
             let k = *per_chunk.entry(m.chunk).or_insert_with(|| {
-                items.push(Item { t0: m.t, t1: m.t, pos: pos(m), chunk: m.chunk });
+                items.push(Item {
+                    t0: m.t,
+                    t1: m.t,
+                    pos: pos(m),
+                    chunk: m.chunk,
+                });
                 items.len() - 1
             });
             items[k].t0 = items[k].t0.min(m.t);
@@ -693,7 +783,12 @@ impl McapCapture {
                 } else {
                     group_of_chunk[&m.chunk]
                 };
-                PlanEntry { t: m.t, offset: m.offset, group, slot }
+                PlanEntry {
+                    t: m.t,
+                    offset: m.offset,
+                    group,
+                    slot,
+                }
             })
             .collect();
         // Entries of one group are contiguous: groups are disjoint in time and ordered.
@@ -722,7 +817,14 @@ fn read_summary(path: &Path, bytes: &[u8], footer_at: usize) -> Result<Option<Su
     let start = usize::try_from(summary_start)
         .ok()
         .filter(|&s| s >= MAGIC.len() && s <= footer_at)
-        .ok_or_else(|| malformed(path, "footer", footer_at as u64, format!("summary start {summary_start} out of range")))?;
+        .ok_or_else(|| {
+            malformed(
+                path,
+                "footer",
+                footer_at as u64,
+                format!("summary start {summary_start} out of range"),
+            )
+        })?;
     if summary_crc != 0 {
         // The CRC covers the summary section and the footer up to its CRC field.
         let computed = crc32fast::hash(&bytes[start..body + 16]);
@@ -741,13 +843,24 @@ fn read_summary(path: &Path, bytes: &[u8], footer_at: usize) -> Result<Option<Su
     let mut counts_known = false;
     for item in walk(bytes, start..footer_at) {
         let (at, opcode, body) = item.map_err(|CutRecord(at)| {
-            malformed(path, "summary section", at as u64, "record runs past the footer")
+            malformed(
+                path,
+                "summary section",
+                at as u64,
+                "record runs past the footer",
+            )
         })?;
         match opcode {
             op::SCHEMA | op::CHANNEL => catalog.take(path, at as u64, opcode, body)?,
             op::CHUNK_INDEX | op::STATISTICS => {
-                let what = if opcode == op::CHUNK_INDEX { "chunk index" } else { "statistics" };
-                match mcap::parse_record(opcode, body).map_err(|e| malformed(path, what, at as u64, e))? {
+                let what = if opcode == op::CHUNK_INDEX {
+                    "chunk index"
+                } else {
+                    "statistics"
+                };
+                match mcap::parse_record(opcode, body)
+                    .map_err(|e| malformed(path, what, at as u64, e))?
+                {
                     Record::ChunkIndex(ci) => chunk_indexes.push(ci),
                     Record::Statistics(s) => {
                         catalog.counts = s.channel_message_counts;
@@ -762,13 +875,20 @@ fn read_summary(path: &Path, bytes: &[u8], footer_at: usize) -> Result<Option<Su
     if chunk_indexes.is_empty() || catalog.channels.is_empty() {
         return Ok(None);
     }
-    Ok(Some(SummaryInfo { catalog, chunk_indexes, counts_known }))
+    Ok(Some(SummaryInfo {
+        catalog,
+        chunk_indexes,
+        counts_known,
+    }))
 }
 
 /// Parses the chunk record at file offset `at` (from a chunk index).
 fn chunk_at(path: &Path, bytes: &[u8], at: u64) -> Result<ChunkInfo, Error> {
     let bad = |d: &str| malformed(path, "chunk index", at, d);
-    let start = usize::try_from(at).ok().filter(|&s| s >= MAGIC.len()).ok_or_else(|| bad("chunk offset out of range"))?;
+    let start = usize::try_from(at)
+        .ok()
+        .filter(|&s| s >= MAGIC.len())
+        .ok_or_else(|| bad("chunk offset out of range"))?;
     let (rec, opcode, body) = walk(bytes, start..bytes.len())
         .next()
         .ok_or_else(|| bad("chunk offset past the end of the file"))?
@@ -802,7 +922,12 @@ fn scan(
                 break;
             }
             Err(CutRecord(at)) => {
-                return Err(malformed(path, "data section", at as u64, "record runs past the end of the data section"))
+                return Err(malformed(
+                    path,
+                    "data section",
+                    at as u64,
+                    "record runs past the end of the data section",
+                ))
             }
         };
         match opcode {
@@ -811,7 +936,12 @@ fn scan(
                 let (channel, t, _) =
                     message_body(body).map_err(|d| malformed(path, "message", at as u64, d))?;
                 *catalog.counts.entry(channel).or_default() += 1;
-                msgs.push(ScannedMessage { channel, t, chunk: TOP_LEVEL, offset: at as u64 });
+                msgs.push(ScannedMessage {
+                    channel,
+                    t,
+                    chunk: TOP_LEVEL,
+                    offset: at as u64,
+                });
             }
             op::CHUNK => {
                 let c = parse_chunk(path, at, at + RECORD_PREFIX, body)?;
@@ -819,15 +949,21 @@ fn scan(
                 let k = chunks.len() as u32;
                 let records = slot.bytes(bytes);
                 for inner in walk(records, 0..records.len()) {
-                    let (off, iop, ibody) = inner
-                        .map_err(|_| malformed(path, "chunk", c.offset, "chunk ends inside a record"))?;
+                    let (off, iop, ibody) = inner.map_err(|_| {
+                        malformed(path, "chunk", c.offset, "chunk ends inside a record")
+                    })?;
                     match iop {
                         op::SCHEMA | op::CHANNEL => catalog.take(path, c.offset, iop, ibody)?,
                         op::MESSAGE => {
-                            let (channel, t, _) =
-                                message_body(ibody).map_err(|d| malformed(path, "message", c.offset, d))?;
+                            let (channel, t, _) = message_body(ibody)
+                                .map_err(|d| malformed(path, "message", c.offset, d))?;
                             *catalog.counts.entry(channel).or_default() += 1;
-                            msgs.push(ScannedMessage { channel, t, chunk: k, offset: off as u64 });
+                            msgs.push(ScannedMessage {
+                                channel,
+                                t,
+                                chunk: k,
+                                offset: off as u64,
+                            });
                         }
                         _ => {}
                     }
@@ -842,9 +978,17 @@ fn scan(
 }
 
 /// Picks the image channel (contracts §1).
-fn select_topic<'c>(path: &Path, channels: &'c [ChannelInfo], topic: Option<&str>) -> Result<&'c ChannelInfo, Error> {
+fn select_topic<'c>(
+    path: &Path,
+    channels: &'c [ChannelInfo],
+    topic: Option<&str>,
+) -> Result<&'c ChannelInfo, Error> {
     let image_topics = || {
-        let mut t: Vec<String> = channels.iter().filter(|c| c.is_image()).map(|c| c.topic.clone()).collect();
+        let mut t: Vec<String> = channels
+            .iter()
+            .filter(|c| c.is_image())
+            .map(|c| c.topic.clone())
+            .collect();
         t.dedup();
         t
     };
@@ -863,7 +1007,11 @@ fn select_topic<'c>(path: &Path, channels: &'c [ChannelInfo], topic: Option<&str
     if let Some(t) = topic {
         return match channels.iter().find(|c| c.topic == t) {
             Some(c) => check(c),
-            None => Err(Error::UnknownTopic { path: path.to_path_buf(), topic: t.to_string(), image_topics: image_topics() }),
+            None => Err(Error::UnknownTopic {
+                path: path.to_path_buf(),
+                topic: t.to_string(),
+                image_topics: image_topics(),
+            }),
         };
     }
     if let Some(c) = channels.iter().find(|c| c.topic == DEFAULT_IMAGE_TOPIC) {
@@ -875,14 +1023,30 @@ fn select_topic<'c>(path: &Path, channels: &'c [ChannelInfo], topic: Option<&str
             path: path.to_path_buf(),
             channels: channels
                 .iter()
-                .map(|c| format!("{} ({})", c.topic, if c.schema_name.is_empty() { "no schema" } else { &c.schema_name }))
+                .map(|c| {
+                    format!(
+                        "{} ({})",
+                        c.topic,
+                        if c.schema_name.is_empty() {
+                            "no schema"
+                        } else {
+                            &c.schema_name
+                        }
+                    )
+                })
                 .collect(),
         }),
         [one] => check(one),
         several if several.iter().all(|c| c.topic == several[0].topic) => check(several[0]),
-        _ => Err(Error::AmbiguousTopic { path: path.to_path_buf(), candidates: image_topics() }),
+        _ => Err(Error::AmbiguousTopic {
+            path: path.to_path_buf(),
+            candidates: image_topics(),
+        }),
     }
 }
+
+/// A message found: (index in the play list, log time, payload).
+type Located<'m> = (usize, u64, &'m [u8]);
 
 /// Walks a play list, holding the current group's chunks.
 #[derive(Debug)]
@@ -899,11 +1063,19 @@ struct Cursor<'a> {
 
 impl<'a> Cursor<'a> {
     fn new(cap: &'a McapCapture, plan: &'a Plan) -> Self {
-        Cursor { cap, plan, next: 0, loaded: None, slots: Vec::new(), unpacker: Unpacker::default(), failed: Default::default() }
+        Cursor {
+            cap,
+            plan,
+            next: 0,
+            loaded: None,
+            slots: Vec::new(),
+            unpacker: Unpacker::default(),
+            failed: Default::default(),
+        }
     }
 
     /// The next message as (index, log time, payload); after an error, `None`.
-    fn next_message(&mut self) -> Option<Result<(usize, u64, &[u8]), Error>> {
+    fn next_message(&mut self) -> Option<Result<Located<'_>, Error>> {
         let (index, e) = match self.advance()? {
             Ok(x) => x,
             Err(err) => return Some(Err(err)),
@@ -931,7 +1103,10 @@ impl<'a> Cursor<'a> {
                 self.slots.resize_with(chunks.len(), Slot::default);
             }
             for (slot, &k) in self.slots.iter_mut().zip(chunks) {
-                if let Err(err) = self.unpacker.load(&cap.path, &cap.map, &cap.chunks[k as usize], slot) {
+                if let Err(err) =
+                    self.unpacker
+                        .load(&cap.path, &cap.map, &cap.chunks[k as usize], slot)
+                {
                     self.failed.set(true);
                     return Some(Err(err));
                 }
@@ -942,15 +1117,26 @@ impl<'a> Cursor<'a> {
     }
 
     /// The message of entry `e`, from the loaded group.
-    fn locate(&self, index: usize, e: PlanEntry) -> Result<(usize, u64, &[u8]), Error> {
+    fn locate(&self, index: usize, e: PlanEntry) -> Result<Located<'_>, Error> {
         let cap = self.cap;
         let (buf, where_) = if e.slot == TOP_LEVEL {
             (&cap.map[..], e.offset)
         } else {
-            let k = self.plan.group_chunks[self.plan.groups[e.group as usize].start + e.slot as usize];
-            (self.slots[e.slot as usize].bytes(&cap.map), cap.chunks[k as usize].offset)
+            let k =
+                self.plan.group_chunks[self.plan.groups[e.group as usize].start + e.slot as usize];
+            (
+                self.slots[e.slot as usize].bytes(&cap.map),
+                cap.chunks[k as usize].offset,
+            )
         };
-        let bad = |d: &str| malformed(&cap.path, "message", where_, format!("message {index} (t {} ns): {d}", e.t));
+        let bad = |d: &str| {
+            malformed(
+                &cap.path,
+                "message",
+                where_,
+                format!("message {index} (t {} ns): {d}", e.t),
+            )
+        };
         let offset = usize::try_from(e.offset).map_err(|_| bad("offset out of range"))?;
         let (_, t, payload) = message_at(buf, offset).map_err(bad)?;
         if t != e.t {
@@ -988,9 +1174,18 @@ impl FrameSource for McapFrames<'_> {
 }
 
 /// Turns a CDR Image payload into a frame, checking encoding and size.
-fn image_frame<'p>(path: &Path, index: usize, t_ns: u64, payload: &'p [u8]) -> Result<Frame<'p>, Error> {
-    let img = cdr::parse_image(payload)
-        .map_err(|detail| Error::BadCdr { path: path.to_path_buf(), index, t_ns, detail })?;
+fn image_frame<'p>(
+    path: &Path,
+    index: usize,
+    t_ns: u64,
+    payload: &'p [u8],
+) -> Result<Frame<'p>, Error> {
+    let img = cdr::parse_image(payload).map_err(|detail| Error::BadCdr {
+        path: path.to_path_buf(),
+        index,
+        t_ns,
+        detail,
+    })?;
     if img.encoding != b"mono8" {
         return Err(Error::NotMono8 {
             path: path.to_path_buf(),
@@ -1011,7 +1206,181 @@ fn image_frame<'p>(path: &Path, index: usize, t_ns: u64, payload: &'p [u8]) -> R
         });
     }
     if img.step < img.width {
-        return Err(Error::BadCdr { path: path.to_path_buf(), index, t_ns, detail: "step smaller than width" });
+        return Err(Error::BadCdr {
+            path: path.to_path_buf(),
+            index,
+            t_ns,
+            detail: "step smaller than width",
+        });
     }
-    Frame::new_checked(index, t_ns, img.width, img.height, img.step, &img.data[..need as usize])
+    Frame::new_checked(
+        index,
+        t_ns,
+        img.width,
+        img.height,
+        img.step,
+        &img.data[..need as usize],
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+
+    use mcap::records::MessageHeader;
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::capture::{schemas::IMAGE_MSG_DEF, CaptureWriter, Compression, WriterOptions};
+
+    fn pixels(k: usize, width: u32, height: u32, step: u32) -> Vec<u8> {
+        (0..step * height)
+            .map(|i| {
+                if i % step < width {
+                    (i as usize * 3 + k * 17) as u8
+                } else {
+                    0xEE
+                }
+            })
+            .collect()
+    }
+
+    /// Writes `times` as 5x4 (step 8) frames with the mcap crate directly, with `opts`.
+    fn write_raw(path: &Path, opts: mcap::WriteOptions, times: &[u64]) {
+        let file = std::io::BufWriter::new(File::create(path).unwrap());
+        let mut w = opts.create(file).unwrap();
+        let schema = w
+            .add_schema(IMAGE_SCHEMA_NAME, "ros2msg", IMAGE_MSG_DEF.as_bytes())
+            .unwrap();
+        let other = w
+            .add_channel(0, "/other", "json", &BTreeMap::new())
+            .unwrap();
+        let ch = w
+            .add_channel(schema, DEFAULT_IMAGE_TOPIC, "cdr", &BTreeMap::new())
+            .unwrap();
+        let mut msg = Vec::new();
+        for (k, &t) in times.iter().enumerate() {
+            cdr::encode_image(&mut msg, t, "cam", 4, 5, "mono8", 8, &pixels(k, 5, 4, 8));
+            let h = |channel_id| MessageHeader {
+                channel_id,
+                sequence: k as u32,
+                log_time: t,
+                publish_time: t,
+            };
+            w.write_to_known_channel(&h(ch), &msg).unwrap();
+            w.write_to_known_channel(&h(other), b"{}").unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    fn read(path: &Path) -> Vec<(u64, Vec<u8>)> {
+        let cap = McapCapture::open(path, &OpenOptions::default()).unwrap();
+        let mut frames = cap.frames();
+        let mut out = Vec::new();
+        while let Some(f) = frames.next_frame() {
+            let f = f.unwrap();
+            out.push((f.t_ns, f.data.to_vec()));
+        }
+        assert_eq!(Some(out.len()), cap.frame_count());
+        out
+    }
+
+    #[test]
+    fn files_without_chunks_indexes_or_summary() {
+        let dir = tempfile::tempdir().unwrap();
+        let times = [30, 10, 20, 40];
+        let expected: Vec<(u64, Vec<u8>)> = [(10, 1), (20, 2), (30, 0), (40, 3)]
+            .map(|(t, k)| (t, pixels(k, 5, 4, 8)))
+            .into();
+        let variants: [(&str, mcap::WriteOptions); 5] = [
+            ("default", mcap::WriteOptions::new()),
+            ("unchunked", mcap::WriteOptions::new().use_chunks(false)),
+            (
+                "no message indexes",
+                mcap::WriteOptions::new().emit_message_indexes(false),
+            ),
+            (
+                "no chunk indexes",
+                mcap::WriteOptions::new().emit_chunk_indexes(false),
+            ),
+            (
+                "no summary",
+                mcap::WriteOptions::new()
+                    .compression(None)
+                    .emit_summary_records(false)
+                    .emit_chunk_indexes(false)
+                    .emit_statistics(false)
+                    .emit_summary_offsets(false),
+            ),
+        ];
+        for (name, opts) in variants {
+            let path = dir.path().join(format!("{name}.mcap"));
+            write_raw(&path, opts.chunk_size(Some(200)), &times);
+            assert_eq!(read(&path), expected, "{name}");
+            let cap = McapCapture::open(&path, &OpenOptions::default()).unwrap();
+            let other = cap.json_messages("/other").unwrap();
+            assert_eq!(
+                other.iter().map(|m| m.0).collect::<Vec<_>>(),
+                [10, 20, 30, 40],
+                "{name}"
+            );
+        }
+    }
+
+    #[test]
+    fn topic_rules() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.mcap");
+        write_raw(&path, mcap::WriteOptions::new(), &[1]);
+        let open = |topic: &str| {
+            let o = OpenOptions {
+                topic: Some(topic.into()),
+                ..Default::default()
+            };
+            McapCapture::open(&path, &o)
+        };
+        assert!(matches!(open("/other"), Err(Error::NotAnImageTopic { .. })));
+        match open("/missing") {
+            Err(Error::UnknownTopic { image_topics, .. }) => {
+                assert_eq!(image_topics, [DEFAULT_IMAGE_TOPIC])
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(open(DEFAULT_IMAGE_TOPIC).unwrap().frame_count(), Some(1));
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+
+        /// Any geometry, compression, chunk size and write order reads back sorted by time,
+        /// pixel for pixel.
+        #[test]
+        fn round_trip(
+            width in 1u32..90,
+            pad in 0u32..5,
+            height in 1u32..40,
+            compression in prop_oneof![
+                Just(Compression::None), Just(Compression::Lz4), Just(Compression::Zstd)
+            ],
+            chunk_size in 1u64..20_000,
+            times in proptest::collection::vec(0u64..1_000, 1..12),
+        ) {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("p.mcap");
+            let step = width + pad;
+            let opts = WriterOptions { compression, chunk_size: Some(chunk_size), ..Default::default() };
+            let mut w = CaptureWriter::create(&path, &opts).unwrap();
+            for (k, &t) in times.iter().enumerate() {
+                w.write_frame(t, width, height, step, &pixels(k, width, height, step)).unwrap();
+            }
+            w.finish().unwrap();
+            let mut expected: Vec<(u64, Vec<u8>)> = times
+                .iter()
+                .enumerate()
+                .map(|(k, &t)| (t, pixels(k, width, height, step)))
+                .collect();
+            expected.sort_by_key(|e| e.0); // stable: equal times stay in write order
+            prop_assert_eq!(read(&path), expected);
+        }
+    }
 }

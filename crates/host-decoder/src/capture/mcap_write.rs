@@ -68,15 +68,20 @@ pub struct CaptureWriter {
 
 impl std::fmt::Debug for CaptureWriter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("CaptureWriter").field("path", &self.path).field("opts", &self.opts).finish()
+        f.debug_struct("CaptureWriter")
+            .field("path", &self.path)
+            .field("opts", &self.opts)
+            .finish()
     }
 }
 
 impl CaptureWriter {
     /// Creates (truncates) `path` and writes the MCAP header.
     pub fn create(path: &Path, opts: &WriterOptions) -> Result<Self, Error> {
-        let file =
-            File::create(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        let file = File::create(path).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let compression = match opts.compression {
             Compression::None => None,
             Compression::Lz4 => Some(mcap::Compression::Lz4),
@@ -91,7 +96,10 @@ impl CaptureWriter {
         }
         let writer = wo
             .create(BufWriter::new(file))
-            .map_err(|source| Error::McapWrite { path: path.to_path_buf(), source })?;
+            .map_err(|source| Error::McapWrite {
+                path: path.to_path_buf(),
+                source,
+            })?;
         Ok(CaptureWriter {
             path: path.to_path_buf(),
             writer,
@@ -105,7 +113,10 @@ impl CaptureWriter {
     }
 
     fn err(&self, source: mcap::McapError) -> Error {
-        Error::McapWrite { path: self.path.clone(), source }
+        Error::McapWrite {
+            path: self.path.clone(),
+            source,
+        }
     }
 
     fn channel(
@@ -115,18 +126,26 @@ impl CaptureWriter {
         message_encoding: &str,
     ) -> Result<u16, Error> {
         let (name, encoding, data) = schema;
-        let schema_id =
-            self.writer.add_schema(name, encoding, data.as_bytes()).map_err(|e| self.err(e))?;
+        let schema_id = self
+            .writer
+            .add_schema(name, encoding, data.as_bytes())
+            .map_err(|e| self.err(e))?;
         self.writer
             .add_channel(schema_id, topic, message_encoding, &BTreeMap::new())
             .map_err(|e| self.err(e))
     }
 
     fn write(&mut self, channel_id: u16, t_ns: u64, data: &[u8]) -> Result<(), Error> {
-        let header =
-            MessageHeader { channel_id, sequence: self.sequence, log_time: t_ns, publish_time: t_ns };
+        let header = MessageHeader {
+            channel_id,
+            sequence: self.sequence,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
         self.sequence = self.sequence.wrapping_add(1);
-        self.writer.write_to_known_channel(&header, data).map_err(|e| self.err(e))
+        self.writer
+            .write_to_known_channel(&header, data)
+            .map_err(|e| self.err(e))
     }
 
     /// Writes a mono8 frame at `t_ns` (`log_time` = `publish_time` = `header.stamp`): `data`
@@ -139,25 +158,37 @@ impl CaptureWriter {
         step: u32,
         data: &[u8],
     ) -> Result<(), Error> {
-        let bad = |detail: String| Error::BadWriteFrame { path: self.path.clone(), t_ns, detail };
+        let bad = |detail: String| Error::BadWriteFrame {
+            path: self.path.clone(),
+            t_ns,
+            detail,
+        };
         if step < width {
             return Err(bad(format!("step {step} is smaller than width {width}")));
         }
         let need = u64::from(step) * u64::from(height);
         if need > u64::from(u32::MAX) {
-            return Err(bad(format!("{need} bytes of pixels do not fit a CDR sequence")));
+            return Err(bad(format!(
+                "{need} bytes of pixels do not fit a CDR sequence"
+            )));
         }
         if (data.len() as u64) < need {
-            return Err(bad(format!("{} bytes given, step*height is {need}", data.len())));
+            return Err(bad(format!(
+                "{} bytes given, step*height is {need}",
+                data.len()
+            )));
         }
         if t_ns / 1_000_000_000 > i32::MAX as u64 {
-            return Err(bad("time past the year 2038 does not fit header.stamp.sec".into()));
+            return Err(bad(
+                "time past the year 2038 does not fit header.stamp.sec".into()
+            ));
         }
         let channel = match self.image_channel {
             Some(c) => c,
             None => {
                 let topic = self.opts.topic.clone();
-                let c = self.channel((IMAGE_SCHEMA_NAME, "ros2msg", IMAGE_MSG_DEF), &topic, "cdr")?;
+                let c =
+                    self.channel((IMAGE_SCHEMA_NAME, "ros2msg", IMAGE_MSG_DEF), &topic, "cdr")?;
                 *self.image_channel.insert(c)
             }
         };
@@ -182,7 +213,11 @@ impl CaptureWriter {
         let channel = match self.ground_truth_channel {
             Some(c) => c,
             None => {
-                let schema = (GROUND_TRUTH_SCHEMA_NAME, "jsonschema", GROUND_TRUTH_JSONSCHEMA);
+                let schema = (
+                    GROUND_TRUTH_SCHEMA_NAME,
+                    "jsonschema",
+                    GROUND_TRUTH_JSONSCHEMA,
+                );
                 let c = self.channel(schema, GROUND_TRUTH_TOPIC, "json")?;
                 *self.ground_truth_channel.insert(c)
             }
@@ -195,8 +230,11 @@ impl CaptureWriter {
         let channel = match self.annotations_channel {
             Some(c) => c,
             None => {
-                let schema =
-                    (IMAGE_ANNOTATIONS_SCHEMA_NAME, "jsonschema", IMAGE_ANNOTATIONS_JSONSCHEMA);
+                let schema = (
+                    IMAGE_ANNOTATIONS_SCHEMA_NAME,
+                    "jsonschema",
+                    IMAGE_ANNOTATIONS_JSONSCHEMA,
+                );
                 let c = self.channel(schema, ANNOTATIONS_TOPIC, "json")?;
                 *self.annotations_channel.insert(c)
             }
@@ -209,10 +247,10 @@ impl CaptureWriter {
         self.writer.finish().map_err(|e| self.err(e))?;
         let CaptureWriter { writer, path, .. } = self;
         // The mcap writer leaves flushing to its stream; flush here so that errors surface.
-        writer
-            .into_inner()
-            .into_inner()
-            .map_err(|e| Error::Io { path, source: e.into_error() })?;
+        writer.into_inner().into_inner().map_err(|e| Error::Io {
+            path,
+            source: e.into_error(),
+        })?;
         Ok(())
     }
 }

@@ -88,11 +88,29 @@ impl<'a> Frame<'a> {
         step: u32,
         data: &'a [u8],
     ) -> Result<Frame<'a>, Error> {
-        let need = if step < width { u64::MAX } else { u64::from(step) * u64::from(height) };
+        let need = if step < width {
+            u64::MAX
+        } else {
+            u64::from(step) * u64::from(height)
+        };
         if need > data.len() as u64 {
-            return Err(Error::InvalidFrame { index, width, height, step, need, len: data.len() });
+            return Err(Error::InvalidFrame {
+                index,
+                width,
+                height,
+                step,
+                need,
+                len: data.len(),
+            });
         }
-        Ok(Frame { index, t_ns, width, height, step, data })
+        Ok(Frame {
+            index,
+            t_ns,
+            width,
+            height,
+            step,
+            data,
+        })
     }
 
     /// Row `y`: exactly `width` bytes.
@@ -101,7 +119,11 @@ impl<'a> Frame<'a> {
     /// If `y >= height` (like slice indexing), or if the fields were changed after
     /// [`Frame::new_checked`] so that they no longer fit `data`.
     pub fn row(&self, y: u32) -> &'a [u8] {
-        assert!(y < self.height, "row {y} of a frame with {} rows", self.height);
+        assert!(
+            y < self.height,
+            "row {y} of a frame with {} rows",
+            self.height
+        );
         let start = y as usize * self.step as usize;
         &self.data[start..start + self.width as usize]
     }
@@ -113,7 +135,9 @@ impl<'a> Frame<'a> {
 
     /// The sum of all pixel values, row padding excluded.
     pub fn pixel_sum(&self) -> u64 {
-        self.rows().map(|r| r.iter().map(|&p| u64::from(p)).sum::<u64>()).sum()
+        self.rows()
+            .map(|r| r.iter().map(|&p| u64::from(p)).sum::<u64>())
+            .sum()
     }
 }
 

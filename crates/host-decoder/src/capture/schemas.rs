@@ -161,6 +161,8 @@ mod tests {
         let parts: Vec<&str> = IMAGE_MSG_DEF.split(&"=".repeat(80)).collect();
         assert_eq!(parts.len(), 3);
         assert!(parts[1].trim_start().starts_with("MSG: std_msgs/Header"));
-        assert!(parts[2].trim_start().starts_with("MSG: builtin_interfaces/Time"));
+        assert!(parts[2]
+            .trim_start()
+            .starts_with("MSG: builtin_interfaces/Time"));
     }
 }
