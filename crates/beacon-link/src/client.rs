@@ -221,3 +221,154 @@ pub fn rejection(e: &Error) -> Option<ProtoError> {
         _ => None,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use beacon_fw::{Beacon, RamStore, Session};
+    use beacon_proto::Field;
+
+    /// The firmware logic behind an in-memory byte pipe, with faults to inject.
+    struct Loopback {
+        beacon: Beacon,
+        store: RamStore,
+        session: Session,
+        inbox: Vec<u8>,
+        /// Flip a bit in this many of the next requests (the beacon sees a CRC error).
+        corrupt: u32,
+        /// Swallow this many of the next answers.
+        drop_answers: u32,
+        sends: u32,
+    }
+
+    impl Loopback {
+        fn new() -> Self {
+            let mut store = RamStore::erased();
+            let beacon = Beacon::boot(&mut store, 0);
+            Loopback {
+                beacon,
+                store,
+                session: Session::new(),
+                inbox: Vec::new(),
+                corrupt: 0,
+                drop_answers: 0,
+                sends: 0,
+            }
+        }
+    }
+
+    impl Transport for Loopback {
+        fn name(&self) -> &str {
+            "loopback"
+        }
+
+        fn send(&mut self, bytes: &[u8]) -> Result<(), Error> {
+            self.sends += 1;
+            let mut bytes = bytes.to_vec();
+            if self.corrupt > 0 && bytes.len() > 3 {
+                self.corrupt -= 1;
+                bytes[2] ^= 0x01;
+            }
+            let mut out = Vec::new();
+            self.session
+                .feed(&bytes, &mut self.beacon, &mut self.store, 1_000, |r| {
+                    out.extend_from_slice(r)
+                });
+            if !out.is_empty() {
+                if self.drop_answers > 0 {
+                    self.drop_answers -= 1;
+                } else {
+                    self.inbox.extend_from_slice(&out);
+                }
+            }
+            Ok(())
+        }
+
+        fn recv(&mut self, buf: &mut [u8], timeout: Duration) -> Result<usize, Error> {
+            if self.inbox.is_empty() {
+                std::thread::sleep(timeout.min(Duration::from_millis(5)));
+                return Ok(0);
+            }
+            let n = self.inbox.len().min(buf.len());
+            buf[..n].copy_from_slice(&self.inbox[..n]);
+            self.inbox.drain(..n);
+            Ok(n)
+        }
+    }
+
+    fn client(l: Loopback) -> Client<Loopback> {
+        Client::new(l)
+            .with_timeout(Duration::from_millis(30))
+            .with_retries(2)
+    }
+
+    #[test]
+    fn a_corrupted_request_is_sent_again() {
+        let mut l = Loopback::new();
+        l.corrupt = 1;
+        let mut c = client(l);
+        c.set_brightness(42).unwrap();
+        let l = c.transport_mut();
+        // Resync delimiter, the corrupted attempt, the retry.
+        assert_eq!(l.sends, 3);
+        assert_eq!(l.beacon.config().brightness, 42);
+    }
+
+    #[test]
+    fn a_lost_answer_is_waited_for_then_retried() {
+        let mut l = Loopback::new();
+        l.drop_answers = 2;
+        let mut c = client(l);
+        assert_eq!(c.info().unwrap().bit_period_us, 70_000);
+        assert_eq!(c.transport_mut().sends, 4);
+    }
+
+    #[test]
+    fn no_answer_after_all_retries_names_port_attempts_and_timeout() {
+        let mut l = Loopback::new();
+        l.drop_answers = 10;
+        let mut c = client(l);
+        let e = c.info().unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "no beacon answered on loopback: 3 attempt(s) of 30 ms each \
+             (is the beacon plugged in and is this its port?)"
+        );
+    }
+
+    #[test]
+    fn stale_answers_and_garbage_are_skipped() {
+        let mut l = Loopback::new();
+        let mut w = [0u8; MAX_WIRE];
+        let n = Response::Done.encode(200, &mut w).unwrap();
+        l.inbox.extend_from_slice(&[0x13, 0x37, 0x00]);
+        l.inbox.extend_from_slice(&w[..n]);
+        let mut c = client(l);
+        // The first request uses seq 1; the stale seq-200 answer must not satisfy it.
+        assert!(matches!(
+            c.request(Request::GetInfo).unwrap(),
+            Response::Info(_)
+        ));
+    }
+
+    #[test]
+    fn rejections_carry_the_beacons_reason() {
+        let mut c = client(Loopback::new());
+        let e = c.set_bit_period_us(1).unwrap_err();
+        assert_eq!(
+            rejection(&e),
+            Some(ProtoError::OutOfRange {
+                field: Field::BitPeriod,
+                value: 1,
+                min: 10_000,
+                max: 1_000_000
+            })
+        );
+        assert_eq!(
+            e.to_string(),
+            "beacon rejected set-period: bit period (us) 1 is out of range 10000..=1000000"
+        );
+        // Exactly one try: a rejection is an answer, not a reason to retry.
+        assert_eq!(c.transport_mut().sends, 2);
+    }
+}
