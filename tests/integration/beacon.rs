@@ -275,3 +275,13 @@ fn list_runs_without_a_beacon() {
         assert!(stderr(&o).contains("no beacon found"), "{}", stderr(&o));
     }
 }
+
+#[test]
+fn without_a_beacon_auto_detect_and_hid_fail_clearly() {
+    let o = irbeacon(&["beacon", "info"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("no beacon found"), "{}", stderr(&o));
+    let o = irbeacon(&["beacon", "--hid", "info"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).starts_with("error: HID"), "{}", stderr(&o));
+}

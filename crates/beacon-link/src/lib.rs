@@ -5,7 +5,7 @@
 //!   interface, through `hidapi`, 64-byte reports carrying the same byte stream);
 //! - [`client`]: [`Client`], one request at a time with sequence numbers, a timeout and
 //!   retries (every request is idempotent, so a retry is always safe);
-//! - [`discover`]: [`discover::list`] of serial ports and HID devices with the beacon's USB
+//! - [`discover`]: [`discover::serial_ports`] and [`discover::hid_devices`] with the beacon's USB
 //!   VID/PID;
 //! - [`emulator`]: [`Emulator`], the portable firmware logic (`beacon-fw`) on the host clock
 //!   behind a pseudo terminal, with a file-backed or in-memory store.
