@@ -3,14 +3,12 @@
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use beacon_core::Id;
 use beacon_link::discover::{self, Found};
-use beacon_link::emulator::Pty;
-use beacon_link::{Client, Emulator, HidTransport, SerialTransport, Transport};
+use beacon_link::{Client, HidTransport, SerialTransport, Transport};
 use beacon_proto::{Info, Mode};
 
 /// Configure a beacon over USB (serial or HID), or emulate one on a pseudo terminal.
@@ -284,7 +282,17 @@ fn print_info(port: &str, i: &Info, json: bool) -> Result<()> {
     Ok(())
 }
 
+#[cfg(not(unix))]
+fn emulate(_flash: Option<PathBuf>, _trace: bool) -> Result<()> {
+    bail!("the emulator needs a Unix pseudo terminal and is not available on this system")
+}
+
+#[cfg(unix)]
 fn emulate(flash: Option<PathBuf>, trace: bool) -> Result<()> {
+    use beacon_link::emulator::Pty;
+    use beacon_link::Emulator;
+    use std::sync::atomic::AtomicBool;
+
     let pty = Pty::open().context("creating the emulator's pseudo terminal")?;
     let Pty {
         mut master,

@@ -150,6 +150,10 @@ async fn cdc_task(mut class: CdcAcmClass<'static, UsbDriver>) -> ! {
                     break;
                 }
             }
+            // A transfer that ends on a full packet needs a zero-length packet to end it.
+            if len > 0 && len % 64 == 0 {
+                let _ = class.write_packet(&[]).await;
+            }
             if reset {
                 reset_after_reply().await;
             }

@@ -97,7 +97,7 @@ impl<T: Transport> Client<T> {
                     error,
                 })?;
             self.transport.send(&wire[..n])?;
-            if let Some(r) = self.await_answer(seq)? {
+            if let Some(r) = self.await_answer(seq, name)? {
                 return match r {
                     Response::Error(error) => Err(Error::Rejected {
                         request: name,
@@ -116,7 +116,7 @@ impl<T: Transport> Client<T> {
 
     /// Reads until the answer with `seq` arrives (`Some`), the beacon says it could not read
     /// our frame, or the timeout passes (`None`). Stale answers and garbage are skipped.
-    fn await_answer(&mut self, seq: u8) -> Result<Option<Response>, Error> {
+    fn await_answer(&mut self, seq: u8, name: &'static str) -> Result<Option<Response>, Error> {
         let deadline = Instant::now() + self.timeout;
         let mut buf = [0u8; 256];
         loop {
@@ -136,7 +136,7 @@ impl<T: Transport> Client<T> {
                     (0, Ok(Response::Error(_))) => return Ok(None),
                     (s, Err(e)) if s == seq => {
                         return Err(Error::Unexpected {
-                            request: "answer",
+                            request: name,
                             got: format!("malformed response: {e}"),
                         })
                     }
