@@ -265,10 +265,23 @@ fn a_flipped_pixel_byte_fails_the_chunk_crc() {
     let path = dir.path().join("flipped.mcap");
     std::fs::write(&path, &bytes).unwrap();
     match read_all(&path, &opts()) {
-        Err(Error::BadCrc { what: "chunk", .. }) => {}
+        Err(Error::DamagedChunk {
+            index: 0,
+            t_ns: T0,
+            chunk_error,
+        }) => {
+            assert!(
+                matches!(*chunk_error, Error::BadCrc { what: "chunk", .. }),
+                "{chunk_error}"
+            )
+        }
         other => panic!("expected a chunk CRC error, got {other:?}"),
     }
     let e = info_error(&path, &[]);
+    assert!(
+        e.contains("image message 0 (t 1700000000000000000 ns)"),
+        "{e}"
+    );
     assert!(e.contains("bad CRC of chunk at byte"), "{e}");
 }
 

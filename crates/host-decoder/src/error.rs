@@ -40,7 +40,9 @@ pub enum Error {
     },
 
     /// A CRC stored in the file does not match the bytes it covers.
-    #[error("{path}: bad CRC of {what} at byte {offset}: stored {stored:08x}, computed {computed:08x}")]
+    #[error(
+        "{path}: bad CRC of {what} at byte {offset}: stored {stored:08x}, computed {computed:08x}"
+    )]
     BadCrc {
         /// The file.
         path: PathBuf,
@@ -89,6 +91,17 @@ pub enum Error {
         compression: &'static str,
         /// What went wrong.
         detail: String,
+    },
+
+    /// A chunk that cannot be read (bad CRC, corrupt compression), met at this image message.
+    #[error("image message {index} (t {t_ns} ns): {chunk_error}")]
+    DamagedChunk {
+        /// The first message of the chunk group being loaded.
+        index: usize,
+        /// Its log time.
+        t_ns: u64,
+        /// What is wrong with the chunk ([`Error::BadCrc`], [`Error::Decompress`], ...).
+        chunk_error: Box<Error>,
     },
 
     /// No channel of the capture carries `sensor_msgs/msg/Image`.
@@ -140,7 +153,9 @@ pub enum Error {
     },
 
     /// An image is not `mono8`.
-    #[error("{path}: image message {index} (t {t_ns} ns): image encoding `{encoding}` is not `mono8`")]
+    #[error(
+        "{path}: image message {index} (t {t_ns} ns): image encoding `{encoding}` is not `mono8`"
+    )]
     NotMono8 {
         /// The file.
         path: PathBuf,

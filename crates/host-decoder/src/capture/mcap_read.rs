@@ -1108,7 +1108,12 @@ impl<'a> Cursor<'a> {
                         .load(&cap.path, &cap.map, &cap.chunks[k as usize], slot)
                 {
                     self.failed.set(true);
-                    return Some(Err(err));
+                    let chunk_error = Box::new(err);
+                    return Some(Err(Error::DamagedChunk {
+                        index,
+                        t_ns: e.t,
+                        chunk_error,
+                    }));
                 }
             }
             self.loaded = Some(e.group);
