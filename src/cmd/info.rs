@@ -41,9 +41,12 @@ struct Tally {
 
 /// Runs the command.
 pub fn run(a: Args) -> Result<ExitCode> {
-    let opts = OpenOptions { topic: a.topic.clone(), allow_truncated: a.allow_truncated, fps: a.fps };
-    let cap = open_capture(&a.capture, &opts)
-        .context("cannot open the capture")?;
+    let opts = OpenOptions {
+        topic: a.topic.clone(),
+        allow_truncated: a.allow_truncated,
+        fps: a.fps,
+    };
+    let cap = open_capture(&a.capture, &opts).context("cannot open the capture")?;
     let mut t = Tally::default();
     let mut frames = cap.frames();
     while let Some(frame) = frames.next_frame() {
@@ -80,7 +83,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
         Capture::Folder(_) => ("folder", Vec::new(), None),
     };
-    let (width, height, step) = t.size.map_or((None, None, None), |(w, h, s)| (Some(w), Some(h), Some(s)));
+    let (width, height, step) = t
+        .size
+        .map_or((None, None, None), |(w, h, s)| (Some(w), Some(h), Some(s)));
     if a.json {
         let report = json!({
             "capture": a.capture.display().to_string(),
@@ -113,7 +118,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
         None => println!("size: -"),
     }
     if t.size_changes > 0 {
-        println!("size changes: {} frames differ from the first frame's size", t.size_changes);
+        println!(
+            "size changes: {} frames differ from the first frame's size",
+            t.size_changes
+        );
     }
     println!("first t_ns: {}", show(t.first_t_ns));
     println!("last t_ns: {}", show(t.last_t_ns));
@@ -125,8 +133,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if let Capture::Mcap(m) = &cap {
         for c in m.channels().iter().filter(|c| c.topic != m.topic()) {
             let count = c.message_count.map_or("?".to_string(), |n| n.to_string());
-            let schema = if c.schema_name.is_empty() { "no schema" } else { c.schema_name.as_str() };
-            println!("other channel: {} ({schema}, {}, {count} messages)", c.topic, c.message_encoding);
+            let schema = if c.schema_name.is_empty() {
+                "no schema"
+            } else {
+                c.schema_name.as_str()
+            };
+            println!(
+                "other channel: {} ({schema}, {}, {count} messages)",
+                c.topic, c.message_encoding
+            );
         }
     }
     Ok(ExitCode::SUCCESS)
