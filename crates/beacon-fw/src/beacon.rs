@@ -429,6 +429,54 @@ mod tests {
     }
 
     #[test]
+    fn edges_stay_on_time_while_requests_wake_the_loop() {
+        // As on the board: a handled request wakes the LED loop early; it shows the mask and
+        // sleeps again. Requests (GetInfo, SetBrightness) arrive every 0..=37 ms.
+        let mut store = RamStore::erased();
+        let start = 777;
+        let mut b = Beacon::boot(&mut store, start);
+        let end = start + 60_000_000;
+        let mut lat = Latency(7);
+        let mut t = start;
+        let mut shown = b.mask_at(t);
+        let mut changes = Vec::from([(t, shown)]);
+        let mut next_request = start + 5_000;
+        let mut requests = 0u32;
+        while t < end {
+            let edge = b.next_change_after(t).unwrap();
+            if next_request < edge {
+                t = next_request;
+                let r = if requests % 2 == 0 {
+                    Request::GetInfo
+                } else {
+                    Request::SetBrightness {
+                        percent: (requests % 101) as u8,
+                    }
+                };
+                assert!(!matches!(
+                    ask(&mut b, &mut store, t, r).1,
+                    Response::Error(_)
+                ));
+                requests += 1;
+                next_request = t + (lat.next() * 911) % 37_000 + 1;
+            } else {
+                t = edge + lat.next();
+            }
+            let m = b.mask_at(t);
+            if m != shown {
+                changes.push((t, m));
+                shown = m;
+            }
+        }
+        assert!(requests > 3_000, "{requests}");
+        assert_edges_close(
+            &changes,
+            &ideal_edges(b.config().id, 70_000, start, end),
+            end,
+        );
+    }
+
+    #[test]
     fn run_mode_shows_exactly_symbol_at() {
         let mut store = RamStore::erased();
         let b = Beacon::boot(&mut store, 987_654);

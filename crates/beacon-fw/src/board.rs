@@ -175,9 +175,9 @@ async fn hid_task(hid: HidReaderWriter<'static, UsbDriver, HID_REPORT, HID_REPOR
         };
         let (len, reset) = handle(&mut session, &rx[..n], &mut tx);
         for chunk in tx[..len].chunks(HID_REPORT) {
-            // Zero padding reads as empty frames on the host side.
-            let mut report = [0u8; HID_REPORT];
-            report[..chunk.len()].copy_from_slice(chunk);
+            let Ok(report) = beacon_proto::hid_report(chunk) else {
+                break;
+            };
             if writer.write(&report).await.is_err() {
                 break;
             }

@@ -148,7 +148,11 @@ impl Transport for HidTransport {
         for chunk in bytes.chunks(HID_REPORT) {
             // Byte 0 is the report id; the interface uses none, so it is 0.
             let mut report = [0u8; HID_REPORT + 1];
-            report[1..1 + chunk.len()].copy_from_slice(chunk);
+            let padded = beacon_proto::hid_report(chunk).map_err(|error| Error::Encode {
+                request: "HID report",
+                error,
+            })?;
+            report[1..].copy_from_slice(&padded);
             self.device.write(&report).map_err(|source| Error::Hid {
                 what: format!("writing to {}", self.name),
                 source,

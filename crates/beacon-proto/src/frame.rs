@@ -1,6 +1,6 @@
 //! Frames: the checked view over one decoded frame, the encoder, and the stream deframer.
 
-use crate::{cobs, Error, MAX_FRAME, MAX_PAYLOAD, MAX_WIRE, VERSION};
+use crate::{cobs, Error, HID_REPORT, MAX_FRAME, MAX_PAYLOAD, MAX_WIRE, VERSION};
 
 const CRC: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_IBM_3740);
 
@@ -88,6 +88,21 @@ pub fn encode_frame(kind: u8, seq: u8, payload: &[u8], out: &mut [u8]) -> Result
         }
     }
     Ok(enc + 1)
+}
+
+/// One HID report carrying `chunk` of the byte stream, zero padded to [`HID_REPORT`] bytes.
+/// The padding reads as empty frames, which [`Deframer`] skips, so reports can be
+/// concatenated back into the stream as they are.
+pub fn hid_report(chunk: &[u8]) -> Result<[u8; HID_REPORT], Error> {
+    let mut report = [0u8; HID_REPORT];
+    report
+        .get_mut(..chunk.len())
+        .ok_or(Error::BufferTooSmall {
+            needed: chunk.len(),
+            capacity: HID_REPORT,
+        })?
+        .copy_from_slice(chunk);
+    Ok(report)
 }
 
 /// Cuts a byte stream into frames at `0x00` delimiters, with fixed buffers.
@@ -251,6 +266,39 @@ mod tests {
         );
         assert_eq!(got[1], Ok((1, 7, Vec::new())));
         assert_eq!(got.len(), 2);
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn frames_survive_being_cut_into_padded_hid_reports(
+            payloads in proptest::collection::vec(
+                proptest::collection::vec(proptest::num::u8::ANY, 0..=MAX_PAYLOAD), 1..8),
+        ) {
+            let mut stream = Vec::new();
+            for (i, p) in payloads.iter().enumerate() {
+                let mut w = [0u8; MAX_WIRE];
+                let n = encode_frame(0x81, i as u8, p, &mut w).unwrap();
+                stream.extend_from_slice(&w[..n]);
+            }
+            let mut reports = Vec::new();
+            for chunk in stream.chunks(HID_REPORT) {
+                reports.extend_from_slice(&hid_report(chunk).unwrap());
+            }
+            let got = frames(&reports);
+            proptest::prop_assert_eq!(got.len(), payloads.len());
+            for (i, (g, p)) in got.iter().zip(&payloads).enumerate() {
+                proptest::prop_assert_eq!(g, &Ok((0x81, i as u8, p.clone())));
+            }
+        }
+    }
+
+    #[test]
+    fn hid_report_refuses_long_chunks() {
+        assert_eq!(hid_report(&[7; 3]).unwrap()[..4], [7, 7, 7, 0]);
+        assert!(matches!(
+            hid_report(&[1; HID_REPORT + 1]),
+            Err(Error::BufferTooSmall { .. })
+        ));
     }
 
     #[test]

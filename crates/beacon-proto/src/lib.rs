@@ -38,7 +38,7 @@ pub mod cobs;
 pub mod frame;
 pub mod msg;
 
-pub use frame::{crc16, encode_frame, Deframer, Frame};
+pub use frame::{crc16, encode_frame, hid_report, Deframer, Frame};
 pub use msg::{Field, Info, Mode, Request, Response, StoreStatus};
 
 use beacon_core::IdError;
