@@ -22,6 +22,8 @@ enum Command {
     Codebook(cmd::codebook::Args),
     /// Show what a capture holds: image topic, frames, size, times, pixel checksums.
     Info(cmd::info::Args),
+    /// Render a simulated capture (preset or TOML scenario) with ground truth to MCAP.
+    Simulate(cmd::simulate::Args),
 }
 
 fn main() -> ExitCode {
@@ -36,6 +38,7 @@ fn main() -> ExitCode {
         Command::Beacon(a) => cmd::beacon::run(a),
         Command::Codebook(a) => cmd::codebook::run(a),
         Command::Info(a) => cmd::info::run(a),
+        Command::Simulate(a) => cmd::simulate::run(a),
     };
     match result {
         Ok(code) => code,

@@ -3,6 +3,7 @@
 pub mod beacon;
 pub mod codebook;
 pub mod info;
+pub mod simulate;
 
 use anyhow::{bail, Context, Result};
 use beacon_core::Id;

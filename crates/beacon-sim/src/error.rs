@@ -30,7 +30,15 @@ pub enum SimError {
 }
 
 impl SimError {
-    pub(crate) fn invalid(field: impl Into<String>, value: impl ToString, reason: &'static str) -> Self {
-        SimError::Invalid { field: field.into(), value: value.to_string(), reason }
+    pub(crate) fn invalid(
+        field: impl Into<String>,
+        value: impl ToString,
+        reason: &'static str,
+    ) -> Self {
+        SimError::Invalid {
+            field: field.into(),
+            value: value.to_string(),
+            reason,
+        }
     }
 }

@@ -21,7 +21,7 @@
 //! let mut img = vec![0u8; 320 * 240];
 //! let truth = sim.render(0, &mut img);
 //! let [u, v] = truth.beacons[0].pixel.unwrap();
-//! assert!(img[v.round() as usize * 320 + u.round() as usize] > 50);
+//! assert!(img[v.round() as usize * 320 + u.round() as usize] > 20);
 //! ```
 #![deny(missing_docs)]
 

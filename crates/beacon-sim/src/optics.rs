@@ -27,7 +27,10 @@ impl Radiometry {
         let point_e = area * per_joule * exposure;
         // A pixel subtends (1 / focal_px)^2 sr.
         let extended_e = point_e / (cam.focal_px * cam.focal_px);
-        Radiometry { point_e, extended_e }
+        Radiometry {
+            point_e,
+            extended_e,
+        }
     }
 }
 
@@ -87,12 +90,22 @@ impl Rect {
 
     /// Smallest rectangle holding both.
     pub fn union(self, o: Rect) -> Rect {
-        Rect { x0: self.x0.min(o.x0), y0: self.y0.min(o.y0), x1: self.x1.max(o.x1), y1: self.y1.max(o.y1) }
+        Rect {
+            x0: self.x0.min(o.x0),
+            y0: self.y0.min(o.y0),
+            x1: self.x1.max(o.x1),
+            y1: self.y1.max(o.y1),
+        }
     }
 
     /// Intersection of the two; `None` if empty.
     pub fn intersect(self, o: Rect) -> Option<Rect> {
-        let r = Rect { x0: self.x0.max(o.x0), y0: self.y0.max(o.y0), x1: self.x1.min(o.x1), y1: self.y1.min(o.y1) };
+        let r = Rect {
+            x0: self.x0.max(o.x0),
+            y0: self.y0.max(o.y0),
+            x1: self.x1.min(o.x1),
+            y1: self.y1.min(o.y1),
+        };
         (r.x0 < r.x1 && r.y0 < r.y1).then_some(r)
     }
 
@@ -180,7 +193,9 @@ impl Psf {
             }
         };
         let core_w = 1.0 - self.halo_weight - self.glare_weight;
-        let mut r = gauss_r(core_w, sc).max(gauss_r(self.halo_weight, sh)).max(1.0);
+        let mut r = gauss_r(core_w, sc)
+            .max(gauss_r(self.halo_weight, sh))
+            .max(1.0);
         let a = self.glare_alpha;
         let glare_peak = self.glare_weight * p.electrons * 0.5 / (std::f64::consts::PI * a * a);
         if glare_peak > NEGLIGIBLE_E {
@@ -271,8 +286,18 @@ mod tests {
     fn point_source_energy_is_conserved_without_glare() {
         let mut p = psf();
         p.glare_weight = 0.0;
-        let src = PointSource { u: 20.4, v: 19.7, electrons: 1000.0, spread_px: 0.3 };
-        let rect = Rect { x0: 0, y0: 0, x1: 40, y1: 40 };
+        let src = PointSource {
+            u: 20.4,
+            v: 19.7,
+            electrons: 1000.0,
+            spread_px: 0.3,
+        };
+        let rect = Rect {
+            x0: 0,
+            y0: 0,
+            x1: 40,
+            y1: 40,
+        };
         let mut acc = vec![0.0f32; rect.area()];
         let mut tmp = Vec::new();
         p.add(&src, rect, &mut acc, &mut tmp);
@@ -287,20 +312,33 @@ mod tests {
             pixel_fractions(19.7, p.core_sigma, 0, &mut g);
             f64::from(f[22] * g[20])
         };
-        assert!(f64::from(at(22, 20)) > 3.0 * core_only, "{} vs {core_only}", at(22, 20));
+        assert!(
+            f64::from(at(22, 20)) > 3.0 * core_only,
+            "{} vs {core_only}",
+            at(22, 20)
+        );
     }
 
     #[test]
     fn box_radius_bounds_the_source() {
         let p = psf();
-        let src = PointSource { u: 100.0, v: 100.0, electrons: 1e6, spread_px: 0.0 };
+        let src = PointSource {
+            u: 100.0,
+            v: 100.0,
+            electrons: 1e6,
+            spread_px: 0.0,
+        };
         let r = p.radius(&src);
         // At the box edge the glare wing has dropped to the negligible level.
         let a = p.glare_alpha;
-        let edge = p.glare_weight * 1e6 * 0.5 / (std::f64::consts::PI * a * a)
+        let edge = p.glare_weight * 1e6 * 0.5
+            / (std::f64::consts::PI * a * a)
             / (1.0 + r * r / (a * a)).powf(1.5);
         assert!(edge <= NEGLIGIBLE_E * 1.01, "{edge}");
-        let faint = PointSource { electrons: 10.0, ..src };
+        let faint = PointSource {
+            electrons: 10.0,
+            ..src
+        };
         assert!(p.radius(&faint) < 5.0);
     }
 
@@ -316,7 +354,10 @@ mod tests {
     fn radiometry_follows_the_aperture() {
         let cam = CameraConfig::default();
         let r = Radiometry::new(&cam);
-        let f2 = Radiometry::new(&CameraConfig { f_number: 4.0, ..cam });
+        let f2 = Radiometry::new(&CameraConfig {
+            f_number: 4.0,
+            ..cam
+        });
         assert!((f2.point_e / r.point_e - 4.0).abs() < 1e-9);
         assert!((r.extended_e * 2000.0 * 2000.0 - r.point_e).abs() < 1e-6 * r.point_e);
     }

@@ -13,7 +13,7 @@ use crate::rng::{hash3, mix64, NormalTable, SplitMix, GOLDEN};
 use crate::road::{Motion, Road};
 use crate::scenario::Scenario;
 use crate::scene::{Background, Layout, PROFILE_HALF, TEX_SIZE};
-use crate::sensor::{LevelTables, Sensor, LEVELS};
+use crate::sensor::{LevelTables, Sensor, EXACT, LEVELS, LUT_SIZE};
 
 /// A pose in the world frame (`x` forward along the road at the start, `y` left, `z` up).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -151,6 +151,7 @@ pub struct Scratch {
     clusters: Vec<Rect>,
     acc: Vec<f32>,
     tmp: Vec<f32>,
+    levels: Vec<u8>,
 }
 
 thread_local! {
@@ -221,16 +222,28 @@ fn non_negative(field: &str, v: f64) -> Result<f64, SimError> {
 fn validate(sc: &Scenario) -> Result<(), SimError> {
     let c = &sc.camera;
     if !(1..=16384).contains(&c.width) {
-        return Err(SimError::invalid("camera.width", c.width, "must be 1..=16384"));
+        return Err(SimError::invalid(
+            "camera.width",
+            c.width,
+            "must be 1..=16384",
+        ));
     }
     if !(1..=16384).contains(&c.height) {
-        return Err(SimError::invalid("camera.height", c.height, "must be 1..=16384"));
+        return Err(SimError::invalid(
+            "camera.height",
+            c.height,
+            "must be 1..=16384",
+        ));
     }
     positive("camera.focal_px", c.focal_px)?;
     positive("camera.fps", c.fps)?;
     positive("camera.exposure_us", c.exposure_us)?;
     if c.exposure_us * 1e-6 > 1.0 / c.fps {
-        return Err(SimError::invalid("camera.exposure_us", c.exposure_us, "is longer than a frame"));
+        return Err(SimError::invalid(
+            "camera.exposure_us",
+            c.exposure_us,
+            "is longer than a frame",
+        ));
     }
     if let Some(p) = c.principal_point {
         finite("camera.principal_point[0]", p[0])?;
@@ -260,7 +273,11 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
     non_negative("sensor.dark_current_e_per_s", s.dark_current_e_per_s)?;
     positive("sensor.full_well_e", s.full_well_e)?;
     if !(0.0..=0.01).contains(&s.hot_pixel_fraction) {
-        return Err(SimError::invalid("sensor.hot_pixel_fraction", s.hot_pixel_fraction, "must be in 0..=0.01"));
+        return Err(SimError::invalid(
+            "sensor.hot_pixel_fraction",
+            s.hot_pixel_fraction,
+            "must be in 0..=0.01",
+        ));
     }
     non_negative("sensor.hot_pixel_mean_dn", s.hot_pixel_mean_dn)?;
     let o = &sc.optics;
@@ -280,11 +297,19 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
     non_negative("led.group_radius_m", sc.led.group_radius_m)?;
     non_negative("led.group_intensity_w_sr", sc.led.group_intensity_w_sr)?;
     if !(sc.led.half_angle_deg > 0.0 && sc.led.half_angle_deg < 90.0) {
-        return Err(SimError::invalid("led.half_angle_deg", sc.led.half_angle_deg, "must be in (0, 90)"));
+        return Err(SimError::invalid(
+            "led.half_angle_deg",
+            sc.led.half_angle_deg,
+            "must be in (0, 90)",
+        ));
     }
     positive("duration_s", sc.duration_s)?;
     if sc.duration_s * c.fps > 10_000_000.0 {
-        return Err(SimError::invalid("duration_s", sc.duration_s, "gives more than 10 million frames"));
+        return Err(SimError::invalid(
+            "duration_s",
+            sc.duration_s,
+            "gives more than 10 million frames",
+        ));
     }
     for (k, b) in sc.beacons.iter().enumerate() {
         for (j, &p) in b.position.iter().enumerate() {
@@ -295,7 +320,11 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
         }
         non_negative(&format!("beacons[{k}].phase_ms"), b.phase_ms)?;
         if !(b.clock_ppm.is_finite() && b.clock_ppm.abs() < 100_000.0) {
-            return Err(SimError::invalid(format!("beacons[{k}].clock_ppm"), b.clock_ppm, "must be within +-100000"));
+            return Err(SimError::invalid(
+                format!("beacons[{k}].clock_ppm"),
+                b.clock_ppm,
+                "must be within +-100000",
+            ));
         }
         non_negative(&format!("beacons[{k}].brightness"), b.brightness)?;
         positive(&format!("beacons[{k}].bit_period_ms"), b.bit_period_ms)?;
@@ -307,7 +336,11 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
         };
         positive(&format!("road.segments[{k}].length_m"), len)?;
         if !(radius.is_finite() && radius.abs() >= 1.0) {
-            return Err(SimError::invalid(format!("road.segments[{k}].radius_m"), radius, "must be finite with |radius| >= 1"));
+            return Err(SimError::invalid(
+                format!("road.segments[{k}].radius_m"),
+                radius,
+                "must be finite with |radius| >= 1",
+            ));
         }
     }
     finite("trajectory.start_s_m", sc.trajectory.start_s_m)?;
@@ -316,7 +349,11 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
         crate::scenario::SpeedProfile::Constant { speed_mps } => {
             non_negative("trajectory.speed.speed_mps", *speed_mps)?;
         }
-        crate::scenario::SpeedProfile::Accelerate { start_mps, accel_mps2, max_mps } => {
+        crate::scenario::SpeedProfile::Accelerate {
+            start_mps,
+            accel_mps2,
+            max_mps,
+        } => {
             non_negative("trajectory.speed.start_mps", *start_mps)?;
             non_negative("trajectory.speed.accel_mps2", *accel_mps2)?;
             non_negative("trajectory.speed.max_mps", *max_mps)?;
@@ -327,7 +364,11 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
                 finite(&format!("trajectory.speed.points[{k}][0]"), p[0])?;
                 non_negative(&format!("trajectory.speed.points[{k}][1]"), p[1])?;
                 if p[0] <= prev {
-                    return Err(SimError::invalid(format!("trajectory.speed.points[{k}][0]"), p[0], "times must increase"));
+                    return Err(SimError::invalid(
+                        format!("trajectory.speed.points[{k}][0]"),
+                        p[0],
+                        "times must increase",
+                    ));
                 }
                 prev = p[0];
             }
@@ -350,7 +391,11 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
     non_negative("scene.sky_radiance", sc_.sky_radiance)?;
     non_negative("scene.ground_radiance", sc_.ground_radiance)?;
     if !(0.0..=1.5).contains(&sc_.texture_contrast) {
-        return Err(SimError::invalid("scene.texture_contrast", sc_.texture_contrast, "must be in 0..=1.5"));
+        return Err(SimError::invalid(
+            "scene.texture_contrast",
+            sc_.texture_contrast,
+            "must be in 0..=1.5",
+        ));
     }
     if let Some(sun) = &sc_.sun {
         finite("scene.sun.azimuth_deg", sun.azimuth_deg)?;
@@ -366,13 +411,21 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
     non_negative("scene.glints.min_radiance", g.min_radiance)?;
     non_negative("scene.glints.max_radiance", g.max_radiance)?;
     if g.static_count + g.moving_count > 100_000 {
-        return Err(SimError::invalid("scene.glints.static_count", g.static_count, "too many glints (limit 100000)"));
+        return Err(SimError::invalid(
+            "scene.glints.static_count",
+            g.static_count,
+            "too many glints (limit 100000)",
+        ));
     }
     if let Some(l) = &sc_.street_lamps {
         finite("scene.street_lamps.first_s_m", l.first_s_m)?;
         non_negative("scene.street_lamps.spacing_m", l.spacing_m)?;
         if l.spacing_m > 0.0 && l.spacing_m < 1.0 {
-            return Err(SimError::invalid("scene.street_lamps.spacing_m", l.spacing_m, "must be 0 (none) or >= 1"));
+            return Err(SimError::invalid(
+                "scene.street_lamps.spacing_m",
+                l.spacing_m,
+                "must be 0 (none) or >= 1",
+            ));
         }
         finite("scene.street_lamps.lateral_m", l.lateral_m)?;
         finite("scene.street_lamps.height_m", l.height_m)?;
@@ -381,13 +434,21 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
     }
     let h = &sc_.headlights;
     if h.count > 10_000 {
-        return Err(SimError::invalid("scene.headlights.count", h.count, "too many vehicles (limit 10000)"));
+        return Err(SimError::invalid(
+            "scene.headlights.count",
+            h.count,
+            "too many vehicles (limit 10000)",
+        ));
     }
     non_negative("scene.headlights.speed_mps", h.speed_mps)?;
     finite("scene.headlights.lane_offset_m", h.lane_offset_m)?;
     non_negative("scene.headlights.intensity_w_sr", h.intensity_w_sr)?;
     if !(h.half_angle_deg > 0.0 && h.half_angle_deg < 90.0) {
-        return Err(SimError::invalid("scene.headlights.half_angle_deg", h.half_angle_deg, "must be in (0, 90)"));
+        return Err(SimError::invalid(
+            "scene.headlights.half_angle_deg",
+            h.half_angle_deg,
+            "must be in (0, 90)",
+        ));
     }
     Ok(())
 }
@@ -399,9 +460,10 @@ impl Simulator {
         validate(&scenario)?;
         let cam = &scenario.camera;
         let (width, height) = (cam.width, cam.height);
-        let [cx, cy] = cam
-            .principal_point
-            .unwrap_or([(f64::from(width) - 1.0) / 2.0, (f64::from(height) - 1.0) / 2.0]);
+        let [cx, cy] = cam.principal_point.unwrap_or([
+            (f64::from(width) - 1.0) / 2.0,
+            (f64::from(height) - 1.0) / 2.0,
+        ]);
         let frames = (scenario.duration_s * cam.fps + 1e-9).floor() as usize;
         let road = Road::new(&scenario.road);
         let motion = Motion::new(&scenario.trajectory.speed);
@@ -417,11 +479,20 @@ impl Simulator {
             .vibration
             .frequencies_hz
             .iter()
-            .map(|_| (rng.range(0.0, std::f64::consts::TAU), rng.range(0.0, std::f64::consts::TAU)))
+            .map(|_| {
+                (
+                    rng.range(0.0, std::f64::consts::TAU),
+                    rng.range(0.0, std::f64::consts::TAU),
+                )
+            })
             .collect();
         let mut beacons = Vec::with_capacity(scenario.beacons.len());
         for (k, b) in scenario.beacons.iter().enumerate() {
-            let id = Id::parse(&b.id).map_err(|source| SimError::BadId { index: k, id: b.id.clone(), source })?;
+            let id = Id::parse(&b.id).map_err(|source| SimError::BadId {
+                index: k,
+                id: b.id.clone(),
+                source,
+            })?;
             let position = Vector3::new(b.position[0], b.position[1], b.position[2]);
             let yaw = match b.facing_yaw_deg {
                 Some(y) => y.to_radians(),
@@ -440,7 +511,10 @@ impl Simulator {
             beacons.push(BeaconModel {
                 id_str: id.to_string(),
                 id,
-                code: LineCode { bit_period_ns, phase_ns },
+                code: LineCode {
+                    bit_period_ns,
+                    phase_ns,
+                },
                 clock_scale: 1.0 + b.clock_ppm * 1e-6,
                 position,
                 normal,
@@ -465,10 +539,13 @@ impl Simulator {
             .profile_e
             .iter()
             .map(|&e| {
-                (e / levels.step_e * 65536.0 / f64::from(crate::scene::TEX_ONE)).round().max(0.0) as u32
+                (e / levels.step_e * 65536.0 / f64::from(crate::scene::TEX_ONE))
+                    .round()
+                    .max(0.0) as u32
             })
             .collect();
-        let n_hot = (f64::from(width) * f64::from(height) * scenario.sensor.hot_pixel_fraction).round() as usize;
+        let n_hot = (f64::from(width) * f64::from(height) * scenario.sensor.hot_pixel_fraction)
+            .round() as usize;
         let mut hot_rng = SplitMix::new(seed, 0x407);
         let npix = u64::from(width) * u64::from(height);
         let hot_pixels = (0..n_hot)
@@ -580,15 +657,20 @@ impl Simulator {
         let k = (speed / v.ref_speed_mps).max(0.0);
         let n = self.vib_phases.len().max(1) as f64;
         let amp = (2.0 / n).sqrt();
-        let pitch_rms = (v.pitch_rms_deg_idle + (v.pitch_rms_deg_at_ref - v.pitch_rms_deg_idle) * k).max(0.0);
-        let yaw_rms = (v.yaw_rms_deg_idle + (v.yaw_rms_deg_at_ref - v.yaw_rms_deg_idle) * k).max(0.0);
+        let pitch_rms =
+            (v.pitch_rms_deg_idle + (v.pitch_rms_deg_at_ref - v.pitch_rms_deg_idle) * k).max(0.0);
+        let yaw_rms =
+            (v.yaw_rms_deg_idle + (v.yaw_rms_deg_at_ref - v.yaw_rms_deg_idle) * k).max(0.0);
         let (mut p, mut y) = (0.0, 0.0);
         for (&f, &(pp, py)) in v.frequencies_hz.iter().zip(&self.vib_phases) {
             let w = std::f64::consts::TAU * f * t;
             p += (w + pp).sin();
             y += (w * 1.13 + py).sin();
         }
-        ((p * amp * pitch_rms).to_radians(), (y * amp * yaw_rms).to_radians())
+        (
+            (p * amp * pitch_rms).to_radians(),
+            (y * amp * yaw_rms).to_radians(),
+        )
     }
 
     fn geometry(&self, i: usize) -> FrameGeom {
@@ -599,12 +681,28 @@ impl Simulator {
         let rp = self.road.at(s);
         let [x, y] = self.road.point(s, self.scenario.trajectory.lane_offset_m);
         let (vp, vy) = self.vibration(t, speed);
-        let vehicle = Pose { x, y, z: 0.0, yaw: rp.heading + vy, pitch: vp, roll: 0.0, speed };
+        let vehicle = Pose {
+            x,
+            y,
+            z: 0.0,
+            yaw: rp.heading + vy,
+            pitch: vp,
+            roll: 0.0,
+            speed,
+        };
         let r_vehicle = Rotation3::from_euler_angles(vehicle.roll, vehicle.pitch, vehicle.yaw);
         let centre = Vector3::new(x, y, 0.0) + r_vehicle * self.mount_t;
         let r_cam = r_vehicle * self.mount_r;
         let (roll, pitch, yaw) = r_cam.euler_angles();
-        let camera = Pose { x: centre.x, y: centre.y, z: centre.z, yaw, pitch, roll, speed };
+        let camera = Pose {
+            x: centre.x,
+            y: centre.y,
+            z: centre.z,
+            yaw,
+            pitch,
+            roll,
+            speed,
+        };
         let world_to_body = *r_cam.matrix();
         let world_to_body = world_to_body.transpose();
         let mut g = FrameGeom {
@@ -643,7 +741,11 @@ impl Simulator {
         if zo <= 1e-3 {
             return None;
         }
-        Some((self.cx + self.focal * xo / zo, self.cy + self.focal * yo / zo, zo))
+        Some((
+            self.cx + self.focal * xo / zo,
+            self.cy + self.focal * yo / zo,
+            zo,
+        ))
     }
 
     fn project(&self, g: &FrameGeom, p: &Vector3<f64>) -> Option<(f64, f64, f64)> {
@@ -662,7 +764,10 @@ impl Simulator {
     }
 
     fn inside(&self, u: f64, v: f64) -> bool {
-        u >= -0.5 && v >= -0.5 && u < f64::from(self.width) - 0.5 && v < f64::from(self.height) - 0.5
+        u >= -0.5
+            && v >= -0.5
+            && u < f64::from(self.width) - 0.5
+            && v < f64::from(self.height) - 0.5
     }
 
     /// Renders frame `i` into `buf`, filling `truth` (its vectors reused) and using `scratch`
@@ -670,9 +775,20 @@ impl Simulator {
     ///
     /// # Panics
     /// If `buf.len() != width * height`.
-    pub fn render_into(&self, i: usize, buf: &mut [u8], truth: &mut FrameTruth, scratch: &mut Scratch) {
+    pub fn render_into(
+        &self,
+        i: usize,
+        buf: &mut [u8],
+        truth: &mut FrameTruth,
+        scratch: &mut Scratch,
+    ) {
         let (w, h) = (self.width as usize, self.height as usize);
-        assert_eq!(buf.len(), w * h, "frame buffer must hold width * height = {} bytes", w * h);
+        assert_eq!(
+            buf.len(),
+            w * h,
+            "frame buffer must hold width * height = {} bytes",
+            w * h
+        );
         let g = self.geometry(i);
         truth.frame = i;
         truth.t_ns = g.t_ns;
@@ -708,20 +824,41 @@ impl Simulator {
         }
     }
 
-    /// Level index of the background at a pixel, exactly as the fast path computes it.
-    #[inline]
-    fn background_level(&self, g: &FrameGeom, x: usize, y: usize) -> usize {
-        let x_mid = (x & !15) + 8;
-        let y_rel = (y as f64 - (g.horizon0 + g.horizon_slope * x_mid as f64)).round() as i64;
-        let pi = (y_rel + i64::from(PROFILE_HALF)).clamp(0, 2 * i64::from(PROFILE_HALF) - 1) as usize;
-        let ty = (y_rel.rem_euclid(TEX_SIZE as i64)) as usize;
-        let tx = ((x as i64 + g.tex_shift).rem_euclid(TEX_SIZE as i64)) as usize;
-        let tex = u32::from(self.background.texture[ty * TEX_SIZE + tx]);
-        (((self.profile_q[pi] * tex + 32768) >> 16) as usize).min(LEVELS - 1)
+    /// Background levels of row `y`, columns `x0..x0 + out.len()`, exactly as the fast path
+    /// computes them (the horizon offset is taken at the middle of each 16-column block).
+    fn background_levels(&self, g: &FrameGeom, y: usize, x0: usize, out: &mut [u8]) {
+        let tex = &self.background.texture;
+        for (i, o) in out.iter_mut().enumerate() {
+            let x = x0 + i;
+            let (pq, trow) = self.row_block(g, y, x & !15, tex);
+            let tx = (x as i64 + g.tex_shift).rem_euclid(TEX_SIZE as i64) as usize;
+            *o = level_of(pq, trow[tx]);
+        }
     }
 
-    /// The fast path: every pixel from its background level and 32 hashed bits, two pixels per
-    /// hash, through the level's quantile table.
+    /// Row-profile factor and texture row of the 16-column block starting at `xb` in row `y`.
+    #[inline(always)]
+    fn row_block<'t>(
+        &self,
+        g: &FrameGeom,
+        y: usize,
+        xb: usize,
+        tex: &'t [u8],
+    ) -> (u32, &'t [u8; TEX_SIZE]) {
+        let x_mid = (xb + 8) as f64;
+        let y_rel = (y as f64 - (g.horizon0 + g.horizon_slope * x_mid)).round() as i64;
+        let pi =
+            (y_rel + i64::from(PROFILE_HALF)).clamp(0, 2 * i64::from(PROFILE_HALF) - 1) as usize;
+        let ty = y_rel.rem_euclid(TEX_SIZE as i64) as usize;
+        let trow: &[u8; TEX_SIZE] = tex[ty * TEX_SIZE..(ty + 1) * TEX_SIZE]
+            .try_into()
+            .expect("texture rows are TEX_SIZE long");
+        (self.profile_q[pi], trow)
+    }
+
+    /// The fast path: every pixel from its background level and 16 hashed bits (four pixels
+    /// per 64-bit hash) through the level's quantile table; bins marked exact re-hash for
+    /// more bits.
     fn render_background(&self, g: &FrameGeom, buf: &mut [u8]) {
         let w = self.width as usize;
         let frame_seed = hash3(self.seed, g.index as u64, 0xb6, 0);
@@ -730,19 +867,21 @@ impl Simulator {
             let row_seed = mix64(frame_seed ^ (y as u64).wrapping_mul(GOLDEN));
             for (c, chunk) in row.chunks_mut(16).enumerate() {
                 let x0 = c * 16;
-                let x_mid = x0 + 8;
-                let y_rel = (y as f64 - (g.horizon0 + g.horizon_slope * x_mid as f64)).round() as i64;
-                let pi = (y_rel + i64::from(PROFILE_HALF)).clamp(0, 2 * i64::from(PROFILE_HALF) - 1) as usize;
-                let pq = self.profile_q[pi];
-                let ty = (y_rel.rem_euclid(TEX_SIZE as i64)) as usize;
-                let trow = &tex[ty * TEX_SIZE..(ty + 1) * TEX_SIZE];
+                let (pq, trow) = self.row_block(g, y, x0, tex);
                 let tx0 = (x0 as i64 + g.tex_shift).rem_euclid(TEX_SIZE as i64) as usize;
-                for (pair, px) in chunk.chunks_mut(2).enumerate() {
-                    let hsh = mix64(row_seed.wrapping_add((((x0 >> 1) + pair) as u64).wrapping_mul(GOLDEN)));
-                    for (k, p) in px.iter_mut().enumerate() {
-                        let tx = (tx0 + pair * 2 + k) & (TEX_SIZE - 1);
-                        let level = (((pq * u32::from(trow[tx]) + 32768) >> 16) as usize).min(LEVELS - 1);
-                        *p = self.levels.sample(level, (hsh >> (32 * k)) as u32);
+                for (q, quad) in chunk.chunks_mut(4).enumerate() {
+                    let counter = ((x0 >> 2) + q) as u64;
+                    let hsh = wyrand(row_seed, counter);
+                    for (k, p) in quad.iter_mut().enumerate() {
+                        let level = level_of(pq, trow[(tx0 + q * 4 + k) & (TEX_SIZE - 1)]) as usize;
+                        let bin = (hsh >> (16 * k)) as usize & (LUT_SIZE - 1);
+                        let v = self.levels.row(level)[bin];
+                        *p = if v == EXACT {
+                            let more = wyrand(row_seed ^ 0x5bd1_e995, counter * 4 + k as u64);
+                            self.levels.sample_exact(level, bin, more as u32)
+                        } else {
+                            v
+                        };
                     }
                 }
             }
@@ -761,7 +900,11 @@ impl Simulator {
             rect = Some(rect.map_or(b, |a| a.union(b)));
         }
         match rect.and_then(|r| r.clip(self.width, self.height)) {
-            Some(rect) => scratch.items.push(Item { rect, kind: Kind::Points { start, len }, beacon }),
+            Some(rect) => scratch.items.push(Item {
+                rect,
+                kind: Kind::Points { start, len },
+                beacon,
+            }),
             None => scratch.points.truncate(start),
         }
     }
@@ -778,7 +921,9 @@ impl Simulator {
             bt.distance_m = d;
             bt.peak_dn = 0.0;
             let proj = self.project(g, &b.position);
-            bt.pixel = proj.filter(|&(u, v, _)| self.inside(u, v)).map(|(u, v, _)| [u, v]);
+            bt.pixel = proj
+                .filter(|&(u, v, _)| self.inside(u, v))
+                .map(|(u, v, _)| [u, v]);
             let cos_theta = b.normal.dot(&to_cam) / d;
             bt.in_view = bt.pixel.is_some() && cos_theta > 0.0;
             // Symbol shown during the exposure: at most one edge inside 100 us.
@@ -787,7 +932,10 @@ impl Simulator {
             let s0 = symbol_at(&b.id, &b.code, tb0);
             let edge = b.code.next_edge_after(tb0);
             let (f0, s1) = if edge < tb1 && tb1 > tb0 {
-                ((edge - tb0) as f64 / (tb1 - tb0) as f64, symbol_at(&b.id, &b.code, edge))
+                (
+                    (edge - tb0) as f64 / (tb1 - tb0) as f64,
+                    symbol_at(&b.id, &b.code, edge),
+                )
             } else {
                 (1.0, s0)
             };
@@ -800,24 +948,33 @@ impl Simulator {
             }
             // Skip beacons whose image cannot reach the frame.
             let margin = 64.0 + 2.0 * pitch * self.focal / d;
-            if u < -margin || v < -margin || u > f64::from(self.width) + margin || v > f64::from(self.height) + margin {
+            if u < -margin
+                || v < -margin
+                || u > f64::from(self.width) + margin
+                || v > f64::from(self.height) + margin
+            {
                 continue;
             }
-            let base = b.intensity * e * self.radiometry.point_e * (-self.extinction_per_m * d).exp() / (d * d)
-                * self.vignette(u, v);
+            let base =
+                b.intensity * e * self.radiometry.point_e * (-self.extinction_per_m * d).exp()
+                    / (d * d)
+                    * self.vignette(u, v);
             let (m0, m1) = (s0.mask(), s1.mask());
             let start = scratch.points.len();
             for r in 0..4 {
                 for c in 0..4 {
                     let bit = 1u16 << (4 * r + c);
-                    let wgt = if m0 & bit != 0 { f0 } else { 0.0 } + if m1 & bit != 0 { 1.0 - f0 } else { 0.0 };
+                    let wgt = if m0 & bit != 0 { f0 } else { 0.0 }
+                        + if m1 & bit != 0 { 1.0 - f0 } else { 0.0 };
                     if wgt <= 0.0 {
                         continue;
                     }
                     let p = b.position
                         + b.right * ((c as f64 - 1.5) * pitch)
                         + b.up * ((1.5 - r as f64) * pitch);
-                    let Some((gu, gv, depth)) = self.project(g, &p) else { continue };
+                    let Some((gu, gv, depth)) = self.project(g, &p) else {
+                        continue;
+                    };
                     scratch.points.push(PointSource {
                         u: gu,
                         v: gv,
@@ -846,7 +1003,14 @@ impl Simulator {
                 if let Some(rect) = Rect::around(u, v, r, r).clip(self.width, self.height) {
                     scratch.items.push(Item {
                         rect,
-                        kind: Kind::Sun(SunSpot { u, v, disc_px, disc_e, glare_e, glare_px }),
+                        kind: Kind::Sun(SunSpot {
+                            u,
+                            v,
+                            disc_px,
+                            disc_e,
+                            glare_e,
+                            glare_px,
+                        }),
                         beacon: None,
                     });
                 }
@@ -866,7 +1030,9 @@ impl Simulator {
                     (Vector3::new(p[0], p[1], gl.height), sv)
                 }
             };
-            let Some((u, v, depth)) = self.project(g, &world) else { continue };
+            let Some((u, v, depth)) = self.project(g, &world) else {
+                continue;
+            };
             if depth > 800.0 {
                 continue;
             }
@@ -879,7 +1045,10 @@ impl Simulator {
                 continue;
             }
             let tw = gl.twinkle.map_or(1.0, |(period, phase, sharp)| {
-                (std::f64::consts::TAU * x_twinkle / period + phase).cos().max(0.0).powf(sharp)
+                (std::f64::consts::TAU * x_twinkle / period + phase)
+                    .cos()
+                    .max(0.0)
+                    .powf(sharp)
             });
             let peak_e = gl.radiance * ext_e * tw * self.vignette(u, v);
             if peak_e < 0.2 {
@@ -933,16 +1102,26 @@ impl Simulator {
         if let Some(cfg) = &scene.street_lamps {
             for lamp in &self.layout.lamps {
                 let p = Vector3::new(lamp.position[0], lamp.position[1], lamp.position[2]);
-                let Some((u, v, depth)) = self.project(g, &p) else { continue };
+                let Some((u, v, depth)) = self.project(g, &p) else {
+                    continue;
+                };
                 let d = (p - g.centre).norm();
-                if d > 800.0 || !self.inside(u, v) && (u < -200.0 || v < -200.0 || u > f64::from(self.width) + 200.0 || v > f64::from(self.height) + 200.0) {
+                if d > 800.0
+                    || !self.inside(u, v)
+                        && (u < -200.0
+                            || v < -200.0
+                            || u > f64::from(self.width) + 200.0
+                            || v > f64::from(self.height) + 200.0)
+                {
                     continue;
                 }
                 let start = scratch.points.len();
                 scratch.points.push(PointSource {
                     u,
                     v,
-                    electrons: cfg.intensity_w_sr * self.radiometry.point_e * (-self.extinction_per_m * d).exp()
+                    electrons: cfg.intensity_w_sr
+                        * self.radiometry.point_e
+                        * (-self.extinction_per_m * d).exp()
                         / (d * d)
                         * self.vignette(u, v),
                     spread_px: 0.5 * cfg.size_m * self.focal / depth,
@@ -955,7 +1134,12 @@ impl Simulator {
         for veh in self.layout.vehicles.iter().filter(|v| v.headlights) {
             let Some(sv) = veh.s_at(g.t) else { continue };
             let rp = self.road.at(sv);
-            let heading = rp.heading + if veh.speed < 0.0 { std::f64::consts::PI } else { 0.0 };
+            let heading = rp.heading
+                + if veh.speed < 0.0 {
+                    std::f64::consts::PI
+                } else {
+                    0.0
+                };
             let axis = Vector3::new(heading.cos(), heading.sin(), 0.0);
             let start = scratch.points.len();
             for side in [-0.75, 0.75] {
@@ -967,14 +1151,23 @@ impl Simulator {
                 if e <= 0.0 || d > 1000.0 {
                     continue;
                 }
-                let Some((u, v, depth)) = self.project(g, &p) else { continue };
-                if u < -300.0 || v < -300.0 || u > f64::from(self.width) + 300.0 || v > f64::from(self.height) + 300.0 {
+                let Some((u, v, depth)) = self.project(g, &p) else {
+                    continue;
+                };
+                if u < -300.0
+                    || v < -300.0
+                    || u > f64::from(self.width) + 300.0
+                    || v > f64::from(self.height) + 300.0
+                {
                     continue;
                 }
                 scratch.points.push(PointSource {
                     u,
                     v,
-                    electrons: hl.intensity_w_sr * e * self.radiometry.point_e * (-self.extinction_per_m * d).exp()
+                    electrons: hl.intensity_w_sr
+                        * e
+                        * self.radiometry.point_e
+                        * (-self.extinction_per_m * d).exp()
                         / (d * d)
                         * self.vignette(u, v),
                     spread_px: 0.08 * self.focal / depth,
@@ -986,8 +1179,21 @@ impl Simulator {
 
     /// Merges overlapping item boxes, accumulates every source's mean electrons over its
     /// cluster on top of the background, and samples the sensor exactly there.
-    fn render_items(&self, g: &FrameGeom, buf: &mut [u8], truth: &mut FrameTruth, scratch: &mut Scratch) {
-        let Scratch { items, points, clusters, acc, tmp } = scratch;
+    fn render_items(
+        &self,
+        g: &FrameGeom,
+        buf: &mut [u8],
+        truth: &mut FrameTruth,
+        scratch: &mut Scratch,
+    ) {
+        let Scratch {
+            items,
+            points,
+            clusters,
+            acc,
+            tmp,
+            levels,
+        } = scratch;
         clusters.clear();
         for it in items.iter() {
             let mut r = it.rect;
@@ -1014,10 +1220,12 @@ impl Simulator {
             let (cw, ch) = (cl.width(), cl.height());
             acc.clear();
             acc.resize(cw * ch, 0.0);
+            levels.clear();
+            levels.resize(cw, 0);
             for (j, row) in acc.chunks_exact_mut(cw).enumerate() {
-                let y = cl.y0 as usize + j;
-                for (i, a) in row.iter_mut().enumerate() {
-                    *a = (self.background_level(g, cl.x0 as usize + i, y) as f64 * self.levels.step_e) as f32;
+                self.background_levels(g, cl.y0 as usize + j, cl.x0 as usize, levels);
+                for (a, &l) in row.iter_mut().zip(levels.iter()) {
+                    *a = (f64::from(l) * self.levels.step_e) as f32;
                 }
             }
             for it in items.iter().filter(|it| cl.contains(it.rect)) {
@@ -1050,11 +1258,30 @@ impl Simulator {
                 for (i, (&a, o)) in row.iter().zip(out.iter_mut()).enumerate() {
                     let idx = (y * w + cl.x0 as usize + i) as u64;
                     let hsh = mix64(frame_seed ^ idx.wrapping_mul(GOLDEN));
-                    *o = self.sensor.sample(f64::from(a), hsh, &self.normals);
+                    let mean = f64::from(a);
+                    *o = if mean < self.levels.top_e() {
+                        self.levels.sample(self.levels.level_of(mean), hsh as u32)
+                    } else {
+                        self.sensor.sample(mean, hsh, &self.normals)
+                    };
                 }
             }
         }
     }
+}
+
+/// Background level from the row-profile factor and a texture value.
+#[inline(always)]
+fn level_of(profile_q: u32, tex: u8) -> u8 {
+    ((profile_q * u32::from(tex) + 32768) >> 16).min(LEVELS as u32 - 1) as u8
+}
+
+/// wyrand at counter `n` of stream `seed`: one 64x64->128 multiply.
+#[inline(always)]
+fn wyrand(seed: u64, n: u64) -> u64 {
+    let s = seed.wrapping_add(n.wrapping_mul(0xa076_1d64_78bd_642f));
+    let r = u128::from(s) * u128::from(s ^ 0xe703_7ed1_a0b4_28db);
+    (r as u64) ^ ((r >> 64) as u64)
 }
 
 fn add_ellipse(e: &Ellipse, own: Rect, cl: Rect, acc: &mut [f32]) {
@@ -1088,7 +1315,11 @@ fn add_sun(s: &SunSpot, own: Rect, cl: Rect, acc: &mut [f32]) {
             let dx = f64::from(x) - s.u;
             let r = (dx * dx + dy * dy).sqrt();
             let cover = (s.disc_px + 0.5 - r).clamp(0.0, 1.0);
-            let glare = if r > s.disc_px { s.glare_e * (-(r - s.disc_px) * inv_l).exp() } else { s.glare_e };
+            let glare = if r > s.disc_px {
+                s.glare_e * (-(r - s.disc_px) * inv_l).exp()
+            } else {
+                s.glare_e
+            };
             let e = cover * s.disc_e + glare;
             if e > SUN_CUTOFF_E {
                 acc[row + (x - cl.x0) as usize] += e as f32;
@@ -1114,7 +1345,8 @@ impl SimFrames<'_> {
         if self.next >= self.sim.frames {
             return None;
         }
-        self.sim.render_into(self.next, &mut self.buf, &mut self.truth, &mut self.scratch);
+        self.sim
+            .render_into(self.next, &mut self.buf, &mut self.truth, &mut self.scratch);
         self.next += 1;
         Some((&self.truth, &self.buf))
     }
@@ -1127,5 +1359,269 @@ impl SimFrames<'_> {
     /// Frames left.
     pub fn remaining(&self) -> usize {
         self.sim.frames - self.next
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::{BeaconConfig, HeadlightConfig, SceneConfig};
+
+    /// A dark scene with one beacon straight ahead at camera height, nothing else.
+    fn clean(distance: f64, w: u32, h: u32, seconds: f64) -> Scenario {
+        let mut sc = Scenario::standstill(distance, seconds, crate::Lighting::Night);
+        sc.camera.width = w;
+        sc.camera.height = h;
+        sc.scene = SceneConfig {
+            street_lamps: None,
+            headlights: HeadlightConfig {
+                count: 0,
+                ..HeadlightConfig::default()
+            },
+            ..SceneConfig::night()
+        };
+        sc.sensor.hot_pixel_fraction = 0.0;
+        sc.beacons[0].position = [distance, 0.0, sc.camera.mount.height_m];
+        sc
+    }
+
+    /// Grey-level central moment mu11 over a box around `(u, v)`, background removed.
+    fn mu11(img: &[u8], w: usize, u: f64, v: f64, r: i64, floor: f64) -> f64 {
+        let (cu, cv) = (u.round() as i64, v.round() as i64);
+        let (mut m, mut mx, mut my, mut mxy) = (0.0, 0.0, 0.0, 0.0);
+        for y in cv - r..=cv + r {
+            for x in cu - r..=cu + r {
+                let p = (f64::from(img[y as usize * w + x as usize]) - floor).max(0.0);
+                m += p;
+                mx += p * x as f64;
+                my += p * y as f64;
+                mxy += p * (x * y) as f64;
+            }
+        }
+        mxy - mx * my / m
+    }
+
+    fn box_sum(img: &[u8], w: usize, u: f64, v: f64, r: i64, floor: f64) -> f64 {
+        let (cu, cv) = (u.round() as i64, v.round() as i64);
+        let mut s = 0.0;
+        for y in cv - r..=cv + r {
+            for x in cu - r..=cu + r {
+                s += f64::from(img[y as usize * w + x as usize]) - floor;
+            }
+        }
+        s
+    }
+
+    #[test]
+    fn rendered_orientation_follows_symbol_at() {
+        let sc = clean(10.0, 320, 240, 1.0);
+        let b = &sc.beacons[0];
+        let id = Id::parse(&b.id).unwrap();
+        let code = LineCode {
+            bit_period_ns: 70_000_000,
+            phase_ns: (b.phase_ms * 1e6).round() as u64,
+        };
+        let scale = 1.0 + b.clock_ppm * 1e-6;
+        let sim = Simulator::new(sc, 3).unwrap();
+        let mut img = vec![0u8; 320 * 240];
+        let (mut ones, mut zeros) = (0, 0);
+        for i in 0..sim.frame_count() {
+            let t = sim.render(i, &mut img);
+            let bt = &t.beacons[0];
+            let [u, v] = bt.pixel.unwrap();
+            let mid = ((t.t_ns as f64 + 50_000.0) * scale).round() as u64;
+            let want = symbol_at(&id, &code, mid);
+            assert_eq!(bt.bit, Some(u8::from(want == Symbol::One)), "frame {i}");
+            let m = mu11(&img, 320, u, v, 8, 2.0);
+            assert_eq!(m > 0.0, want == Symbol::One, "frame {i}: mu11 {m}");
+            if want == Symbol::One {
+                ones += 1;
+            } else {
+                zeros += 1;
+            }
+        }
+        assert!(ones > 10 && zeros > 10, "{ones} {zeros}");
+    }
+
+    #[test]
+    fn switching_inside_the_exposure_blends_the_patterns() {
+        // Edge 25 us or 75 us into frame 0's 100 us exposure.
+        for (edge_us, first_wins) in [(25.0, false), (75.0, true)] {
+            let mut sc = clean(10.0, 320, 240, 0.01);
+            sc.beacons[0].clock_ppm = 0.0;
+            // 000100110010: bit 2 is 0, bit 3 is 1; start just before the 2->3 edge.
+            sc.beacons[0].phase_ms = 3.0 * 70.0 - edge_us / 1000.0;
+            let sim = Simulator::new(sc.clone(), 1).unwrap();
+            let mut img = vec![0u8; 320 * 240];
+            let t = sim.render(0, &mut img);
+            let bt = &t.beacons[0];
+            assert_eq!(bt.bit, Some(if first_wins { 0 } else { 1 }));
+            let [u, v] = bt.pixel.unwrap();
+            let blended = mu11(&img, 320, u, v, 8, 2.0);
+            sc.beacons[0].phase_ms = 3.0 * 70.0 + 10.0;
+            let pure = Simulator::new(sc, 1).unwrap();
+            pure.render(0, &mut img);
+            let one = mu11(&img, 320, u, v, 8, 2.0);
+            assert!(one > 0.0);
+            // The blend keeps the majority's sign but is weaker than a pure symbol.
+            assert_eq!(blended > 0.0, !first_wins, "{blended}");
+            assert!(blended.abs() < 0.8 * one, "{blended} vs {one}");
+        }
+    }
+
+    #[test]
+    fn signal_falls_with_distance_squared_and_emission_angle() {
+        let signal = |sc: Scenario| {
+            let sim = Simulator::new(sc, 5).unwrap();
+            let mut img = vec![0u8; 320 * 240];
+            let mut s = 0.0;
+            for i in 0..20 {
+                let t = sim.render(i, &mut img);
+                let [u, v] = t.beacons[0].pixel.unwrap();
+                s += box_sum(&img, 320, u, v, 10, 0.0);
+                s -= box_sum(&img, 320, u - 40.0, v, 10, 0.0);
+            }
+            s / 20.0
+        };
+        let near = signal(clean(30.0, 320, 240, 0.2));
+        let far = signal(clean(60.0, 320, 240, 0.2));
+        assert!((near / far - 4.0).abs() < 0.3, "{near} {far}");
+        let mut turned = clean(30.0, 320, 240, 0.2);
+        // Turned by the half-intensity angle: half the light.
+        turned.beacons[0].facing_yaw_deg = Some(180.0 + turned.led.half_angle_deg);
+        let half = signal(turned);
+        assert!((half / near - 0.5).abs() < 0.05, "{half} {near}");
+        let mut back = clean(30.0, 320, 240, 0.2);
+        back.beacons[0].facing_yaw_deg = Some(0.0);
+        let sim = Simulator::new(back, 1).unwrap();
+        let mut img = vec![0u8; 320 * 240];
+        let t = sim.render(0, &mut img);
+        assert!(!t.beacons[0].in_view && t.beacons[0].pixel.is_some());
+        assert_eq!(t.beacons[0].peak_dn, 0.0);
+    }
+
+    #[test]
+    fn deterministic_in_seed_and_frame() {
+        let mut sc = Scenario::drive(crate::Lighting::Day);
+        sc.camera.width = 400;
+        sc.camera.height = 300;
+        sc.duration_s = 0.05;
+        let a = Simulator::new(sc.clone(), 9).unwrap();
+        let b = Simulator::new(sc.clone(), 9).unwrap();
+        let c = Simulator::new(sc, 10).unwrap();
+        let mut stream = a.frames();
+        let mut alone = vec![0u8; 400 * 300];
+        let mut other = vec![0u8; 400 * 300];
+        let mut n = 0;
+        while let Some((truth, img)) = stream.next_frame() {
+            let i = truth.frame;
+            let t_alone = b.render(i, &mut alone);
+            assert_eq!(img, &alone[..], "frame {i}");
+            assert_eq!(truth, &t_alone);
+            c.render(i, &mut other);
+            assert_ne!(img, &other[..]);
+            n += 1;
+        }
+        assert_eq!(n, 5);
+        // Out of order, on another thread.
+        let again = std::thread::scope(|s| {
+            s.spawn(|| {
+                let mut buf = vec![0u8; 400 * 300];
+                a.render(3, &mut buf);
+                buf
+            })
+            .join()
+            .unwrap()
+        });
+        b.render(3, &mut alone);
+        assert_eq!(again, alone);
+    }
+
+    #[test]
+    fn hot_pixels_stay_put() {
+        let mut sc = clean(50.0, 200, 150, 0.03);
+        sc.sensor.hot_pixel_fraction = 0.002;
+        sc.sensor.hot_pixel_mean_dn = 40.0;
+        let sim = Simulator::new(sc, 2).unwrap();
+        let (mut a, mut b) = (vec![0u8; 200 * 150], vec![0u8; 200 * 150]);
+        sim.render(0, &mut a);
+        sim.render(2, &mut b);
+        let bright: Vec<usize> = (0..a.len()).filter(|&i| a[i] > 30).collect();
+        assert!(bright.len() > 20, "{}", bright.len());
+        let kept = bright.iter().filter(|&&i| b[i] > 20).count();
+        assert!(kept * 10 >= bright.len() * 9, "{kept} of {}", bright.len());
+    }
+
+    #[test]
+    fn night_background_matches_the_noise_model() {
+        let sc = clean(50.0, 400, 300, 0.01);
+        let sim = Simulator::new(sc.clone(), 4).unwrap();
+        let mut img = vec![0u8; 400 * 300];
+        sim.render(0, &mut img);
+        // Rows well below the horizon: ground radiance times the texture (mean 1).
+        let rows = &img[250 * 400..300 * 400];
+        let mean = rows.iter().map(|&p| f64::from(p)).sum::<f64>() / rows.len() as f64;
+        let e = sc.scene.ground_radiance * sim.radiometry().extended_e;
+        let want = sc.sensor.black_level_dn + sc.sensor.gain_dn_per_e * e;
+        assert!((mean - want).abs() < 0.1, "{mean} vs {want}");
+        assert!(
+            rows.iter().all(|&p| p <= 5),
+            "night background crosses the threshold"
+        );
+    }
+
+    #[test]
+    fn street_vehicle_follows_the_curve() {
+        let sc = Scenario::street(crate::Lighting::Day);
+        let mut small = sc.clone();
+        small.camera.width = 64;
+        small.camera.height = 48;
+        small.camera.focal_px = 80.0;
+        let sim = Simulator::new(small, 1).unwrap();
+        let road = Road::new(&sc.road);
+        let mut buf = vec![0u8; 64 * 48];
+        let last = sim.frame_count() - 1;
+        let end = sim.render(last, &mut buf);
+        let start = sim.render(0, &mut buf);
+        // 300 m of a 200 m radius arc turn the heading by 1.5 rad.
+        assert!(
+            (end.vehicle.yaw - start.vehicle.yaw - 1.5).abs() < 0.01,
+            "{}",
+            end.vehicle.yaw
+        );
+        let s = road.project(end.vehicle.x, end.vehicle.y);
+        assert!(s > 950.0 && s < 1050.0, "{s}");
+        let mid = sim.render(last / 2, &mut buf);
+        let sm = road.project(mid.vehicle.x, mid.vehicle.y);
+        let lane = road.point(sm, sc.trajectory.lane_offset_m);
+        assert!((lane[0] - mid.vehicle.x).hypot(lane[1] - mid.vehicle.y) < 0.05);
+        // Beacons on both sides, each seen at some point.
+        let mut seen = vec![false; sc.beacons.len()];
+        for i in (0..=last).step_by(50) {
+            let t = sim.render(i, &mut buf);
+            for b in &t.beacons {
+                seen[b.index] |= b.in_view;
+            }
+        }
+        assert!(seen.iter().all(|&s| s), "{seen:?}");
+    }
+
+    #[test]
+    fn invalid_scenarios_name_the_field() {
+        let mut sc = Scenario::drive(crate::Lighting::Day);
+        sc.camera.fps = 0.0;
+        let e = Simulator::new(sc, 1).unwrap_err();
+        assert!(e.to_string().contains("camera.fps"), "{e}");
+        let mut sc = Scenario::drive(crate::Lighting::Day);
+        sc.beacons.push(BeaconConfig {
+            id: "010101010101".into(),
+            ..sc.beacons[0].clone()
+        });
+        let e = Simulator::new(sc, 1).unwrap_err();
+        assert!(matches!(e, SimError::BadId { index: 3, .. }), "{e}");
+        let mut sc = Scenario::drive(crate::Lighting::Day);
+        sc.beacons[1].position[2] = f64::NAN;
+        let e = Simulator::new(sc, 1).unwrap_err();
+        assert!(e.to_string().contains("beacons[1].position[2]"), "{e}");
     }
 }

@@ -35,7 +35,9 @@ pub struct SplitMix {
 impl SplitMix {
     /// A generator for `seed` and a purpose tag (so that different uses do not correlate).
     pub fn new(seed: u64, tag: u64) -> Self {
-        SplitMix { state: mix64(seed ^ tag.wrapping_mul(GOLDEN)) }
+        SplitMix {
+            state: mix64(seed ^ tag.wrapping_mul(GOLDEN)),
+        }
     }
 
     /// Next 64 random bits.
@@ -102,8 +104,12 @@ pub fn inverse_normal_cdf(p: f64) -> f64 {
         4.374_664_141_464_968,
         2.938_163_982_698_783,
     ];
-    const D: [f64; 4] =
-        [7.784_695_709_041_462e-3, 3.224_671_290_700_398e-1, 2.445_134_137_142_996, 3.754_408_661_907_416];
+    const D: [f64; 4] = [
+        7.784_695_709_041_462e-3,
+        3.224_671_290_700_398e-1,
+        2.445_134_137_142_996,
+        3.754_408_661_907_416,
+    ];
     let p = p.clamp(1e-300, 1.0 - 1e-16);
     let plow = 0.02425;
     let x = if p < plow {
@@ -139,7 +145,9 @@ impl NormalTable {
     /// Builds the table of `2^NORMAL_TABLE_BITS` mid-bin quantiles.
     pub fn new() -> Self {
         let n = 1usize << NORMAL_TABLE_BITS;
-        let q = (0..n).map(|i| inverse_normal_cdf((i as f64 + 0.5) / n as f64) as f32).collect();
+        let q = (0..n)
+            .map(|i| inverse_normal_cdf((i as f64 + 0.5) / n as f64) as f32)
+            .collect();
         NormalTable { q }
     }
 
@@ -173,7 +181,10 @@ mod tests {
     fn inverse_normal_round_trips() {
         for &p in &[1e-9, 1e-4, 0.01, 0.2, 0.5, 0.77, 0.999, 1.0 - 1e-7] {
             let x = inverse_normal_cdf(p);
-            assert!((normal_cdf(x) - p).abs() < 1e-12 * p.max(1e-3), "p {p} x {x}");
+            assert!(
+                (normal_cdf(x) - p).abs() < 1e-12 * p.max(1e-3),
+                "p {p} x {x}"
+            );
         }
         assert!((inverse_normal_cdf(0.841_344_746_068_542_9) - 1.0).abs() < 1e-9);
     }

@@ -47,14 +47,28 @@ impl Road {
             if !(length.is_finite() && length > 0.0 && curvature.is_finite()) {
                 continue;
             }
-            let p = Piece { s0: s, length, x0: x, y0: y, heading0: h, curvature };
+            let p = Piece {
+                s0: s,
+                length,
+                x0: x,
+                y0: y,
+                heading0: h,
+                curvature,
+            };
             let end = p.at(length);
             pieces.push(p);
             s += length;
             (x, y, h) = (end.x, end.y, end.heading);
         }
         if pieces.is_empty() {
-            pieces.push(Piece { s0: 0.0, length: 1.0, x0: 0.0, y0: 0.0, heading0: 0.0, curvature: 0.0 });
+            pieces.push(Piece {
+                s0: 0.0,
+                length: 1.0,
+                x0: 0.0,
+                y0: 0.0,
+                heading0: 0.0,
+                curvature: 0.0,
+            });
         }
         Road { pieces }
     }
@@ -95,7 +109,10 @@ impl Road {
     /// World `[x, y]` of the point `lateral` metres left of the centreline at `s`.
     pub fn point(&self, s: f64, lateral: f64) -> [f64; 2] {
         let p = self.at(s);
-        [p.x - lateral * p.heading.sin(), p.y + lateral * p.heading.cos()]
+        [
+            p.x - lateral * p.heading.sin(),
+            p.y + lateral * p.heading.cos(),
+        ]
     }
 
     /// Arc length of the centreline point nearest to world `(x, y)` (coarse search, then
@@ -138,14 +155,22 @@ impl Piece {
         let k = self.curvature;
         let h = self.heading0 + k * ds;
         let (x, y) = if k.abs() < 1e-12 {
-            (self.x0 + ds * self.heading0.cos(), self.y0 + ds * self.heading0.sin())
+            (
+                self.x0 + ds * self.heading0.cos(),
+                self.y0 + ds * self.heading0.sin(),
+            )
         } else {
             (
                 self.x0 + (h.sin() - self.heading0.sin()) / k,
                 self.y0 - (h.cos() - self.heading0.cos()) / k,
             )
         };
-        RoadPoint { x, y, heading: h, curvature: k }
+        RoadPoint {
+            x,
+            y,
+            heading: h,
+            curvature: k,
+        }
     }
 }
 
@@ -161,9 +186,16 @@ impl Motion {
     pub fn new(profile: &SpeedProfile) -> Motion {
         let pts: Vec<(f64, f64)> = match profile {
             SpeedProfile::Constant { speed_mps } => vec![(0.0, *speed_mps)],
-            SpeedProfile::Accelerate { start_mps, accel_mps2, max_mps } => {
+            SpeedProfile::Accelerate {
+                start_mps,
+                accel_mps2,
+                max_mps,
+            } => {
                 if *accel_mps2 > 0.0 && max_mps > start_mps {
-                    vec![(0.0, *start_mps), ((max_mps - start_mps) / accel_mps2, *max_mps)]
+                    vec![
+                        (0.0, *start_mps),
+                        ((max_mps - start_mps) / accel_mps2, *max_mps),
+                    ]
                 } else {
                     vec![(0.0, *start_mps)]
                 }
@@ -227,16 +259,25 @@ mod tests {
         let road = Road::new(&RoadConfig {
             segments: vec![
                 RoadSegment::Straight { length_m: 100.0 },
-                RoadSegment::Arc { length_m: std::f64::consts::PI * 50.0, radius_m: 100.0 },
+                RoadSegment::Arc {
+                    length_m: std::f64::consts::PI * 50.0,
+                    radius_m: 100.0,
+                },
                 RoadSegment::Straight { length_m: 10.0 },
             ],
         });
         // A quarter circle of radius 100 starting at (100, 0) heading +x ends at (200, 100).
         let p = road.at(100.0 + std::f64::consts::PI * 50.0);
-        assert!((p.x - 200.0).abs() < 1e-9 && (p.y - 100.0).abs() < 1e-9, "{p:?}");
+        assert!(
+            (p.x - 200.0).abs() < 1e-9 && (p.y - 100.0).abs() < 1e-9,
+            "{p:?}"
+        );
         assert!((p.heading - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         let q = road.at(road.length() + 5.0);
-        assert!((q.x - 200.0).abs() < 1e-9 && (q.y - 115.0).abs() < 1e-9, "{q:?}");
+        assert!(
+            (q.x - 200.0).abs() < 1e-9 && (q.y - 115.0).abs() < 1e-9,
+            "{q:?}"
+        );
         let left = road.point(50.0, 2.0);
         assert_eq!(left, [50.0, 2.0]);
         let s = road.project(150.0, 20.0);
@@ -249,7 +290,11 @@ mod tests {
 
     #[test]
     fn acceleration_integrates() {
-        let m = Motion::new(&SpeedProfile::Accelerate { start_mps: 0.0, accel_mps2: 1.0, max_mps: 8.0 });
+        let m = Motion::new(&SpeedProfile::Accelerate {
+            start_mps: 0.0,
+            accel_mps2: 1.0,
+            max_mps: 8.0,
+        });
         assert_eq!(m.at(4.0), (4.0, 8.0));
         assert_eq!(m.at(8.0), (8.0, 32.0));
         assert_eq!(m.at(10.0), (8.0, 48.0));

@@ -416,7 +416,7 @@ impl Default for SensorConfig {
 impl Default for OpticsConfig {
     fn default() -> Self {
         OpticsConfig {
-            core_sigma_px: 0.55,
+            core_sigma_px: 0.5,
             halo_weight: 0.35,
             halo_sigma_px: 1.6,
             glare_weight: 0.002,
@@ -431,7 +431,7 @@ impl Default for LedConfig {
         LedConfig {
             pitch_m: 0.015,
             group_radius_m: 0.003,
-            group_intensity_w_sr: 0.042,
+            group_intensity_w_sr: 0.05,
             half_angle_deg: 30.0,
         }
     }
@@ -439,7 +439,9 @@ impl Default for LedConfig {
 
 impl Default for RoadConfig {
     fn default() -> Self {
-        RoadConfig { segments: vec![RoadSegment::Straight { length_m: 1000.0 }] }
+        RoadConfig {
+            segments: vec![RoadSegment::Straight { length_m: 1000.0 }],
+        }
     }
 }
 
@@ -479,7 +481,7 @@ impl Default for SunConfig {
             elevation_deg: 10.0,
             disc_radius_deg: 0.27,
             radiance: 1.5e5,
-            glare_radius_deg: 0.6,
+            glare_radius_deg: 0.4,
             glare_level: 0.01,
         }
     }
@@ -532,7 +534,11 @@ impl SceneConfig {
             ground_radiance: 2.5,
             texture_contrast: 0.35,
             sun: Some(SunConfig::default()),
-            glints: GlintConfig { static_count: 30, moving_count: 8, ..GlintConfig::default() },
+            glints: GlintConfig {
+                static_count: 30,
+                moving_count: 8,
+                ..GlintConfig::default()
+            },
             street_lamps: None,
             headlights: HeadlightConfig::default(),
         }
@@ -547,7 +553,10 @@ impl SceneConfig {
             sun: None,
             glints: GlintConfig::default(),
             street_lamps: Some(StreetLampConfig::default()),
-            headlights: HeadlightConfig { count: 4, ..HeadlightConfig::default() },
+            headlights: HeadlightConfig {
+                count: 4,
+                ..HeadlightConfig::default()
+            },
         }
     }
 
@@ -598,7 +607,9 @@ impl Scenario {
         let mount = MountConfig::default();
         let (lateral, height) = (-1.5, 2.0);
         let dz = height - mount.height_m;
-        let ahead = (distance_m * distance_m - lateral * lateral - dz * dz).max(0.0).sqrt();
+        let ahead = (distance_m * distance_m - lateral * lateral - dz * dz)
+            .max(0.0)
+            .sqrt();
         Scenario {
             name: format!("standstill {distance_m} m"),
             lighting,
@@ -613,7 +624,9 @@ impl Scenario {
                 bit_period_ms: 70.0,
             }],
             road: RoadConfig {
-                segments: vec![RoadSegment::Straight { length_m: distance_m.max(0.0) + 300.0 }],
+                segments: vec![RoadSegment::Straight {
+                    length_m: distance_m.max(0.0) + 300.0,
+                }],
             },
             scene: SceneConfig::for_lighting(lighting),
             ..Scenario::default()
@@ -642,11 +655,17 @@ impl Scenario {
             lighting,
             duration_s: 22.7,
             beacons,
-            road: RoadConfig { segments: vec![RoadSegment::Straight { length_m: 600.0 }] },
+            road: RoadConfig {
+                segments: vec![RoadSegment::Straight { length_m: 600.0 }],
+            },
             trajectory: TrajectoryConfig {
                 start_s_m: 0.0,
                 lane_offset_m: 0.0,
-                speed: SpeedProfile::Accelerate { start_mps: 0.0, accel_mps2: 1.2, max_mps: 8.3 },
+                speed: SpeedProfile::Accelerate {
+                    start_mps: 0.0,
+                    accel_mps2: 1.2,
+                    max_mps: 8.3,
+                },
             },
             scene: SceneConfig::for_lighting(lighting),
             ..Scenario::default()
@@ -662,12 +681,20 @@ impl Scenario {
         let road = RoadConfig {
             segments: vec![
                 RoadSegment::Straight { length_m: 350.0 },
-                RoadSegment::Arc { length_m: 300.0, radius_m: 200.0 },
+                RoadSegment::Arc {
+                    length_m: 300.0,
+                    radius_m: 200.0,
+                },
                 RoadSegment::Straight { length_m: 350.0 },
             ],
         };
         let geometry = Road::new(&road);
-        let params = CodebookParams { bits: 12, min_distance: 2, max_run: Some(4), weight: None };
+        let params = CodebookParams {
+            bits: 12,
+            min_distance: 2,
+            max_run: Some(4),
+            weight: None,
+        };
         let book = Codebook::generate(params).expect("12-bit codebook parameters are valid");
         let ids: Vec<String> = book.iter().map(|i| i.to_string()).collect();
         let beacons = (0..24)
@@ -702,7 +729,11 @@ impl Scenario {
             trajectory: TrajectoryConfig {
                 start_s_m: 0.0,
                 lane_offset_m: -1.75,
-                speed: SpeedProfile::Accelerate { start_mps: 0.0, accel_mps2: 1.5, max_mps: 13.9 },
+                speed: SpeedProfile::Accelerate {
+                    start_mps: 0.0,
+                    accel_mps2: 1.5,
+                    max_mps: 13.9,
+                },
             },
             scene,
             ..Scenario::default()
@@ -764,8 +795,11 @@ mod tests {
     #[test]
     fn street_ids_are_distinct_and_far_apart() {
         let sc = Scenario::street(Lighting::Night);
-        let ids: Vec<beacon_core::Id> =
-            sc.beacons.iter().map(|b| beacon_core::Id::parse(&b.id).unwrap()).collect();
+        let ids: Vec<beacon_core::Id> = sc
+            .beacons
+            .iter()
+            .map(|b| beacon_core::Id::parse(&b.id).unwrap())
+            .collect();
         assert_eq!(ids.len(), 24);
         for (i, a) in ids.iter().enumerate() {
             for b in &ids[i + 1..] {

@@ -42,7 +42,11 @@ impl Background {
             .collect();
         let texture = value_noise_texture(seed, contrast);
         let texture_max = texture.iter().copied().max().unwrap_or(TEX_ONE as u8);
-        Background { profile_e, texture, texture_max }
+        Background {
+            profile_e,
+            texture,
+            texture_max,
+        }
     }
 
     /// Largest mean electrons anywhere.
@@ -61,7 +65,9 @@ fn value_noise_texture(seed: u64, contrast: f64) -> Vec<u8> {
     for (k, &(period, amp)) in octaves.iter().enumerate() {
         let cells = n / period;
         let lattice = |cx: usize, cy: usize| -> f32 {
-            let h = mix64(seed ^ ((k as u64) << 48) ^ ((cx % cells) as u64) << 24 ^ (cy % cells) as u64);
+            let h = mix64(
+                seed ^ ((k as u64) << 48) ^ ((cx % cells) as u64) << 24 ^ (cy % cells) as u64,
+            );
             (h >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
         };
         for y in 0..n {
@@ -141,7 +147,7 @@ impl Vehicle {
     /// Arc length at `t`, `None` before it enters or once it has driven 600 m.
     pub fn s_at(&self, t: f64) -> Option<f64> {
         let dt = t - self.t_enter;
-        (dt >= 0.0 && (self.speed * dt).abs() < 600.0).then(|| self.s_enter + self.speed * dt)
+        (dt >= 0.0 && (self.speed * dt).abs() < 600.0).then_some(self.s_enter + self.speed * dt)
     }
 }
 
@@ -190,14 +196,24 @@ impl Layout {
                 })
                 .collect();
             let twinkle = (rng.unit() < 0.7).then(|| {
-                (rng.log_range(3.0, 40.0), rng.range(0.0, std::f64::consts::TAU), rng.range(2.0, 8.0))
+                (
+                    rng.log_range(3.0, 40.0),
+                    rng.range(0.0, std::f64::consts::TAU),
+                    rng.range(2.0, 8.0),
+                )
             });
             Glint {
                 s,
                 lateral,
                 height,
-                size: rng.log_range(g.min_size_m.max(1e-3), g.max_size_m.max(g.min_size_m.max(1e-3))),
-                radiance: rng.log_range(g.min_radiance.max(1e-6), g.max_radiance.max(g.min_radiance.max(1e-6))),
+                size: rng.log_range(
+                    g.min_size_m.max(1e-3),
+                    g.max_size_m.max(g.min_size_m.max(1e-3)),
+                ),
+                radiance: rng.log_range(
+                    g.min_radiance.max(1e-6),
+                    g.max_radiance.max(g.min_radiance.max(1e-6)),
+                ),
                 lobes,
                 twinkle,
                 vehicle: None,
@@ -217,11 +233,25 @@ impl Layout {
             let t_enter = rng.range(-10.0, duration.max(0.0));
             let s_cam = s_start + motion.at(t_enter.max(0.0)).1;
             let (speed, lane, s_enter) = if oncoming {
-                (-rng.range(8.0, 15.0), rng.range(2.5, 4.5), s_cam + rng.range(150.0, 300.0))
+                (
+                    -rng.range(8.0, 15.0),
+                    rng.range(2.5, 4.5),
+                    s_cam + rng.range(150.0, 300.0),
+                )
             } else {
-                (rng.range(6.0, 12.0), rng.range(-2.0, -1.5), s_cam + rng.range(20.0, 150.0))
+                (
+                    rng.range(6.0, 12.0),
+                    rng.range(-2.0, -1.5),
+                    s_cam + rng.range(20.0, 150.0),
+                )
             };
-            vehicles.push(Vehicle { t_enter, s_enter, speed, lane, headlights: false });
+            vehicles.push(Vehicle {
+                t_enter,
+                s_enter,
+                speed,
+                lane,
+                headlights: false,
+            });
             let (along, across) = (rng.range(-2.0, 2.0), rng.range(-0.8, 0.8));
             let mut gl = glint(&mut rng, along, across, 0.0);
             gl.height = rng.range(0.4, 1.5);
@@ -253,12 +283,18 @@ impl Layout {
                     }
                     let side = if l.alternate && k % 2 == 1 { -1.0 } else { 1.0 };
                     let p = road.point(s, side * l.lateral_m);
-                    lamps.push(Lamp { position: [p[0], p[1], l.height_m] });
+                    lamps.push(Lamp {
+                        position: [p[0], p[1], l.height_m],
+                    });
                     k += 1;
                 }
             }
         }
-        Layout { glints, vehicles, lamps }
+        Layout {
+            glints,
+            vehicles,
+            lamps,
+        }
     }
 }
 
@@ -272,7 +308,12 @@ mod tests {
         let bg = Background::new(10.0, 8.0, 0.35, 7);
         let t = &bg.texture;
         let mean = t.iter().map(|&v| f64::from(v)).sum::<f64>() / t.len() as f64;
-        let sd = (t.iter().map(|&v| (f64::from(v) - mean).powi(2)).sum::<f64>() / t.len() as f64).sqrt();
+        let sd = (t
+            .iter()
+            .map(|&v| (f64::from(v) - mean).powi(2))
+            .sum::<f64>()
+            / t.len() as f64)
+            .sqrt();
         assert!((mean - 100.0).abs() < 5.0, "{mean}");
         assert!(sd > 5.0 && sd < 35.0, "{sd}");
         let flat = Background::new(10.0, 8.0, 0.0, 7);
@@ -289,7 +330,10 @@ mod tests {
         let motion = Motion::new(&sc.trajectory.speed);
         let a = Layout::new(&sc.scene, &road, &sc.trajectory, &motion, sc.duration_s, 1);
         let b = Layout::new(&sc.scene, &road, &sc.trajectory, &motion, sc.duration_s, 1);
-        assert_eq!(a.glints.len(), sc.scene.glints.static_count + sc.scene.glints.moving_count);
+        assert_eq!(
+            a.glints.len(),
+            sc.scene.glints.static_count + sc.scene.glints.moving_count
+        );
         assert_eq!(a.glints[3].s, b.glints[3].s);
         let c = Layout::new(&sc.scene, &road, &sc.trajectory, &motion, sc.duration_s, 2);
         assert_ne!(a.glints[3].s, c.glints[3].s);

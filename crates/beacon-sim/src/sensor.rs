@@ -94,7 +94,10 @@ impl Sensor {
             }
             // DN <= j  <=>  black + gain (k + r) < j + 0.5
             let limit = (f64::from(j) + 0.5 - self.black) / self.gain;
-            terms.iter().map(|&(k, p)| p * normal_cdf((limit - k) / self.read_e)).sum::<f64>()
+            terms
+                .iter()
+                .map(|&(k, p)| p * normal_cdf((limit - k) / self.read_e))
+                .sum::<f64>()
         };
         let mut lo = 0u8;
         while lo < 255 && cdf_at(lo) < 1e-13 {
@@ -131,73 +134,99 @@ fn poisson_inverse(mu: f64, u: f64) -> f64 {
     f64::from(k)
 }
 
-/// Bits of the noise index of the fast background path.
+/// Bits of the noise index of the table path.
 pub const LUT_BITS: u32 = 10;
-const LUT_SIZE: usize = 1 << LUT_BITS;
+/// Entries of one level's quantile table.
+pub const LUT_SIZE: usize = 1 << LUT_BITS;
 
 /// Table marker for "invert the CDF exactly" (255 itself is then found by the inversion).
-const EXACT: u8 = 255;
+pub const EXACT: u8 = 255;
 
-/// Number of background levels.
-pub const LEVELS: usize = 64;
+/// Number of mean levels in the tables.
+pub const LEVELS: usize = 256;
 
-/// Quantile tables of the DN for a ladder of background levels: the fast background path
-/// looks a pixel's DN up by (level, 10 random bits); the two outermost bins of each table fall
-/// back to exact inversion of the level's CDF with more random bits, and so do the bins that
-/// straddle a DN boundary, so the distribution is exact (to 2^-32), tails included (they decide
-/// how often plain background crosses a threshold).
+/// Means up to at least this many electrons are sampled through the tables; above, through
+/// the normal approximation of the shot noise (skewness below 0.1 there, with the read noise).
+pub const TABLE_MIN_TOP_E: f64 = 40.0;
+
+/// Quantile tables of the DN for a ladder of mean levels `0, step, .., (LEVELS-1) step`: a
+/// pixel's DN is looked up by (level, 10 random bits). The two outermost bins of each table
+/// and the bins that straddle a DN boundary hold [`EXACT`] and are resolved by inverting the
+/// level's exact CDF with more random bits, so the sampled distribution is exact (to 2^-26),
+/// tails included (they decide how often plain background crosses a threshold). Means are
+/// rounded to the ladder (`step` about 0.16 electron, 0.013 DN by default).
 #[derive(Debug, Clone)]
 pub struct LevelTables {
     /// Mean electrons (without dark current) of level `l` is `l * step_e`.
     pub step_e: f64,
-    table: Vec<u8>,
+    table: Box<[[u8; LUT_SIZE]; LEVELS]>,
     dists: Vec<(u8, Vec<f64>)>,
 }
 
 impl LevelTables {
-    /// Tables for levels `0, step, .., (LEVELS-1) * step` electrons with `step` chosen so the
-    /// top level is `max_mean_e`.
-    pub fn new(sensor: &Sensor, max_mean_e: f64) -> LevelTables {
-        let step_e = (max_mean_e.max(1e-3)) / (LEVELS - 1) as f64;
-        let mut table = vec![0u8; LEVELS * LUT_SIZE];
+    /// Tables whose top level is `max(top_e, TABLE_MIN_TOP_E)` electrons.
+    pub fn new(sensor: &Sensor, top_e: f64) -> LevelTables {
+        let top = top_e.max(TABLE_MIN_TOP_E);
+        let step_e = top / (LEVELS - 1) as f64;
+        let rows = vec![[0u8; LUT_SIZE]; LEVELS].into_boxed_slice();
+        let mut table: Box<[[u8; LUT_SIZE]; LEVELS]> =
+            rows.try_into().expect("the vector has LEVELS rows");
         let mut dists = Vec::with_capacity(LEVELS);
-        for l in 0..LEVELS {
+        for (l, row) in table.iter_mut().enumerate() {
             let (lo, cdf) = sensor.dn_distribution(l as f64 * step_e);
-            for i in 0..LUT_SIZE {
+            for (i, entry) in row.iter_mut().enumerate() {
                 let a = invert(lo, &cdf, i as f64 / LUT_SIZE as f64);
                 let b = invert(lo, &cdf, (i as f64 + 1.0) / LUT_SIZE as f64 - 1e-15);
-                // Bins that straddle a DN boundary (and the two outermost bins) are marked
-                // for exact inversion; the rest hold the one DN their whole bin maps to.
                 let exact = a != b || i == 0 || i == LUT_SIZE - 1;
-                table[l * LUT_SIZE + i] = if exact { EXACT } else { a };
+                *entry = if exact { EXACT } else { a };
             }
             dists.push((lo, cdf));
         }
-        LevelTables { step_e, table, dists }
+        LevelTables {
+            step_e,
+            table,
+            dists,
+        }
     }
 
-    /// The DN for `level` from 32 random bits.
+    /// Mean electrons of the top level.
+    pub fn top_e(&self) -> f64 {
+        self.step_e * (LEVELS - 1) as f64
+    }
+
+    /// The table of `level` (`level < LEVELS`).
+    #[inline(always)]
+    pub fn row(&self, level: usize) -> &[u8; LUT_SIZE] {
+        &self.table[level.min(LEVELS - 1)]
+    }
+
+    /// The DN for `level` from 32 random bits: the low [`LUT_BITS`] pick the bin, the rest
+    /// place the sample inside an exact bin.
     #[inline(always)]
     pub fn sample(&self, level: usize, bits: u32) -> u8 {
-        let i = (bits & (LUT_SIZE as u32 - 1)) as usize;
-        let v = self.table[level * LUT_SIZE + i];
+        let i = bits as usize & (LUT_SIZE - 1);
+        let v = self.row(level)[i];
         if v == EXACT {
-            return self.sample_tail(level, i, bits >> LUT_BITS);
+            return self.sample_exact(level, i, bits >> LUT_BITS);
         }
         v
     }
 
+    /// Exact inversion inside bin `bin` of `level`, at the position given by `frac_bits`
+    /// (up to 22 significant bits).
     #[cold]
-    fn sample_tail(&self, level: usize, bin: usize, more: u32) -> u8 {
-        let frac = (f64::from(more) + 0.5) / f64::from(1u32 << (32 - LUT_BITS));
+    pub fn sample_exact(&self, level: usize, bin: usize, frac_bits: u32) -> u8 {
+        let frac = (f64::from(frac_bits & 0x3f_ffff) + 0.5) / f64::from(1u32 << 22);
         let u = (bin as f64 + frac) / LUT_SIZE as f64;
-        let (lo, cdf) = &self.dists[level];
+        let (lo, cdf) = &self.dists[level.min(LEVELS - 1)];
         invert(*lo, cdf, u)
     }
 
-    /// The level index nearest to a mean (electrons, without dark current).
+    /// The level index nearest to a mean (electrons, without dark current), saturating at
+    /// the top level.
+    #[inline]
     pub fn level_of(&self, mean_e: f64) -> usize {
-        ((mean_e / self.step_e).round().max(0.0) as usize).min(LEVELS - 1)
+        ((mean_e / self.step_e + 0.5).max(0.0) as usize).min(LEVELS - 1)
     }
 }
 
@@ -230,7 +259,11 @@ mod tests {
             for (j, &c) in cdf.iter().enumerate() {
                 acc += counts[lo as usize + j];
                 let emp = acc as f64 / n as f64;
-                assert!((emp - c).abs() < 0.006, "mu {mu} dn {} emp {emp} cdf {c}", lo as usize + j);
+                assert!(
+                    (emp - c).abs() < 0.006,
+                    "mu {mu} dn {} emp {emp} cdf {c}",
+                    lo as usize + j
+                );
             }
         }
     }
@@ -275,9 +308,14 @@ mod tests {
         // P(DN >= 5) from the distribution vs. the table sampler.
         let want = 1.0 - cdf[(4 - lo) as usize];
         let n = 2_000_000u64;
-        let hits = (0..n).filter(|&k| t.sample(level, (mix64(k) >> 32) as u32) >= 5).count();
+        let hits = (0..n)
+            .filter(|&k| t.sample(level, (mix64(k) >> 32) as u32) >= 5)
+            .count();
         let got = hits as f64 / n as f64;
         assert!(want > 1e-4, "test level too dark: {want}");
-        assert!((got - want).abs() < 4.0 * (want / n as f64).sqrt() + 1e-5, "{got} {want}");
+        assert!(
+            (got - want).abs() < 4.0 * (want / n as f64).sqrt() + 1e-5,
+            "{got} {want}"
+        );
     }
 }

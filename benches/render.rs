@@ -1,0 +1,43 @@
+//! Rendering speed of the simulator on one core: frames per second at 1600x1200.
+//!
+//! `cargo bench --bench render` (criterion reports the throughput in frames/s).
+
+use std::hint::black_box;
+
+use beacon_sim::{FrameTruth, Lighting, Scenario, Scratch, Simulator};
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+
+fn bench_render(c: &mut Criterion) {
+    let mut group = c.benchmark_group("render");
+    group.throughput(Throughput::Elements(1));
+    group.sample_size(30);
+    let cases = [
+        ("drive_day", Scenario::drive(Lighting::Day)),
+        ("drive_night", Scenario::drive(Lighting::Night)),
+        (
+            "standstill_100m_day",
+            Scenario::standstill(100.0, 10.0, Lighting::Day),
+        ),
+        ("street_day", Scenario::street(Lighting::Day)),
+    ];
+    for (name, sc) in cases {
+        let sim = Simulator::new(sc, 1).expect("preset is valid");
+        let mut buf = vec![0u8; sim.width() as usize * sim.height() as usize];
+        let mut truth = FrameTruth::default();
+        let mut scratch = Scratch::default();
+        let n = sim.frame_count();
+        let mut i = 0usize;
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                // Walk through the run so that every phase of the drive is timed.
+                i = (i + 37) % n;
+                sim.render_into(black_box(i), &mut buf, &mut truth, &mut scratch);
+                black_box(buf[0])
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_render);
+criterion_main!(benches);
