@@ -29,6 +29,18 @@ pub fn request_name(r: &Request) -> &'static str {
     }
 }
 
+/// A starting sequence number that differs between runs, so that a stale answer left over
+/// from an earlier client is unlikely to carry the number of our first request.
+fn initial_seq() -> u8 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    (nanos ^ std::process::id())
+        .to_le_bytes()
+        .iter()
+        .fold(0u8, |a, b| a ^ b)
+}
+
 /// A client on one transport.
 #[derive(Debug)]
 pub struct Client<T> {
@@ -45,12 +57,18 @@ impl<T: Transport> Client<T> {
     pub fn new(transport: T) -> Self {
         Client {
             transport,
-            seq: 0,
+            seq: initial_seq(),
             timeout: DEFAULT_TIMEOUT,
             retries: DEFAULT_RETRIES,
             deframer: Deframer::new(),
             synced: false,
         }
+    }
+
+    /// Sets the last sequence number used (the next request uses the one after it).
+    pub fn with_last_seq(mut self, seq: u8) -> Self {
+        self.seq = seq;
+        self
     }
 
     /// Sets the time to wait for each answer.
@@ -300,6 +318,7 @@ mod tests {
         Client::new(l)
             .with_timeout(Duration::from_millis(30))
             .with_retries(2)
+            .with_last_seq(0)
     }
 
     #[test]

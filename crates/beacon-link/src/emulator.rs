@@ -196,8 +196,14 @@ impl Emulator {
                 out.clear();
                 self.feed(&buf[..n], |reply| out.extend_from_slice(reply));
                 if !out.is_empty() {
-                    port.write_all(&out).map_err(Error::Pty)?;
-                    port.flush().map_err(Error::Pty)?;
+                    match port.write_all(&out).and_then(|()| port.flush()) {
+                        Ok(()) => {}
+                        // Nobody reads the pty and its buffer is full: drop the answer, as a
+                        // USB device would, and keep serving.
+                        Err(e)
+                            if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => {}
+                        Err(e) => return Err(Error::Pty(e)),
+                    }
                 }
             }
         }
@@ -412,6 +418,40 @@ mod tests {
         let (mut c, s, h) = start(Some(file.clone()));
         assert_eq!(c.info().unwrap().store, StoreStatus::Corrupt);
         stop(s, h);
+    }
+
+    #[test]
+    fn a_client_that_never_reads_does_not_wedge_the_emulator() {
+        let pty = Pty::open().unwrap();
+        let path = pty.path.clone();
+        let stop = Arc::new(AtomicBool::new(false));
+        let stop2 = stop.clone();
+        let handle = std::thread::spawn(move || {
+            let Pty {
+                mut master, slave, ..
+            } = pty;
+            Emulator::new(None)
+                .serve(&mut master, None, &stop2)
+                .unwrap();
+            drop(slave);
+        });
+        {
+            // 4000 requests whose ~180 kB of answers nobody reads (more than a pty buffers).
+            let mut flood = SerialTransport::open(&path).unwrap();
+            let mut w = [0u8; beacon_proto::MAX_WIRE];
+            for seq in 0..4000u32 {
+                let n = beacon_proto::Request::GetInfo
+                    .encode(seq as u8, &mut w)
+                    .unwrap();
+                flood.send(&w[..n]).unwrap();
+            }
+            std::thread::sleep(Duration::from_millis(300));
+        }
+        let mut c = Client::new(SerialTransport::open(&path).unwrap())
+            .with_timeout(Duration::from_millis(1000));
+        assert_eq!(c.info().unwrap().id.to_string(), "000100110010");
+        stop.store(true, Ordering::Relaxed);
+        handle.join().unwrap();
     }
 
     #[test]

@@ -56,6 +56,12 @@ impl SerialTransport {
                 port: path.to_owned(),
                 source,
             })?;
+        // Answers a previous client never read would look like answers to our requests.
+        port.clear(serialport::ClearBuffer::Input)
+            .map_err(|source| Error::Serial {
+                port: path.to_owned(),
+                source,
+            })?;
         Ok(SerialTransport {
             port,
             name: path.to_owned(),
