@@ -51,8 +51,8 @@ pub enum Mode {
     Init,
     /// The filter is tracking: a beacon was used within `max_coast_s`.
     Tracking,
-    /// No beacon was used for longer than `max_coast_s` (or the position uncertainty grew
-    /// too large): the estimate is dead reckoning and is not a fix.
+    /// No beacon was used for longer than `max_coast_s` (the estimate is dead reckoning), or
+    /// the position standard deviation exceeds `max_position_sigma_m`: not a fix.
     Lost,
 }
 
@@ -162,7 +162,7 @@ impl Default for LocalizerConfig {
             attitude_sigma: 0.01,
             attitude_tau_s: 1.0,
             gate_chi2: 13.82,
-            min_resection_beacons: 3,
+            min_resection_beacons: 2,
             max_coast_s: 1.0,
             max_position_sigma_m: 3.0,
             reinit_after_frames: 10,
@@ -309,22 +309,28 @@ impl Localizer {
         }
         self.collect_candidates(observations);
 
-        let lost = self.t_ns.is_none_or(|_| self.mode(t_ns) == Mode::Lost);
+        let coasted = self.t_ns.is_none() || self.coasted(t_ns);
         let diverged = self.rejected_streak >= self.config.reinit_after_frames;
-        if lost || diverged {
+        if coasted || diverged {
             // A filter that merely rejects a lot (say, a persistent reflection) is kept unless
             // the resection contradicts it.
-            if self.try_resection(t_ns, diverged && !lost) {
-                return Some(self.estimate(t_ns, Mode::Init));
+            if self.try_resection(t_ns, diverged && !coasted) {
+                let mode = if self.position_sigma() > self.config.max_position_sigma_m {
+                    Mode::Lost
+                } else {
+                    Mode::Init
+                };
+                return Some(self.estimate(t_ns, mode));
             }
             if diverged {
                 self.rejected_streak = 0;
             }
         }
         self.t_ns?;
-        if self.position_sigma() > self.config.max_position_sigma_m {
-            // Linearizing around a position this uncertain lets a single bearing pull the
-            // estimate into a wrong but confident state: only a resection may restart it.
+        if coasted {
+            // After dead reckoning this long, linearizing around the prediction lets a single
+            // bearing pull the estimate into a wrong but confident state: only a resection
+            // may restart it.
             return Some(self.estimate(t_ns, Mode::Lost));
         }
         let (used, rejected) = self.kalman_update();
@@ -373,10 +379,13 @@ impl Localizer {
         true
     }
 
+    /// Whether no beacon was used for longer than `max_coast_s`.
+    fn coasted(&self, t_ns: u64) -> bool {
+        t_ns.saturating_sub(self.last_used_ns) as f64 * 1e-9 > self.config.max_coast_s
+    }
+
     fn mode(&self, t_ns: u64) -> Mode {
-        let coast = t_ns.saturating_sub(self.last_used_ns) as f64 * 1e-9;
-        let sigma = self.position_sigma();
-        if coast > self.config.max_coast_s || sigma > self.config.max_position_sigma_m {
+        if self.coasted(t_ns) || self.position_sigma() > self.config.max_position_sigma_m {
             Mode::Lost
         } else {
             Mode::Tracking

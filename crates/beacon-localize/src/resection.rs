@@ -39,6 +39,12 @@ pub(crate) struct Fix {
 const SCAN_STEP: f64 = std::f64::consts::PI / 90.0;
 /// Most minimal subsets tried.
 const MAX_SUBSETS: usize = 60;
+/// Pairs are tried as minimal subsets up to this many bearings.
+const MAX_PAIR_BEARINGS: usize = 8;
+/// Equally supported poses farther apart than this make a resection ambiguous.
+const AMBIGUITY_M: f64 = 1.0;
+/// Equally supported headings farther apart than this make a resection ambiguous.
+const AMBIGUITY_RAD: f64 = 0.05;
 /// Penalty for a bearing whose beacon would be behind the camera.
 const BEHIND_PENALTY: f64 = 1e9;
 
@@ -222,21 +228,37 @@ pub(crate) fn resect(
         return None;
     }
     let all: Vec<usize> = (0..n).collect();
-    let mut subsets: Vec<[usize; 3]> = Vec::new();
+    // Minimal subsets: pairs (two beacons fix the pose through their elevations) while there
+    // are few bearings, then triples.
+    let mut subsets: Vec<Vec<usize>> = Vec::new();
+    if (3..=MAX_PAIR_BEARINGS).contains(&n) {
+        for i in 0..n {
+            for j in i + 1..n {
+                subsets.push(vec![i, j]);
+            }
+        }
+    }
     if n >= 4 {
         'outer: for i in 0..n {
             for j in i + 1..n {
                 for k in j + 1..n {
-                    subsets.push([i, j, k]);
                     if subsets.len() >= MAX_SUBSETS {
                         break 'outer;
                     }
+                    subsets.push(vec![i, j, k]);
                 }
             }
         }
     }
-    let mut best: Option<(usize, f64, Vector3<f64>)> = None;
-    let mut consider = |q: Vector3<f64>| {
+    let mut hypotheses: Vec<(usize, f64, Vector3<f64>)> = Vec::new();
+    let mut consider = |mut q: Vector3<f64>| {
+        // Refit on the bearings that agree, so that hypotheses of the same consensus meet.
+        let members: Vec<usize> = (0..n)
+            .filter(|&i| chi2(geom, &q, &bearings[i]) < gate)
+            .collect();
+        if members.len() >= 2 {
+            q = refine(geom, q, bearings, &members).0;
+        }
         let mut count = 0;
         let mut total = 0.0;
         for b in bearings {
@@ -246,13 +268,7 @@ pub(crate) fn resect(
                 total += c;
             }
         }
-        let better = match best {
-            None => true,
-            Some((bc, bt, _)) => count > bc || (count == bc && total < bt),
-        };
-        if better {
-            best = Some((count, total, q));
-        }
+        hypotheses.push((count, total, q));
     };
     if let Some((q, _)) = solve(geom, bearings, &all) {
         consider(q);
@@ -262,6 +278,21 @@ pub(crate) fn resect(
             consider(q);
         }
     }
+    let best = hypotheses
+        .iter()
+        .copied()
+        .max_by(|a, b| a.0.cmp(&b.0).then(b.1.total_cmp(&a.1)))?;
+    // Two different poses that the same number of bearings agree with: some bearing is wrong
+    // and there is no telling which. Better no fix than a wrong one.
+    let rival = hypotheses.iter().any(|h| {
+        h.0 == best.0
+            && ((h.2.xy() - best.2.xy()).norm() > AMBIGUITY_M
+                || wrap_angle(h.2.z - best.2.z).abs() > AMBIGUITY_RAD)
+    });
+    if rival {
+        return None;
+    }
+    let best = Some(best);
     let (_, _, mut q) = best?;
     // Refine on the agreeing bearings, then re-select them once at the refined pose.
     let mut cov = Matrix3::identity();
@@ -390,6 +421,24 @@ mod tests {
             (Vector2::new(fix.x, fix.y) - truth.xy()).norm() < 1e-3,
             "{fix:?}"
         );
+    }
+
+    #[test]
+    fn three_bearings_with_a_wrong_one_give_no_fix_rather_than_a_wrong_one() {
+        let geom = geometry();
+        let truth = Vector3::new(100.0, 60.0, 0.1);
+        for wrong in 0..3 {
+            let mut b = bearings(&geom, &truth, &BEACONS[..3]);
+            b[wrong].world = Vector3::new(215.0, 50.0, 3.0);
+            let mut inlier = vec![false; 3];
+            if let Some(fix) = resect(&geom, &b, 13.8, 2, &mut inlier) {
+                assert!(
+                    (Vector2::new(fix.x, fix.y) - truth.xy()).norm() < 0.5,
+                    "{wrong}: {fix:?}"
+                );
+                assert!(!inlier[wrong]);
+            }
+        }
     }
 
     #[test]

@@ -526,9 +526,19 @@ fn out_of_order_frames_are_ignored_and_unknown_ids_reported() {
 fn no_fix_from_too_few_beacons() {
     let frames = drive(Corruption::default(), 8);
     let mut loc = Localizer::new(beacon_map(), camera(), LocalizerConfig::default()).unwrap();
-    let two = &frames[0].observations[..2];
-    assert!(loc.update(0, two).is_none());
+    let one = &frames[0].observations[..1];
+    assert!(loc.update(0, one).is_none());
     assert!(loc.outcomes().iter().all(|o| *o == Outcome::Unused));
+    // Two beacons suffice by default (their elevations give ranges); three can be required.
+    let two = &frames[0].observations[..2];
+    assert!(loc.update(0, two).is_some());
+    let three = LocalizerConfig {
+        min_resection_beacons: 3,
+        ..Default::default()
+    };
+    let mut strict = Localizer::new(beacon_map(), camera(), three).unwrap();
+    assert!(strict.update(0, two).is_none());
+    assert!(strict.update(0, &frames[0].observations[..3]).is_some());
     let e = Localizer::new(
         beacon_map(),
         camera(),
