@@ -3,4 +3,5 @@
 mod beacon;
 mod capture;
 mod codebook;
+mod simulate;
 mod util;

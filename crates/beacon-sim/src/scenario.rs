@@ -508,8 +508,8 @@ impl Default for StreetLampConfig {
             lateral_m: 6.0,
             alternate: false,
             height_m: 7.0,
-            intensity_w_sr: 0.3,
-            size_m: 0.3,
+            intensity_w_sr: 2.0,
+            size_m: 0.15,
         }
     }
 }
@@ -520,7 +520,7 @@ impl Default for HeadlightConfig {
             count: 0,
             speed_mps: 12.0,
             lane_offset_m: 3.5,
-            intensity_w_sr: 1.0,
+            intensity_w_sr: 3.0,
             half_angle_deg: 12.0,
         }
     }
