@@ -20,10 +20,17 @@ enum Command {
     Beacon(cmd::beacon::Args),
     /// Generate or check a codebook of cyclic identifiers.
     Codebook(cmd::codebook::Args),
+    /// Decode captures: detect, track and identify beacons; print a summary, write the report.
+    Decode(cmd::decode::Args),
+    /// Reproduce the paper's experiments in the simulator (tables, range curves, ablation).
+    Eval(cmd::eval::Args),
+    /// The main job: the paper's drive simulated and decoded live, with a verdict.
+    Demo(cmd::demo::Args),
     /// Show what a capture holds: image topic, frames, size, times, pixel checksums.
     Info(cmd::info::Args),
     /// Render a simulated capture (preset or TOML scenario) with ground truth to MCAP.
     Simulate(cmd::simulate::Args),
+    /// Vehicle poses from a capture, a beacon map and a camera file (JSON, CSV, MCAP).
 }
 
 fn main() -> ExitCode {
@@ -37,6 +44,9 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Beacon(a) => cmd::beacon::run(a),
         Command::Codebook(a) => cmd::codebook::run(a),
+        Command::Decode(a) => cmd::decode::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
+        Command::Demo(a) => cmd::demo::run(a),
         Command::Info(a) => cmd::info::run(a),
         Command::Simulate(a) => cmd::simulate::run(a),
     };

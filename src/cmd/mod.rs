@@ -2,7 +2,12 @@
 
 pub mod beacon;
 pub mod codebook;
+pub mod decode;
+pub mod demo;
+pub mod eval;
 pub mod info;
+pub mod plot;
+pub mod simrun;
 pub mod simulate;
 
 use anyhow::{bail, Context, Result};
@@ -24,4 +29,21 @@ pub fn parse_id_list(list: &str) -> Result<Vec<Id>> {
         bail!("the identifier list is empty");
     }
     Ok(ids)
+}
+
+/// A progress bar on stderr for `len` frames (a spinner when the length is unknown).
+pub fn progress_bar(len: Option<usize>, name: &str) -> indicatif::ProgressBar {
+    let bar = match len {
+        Some(n) => indicatif::ProgressBar::new(n as u64),
+        None => indicatif::ProgressBar::new_spinner(),
+    };
+    let style = indicatif::ProgressStyle::with_template(
+        "{msg:>20} [{bar:30}] {pos}/{len} frames ({per_sec}, eta {eta})",
+    )
+    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+    .progress_chars("=> ");
+    bar.set_style(style);
+    let short: String = name.chars().rev().take(20).collect::<Vec<_>>().into_iter().rev().collect();
+    bar.set_message(short);
+    bar
 }

@@ -2,9 +2,31 @@
 //!
 //! - [`capture`]: reading MCAP captures and frame folders as borrowed [`capture::Frame`]s,
 //!   and writing captures with ground truth and overlays.
+//! - [`label`]: thresholding and 8-connected components in one pass over the frame.
+//! - [`moments`]: image moments, Hu invariants, the Hu shape distance and orientation.
+//! - [`reference`]: the reference patch of the paper's shape test.
+//! - [`detect`]: per-frame beacon detection (paper and robust).
+//! - [`clock`]: per-beacon bit-clock recovery and bit slots.
+//! - [`identify`]: exact (paper) and likelihood identification.
+//! - [`pipeline`]: the frame-by-frame [`pipeline::Decoder`] tying it all together.
+//! - [`annotate`]: Foxglove image annotations of decoded frames.
+//! - [`eval`]: metrics against ground truth (error bits, recognition range, wrong ids).
+//! - [`report`]: the decode report of `contracts.md` section 3.
 #![deny(missing_docs)]
 
+pub mod annotate;
 pub mod capture;
+pub mod clock;
+pub mod detect;
 pub mod error;
+pub mod eval;
+pub mod identify;
+pub mod label;
+pub mod moments;
+pub mod pipeline;
+pub mod reference;
+pub mod report;
 
 pub use error::Error;
+pub use pipeline::{Decoder, DecoderConfig, Mode, Switches};
+pub use report::{Report, TrackReport};

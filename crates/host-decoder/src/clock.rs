@@ -1,0 +1,272 @@
+//! Bit-clock recovery: each beacon's true bit period and phase, estimated from its samples.
+//!
+//! A beacon's clock may be off by a fraction of a percent, and a decoder that counts bits from
+//! the nominal period adds or drops bits in long runs. [`ClockBank`] keeps a bank of
+//! hypotheses (period within `±max_error` of nominal, phase on a grid finer than a bit) and
+//! scores each by how well its bit slots hold samples of one sign: a slot that straddles a
+//! transition mixes positive and negative orientation estimates and its sum shrinks, so the
+//! score `sum over slots of |sum of the soft estimates in the slot|` is largest for the true
+//! clock. [`slots`] then cuts the samples into bits under the chosen clock.
+
+/// Clock-recovery parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClockParams {
+    /// Nominal bit period in nanoseconds.
+    pub nominal_period_ns: u64,
+    /// Largest relative clock error searched (0.01 = 1 %).
+    pub max_error: f64,
+    /// Number of period hypotheses across `±max_error`.
+    pub period_steps: usize,
+    /// Number of phase hypotheses per bit.
+    pub phase_steps: usize,
+}
+
+impl Default for ClockParams {
+    fn default() -> Self {
+        ClockParams {
+            nominal_period_ns: beacon_core::DEFAULT_BIT_PERIOD_NS,
+            max_error: 0.01,
+            period_steps: 21,
+            phase_steps: 14,
+        }
+    }
+}
+
+/// A clock hypothesis: slot `k` covers `[origin + phase + k period, origin + phase + (k+1) period)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Clock {
+    /// Bit period in nanoseconds.
+    pub period_ns: f64,
+    /// Offset of slot 0 from the track's first sample, nanoseconds, in `(-period, 0]`.
+    pub phase_ns: f64,
+}
+
+impl Clock {
+    /// Slot index of a time relative to the track origin.
+    pub fn slot_of(&self, dt_ns: f64) -> i64 {
+        ((dt_ns - self.phase_ns) / self.period_ns).floor() as i64
+    }
+
+    /// End of slot `k` relative to the origin.
+    pub fn slot_end(&self, k: i64) -> f64 {
+        self.phase_ns + (k + 1) as f64 * self.period_ns
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Hyp {
+    clock: Clock,
+    slot: i64,
+    acc: f64,
+    score: f64,
+}
+
+/// The hypothesis bank of one track.
+#[derive(Debug, Clone)]
+pub struct ClockBank {
+    hyps: Vec<Hyp>,
+    origin: Option<u64>,
+}
+
+impl ClockBank {
+    /// A bank over the hypotheses of `p`.
+    pub fn new(p: &ClockParams) -> ClockBank {
+        let nominal = p.nominal_period_ns.max(1) as f64;
+        let ps = p.period_steps.max(1);
+        let qs = p.phase_steps.max(1);
+        let mut hyps = Vec::with_capacity(ps * qs);
+        for i in 0..ps {
+            let rel = if ps == 1 {
+                0.0
+            } else {
+                -p.max_error + 2.0 * p.max_error * i as f64 / (ps - 1) as f64
+            };
+            let period = nominal * (1.0 + rel);
+            for j in 0..qs {
+                let phase = -period * j as f64 / qs as f64;
+                hyps.push(Hyp { clock: Clock { period_ns: period, phase_ns: phase }, slot: 0, acc: 0.0, score: 0.0 });
+            }
+        }
+        ClockBank { hyps, origin: None }
+    }
+
+    /// Time of the first sample (the origin of all slot indices).
+    pub fn origin(&self) -> Option<u64> {
+        self.origin
+    }
+
+    /// Adds one soft estimate in `[-1, 1]` (positive for symbol `1`).
+    pub fn push(&mut self, t_ns: u64, s: f64) {
+        let origin = *self.origin.get_or_insert(t_ns);
+        let dt = t_ns.saturating_sub(origin) as f64;
+        for h in &mut self.hyps {
+            let k = h.clock.slot_of(dt);
+            if k != h.slot {
+                h.score += h.acc.abs();
+                h.acc = 0.0;
+                h.slot = k;
+            }
+            h.acc += s;
+        }
+    }
+
+    /// Score of the hypothesis closest to `clock` (closed slots plus the open one).
+    pub fn score_of(&self, clock: &Clock) -> f64 {
+        self.hyps
+            .iter()
+            .min_by(|a, b| {
+                let da = (a.clock.period_ns - clock.period_ns).abs() + (a.clock.phase_ns - clock.phase_ns).abs();
+                let db = (b.clock.period_ns - clock.period_ns).abs() + (b.clock.phase_ns - clock.phase_ns).abs();
+                da.total_cmp(&db)
+            })
+            .map_or(0.0, |h| h.score + h.acc.abs())
+    }
+
+    /// The best clock so far (ties go to the hypothesis nearest the nominal period).
+    pub fn best(&self) -> Clock {
+        let mut best = self.hyps[0];
+        let mut best_score = f64::NEG_INFINITY;
+        let nominal = self.hyps[self.hyps.len() / 2].clock.period_ns;
+        for h in &self.hyps {
+            let s = h.score + h.acc.abs();
+            let closer = (h.clock.period_ns - nominal).abs() < (best.clock.period_ns - nominal).abs();
+            if s > best_score + 1e-9 || ((s - best_score).abs() <= 1e-9 && closer) {
+                best = *h;
+                best_score = s;
+            }
+        }
+        best.clock
+    }
+}
+
+/// One reconstructed bit slot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Slot {
+    /// Slot index relative to the track origin.
+    pub index: i64,
+    /// Mean soft estimate of the samples in the slot (0 for an erased slot).
+    pub soft: f64,
+    /// Number of samples.
+    pub samples: u32,
+    /// Time of the first sample after the slot (when the bit became known).
+    pub t_ns: u64,
+}
+
+impl Slot {
+    /// Hard bit.
+    pub fn bit(&self) -> bool {
+        self.soft > 0.0
+    }
+}
+
+/// Incremental slot cutter: feed samples in time order, get each slot once it is complete.
+#[derive(Debug, Clone, Copy)]
+pub struct SlotCutter {
+    clock: Clock,
+    origin: u64,
+    open: Option<(i64, f64, u32)>,
+}
+
+impl SlotCutter {
+    /// A cutter for `clock` with slot indices relative to `origin`.
+    pub fn new(clock: Clock, origin: u64) -> SlotCutter {
+        SlotCutter { clock, origin, open: None }
+    }
+
+    /// The clock.
+    pub fn clock(&self) -> &Clock {
+        &self.clock
+    }
+
+    /// Adds a sample; every slot completed by it (the open one, then erased slots for a gap)
+    /// goes to `emit`.
+    pub fn push(&mut self, t_ns: u64, s: f64, mut emit: impl FnMut(Slot)) {
+        let k = self.clock.slot_of(t_ns.saturating_sub(self.origin) as f64);
+        match self.open {
+            Some((ck, acc, n)) if ck == k => self.open = Some((ck, acc + s, n + 1)),
+            Some((ck, acc, n)) => {
+                emit(Slot { index: ck, soft: acc / f64::from(n), samples: n, t_ns });
+                for e in ck + 1..k {
+                    emit(Slot { index: e, soft: 0.0, samples: 0, t_ns });
+                }
+                self.open = Some((k, s, 1));
+            }
+            None => self.open = Some((k, s, 1)),
+        }
+    }
+
+    /// The open (incomplete) slot: index, mean soft value and sample count.
+    pub fn open(&self) -> Option<(i64, f64, u32)> {
+        self.open.map(|(k, acc, n)| (k, acc / f64::from(n), n))
+    }
+}
+
+/// Cuts time-ordered samples `(t_ns, soft)` into complete slots under `clock`. A slot is
+/// complete once a later sample exists; slots without samples between two others are erased
+/// (`samples == 0`, `soft == 0`), so slot indices stay aligned with the beacon's bits.
+pub fn slots(samples: &[(u64, f64)], origin: u64, clock: &Clock, out: &mut Vec<Slot>) {
+    out.clear();
+    let mut cut = SlotCutter::new(*clock, origin);
+    for &(t, s) in samples {
+        cut.push(t, s, |slot| out.push(slot));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use beacon_core::{symbol_at, Id, LineCode};
+
+    fn samples(id: &Id, code: LineCode, frames: u64, frame_ns: u64) -> Vec<(u64, f64)> {
+        (0..frames)
+            .map(|i| {
+                let t = i * frame_ns;
+                (t, if symbol_at(id, &code, t).bit() { 0.6 } else { -0.6 })
+            })
+            .collect()
+    }
+
+    fn bits_of(slots: &[Slot]) -> String {
+        slots.iter().map(|s| if s.bit() { '1' } else { '0' }).collect()
+    }
+
+    #[test]
+    fn recovers_a_half_percent_clock_error() {
+        let id = Id::parse("000100110010").unwrap();
+        for rel in [-0.005, 0.0, 0.005] {
+            let code = LineCode { bit_period_ns: (70e6 * (1.0 + rel)) as u64, phase_ns: 23_000_000 };
+            let s = samples(&id, code, 3000, 10_000_000); // 30 s, ~430 bits
+            let mut bank = ClockBank::new(&ClockParams::default());
+            for &(t, v) in &s {
+                bank.push(t, v);
+            }
+            let clock = bank.best();
+            assert!((clock.period_ns / 70e6 - 1.0 - rel).abs() < 0.0011, "{rel}: {clock:?}");
+            let mut out = Vec::new();
+            slots(&s, 0, &clock, &mut out);
+            let bits = bits_of(&out);
+            // Every full loop after the first partial slot is the id, rotated: no bit added or lost.
+            let expect: String = (0..bits.len()).map(|i| {
+                let k = code.bit_index_at(&id, s[0].0 + (i as f64 * clock.period_ns) as u64);
+                if id.bit(k) { '1' } else { '0' }
+            }).collect();
+            let wrong = bits.chars().zip(expect.chars()).skip(1).filter(|(a, b)| a != b).count();
+            assert!(wrong <= 2, "{rel}: {wrong} wrong of {}\n{bits}\n{expect}", bits.len());
+            assert!((bits.len() as f64 - 3000.0 / 7.0 / (1.0 + rel)).abs() < 3.0);
+        }
+    }
+
+    #[test]
+    fn gaps_become_erased_slots() {
+        let clock = Clock { period_ns: 70e6, phase_ns: 0.0 };
+        let s = [(0, 1.0), (10_000_000, 1.0), (300_000_000, -1.0), (310_000_000, -1.0), (420_000_000, 1.0)];
+        let mut out = Vec::new();
+        slots(&s, 0, &clock, &mut out);
+        let idx: Vec<i64> = out.iter().map(|s| s.index).collect();
+        assert_eq!(idx, vec![0, 1, 2, 3, 4, 5]);
+        assert_eq!(out[1].samples, 0);
+        assert_eq!(out[4].samples, 2);
+        assert!(!out[4].bit());
+        assert_eq!(out[4].t_ns, 420_000_000);
+    }
+}

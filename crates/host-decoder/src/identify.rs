@@ -1,0 +1,205 @@
+//! Identification: which known identifier a track's bits belong to.
+//!
+//! Two methods: the paper's ([`exact_match`]: the last 12 bits equal a rotation of a known
+//! id) and a likelihood over every rotation of every known id ([`IdScorer`]), accumulated
+//! over all loops seen. The scorer counts, for each (id, rotation), the confidence-weighted
+//! disagreements between the decoded soft bits and what that id would have shown, turns them
+//! into a posterior under a binary symmetric channel whose error rate is estimated from the
+//! best hypothesis, and sums rotations per id. A track is identified when the posterior of the
+//! best id reaches `min_confidence` and its bit error rate is within `tolerance`; otherwise it
+//! is explicitly unknown.
+
+use beacon_core::Id;
+
+/// The paper's recognition: whether `last` (the most recent bits, oldest first, as `0`/`1`
+/// bytes) equals a rotation of one of `ids`; returns its index.
+pub fn exact_match(last: &[u8], ids: &[Id]) -> Option<usize> {
+    ids.iter().position(|id| {
+        let n = id.len() as usize;
+        last.len() == n
+            && (0..n).any(|r| last.iter().enumerate().all(|(i, &b)| (b == b'1') == id.bit(i + r)))
+    })
+}
+
+/// Likelihood identification parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IdParams {
+    /// Largest tolerated fraction of bit errors against the best id (0.15 = 15 %).
+    pub tolerance: f64,
+    /// Smallest posterior probability for an identification.
+    pub min_confidence: f64,
+    /// Smallest number of decoded bits before any decision (one loop).
+    pub min_bits: usize,
+}
+
+impl Default for IdParams {
+    fn default() -> Self {
+        IdParams { tolerance: 0.15, min_confidence: 0.999, min_bits: 12 }
+    }
+}
+
+/// The current identification of a track.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    /// Index of the best id in the known list.
+    pub id: usize,
+    /// Its best rotation: slot `k` carries bit `(k + rotation) mod len` of the id.
+    pub rotation: usize,
+    /// Posterior probability of that id.
+    pub confidence: f64,
+    /// Weighted bit disagreements with it.
+    pub errors: f64,
+    /// Bits scored.
+    pub bits: usize,
+    /// Whether the decision passes the confidence and tolerance tests.
+    pub identified: bool,
+}
+
+/// Accumulated per-(id, rotation) disagreements of one track.
+#[derive(Debug, Clone)]
+pub struct IdScorer {
+    params: IdParams,
+    /// `(id index, rotation)` per hypothesis.
+    hyps: Vec<(usize, usize)>,
+    expected: Vec<Vec<bool>>,
+    errors: Vec<f64>,
+    weight: f64,
+    bits: usize,
+}
+
+impl IdScorer {
+    /// A scorer over `ids`.
+    pub fn new(ids: &[Id], params: IdParams) -> IdScorer {
+        let mut hyps = Vec::new();
+        let mut expected = Vec::new();
+        for (i, id) in ids.iter().enumerate() {
+            for r in 0..id.len() as usize {
+                hyps.push((i, r));
+                expected.push((0..id.len() as usize).map(|k| id.bit(k + r)).collect());
+            }
+        }
+        let errors = vec![0.0; hyps.len()];
+        IdScorer { params, hyps, expected, errors, weight: 0.0, bits: 0 }
+    }
+
+    /// Forgets every bit.
+    pub fn reset(&mut self) {
+        self.errors.iter_mut().for_each(|e| *e = 0.0);
+        self.weight = 0.0;
+        self.bits = 0;
+    }
+
+    /// Adds the bit of slot `index` with soft value `soft` and weight `w` in `[0, 1]`
+    /// (0 for an erased slot).
+    pub fn push(&mut self, index: i64, soft: f64, w: f64) {
+        if w <= 0.0 || soft == 0.0 {
+            return;
+        }
+        let bit = soft > 0.0;
+        for (e, exp) in self.errors.iter_mut().zip(&self.expected) {
+            let n = exp.len() as i64;
+            if exp[index.rem_euclid(n) as usize] != bit {
+                *e += w;
+            }
+        }
+        self.weight += w;
+        self.bits += 1;
+    }
+
+    /// The best hypothesis and its posterior, or `None` with no known ids or no bits.
+    pub fn decision(&self) -> Option<Decision> {
+        if self.hyps.is_empty() || self.bits == 0 {
+            return None;
+        }
+        let (best, &emin) = self
+            .errors
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(b.1))?;
+        // Error rate of the channel, from the best hypothesis, kept away from 0 and 1/2.
+        let p = ((emin + 0.5) / (self.weight + 1.0)).clamp(0.01, 0.45);
+        let lambda = ((1.0 - p) / p).ln();
+        let n_ids = self.hyps.iter().map(|h| h.0).max().unwrap_or(0) + 1;
+        let mut post = vec![0.0f64; n_ids];
+        for (h, e) in self.hyps.iter().zip(&self.errors) {
+            post[h.0] += (-(e - emin) * lambda).exp();
+        }
+        let total: f64 = post.iter().sum();
+        let (id, rotation) = self.hyps[best];
+        let confidence = post[id] / total;
+        let rate = emin / self.weight.max(1e-9);
+        let identified = self.bits >= self.params.min_bits
+            && confidence >= self.params.min_confidence
+            && rate <= self.params.tolerance;
+        Some(Decision { id, rotation, confidence, errors: emin, bits: self.bits, identified })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ids() -> Vec<Id> {
+        beacon_core::PAPER_IDS.iter().map(|s| Id::parse(s).unwrap()).collect()
+    }
+
+    #[test]
+    fn exact_match_finds_rotations() {
+        let ids = ids();
+        assert_eq!(exact_match(b"100110010000", &ids), Some(0));
+        assert_eq!(exact_match(b"010100100110", &ids), Some(1));
+        assert_eq!(exact_match(b"111111111111", &ids), None);
+        assert_eq!(exact_match(b"0001", &ids), None);
+    }
+
+    #[test]
+    fn tells_apart_ids_one_bit_apart_after_two_loops() {
+        let ids = ids();
+        let b1 = ids[0];
+        let mut s = IdScorer::new(&ids, IdParams::default());
+        // 24 bits of B1 from rotation 5, one of them wrong.
+        for k in 0..24i64 {
+            let mut bit = b1.bit(k as usize + 5);
+            if k == 7 {
+                bit = !bit;
+            }
+            s.push(k, if bit { 0.5 } else { -0.5 }, 1.0);
+            if k == 11 {
+                // After one loop with an error, the one-bit neighbour B2 is still plausible.
+                let d = s.decision().unwrap();
+                assert!(!d.identified, "{d:?}");
+            }
+        }
+        let d = s.decision().unwrap();
+        assert_eq!((d.id, d.rotation), (0, 5));
+        assert_eq!(d.errors, 1.0);
+        // One loop against the neighbour id B2 is not enough evidence with an error in it.
+        let mut s2 = s.clone();
+        for k in 24..60i64 {
+            let bit = b1.bit(k as usize + 5);
+            s2.push(k, if bit { 0.5 } else { -0.5 }, 1.0);
+        }
+        let d2 = s2.decision().unwrap();
+        assert!(d2.identified && d2.id == 0 && d2.confidence > 0.999, "{d2:?}");
+    }
+
+    #[test]
+    fn random_bits_stay_unknown() {
+        let ids = ids();
+        let mut s = IdScorer::new(&ids, IdParams::default());
+        let mut x = 99u32;
+        for k in 0..120i64 {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            s.push(k, if x & 1 == 1 { 0.5 } else { -0.5 }, 1.0);
+        }
+        assert!(!s.decision().unwrap().identified);
+        // A constant track (a glint) is unknown too.
+        let mut c = IdScorer::new(&ids, IdParams::default());
+        for k in 0..120i64 {
+            c.push(k, 0.5, 1.0);
+        }
+        assert!(!c.decision().unwrap().identified);
+    }
+}

@@ -1,0 +1,318 @@
+//! Thresholding and 8-connected component labelling in one pass over the frame's runs.
+//!
+//! Each row is scanned for runs of pixels above the threshold; dark 32-byte spans are skipped
+//! with one vectorisable comparison. Runs touching a run of the previous row (8-connectivity:
+//! overlapping or diagonally adjacent) are merged with a union-find, and the statistics of
+//! each component (bounding box, pixel count, intensity sums, peak) are accumulated while the
+//! run's pixels are in cache, so the frame is read exactly once. All buffers are kept between
+//! frames: labelling allocates nothing once they have grown to the scene's size.
+//!
+//! ```
+//! use host_decoder::capture::Frame;
+//! use host_decoder::label::Labeller;
+//! #[rustfmt::skip]
+//! let px = [
+//!     0, 9, 0, 0, 0,
+//!     9, 0, 0, 0, 7,
+//!     0, 0, 0, 7, 7,
+//! ];
+//! let frame = Frame::new_checked(0, 0, 5, 3, 5, &px).unwrap();
+//! let mut lab = Labeller::new();
+//! let blobs = lab.label(&frame, 5);
+//! assert_eq!(blobs.len(), 2); // the diagonal pair is one 8-connected blob
+//! assert_eq!((blobs[0].x0, blobs[0].y0, blobs[0].x1, blobs[0].y1), (0, 0, 1, 1));
+//! assert_eq!(blobs[1].pixels, 3);
+//! ```
+
+use crate::capture::Frame;
+
+/// Statistics of one connected component of above-threshold pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Blob {
+    /// Leftmost column (inclusive).
+    pub x0: u32,
+    /// Top row (inclusive).
+    pub y0: u32,
+    /// Rightmost column (inclusive).
+    pub x1: u32,
+    /// Bottom row (inclusive).
+    pub y1: u32,
+    /// Number of above-threshold pixels.
+    pub pixels: u32,
+    /// Sum of their values.
+    pub sum: u64,
+    /// Sum of `x * value`.
+    pub sum_x: u64,
+    /// Sum of `y * value`.
+    pub sum_y: u64,
+    /// Largest value.
+    pub peak: u8,
+}
+
+impl Blob {
+    fn from_run(y: u32, x0: u32, row: &[u8]) -> Blob {
+        let mut b = Blob {
+            x0,
+            y0: y,
+            x1: x0 + row.len() as u32 - 1,
+            y1: y,
+            pixels: row.len() as u32,
+            sum: 0,
+            sum_x: 0,
+            sum_y: 0,
+            peak: 0,
+        };
+        let (mut s, mut sx, mut p) = (0u64, 0u64, 0u8);
+        for (i, &v) in row.iter().enumerate() {
+            s += u64::from(v);
+            sx += (u64::from(x0) + i as u64) * u64::from(v);
+            p = p.max(v);
+        }
+        b.sum = s;
+        b.sum_x = sx;
+        b.sum_y = s * u64::from(y);
+        b.peak = p;
+        b
+    }
+
+    fn merge(&mut self, o: &Blob) {
+        self.x0 = self.x0.min(o.x0);
+        self.y0 = self.y0.min(o.y0);
+        self.x1 = self.x1.max(o.x1);
+        self.y1 = self.y1.max(o.y1);
+        self.pixels += o.pixels;
+        self.sum += o.sum;
+        self.sum_x += o.sum_x;
+        self.sum_y += o.sum_y;
+        self.peak = self.peak.max(o.peak);
+    }
+
+    /// Bounding-box width.
+    pub fn width(&self) -> u32 {
+        self.x1 - self.x0 + 1
+    }
+
+    /// Bounding-box height.
+    pub fn height(&self) -> u32 {
+        self.y1 - self.y0 + 1
+    }
+
+    /// Bounding-box area `w * h` (the paper's size criterion).
+    pub fn box_area(&self) -> u32 {
+        self.width() * self.height()
+    }
+
+    /// Intensity-weighted centroid of the above-threshold pixels.
+    pub fn centroid(&self) -> (f64, f64) {
+        if self.sum == 0 {
+            return (
+                f64::from(self.x0 + self.x1) / 2.0,
+                f64::from(self.y0 + self.y1) / 2.0,
+            );
+        }
+        (self.sum_x as f64 / self.sum as f64, self.sum_y as f64 / self.sum as f64)
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    x0: u32,
+    x1: u32,
+    label: u32,
+}
+
+/// Reusable labelling state (one per decoder).
+#[derive(Debug, Default)]
+pub struct Labeller {
+    runs: Vec<Run>,
+    parent: Vec<u32>,
+    stats: Vec<Blob>,
+    blobs: Vec<Blob>,
+}
+
+/// Bytes compared at once when skipping dark spans.
+const SPAN: usize = 32;
+
+impl Labeller {
+    /// An empty labeller.
+    pub fn new() -> Labeller {
+        Labeller::default()
+    }
+
+    fn find(&mut self, mut a: u32) -> u32 {
+        while self.parent[a as usize] != a {
+            let g = self.parent[self.parent[a as usize] as usize];
+            self.parent[a as usize] = g;
+            a = g;
+        }
+        a
+    }
+
+    fn union(&mut self, a: u32, b: u32) -> u32 {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra == rb {
+            return ra;
+        }
+        let (keep, gone) = if ra < rb { (ra, rb) } else { (rb, ra) };
+        self.parent[gone as usize] = keep;
+        let g = self.stats[gone as usize];
+        self.stats[keep as usize].merge(&g);
+        keep
+    }
+
+    /// Labels the pixels of `frame` strictly above `threshold` and returns the components in
+    /// order of their first (top-most, then left-most) run.
+    pub fn label(&mut self, frame: &Frame<'_>, threshold: u8) -> &[Blob] {
+        self.label_rows(frame, threshold, 0, frame.height)
+    }
+
+    /// Like [`Labeller::label`] for the rows `y0..y1` only.
+    pub fn label_rows(&mut self, frame: &Frame<'_>, threshold: u8, y0: u32, y1: u32) -> &[Blob] {
+        self.runs.clear();
+        self.parent.clear();
+        self.stats.clear();
+        self.blobs.clear();
+        let mut prev = 0..0usize;
+        for y in y0..y1.min(frame.height) {
+            let row = frame.row(y);
+            let start = self.runs.len();
+            let mut x = 0usize;
+            let w = row.len();
+            while x < w {
+                // Skip dark spans quickly.
+                if x + SPAN <= w && row[x..x + SPAN].iter().fold(0u8, |m, &v| m.max(v)) <= threshold
+                {
+                    x += SPAN;
+                    continue;
+                }
+                if row[x] <= threshold {
+                    x += 1;
+                    continue;
+                }
+                let rs = x;
+                while x < w && row[x] > threshold {
+                    x += 1;
+                }
+                let label = self.parent.len() as u32;
+                self.parent.push(label);
+                self.stats.push(Blob::from_run(y, rs as u32, &row[rs..x]));
+                self.runs.push(Run { x0: rs as u32, x1: x as u32 - 1, label });
+            }
+            // Merge with the previous row's runs (both lists sorted by x).
+            let cur = start..self.runs.len();
+            let mut j = prev.start;
+            for i in cur.clone() {
+                let r = self.runs[i];
+                while j < prev.end && self.runs[j].x1 + 1 < r.x0 {
+                    j += 1;
+                }
+                let mut k = j;
+                while k < prev.end && self.runs[k].x0 <= r.x1 + 1 {
+                    let pl = self.runs[k].label;
+                    self.union(pl, r.label);
+                    k += 1;
+                }
+            }
+            prev = cur;
+        }
+        for l in 0..self.parent.len() as u32 {
+            if self.find(l) == l {
+                self.blobs.push(self.stats[l as usize]);
+            }
+        }
+        &self.blobs
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame<'a>(w: u32, h: u32, px: &'a [u8]) -> Frame<'a> {
+        Frame::new_checked(0, 0, w, h, w, px).unwrap()
+    }
+
+    #[test]
+    fn u_shape_merges_late() {
+        #[rustfmt::skip]
+        static PX: [u8; 20] = [
+            9, 0, 0, 9, 0,
+            9, 0, 0, 9, 0,
+            9, 9, 9, 9, 0,
+            0, 0, 0, 0, 8,
+        ];
+        let mut l = Labeller::new();
+        let b = l.label(&frame(5, 4, &PX), 5);
+        assert_eq!(b.len(), 1);
+        assert_eq!(b[0].pixels, 9);
+        assert_eq!((b[0].x0, b[0].y0, b[0].x1, b[0].y1), (0, 0, 4, 3));
+        assert_eq!(b[0].peak, 9);
+        assert_eq!(b[0].sum, 8 * 9 + 8);
+    }
+
+    #[test]
+    fn threshold_is_strict_and_centroid_weighted() {
+        #[rustfmt::skip]
+        static PX: [u8; 8] = [
+            5, 6, 10, 0,
+            0, 0, 0, 5,
+        ];
+        let mut l = Labeller::new();
+        let b = l.label(&frame(4, 2, &PX), 5);
+        assert_eq!(b.len(), 1);
+        assert_eq!(b[0].pixels, 2);
+        let (cx, cy) = b[0].centroid();
+        assert!((cx - (6.0 + 20.0) / 16.0).abs() < 1e-12 && cy == 0.0);
+    }
+
+    #[test]
+    fn matches_a_flood_fill_on_random_images() {
+        // Independent reference: 8-connected flood fill.
+        let (w, h) = (70u32, 23u32);
+        let mut state = 12345u32;
+        for _ in 0..20 {
+            let px: std::vec::Vec<u8> = (0..w * h)
+                .map(|_| {
+                    state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+                    if state >> 28 < 5 {
+                        (state >> 8) as u8 | 16
+                    } else {
+                        0
+                    }
+                })
+                .collect();
+            let mut seen = vec![false; px.len()];
+            let mut sizes = vec![];
+            for s in 0..px.len() {
+                if px[s] <= 5 || seen[s] {
+                    continue;
+                }
+                let mut stack = vec![s];
+                seen[s] = true;
+                let mut n = 0;
+                while let Some(p) = stack.pop() {
+                    n += 1;
+                    let (x, y) = ((p as u32 % w) as i32, (p as u32 / w) as i32);
+                    for dy in -1..=1 {
+                        for dx in -1..=1 {
+                            let (nx, ny) = (x + dx, y + dy);
+                            if nx >= 0 && ny >= 0 && nx < w as i32 && ny < h as i32 {
+                                let q = (ny as u32 * w + nx as u32) as usize;
+                                if px[q] > 5 && !seen[q] {
+                                    seen[q] = true;
+                                    stack.push(q);
+                                }
+                            }
+                        }
+                    }
+                }
+                sizes.push(n);
+            }
+            let mut l = Labeller::new();
+            let mut got: Vec<u32> = l.label(&frame(w, h, &px), 5).iter().map(|b| b.pixels).collect();
+            sizes.sort();
+            got.sort();
+            assert_eq!(got, sizes);
+        }
+    }
+}

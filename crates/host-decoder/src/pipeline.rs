@@ -1,0 +1,830 @@
+//! The frame-by-frame decoder: detection, tracking, bit reconstruction and identification.
+//!
+//! [`Decoder::process`] takes one borrowed frame at a time; [`Decoder::report`] gives the
+//! report of `contracts.md` section 3 at any point. [`DecoderConfig::paper`] reproduces the
+//! paper (and the OpenCV reference decoder); [`DecoderConfig::robust`] turns on every
+//! improvement of [`Switches`], each of which can also be used alone.
+
+use beacon_core::{Id, SchmittDecoder, SchmittParams};
+
+use crate::capture::Frame;
+use crate::clock::{Clock, ClockBank, ClockParams, Slot, SlotCutter};
+use crate::detect::{DetectParams, Detection, Detector, MomentWindow, Threshold};
+use crate::identify::{exact_match, IdParams, IdScorer};
+use crate::reference::{Reference, ReferenceParams};
+use crate::report::{Report, TrackReport};
+use crate::Error;
+
+/// Decoding mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Mode {
+    /// The paper's pipeline.
+    Paper,
+    /// Every improvement on.
+    #[default]
+    Robust,
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Mode, String> {
+        match s {
+            "paper" => Ok(Mode::Paper),
+            "robust" => Ok(Mode::Robust),
+            _ => Err(format!("unknown mode '{s}' (expected paper or robust)")),
+        }
+    }
+}
+
+/// The improvements over the paper, each a switch (all off: the paper; all on: robust).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Switches {
+    /// Threshold from each frame's background and noise instead of a fixed value, and no Hu
+    /// test (the track's temporal signature decides instead).
+    pub adaptive_threshold: bool,
+    /// Moments in a window larger than the blob with the local background removed.
+    pub background_window: bool,
+    /// Soft bit estimates (signed anisotropy) instead of the sign of theta.
+    pub soft_bits: bool,
+    /// Per-beacon bit clock recovery instead of repetitions from the nominal period.
+    pub clock_recovery: bool,
+    /// No bits bridged over detection gaps or appended after a track's last detection.
+    pub track_end_guard: bool,
+    /// Likelihood identification over all rotations and loops instead of an exact 12-bit match.
+    pub likelihood_id: bool,
+    /// Constant-velocity prediction with position and size gating, tentative tracks.
+    pub predictive_tracker: bool,
+}
+
+impl Switches {
+    /// Every switch on.
+    pub const ALL: Switches = Switches {
+        adaptive_threshold: true,
+        background_window: true,
+        soft_bits: true,
+        clock_recovery: true,
+        track_end_guard: true,
+        likelihood_id: true,
+        predictive_tracker: true,
+    };
+
+    /// Names of the switches, for command lines and tables.
+    pub const NAMES: [&'static str; 7] = [
+        "adaptive-threshold",
+        "background-window",
+        "soft-bits",
+        "clock-recovery",
+        "track-end-guard",
+        "likelihood-id",
+        "predictive-tracker",
+    ];
+
+    /// Sets the switch called `name` (see [`Switches::NAMES`]).
+    pub fn set(&mut self, name: &str, on: bool) -> Result<(), Error> {
+        let f = match name {
+            "adaptive-threshold" => &mut self.adaptive_threshold,
+            "background-window" => &mut self.background_window,
+            "soft-bits" => &mut self.soft_bits,
+            "clock-recovery" => &mut self.clock_recovery,
+            "track-end-guard" => &mut self.track_end_guard,
+            "likelihood-id" => &mut self.likelihood_id,
+            "predictive-tracker" => &mut self.predictive_tracker,
+            _ => return Err(Error::Config { reason: format!("unknown switch '{name}'") }),
+        };
+        *f = on;
+        Ok(())
+    }
+
+    /// Only the switch called `name` on.
+    pub fn only(name: &str) -> Result<Switches, Error> {
+        let mut s = Switches::default();
+        s.set(name, true)?;
+        Ok(s)
+    }
+}
+
+/// Tracker parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackParams {
+    /// Largest centroid distance for an association, pixels. Default 20: a beacon 10 m to
+    /// the side at 15 m moves about 6 px a frame at 8.3 m/s, and vibration adds a few; 20 px
+    /// covers that with margin while staying far below the spacing of distinct beacons.
+    pub max_distance: f64,
+    /// A track is dropped after more than this many frames without a match (paper: 30).
+    pub max_missed: u32,
+    /// Predictive tracker: gate radius around the prediction, pixels (grows with misses).
+    pub gate_px: f64,
+    /// Predictive tracker: largest ratio of blob pixel counts between track and detection.
+    pub size_ratio: f64,
+    /// Predictive tracker: detections a track needs before it is reported.
+    pub confirm_hits: u32,
+}
+
+impl Default for TrackParams {
+    fn default() -> Self {
+        TrackParams { max_distance: 20.0, max_missed: 30, gate_px: 6.0, size_ratio: 4.0, confirm_hits: 5 }
+    }
+}
+
+/// Full decoder configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DecoderConfig {
+    /// Which improvements are on.
+    pub switches: Switches,
+    /// Paper threshold (used unless `adaptive_threshold`).
+    pub threshold: u8,
+    /// Box-area range.
+    pub box_area: (u32, u32),
+    /// Hu distance limit (used unless `adaptive_threshold`).
+    pub max_shape_distance: f64,
+    /// Reference patch for the Hu test (`None`: rendered from `reference_params`).
+    pub reference: Option<Reference>,
+    /// How the default reference is rendered.
+    pub reference_params: ReferenceParams,
+    /// Signal reconstruction (window, k1, k2, nominal bit period).
+    pub schmitt: SchmittParams,
+    /// Clock recovery.
+    pub clock: ClockParams,
+    /// Likelihood identification.
+    pub id: IdParams,
+    /// Tracking.
+    pub track: TrackParams,
+}
+
+impl DecoderConfig {
+    /// The paper's pipeline.
+    pub fn paper() -> DecoderConfig {
+        DecoderConfig::with_switches(Switches::default())
+    }
+
+    /// Every improvement on.
+    pub fn robust() -> DecoderConfig {
+        DecoderConfig::with_switches(Switches::ALL)
+    }
+
+    /// The configuration of `mode`.
+    pub fn for_mode(mode: Mode) -> DecoderConfig {
+        match mode {
+            Mode::Paper => DecoderConfig::paper(),
+            Mode::Robust => DecoderConfig::robust(),
+        }
+    }
+
+    /// Paper defaults with the given switches.
+    pub fn with_switches(switches: Switches) -> DecoderConfig {
+        DecoderConfig {
+            switches,
+            threshold: 5,
+            box_area: (3, 400),
+            max_shape_distance: 0.2,
+            reference: None,
+            reference_params: ReferenceParams::default(),
+            schmitt: SchmittParams::default(),
+            clock: ClockParams::default(),
+            id: IdParams::default(),
+            track: TrackParams::default(),
+        }
+    }
+
+    /// `paper`, `robust` or `custom`.
+    pub fn mode_name(&self) -> &'static str {
+        if self.switches == Switches::default() {
+            "paper"
+        } else if self.switches == Switches::ALL {
+            "robust"
+        } else {
+            "custom"
+        }
+    }
+
+    /// Detector parameters implied by the switches.
+    pub fn detect_params(&self) -> DetectParams {
+        let mut p = DetectParams::paper();
+        p.threshold = Threshold::Fixed(self.threshold);
+        p.min_box_area = self.box_area.0;
+        p.max_box_area = self.box_area.1;
+        p.max_shape_distance = Some(self.max_shape_distance);
+        if self.switches.adaptive_threshold {
+            let r = DetectParams::robust();
+            p.threshold = r.threshold;
+            p.min_box_area = 1;
+            p.min_pixels = r.min_pixels;
+            p.max_shape_distance = None;
+        }
+        if self.switches.background_window {
+            p.window = DetectParams::robust().window;
+        } else {
+            p.window = MomentWindow::Box;
+        }
+        p
+    }
+}
+
+enum BitDecoder {
+    Schmitt { dec: SchmittDecoder },
+    Clock { bank: ClockBank, samples: Vec<(u64, f64)>, cutter: Option<SlotCutter>, slots: Vec<Slot> },
+}
+
+/// A track and everything decoded on it.
+pub struct Track {
+    /// Track number.
+    pub number: u64,
+    /// First detection time.
+    pub first_t_ns: u64,
+    /// Last detection time.
+    pub last_t_ns: u64,
+    /// `(t_ns, x, y)` per detection.
+    pub path: Vec<(u64, f64, f64)>,
+    /// Bit estimate per detection (theta or soft value), parallel to `path`.
+    pub estimates: Vec<f64>,
+    /// Bits as `0`/`1` bytes, oldest first.
+    pub bits: Vec<u8>,
+    /// Time each bit was appended.
+    pub bit_t_ns: Vec<u64>,
+    /// Recognition times.
+    pub recognitions: Vec<u64>,
+    recog_ids: Vec<usize>,
+    since_recog: usize,
+    x: f64,
+    y: f64,
+    vx: f64,
+    vy: f64,
+    mean_pixels: f64,
+    missed: u32,
+    decoder: BitDecoder,
+    scorer: Option<IdScorer>,
+    soft_scale: f64,
+    scored: usize,
+    /// Best identification so far: index into the known ids and its confidence.
+    pub decision: Option<(usize, f64)>,
+    confirmed: bool,
+}
+
+impl std::fmt::Debug for Track {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Track")
+            .field("number", &self.number)
+            .field("detections", &self.path.len())
+            .field("bits", &String::from_utf8_lossy(&self.bits))
+            .finish()
+    }
+}
+
+impl Track {
+    /// Current position estimate (last centroid).
+    pub fn position(&self) -> (f64, f64) {
+        (self.x, self.y)
+    }
+
+    /// Frames since the last detection.
+    pub fn missed(&self) -> u32 {
+        self.missed
+    }
+
+    /// The recovered bit clock (clock-recovery mode).
+    pub fn clock(&self) -> Option<Clock> {
+        match &self.decoder {
+            BitDecoder::Clock { bank, samples, .. } if !samples.is_empty() => Some(bank.best()),
+            _ => None,
+        }
+    }
+
+    /// The Schmitt decoder's window sum and state (Schmitt mode).
+    pub fn schmitt_state(&self) -> Option<(f32, Option<bool>)> {
+        match &self.decoder {
+            BitDecoder::Schmitt { dec } => Some((dec.window_sum(), dec.state())),
+            BitDecoder::Clock { .. } => None,
+        }
+    }
+}
+
+/// What happened in one frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct FrameStats {
+    /// Frame time.
+    pub t_ns: u64,
+    /// Detections in the frame.
+    pub detections: usize,
+    /// Tracks alive after the frame.
+    pub active_tracks: usize,
+}
+
+/// The frame-by-frame decoder.
+pub struct Decoder {
+    cfg: DecoderConfig,
+    ids: Vec<Id>,
+    detector: Detector,
+    active: Vec<Track>,
+    closed: Vec<Track>,
+    next_number: u64,
+    frames: u64,
+    detections: u64,
+    pairs: Vec<(f64, usize, usize)>,
+    track_used: Vec<bool>,
+    det_track: Vec<Option<u64>>,
+    last_t: Option<u64>,
+}
+
+impl std::fmt::Debug for Decoder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Decoder")
+            .field("mode", &self.cfg.mode_name())
+            .field("frames", &self.frames)
+            .field("active", &self.active.len())
+            .finish()
+    }
+}
+
+const PATH_RESERVE: usize = 2048;
+
+impl Decoder {
+    /// A decoder for the known identifiers `ids` (may be empty: nothing is identified).
+    pub fn new(cfg: DecoderConfig, ids: &[Id]) -> Result<Decoder, Error> {
+        SchmittDecoder::new(cfg.schmitt).map_err(|e| Error::Config { reason: e.to_string() })?;
+        if !(cfg.track.max_distance > 0.0) || !(cfg.track.gate_px > 0.0) {
+            return Err(Error::Config { reason: "tracking distances must be positive".into() });
+        }
+        if cfg.box_area.0 > cfg.box_area.1 {
+            return Err(Error::Config {
+                reason: format!("box area range {}..{} is empty", cfg.box_area.0, cfg.box_area.1),
+            });
+        }
+        let reference = cfg.reference.clone().unwrap_or_else(|| Reference::render(&cfg.reference_params));
+        let detector = Detector::new(cfg.detect_params(), reference);
+        Ok(Decoder {
+            cfg,
+            ids: ids.to_vec(),
+            detector,
+            active: Vec::with_capacity(64),
+            closed: Vec::new(),
+            next_number: 0,
+            frames: 0,
+            detections: 0,
+            pairs: Vec::with_capacity(256),
+            track_used: Vec::with_capacity(64),
+            det_track: Vec::with_capacity(256),
+            last_t: None,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DecoderConfig {
+        &self.cfg
+    }
+
+    /// The known identifiers.
+    pub fn ids(&self) -> &[Id] {
+        &self.ids
+    }
+
+    /// The detector (last frame's detections, rejections, background).
+    pub fn detector(&self) -> &Detector {
+        &self.detector
+    }
+
+    /// Tracks alive now.
+    pub fn active_tracks(&self) -> &[Track] {
+        &self.active
+    }
+
+    /// Tracks already closed.
+    pub fn closed_tracks(&self) -> &[Track] {
+        &self.closed
+    }
+
+    /// For each detection of the last frame, the number of the track it went to (`None` for
+    /// detections that only started a tentative track).
+    pub fn detection_tracks(&self) -> &[Option<u64>] {
+        &self.det_track
+    }
+
+    /// Frames processed.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// Processes one frame.
+    pub fn process(&mut self, frame: &Frame<'_>) -> FrameStats {
+        let t = frame.t_ns;
+        let dt = self.last_t.map_or(0.01, |l| (t.saturating_sub(l)) as f64 * 1e-9).max(1e-4);
+        self.last_t = Some(t);
+        self.frames += 1;
+        self.detector.detect(frame);
+        let dets = self.detector.detections();
+        self.detections += dets.len() as u64;
+        let sw = self.cfg.switches;
+        let tp = self.cfg.track;
+
+        // Greedy association from the smallest distance up.
+        self.pairs.clear();
+        for (ti, tr) in self.active.iter().enumerate() {
+            let (px, py, gate) = if sw.predictive_tracker {
+                let steps = f64::from(tr.missed + 1);
+                let px = tr.x + tr.vx * dt * steps;
+                let py = tr.y + tr.vy * dt * steps;
+                let speed = (tr.vx * tr.vx + tr.vy * tr.vy).sqrt() * dt;
+                (px, py, tp.gate_px + 0.5 * speed + 2.0 * f64::from(tr.missed))
+            } else {
+                (tr.x, tr.y, tp.max_distance)
+            };
+            for (di, d) in dets.iter().enumerate() {
+                let dd = ((d.x - px).powi(2) + (d.y - py).powi(2)).sqrt();
+                if dd > gate {
+                    continue;
+                }
+                if sw.predictive_tracker && tr.mean_pixels > 4.0 {
+                    let r = f64::from(d.blob.pixels) / tr.mean_pixels;
+                    if r > tp.size_ratio || r < 1.0 / tp.size_ratio {
+                        continue;
+                    }
+                }
+                self.pairs.push((dd, ti, di));
+            }
+        }
+        self.pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        self.track_used.clear();
+        self.track_used.resize(self.active.len(), false);
+        self.det_track.clear();
+        self.det_track.resize(dets.len(), None);
+        for &(_, ti, di) in &self.pairs {
+            if self.track_used[ti] || self.det_track[di].is_some() {
+                continue;
+            }
+            self.track_used[ti] = true;
+            self.det_track[di] = Some(self.active[ti].number);
+        }
+        // Update matched tracks.
+        let dets: &[Detection] = self.detector.detections();
+        for (di, num) in self.det_track.iter().enumerate() {
+            let Some(num) = num else { continue };
+            if let Some(tr) = self.active.iter_mut().find(|t| t.number == *num) {
+                update_track(tr, t, dt, &dets[di], &self.cfg, &self.ids);
+            }
+        }
+        // Age unmatched tracks, close the stale ones.
+        let mut i = 0;
+        while i < self.active.len() {
+            if !self.track_used[i] {
+                let tr = &mut self.active[i];
+                tr.missed += 1;
+                let tentative_dead = sw.predictive_tracker && !tr.confirmed && tr.missed >= 2;
+                if tr.missed > tp.max_missed || tentative_dead {
+                    self.track_used.remove(i);
+                    let mut tr = self.active.remove(i);
+                    if tr.confirmed || !sw.predictive_tracker {
+                        finish_track(&mut tr, &self.cfg, &self.ids);
+                        self.closed.push(tr);
+                    }
+                    continue;
+                }
+            }
+            i += 1;
+        }
+        // New tracks for unmatched detections.
+        for (di, d) in dets.iter().enumerate() {
+            if self.det_track[di].is_some() {
+                continue;
+            }
+            let mut tr = new_track(self.next_number, t, d, &self.cfg, &self.ids);
+            self.next_number += 1;
+            update_track(&mut tr, t, dt, d, &self.cfg, &self.ids);
+            if tr.confirmed {
+                self.det_track[di] = Some(tr.number);
+            }
+            self.active.push(tr);
+        }
+        FrameStats { t_ns: t, detections: dets.len(), active_tracks: self.active.len() }
+    }
+
+    /// The report so far (active tracks included, decoded up to now).
+    pub fn report(&self, capture: &str) -> Report {
+        let mut tracks: Vec<TrackReport> = Vec::with_capacity(self.closed.len() + self.active.len());
+        for tr in &self.closed {
+            tracks.push(track_report(tr, &self.ids, &self.cfg));
+        }
+        for tr in self.active.iter().filter(|t| t.confirmed || !self.cfg.switches.predictive_tracker)
+        {
+            let mut tr2 = clone_for_report(tr);
+            finish_track(&mut tr2, &self.cfg, &self.ids);
+            tracks.push(track_report(&tr2, &self.ids, &self.cfg));
+        }
+        tracks.sort_by_key(|t| t.track);
+        Report {
+            capture: capture.to_string(),
+            mode: self.cfg.mode_name().to_string(),
+            frames: self.frames,
+            detections: self.detections,
+            tracks,
+            ids: self.ids.iter().map(|i| i.to_string()).collect(),
+        }
+    }
+}
+
+fn clone_for_report(tr: &Track) -> Track {
+    Track {
+        number: tr.number,
+        first_t_ns: tr.first_t_ns,
+        last_t_ns: tr.last_t_ns,
+        path: tr.path.clone(),
+        estimates: tr.estimates.clone(),
+        bits: tr.bits.clone(),
+        bit_t_ns: tr.bit_t_ns.clone(),
+        recognitions: tr.recognitions.clone(),
+        recog_ids: tr.recog_ids.clone(),
+        since_recog: tr.since_recog,
+        x: tr.x,
+        y: tr.y,
+        vx: tr.vx,
+        vy: tr.vy,
+        mean_pixels: tr.mean_pixels,
+        missed: tr.missed,
+        decoder: match &tr.decoder {
+            BitDecoder::Schmitt { dec } => BitDecoder::Schmitt { dec: dec.clone() },
+            BitDecoder::Clock { bank, samples, cutter, slots } => BitDecoder::Clock {
+                bank: bank.clone(),
+                samples: samples.clone(),
+                cutter: *cutter,
+                slots: slots.clone(),
+            },
+        },
+        scorer: tr.scorer.clone(),
+        soft_scale: tr.soft_scale,
+        scored: tr.scored,
+        decision: tr.decision,
+        confirmed: tr.confirmed,
+    }
+}
+
+fn new_track(number: u64, t: u64, d: &Detection, cfg: &DecoderConfig, ids: &[Id]) -> Track {
+    let sw = cfg.switches;
+    let decoder = if sw.clock_recovery {
+        let mut clock = cfg.clock;
+        clock.nominal_period_ns = cfg.schmitt.bit_period_ns;
+        BitDecoder::Clock {
+            bank: ClockBank::new(&clock),
+            samples: Vec::with_capacity(PATH_RESERVE),
+            cutter: None,
+            slots: Vec::with_capacity(PATH_RESERVE / 4),
+        }
+    } else {
+        // Parameters were validated in Decoder::new.
+        let dec = SchmittDecoder::new(cfg.schmitt).unwrap_or_else(|_| {
+            SchmittDecoder::new(SchmittParams::default()).expect("default Schmitt parameters")
+        });
+        BitDecoder::Schmitt { dec }
+    };
+    Track {
+        number,
+        first_t_ns: t,
+        last_t_ns: t,
+        path: Vec::with_capacity(PATH_RESERVE),
+        estimates: Vec::with_capacity(PATH_RESERVE),
+        bits: Vec::with_capacity(PATH_RESERVE / 4),
+        bit_t_ns: Vec::with_capacity(PATH_RESERVE / 4),
+        recognitions: Vec::with_capacity(32),
+        recog_ids: Vec::with_capacity(32),
+        since_recog: usize::MAX / 2,
+        x: d.x,
+        y: d.y,
+        vx: 0.0,
+        vy: 0.0,
+        mean_pixels: f64::from(d.blob.pixels),
+        missed: 0,
+        decoder,
+        scorer: (sw.likelihood_id && !ids.is_empty()).then(|| IdScorer::new(ids, cfg.id)),
+        soft_scale: 0.0,
+        scored: 0,
+        decision: None,
+        confirmed: !sw.predictive_tracker,
+    }
+}
+
+fn estimate_of(d: &Detection, soft: bool) -> f64 {
+    if soft {
+        d.anisotropy
+    } else if d.theta > 0.0 {
+        1.0
+    } else {
+        -1.0
+    }
+}
+
+fn update_track(tr: &mut Track, t: u64, dt: f64, d: &Detection, cfg: &DecoderConfig, ids: &[Id]) {
+    let sw = cfg.switches;
+    if sw.predictive_tracker && !tr.path.is_empty() {
+        let steps = f64::from(tr.missed + 1);
+        let (px, py) = (tr.x + tr.vx * dt * steps, tr.y + tr.vy * dt * steps);
+        let (rx, ry) = (d.x - px, d.y - py);
+        let span = dt * steps;
+        tr.vx += 0.4 * rx / span;
+        tr.vy += 0.4 * ry / span;
+    }
+    let gap_ns = t.saturating_sub(tr.last_t_ns);
+    tr.x = d.x;
+    tr.y = d.y;
+    tr.missed = 0;
+    tr.last_t_ns = t;
+    tr.mean_pixels = 0.8 * tr.mean_pixels + 0.2 * f64::from(d.blob.pixels);
+    tr.path.push((t, d.x, d.y));
+    let est = estimate_of(d, sw.soft_bits);
+    tr.estimates.push(if sw.soft_bits { est } else { d.theta });
+    if !tr.confirmed && tr.path.len() as u32 >= cfg.track.confirm_hits {
+        tr.confirmed = true;
+    }
+    let half_bit = cfg.schmitt.bit_period_ns / 2;
+    match &mut tr.decoder {
+        BitDecoder::Schmitt { dec } => {
+            if sw.track_end_guard && tr.path.len() > 1 && gap_ns > half_bit {
+                // Do not bridge a gap with repetitions: restart the window.
+                dec.reset();
+            }
+            let mut new_bits: [(bool, u64); 8] = [(false, 0); 8];
+            let mut n = 0usize;
+            let mut overflow: Vec<(bool, u64)> = Vec::new();
+            let mut sink = |e: beacon_core::BitEvent| {
+                if n < new_bits.len() {
+                    new_bits[n] = (e.bit, e.t_ns);
+                } else {
+                    overflow.push((e.bit, e.t_ns));
+                }
+                n += 1;
+            };
+            if sw.soft_bits {
+                dec.push_soft(t, ((est + 1.0) / 2.0) as f32, &mut sink);
+            } else {
+                dec.push(t, d.theta > 0.0, &mut sink);
+            }
+            let all = new_bits.iter().take(n.min(8)).copied().chain(overflow);
+            for (bit, bt) in all {
+                append_bit(tr, bit, bt, ids, sw.likelihood_id, cfg.schmitt.bit_period_ns);
+            }
+        }
+        BitDecoder::Clock { bank, samples, cutter, slots } => {
+            bank.push(t, est);
+            samples.push((t, est));
+            let origin = bank.origin().unwrap_or(t);
+            // Switch clocks only when another hypothesis is clearly better, so that a track
+            // does not recut its bits every frame between two near-equal hypotheses.
+            let best = bank.best();
+            let switch = match cutter {
+                Some(c) => bank.score_of(&best) > bank.score_of(c.clock()) + CLOCK_HYSTERESIS,
+                None => true,
+            };
+            if switch {
+                let mut c = SlotCutter::new(best, origin);
+                slots.clear();
+                for &(st, s) in samples.iter() {
+                    c.push(st, s, |sl| slots.push(sl));
+                }
+                *cutter = Some(c);
+                tr.scored = 0;
+                if let Some(sc) = tr.scorer.as_mut() {
+                    sc.reset();
+                }
+                if !sw.likelihood_id {
+                    // Exact matching runs on the bit list itself: rebuild it too.
+                    tr.bits.clear();
+                    tr.bit_t_ns.clear();
+                }
+            } else if let Some(c) = cutter.as_mut() {
+                c.push(t, est, |sl| slots.push(sl));
+            }
+            let n = slots.len();
+            while tr.scored < n {
+                let sl = match &tr.decoder {
+                    BitDecoder::Clock { slots, .. } => slots[tr.scored],
+                    BitDecoder::Schmitt { .. } => break,
+                };
+                tr.scored += 1;
+                score_slot(tr, &sl, t, ids, sw.likelihood_id, cfg.schmitt.bit_period_ns);
+            }
+        }
+    }
+}
+
+/// Score margin (in summed soft estimates) a clock hypothesis needs to replace the current one.
+const CLOCK_HYSTERESIS: f64 = 1.0;
+
+fn score_slot(tr: &mut Track, sl: &Slot, now: u64, ids: &[Id], likelihood: bool, period: u64) {
+    if sl.samples > 0 {
+        let a = sl.soft.abs();
+        tr.soft_scale = if tr.soft_scale == 0.0 { a } else { 0.95 * tr.soft_scale + 0.05 * a };
+    }
+    if likelihood {
+        let w = if sl.samples == 0 || tr.soft_scale <= 0.0 {
+            0.0
+        } else {
+            (sl.soft.abs() / tr.soft_scale).min(1.0)
+        };
+        if let Some(sc) = tr.scorer.as_mut() {
+            sc.push(sl.index, sl.soft, w);
+        }
+        // Slots rescored after a clock change are history: only a slot completed by this
+        // frame can make a recognition.
+        if sl.t_ns == now {
+            likelihood_recognition(tr, now, ids, period);
+        }
+    } else {
+        let bit = if sl.samples == 0 { tr.bits.last().is_some_and(|&b| b == b'1') } else { sl.bit() };
+        append_bit(tr, bit, sl.t_ns, ids, false, period);
+    }
+}
+
+/// Records a recognition when the scorer identifies the track, at most once a loop.
+fn likelihood_recognition(tr: &mut Track, now: u64, ids: &[Id], period: u64) {
+    let Some(d) = tr.scorer.as_ref().and_then(|s| s.decision()) else { return };
+    tr.decision = Some((d.id, d.confidence));
+    let loop_ns = period.saturating_mul(u64::from(ids[d.id].len()));
+    let due = tr.recognitions.last().is_none_or(|&last| now >= last + loop_ns - period / 2);
+    if d.identified && due {
+        tr.recognitions.push(now);
+        tr.recog_ids.push(d.id);
+    }
+}
+
+fn append_bit(tr: &mut Track, bit: bool, t: u64, ids: &[Id], likelihood: bool, period: u64) {
+    tr.bits.push(if bit { b'1' } else { b'0' });
+    tr.bit_t_ns.push(t);
+    if likelihood {
+        // Schmitt bits into the likelihood scorer: hard bits, slot index = bit count.
+        let k = tr.bits.len() as i64 - 1;
+        if let Some(sc) = tr.scorer.as_mut() {
+            sc.push(k, if bit { 1.0 } else { -1.0 }, 1.0);
+        }
+        likelihood_recognition(tr, t, ids, period);
+        return;
+    }
+    tr.since_recog = tr.since_recog.saturating_add(1);
+    let n = tr.bits.len();
+    if n >= 12 && tr.since_recog >= 12 {
+        if let Some(i) = exact_match(&tr.bits[n - 12..], ids) {
+            tr.recognitions.push(t);
+            tr.recog_ids.push(i);
+            tr.since_recog = 0;
+            tr.decision = Some((i, 1.0));
+        }
+    }
+}
+
+/// Final bits of a clock-recovery track: recut with the final clock estimate.
+fn finish_track(tr: &mut Track, _cfg: &DecoderConfig, _ids: &[Id]) {
+    if let BitDecoder::Clock { bank, samples, .. } = &tr.decoder {
+        if samples.is_empty() {
+            return;
+        }
+        let clock = bank.best();
+        let origin = bank.origin().unwrap_or(0);
+        let mut out = Vec::with_capacity(samples.len() / 4 + 1);
+        crate::clock::slots(samples, origin, &clock, &mut out);
+        tr.bits.clear();
+        tr.bit_t_ns.clear();
+        let mut prev = b'0';
+        for sl in &out {
+            let b = if sl.samples == 0 { prev } else if sl.bit() { b'1' } else { b'0' };
+            prev = b;
+            tr.bits.push(b);
+            tr.bit_t_ns.push(sl.t_ns);
+        }
+    }
+}
+
+fn track_report(tr: &Track, ids: &[Id], cfg: &DecoderConfig) -> TrackReport {
+    let (beacon, confidence) = if cfg.switches.likelihood_id {
+        match tr.scorer.as_ref().and_then(|s| s.decision()) {
+            Some(d) if d.identified || !tr.recognitions.is_empty() => {
+                (Some(ids[d.id].to_string()), d.confidence)
+            }
+            _ => (None, tr.decision.map_or(0.0, |d| d.1)),
+        }
+    } else {
+        // The id recognised most often; ties go to the first in the known list.
+        let mut best: Option<(usize, usize)> = None;
+        for i in 0..ids.len() {
+            let c = tr.recog_ids.iter().filter(|&&r| r == i).count();
+            if c > 0 && best.is_none_or(|(_, bc)| c > bc) {
+                best = Some((i, c));
+            }
+        }
+        match best {
+            Some((i, _)) => (Some(ids[i].to_string()), 1.0),
+            None => (None, 0.0),
+        }
+    };
+    TrackReport {
+        track: tr.number,
+        first_t_ns: tr.first_t_ns,
+        last_t_ns: tr.last_t_ns,
+        detections: tr.path.len() as u64,
+        path: tr.path.iter().map(|&(t, x, y)| (t, round2(x), round2(y))).collect(),
+        bits: String::from_utf8_lossy(&tr.bits).into_owned(),
+        bit_t_ns: tr.bit_t_ns.clone(),
+        beacon,
+        recognitions_t_ns: tr.recognitions.clone(),
+        confidence,
+        bit_period_ns: tr.clock().map(|c| c.period_ns),
+    }
+}
+
+fn round2(v: f64) -> f64 {
+    (v * 100.0).round() / 100.0
+}

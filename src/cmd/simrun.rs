@@ -1,0 +1,79 @@
+//! Streams simulated frames straight into decoders: rendering on all cores, decoding in order.
+
+use beacon_sim::{FrameTruth, Simulator};
+use host_decoder::capture::Frame;
+use host_decoder::eval::{TruthBeacon, TruthFrame, TruthVehicle};
+use rayon::prelude::*;
+
+/// Frames rendered per batch; one batch renders while the previous one is decoded.
+const BATCH: usize = 16;
+
+/// The subset of the simulator's ground truth that evaluation needs.
+pub fn truth_frame(t: &FrameTruth) -> TruthFrame {
+    TruthFrame {
+        t_ns: t.t_ns,
+        vehicle: TruthVehicle { x: t.vehicle.x, y: t.vehicle.y },
+        beacons: t
+            .beacons
+            .iter()
+            .map(|b| TruthBeacon {
+                id: b.id.clone(),
+                pixel: if b.in_view { b.pixel } else { None },
+                distance_m: b.distance_m,
+            })
+            .collect(),
+    }
+}
+
+type Batch = Vec<(Vec<u8>, FrameTruth)>;
+
+fn render_batch(sim: &Simulator, start: usize, batch: &mut Batch) {
+    let n = sim.frame_count();
+    let size = sim.width() as usize * sim.height() as usize;
+    let count = BATCH.min(n.saturating_sub(start));
+    batch.resize_with(count, || (vec![0u8; size], FrameTruth::default()));
+    batch.truncate(count);
+    batch.par_iter_mut().enumerate().for_each(|(j, (buf, truth))| {
+        *truth = sim.render(start + j, buf);
+    });
+}
+
+/// Renders every frame of `sim` (in parallel, one batch ahead) and calls `f` with each frame
+/// and its truth in order. `f` returns `false` to stop early.
+pub fn stream(sim: &Simulator, mut f: impl FnMut(&Frame<'_>, &FrameTruth) -> bool) {
+    let n = sim.frame_count();
+    let (w, h) = (sim.width(), sim.height());
+    let mut cur: Batch = Vec::with_capacity(BATCH);
+    let mut next: Batch = Vec::with_capacity(BATCH);
+    render_batch(sim, 0, &mut cur);
+    let mut start = 0;
+    while !cur.is_empty() {
+        let next_start = start + cur.len();
+        let mut go_on = true;
+        std::thread::scope(|s| {
+            let more = next_start < n;
+            if !more {
+                next.clear();
+            }
+            let next_ref = &mut next;
+            let worker = more.then(|| s.spawn(move || render_batch(sim, next_start, next_ref)));
+            for (i, (buf, truth)) in cur.iter().enumerate() {
+                if !go_on {
+                    break;
+                }
+                let Ok(frame) = Frame::new_checked(start + i, truth.t_ns, w, h, w, buf) else {
+                    continue;
+                };
+                go_on = f(&frame, truth);
+            }
+            if let Some(wk) = worker {
+                let _ = wk.join();
+            }
+        });
+        if !go_on {
+            break;
+        }
+        std::mem::swap(&mut cur, &mut next);
+        start = next_start;
+    }
+}
