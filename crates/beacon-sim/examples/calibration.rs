@@ -134,39 +134,62 @@ fn main() {
             );
         }
     }
-    println!("\nbackground (drive preset, first 50 frames, whole image)\n");
-    println!("| lighting | mean DN | median DN | share of pixels > 5 | pixels > 5 per frame |");
-    println!("| --- | --- | --- | --- | --- |");
+    println!(
+        "\nbackground (drive preset, first 50 frames, whole image; \"plain\": sun, glints, lamps,"
+    );
+    println!("headlights and hot pixels off; noise: standard deviation of the bottom 100 rows)\n");
+    println!("| lighting | scene | mean DN | median DN | noise DN | share of pixels > 5 | pixels > 5 per frame |");
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
     for lighting in [Lighting::Day, Lighting::Night] {
-        let sim = Simulator::new(Scenario::drive(lighting), 1).unwrap();
-        let (w, h) = (sim.width() as usize, sim.height() as usize);
-        let mut img = vec![0u8; w * h];
-        let mut hist = [0u64; 256];
-        let nf = 50;
-        for i in 0..nf {
-            sim.render(i, &mut img);
-            for &p in &img {
-                hist[p as usize] += 1;
+        for plain in [false, true] {
+            let mut sc = Scenario::drive(lighting);
+            if plain {
+                sc.scene.sun = None;
+                sc.scene.glints.static_count = 0;
+                sc.scene.glints.moving_count = 0;
+                sc.scene.street_lamps = None;
+                sc.scene.headlights.count = 0;
+                sc.sensor.hot_pixel_fraction = 0.0;
             }
+            let sim = Simulator::new(sc, 1).unwrap();
+            let (w, h) = (sim.width() as usize, sim.height() as usize);
+            let mut img = vec![0u8; w * h];
+            let mut hist = [0u64; 256];
+            let (mut s1, mut s2, mut sn) = (0.0, 0.0, 0.0);
+            let nf = 50;
+            for i in 0..nf {
+                sim.render(i, &mut img);
+                for &p in &img {
+                    hist[p as usize] += 1;
+                }
+                for &p in &img[(h - 100) * w..] {
+                    let p = f64::from(p);
+                    s1 += p;
+                    s2 += p * p;
+                    sn += 1.0;
+                }
+            }
+            let total: u64 = hist.iter().sum();
+            let mean = hist
+                .iter()
+                .enumerate()
+                .map(|(v, &c)| v as f64 * c as f64)
+                .sum::<f64>()
+                / total as f64;
+            let mut acc = 0;
+            let median = hist.iter().position(|&c| {
+                acc += c;
+                acc * 2 >= total
+            });
+            let above: u64 = hist[THRESHOLD as usize + 1..].iter().sum();
+            let noise = (s2 / sn - (s1 / sn) * (s1 / sn)).sqrt();
+            println!(
+                "| {lighting:?} | {} | {mean:.2} | {} | {noise:.2} | {:.4} % | {:.0} |",
+                if plain { "plain" } else { "full" },
+                median.unwrap_or(0),
+                100.0 * above as f64 / total as f64,
+                above as f64 / nf as f64
+            );
         }
-        let total: u64 = hist.iter().sum();
-        let mean = hist
-            .iter()
-            .enumerate()
-            .map(|(v, &c)| v as f64 * c as f64)
-            .sum::<f64>()
-            / total as f64;
-        let mut acc = 0;
-        let median = hist.iter().position(|&c| {
-            acc += c;
-            acc * 2 >= total
-        });
-        let above: u64 = hist[THRESHOLD as usize + 1..].iter().sum();
-        println!(
-            "| {lighting:?} | {mean:.2} | {} | {:.4} % | {:.0} |",
-            median.unwrap_or(0),
-            100.0 * above as f64 / total as f64,
-            above as f64 / nf as f64
-        );
     }
 }

@@ -828,11 +828,19 @@ impl Simulator {
     /// computes them (the horizon offset is taken at the middle of each 16-column block).
     fn background_levels(&self, g: &FrameGeom, y: usize, x0: usize, out: &mut [u8]) {
         let tex = &self.background.texture;
-        for (i, o) in out.iter_mut().enumerate() {
-            let x = x0 + i;
-            let (pq, trow) = self.row_block(g, y, x & !15, tex);
-            let tx = (x as i64 + g.tex_shift).rem_euclid(TEX_SIZE as i64) as usize;
-            *o = level_of(pq, trow[tx]);
+        let mut x = x0;
+        let mut rest = out;
+        while !rest.is_empty() {
+            let block = x & !15;
+            let n = (block + 16 - x).min(rest.len());
+            let (pq, trow) = self.row_block(g, y, block, tex);
+            let tx0 = (x as i64 + g.tex_shift).rem_euclid(TEX_SIZE as i64) as usize;
+            let (head, tail) = rest.split_at_mut(n);
+            for (i, o) in head.iter_mut().enumerate() {
+                *o = level_of(pq, trow[(tx0 + i) & (TEX_SIZE - 1)]);
+            }
+            rest = tail;
+            x += n;
         }
     }
 
