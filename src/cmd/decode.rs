@@ -81,7 +81,7 @@ pub struct DecoderArgs {
     #[arg(long, default_value_t = 70.0)]
     pub bit_period_ms: f64,
     /// Largest tolerated bit error rate of a likelihood identification.
-    #[arg(long, default_value_t = 0.15)]
+    #[arg(long, default_value_t = 0.1)]
     pub tolerance: f64,
 }
 

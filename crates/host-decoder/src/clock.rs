@@ -148,6 +148,8 @@ pub struct Slot {
     pub soft: f64,
     /// Number of samples.
     pub samples: u32,
+    /// Mean magnitude of the samples: `|soft| / abs` is 1 when all samples agree in sign.
+    pub abs: f64,
     /// Time of the first sample after the slot (when the bit became known).
     pub t_ns: u64,
 }
@@ -165,12 +167,13 @@ pub struct SlotCutter {
     clock: Clock,
     origin: u64,
     open: Option<(i64, f64, u32)>,
+    abs: f64,
 }
 
 impl SlotCutter {
     /// A cutter for `clock` with slot indices relative to `origin`.
     pub fn new(clock: Clock, origin: u64) -> SlotCutter {
-        SlotCutter { clock, origin, open: None }
+        SlotCutter { clock, origin, open: None, abs: 0.0 }
     }
 
     /// The clock.
@@ -183,15 +186,23 @@ impl SlotCutter {
     pub fn push(&mut self, t_ns: u64, s: f64, mut emit: impl FnMut(Slot)) {
         let k = self.clock.slot_of(t_ns.saturating_sub(self.origin) as f64);
         match self.open {
-            Some((ck, acc, n)) if ck == k => self.open = Some((ck, acc + s, n + 1)),
+            Some((ck, acc, n)) if ck == k => {
+                self.open = Some((ck, acc + s, n + 1));
+                self.abs += s.abs();
+            }
             Some((ck, acc, n)) => {
-                emit(Slot { index: ck, soft: acc / f64::from(n), samples: n, t_ns });
+                let nf = f64::from(n);
+                emit(Slot { index: ck, soft: acc / nf, samples: n, abs: self.abs / nf, t_ns });
                 for e in ck + 1..k {
-                    emit(Slot { index: e, soft: 0.0, samples: 0, t_ns });
+                    emit(Slot { index: e, soft: 0.0, samples: 0, abs: 0.0, t_ns });
                 }
                 self.open = Some((k, s, 1));
+                self.abs = s.abs();
             }
-            None => self.open = Some((k, s, 1)),
+            None => {
+                self.open = Some((k, s, 1));
+                self.abs = s.abs();
+            }
         }
     }
 

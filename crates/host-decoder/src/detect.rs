@@ -262,7 +262,10 @@ impl Detector {
             let result = match p.window {
                 MomentWindow::Box => box_detection(frame, blob, &self.reference, p),
                 MomentWindow::Expanded { margin } => {
-                    window_detection(frame, blob, margin, self.background, &mut self.ring)
+                    shape_test(frame, blob, &self.reference, p).and_then(|shape_distance| {
+                        window_detection(frame, blob, margin, self.background, &mut self.ring)
+                            .map(|d| Detection { shape_distance, ..d })
+                    })
                 }
             };
             match result {
@@ -274,6 +277,22 @@ impl Detector {
             }
         }
         &self.detections
+    }
+}
+
+/// The paper's Hu test on the blob's box: the distance, or the rejection. NaN when the test
+/// is off.
+fn shape_test(frame: &Frame<'_>, blob: &Blob, reference: &Reference, p: DetectParams) -> Result<f64, Rejection> {
+    let Some(max) = p.max_shape_distance else { return Ok(f64::NAN) };
+    let (w, h) = (blob.width() as usize, blob.height() as usize);
+    let step = frame.step as usize;
+    let patch = &frame.data[blob.y0 as usize * step + blob.x0 as usize..];
+    let d = match_shapes_i1(&Moments::of_patch(patch, w, h, step).hu(), &reference.hu);
+    // NaN-safe: only a distance strictly below the limit passes.
+    if d < max {
+        Ok(d)
+    } else {
+        Err(Rejection::Shape(d))
     }
 }
 
@@ -342,14 +361,37 @@ fn window_detection(
     };
     let m = Moments::of_patch_with(patch, w, h, step, |v| (f64::from(v) - local).max(0.0));
     let Some((cx, cy)) = m.centroid() else { return Err(Rejection::Empty) };
+    // Second moments weighted by a Gaussian around the centroid, as wide as the blob: the
+    // diagonal signal of a far beacon sits within a pixel or two of its centre, while noise
+    // in the window's corners would dominate unweighted moments (its lever arm grows as r^2).
+    let bw = f64::from(blob.width());
+    let bh = f64::from(blob.height());
+    let s2 = ((bw * bw + bh * bh) / 24.0).max(0.6);
+    let inv = -0.5 / s2;
+    let (mut m20, mut m11, mut m02, mut sum) = (0.0, 0.0, 0.0, 0.0);
+    for y in 0..h {
+        let row = &patch[y * step..y * step + w];
+        let dy = y as f64 - cy;
+        for (x, &v) in row.iter().enumerate() {
+            let dx = x as f64 - cx;
+            let g = ((dx * dx + dy * dy) * inv).exp();
+            let p = (f64::from(v) - local) * g;
+            m20 += p * dx * dx;
+            m11 += p * dx * dy;
+            m02 += p * dy * dy;
+            sum += p;
+        }
+    }
+    let spread = m20 + m02;
+    let anisotropy = if spread > 0.0 { (2.0 * m11 / spread).clamp(-1.0, 1.0) } else { 0.0 };
     let sigma = bg.sigma.max(0.5);
-    let snr = m.m00 / (sigma * ((w * h) as f64).sqrt());
+    let snr = sum.max(0.0) / (sigma * (2.0 * std::f64::consts::PI * s2).sqrt());
     Ok(Detection {
         x: f64::from(x0) + cx,
         y: f64::from(y0) + cy,
         blob: *blob,
-        theta: m.orientation(),
-        anisotropy: m.anisotropy(),
+        theta: 0.5 * (2.0 * m11).atan2(m20 - m02),
+        anisotropy,
         snr,
         shape_distance: f64::NAN,
     })
@@ -453,7 +495,7 @@ mod tests {
         let mut d = Detector::new(DetectParams::robust(), Reference::default());
         let dets = d.detect(&f);
         assert_eq!(dets.len(), 1);
-        assert!(dets[0].anisotropy > 0.2, "{:?}", dets[0]);
+        assert!(dets[0].anisotropy > 0.1, "{:?}", dets[0]);
         assert_eq!(d.background().level.round(), 2.0);
     }
 

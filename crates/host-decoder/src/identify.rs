@@ -21,20 +21,31 @@ pub fn exact_match(last: &[u8], ids: &[Id]) -> Option<usize> {
     })
 }
 
+/// Pseudo-count of errors added to the best hypothesis when estimating the channel's error
+/// rate, so that a short clean track does not claim a vanishing error rate.
+const ERROR_PRIOR: f64 = 0.1;
+
 /// Likelihood identification parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IdParams {
-    /// Largest tolerated fraction of bit errors against the best id (0.15 = 15 %).
+    /// Largest tolerated fraction of bit errors against the best id (0.1 = 10 %).
     pub tolerance: f64,
     /// Smallest posterior probability for an identification.
     pub min_confidence: f64,
-    /// Smallest number of decoded bits before any decision (one loop).
+    /// Smallest number of decoded bits before any decision.
     pub min_bits: usize,
+    /// Below `consistency_bits` bits, the samples of each bit must also agree in sign this
+    /// well (see [`IdScorer::push_consistency`]): 16 random bits match one of three ids with
+    /// at most one error in 1 % of glint tracks, but such tracks do not hold one sign per bit.
+    pub min_consistency: f64,
+    /// Bits from which the likelihood alone decides (32 random bits match one of three ids
+    /// with at most three errors in 0.005 % of tracks).
+    pub consistency_bits: usize,
 }
 
 impl Default for IdParams {
     fn default() -> Self {
-        IdParams { tolerance: 0.15, min_confidence: 0.999, min_bits: 12 }
+        IdParams { tolerance: 0.1, min_confidence: 0.999, min_bits: 16, min_consistency: 0.7, consistency_bits: 32 }
     }
 }
 
@@ -65,6 +76,8 @@ pub struct IdScorer {
     errors: Vec<f64>,
     weight: f64,
     bits: usize,
+    agree: f64,
+    total: f64,
 }
 
 impl IdScorer {
@@ -79,7 +92,7 @@ impl IdScorer {
             }
         }
         let errors = vec![0.0; hyps.len()];
-        IdScorer { params, hyps, expected, errors, weight: 0.0, bits: 0 }
+        IdScorer { params, hyps, expected, errors, weight: 0.0, bits: 0, agree: 0.0, total: 0.0 }
     }
 
     /// Forgets every bit.
@@ -87,6 +100,24 @@ impl IdScorer {
         self.errors.iter_mut().for_each(|e| *e = 0.0);
         self.weight = 0.0;
         self.bits = 0;
+        self.agree = 0.0;
+        self.total = 0.0;
+    }
+
+    /// Adds one bit's sign agreement: `|sum of its samples|` and `sum of |samples|`. Their
+    /// ratio over all bits is 1 for a clean beacon and about `1/sqrt(n)` for noise.
+    pub fn push_consistency(&mut self, agree: f64, total: f64) {
+        self.agree += agree.abs();
+        self.total += total.abs();
+    }
+
+    /// Sign agreement of the samples within bits so far (1 when never measured).
+    pub fn consistency(&self) -> f64 {
+        if self.total > 0.0 {
+            self.agree / self.total
+        } else {
+            1.0
+        }
     }
 
     /// Adds the bit of slot `index` with soft value `soft` and weight `w` in `[0, 1]`
@@ -117,7 +148,7 @@ impl IdScorer {
             .enumerate()
             .min_by(|a, b| a.1.total_cmp(b.1))?;
         // Error rate of the channel, from the best hypothesis, kept away from 0 and 1/2.
-        let p = ((emin + 0.5) / (self.weight + 1.0)).clamp(0.01, 0.45);
+        let p = ((emin + ERROR_PRIOR) / (self.weight + 1.0)).clamp(0.002, 0.45);
         let lambda = ((1.0 - p) / p).ln();
         let n_ids = self.hyps.iter().map(|h| h.0).max().unwrap_or(0) + 1;
         let mut post = vec![0.0f64; n_ids];
@@ -128,9 +159,12 @@ impl IdScorer {
         let (id, rotation) = self.hyps[best];
         let confidence = post[id] / total;
         let rate = emin / self.weight.max(1e-9);
-        let identified = self.bits >= self.params.min_bits
+        // Bits count by their weight: a few strong bits among many faint ones are few bits.
+        let identified = self.weight >= self.params.min_bits as f64
             && confidence >= self.params.min_confidence
-            && rate <= self.params.tolerance;
+            && rate <= self.params.tolerance
+            && (self.weight >= self.params.consistency_bits as f64
+                || self.consistency() >= self.params.min_consistency);
         Some(Decision { id, rotation, confidence, errors: emin, bits: self.bits, identified })
     }
 }

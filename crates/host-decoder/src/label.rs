@@ -1,7 +1,7 @@
 //! Thresholding and 8-connected component labelling in one pass over the frame's runs.
 //!
-//! Each row is scanned for runs of pixels above the threshold; dark 32-byte spans are skipped
-//! with one vectorisable comparison. Runs touching a run of the previous row (8-connectivity:
+//! Each row is scanned for runs of pixels above the threshold; dark 64-byte spans are skipped
+//! with one vectorisable comparison of their maximum. Runs touching a run of the previous row (8-connectivity:
 //! overlapping or diagonally adjacent) are merged with a union-find, and the statistics of
 //! each component (bounding box, pixel count, intensity sums, peak) are accumulated while the
 //! run's pixels are in cache, so the frame is read exactly once. All buffers are kept between
@@ -75,7 +75,8 @@ impl Blob {
         b
     }
 
-    fn merge(&mut self, o: &Blob) {
+    /// Adds the statistics of `o` (another piece of the same component).
+    pub fn merge(&mut self, o: &Blob) {
         self.x0 = self.x0.min(o.x0);
         self.y0 = self.y0.min(o.y0);
         self.x1 = self.x1.max(o.x1);
@@ -121,6 +122,19 @@ struct Run {
     label: u32,
 }
 
+/// A run of above-threshold pixels in the first or last labelled row, with the index of its
+/// component in the labeller's output; band labelling joins components across band edges
+/// with these.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EdgeRun {
+    /// First column of the run.
+    pub x0: u32,
+    /// Last column of the run (inclusive).
+    pub x1: u32,
+    /// Index of the run's component in the slice [`Labeller::label_rows`] returned.
+    pub blob: u32,
+}
+
 /// Reusable labelling state (one per decoder).
 #[derive(Debug, Default)]
 pub struct Labeller {
@@ -128,10 +142,21 @@ pub struct Labeller {
     parent: Vec<u32>,
     stats: Vec<Blob>,
     blobs: Vec<Blob>,
+    blob_of_label: Vec<u32>,
+    first_row: std::ops::Range<usize>,
+    last_row: std::ops::Range<usize>,
 }
 
-/// Bytes compared at once when skipping dark spans.
-const SPAN: usize = 32;
+/// Bytes tested at once when skipping dark spans: one comparison of the span's maximum, which
+/// the compiler turns into a few vector `max` instructions (SSE2 on any x86-64, NEON on
+/// aarch64), so a dark row costs about as much as reading it.
+const SPAN: usize = 64;
+
+/// The largest value of a span, written as a fixed-length fold so that it vectorises.
+#[inline(always)]
+fn span_max(span: &[u8; SPAN]) -> u8 {
+    span.iter().fold(0u8, |m, &v| m.max(v))
+}
 
 impl Labeller {
     /// An empty labeller.
@@ -160,43 +185,59 @@ impl Labeller {
         keep
     }
 
+    #[inline]
+    fn push_run(&mut self, y: u32, x0: usize, x1: usize, row: &[u8]) {
+        let label = self.parent.len() as u32;
+        self.parent.push(label);
+        self.stats.push(Blob::from_run(y, x0 as u32, &row[x0..x1]));
+        self.runs.push(Run { x0: x0 as u32, x1: x1 as u32 - 1, label });
+    }
+
     /// Labels the pixels of `frame` strictly above `threshold` and returns the components in
     /// order of their first (top-most, then left-most) run.
     pub fn label(&mut self, frame: &Frame<'_>, threshold: u8) -> &[Blob] {
         self.label_rows(frame, threshold, 0, frame.height)
     }
 
-    /// Like [`Labeller::label`] for the rows `y0..y1` only.
+    /// Like [`Labeller::label`] for the rows `y0..y1` only (clamped to the frame); components
+    /// are cut at the band's edges.
     pub fn label_rows(&mut self, frame: &Frame<'_>, threshold: u8, y0: u32, y1: u32) -> &[Blob] {
         self.runs.clear();
         self.parent.clear();
         self.stats.clear();
         self.blobs.clear();
+        self.first_row = 0..0;
+        self.last_row = 0..0;
+        let y1 = y1.min(frame.height);
         let mut prev = 0..0usize;
-        for y in y0..y1.min(frame.height) {
+        for y in y0..y1 {
             let row = frame.row(y);
             let start = self.runs.len();
-            let mut x = 0usize;
             let w = row.len();
+            let mut x = 0usize;
             while x < w {
-                // Skip dark spans quickly.
-                if x + SPAN <= w && row[x..x + SPAN].iter().fold(0u8, |m, &v| m.max(v)) <= threshold
-                {
-                    x += SPAN;
-                    continue;
+                if let Some(span) = row.get(x..x + SPAN) {
+                    let span: &[u8; SPAN] = span.try_into().expect("slice of SPAN bytes");
+                    if span_max(span) <= threshold {
+                        x += SPAN;
+                        continue;
+                    }
                 }
-                if row[x] <= threshold {
+                // Some pixel of this span is bright: find its runs (the last may go on past
+                // the span's end).
+                let end = (x + SPAN).min(w);
+                while x < end {
+                    if row[x] <= threshold {
+                        x += 1;
+                        continue;
+                    }
+                    let rs = x;
                     x += 1;
-                    continue;
+                    while x < w && row[x] > threshold {
+                        x += 1;
+                    }
+                    self.push_run(y, rs, x, row);
                 }
-                let rs = x;
-                while x < w && row[x] > threshold {
-                    x += 1;
-                }
-                let label = self.parent.len() as u32;
-                self.parent.push(label);
-                self.stats.push(Blob::from_run(y, rs as u32, &row[rs..x]));
-                self.runs.push(Run { x0: rs as u32, x1: x as u32 - 1, label });
             }
             // Merge with the previous row's runs (both lists sorted by x).
             let cur = start..self.runs.len();
@@ -213,14 +254,50 @@ impl Labeller {
                     k += 1;
                 }
             }
+            if y == y0 {
+                self.first_row = cur.clone();
+            }
+            if y + 1 == y1 {
+                self.last_row = cur.clone();
+            }
             prev = cur;
         }
+        // Roots have the smallest label of their component (union keeps the smaller), so
+        // each root is met before the rest of its component.
+        self.blob_of_label.clear();
         for l in 0..self.parent.len() as u32 {
-            if self.find(l) == l {
+            let r = self.find(l);
+            if r == l {
+                self.blob_of_label.push(self.blobs.len() as u32);
                 self.blobs.push(self.stats[l as usize]);
+            } else {
+                let b = self.blob_of_label[r as usize];
+                self.blob_of_label.push(b);
             }
         }
         &self.blobs
+    }
+
+    /// The components of the last call.
+    pub fn blobs(&self) -> &[Blob] {
+        &self.blobs
+    }
+
+    /// The runs of the first and of the last row of the last call, left to right, each with
+    /// its component's index in [`Labeller::blobs`].
+    pub fn edge_runs(
+        &self,
+    ) -> (impl ExactSizeIterator<Item = EdgeRun> + '_, impl ExactSizeIterator<Item = EdgeRun> + '_)
+    {
+        let edge = move |r: &Run| EdgeRun {
+            x0: r.x0,
+            x1: r.x1,
+            blob: self.blob_of_label[r.label as usize],
+        };
+        (
+            self.runs[self.first_row.clone()].iter().map(edge),
+            self.runs[self.last_row.clone()].iter().map(edge),
+        )
     }
 }
 

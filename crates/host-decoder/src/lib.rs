@@ -3,6 +3,7 @@
 //! - [`capture`]: reading MCAP captures and frame folders as borrowed [`capture::Frame`]s,
 //!   and writing captures with ground truth and overlays.
 //! - [`label`]: thresholding and 8-connected components in one pass over the frame.
+//! - [`bands`]: the same labelling split into horizontal bands on worker threads.
 //! - [`moments`]: image moments, Hu invariants, the Hu shape distance and orientation.
 //! - [`reference`]: the reference patch of the paper's shape test.
 //! - [`detect`]: per-frame beacon detection (paper and robust).
@@ -15,6 +16,7 @@
 #![deny(missing_docs)]
 
 pub mod annotate;
+pub mod bands;
 pub mod capture;
 pub mod clock;
 pub mod detect;

@@ -665,12 +665,22 @@ fn update_track(tr: &mut Track, t: u64, dt: f64, d: &Detection, cfg: &DecoderCon
             let origin = bank.origin().unwrap_or(t);
             // Switch clocks only when another hypothesis is clearly better, so that a track
             // does not recut its bits every frame between two near-equal hypotheses.
-            let best = bank.best();
+            // The choice is revisited once a bit, when the sample starts a new slot.
+            let dt = t.saturating_sub(origin) as f64;
+            let mut best = None;
             let switch = match cutter {
-                Some(c) => bank.score_of(&best) > bank.score_of(c.clock()) + CLOCK_HYSTERESIS,
+                Some(c) if c.open().is_some_and(|(k, _, _)| c.clock().slot_of(dt) != k) => {
+                    let b = bank.best();
+                    let margin = CLOCK_HYSTERESIS_SAMPLES * tr.soft_scale;
+                    let better = bank.score_of(&b) > bank.score_of(c.clock()) + margin;
+                    best = Some(b);
+                    better
+                }
+                Some(_) => false,
                 None => true,
             };
             if switch {
+                let best = best.unwrap_or_else(|| bank.best());
                 let mut c = SlotCutter::new(best, origin);
                 slots.clear();
                 for &(st, s) in samples.iter() {
@@ -702,8 +712,9 @@ fn update_track(tr: &mut Track, t: u64, dt: f64, d: &Detection, cfg: &DecoderCon
     }
 }
 
-/// Score margin (in summed soft estimates) a clock hypothesis needs to replace the current one.
-const CLOCK_HYSTERESIS: f64 = 1.0;
+/// Score margin a clock hypothesis needs to replace the current one, in samples of the
+/// track's typical magnitude.
+const CLOCK_HYSTERESIS_SAMPLES: f64 = 3.0;
 
 fn score_slot(tr: &mut Track, sl: &Slot, now: u64, ids: &[Id], likelihood: bool, period: u64) {
     if sl.samples > 0 {
@@ -718,6 +729,8 @@ fn score_slot(tr: &mut Track, sl: &Slot, now: u64, ids: &[Id], likelihood: bool,
         };
         if let Some(sc) = tr.scorer.as_mut() {
             sc.push(sl.index, sl.soft, w);
+            let n = f64::from(sl.samples);
+            sc.push_consistency(sl.soft * n, sl.abs * n);
         }
         // Slots rescored after a clock change are history: only a slot completed by this
         // frame can make a recognition.
@@ -790,11 +803,12 @@ fn finish_track(tr: &mut Track, _cfg: &DecoderConfig, _ids: &[Id]) {
 
 fn track_report(tr: &Track, ids: &[Id], cfg: &DecoderConfig) -> TrackReport {
     let (beacon, confidence) = if cfg.switches.likelihood_id {
+        // The final decision counts, not a passing one: a track whose evidence faded after a
+        // recognition (a glint that matched for a while) stays unknown.
         match tr.scorer.as_ref().and_then(|s| s.decision()) {
-            Some(d) if d.identified || !tr.recognitions.is_empty() => {
-                (Some(ids[d.id].to_string()), d.confidence)
-            }
-            _ => (None, tr.decision.map_or(0.0, |d| d.1)),
+            Some(d) if d.identified => (Some(ids[d.id].to_string()), d.confidence),
+            Some(d) => (None, d.confidence),
+            None => (None, 0.0),
         }
     } else {
         // The id recognised most often; ties go to the first in the known list.
