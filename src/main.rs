@@ -18,6 +18,8 @@ struct Cli {
 enum Command {
     /// Configure a beacon over USB, or emulate one on a pseudo terminal.
     Beacon(cmd::beacon::Args),
+    /// Speed of every decoder stage on simulated frames, against memory bandwidth and OpenCV.
+    Bench(cmd::bench::Args),
     /// Generate or check a codebook of cyclic identifiers.
     Codebook(cmd::codebook::Args),
     /// Decode captures: detect, track and identify beacons; print a summary, write the report.
@@ -43,6 +45,7 @@ fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Beacon(a) => cmd::beacon::run(a),
+        Command::Bench(a) => cmd::bench::run(a),
         Command::Codebook(a) => cmd::codebook::run(a),
         Command::Decode(a) => cmd::decode::run(a),
         Command::Eval(a) => cmd::eval::run(a),

@@ -1,6 +1,7 @@
 //! One module per subcommand; each has an `Args` (clap) and a `run` returning the exit code.
 
 pub mod beacon;
+pub mod bench;
 pub mod codebook;
 pub mod decode;
 pub mod demo;
