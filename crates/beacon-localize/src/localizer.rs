@@ -217,6 +217,18 @@ impl LocalizerConfig {
     }
 }
 
+/// When a resection may replace the estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Policy {
+    /// There is no estimate: any consistent resection starts one.
+    Fresh,
+    /// After coasting: the resection must agree with the dead-reckoned prediction (unless it
+    /// has contradicted it `reinit_after_frames` times in a row).
+    AgreeWithPrediction,
+    /// The filter rejects most bearings: replace it only if the resection contradicts it.
+    ContradictFilter,
+}
+
 /// A usable observation of a mapped beacon in the current frame.
 #[derive(Debug, Clone, Copy)]
 struct Candidate {
@@ -239,6 +251,7 @@ pub struct Localizer {
     t_ns: Option<u64>,
     last_used_ns: u64,
     rejected_streak: u32,
+    prior_rejections: u32,
     outcomes: Vec<Outcome>,
     candidates: Vec<Candidate>,
     bearings: Vec<Bearing>,
@@ -264,6 +277,7 @@ impl Localizer {
             t_ns: None,
             last_used_ns: 0,
             rejected_streak: 0,
+            prior_rejections: 0,
             outcomes: Vec::new(),
             candidates: Vec::new(),
             bearings: Vec::new(),
@@ -314,7 +328,14 @@ impl Localizer {
         if coasted || diverged {
             // A filter that merely rejects a lot (say, a persistent reflection) is kept unless
             // the resection contradicts it.
-            if self.try_resection(t_ns, diverged && !coasted) {
+            let policy = if self.t_ns.is_none() {
+                Policy::Fresh
+            } else if coasted {
+                Policy::AgreeWithPrediction
+            } else {
+                Policy::ContradictFilter
+            };
+            if self.try_resection(t_ns, policy) {
                 let mode = if self.position_sigma() > self.config.max_position_sigma_m {
                     Mode::Lost
                 } else {
@@ -611,7 +632,7 @@ impl Localizer {
     }
 
     /// Starts (or restarts) the estimate from a resection of this frame's candidates.
-    fn try_resection(&mut self, t_ns: u64, only_if_inconsistent: bool) -> bool {
+    fn try_resection(&mut self, t_ns: u64, policy: Policy) -> bool {
         let c = self.config;
         let distinct = |cands: &[Candidate]| {
             let mut n = 0;
@@ -654,7 +675,7 @@ impl Localizer {
         ) else {
             return false;
         };
-        if only_if_inconsistent {
+        if self.t_ns.is_some() && policy != Policy::Fresh {
             let d = nalgebra::Vector3::new(
                 fix.x - self.state[X],
                 fix.y - self.state[Y],
@@ -664,10 +685,21 @@ impl Localizer {
             let consistent = s
                 .try_inverse()
                 .is_some_and(|inv| (d.transpose() * inv * d)[(0, 0)] < CONSISTENT_3DOF);
-            if consistent {
-                return false;
+            match policy {
+                Policy::ContradictFilter if consistent => return false,
+                Policy::AgreeWithPrediction if !consistent => {
+                    // A jump the motion model cannot explain is more likely a wrong
+                    // identification than a teleported vehicle; only a persistent
+                    // contradiction overrides the prediction.
+                    self.prior_rejections = self.prior_rejections.saturating_add(1);
+                    if self.prior_rejections < c.reinit_after_frames {
+                        return false;
+                    }
+                }
+                _ => {}
             }
         }
+        self.prior_rejections = 0;
         let agreeing: Vec<Candidate> = self
             .candidates
             .iter()

@@ -147,6 +147,9 @@ struct Corruption {
     reflection: f64,
     /// No observations at all in this time span (seconds).
     outage: Option<(f64, f64)>,
+    /// In this time span every beacon is reported with the identifier of the next one along
+    /// the road: a consistent misidentification that a resection alone cannot detect.
+    shifted_ids: Option<(f64, f64)>,
 }
 
 struct Frame {
@@ -190,7 +193,10 @@ fn drive(corruption: Corruption, seed: u64) -> Vec<Frame> {
                 px[1] + corruption.pixel_sigma * gauss(&mut rng),
             ];
             let wrong = rng.random::<f64>() < corruption.wrong_id;
-            let id = if wrong {
+            let shifted = corruption.shifted_ids.is_some_and(|(a, b)| t >= a && t < b);
+            let id = if shifted {
+                map.beacons()[(i + 1) % map.beacons().len()].id
+            } else if wrong {
                 let others = map.beacons().len() - 1;
                 let j = (i + 1 + rng.random_range(0..others)) % map.beacons().len();
                 map.beacons()[j].id
@@ -198,7 +204,7 @@ fn drive(corruption: Corruption, seed: u64) -> Vec<Frame> {
                 b.id
             };
             observations.push(Observation { id, pixel: noisy });
-            corrupt.push(wrong);
+            corrupt.push(wrong || shifted);
             if rng.random::<f64>() < corruption.reflection {
                 // A reflection on a wet road: the mirror image below the ground plane.
                 let mirrored = Vector3::new(b.position.x, b.position.y, -b.position.z);
@@ -363,7 +369,7 @@ fn gating_rejects_wrong_identifications_and_reflections() {
         pixel_sigma: 0.3,
         wrong_id: 0.05,
         reflection: 0.1,
-        outage: None,
+        ..Default::default()
     };
     let frames = drive(corruption, 3);
     let r = run(&frames, LocalizerConfig::default(), false);
@@ -581,4 +587,39 @@ fn a_fix_is_never_confidently_wrong() {
         "{fixes} fixes of {}",
         frames.len()
     );
+}
+
+#[test]
+fn after_an_outage_a_consistent_misidentification_does_not_move_the_fix() {
+    // Beacons come back after 2 s, but for 80 ms all are reported as their neighbours: a
+    // resection would put the vehicle 40 m ahead. The dead-reckoned prediction vetoes it.
+    let corruption = Corruption {
+        pixel_sigma: 0.3,
+        outage: Some((4.0, 6.0)),
+        shifted_ids: Some((6.0, 6.08)),
+        ..Default::default()
+    };
+    let frames = drive(corruption, 10);
+    let r = run(&frames, LocalizerConfig::default(), false);
+    for (i, e) in r
+        .estimates
+        .iter()
+        .filter(|(i, _)| frames[*i].t_ns >= 6_000_000_000)
+    {
+        let (a, b, _) = errors(&frames[*i], e);
+        assert!(
+            a.hypot(b) < 5.0,
+            "frame {i} ({:?}): error {} m",
+            e.mode,
+            a.hypot(b)
+        );
+    }
+    let (i, e) = r
+        .estimates
+        .iter()
+        .find(|(i, _)| frames[*i].t_ns >= 6_500_000_000)
+        .unwrap();
+    assert!(e.has_fix());
+    let (a, b, _) = errors(&frames[*i], e);
+    assert!(a.hypot(b) < 0.3, "error after recovery {}", a.hypot(b));
 }
