@@ -33,6 +33,9 @@ enum Command {
     /// Render a simulated capture (preset or TOML scenario) with ground truth to MCAP.
     Simulate(cmd::simulate::Args),
     /// Vehicle poses from a capture, a beacon map and a camera file (JSON, CSV, MCAP).
+    Localize(cmd::localize::Args),
+    /// Localization accuracy on the simulated street (the `eval localize` experiment).
+    EvalLocalize(cmd::localize::EvalArgs),
 }
 
 fn main() -> ExitCode {
@@ -52,6 +55,8 @@ fn main() -> ExitCode {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Info(a) => cmd::info::run(a),
         Command::Simulate(a) => cmd::simulate::run(a),
+        Command::Localize(a) => cmd::localize::run(a),
+        Command::EvalLocalize(a) => cmd::localize::run_eval(a),
     };
     match result {
         Ok(code) => code,

@@ -7,6 +7,7 @@ pub mod decode;
 pub mod demo;
 pub mod eval;
 pub mod info;
+pub mod localize;
 pub mod plot;
 pub mod simrun;
 pub mod simulate;

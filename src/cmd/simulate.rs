@@ -146,41 +146,57 @@ pub fn run(a: Args) -> Result<ExitCode> {
     );
     bar.set_message("simulate");
     let started = Instant::now();
-    // Render a batch on all cores, then write it in order; buffers are reused.
+    // Two sets of buffers: one batch renders on the pool while the previous one is written in
+    // order; buffers are reused.
     let batch = (2 * rayon::current_num_threads()).max(2);
-    let mut bufs: Vec<(Vec<u8>, FrameTruth)> = (0..batch)
-        .map(|_| (vec![0u8; w as usize * h as usize], FrameTruth::default()))
-        .collect();
-    let mut written = 0usize;
-    let mut json = String::new();
-    let mut start = 0usize;
-    while start < n {
-        let count = batch.min(n - start);
-        bufs[..count]
+    let new_set = || -> Vec<(Vec<u8>, FrameTruth)> {
+        (0..batch)
+            .map(|_| (vec![0u8; w as usize * h as usize], FrameTruth::default()))
+            .collect()
+    };
+    let (mut ready, mut spare) = (new_set(), new_set());
+    let render = |start: usize, set: &mut Vec<(Vec<u8>, FrameTruth)>| -> usize {
+        let count = batch.min(n.saturating_sub(start));
+        set[..count]
             .par_iter_mut()
             .enumerate()
             .for_each(|(j, (buf, truth))| {
                 *truth = sim.render(start + j, buf);
             });
-        for (buf, truth) in &bufs[..count] {
-            let t_ns = truth.t_ns;
-            let result = writer.write_frame(t_ns, w, h, w, buf).and_then(|()| {
-                json.clear();
-                json.push_str(&serde_json::to_string(truth).expect("ground truth serialises"));
-                writer.write_ground_truth(t_ns, &json)
+        count
+    };
+    let mut json = String::new();
+    let mut written = 0usize;
+    let mut count = render(0, &mut ready);
+    while count > 0 {
+        let next_start = written + count;
+        let (next_count, result) = rayon::join(
+            || render(next_start, &mut spare),
+            || -> Result<(), host_decoder::Error> {
+                for (buf, truth) in &ready[..count] {
+                    writer.write_frame(truth.t_ns, w, h, w, buf)?;
+                    json.clear();
+                    json.push_str(&serde_json::to_string(truth).expect("ground truth serialises"));
+                    writer.write_ground_truth(truth.t_ns, &json)?;
+                }
+                Ok(())
+            },
+        );
+        if let Err(e) = result {
+            bar.abandon();
+            // Keep what was written readable before reporting the error.
+            let _ = writer.finish();
+            return Err(e).with_context(|| {
+                format!(
+                    "cannot write frames from {written} on to {}",
+                    output.display()
+                )
             });
-            if let Err(e) = result {
-                bar.abandon();
-                // Keep what was written readable before reporting the error.
-                let _ = writer.finish();
-                return Err(e).with_context(|| {
-                    format!("cannot write frame {written} to {}", output.display())
-                });
-            }
-            written += 1;
         }
+        written += count;
         bar.inc(count as u64);
-        start += count;
+        std::mem::swap(&mut ready, &mut spare);
+        count = next_count;
     }
     writer
         .finish()

@@ -3,5 +3,6 @@
 mod beacon;
 mod capture;
 mod codebook;
+mod localize;
 mod simulate;
 mod util;
