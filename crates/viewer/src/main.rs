@@ -1,0 +1,154 @@
+//! `viewer`: the irbeacon inspection viewer (or `--screenshot` to render one frame to a PNG).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use beacon_core::Id;
+use clap::Parser;
+use host_decoder::capture::OpenOptions;
+use host_decoder::Mode;
+use viewer::{ViewerApp, ViewerOptions};
+
+/// Inspect a capture: frames, proposals, detections, tracks and the decoder's state over time.
+#[derive(Debug, Parser)]
+#[command(name = "viewer", version)]
+struct Cli {
+    /// Capture to open (MCAP file or frame folder).
+    capture: PathBuf,
+    /// Decode report (`irbeacon decode --json`) whose tracks to show.
+    #[arg(long, value_name = "FILE")]
+    report: Option<PathBuf>,
+    /// Image topic (MCAP).
+    #[arg(long)]
+    topic: Option<String>,
+    /// Frame rate of a frame folder.
+    #[arg(long)]
+    fps: Option<f64>,
+    /// Known identifiers, comma separated (default: the ground truth's, else the paper's).
+    #[arg(long)]
+    ids: Option<String>,
+    /// Decoder mode to start with.
+    #[arg(long, default_value = "robust")]
+    mode: Mode,
+    /// Frame to show first.
+    #[arg(long, default_value_t = 0)]
+    frame: usize,
+    /// Track to select first.
+    #[arg(long)]
+    track: Option<u64>,
+    /// Render the frame with overlays to this PNG and exit (no window).
+    #[arg(long, value_name = "PNG")]
+    screenshot: Option<PathBuf>,
+    /// Size of the screenshot, WIDTHxHEIGHT.
+    #[arg(long, default_value = "1600x1000", value_parser = parse_size)]
+    size: [f32; 2],
+}
+
+fn parse_size(s: &str) -> Result<[f32; 2], String> {
+    let (w, h) = s
+        .split_once('x')
+        .ok_or_else(|| format!("'{s}' is not WIDTHxHEIGHT"))?;
+    let p = |v: &str| {
+        v.trim()
+            .parse::<u32>()
+            .ok()
+            .filter(|&n| (64..=8192).contains(&n))
+            .map(|n| n as f32)
+    };
+    match (p(w), p(h)) {
+        (Some(w), Some(h)) => Ok([w, h]),
+        _ => Err(format!(
+            "'{s}': width and height must be whole numbers from 64 to 8192"
+        )),
+    }
+}
+
+fn parse_ids(list: &str) -> Result<Vec<Id>> {
+    let mut ids = Vec::new();
+    for (i, s) in list
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .enumerate()
+    {
+        let id = Id::parse_len(s, beacon_core::DEFAULT_BITS)
+            .with_context(|| format!("identifier {} ('{s}') is invalid", i + 1))?;
+        ids.push(id);
+    }
+    anyhow::ensure!(!ids.is_empty(), "the identifier list is empty");
+    Ok(ids)
+}
+
+fn run(cli: Cli) -> Result<ExitCode> {
+    let opts = ViewerOptions {
+        capture: cli.capture,
+        report: cli.report,
+        open: OpenOptions {
+            topic: cli.topic,
+            allow_truncated: false,
+            fps: cli.fps,
+        },
+        ids: cli.ids.as_deref().map(parse_ids).transpose()?,
+        mode: cli.mode,
+        frame: cli.frame,
+        track: cli.track,
+    };
+    if let Some(out) = cli.screenshot {
+        let app = ViewerApp::open(&opts, None);
+        if let Some(e) = app.error() {
+            anyhow::bail!("{e}");
+        }
+        if let Some(n) = app
+            .capture()
+            .map(|c| c.frame_count)
+            .filter(|&n| opts.frame >= n)
+        {
+            anyhow::bail!("--frame {}: the capture has {n} frames", opts.frame);
+        }
+        viewer::screenshot::render_png(app, cli.size, &out)
+            .with_context(|| format!("screenshot {}", out.display()))?;
+        eprintln!("wrote {}", out.display());
+        return Ok(ExitCode::SUCCESS);
+    }
+    let native = eframe::NativeOptions {
+        viewport: egui::ViewportBuilder::default()
+            .with_inner_size([1600.0, 1000.0])
+            .with_title("irbeacon viewer"),
+        ..Default::default()
+    };
+    eframe::run_native(
+        "irbeacon viewer",
+        native,
+        Box::new(move |cc| {
+            let ctx = cc.egui_ctx.clone();
+            let wake: viewer::session::Waker = Arc::new(move || ctx.request_repaint());
+            Ok(Box::new(ViewerApp::open(&opts, Some(wake))))
+        }),
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))
+    .context("cannot open the viewer window")?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            };
+        }
+    };
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

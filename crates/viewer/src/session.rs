@@ -1,0 +1,420 @@
+//! Background work of the viewer: the decoder running forward through the capture in a worker
+//! thread (filling a shared [`Timeline`]), and a frame loader that fetches pixels for display.
+//!
+//! Both threads open the capture themselves, so the borrowed frame iterators of
+//! `host-decoder` live entirely inside one thread.
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use beacon_core::Id;
+use host_decoder::capture::{open_capture, FrameSource};
+use host_decoder::pipeline::Decoder;
+use host_decoder::DecoderConfig;
+
+use crate::error_chain;
+use crate::model::{file_name, CaptureInfo, OwnedFrame, Timeline};
+
+/// Called from worker threads when there is something new to show (a repaint request).
+pub type Waker = Arc<dyn Fn() + Send + Sync>;
+
+type Shared<T> = Arc<(Mutex<T>, Condvar)>;
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    // A panic in a worker leaves the data as it was after the last complete frame.
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// The decoder running over a capture in a worker thread, or the tracks of a loaded report.
+pub struct DecodeSession {
+    shared: Shared<Timeline>,
+    cancel: Arc<AtomicBool>,
+    handle: Option<JoinHandle<()>>,
+    cfg: DecoderConfig,
+}
+
+impl std::fmt::Debug for DecodeSession {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DecodeSession")
+            .field("mode", &self.cfg.mode_name())
+            .finish()
+    }
+}
+
+impl DecodeSession {
+    /// Starts decoding `info`'s capture from its first frame with `cfg` and the known `ids`.
+    /// A configuration the decoder refuses gives a finished timeline with that error.
+    pub fn start(
+        info: &CaptureInfo,
+        cfg: DecoderConfig,
+        ids: Vec<Id>,
+        wake: Option<Waker>,
+    ) -> DecodeSession {
+        let shared: Shared<Timeline> = Arc::new((
+            Mutex::new(Timeline::new(info.frame_count, &ids)),
+            Condvar::new(),
+        ));
+        let cancel = Arc::new(AtomicBool::new(false));
+        let handle = {
+            let (shared, cancel, cfg, info) =
+                (shared.clone(), cancel.clone(), cfg.clone(), info.clone());
+            std::thread::Builder::new()
+                .name("viewer-decode".into())
+                .spawn(move || decode_worker(&info, cfg, &ids, &shared, &cancel, wake.as_ref()))
+                .ok()
+        };
+        if handle.is_none() {
+            let mut tl = lock(&shared.0);
+            tl.done = true;
+            tl.error = Some("cannot start the decoder thread".into());
+        }
+        DecodeSession {
+            shared,
+            cancel,
+            handle,
+            cfg,
+        }
+    }
+
+    /// A session showing a loaded report's tracks (nothing is decoded).
+    pub fn from_timeline(timeline: Timeline, cfg: DecoderConfig) -> DecodeSession {
+        DecodeSession {
+            shared: Arc::new((Mutex::new(timeline), Condvar::new())),
+            cancel: Arc::new(AtomicBool::new(false)),
+            handle: None,
+            cfg,
+        }
+    }
+
+    /// The configuration being decoded with.
+    pub fn config(&self) -> &DecoderConfig {
+        &self.cfg
+    }
+
+    /// The timeline as decoded so far (locked: keep the guard briefly).
+    pub fn timeline(&self) -> MutexGuard<'_, Timeline> {
+        lock(&self.shared.0)
+    }
+
+    /// Blocks until `frames` frames are decoded or decoding is done, at most `timeout`;
+    /// returns whether that happened in time.
+    pub fn wait_for(&self, frames: usize, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        let mut tl = lock(&self.shared.0);
+        while !(tl.done || tl.frames.len() >= frames) {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return false;
+            }
+            tl = self
+                .shared
+                .1
+                .wait_timeout(tl, left)
+                .map_or_else(|p| p.into_inner().0, |r| r.0);
+        }
+        true
+    }
+
+    /// Blocks until decoding is done, at most `timeout`.
+    pub fn wait_done(&self, timeout: Duration) -> bool {
+        self.wait_for(usize::MAX, timeout)
+    }
+}
+
+impl Drop for DecodeSession {
+    fn drop(&mut self) {
+        self.cancel.store(true, Ordering::Relaxed);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// How often a worker wakes the UI while it makes progress.
+const WAKE_EVERY: Duration = Duration::from_millis(100);
+
+fn decode_worker(
+    info: &CaptureInfo,
+    cfg: DecoderConfig,
+    ids: &[Id],
+    shared: &Shared<Timeline>,
+    cancel: &AtomicBool,
+    wake: Option<&Waker>,
+) {
+    let finish = |error: Option<String>, report| {
+        let mut tl = lock(&shared.0);
+        tl.done = true;
+        tl.error = error;
+        tl.report = report;
+        drop(tl);
+        shared.1.notify_all();
+        if let Some(w) = wake {
+            w();
+        }
+    };
+    let mut dec = match Decoder::new(cfg, ids) {
+        Ok(d) => d,
+        Err(e) => {
+            return finish(
+                Some(format!("invalid decoder parameters: {}", error_chain(&e))),
+                None,
+            )
+        }
+    };
+    let cap = match open_capture(&info.path, &info.options) {
+        Ok(c) => c,
+        Err(e) => {
+            return finish(
+                Some(format!(
+                    "cannot open {}: {}",
+                    info.path.display(),
+                    error_chain(&e)
+                )),
+                None,
+            )
+        }
+    };
+    let mut frames = cap.frames();
+    let mut last_wake = Instant::now();
+    while let Some(f) = frames.next_frame() {
+        if cancel.load(Ordering::Relaxed) {
+            return;
+        }
+        let f = match f {
+            Ok(f) => f,
+            Err(e) => {
+                return finish(
+                    Some(error_chain(&e)),
+                    Some(dec.report(&file_name(&info.path))),
+                )
+            }
+        };
+        dec.process(&f);
+        lock(&shared.0).observe(f.index, f.t_ns, &dec);
+        shared.1.notify_all();
+        if let Some(w) = wake {
+            if last_wake.elapsed() >= WAKE_EVERY {
+                w();
+                last_wake = Instant::now();
+            }
+        }
+    }
+    finish(None, Some(dec.report(&file_name(&info.path))));
+}
+
+struct LoaderState {
+    want: Option<usize>,
+    cache: VecDeque<Arc<OwnedFrame>>,
+    error: Option<(usize, String)>,
+    quit: bool,
+}
+
+impl LoaderState {
+    fn cached(&self, index: usize) -> Option<Arc<OwnedFrame>> {
+        self.cache.iter().find(|f| f.index == index).cloned()
+    }
+}
+
+/// Fetches frame pixels in a worker thread, keeping the frames just before the asked one so that
+/// stepping back is quick.
+pub struct FrameLoader {
+    shared: Shared<LoaderState>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for FrameLoader {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FrameLoader").finish()
+    }
+}
+
+/// Bytes of pixels the loader keeps.
+const CACHE_BYTES: usize = 256 << 20;
+/// Frames before the asked one that are kept when reading forward to it.
+const KEEP_BEHIND: usize = 24;
+
+impl FrameLoader {
+    /// A loader for `info`'s capture.
+    pub fn new(info: &CaptureInfo, wake: Option<Waker>) -> FrameLoader {
+        let shared: Shared<LoaderState> = Arc::new((
+            Mutex::new(LoaderState {
+                want: None,
+                cache: VecDeque::new(),
+                error: None,
+                quit: false,
+            }),
+            Condvar::new(),
+        ));
+        let handle = {
+            let (shared, info) = (shared.clone(), info.clone());
+            std::thread::Builder::new()
+                .name("viewer-frames".into())
+                .spawn(move || loader_worker(&info, &shared, wake.as_ref()))
+                .ok()
+        };
+        FrameLoader { shared, handle }
+    }
+
+    /// Asks for frame `index`; returns it if it is already there.
+    pub fn request(&self, index: usize) -> Option<Arc<OwnedFrame>> {
+        let mut st = lock(&self.shared.0);
+        if let Some(f) = st.cached(index) {
+            return Some(f);
+        }
+        if st.want != Some(index) {
+            st.want = Some(index);
+            st.error = None;
+            self.shared.1.notify_all();
+        }
+        None
+    }
+
+    /// The error met while reading frame `index`, if any.
+    pub fn error_for(&self, index: usize) -> Option<String> {
+        lock(&self.shared.0)
+            .error
+            .as_ref()
+            .filter(|e| e.0 == index)
+            .map(|e| e.1.clone())
+    }
+
+    /// Frame `index`, waiting for it at most `timeout`.
+    pub fn get_blocking(&self, index: usize, timeout: Duration) -> Result<Arc<OwnedFrame>, String> {
+        if let Some(f) = self.request(index) {
+            return Ok(f);
+        }
+        let deadline = Instant::now() + timeout;
+        let mut st = lock(&self.shared.0);
+        loop {
+            if let Some(f) = st.cached(index) {
+                return Ok(f);
+            }
+            if let Some((i, e)) = &st.error {
+                if *i == index {
+                    return Err(e.clone());
+                }
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Err(format!("frame {index} did not load in {timeout:?}"));
+            }
+            st = self
+                .shared
+                .1
+                .wait_timeout(st, left)
+                .map_or_else(|p| p.into_inner().0, |r| r.0);
+        }
+    }
+}
+
+impl Drop for FrameLoader {
+    fn drop(&mut self) {
+        lock(&self.shared.0).quit = true;
+        self.shared.1.notify_all();
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+fn loader_worker(info: &CaptureInfo, shared: &Shared<LoaderState>, wake: Option<&Waker>) {
+    let (m, cv) = (&shared.0, &shared.1);
+    let cap = match open_capture(&info.path, &info.options) {
+        Ok(c) => c,
+        Err(e) => {
+            let mut st = lock(m);
+            loop {
+                if st.quit {
+                    return;
+                }
+                if let Some(w) = st.want {
+                    st.error = Some((
+                        w,
+                        format!("cannot open {}: {}", info.path.display(), error_chain(&e)),
+                    ));
+                    cv.notify_all();
+                }
+                st = cv.wait(st).unwrap_or_else(|p| p.into_inner());
+            }
+        }
+    };
+    let mut frames = None;
+    let mut next = 0usize;
+    loop {
+        let want = {
+            let mut st = lock(m);
+            loop {
+                if st.quit {
+                    return;
+                }
+                match st.want {
+                    Some(w)
+                        if st.cached(w).is_none() && st.error.as_ref().is_none_or(|e| e.0 != w) =>
+                    {
+                        break w
+                    }
+                    _ => st = cv.wait(st).unwrap_or_else(|p| p.into_inner()),
+                }
+            }
+        };
+        if want >= info.frame_count {
+            lock(m).error = Some((
+                want,
+                format!("frame {want} is past the end ({} frames)", info.frame_count),
+            ));
+            cv.notify_all();
+            continue;
+        }
+        if frames.is_none() || next > want {
+            frames = Some(cap.frames());
+            next = 0;
+        }
+        let Some(src) = frames.as_mut() else { continue };
+        let mut reset = false;
+        while next <= want {
+            match src.next_frame() {
+                Some(Ok(f)) => {
+                    next = f.index + 1;
+                    if f.index + KEEP_BEHIND >= want {
+                        let owned = Arc::new(OwnedFrame::from_frame(&f));
+                        let mut st = lock(m);
+                        let per = owned.pixels.len().max(1);
+                        let cap_frames = (CACHE_BYTES / per).max(KEEP_BEHIND + 2);
+                        st.cache.retain(|c| c.index != owned.index);
+                        st.cache.push_back(owned);
+                        while st.cache.len() > cap_frames {
+                            st.cache.pop_front();
+                        }
+                    }
+                }
+                Some(Err(e)) => {
+                    lock(m).error = Some((want, error_chain(&e)));
+                    reset = true;
+                    break;
+                }
+                None => {
+                    lock(m).error = Some((want, format!("the capture ended before frame {want}")));
+                    reset = true;
+                    break;
+                }
+            }
+            // The asked frame changed to an earlier one: start over for it.
+            if lock(m)
+                .want
+                .is_some_and(|w| w < next.saturating_sub(KEEP_BEHIND))
+            {
+                break;
+            }
+        }
+        if reset {
+            frames = None;
+        }
+        cv.notify_all();
+        if let Some(w) = wake {
+            w();
+        }
+    }
+}

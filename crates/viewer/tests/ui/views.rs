@@ -1,0 +1,201 @@
+//! The main views rendered headless: what they show, how they react, and snapshots.
+
+use std::time::Duration;
+
+use egui_kittest::kittest::Queryable;
+use viewer::screenshot::harness;
+use viewer::{ViewerApp, ViewerOptions};
+
+use crate::fixture;
+
+const SIZE: [f32; 2] = [1400.0, 860.0];
+/// A frame after two identifier loops: the track is recognised by then.
+const FRAME: usize = 250;
+
+#[test]
+fn main_view_shows_the_frame_the_detections_and_the_tracks() {
+    let app = fixture::app(FRAME);
+    let mut h = harness(app, SIZE);
+    h.run_steps(4);
+    h.get_by_label("Play");
+    h.get_by_label("Next recognition");
+    h.get_by_label_contains(&format!("frame {FRAME} / 300"));
+    let n = h.state().session().unwrap().timeline().frames[FRAME]
+        .detections
+        .len();
+    assert!(n >= 1);
+    h.get_by_label_contains(&format!("{n} detections"));
+    h.get_by_label_contains("decoded 300 frames");
+    // The beacon's track is listed with its decoded id.
+    h.get_by_label_contains("000100110010 (");
+    assert!(h.query_all_by_label("shape distance").count() >= 1);
+    h.get_by_label("ground truth");
+    // No track selected: no plots.
+    assert!(h.query_by_label("Schmitt window sum").is_none());
+    h.snapshot("main_view");
+}
+
+#[test]
+fn selecting_a_track_shows_its_plots_bits_and_error_bits() {
+    let app = fixture::app(FRAME);
+    let mut h = harness(app, SIZE);
+    h.run_steps(2);
+    h.get_by_label_contains("000100110010 (").click();
+    h.run_steps(4);
+    assert!(h.state().selected_track().is_some());
+    h.get_by_label("theta (rad)");
+    h.get_by_label("Schmitt window sum");
+    h.get_by_label("Schmitt state and bits");
+    h.get_by_label_contains("decoded id 000100110010");
+    h.get_by_label_contains("rotation");
+    h.get_by_label_contains("true id 000100110010:");
+    h.get_by_label_contains("error bits of");
+    h.snapshot("track_selected");
+}
+
+#[test]
+fn step_and_next_recognition_move_the_frame() {
+    let app = fixture::app(10);
+    let mut h = harness(app, SIZE);
+    h.run_steps(2);
+    h.get_by_label("Step forward").click();
+    h.run_steps(2);
+    assert_eq!(h.state().frame(), Some(11));
+    h.get_by_label("Step back").click();
+    h.run_steps(2);
+    assert_eq!(h.state().frame(), Some(10));
+    h.get_by_label("Next recognition").click();
+    h.run_steps(2);
+    let f = h.state().frame().unwrap();
+    let session = h.state().session().unwrap();
+    let tl = session.timeline();
+    let t = tl.frames[f].t_ns;
+    assert!(f > 10);
+    assert!(
+        tl.tracks.values().any(|tr| tr.recognitions.contains(&t)),
+        "frame {f} has no recognition"
+    );
+}
+
+#[test]
+fn play_advances_in_real_time_and_pause_stops() {
+    let app = fixture::app(0);
+    let mut h = harness(app, SIZE);
+    h.run_steps(1);
+    h.get_by_label("Play").click();
+    h.run_steps(1);
+    assert!(h.state().is_playing());
+    // kittest steps a quarter second a pass: two passes are half a second, 50 frames at 100 Hz.
+    h.run_steps(2);
+    let f = h.state().frame().unwrap();
+    assert!((45..=55).contains(&f), "frame {f} after 0.5 s");
+    h.get_by_label("Pause").click();
+    h.run_steps(1);
+    let paused_at = h.state().frame().unwrap();
+    h.run_steps(4);
+    assert_eq!(h.state().frame(), Some(paused_at));
+    assert!(!h.state().is_playing());
+}
+
+#[test]
+fn changing_the_threshold_redecodes_at_once() {
+    let mut app = fixture::app(FRAME);
+    {
+        let tl = app.session().unwrap().timeline();
+        assert!(!tl.frames[FRAME].detections.is_empty());
+    }
+    app.params_mut().unwrap().threshold = 254;
+    app.wait_ready(Duration::from_secs(60)).unwrap();
+    assert_eq!(app.session().unwrap().config().threshold, 254);
+    let tl = app.session().unwrap().timeline();
+    assert!(tl.frames[FRAME].detections.is_empty());
+    assert!(tl.frames[FRAME].rejected.is_empty());
+    assert_eq!(tl.frames[FRAME].threshold, 254);
+}
+
+#[test]
+fn invalid_parameters_show_the_decoder_error() {
+    let mut app = fixture::app(FRAME);
+    let p = app.params_mut().unwrap();
+    p.schmitt.k1 = 6.0;
+    p.schmitt.k2 = 2.0;
+    app.apply_params();
+    assert!(app.session().unwrap().wait_done(Duration::from_secs(10)));
+    let mut h = harness(app, SIZE);
+    h.run_steps(2);
+    h.get_by_label_contains("decoding stopped: invalid decoder parameters");
+}
+
+#[test]
+fn a_bad_file_shows_the_error_in_the_window() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("garbage.mcap");
+    std::fs::write(&bad, b"\x89MCAP0\r\nthis is not a capture at all").unwrap();
+    let app = ViewerApp::open(
+        &ViewerOptions {
+            capture: bad.clone(),
+            ..ViewerOptions::default()
+        },
+        None,
+    );
+    let err = app.error().expect("an error").to_string();
+    assert!(err.contains("garbage.mcap"), "{err}");
+    let mut h = harness(app, SIZE);
+    h.run_steps(2);
+    h.get_by_label("Cannot open the capture");
+    h.get_by_label_contains("garbage.mcap");
+
+    let app = ViewerApp::open(
+        &ViewerOptions {
+            capture: dir.path().join("missing.mcap"),
+            ..ViewerOptions::default()
+        },
+        None,
+    );
+    assert!(app.error().unwrap().contains("missing.mcap"));
+}
+
+#[test]
+fn a_bad_report_is_shown_and_the_capture_still_opens() {
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("report.json");
+    std::fs::write(&report, "{\"capture\": 3}").unwrap();
+    let opts = ViewerOptions {
+        report: Some(report),
+        ..fixture::options(0)
+    };
+    let app = ViewerApp::open(&opts, None);
+    assert_eq!(app.error(), None);
+    let mut h = harness(app, SIZE);
+    h.run_steps(2);
+    h.get_by_label_contains("report: ");
+    h.get_by_label_contains("is not a decode report");
+}
+
+#[test]
+fn a_loaded_report_gives_the_tracks() {
+    let info = viewer::model::CaptureInfo::open(fixture::capture(), &Default::default()).unwrap();
+    let ids = vec![beacon_core::Id::parse_len("000100110010", 12).unwrap()];
+    let tl =
+        viewer::model::decode_capture(&info, &host_decoder::DecoderConfig::paper(), &ids, None)
+            .unwrap();
+    let mut report = tl.report.unwrap();
+    // Renumber, so that the listed tracks can only come from the file.
+    for t in &mut report.tracks {
+        t.track += 1000;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("report.json");
+    std::fs::write(&path, serde_json::to_string(&report).unwrap()).unwrap();
+    let opts = ViewerOptions {
+        report: Some(path),
+        ..fixture::options(FRAME)
+    };
+    let mut app = ViewerApp::open(&opts, None);
+    app.wait_ready(Duration::from_secs(60)).unwrap();
+    let mut h = harness(app, SIZE);
+    h.run_steps(2);
+    let long = report.tracks.iter().find(|t| t.detections >= 5).unwrap();
+    h.get_by_label_contains(&format!("Track {} ", long.track));
+    h.get_by_label("tracks from the report");
+}
