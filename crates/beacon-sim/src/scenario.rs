@@ -431,7 +431,7 @@ impl Default for LedConfig {
         LedConfig {
             pitch_m: 0.015,
             group_radius_m: 0.003,
-            group_intensity_w_sr: 0.1,
+            group_intensity_w_sr: 0.16,
             half_angle_deg: 30.0,
         }
     }
