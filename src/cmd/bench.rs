@@ -14,10 +14,10 @@ use anyhow::{bail, Context, Result};
 use beacon_core::{Id, PAPER_IDS};
 use beacon_sim::{Lighting, Scenario, Simulator};
 use host_decoder::bands::BandLabeller;
+use host_decoder::capture::Frame;
 use host_decoder::capture::{
     CaptureWriter, Compression, FrameSource, McapCapture, OpenOptions, WriterOptions,
 };
-use host_decoder::capture::Frame;
 use host_decoder::detect::{estimate_background, Detector};
 use host_decoder::label::Labeller;
 use host_decoder::pipeline::{Decoder, DecoderConfig, Mode};
@@ -78,9 +78,17 @@ pub struct Args {
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("size '{s}' is not WxH"))?;
-    let w: u32 = w.trim().parse().map_err(|_| format!("width '{w}' is not a number"))?;
-    let h: u32 = h.trim().parse().map_err(|_| format!("height '{h}' is not a number"))?;
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("size '{s}' is not WxH"))?;
+    let w: u32 = w
+        .trim()
+        .parse()
+        .map_err(|_| format!("width '{w}' is not a number"))?;
+    let h: u32 = h
+        .trim()
+        .parse()
+        .map_err(|_| format!("height '{h}' is not a number"))?;
     if w < 64 || h < 64 || u64::from(w) * u64::from(h) > 64_000_000 {
         return Err(format!("size {w}x{h} is outside 64x64 ..= 64 Mpixel"));
     }
@@ -100,8 +108,15 @@ impl Frames {
     fn frame(&self, i: usize) -> Frame<'_> {
         let n = self.width as usize * self.height as usize;
         let t = i as u64 * self.period_ns;
-        Frame::new_checked(i, t, self.width, self.height, self.width, &self.pixels[i * n..(i + 1) * n])
-            .expect("frame fits its buffer")
+        Frame::new_checked(
+            i,
+            t,
+            self.width,
+            self.height,
+            self.width,
+            &self.pixels[i * n..(i + 1) * n],
+        )
+        .expect("frame fits its buffer")
     }
 
     fn pixel_count(&self) -> f64 {
@@ -139,7 +154,11 @@ fn read_bound(pixels: &[u8]) -> u8 {
 }
 
 fn render(a: &Args) -> Result<Frames> {
-    let lighting = if a.night { Lighting::Night } else { Lighting::Day };
+    let lighting = if a.night {
+        Lighting::Night
+    } else {
+        Lighting::Day
+    };
     let mut sc = Scenario::drive(lighting);
     let (w, h) = a.size;
     let scale = f64::from(w) / f64::from(sc.camera.width);
@@ -158,8 +177,17 @@ fn render(a: &Args) -> Result<Frames> {
     pixels.par_chunks_mut(n).enumerate().for_each(|(i, buf)| {
         sim.render(start + i, buf);
     });
-    let period_ns = sim.frame_time_ns(1).saturating_sub(sim.frame_time_ns(0)).max(1);
-    Ok(Frames { width: w, height: h, period_ns, pixels, count })
+    let period_ns = sim
+        .frame_time_ns(1)
+        .saturating_sub(sim.frame_time_ns(0))
+        .max(1);
+    Ok(Frames {
+        width: w,
+        height: h,
+        period_ns,
+        pixels,
+        count,
+    })
 }
 
 fn modes(m: ModeArg) -> Vec<Mode> {
@@ -190,13 +218,21 @@ pub fn run(a: Args) -> Result<ExitCode> {
         a.seed,
         t0.elapsed().as_secs_f64()
     );
-    let ids: Vec<Id> = PAPER_IDS.iter().map(|s| Id::parse(s)).collect::<Result<_, _>>()?;
+    let ids: Vec<Id> = PAPER_IDS
+        .iter()
+        .map(|s| Id::parse(s))
+        .collect::<Result<_, _>>()?;
     let passes = a.passes;
     let mut stages: Vec<Stage> = Vec::new();
 
     let mut sink = 0u8;
-    let read = time_passes(passes, || sink ^= read_bound(std::hint::black_box(&frames.pixels)));
-    stages.push(Stage { name: "memory read (1 thread)".into(), best: read });
+    let read = time_passes(passes, || {
+        sink ^= read_bound(std::hint::black_box(&frames.pixels))
+    });
+    stages.push(Stage {
+        name: "memory read (1 thread)".into(),
+        best: read,
+    });
     let threads = a.threads.max(1);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -206,11 +242,19 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let per = frames.pixels.len().div_ceil(threads);
         let d = time_passes(passes, || {
             let m = pool.install(|| {
-                frames.pixels.par_chunks(per).map(read_bound).max().unwrap_or(0)
+                frames
+                    .pixels
+                    .par_chunks(per)
+                    .map(read_bound)
+                    .max()
+                    .unwrap_or(0)
             });
             sink ^= m;
         });
-        stages.push(Stage { name: format!("memory read ({threads} threads)"), best: d });
+        stages.push(Stage {
+            name: format!("memory read ({threads} threads)"),
+            best: d,
+        });
         Some(d)
     } else {
         None
@@ -236,7 +280,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
                     std::hint::black_box(estimate_background(&frames.frame(i)));
                 }
             });
-            stages.push(Stage { name: format!("{m}: background estimate"), best: d });
+            stages.push(Stage {
+                name: format!("{m}: background estimate"),
+                best: d,
+            });
         }
         let mut lab = Labeller::new();
         let mut blobs = 0usize;
@@ -247,7 +294,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
             }
         });
         stages.push(Stage {
-            name: format!("{m}: threshold + label ({} blobs/frame)", blobs / frames.count),
+            name: format!(
+                "{m}: threshold + label ({} blobs/frame)",
+                blobs / frames.count
+            ),
             best: d,
         });
         if threads > 1 {
@@ -276,7 +326,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 det.detect(&frames.frame(i));
             }
         });
-        stages.push(Stage { name: format!("{m}: detect (label + moments + tests)"), best: d });
+        stages.push(Stage {
+            name: format!("{m}: detect (label + moments + tests)"),
+            best: d,
+        });
         let mut n_det = 0u64;
         let d = time_passes(passes, || {
             let mut dec = Decoder::new(cfg.clone(), &ids).expect("preset configuration is valid");
@@ -286,7 +339,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
             n_det = dec.report("bench").detections;
         });
         detections.push((m, n_det));
-        stages.push(Stage { name: format!("{m}: whole pipeline"), best: d });
+        stages.push(Stage {
+            name: format!("{m}: whole pipeline"),
+            best: d,
+        });
         if mode == Mode::Paper {
             our_paper_fps = Some(frames.count as f64 / d.as_secs_f64());
         }
@@ -297,10 +353,17 @@ pub fn run(a: Args) -> Result<ExitCode> {
         "irbeacon bench: {} frames {}x{}, {} passes per stage (fastest shown), {} threads for bands",
         frames.count, frames.width, frames.height, passes, threads
     );
-    println!("{:<52} {:>10} {:>9} {:>9}", "stage", "frames/s", "ns/px", "x read");
+    println!(
+        "{:<52} {:>10} {:>9} {:>9}",
+        "stage", "frames/s", "ns/px", "x read"
+    );
     for s in &stages {
         let secs = s.best.as_secs_f64();
-        let bound = if s.name.contains("threads") { read_mt.unwrap_or(read) } else { read };
+        let bound = if s.name.contains("threads") {
+            read_mt.unwrap_or(read)
+        } else {
+            read
+        };
         println!(
             "{:<52} {:>10.1} {:>9.3} {:>9.2}",
             s.name,
@@ -377,7 +440,10 @@ pub fn peer_python(venv: &Path, requirements: &Path) -> Result<PathBuf> {
         .output()
         .context("running python3 -m venv (is python3 installed?)")?;
     if !out.status.success() {
-        bail!("python3 -m venv failed: {}", String::from_utf8_lossy(&out.stderr).trim());
+        bail!(
+            "python3 -m venv failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
     }
     let out = Command::new(venv.join("bin/pip"))
         .args(["install", "--quiet", "--disable-pip-version-check", "-r"])
@@ -385,16 +451,25 @@ pub fn peer_python(venv: &Path, requirements: &Path) -> Result<PathBuf> {
         .output()
         .context("running pip in the new virtual environment")?;
     if !out.status.success() {
-        bail!("pip install failed: {}", String::from_utf8_lossy(&out.stderr).trim());
+        bail!(
+            "pip install failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
     }
     if !ready(&python) {
-        bail!("{} still cannot import cv2/numpy/mcap after pip install", python.display());
+        bail!(
+            "{} still cannot import cv2/numpy/mcap after pip install",
+            python.display()
+        );
     }
     Ok(python)
 }
 
 fn run_peer(a: &Args, frames: &Frames, ids: &[Id]) -> Result<PeerResult> {
-    let script = a.peer_script.clone().unwrap_or_else(|| shared_dir().join("bench/refdecode.py"));
+    let script = a
+        .peer_script
+        .clone()
+        .unwrap_or_else(|| shared_dir().join("bench/refdecode.py"));
     if !script.is_file() {
         bail!("peer script {} not found", script.display());
     }
@@ -420,7 +495,10 @@ fn peer_in(
     ids: &[Id],
 ) -> Result<PeerResult> {
     let mcap = dir.join("frames.mcap");
-    let opts = WriterOptions { compression: Compression::None, ..WriterOptions::default() };
+    let opts = WriterOptions {
+        compression: Compression::None,
+        ..WriterOptions::default()
+    };
     let mut w = CaptureWriter::create(&mcap, &opts)?;
     for i in 0..frames.count {
         let f = frames.frame(i);
@@ -451,12 +529,18 @@ fn peer_in(
         .output()
         .with_context(|| format!("running {}", script.display()))?;
     if !out.status.success() {
-        bail!("the peer failed: {}", String::from_utf8_lossy(&out.stderr).trim());
+        bail!(
+            "the peer failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
     }
-    let text = std::fs::read_to_string(&json).with_context(|| format!("reading {}", json.display()))?;
+    let text =
+        std::fs::read_to_string(&json).with_context(|| format!("reading {}", json.display()))?;
     let v: serde_json::Value = serde_json::from_str(&text).context("parsing the peer's report")?;
     let num = |p: &str| {
-        v.pointer(p).and_then(serde_json::Value::as_f64).with_context(|| format!("peer report lacks {p}"))
+        v.pointer(p)
+            .and_then(serde_json::Value::as_f64)
+            .with_context(|| format!("peer report lacks {p}"))
     };
     Ok(PeerResult {
         processing_fps: num("/timing/processing_fps")?,

@@ -98,10 +98,13 @@ impl BandLabeller {
             let y0 = (k * rows_per_band).min(h);
             (y0 as u32, ((k + 1) * rows_per_band).min(h) as u32)
         };
-        self.bands[..n].par_iter_mut().enumerate().for_each(|(k, lab)| {
-            let (y0, y1) = band_rows(k);
-            lab.label_rows(frame, threshold, y0, y1);
-        });
+        self.bands[..n]
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(k, lab)| {
+                let (y0, y1) = band_rows(k);
+                lab.label_rows(frame, threshold, y0, y1);
+            });
 
         self.first_piece.clear();
         self.parent.clear();

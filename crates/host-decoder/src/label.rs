@@ -111,7 +111,10 @@ impl Blob {
                 f64::from(self.y0 + self.y1) / 2.0,
             );
         }
-        (self.sum_x as f64 / self.sum as f64, self.sum_y as f64 / self.sum as f64)
+        (
+            self.sum_x as f64 / self.sum as f64,
+            self.sum_y as f64 / self.sum as f64,
+        )
     }
 }
 
@@ -152,6 +155,22 @@ pub struct Labeller {
 /// aarch64), so a dark row costs about as much as reading it.
 const SPAN: usize = 64;
 
+/// Bytes tested at once before spans: dark rows are mostly skipped a block at a time, which
+/// saves the horizontal reductions of three span tests in four.
+const BLOCK: usize = 4 * SPAN;
+
+/// The largest value of a block: lane-wise maxima of its spans, then one reduction.
+#[inline(always)]
+fn block_max(block: &[u8; BLOCK]) -> u8 {
+    let mut acc = [0u8; SPAN];
+    for span in block.chunks_exact(SPAN) {
+        for (a, &v) in acc.iter_mut().zip(span) {
+            *a = (*a).max(v);
+        }
+    }
+    span_max(&acc)
+}
+
 /// The largest value of a span, written as a fixed-length fold so that it vectorises.
 #[inline(always)]
 fn span_max(span: &[u8; SPAN]) -> u8 {
@@ -190,7 +209,11 @@ impl Labeller {
         let label = self.parent.len() as u32;
         self.parent.push(label);
         self.stats.push(Blob::from_run(y, x0 as u32, &row[x0..x1]));
-        self.runs.push(Run { x0: x0 as u32, x1: x1 as u32 - 1, label });
+        self.runs.push(Run {
+            x0: x0 as u32,
+            x1: x1 as u32 - 1,
+            label,
+        });
     }
 
     /// Labels the pixels of `frame` strictly above `threshold` and returns the components in
@@ -216,6 +239,13 @@ impl Labeller {
             let w = row.len();
             let mut x = 0usize;
             while x < w {
+                if let Some(block) = row.get(x..x + BLOCK) {
+                    let block: &[u8; BLOCK] = block.try_into().expect("slice of BLOCK bytes");
+                    if block_max(block) <= threshold {
+                        x += BLOCK;
+                        continue;
+                    }
+                }
                 if let Some(span) = row.get(x..x + SPAN) {
                     let span: &[u8; SPAN] = span.try_into().expect("slice of SPAN bytes");
                     if span_max(span) <= threshold {
@@ -287,8 +317,10 @@ impl Labeller {
     /// its component's index in [`Labeller::blobs`].
     pub fn edge_runs(
         &self,
-    ) -> (impl ExactSizeIterator<Item = EdgeRun> + '_, impl ExactSizeIterator<Item = EdgeRun> + '_)
-    {
+    ) -> (
+        impl ExactSizeIterator<Item = EdgeRun> + '_,
+        impl ExactSizeIterator<Item = EdgeRun> + '_,
+    ) {
         let edge = move |r: &Run| EdgeRun {
             x0: r.x0,
             x1: r.x1,
@@ -386,7 +418,11 @@ mod tests {
                 sizes.push(n);
             }
             let mut l = Labeller::new();
-            let mut got: Vec<u32> = l.label(&frame(w, h, &px), 5).iter().map(|b| b.pixels).collect();
+            let mut got: Vec<u32> = l
+                .label(&frame(w, h, &px), 5)
+                .iter()
+                .map(|b| b.pixels)
+                .collect();
             sizes.sort();
             got.sort();
             assert_eq!(got, sizes);
