@@ -631,7 +631,8 @@ impl Simulator {
 
     /// Renders frame `i` into `buf` (`width * height` bytes, row-major, no padding) and
     /// returns its ground truth. Deterministic in `(seed, i)`: frames may be rendered on any
-    /// thread in any order.
+    /// thread in any order. Working memory is per thread and reused; the returned truth is a
+    /// fresh value (use [`Simulator::render_into`] or [`Simulator::frames`] to reuse it too).
     ///
     /// # Panics
     /// If `buf.len() != width * height`.
