@@ -40,8 +40,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
         (None, None) => None,
         (lo, hi) => Some((lo.unwrap_or(0), hi.unwrap_or(u32::from(a.bits)))),
     };
-    let params =
-        CodebookParams { bits: a.bits, min_distance: a.min_distance, max_run: a.max_run, weight };
+    let params = CodebookParams {
+        bits: a.bits,
+        min_distance: a.min_distance,
+        max_run: a.max_run,
+        weight,
+    };
     let book = Codebook::generate(params).context("cannot generate the codebook")?;
     let ids: Vec<String> = book.iter().map(|i| i.to_string()).collect();
     if a.json {
@@ -54,16 +58,23 @@ pub fn run(a: Args) -> Result<ExitCode> {
             "{} identifiers of {} bits, min cyclic distance {}",
             ids.len(),
             a.bits,
-            book.min_pairwise_distance().map_or("-".to_string(), |d| d.to_string())
+            book.min_pairwise_distance()
+                .map_or("-".to_string(), |d| d.to_string())
         );
     }
     Ok(ExitCode::SUCCESS)
 }
 
 fn check(list: &str, bits: u8, json: bool) -> Result<ExitCode> {
-    let entries: Vec<&str> = list.split(',').map(str::trim).filter(|s| !s.is_empty()).collect();
-    let parsed: Vec<(String, Result<Id, beacon_core::IdError>)> =
-        entries.iter().map(|s| (s.to_string(), Id::parse_len(s, bits))).collect();
+    let entries: Vec<&str> = list
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .collect();
+    let parsed: Vec<(String, Result<Id, beacon_core::IdError>)> = entries
+        .iter()
+        .map(|s| (s.to_string(), Id::parse_len(s, bits)))
+        .collect();
     let valid: Vec<Id> = parsed.iter().filter_map(|(_, r)| r.ok()).collect();
     let mut pairs = Vec::new();
     for (i, a) in valid.iter().enumerate() {
@@ -86,7 +97,10 @@ fn check(list: &str, bits: u8, json: bool) -> Result<ExitCode> {
             .iter()
             .map(|(a, b, d)| serde_json::json!({"a": a, "b": b, "distance": d}))
             .collect();
-        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"ids": ids, "pairs": pj}))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({"ids": ids, "pairs": pj}))?
+        );
     } else {
         for (s, r) in &parsed {
             match r {
@@ -101,12 +115,20 @@ fn check(list: &str, bits: u8, json: bool) -> Result<ExitCode> {
             }
         }
         for (a, b, d) in &pairs {
-            let warn = if *d <= 1 { "  (one bit error turns one into the other)" } else { "" };
+            let warn = if *d <= 1 {
+                "  (one bit error turns one into the other)"
+            } else {
+                ""
+            };
             println!("d({a}, {b}) = {d}{warn}");
         }
         if let Some(min) = pairs.iter().map(|p| p.2).min() {
             println!("minimum pairwise cyclic distance: {min}");
         }
     }
-    Ok(if all_ok { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    Ok(if all_ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }

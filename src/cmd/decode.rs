@@ -123,7 +123,10 @@ impl DecoderArgs {
         cfg.max_shape_distance = self.max_shape_distance;
         cfg.track.max_distance = self.max_distance;
         if !(self.bit_period_ms > 0.0 && self.bit_period_ms < 10_000.0) {
-            bail!("--bit-period-ms {} is outside (0, 10000)", self.bit_period_ms);
+            bail!(
+                "--bit-period-ms {} is outside (0, 10000)",
+                self.bit_period_ms
+            );
         }
         cfg.schmitt.bit_period_ns = (self.bit_period_ms * 1e6).round() as u64;
         if !(0.0..0.5).contains(&self.tolerance) {
@@ -166,7 +169,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 print_summary(&rep);
                 if let Some(j) = &a.json {
                     let out = if several {
-                        let stem = path.file_stem().map_or("capture".into(), |s| s.to_string_lossy().into_owned());
+                        let stem = path
+                            .file_stem()
+                            .map_or("capture".into(), |s| s.to_string_lossy().into_owned());
                         j.join(format!("{stem}.json"))
                     } else {
                         j.clone()
@@ -203,11 +208,19 @@ fn decode_one(
     ids: &[Id],
     multi: &indicatif::MultiProgress,
 ) -> Result<Report> {
-    let opts = OpenOptions { topic: a.topic.clone(), allow_truncated: a.allow_truncated, fps: a.fps };
-    let cap = open_capture(path, &opts).with_context(|| format!("cannot open {}", path.display()))?;
+    let opts = OpenOptions {
+        topic: a.topic.clone(),
+        allow_truncated: a.allow_truncated,
+        fps: a.fps,
+    };
+    let cap =
+        open_capture(path, &opts).with_context(|| format!("cannot open {}", path.display()))?;
     let mut dec = Decoder::new(cfg.clone(), ids)?;
     let mut frames = cap.frames();
-    let bar = multi.add(super::progress_bar(frames.len_hint(), &path.display().to_string()));
+    let bar = multi.add(super::progress_bar(
+        frames.len_hint(),
+        &path.display().to_string(),
+    ));
     let mut writer = match &a.annotate {
         Some(p) => Some(CaptureWriter::create(p, &WriterOptions::default())?),
         None => None,
@@ -234,7 +247,10 @@ fn decode_one(
     if let Some(w) = writer {
         w.finish()?;
     }
-    let name = path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned());
+    let name = path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
     Ok(dec.report(&name))
 }
 
@@ -261,12 +277,22 @@ pub fn print_summary(rep: &Report) {
             );
             any = true;
         }
-        let first = tracks.iter().filter_map(|t| t.recognitions_t_ns.first()).min();
-        let last = tracks.iter().filter_map(|t| t.recognitions_t_ns.last()).max();
+        let first = tracks
+            .iter()
+            .filter_map(|t| t.recognitions_t_ns.first())
+            .min();
+        let last = tracks
+            .iter()
+            .filter_map(|t| t.recognitions_t_ns.last())
+            .max();
         let bits: usize = tracks.iter().map(|t| t.bits.len()).sum();
         let conf = tracks.iter().map(|t| t.confidence).fold(0.0, f64::max);
         let t0 = rep.tracks.iter().map(|t| t.first_t_ns).min().unwrap_or(0);
-        let s = |t: Option<&u64>| t.map_or("-".to_string(), |t| format!("{:.2}", (*t - t0.min(*t)) as f64 * 1e-9));
+        let s = |t: Option<&u64>| {
+            t.map_or("-".to_string(), |t| {
+                format!("{:.2}", (*t - t0.min(*t)) as f64 * 1e-9)
+            })
+        };
         println!(
             "  {:<14} {:>6} {:>12} {:>12} {:>6} {:>10.3}",
             id,

@@ -36,16 +36,26 @@ pub struct Args {
 
 /// Runs the command.
 pub fn run(a: Args) -> Result<ExitCode> {
-    let lighting = if a.night { Lighting::Night } else { Lighting::Day };
+    let lighting = if a.night {
+        Lighting::Night
+    } else {
+        Lighting::Day
+    };
     let scenario = Scenario::drive(lighting);
     let sim = Simulator::new(scenario, a.seed).context("drive scenario")?;
-    let ids: Vec<Id> = beacon_core::PAPER_IDS.iter().filter_map(|s| Id::parse(s).ok()).collect();
+    let ids: Vec<Id> = beacon_core::PAPER_IDS
+        .iter()
+        .filter_map(|s| Id::parse(s).ok())
+        .collect();
     let mut robust = Decoder::new(DecoderConfig::robust(), &ids)?;
     let mut paper = Decoder::new(DecoderConfig::paper(), &ids)?;
     let mut writer = match &a.save {
         Some(p) => Some(CaptureWriter::create(
             p,
-            &WriterOptions { compression: Compression::Zstd, ..WriterOptions::default() },
+            &WriterOptions {
+                compression: Compression::Zstd,
+                ..WriterOptions::default()
+            },
         )?),
         None => None,
     };
@@ -76,8 +86,16 @@ pub fn run(a: Args) -> Result<ExitCode> {
         if let Some(w) = writer.as_mut() {
             let ann = host_decoder::annotate::frame_annotations(&robust, frame.t_ns);
             let r = w
-                .write_frame(frame.t_ns, frame.width, frame.height, frame.step, frame.data)
-                .and_then(|_| w.write_ground_truth(frame.t_ns, &serde_json::to_string(t).unwrap_or_default()))
+                .write_frame(
+                    frame.t_ns,
+                    frame.width,
+                    frame.height,
+                    frame.step,
+                    frame.data,
+                )
+                .and_then(|_| {
+                    w.write_ground_truth(frame.t_ns, &serde_json::to_string(t).unwrap_or_default())
+                })
                 .and_then(|_| w.write_annotations(frame.t_ns, &ann.to_string()));
             if let Err(e) = r {
                 write_err = Some(e.into());
@@ -109,27 +127,46 @@ pub fn run(a: Args) -> Result<ExitCode> {
     super::decode::write_json_atomic(&a.json, &rep_robust)?;
     println!("robust report written to {}", a.json.display());
     if let Some(p) = &a.save {
-        println!("capture with ground truth and overlays saved to {}", p.display());
+        println!(
+            "capture with ground truth and overlays saved to {}",
+            p.display()
+        );
     }
     let all = e_robust.beacons.iter().all(|b| b.first.is_some());
     let b1 = e_robust.beacons[0].first.map_or(f64::NAN, |f| f.distance_m);
     let p1 = e_paper.beacons[0].first.map_or(f64::NAN, |f| f.distance_m);
     let bits: usize = e_robust.beacons.iter().map(|b| b.bits).sum();
     let errs: usize = e_robust.beacons.iter().map(|b| b.error_bits).sum();
-    let verdict = if all && e_robust.wrong_identifications == 0 { "PASS" } else { "FAIL" };
+    let verdict = if all && e_robust.wrong_identifications == 0 {
+        "PASS"
+    } else {
+        "FAIL"
+    };
     println!(
         "verdict: {verdict}: robust mode identified {}/3 beacons with {} wrong identifications; \
          B1 first recognised {:.0} m away (paper mode here: {:.0} m; the paper: about {} m); \
          {:.2} % of {} decoded bits correct",
-        e_robust.beacons.iter().filter(|b| b.first.is_some()).count(),
+        e_robust
+            .beacons
+            .iter()
+            .filter(|b| b.first.is_some())
+            .count(),
         e_robust.wrong_identifications,
         b1,
         p1,
         if a.night { 115 } else { 99 },
-        if bits > 0 { 100.0 * (bits - errs.min(bits)) as f64 / bits as f64 } else { 0.0 },
+        if bits > 0 {
+            100.0 * (bits - errs.min(bits)) as f64 / bits as f64
+        } else {
+            0.0
+        },
         bits
     );
-    Ok(if verdict == "PASS" { ExitCode::SUCCESS } else { ExitCode::from(1) })
+    Ok(if verdict == "PASS" {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
 }
 
 fn print_table(mode: &str, e: &CaptureEval) {
@@ -148,8 +185,10 @@ fn print_table(mode: &str, e: &CaptureEval) {
             b.id,
             b.tracks,
             b.first.map_or("-".into(), |f| format!("{:.2}", f.t_s)),
-            b.first.map_or("-".into(), |f| format!("{:.1}", f.distance_m)),
-            b.last.map_or("-".into(), |f| format!("{:.1}", f.distance_m)),
+            b.first
+                .map_or("-".into(), |f| format!("{:.1}", f.distance_m)),
+            b.last
+                .map_or("-".into(), |f| format!("{:.1}", f.distance_m)),
             b.bits,
             b.error_bits
         );

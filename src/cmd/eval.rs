@@ -70,7 +70,10 @@ impl Common {
         match self.mode.as_str() {
             "paper" => vec![("paper", DecoderConfig::paper())],
             "robust" => vec![("robust", DecoderConfig::robust())],
-            _ => vec![("paper", DecoderConfig::paper()), ("robust", DecoderConfig::robust())],
+            _ => vec![
+                ("paper", DecoderConfig::paper()),
+                ("robust", DecoderConfig::robust()),
+            ],
         }
     }
 
@@ -155,7 +158,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
 }
 
 fn paper_ids() -> Vec<Id> {
-    beacon_core::PAPER_IDS.iter().filter_map(|s| Id::parse(s).ok()).collect()
+    beacon_core::PAPER_IDS
+        .iter()
+        .filter_map(|s| Id::parse(s).ok())
+        .collect()
 }
 
 /// Runs one simulation through several decoder configurations at once.
@@ -166,8 +172,10 @@ pub fn run_sim(
     ids: &[Id],
 ) -> Result<(Vec<host_decoder::Report>, Vec<TruthFrame>)> {
     let sim = Simulator::new(scenario, seed).context("invalid scenario")?;
-    let mut decs: Vec<Decoder> =
-        configs.iter().map(|c| Decoder::new(c.clone(), ids)).collect::<Result<_, _>>()?;
+    let mut decs: Vec<Decoder> = configs
+        .iter()
+        .map(|c| Decoder::new(c.clone(), ids))
+        .collect::<Result<_, _>>()?;
     let mut truth = Vec::with_capacity(sim.frame_count());
     simrun::stream(&sim, |frame, t| {
         for d in &mut decs {
@@ -217,7 +225,12 @@ fn standstill(a: StandstillArgs) -> Result<ExitCode> {
         })
         .collect();
     progress.finish_and_clear();
-    let rows: Vec<StandstillRow> = rows.into_iter().collect::<Result<Vec<_>>>()?.into_iter().flatten().collect();
+    let rows: Vec<StandstillRow> = rows
+        .into_iter()
+        .collect::<Result<Vec<_>>>()?
+        .into_iter()
+        .flatten()
+        .collect();
     println!(
         "Table I (standstill, {}, {:.1} s, seed {}): one beacon 000100110010",
         if c.night { "night" } else { "day" },
@@ -230,7 +243,11 @@ fn standstill(a: StandstillArgs) -> Result<ExitCode> {
     );
     for r in &rows {
         let b = &r.eval.beacons[0];
-        let ber = if b.bits > 0 { 100.0 * b.error_bits as f64 / b.bits as f64 } else { f64::NAN };
+        let ber = if b.bits > 0 {
+            100.0 * b.error_bits as f64 / b.bits as f64
+        } else {
+            f64::NAN
+        };
         let paper = match r.distance_m {
             d if d <= 100.0 + 1e-9 => "0 error bits",
             d if (d - 120.0).abs() < 1e-9 => "first errors, missed detections",
@@ -280,8 +297,10 @@ fn drive_rows(runs: u64, seed: u64, lights: &[Lighting], common: &Common) -> Res
     let ids = paper_ids();
     let modes = common.modes();
     let configs: Vec<DecoderConfig> = modes.iter().map(|m| m.1.clone()).collect();
-    let jobs: Vec<(u64, Lighting)> =
-        lights.iter().flat_map(|&l| (0..runs).map(move |r| (r, l))).collect();
+    let jobs: Vec<(u64, Lighting)> = lights
+        .iter()
+        .flat_map(|&l| (0..runs).map(move |r| (r, l)))
+        .collect();
     let progress = super::progress_bar(Some(jobs.len()), "drive runs");
     let rows: Vec<Result<Vec<DriveRow>>> = jobs
         .par_iter()
@@ -302,7 +321,12 @@ fn drive_rows(runs: u64, seed: u64, lights: &[Lighting], common: &Common) -> Res
         })
         .collect();
     progress.finish_and_clear();
-    Ok(rows.into_iter().collect::<Result<Vec<_>>>()?.into_iter().flatten().collect())
+    Ok(rows
+        .into_iter()
+        .collect::<Result<Vec<_>>>()?
+        .into_iter()
+        .flatten()
+        .collect())
 }
 
 fn lighting_name(l: Lighting) -> &'static str {
@@ -316,8 +340,19 @@ fn lighting_name(l: Lighting) -> &'static str {
 fn print_drive(rows: &[DriveRow]) {
     println!(
         "{:>4} {:>5} {:>7} {:>6} {:>6} {:>6}  {:<4} {:>6} {:>9} {:>9} {:>6} {:>6} {:>6}",
-        "run", "light", "mode", "frames", "dets", "tracks", "bcn", "tracks", "first m", "last m",
-        "bits", "errors", "wrong"
+        "run",
+        "light",
+        "mode",
+        "frames",
+        "dets",
+        "tracks",
+        "bcn",
+        "tracks",
+        "first m",
+        "last m",
+        "bits",
+        "errors",
+        "wrong"
     );
     for r in rows {
         for (k, b) in r.eval.beacons.iter().enumerate() {
@@ -327,36 +362,63 @@ fn print_drive(rows: &[DriveRow]) {
                     r.run, r.lighting, r.mode, r.eval.frames, r.eval.detections, r.eval.tracks
                 )
             } else {
-                format!("{:>4} {:>5} {:>7} {:>6} {:>6} {:>6}", "", "", "", "", "", "")
+                format!(
+                    "{:>4} {:>5} {:>7} {:>6} {:>6} {:>6}",
+                    "", "", "", "", "", ""
+                )
             };
             println!(
                 "{head}  B{:<3} {:>6} {:>9} {:>9} {:>6} {:>6} {:>6}",
                 k + 1,
                 b.tracks,
-                b.first.map_or("-".into(), |f| format!("{:.1}", f.distance_m)),
-                b.last.map_or("-".into(), |f| format!("{:.1}", f.distance_m)),
+                b.first
+                    .map_or("-".into(), |f| format!("{:.1}", f.distance_m)),
+                b.last
+                    .map_or("-".into(), |f| format!("{:.1}", f.distance_m)),
                 b.bits,
                 b.error_bits,
-                if k == 0 { r.eval.wrong_identifications.to_string() } else { String::new() }
+                if k == 0 {
+                    r.eval.wrong_identifications.to_string()
+                } else {
+                    String::new()
+                }
             );
         }
     }
     // Averages per (lighting, mode).
-    let mut keys: Vec<(String, String)> = rows.iter().map(|r| (r.lighting.clone(), r.mode.clone())).collect();
+    let mut keys: Vec<(String, String)> = rows
+        .iter()
+        .map(|r| (r.lighting.clone(), r.mode.clone()))
+        .collect();
     keys.dedup();
     keys.sort();
     keys.dedup();
     println!("averages (first/last recognition: distance to the beacon):");
     for (l, m) in keys {
-        let sel: Vec<&DriveRow> = rows.iter().filter(|r| r.lighting == l && r.mode == m).collect();
+        let sel: Vec<&DriveRow> = rows
+            .iter()
+            .filter(|r| r.lighting == l && r.mode == m)
+            .collect();
         let nb = sel[0].eval.beacons.len();
         let wrong: usize = sel.iter().map(|r| r.eval.wrong_identifications).sum();
         for k in 0..nb {
-            let firsts: Vec<f64> = sel.iter().filter_map(|r| r.eval.beacons[k].first.map(|f| f.distance_m)).collect();
+            let firsts: Vec<f64> = sel
+                .iter()
+                .filter_map(|r| r.eval.beacons[k].first.map(|f| f.distance_m))
+                .collect();
             let bits: usize = sel.iter().map(|r| r.eval.beacons[k].bits).sum();
             let errs: usize = sel.iter().map(|r| r.eval.beacons[k].error_bits).sum();
-            let mean = |v: &[f64]| if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
-            let first_t: Vec<f64> = sel.iter().filter_map(|r| r.eval.beacons[k].first.map(|f| f.t_s)).collect();
+            let mean = |v: &[f64]| {
+                if v.is_empty() {
+                    f64::NAN
+                } else {
+                    v.iter().sum::<f64>() / v.len() as f64
+                }
+            };
+            let first_t: Vec<f64> = sel
+                .iter()
+                .filter_map(|r| r.eval.beacons[k].first.map(|f| f.t_s))
+                .collect();
             println!(
                 "  {l:<5} {m:<7} B{}: recognised in {}/{} runs, first at {:.1} m ({:.2} s), bits {}, correct {:.2} %{}",
                 k + 1,
@@ -375,7 +437,11 @@ fn print_drive(rows: &[DriveRow]) {
 
 fn drive(a: DriveArgs) -> Result<ExitCode> {
     let c = &a.common;
-    let lights = if a.both { vec![Lighting::Day, Lighting::Night] } else { vec![c.lighting()] };
+    let lights = if a.both {
+        vec![Lighting::Day, Lighting::Night]
+    } else {
+        vec![c.lighting()]
+    };
     let rows = drive_rows(a.runs, c.seed, &lights, c)?;
     println!("Table II (drive, {} runs from seed {})", a.runs, c.seed);
     print_drive(&rows);
@@ -425,7 +491,11 @@ fn range(a: RangeArgs) -> Result<ExitCode> {
                     RangeRow {
                         distance_m: d,
                         mode: m.0.into(),
-                        ber: if b.bits > 0 { b.error_bits as f64 / b.bits as f64 } else { f64::NAN },
+                        ber: if b.bits > 0 {
+                            b.error_bits as f64 / b.bits as f64
+                        } else {
+                            f64::NAN
+                        },
                         detection_rate: if b.frames_in_view > 0 {
                             b.detections as f64 / b.frames_in_view as f64
                         } else {
@@ -439,14 +509,22 @@ fn range(a: RangeArgs) -> Result<ExitCode> {
         })
         .collect();
     progress.finish_and_clear();
-    let rows: Vec<RangeRow> = rows.into_iter().collect::<Result<Vec<_>>>()?.into_iter().flatten().collect();
+    let rows: Vec<RangeRow> = rows
+        .into_iter()
+        .collect::<Result<Vec<_>>>()?
+        .into_iter()
+        .flatten()
+        .collect();
     println!(
         "Range ({}, {:.1} s per distance, seed {})",
         if c.night { "night" } else { "day" },
         a.seconds,
         c.seed
     );
-    println!("{:>6} {:>7} {:>8} {:>10} {:>10} {:>6}", "dist m", "mode", "BER %", "det rate", "1st id s", "wrong");
+    println!(
+        "{:>6} {:>7} {:>8} {:>10} {:>10} {:>6}",
+        "dist m", "mode", "BER %", "det rate", "1st id s", "wrong"
+    );
     for r in &rows {
         println!(
             "{:>6.0} {:>7} {:>8.2} {:>10.3} {:>10} {:>6}",
@@ -459,7 +537,22 @@ fn range(a: RangeArgs) -> Result<ExitCode> {
         );
     }
     if let Some(p) = &a.plot {
-        super::plot::range_plot(p, &rows.iter().map(|r| (r.mode.clone(), r.distance_m, r.ber, r.detection_rate, r.first_id_s)).collect::<Vec<_>>(), a.seconds)?;
+        super::plot::range_plot(
+            p,
+            &rows
+                .iter()
+                .map(|r| {
+                    (
+                        r.mode.clone(),
+                        r.distance_m,
+                        r.ber,
+                        r.detection_rate,
+                        r.first_id_s,
+                    )
+                })
+                .collect::<Vec<_>>(),
+            a.seconds,
+        )?;
         eprintln!("plot written to {}", p.display());
     }
     if let Some(j) = &c.json {
@@ -473,17 +566,30 @@ fn ablation(a: AblationArgs) -> Result<ExitCode> {
     let ids = paper_ids();
     let mut variants: Vec<(String, DecoderConfig)> = vec![("paper".into(), DecoderConfig::paper())];
     for name in Switches::NAMES {
-        variants.push((format!("+{name}"), DecoderConfig::with_switches(Switches::only(name)?)));
+        variants.push((
+            format!("+{name}"),
+            DecoderConfig::with_switches(Switches::only(name)?),
+        ));
     }
     variants.push(("robust (all)".into(), DecoderConfig::robust()));
     let configs: Vec<DecoderConfig> = variants.iter().map(|v| v.1.clone()).collect();
     let mut jobs: Vec<(String, Scenario, u64)> = a
         .distances
         .iter()
-        .map(|&d| (format!("{d:.0} m"), c.apply(Scenario::standstill(d, a.seconds, c.lighting())), c.seed))
+        .map(|&d| {
+            (
+                format!("{d:.0} m"),
+                c.apply(Scenario::standstill(d, a.seconds, c.lighting())),
+                c.seed,
+            )
+        })
         .collect();
     for r in 0..a.runs {
-        jobs.push((format!("drive {r}"), c.apply(Scenario::drive(c.lighting())), c.seed + r));
+        jobs.push((
+            format!("drive {r}"),
+            c.apply(Scenario::drive(c.lighting())),
+            c.seed + r,
+        ));
     }
     let progress = super::progress_bar(Some(jobs.len()), "ablation");
     let results: Vec<Result<Vec<CaptureEval>>> = jobs
@@ -491,7 +597,10 @@ fn ablation(a: AblationArgs) -> Result<ExitCode> {
         .map(|(_, sc, seed)| {
             let (reps, truth) = run_sim(sc.clone(), *seed, &configs, &ids)?;
             progress.inc(1);
-            Ok(reps.iter().map(|r| evaluate(r, &truth, ASSOC_RADIUS_PX)).collect())
+            Ok(reps
+                .iter()
+                .map(|r| evaluate(r, &truth, ASSOC_RADIUS_PX))
+                .collect())
         })
         .collect();
     progress.finish_and_clear();
@@ -509,7 +618,12 @@ fn ablation(a: AblationArgs) -> Result<ExitCode> {
             let e = &results[j][v];
             let cell = if name.starts_with("drive") {
                 let b1 = &e.beacons[0];
-                format!("{} m, {} wrong", b1.first.map_or("-".into(), |f| format!("{:.0}", f.distance_m)), e.wrong_identifications)
+                format!(
+                    "{} m, {} wrong",
+                    b1.first
+                        .map_or("-".into(), |f| format!("{:.0}", f.distance_m)),
+                    e.wrong_identifications
+                )
             } else {
                 let b = &e.beacons[0];
                 format!("{}/{}", b.error_bits, b.bits)
@@ -521,7 +635,10 @@ fn ablation(a: AblationArgs) -> Result<ExitCode> {
     if let Some(j) = &c.json {
         let names: Vec<&String> = variants.iter().map(|v| &v.0).collect();
         let jobs_n: Vec<&String> = jobs.iter().map(|j| &j.0).collect();
-        super::decode::write_json_atomic(j, &serde_json::json!({"variants": names, "jobs": jobs_n, "results": results}))?;
+        super::decode::write_json_atomic(
+            j,
+            &serde_json::json!({"variants": names, "jobs": jobs_n, "results": results}),
+        )?;
     }
     Ok(ExitCode::SUCCESS)
 }

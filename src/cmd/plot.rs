@@ -17,14 +17,24 @@ pub fn range_plot(path: &Path, rows: &[RangePoint], seconds: f64) -> Result<()> 
     let panels = root.split_evenly((1, 3));
     let dmin = rows.iter().map(|r| r.1).fold(f64::INFINITY, f64::min);
     let dmax = rows.iter().map(|r| r.1).fold(f64::NEG_INFINITY, f64::max);
-    let (dmin, dmax) = if dmin.is_finite() { (dmin, dmax.max(dmin + 1.0)) } else { (0.0, 1.0) };
+    let (dmin, dmax) = if dmin.is_finite() {
+        (dmin, dmax.max(dmin + 1.0))
+    } else {
+        (0.0, 1.0)
+    };
     let mut modes: Vec<&str> = rows.iter().map(|r| r.0.as_str()).collect();
     modes.sort();
     modes.dedup();
-    let colors = [RGBColor(200, 60, 40), RGBColor(30, 100, 200), RGBColor(40, 160, 60)];
+    let colors = [
+        RGBColor(200, 60, 40),
+        RGBColor(30, 100, 200),
+        RGBColor(40, 160, 60),
+    ];
     type Getter = fn(&RangePoint) -> Option<f64>;
     let series: [(&str, f64, Getter); 3] = [
-        ("bit error rate (%)", 50.0, |r| r.2.is_finite().then_some(100.0 * r.2)),
+        ("bit error rate (%)", 50.0, |r| {
+            r.2.is_finite().then_some(100.0 * r.2)
+        }),
         ("detection rate (%)", 105.0, |r| Some(100.0 * r.3)),
         ("time to first identification (s)", seconds, |r| r.4),
     ];
@@ -53,7 +63,9 @@ pub fn range_plot(path: &Path, rows: &[RangePoint], seconds: f64) -> Result<()> 
                 .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
                 .map_err(|e| err(&e))?
                 .label(*m)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
+                });
             chart
                 .draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))
                 .map_err(|e| err(&e))?;

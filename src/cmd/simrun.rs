@@ -12,7 +12,10 @@ const BATCH: usize = 16;
 pub fn truth_frame(t: &FrameTruth) -> TruthFrame {
     TruthFrame {
         t_ns: t.t_ns,
-        vehicle: TruthVehicle { x: t.vehicle.x, y: t.vehicle.y },
+        vehicle: TruthVehicle {
+            x: t.vehicle.x,
+            y: t.vehicle.y,
+        },
         beacons: t
             .beacons
             .iter()
@@ -33,9 +36,12 @@ fn render_batch(sim: &Simulator, start: usize, batch: &mut Batch) {
     let count = BATCH.min(n.saturating_sub(start));
     batch.resize_with(count, || (vec![0u8; size], FrameTruth::default()));
     batch.truncate(count);
-    batch.par_iter_mut().enumerate().for_each(|(j, (buf, truth))| {
-        *truth = sim.render(start + j, buf);
-    });
+    batch
+        .par_iter_mut()
+        .enumerate()
+        .for_each(|(j, (buf, truth))| {
+            *truth = sim.render(start + j, buf);
+        });
 }
 
 /// Renders every frame of `sim` (in parallel, one batch ahead) and calls `f` with each frame

@@ -44,10 +44,19 @@ pub fn frame_annotations(dec: &Decoder, t_ns: u64) -> Value {
         ));
     }
     let ids = dec.ids();
-    for (d, num) in dec.detector().detections().iter().zip(dec.detection_tracks()) {
+    for (d, num) in dec
+        .detector()
+        .detections()
+        .iter()
+        .zip(dec.detection_tracks())
+    {
         let track = num.and_then(|n| dec.active_tracks().iter().find(|t| t.number == n));
         let decided = track.and_then(|t| t.decision).filter(|d| d.1 >= 0.5);
-        let c = if decided.is_some() { color(0.1, 1.0, 0.2, 1.0) } else { color(1.0, 0.9, 0.1, 1.0) };
+        let c = if decided.is_some() {
+            color(0.1, 1.0, 0.2, 1.0)
+        } else {
+            color(1.0, 0.9, 0.1, 1.0)
+        };
         let b = &d.blob;
         let m = 3.0;
         points.push(rect(

@@ -9,7 +9,10 @@
 //! out in exactly the order, and with exactly the statistics, of [`Labeller::label`].
 //!
 //! The bands run on the current rayon pool (the global one, or the pool a caller `install`s),
-//! so the caller chooses the threads. Buffers are kept between frames.
+//! so the caller chooses the threads. Buffers are kept between frames, and nothing is
+//! allocated per frame once they have grown, provided the frame loop runs inside the pool
+//! (one `install` around the loop): an `install` per frame from outside the pool queues a
+//! job on rayon's injector, which allocates a queue block every 63 jobs.
 //!
 //! ```
 //! use host_decoder::bands::BandLabeller;
@@ -110,6 +113,14 @@ impl BandLabeller {
         self.parent.clear();
         self.pieces.clear();
         self.blobs.clear();
+        let want = 2 * h + 256;
+        if self.pieces.capacity() < want {
+            self.pieces.reserve(want);
+            self.parent.reserve(want);
+            self.blobs.reserve(want);
+            self.upper.reserve(1024);
+            self.lower.reserve(1024);
+        }
         for lab in &self.bands[..n] {
             self.first_piece.push(self.pieces.len() as u32);
             self.pieces.extend_from_slice(lab.blobs());

@@ -84,7 +84,15 @@ impl ClockBank {
             let period = nominal * (1.0 + rel);
             for j in 0..qs {
                 let phase = -period * j as f64 / qs as f64;
-                hyps.push(Hyp { clock: Clock { period_ns: period, phase_ns: phase }, slot: 0, acc: 0.0, score: 0.0 });
+                hyps.push(Hyp {
+                    clock: Clock {
+                        period_ns: period,
+                        phase_ns: phase,
+                    },
+                    slot: 0,
+                    acc: 0.0,
+                    score: 0.0,
+                });
             }
         }
         ClockBank { hyps, origin: None }
@@ -115,8 +123,10 @@ impl ClockBank {
         self.hyps
             .iter()
             .min_by(|a, b| {
-                let da = (a.clock.period_ns - clock.period_ns).abs() + (a.clock.phase_ns - clock.phase_ns).abs();
-                let db = (b.clock.period_ns - clock.period_ns).abs() + (b.clock.phase_ns - clock.phase_ns).abs();
+                let da = (a.clock.period_ns - clock.period_ns).abs()
+                    + (a.clock.phase_ns - clock.phase_ns).abs();
+                let db = (b.clock.period_ns - clock.period_ns).abs()
+                    + (b.clock.phase_ns - clock.phase_ns).abs();
                 da.total_cmp(&db)
             })
             .map_or(0.0, |h| h.score + h.acc.abs())
@@ -129,7 +139,8 @@ impl ClockBank {
         let nominal = self.hyps[self.hyps.len() / 2].clock.period_ns;
         for h in &self.hyps {
             let s = h.score + h.acc.abs();
-            let closer = (h.clock.period_ns - nominal).abs() < (best.clock.period_ns - nominal).abs();
+            let closer =
+                (h.clock.period_ns - nominal).abs() < (best.clock.period_ns - nominal).abs();
             if s > best_score + 1e-9 || ((s - best_score).abs() <= 1e-9 && closer) {
                 best = *h;
                 best_score = s;
@@ -173,7 +184,12 @@ pub struct SlotCutter {
 impl SlotCutter {
     /// A cutter for `clock` with slot indices relative to `origin`.
     pub fn new(clock: Clock, origin: u64) -> SlotCutter {
-        SlotCutter { clock, origin, open: None, abs: 0.0 }
+        SlotCutter {
+            clock,
+            origin,
+            open: None,
+            abs: 0.0,
+        }
     }
 
     /// The clock.
@@ -192,9 +208,21 @@ impl SlotCutter {
             }
             Some((ck, acc, n)) => {
                 let nf = f64::from(n);
-                emit(Slot { index: ck, soft: acc / nf, samples: n, abs: self.abs / nf, t_ns });
+                emit(Slot {
+                    index: ck,
+                    soft: acc / nf,
+                    samples: n,
+                    abs: self.abs / nf,
+                    t_ns,
+                });
                 for e in ck + 1..k {
-                    emit(Slot { index: e, soft: 0.0, samples: 0, abs: 0.0, t_ns });
+                    emit(Slot {
+                        index: e,
+                        soft: 0.0,
+                        samples: 0,
+                        abs: 0.0,
+                        t_ns,
+                    });
                 }
                 self.open = Some((k, s, 1));
                 self.abs = s.abs();
@@ -232,45 +260,85 @@ mod tests {
         (0..frames)
             .map(|i| {
                 let t = i * frame_ns;
-                (t, if symbol_at(id, &code, t).bit() { 0.6 } else { -0.6 })
+                (
+                    t,
+                    if symbol_at(id, &code, t).bit() {
+                        0.6
+                    } else {
+                        -0.6
+                    },
+                )
             })
             .collect()
     }
 
     fn bits_of(slots: &[Slot]) -> String {
-        slots.iter().map(|s| if s.bit() { '1' } else { '0' }).collect()
+        slots
+            .iter()
+            .map(|s| if s.bit() { '1' } else { '0' })
+            .collect()
     }
 
     #[test]
     fn recovers_a_half_percent_clock_error() {
         let id = Id::parse("000100110010").unwrap();
         for rel in [-0.005, 0.0, 0.005] {
-            let code = LineCode { bit_period_ns: (70e6 * (1.0 + rel)) as u64, phase_ns: 23_000_000 };
+            let code = LineCode {
+                bit_period_ns: (70e6 * (1.0 + rel)) as u64,
+                phase_ns: 23_000_000,
+            };
             let s = samples(&id, code, 3000, 10_000_000); // 30 s, ~430 bits
             let mut bank = ClockBank::new(&ClockParams::default());
             for &(t, v) in &s {
                 bank.push(t, v);
             }
             let clock = bank.best();
-            assert!((clock.period_ns / 70e6 - 1.0 - rel).abs() < 0.0011, "{rel}: {clock:?}");
+            assert!(
+                (clock.period_ns / 70e6 - 1.0 - rel).abs() < 0.0011,
+                "{rel}: {clock:?}"
+            );
             let mut out = Vec::new();
             slots(&s, 0, &clock, &mut out);
             let bits = bits_of(&out);
             // Every full loop after the first partial slot is the id, rotated: no bit added or lost.
-            let expect: String = (0..bits.len()).map(|i| {
-                let k = code.bit_index_at(&id, s[0].0 + (i as f64 * clock.period_ns) as u64);
-                if id.bit(k) { '1' } else { '0' }
-            }).collect();
-            let wrong = bits.chars().zip(expect.chars()).skip(1).filter(|(a, b)| a != b).count();
-            assert!(wrong <= 2, "{rel}: {wrong} wrong of {}\n{bits}\n{expect}", bits.len());
+            let expect: String = (0..bits.len())
+                .map(|i| {
+                    let k = code.bit_index_at(&id, s[0].0 + (i as f64 * clock.period_ns) as u64);
+                    if id.bit(k) {
+                        '1'
+                    } else {
+                        '0'
+                    }
+                })
+                .collect();
+            let wrong = bits
+                .chars()
+                .zip(expect.chars())
+                .skip(1)
+                .filter(|(a, b)| a != b)
+                .count();
+            assert!(
+                wrong <= 2,
+                "{rel}: {wrong} wrong of {}\n{bits}\n{expect}",
+                bits.len()
+            );
             assert!((bits.len() as f64 - 3000.0 / 7.0 / (1.0 + rel)).abs() < 3.0);
         }
     }
 
     #[test]
     fn gaps_become_erased_slots() {
-        let clock = Clock { period_ns: 70e6, phase_ns: 0.0 };
-        let s = [(0, 1.0), (10_000_000, 1.0), (300_000_000, -1.0), (310_000_000, -1.0), (420_000_000, 1.0)];
+        let clock = Clock {
+            period_ns: 70e6,
+            phase_ns: 0.0,
+        };
+        let s = [
+            (0, 1.0),
+            (10_000_000, 1.0),
+            (300_000_000, -1.0),
+            (310_000_000, -1.0),
+            (420_000_000, 1.0),
+        ];
         let mut out = Vec::new();
         slots(&s, 0, &clock, &mut out);
         let idx: Vec<i64> = out.iter().map(|s| s.index).collect();

@@ -74,7 +74,10 @@ impl DetectParams {
     /// The robust detector: adaptive threshold, expanded background-removed window, no Hu test.
     pub fn robust() -> DetectParams {
         DetectParams {
-            threshold: Threshold::Adaptive { k_sigma: 5.0, min_contrast: 2.0 },
+            threshold: Threshold::Adaptive {
+                k_sigma: 5.0,
+                min_contrast: 2.0,
+            },
             min_box_area: 1,
             max_box_area: 400,
             min_pixels: 2,
@@ -235,10 +238,15 @@ impl Detector {
                 self.background = Background::default();
                 t
             }
-            Threshold::Adaptive { k_sigma, min_contrast } => {
+            Threshold::Adaptive {
+                k_sigma,
+                min_contrast,
+            } => {
                 self.background = estimate_background(frame);
                 let b = self.background;
-                (b.level + (k_sigma * b.sigma).max(min_contrast)).floor().clamp(0.0, 254.0) as u8
+                (b.level + (k_sigma * b.sigma).max(min_contrast))
+                    .floor()
+                    .clamp(0.0, 254.0) as u8
             }
         };
         self.threshold_used = thr;
@@ -255,24 +263,31 @@ impl Detector {
             };
             if let Some(reason) = reject {
                 if self.keep_rejected {
-                    self.rejected.push(Rejected { blob: *blob, reason });
+                    self.rejected.push(Rejected {
+                        blob: *blob,
+                        reason,
+                    });
                 }
                 continue;
             }
             let result = match p.window {
                 MomentWindow::Box => box_detection(frame, blob, &self.reference, p),
-                MomentWindow::Expanded { margin } => {
-                    shape_test(frame, blob, &self.reference, p).and_then(|shape_distance| {
-                        window_detection(frame, blob, margin, self.background, &mut self.ring)
-                            .map(|d| Detection { shape_distance, ..d })
-                    })
-                }
+                MomentWindow::Expanded { margin } => shape_test(frame, blob, &self.reference, p)
+                    .and_then(|shape_distance| {
+                        window_detection(frame, blob, margin, self.background, &mut self.ring).map(
+                            |d| Detection {
+                                shape_distance,
+                                ..d
+                            },
+                        )
+                    }),
             };
             match result {
                 Ok(d) => self.detections.push(d),
-                Err(reason) if self.keep_rejected => {
-                    self.rejected.push(Rejected { blob: *blob, reason })
-                }
+                Err(reason) if self.keep_rejected => self.rejected.push(Rejected {
+                    blob: *blob,
+                    reason,
+                }),
                 Err(_) => {}
             }
         }
@@ -282,8 +297,15 @@ impl Detector {
 
 /// The paper's Hu test on the blob's box: the distance, or the rejection. NaN when the test
 /// is off.
-fn shape_test(frame: &Frame<'_>, blob: &Blob, reference: &Reference, p: DetectParams) -> Result<f64, Rejection> {
-    let Some(max) = p.max_shape_distance else { return Ok(f64::NAN) };
+fn shape_test(
+    frame: &Frame<'_>,
+    blob: &Blob,
+    reference: &Reference,
+    p: DetectParams,
+) -> Result<f64, Rejection> {
+    let Some(max) = p.max_shape_distance else {
+        return Ok(f64::NAN);
+    };
     let (w, h) = (blob.width() as usize, blob.height() as usize);
     let step = frame.step as usize;
     let patch = &frame.data[blob.y0 as usize * step + blob.x0 as usize..];
@@ -315,7 +337,9 @@ fn box_detection(
             return Err(Rejection::Shape(shape_distance));
         }
     }
-    let Some((cx, cy)) = m.centroid() else { return Err(Rejection::Empty) };
+    let Some((cx, cy)) = m.centroid() else {
+        return Err(Rejection::Empty);
+    };
     Ok(Detection {
         x: f64::from(blob.x0) + cx,
         y: f64::from(blob.y0) + cy,
@@ -360,7 +384,9 @@ fn window_detection(
         f64::from(*ring.select_nth_unstable(mid).1)
     };
     let m = Moments::of_patch_with(patch, w, h, step, |v| (f64::from(v) - local).max(0.0));
-    let Some((cx, cy)) = m.centroid() else { return Err(Rejection::Empty) };
+    let Some((cx, cy)) = m.centroid() else {
+        return Err(Rejection::Empty);
+    };
     // Second moments weighted by a Gaussian around the centroid, as wide as the blob: the
     // diagonal signal of a far beacon sits within a pixel or two of its centre, while noise
     // in the window's corners would dominate unweighted moments (its lever arm grows as r^2).
@@ -383,7 +409,11 @@ fn window_detection(
         }
     }
     let spread = m20 + m02;
-    let anisotropy = if spread > 0.0 { (2.0 * m11 / spread).clamp(-1.0, 1.0) } else { 0.0 };
+    let anisotropy = if spread > 0.0 {
+        (2.0 * m11 / spread).clamp(-1.0, 1.0)
+    } else {
+        0.0
+    };
     let sigma = bg.sigma.max(0.5);
     let snr = sum.max(0.0) / (sigma * (2.0 * std::f64::consts::PI * s2).sqrt());
     Ok(Detection {
@@ -423,7 +453,11 @@ pub fn estimate_background(frame: &Frame<'_>) -> Background {
             let next = acc + f64::from(c);
             if next >= target {
                 // Interpolate inside the bin so quantised dark images still give a spread.
-                let frac = if c > 0 { (target - acc) / f64::from(c) } else { 0.0 };
+                let frac = if c > 0 {
+                    (target - acc) / f64::from(c)
+                } else {
+                    0.0
+                };
                 return v as f64 - 0.5 + frac;
             }
             acc = next;
@@ -433,7 +467,10 @@ pub fn estimate_background(frame: &Frame<'_>) -> Background {
     let median = quantile(0.5);
     // For a Gaussian, the 50 % - 15.87 % quantile gap is one standard deviation.
     let sigma = (median - quantile(0.1587)).max(0.3);
-    Background { level: median.max(0.0), sigma }
+    Background {
+        level: median.max(0.0),
+        sigma,
+    }
 }
 
 #[cfg(test)]
@@ -475,7 +512,9 @@ mod tests {
         assert!((dets[0].x - 6.5).abs() < 1e-9 && (dets[0].y - 6.5).abs() < 1e-9);
         let reasons: Vec<_> = d.rejected().iter().map(|r| r.reason).collect();
         assert!(reasons.contains(&Rejection::Area(1)));
-        assert!(reasons.iter().any(|r| matches!(r, Rejection::Shape(_)) || *r == Rejection::Area(20)));
+        assert!(reasons
+            .iter()
+            .any(|r| matches!(r, Rejection::Shape(_)) || *r == Rejection::Area(20)));
     }
 
     #[test]

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 #[non_exhaustive]
 pub enum Error {
     /// An I/O error on a named file.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -277,7 +277,7 @@ pub enum Error {
     },
 
     /// A frame image that cannot be decoded.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Image {
         /// The frame file.
         path: PathBuf,

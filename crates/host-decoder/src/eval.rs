@@ -46,7 +46,10 @@ pub fn error_bits(bits: &str, id: &str) -> (usize, usize) {
     let mut errors = 0;
     // Leading fragment: its longest tail that is a suffix of the id is correct.
     let lead = &b[..occ[0]];
-    let k = (0..=lead.len().min(n - 1)).rev().find(|&k| lead[lead.len() - k..] == p[n - k..]).unwrap_or(0);
+    let k = (0..=lead.len().min(n - 1))
+        .rev()
+        .find(|&k| lead[lead.len() - k..] == p[n - k..])
+        .unwrap_or(0);
     correct += k;
     errors += lead.len() - k;
     // Between occurrences nothing is correct.
@@ -55,7 +58,10 @@ pub fn error_bits(bits: &str, id: &str) -> (usize, usize) {
     }
     // Trailing fragment: its longest head that is a prefix of the id is correct.
     let tail = &b[occ[occ.len() - 1] + n..];
-    let k = (0..=tail.len().min(n - 1)).rev().find(|&k| tail[..k] == p[..k]).unwrap_or(0);
+    let k = (0..=tail.len().min(n - 1))
+        .rev()
+        .find(|&k| tail[..k] == p[..k])
+        .unwrap_or(0);
     correct += k;
     errors += tail.len() - k;
     (correct, errors)
@@ -178,7 +184,10 @@ pub fn evaluate(report: &Report, truth: &[TruthFrame], radius_px: f64) -> Captur
     let mut beacons: Vec<BeaconEval> = Vec::new();
     if let Some(f) = truth.first() {
         for b in &f.beacons {
-            beacons.push(BeaconEval { id: b.id.clone(), ..Default::default() });
+            beacons.push(BeaconEval {
+                id: b.id.clone(),
+                ..Default::default()
+            });
         }
     }
     for f in truth {
@@ -208,7 +217,9 @@ pub fn evaluate(report: &Report, truth: &[TruthFrame], radius_px: f64) -> Captur
             }
         }
         let Some(own) = own else { continue };
-        let Some(e) = beacons.iter_mut().find(|b| &b.id == own) else { continue };
+        let Some(e) = beacons.iter_mut().find(|b| &b.id == own) else {
+            continue;
+        };
         e.tracks += 1;
         e.detections += tr.detections;
         e.bits += tr.bits.len();
@@ -226,7 +237,12 @@ pub fn evaluate(report: &Report, truth: &[TruthFrame], radius_px: f64) -> Captur
     }
 }
 
-fn record_recognitions(e: &mut BeaconEval, tr: &TrackReport, id: &str, locate: &impl Fn(u64, &str) -> Located) {
+fn record_recognitions(
+    e: &mut BeaconEval,
+    tr: &TrackReport,
+    id: &str,
+    locate: &impl Fn(u64, &str) -> Located,
+) {
     e.recognitions += tr.recognitions_t_ns.len();
     if let Some(&t) = tr.recognitions_t_ns.first() {
         let l = locate(t, id);
@@ -248,7 +264,10 @@ mod tests {
 
     #[test]
     fn paper_example() {
-        assert_eq!(error_bits("11001000010011001010001001100100001", "000100110010"), (34, 1));
+        assert_eq!(
+            error_bits("11001000010011001010001001100100001", "000100110010"),
+            (34, 1)
+        );
     }
 
     #[test]
@@ -270,10 +289,21 @@ mod tests {
         (0..n)
             .map(|i| TruthFrame {
                 t_ns: i * 10_000_000,
-                vehicle: TruthVehicle { x: i as f64 * 0.1, y: 0.0 },
+                vehicle: TruthVehicle {
+                    x: i as f64 * 0.1,
+                    y: 0.0,
+                },
                 beacons: vec![
-                    TruthBeacon { id: "000100110010".into(), pixel: Some([100.0, 100.0]), distance_m: 60.0 },
-                    TruthBeacon { id: "010100100110".into(), pixel: Some([300.0, 100.0]), distance_m: 80.0 },
+                    TruthBeacon {
+                        id: "000100110010".into(),
+                        pixel: Some([100.0, 100.0]),
+                        distance_m: 60.0,
+                    },
+                    TruthBeacon {
+                        id: "010100100110".into(),
+                        pixel: Some([300.0, 100.0]),
+                        distance_m: 80.0,
+                    },
                 ],
             })
             .collect()
@@ -303,9 +333,21 @@ mod tests {
             frames: 100,
             detections: 300,
             tracks: vec![
-                track(0, 100.0, Some("000100110010"), "000100110010", vec![500_000_000]),
+                track(
+                    0,
+                    100.0,
+                    Some("000100110010"),
+                    "000100110010",
+                    vec![500_000_000],
+                ),
                 // On B2 but claims B1: wrong.
-                track(1, 300.0, Some("000100110010"), "010100100110", vec![600_000_000]),
+                track(
+                    1,
+                    300.0,
+                    Some("000100110010"),
+                    "010100100110",
+                    vec![600_000_000],
+                ),
                 // A glint claiming nothing: fine.
                 track(2, 700.0, None, "000000", vec![]),
             ],
@@ -316,7 +358,9 @@ mod tests {
         assert_eq!(e.beacons[0].tracks, 1);
         assert_eq!(e.beacons[0].error_bits, 0);
         let f = e.beacons[0].first.unwrap();
-        assert!((f.t_s - 0.5).abs() < 1e-9 && (f.vehicle_x - 5.0).abs() < 1e-9 && f.distance_m == 60.0);
+        assert!(
+            (f.t_s - 0.5).abs() < 1e-9 && (f.vehicle_x - 5.0).abs() < 1e-9 && f.distance_m == 60.0
+        );
         assert_eq!(e.beacons[1].tracks, 1);
         assert!(e.beacons[1].first.is_none());
         assert_eq!(e.beacons[1].frames_in_view, 100);

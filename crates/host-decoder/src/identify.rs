@@ -17,7 +17,11 @@ pub fn exact_match(last: &[u8], ids: &[Id]) -> Option<usize> {
     ids.iter().position(|id| {
         let n = id.len() as usize;
         last.len() == n
-            && (0..n).any(|r| last.iter().enumerate().all(|(i, &b)| (b == b'1') == id.bit(i + r)))
+            && (0..n).any(|r| {
+                last.iter()
+                    .enumerate()
+                    .all(|(i, &b)| (b == b'1') == id.bit(i + r))
+            })
     })
 }
 
@@ -45,7 +49,13 @@ pub struct IdParams {
 
 impl Default for IdParams {
     fn default() -> Self {
-        IdParams { tolerance: 0.1, min_confidence: 0.999, min_bits: 16, min_consistency: 0.7, consistency_bits: 32 }
+        IdParams {
+            tolerance: 0.1,
+            min_confidence: 0.999,
+            min_bits: 16,
+            min_consistency: 0.7,
+            consistency_bits: 32,
+        }
     }
 }
 
@@ -92,7 +102,16 @@ impl IdScorer {
             }
         }
         let errors = vec![0.0; hyps.len()];
-        IdScorer { params, hyps, expected, errors, weight: 0.0, bits: 0, agree: 0.0, total: 0.0 }
+        IdScorer {
+            params,
+            hyps,
+            expected,
+            errors,
+            weight: 0.0,
+            bits: 0,
+            agree: 0.0,
+            total: 0.0,
+        }
     }
 
     /// Forgets every bit.
@@ -165,7 +184,14 @@ impl IdScorer {
             && rate <= self.params.tolerance
             && (self.weight >= self.params.consistency_bits as f64
                 || self.consistency() >= self.params.min_consistency);
-        Some(Decision { id, rotation, confidence, errors: emin, bits: self.bits, identified })
+        Some(Decision {
+            id,
+            rotation,
+            confidence,
+            errors: emin,
+            bits: self.bits,
+            identified,
+        })
     }
 }
 
@@ -174,7 +200,10 @@ mod tests {
     use super::*;
 
     fn ids() -> Vec<Id> {
-        beacon_core::PAPER_IDS.iter().map(|s| Id::parse(s).unwrap()).collect()
+        beacon_core::PAPER_IDS
+            .iter()
+            .map(|s| Id::parse(s).unwrap())
+            .collect()
     }
 
     #[test]
@@ -214,7 +243,10 @@ mod tests {
             s2.push(k, if bit { 0.5 } else { -0.5 }, 1.0);
         }
         let d2 = s2.decision().unwrap();
-        assert!(d2.identified && d2.id == 0 && d2.confidence > 0.999, "{d2:?}");
+        assert!(
+            d2.identified && d2.id == 0 && d2.confidence > 0.999,
+            "{d2:?}"
+        );
     }
 
     #[test]

@@ -265,7 +265,11 @@ mod tests {
         // A thin bar is farther from the L than its rotation is.
         static BAR: [u8; 12] = [0, 0, 0, 0, 9, 9, 9, 9, 0, 0, 0, 0];
         let c = Moments::of_patch(&BAR, 4, 3, 4).hu();
-        assert!(match_shapes_i1(&a, &c) > 0.01, "{}", match_shapes_i1(&a, &c));
+        assert!(
+            match_shapes_i1(&a, &c) > 0.01,
+            "{}",
+            match_shapes_i1(&a, &c)
+        );
     }
 
     #[test]

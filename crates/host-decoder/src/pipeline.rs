@@ -89,7 +89,11 @@ impl Switches {
             "track-end-guard" => &mut self.track_end_guard,
             "likelihood-id" => &mut self.likelihood_id,
             "predictive-tracker" => &mut self.predictive_tracker,
-            _ => return Err(Error::Config { reason: format!("unknown switch '{name}'") }),
+            _ => {
+                return Err(Error::Config {
+                    reason: format!("unknown switch '{name}'"),
+                })
+            }
         };
         *f = on;
         Ok(())
@@ -122,7 +126,13 @@ pub struct TrackParams {
 
 impl Default for TrackParams {
     fn default() -> Self {
-        TrackParams { max_distance: 20.0, max_missed: 30, gate_px: 6.0, size_ratio: 4.0, confirm_hits: 5 }
+        TrackParams {
+            max_distance: 20.0,
+            max_missed: 30,
+            gate_px: 6.0,
+            size_ratio: 4.0,
+            confirm_hits: 5,
+        }
     }
 }
 
@@ -221,8 +231,15 @@ impl DecoderConfig {
 }
 
 enum BitDecoder {
-    Schmitt { dec: SchmittDecoder },
-    Clock { bank: ClockBank, samples: Vec<(u64, f64)>, cutter: Option<SlotCutter>, slots: Vec<Slot> },
+    Schmitt {
+        dec: SchmittDecoder,
+    },
+    Clock {
+        bank: ClockBank,
+        samples: Vec<(u64, f64)>,
+        cutter: Option<SlotCutter>,
+        slots: Vec<Slot>,
+    },
 }
 
 /// A track and everything decoded on it.
@@ -340,16 +357,26 @@ const PATH_RESERVE: usize = 2048;
 impl Decoder {
     /// A decoder for the known identifiers `ids` (may be empty: nothing is identified).
     pub fn new(cfg: DecoderConfig, ids: &[Id]) -> Result<Decoder, Error> {
-        SchmittDecoder::new(cfg.schmitt).map_err(|e| Error::Config { reason: e.to_string() })?;
+        SchmittDecoder::new(cfg.schmitt).map_err(|e| Error::Config {
+            reason: e.to_string(),
+        })?;
         if !(cfg.track.max_distance > 0.0) || !(cfg.track.gate_px > 0.0) {
-            return Err(Error::Config { reason: "tracking distances must be positive".into() });
+            return Err(Error::Config {
+                reason: "tracking distances must be positive".into(),
+            });
         }
         if cfg.box_area.0 > cfg.box_area.1 {
             return Err(Error::Config {
-                reason: format!("box area range {}..{} is empty", cfg.box_area.0, cfg.box_area.1),
+                reason: format!(
+                    "box area range {}..{} is empty",
+                    cfg.box_area.0, cfg.box_area.1
+                ),
             });
         }
-        let reference = cfg.reference.clone().unwrap_or_else(|| Reference::render(&cfg.reference_params));
+        let reference = cfg
+            .reference
+            .clone()
+            .unwrap_or_else(|| Reference::render(&cfg.reference_params));
         let detector = Detector::new(cfg.detect_params(), reference);
         Ok(Decoder {
             cfg,
@@ -406,7 +433,10 @@ impl Decoder {
     /// Processes one frame.
     pub fn process(&mut self, frame: &Frame<'_>) -> FrameStats {
         let t = frame.t_ns;
-        let dt = self.last_t.map_or(0.01, |l| (t.saturating_sub(l)) as f64 * 1e-9).max(1e-4);
+        let dt = self
+            .last_t
+            .map_or(0.01, |l| (t.saturating_sub(l)) as f64 * 1e-9)
+            .max(1e-4);
         self.last_t = Some(t);
         self.frames += 1;
         self.detector.detect(frame);
@@ -423,7 +453,11 @@ impl Decoder {
                 let px = tr.x + tr.vx * dt * steps;
                 let py = tr.y + tr.vy * dt * steps;
                 let speed = (tr.vx * tr.vx + tr.vy * tr.vy).sqrt() * dt;
-                (px, py, tp.gate_px + 0.5 * speed + 2.0 * f64::from(tr.missed))
+                (
+                    px,
+                    py,
+                    tp.gate_px + 0.5 * speed + 2.0 * f64::from(tr.missed),
+                )
             } else {
                 (tr.x, tr.y, tp.max_distance)
             };
@@ -441,7 +475,8 @@ impl Decoder {
                 self.pairs.push((dd, ti, di));
             }
         }
-        self.pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        self.pairs
+            .sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
         self.track_used.clear();
         self.track_used.resize(self.active.len(), false);
         self.det_track.clear();
@@ -493,16 +528,24 @@ impl Decoder {
             }
             self.active.push(tr);
         }
-        FrameStats { t_ns: t, detections: dets.len(), active_tracks: self.active.len() }
+        FrameStats {
+            t_ns: t,
+            detections: dets.len(),
+            active_tracks: self.active.len(),
+        }
     }
 
     /// The report so far (active tracks included, decoded up to now).
     pub fn report(&self, capture: &str) -> Report {
-        let mut tracks: Vec<TrackReport> = Vec::with_capacity(self.closed.len() + self.active.len());
+        let mut tracks: Vec<TrackReport> =
+            Vec::with_capacity(self.closed.len() + self.active.len());
         for tr in &self.closed {
             tracks.push(track_report(tr, &self.ids, &self.cfg));
         }
-        for tr in self.active.iter().filter(|t| t.confirmed || !self.cfg.switches.predictive_tracker)
+        for tr in self
+            .active
+            .iter()
+            .filter(|t| t.confirmed || !self.cfg.switches.predictive_tracker)
         {
             let mut tr2 = clone_for_report(tr);
             finish_track(&mut tr2, &self.cfg, &self.ids);
@@ -540,7 +583,12 @@ fn clone_for_report(tr: &Track) -> Track {
         missed: tr.missed,
         decoder: match &tr.decoder {
             BitDecoder::Schmitt { dec } => BitDecoder::Schmitt { dec: dec.clone() },
-            BitDecoder::Clock { bank, samples, cutter, slots } => BitDecoder::Clock {
+            BitDecoder::Clock {
+                bank,
+                samples,
+                cutter,
+                slots,
+            } => BitDecoder::Clock {
                 bank: bank.clone(),
                 samples: samples.clone(),
                 cutter: *cutter,
@@ -656,10 +704,22 @@ fn update_track(tr: &mut Track, t: u64, dt: f64, d: &Detection, cfg: &DecoderCon
             }
             let all = new_bits.iter().take(n.min(8)).copied().chain(overflow);
             for (bit, bt) in all {
-                append_bit(tr, bit, bt, ids, sw.likelihood_id, cfg.schmitt.bit_period_ns);
+                append_bit(
+                    tr,
+                    bit,
+                    bt,
+                    ids,
+                    sw.likelihood_id,
+                    cfg.schmitt.bit_period_ns,
+                );
             }
         }
-        BitDecoder::Clock { bank, samples, cutter, slots } => {
+        BitDecoder::Clock {
+            bank,
+            samples,
+            cutter,
+            slots,
+        } => {
             bank.push(t, est);
             samples.push((t, est));
             let origin = bank.origin().unwrap_or(t);
@@ -719,7 +779,11 @@ const CLOCK_HYSTERESIS_SAMPLES: f64 = 3.0;
 fn score_slot(tr: &mut Track, sl: &Slot, now: u64, ids: &[Id], likelihood: bool, period: u64) {
     if sl.samples > 0 {
         let a = sl.soft.abs();
-        tr.soft_scale = if tr.soft_scale == 0.0 { a } else { 0.95 * tr.soft_scale + 0.05 * a };
+        tr.soft_scale = if tr.soft_scale == 0.0 {
+            a
+        } else {
+            0.95 * tr.soft_scale + 0.05 * a
+        };
     }
     if likelihood {
         let w = if sl.samples == 0 || tr.soft_scale <= 0.0 {
@@ -738,17 +802,26 @@ fn score_slot(tr: &mut Track, sl: &Slot, now: u64, ids: &[Id], likelihood: bool,
             likelihood_recognition(tr, now, ids, period);
         }
     } else {
-        let bit = if sl.samples == 0 { tr.bits.last().is_some_and(|&b| b == b'1') } else { sl.bit() };
+        let bit = if sl.samples == 0 {
+            tr.bits.last().is_some_and(|&b| b == b'1')
+        } else {
+            sl.bit()
+        };
         append_bit(tr, bit, sl.t_ns, ids, false, period);
     }
 }
 
 /// Records a recognition when the scorer identifies the track, at most once a loop.
 fn likelihood_recognition(tr: &mut Track, now: u64, ids: &[Id], period: u64) {
-    let Some(d) = tr.scorer.as_ref().and_then(|s| s.decision()) else { return };
+    let Some(d) = tr.scorer.as_ref().and_then(|s| s.decision()) else {
+        return;
+    };
     tr.decision = Some((d.id, d.confidence));
     let loop_ns = period.saturating_mul(u64::from(ids[d.id].len()));
-    let due = tr.recognitions.last().is_none_or(|&last| now >= last + loop_ns - period / 2);
+    let due = tr
+        .recognitions
+        .last()
+        .is_none_or(|&last| now >= last + loop_ns - period / 2);
     if d.identified && due {
         tr.recognitions.push(now);
         tr.recog_ids.push(d.id);
@@ -793,7 +866,13 @@ fn finish_track(tr: &mut Track, _cfg: &DecoderConfig, _ids: &[Id]) {
         tr.bit_t_ns.clear();
         let mut prev = b'0';
         for sl in &out {
-            let b = if sl.samples == 0 { prev } else if sl.bit() { b'1' } else { b'0' };
+            let b = if sl.samples == 0 {
+                prev
+            } else if sl.bit() {
+                b'1'
+            } else {
+                b'0'
+            };
             prev = b;
             tr.bits.push(b);
             tr.bit_t_ns.push(sl.t_ns);
@@ -829,7 +908,11 @@ fn track_report(tr: &Track, ids: &[Id], cfg: &DecoderConfig) -> TrackReport {
         first_t_ns: tr.first_t_ns,
         last_t_ns: tr.last_t_ns,
         detections: tr.path.len() as u64,
-        path: tr.path.iter().map(|&(t, x, y)| (t, round2(x), round2(y))).collect(),
+        path: tr
+            .path
+            .iter()
+            .map(|&(t, x, y)| (t, round2(x), round2(y)))
+            .collect(),
         bits: String::from_utf8_lossy(&tr.bits).into_owned(),
         bit_t_ns: tr.bit_t_ns.clone(),
         beacon,

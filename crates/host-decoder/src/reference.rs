@@ -27,7 +27,12 @@ pub struct ReferenceParams {
 
 impl Default for ReferenceParams {
     fn default() -> Self {
-        ReferenceParams { distance_m: 25.0, focal_px: 2000.0, psf_sigma_px: 0.8, peak: 255.0 }
+        ReferenceParams {
+            distance_m: 25.0,
+            focal_px: 2000.0,
+            psf_sigma_px: 0.8,
+            peak: 255.0,
+        }
     }
 }
 
@@ -48,7 +53,12 @@ impl Reference {
     /// A reference from pixels (row-major, `width * height` bytes).
     pub fn from_pixels(width: usize, height: usize, pixels: Vec<u8>) -> Reference {
         let hu = Moments::of_patch(&pixels, width, height, width).hu();
-        Reference { width, height, pixels, hu }
+        Reference {
+            width,
+            height,
+            pixels,
+            hu,
+        }
     }
 
     /// Symbol `1` rendered with `p` (see the module documentation).
@@ -84,8 +94,10 @@ impl Reference {
         }
         let max = img.iter().cloned().fold(0.0, f64::max);
         let scale = if max > 0.0 { p.peak / max } else { 0.0 };
-        let pixels =
-            img.iter().map(|v| (v * scale).round_ties_even().clamp(0.0, 255.0) as u8).collect();
+        let pixels = img
+            .iter()
+            .map(|v| (v * scale).round_ties_even().clamp(0.0, 255.0) as u8)
+            .collect();
         Reference::from_pixels(size, size, pixels)
     }
 
@@ -112,7 +124,11 @@ impl Reference {
                 reason: format!("{w}x{h} crop is too small or black"),
             });
         }
-        Ok(Reference::from_pixels(w as usize, h as usize, gray.into_raw()))
+        Ok(Reference::from_pixels(
+            w as usize,
+            h as usize,
+            gray.into_raw(),
+        ))
     }
 }
 
@@ -149,7 +165,10 @@ mod tests {
         assert!(Reference::load(&dir.join("none.png")).is_err());
         let g = dir.join("g.png");
         let r = Reference::default();
-        image::GrayImage::from_raw(13, 13, r.pixels.clone()).unwrap().save(&g).unwrap();
+        image::GrayImage::from_raw(13, 13, r.pixels.clone())
+            .unwrap()
+            .save(&g)
+            .unwrap();
         assert_eq!(Reference::load(&g).unwrap(), r);
         std::fs::remove_dir_all(&dir).ok();
     }

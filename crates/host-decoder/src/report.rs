@@ -52,6 +52,8 @@ pub struct TrackReport {
 impl Report {
     /// Tracks identified as `id`.
     pub fn tracks_of<'a>(&'a self, id: &'a str) -> impl Iterator<Item = &'a TrackReport> + 'a {
-        self.tracks.iter().filter(move |t| t.beacon.as_deref() == Some(id))
+        self.tracks
+            .iter()
+            .filter(move |t| t.beacon.as_deref() == Some(id))
     }
 }
