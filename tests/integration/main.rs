@@ -3,6 +3,8 @@
 mod beacon;
 mod capture;
 mod codebook;
+mod decode;
 mod localize;
 mod simulate;
 mod util;
+mod view;
