@@ -177,18 +177,6 @@ fn span_max(span: &[u8; SPAN]) -> u8 {
     span.iter().fold(0u8, |m, &v| m.max(v))
 }
 
-/// Grows the per-run buffers to two runs a row (more than the night or day scenes have) in
-/// one step, so that a noisy steady scene does not reallocate each time its run count finds a
-/// new maximum; scenes with more runs grow the buffers as usual, by doubling.
-fn reserve_for_rows<A, B, C>(a: &mut Vec<A>, b: &mut Vec<B>, c: &mut Vec<C>, rows: u32) {
-    let want = 2 * rows as usize + 256;
-    if a.capacity() < want {
-        a.reserve(want);
-        b.reserve(want);
-        c.reserve(want);
-    }
-}
-
 impl Labeller {
     /// An empty labeller.
     pub fn new() -> Labeller {
@@ -214,6 +202,20 @@ impl Labeller {
         let g = self.stats[gone as usize];
         self.stats[keep as usize].merge(&g);
         keep
+    }
+
+    /// Grows the per-run buffers to two runs a row (more than the night or day scenes have)
+    /// in one step, so that a noisy steady scene does not reallocate each time its run count
+    /// finds a new maximum; scenes with more runs grow the buffers as usual, by doubling.
+    fn reserve_for_rows(&mut self, rows: u32) {
+        let want = 2 * rows as usize + 256;
+        if self.runs.capacity() < want {
+            self.runs.reserve(want);
+            self.parent.reserve(want);
+            self.stats.reserve(want);
+            self.blobs.reserve(want);
+            self.blob_of_label.reserve(want);
+        }
     }
 
     #[inline]
@@ -244,12 +246,7 @@ impl Labeller {
         self.first_row = 0..0;
         self.last_row = 0..0;
         let y1 = y1.min(frame.height);
-        reserve_for_rows(
-            &mut self.runs,
-            &mut self.parent,
-            &mut self.stats,
-            y1.saturating_sub(y0),
-        );
+        self.reserve_for_rows(y1.saturating_sub(y0));
         let mut prev = 0..0usize;
         for y in y0..y1 {
             let row = frame.row(y);
