@@ -647,8 +647,19 @@ struct EvalReport<'a> {
     source: &'a str,
     metrics: &'a Metrics,
     targets: Targets,
-    /// Per frame: t_ns, true x, y, estimated x, y (null without a fix).
-    track: &'a [(u64, f64, f64, Option<f64>, Option<f64>)],
+    /// Per frame: the truth and the estimate (null without a fix).
+    track: &'a [TrackPoint],
+}
+
+/// One frame of an evaluated run.
+#[derive(Debug, Clone, Copy, Serialize)]
+struct TrackPoint {
+    t_ns: u64,
+    x: f64,
+    y: f64,
+    heading: f64,
+    est_x: Option<f64>,
+    est_y: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -785,7 +796,7 @@ pub fn run_eval(a: EvalArgs) -> Result<ExitCode> {
     let lighting_name = if a.night { "night" } else { "day" };
     let mut sc = Scenario::street(lighting);
     if let Some(s) = a.seconds {
-        if !(s > 0.0) {
+        if s.is_nan() || s <= 0.0 {
             bail!("--seconds must be positive, got {s}");
         }
         sc.duration_s = sc.duration_s.min(s);
@@ -906,7 +917,14 @@ pub fn run_eval(a: EvalArgs) -> Result<ExitCode> {
         let fix = eval
             .add(&t, covered(truth), estimate.as_ref())
             .and(estimate);
-        track.push((t.t_ns, t.x, t.y, fix.map(|e| e.x), fix.map(|e| e.y)));
+        track.push(TrackPoint {
+            t_ns: t.t_ns,
+            x: t.x,
+            y: t.y,
+            heading: t.heading,
+            est_x: fix.map(|e| e.x),
+            est_y: fix.map(|e| e.y),
+        });
         true
     });
     bar.finish_and_clear();
@@ -960,18 +978,14 @@ pub fn run_eval(a: EvalArgs) -> Result<ExitCode> {
 
 /// Writes the track-versus-truth plot: the path (truth line, fixes as dots) and the position
 /// error along the run.
-fn track_plot(
-    path: &Path,
-    track: &[(u64, f64, f64, Option<f64>, Option<f64>)],
-    title: &str,
-) -> Result<()> {
+fn track_plot(path: &Path, track: &[TrackPoint], title: &str) -> Result<()> {
     use plotters::prelude::*;
     let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("cannot draw {}: {e}", path.display());
     let root = SVGBackend::new(path, (1200, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let (left, right) = root.split_horizontally(600);
-    let xs = track.iter().map(|t| t.1);
-    let ys = track.iter().map(|t| t.2);
+    let xs = track.iter().map(|t| t.x);
+    let ys = track.iter().map(|t| t.y);
     let (x0, x1) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
         (a.min(x), b.max(x))
     });
@@ -1002,7 +1016,7 @@ fn track_plot(
         .map_err(|e| err(&e))?;
     chart
         .draw_series(LineSeries::new(
-            track.iter().map(|t| (t.1, t.2)),
+            track.iter().map(|t| (t.x, t.y)),
             BLACK.stroke_width(2),
         ))
         .map_err(|e| err(&e))?
@@ -1014,7 +1028,7 @@ fn track_plot(
             track
                 .iter()
                 .step_by(10)
-                .filter_map(|t| Some((t.3?, t.4?)))
+                .filter_map(|t| Some((t.est_x?, t.est_y?)))
                 .map(|p| Circle::new(p, 1, red.filled())),
         )
         .map_err(|e| err(&e))?
@@ -1026,22 +1040,36 @@ fn track_plot(
         .draw()
         .map_err(|e| err(&e))?;
 
-    let t0 = track.first().map_or(0, |t| t.0);
-    let errors: Vec<(f64, f64)> = track
+    let t0 = track.first().map_or(0, |t| t.t_ns);
+    // (time, lateral, longitudinal) of each fix.
+    let errors: Vec<(f64, f64, f64)> = track
         .iter()
-        .filter_map(|t| Some(((t.0 - t0) as f64 * 1e-9, (t.3? - t.1).hypot(t.4? - t.2))))
+        .filter_map(|t| {
+            let (dx, dy) = (t.est_x? - t.x, t.est_y? - t.y);
+            let (s, c) = t.heading.sin_cos();
+            Some((
+                (t.t_ns - t0) as f64 * 1e-9,
+                -dx * s + dy * c,
+                dx * c + dy * s,
+            ))
+        })
         .collect();
     let tmax = track
         .last()
-        .map_or(1.0, |t| (t.0 - t0) as f64 * 1e-9)
+        .map_or(1.0, |t| (t.t_ns - t0) as f64 * 1e-9)
         .max(1e-3);
-    let emax = errors.iter().map(|e| e.1).fold(0.0, f64::max).max(0.05) * 1.1;
+    let emax = errors
+        .iter()
+        .map(|e| e.1.abs().max(e.2.abs()))
+        .fold(0.0, f64::max)
+        .max(0.05)
+        * 1.1;
     let mut chart = ChartBuilder::on(&right)
-        .caption("position error", ("sans-serif", 16))
+        .caption("error of the fixes", ("sans-serif", 16))
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(50)
-        .build_cartesian_2d(0.0..tmax, 0.0..emax)
+        .build_cartesian_2d(0.0..tmax, -emax..emax)
         .map_err(|e| err(&e))?;
     chart
         .configure_mesh()
@@ -1049,8 +1077,29 @@ fn track_plot(
         .y_desc("error (m)")
         .draw()
         .map_err(|e| err(&e))?;
+    let blue = RGBColor(30, 90, 200);
     chart
-        .draw_series(errors.iter().map(|&p| Circle::new(p, 1, red.filled())))
+        .draw_series(
+            errors
+                .iter()
+                .map(|&(t, _, lon)| Circle::new((t, lon), 1, red.filled())),
+        )
+        .map_err(|e| err(&e))?
+        .label("longitudinal")
+        .legend(move |(x, y)| Circle::new((x + 10, y), 3, red.filled()));
+    chart
+        .draw_series(
+            errors
+                .iter()
+                .map(|&(t, lat, _)| Circle::new((t, lat), 1, blue.filled())),
+        )
+        .map_err(|e| err(&e))?
+        .label("lateral")
+        .legend(move |(x, y)| Circle::new((x + 10, y), 3, blue.filled()));
+    chart
+        .configure_series_labels()
+        .border_style(BLACK)
+        .draw()
         .map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))?;
     Ok(())

@@ -238,3 +238,53 @@ fn bad_inputs_are_clear_errors() {
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("capture.mcap"), "{}", stderr(&out));
 }
+
+#[test]
+fn eval_localize_on_true_pixels_writes_metrics_plot_and_setup() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
+    let out = irbeacon(&[
+        "eval-localize",
+        "--truth-pixels",
+        "--seconds",
+        "1",
+        "--json",
+        &p("eval.json"),
+        "--plot",
+        &p("track.svg"),
+        "--write-setup",
+        &p("setup"),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    assert!(
+        text.contains("decoder bypassed") && text.contains("lateral (m)"),
+        "{text}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p("eval.json")).unwrap()).unwrap();
+    let m = &report["metrics"];
+    assert_eq!(m["frames"], 100);
+    // Several beacons are in view from the first frame: a fix at once, and centimetres.
+    assert_eq!(m["fixes"], 100);
+    assert!(m["position"]["rmse"].as_f64().unwrap() < 0.2, "{m}");
+    assert_eq!(report["track"].as_array().unwrap().len(), 100);
+    assert!(std::fs::read_to_string(p("track.svg"))
+        .unwrap()
+        .starts_with("<svg"));
+    let map = beacon_localize::BeaconMap::load(
+        &dir.path().join("setup/street_map.toml"),
+        &beacon_localize::MapOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(map.beacons().len(), 24);
+    beacon_localize::Camera::load(&dir.path().join("setup/street_camera.toml")).unwrap();
+
+    let out = irbeacon(&["eval-localize", "--seconds=0"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("--seconds must be positive"),
+        "{}",
+        stderr(&out)
+    );
+}

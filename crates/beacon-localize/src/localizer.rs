@@ -141,6 +141,9 @@ pub struct LocalizerConfig {
     pub max_coast_s: f64,
     /// Position standard deviation above which the estimate is [`Mode::Lost`], metres.
     pub max_position_sigma_m: f64,
+    /// After coasting, bearings update the prediction only while its position standard
+    /// deviation is below this (metres); beyond it only a resection restarts the estimate.
+    pub max_update_sigma_m: f64,
     /// After this many consecutive frames in which every mapped observation (at least two)
     /// was rejected, the filter tries a resection to recover from divergence.
     pub reinit_after_frames: u32,
@@ -165,6 +168,7 @@ impl Default for LocalizerConfig {
             min_resection_beacons: 2,
             max_coast_s: 1.0,
             max_position_sigma_m: 3.0,
+            max_update_sigma_m: 10.0,
             reinit_after_frames: 10,
             min_depth_m: 1.0,
             initial_speed_sigma: 20.0,
@@ -183,6 +187,7 @@ impl LocalizerConfig {
             ("gate_chi2", self.gate_chi2),
             ("max_coast_s", self.max_coast_s),
             ("max_position_sigma_m", self.max_position_sigma_m),
+            ("max_update_sigma_m", self.max_update_sigma_m),
             ("initial_speed_sigma", self.initial_speed_sigma),
             ("initial_yaw_rate_sigma", self.initial_yaw_rate_sigma),
         ];
@@ -348,8 +353,8 @@ impl Localizer {
             }
         }
         self.t_ns?;
-        if coasted {
-            // After dead reckoning this long, linearizing around the prediction lets a single
+        if coasted && self.position_sigma() > self.config.max_update_sigma_m {
+            // After dead reckoning this far, linearizing around the prediction lets a single
             // bearing pull the estimate into a wrong but confident state: only a resection
             // may restart it.
             return Some(self.estimate(t_ns, Mode::Lost));
