@@ -5,6 +5,7 @@ mod capture;
 mod codebook;
 mod decode;
 mod localize;
+mod peer;
 mod simulate;
 mod util;
 mod view;
