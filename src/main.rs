@@ -32,6 +32,8 @@ enum Command {
     Info(cmd::info::Args),
     /// Render a simulated capture (preset or TOML scenario) with ground truth to MCAP.
     Simulate(cmd::simulate::Args),
+    /// Inspect a capture in the egui viewer (runs the `viewer` binary).
+    View(cmd::view::Args),
     /// Vehicle poses from a capture, a beacon map and a camera file (JSON, CSV, MCAP).
     Localize(cmd::localize::Args),
     /// Localization accuracy on the simulated street (the `eval localize` experiment).
@@ -55,6 +57,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Info(a) => cmd::info::run(a),
         Command::Simulate(a) => cmd::simulate::run(a),
+        Command::View(a) => cmd::view::run(a),
         Command::Localize(a) => cmd::localize::run(a),
         Command::EvalLocalize(a) => cmd::localize::run_eval(a),
     };

@@ -11,6 +11,7 @@ pub mod localize;
 pub mod plot;
 pub mod simrun;
 pub mod simulate;
+pub mod view;
 
 use anyhow::{bail, Context, Result};
 use beacon_core::Id;

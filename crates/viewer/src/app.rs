@@ -38,6 +38,11 @@ pub struct ViewerOptions {
     pub frame: usize,
     /// Track to select first.
     pub track: Option<u64>,
+    /// List only tracks with a recognition.
+    pub recognised_only: bool,
+    /// Initial view: zoom (screen points per pixel) and the image point at the view's centre
+    /// (default: the whole frame).
+    pub view: Option<(f32, Option<[f64; 2]>)>,
 }
 
 /// Which overlays are drawn.
@@ -76,6 +81,8 @@ pub struct Contrast {
     pub high: u8,
     /// False colours instead of grey.
     pub false_colour: bool,
+    /// Square-root stretch (lifts faint halos next to saturated lamps).
+    pub sqrt: bool,
 }
 
 impl Default for Contrast {
@@ -84,6 +91,7 @@ impl Default for Contrast {
             low: 0,
             high: 32,
             false_colour: false,
+            sqrt: true,
         }
     }
 }
@@ -93,6 +101,7 @@ impl Contrast {
     pub fn map(&self, v: u8) -> Color32 {
         let span = f32::from(self.high.saturating_sub(self.low)).max(1.0);
         let t = ((f32::from(v) - f32::from(self.low)) / span).clamp(0.0, 1.0);
+        let t = if self.sqrt { t.sqrt() } else { t };
         if self.false_colour {
             false_colour(t)
         } else {
@@ -129,6 +138,11 @@ const SPEEDS: [f64; 5] = [1.0, 0.5, 0.25, 0.1, 0.02];
 const MIN_TRACK_DETECTIONS: usize = 5;
 /// Trail length drawn behind a track, ns.
 const TRAIL_NS: u64 = 2_000_000_000;
+/// Zoom limits (screen points per pixel).
+const MIN_ZOOM: f32 = 0.02;
+const MAX_ZOOM: f32 = 64.0;
+/// Below this many blobs in a frame their labels are drawn at any zoom.
+const FEW_LABELS: usize = 8;
 /// Association radius between tracks and ground truth, pixels.
 const TRUTH_RADIUS_PX: f64 = 6.0;
 
@@ -167,9 +181,11 @@ struct Loaded {
     zoom: f32,
     offset: Vec2,
     fit: bool,
+    initial_view: Option<(f32, Option<[f64; 2]>)>,
     contrast: Contrast,
     auto_contrast: bool,
     auto_for: Option<usize>,
+    recognised_only: bool,
     layers: Layers,
     selected: Option<u64>,
     texture: Option<Texture>,
@@ -298,6 +314,16 @@ impl eframe::App for ViewerApp {
     }
 }
 
+/// A track's identification as of `now`: `id NN%`, with `?` while not yet recognised.
+fn id_text(t: &TrackModel, now: u64) -> String {
+    let recognised = t.recognitions.first().is_some_and(|&r| r <= now);
+    match t.beacon_at(now) {
+        Some((id, c)) if recognised => format!("{id} {:.0}%", c * 100.0),
+        Some((id, c)) => format!("{id}? {:.0}%", c * 100.0),
+        None => "no id".to_string(),
+    }
+}
+
 fn open_loaded(opts: &ViewerOptions, wake: Option<Waker>) -> Result<Loaded, String> {
     let info = CaptureInfo::open(&opts.capture, &opts.open).map_err(|e| error_chain(&e))?;
     let (report_tracks, report_error, report_ids) = match &opts.report {
@@ -353,9 +379,11 @@ fn open_loaded(opts: &ViewerOptions, wake: Option<Waker>) -> Result<Loaded, Stri
         zoom: 1.0,
         offset: Vec2::ZERO,
         fit: true,
+        initial_view: opts.view,
         contrast: Contrast::default(),
         auto_contrast: true,
         auto_for: None,
+        recognised_only: opts.recognised_only,
         layers: Layers::default(),
         selected: opts.track,
         texture: None,
@@ -665,6 +693,7 @@ impl Loaded {
             egui::Slider::new(&mut self.contrast.high, 0..=255).text("high"),
         );
         ui.checkbox(&mut self.contrast.false_colour, "false colour");
+        ui.checkbox(&mut self.contrast.sqrt, "square-root stretch");
         if ui.button("Fit frame").clicked() {
             self.fit = true;
         }
@@ -688,11 +717,13 @@ impl Loaded {
         if tracks.is_empty() {
             ui.label("no tracks yet");
         }
+        ui.checkbox(&mut self.recognised_only, "recognised tracks only");
         for t in tracks.values() {
-            let id = t.beacon_at(now).map_or_else(
-                || "—".to_string(),
-                |(id, c)| format!("{id} ({:.0}%)", c * 100.0),
-            );
+            if self.recognised_only && t.recognitions.is_empty() && self.selected != Some(t.number)
+            {
+                continue;
+            }
+            let id = id_text(t, now);
             let alive = t.first_t_ns() <= now && now <= t.last_t_ns();
             let text = format!(
                 "Track {}  {id}  {} det{}",
@@ -741,7 +772,11 @@ impl Loaded {
         }
         ui.label(format!("recognitions: {}", t.recognitions.len()));
         let bits = String::from_utf8_lossy(&t.bits);
-        ui.label(format!("bits ({}):", t.bits.len()));
+        let by_now = now_t.map_or(t.bits.len(), |n| t.bit_t_ns.partition_point(|&b| b <= n));
+        ui.label(format!(
+            "bits ({}, {by_now} up to this frame):",
+            t.bits.len()
+        ));
         ui.add(egui::Label::new(egui::RichText::new(bits.as_ref()).monospace()).wrap());
         match self.info.true_id_of(t, TRUTH_RADIUS_PX) {
             Some(true_id) => {
@@ -900,10 +935,18 @@ impl Loaded {
             return;
         };
         let size = Vec2::new(frame.width as f32, frame.height as f32);
+        if let Some((zoom, centre)) = self.initial_view.take() {
+            let half = [f64::from(frame.width) / 2.0, f64::from(frame.height) / 2.0];
+            let [cx, cy] = centre.unwrap_or(half);
+            self.zoom = zoom.clamp(MIN_ZOOM, MAX_ZOOM);
+            self.offset =
+                rect.size() / 2.0 - Vec2::new(cx as f32 + 0.5, cy as f32 + 0.5) * self.zoom;
+            self.fit = false;
+        }
         if self.fit {
             self.zoom = (rect.width() / size.x)
                 .min(rect.height() / size.y)
-                .max(0.01);
+                .max(MIN_ZOOM);
             self.offset = (rect.size() - size * self.zoom) / 2.0;
             self.fit = false;
         }
@@ -912,7 +955,7 @@ impl Loaded {
             let factor = zoom_delta * (scroll / 200.0).exp();
             if factor != 1.0 {
                 if let Some(p) = response.hover_pos() {
-                    let new_zoom = (self.zoom * factor).clamp(0.02, 64.0);
+                    let new_zoom = (self.zoom * factor).clamp(MIN_ZOOM, MAX_ZOOM);
                     let img = (p - rect.min - self.offset) / self.zoom;
                     self.offset = p - rect.min - img * new_zoom;
                     self.zoom = new_zoom;
@@ -966,6 +1009,8 @@ impl Loaded {
             Color32::WHITE,
         );
         let font = FontId::monospace(12.0);
+        // Per-blob text only where it fits: zoomed in, or few blobs.
+        let detail = zoom >= 2.0;
         let box_rect = |b: &crate::model::PixelBox| {
             Rect::from_min_max(
                 to_screen(f64::from(b.x0), f64::from(b.y0)),
@@ -1000,7 +1045,7 @@ impl Loaded {
                         Stroke::new(1.0, REJECTED_COLOUR),
                         egui::StrokeKind::Outside,
                     );
-                    if zoom >= 0.5 || r.rejected.len() < 40 {
+                    if detail || r.rejected.len() < FEW_LABELS {
                         painter.text(
                             br.left_bottom(),
                             Align2::LEFT_TOP,
@@ -1026,6 +1071,9 @@ impl Loaded {
                     let dir = Vec2::new(d.theta.cos() as f32, d.theta.sin() as f32) * len;
                     painter.line_segment([c - dir, c + dir], Stroke::new(1.5, DETECTION_COLOUR));
                     let bit = if d.theta > 0.0 { '1' } else { '0' };
+                    if !(detail || r.detections.len() < FEW_LABELS) {
+                        continue;
+                    }
                     painter.text(
                         br.right_top() + Vec2::new(3.0, 0.0),
                         Align2::LEFT_TOP,
@@ -1050,6 +1098,9 @@ impl Loaded {
                     continue;
                 }
                 let selected = self.selected == Some(t.number);
+                if self.recognised_only && t.recognitions.is_empty() && !selected {
+                    continue;
+                }
                 let colour = if selected {
                     SELECTED_COLOUR
                 } else {
@@ -1067,17 +1118,16 @@ impl Loaded {
                 }
                 let c = centre(last.1, last.2);
                 painter.circle_stroke(c, 8.0, Stroke::new(1.5, colour));
-                let id = t.beacon_at(now).map_or_else(
-                    || "?".to_string(),
-                    |(id, c)| format!("{id} {:.0}%", c * 100.0),
-                );
-                painter.text(
-                    c + Vec2::new(10.0, -18.0),
-                    Align2::LEFT_BOTTOM,
-                    format!("T{} {id}", t.number),
-                    font.clone(),
-                    colour,
-                );
+                let recognised = t.recognitions.first().is_some_and(|&r| r <= now);
+                if recognised || selected || zoom >= 4.0 {
+                    painter.text(
+                        c + Vec2::new(10.0, -18.0),
+                        Align2::LEFT_BOTTOM,
+                        format!("T{} {}", t.number, id_text(t, now)),
+                        font.clone(),
+                        colour,
+                    );
+                }
                 if let Some(p) = click {
                     let d = p.distance(c);
                     if d < 20.0 && click_target.is_none_or(|(bd, _)| d < bd) {
@@ -1122,5 +1172,38 @@ impl Loaded {
             font,
             Color32::WHITE,
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn contrast_maps_the_stretch_ends() {
+        let mut c = Contrast {
+            low: 10,
+            high: 20,
+            false_colour: false,
+            sqrt: false,
+        };
+        assert_eq!(c.map(0), Color32::from_gray(0));
+        assert_eq!(c.map(10), Color32::from_gray(0));
+        assert_eq!(c.map(15), Color32::from_gray(128));
+        assert_eq!(c.map(20), Color32::from_gray(255));
+        assert_eq!(c.map(255), Color32::from_gray(255));
+        let mut c = Contrast {
+            low: 0,
+            high: 100,
+            false_colour: false,
+            sqrt: true,
+        };
+        // sqrt(0.25) = 0.5: a quarter of the range shows at half brightness.
+        assert_eq!(c.map(25), Color32::from_gray(128));
+        c.low = 10;
+        c.high = 20;
+        c.false_colour = true;
+        assert_eq!(c.map(10), Color32::from_rgb(0, 0, 4));
+        assert_eq!(c.map(20), Color32::from_rgb(252, 255, 164));
     }
 }

@@ -38,6 +38,15 @@ struct Cli {
     /// Track to select first.
     #[arg(long)]
     track: Option<u64>,
+    /// List only tracks that were recognised at least once.
+    #[arg(long)]
+    recognised_only: bool,
+    /// Initial zoom (screen pixels per image pixel; default: the whole frame).
+    #[arg(long)]
+    zoom: Option<f32>,
+    /// Image point at the centre of the view, X,Y (with `--zoom`; default: the frame's centre).
+    #[arg(long, value_parser = parse_point, requires = "zoom")]
+    center: Option<[f64; 2]>,
     /// Render the frame with overlays to this PNG and exit (no window).
     #[arg(long, value_name = "PNG")]
     screenshot: Option<PathBuf>,
@@ -62,6 +71,17 @@ fn parse_size(s: &str) -> Result<[f32; 2], String> {
         _ => Err(format!(
             "'{s}': width and height must be whole numbers from 64 to 8192"
         )),
+    }
+}
+
+fn parse_point(s: &str) -> Result<[f64; 2], String> {
+    let (x, y) = s
+        .split_once(',')
+        .ok_or_else(|| format!("'{s}' is not X,Y"))?;
+    let p = |v: &str| v.trim().parse::<f64>().ok().filter(|v| v.is_finite());
+    match (p(x), p(y)) {
+        (Some(x), Some(y)) => Ok([x, y]),
+        _ => Err(format!("'{s}': X and Y must be numbers")),
     }
 }
 
@@ -94,7 +114,15 @@ fn run(cli: Cli) -> Result<ExitCode> {
         mode: cli.mode,
         frame: cli.frame,
         track: cli.track,
+        recognised_only: cli.recognised_only,
+        view: cli.zoom.map(|z| (z, cli.center)),
     };
+    if let Some(zoom) = cli.zoom {
+        anyhow::ensure!(
+            zoom.is_finite() && zoom > 0.0,
+            "--zoom {zoom}: must be a positive number"
+        );
+    }
     if let Some(out) = cli.screenshot {
         let app = ViewerApp::open(&opts, None);
         if let Some(e) = app.error() {

@@ -457,6 +457,8 @@ pub struct Timeline {
     pub error: Option<String>,
     /// The decoder's report once decoding is done.
     pub report: Option<Report>,
+    /// Frame time of the last interim report (clock-recovery bits, see [`Timeline::observe`]).
+    last_interim_t: Option<u64>,
 }
 
 impl Timeline {
@@ -500,10 +502,11 @@ impl Timeline {
         let ids = &self.ids;
         let name =
             |d: Option<(usize, f64)>| d.and_then(|(i, c)| ids.get(i).map(|s| (s.clone(), c)));
+        let sw = dec.config().switches;
+        let interim = sw.clock_recovery && sw.likelihood_id;
         let mut states = Vec::with_capacity(dec.active_tracks().len());
+        // Tentative tracks (predictive tracker) are recorded too; the views hide short tracks.
         for tr in dec.active_tracks() {
-            // Tentative tracks (predictive tracker) have no number in `detection_tracks`;
-            // they are shown once a detection is assigned to them.
             let (x, y) = tr.position();
             states.push(TrackState {
                 number: tr.number,
@@ -516,18 +519,19 @@ impl Timeline {
                 number: tr.number,
                 ..TrackModel::default()
             });
-            copy_track(model, tr, t_ns, name(tr.decision));
+            copy_track(model, tr, t_ns, name(tr.decision), !interim);
         }
         // Tracks closed in this frame: their final state (clock mode recuts the bits).
         for tr in dec.closed_tracks().iter().rev() {
             match self.tracks.get_mut(&tr.number) {
                 Some(m) if !m.closed => {
-                    copy_track(m, tr, t_ns, name(tr.decision));
+                    copy_track(m, tr, t_ns, name(tr.decision), true);
                     m.closed = true;
                 }
                 _ => break,
             }
         }
+        self.interim_bits(t_ns, dec);
         self.frames.push(FrameResult {
             index,
             t_ns,
@@ -547,11 +551,35 @@ impl Timeline {
     }
 }
 
+impl Timeline {
+    /// With clock recovery and likelihood identification the decoder cuts a live track's bits
+    /// only when it reports (with the clock estimated so far): ask for a report once a bit
+    /// period, so the live tracks show bits as they would be reported now.
+    fn interim_bits(&mut self, t_ns: u64, dec: &Decoder) {
+        let cfg = dec.config();
+        if !(cfg.switches.clock_recovery && cfg.switches.likelihood_id) {
+            return;
+        }
+        let period = cfg.schmitt.bit_period_ns.max(1);
+        if self.last_interim_t.is_some_and(|t| t_ns < t + period) {
+            return;
+        }
+        self.last_interim_t = Some(t_ns);
+        for rt in dec.report("").tracks {
+            if let Some(m) = self.tracks.get_mut(&rt.track).filter(|m| !m.closed) {
+                m.bits = rt.bits.into_bytes();
+                m.bit_t_ns = rt.bit_t_ns;
+            }
+        }
+    }
+}
+
 fn copy_track(
     m: &mut TrackModel,
     tr: &host_decoder::pipeline::Track,
     t_ns: u64,
     beacon: Option<(String, f64)>,
+    copy_bits: bool,
 ) {
     // Paths only grow: copy the new tail.
     if tr.path.len() >= m.path.len() {
@@ -574,7 +602,7 @@ fn copy_track(
         m.estimates = tr.estimates.clone();
     }
     // Bits may be recut (clock recovery): copy them whole; they are short.
-    if m.bits != tr.bits {
+    if copy_bits && m.bits != tr.bits {
         m.bits.clone_from(&tr.bits);
         m.bit_t_ns.clone_from(&tr.bit_t_ns);
     }

@@ -44,8 +44,13 @@ fn timeline_tracks_match_the_decoder_report() {
             assert_eq!(m.path.len() as u64, rt.detections, "track {}", rt.track);
             assert_eq!(m.estimates.len(), m.path.len());
             assert_eq!(m.recognitions, rt.recognitions_t_ns);
-            if cfg.switches.clock_recovery {
-                // Open tracks are recut by the report; the model holds the running cut.
+            if cfg.switches.clock_recovery && !m.closed {
+                // The report recuts open tracks at the end; the model holds the last interim cut.
+                assert!(
+                    !m.bits.is_empty() || m.path.len() < 20,
+                    "track {} has no bits",
+                    rt.track
+                );
                 continue;
             }
             assert_eq!(

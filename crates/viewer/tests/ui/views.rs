@@ -27,7 +27,7 @@ fn main_view_shows_the_frame_the_detections_and_the_tracks() {
     h.get_by_label_contains(&format!("{n} detections"));
     h.get_by_label_contains("decoded 300 frames");
     // The beacon's track is listed with its decoded id.
-    h.get_by_label_contains("000100110010 (");
+    h.get_by_label_contains("000100110010 100%");
     assert!(h.query_all_by_label("shape distance").count() >= 1);
     h.get_by_label("ground truth");
     // No track selected: no plots.
@@ -40,7 +40,7 @@ fn selecting_a_track_shows_its_plots_bits_and_error_bits() {
     let app = fixture::app(FRAME);
     let mut h = harness(app, SIZE);
     h.run_steps(2);
-    h.get_by_label_contains("000100110010 (").click();
+    h.get_by_label_contains("000100110010 100%").click();
     h.run_steps(4);
     assert!(h.state().selected_track().is_some());
     h.get_by_label("theta (rad)");
