@@ -98,6 +98,16 @@ impl ClockBank {
         ClockBank { hyps, origin: None }
     }
 
+    /// Forgets every sample (keeps the hypotheses, allocates nothing).
+    pub fn reset(&mut self) {
+        for h in &mut self.hyps {
+            h.slot = 0;
+            h.acc = 0.0;
+            h.score = 0.0;
+        }
+        self.origin = None;
+    }
+
     /// Time of the first sample (the origin of all slot indices).
     pub fn origin(&self) -> Option<u64> {
         self.origin

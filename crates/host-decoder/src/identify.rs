@@ -82,7 +82,8 @@ pub struct IdScorer {
     params: IdParams,
     /// `(id index, rotation)` per hypothesis.
     hyps: Vec<(usize, usize)>,
-    expected: Vec<Vec<bool>>,
+    /// Word of each hypothesis, first bit most significant, and its length.
+    expected: Vec<(u16, u8)>,
     errors: Vec<f64>,
     weight: f64,
     bits: usize,
@@ -98,7 +99,7 @@ impl IdScorer {
         for (i, id) in ids.iter().enumerate() {
             for r in 0..id.len() as usize {
                 hyps.push((i, r));
-                expected.push((0..id.len() as usize).map(|k| id.bit(k + r)).collect());
+                expected.push((id.rotate(r).word(), id.len()));
             }
         }
         let errors = vec![0.0; hyps.len()];
@@ -146,9 +147,9 @@ impl IdScorer {
             return;
         }
         let bit = soft > 0.0;
-        for (e, exp) in self.errors.iter_mut().zip(&self.expected) {
-            let n = exp.len() as i64;
-            if exp[index.rem_euclid(n) as usize] != bit {
+        for (e, &(word, len)) in self.errors.iter_mut().zip(&self.expected) {
+            let k = index.rem_euclid(i64::from(len)) as u8;
+            if ((word >> (len - 1 - k)) & 1 == 1) != bit {
                 *e += w;
             }
         }
@@ -169,14 +170,22 @@ impl IdScorer {
         // Error rate of the channel, from the best hypothesis, kept away from 0 and 1/2.
         let p = ((emin + ERROR_PRIOR) / (self.weight + 1.0)).clamp(0.002, 0.45);
         let lambda = ((1.0 - p) / p).ln();
-        let n_ids = self.hyps.iter().map(|h| h.0).max().unwrap_or(0) + 1;
-        let mut post = vec![0.0f64; n_ids];
-        for (h, e) in self.hyps.iter().zip(&self.errors) {
-            post[h.0] += (-(e - emin) * lambda).exp();
-        }
-        let total: f64 = post.iter().sum();
         let (id, rotation) = self.hyps[best];
-        let confidence = post[id] / total;
+        // Posterior per id: the hypotheses are grouped by id, so sum each run of rotations.
+        let (mut total, mut mine, mut run, mut run_id) = (0.0, 0.0, 0.0, usize::MAX);
+        for (h, e) in self.hyps.iter().zip(&self.errors) {
+            if h.0 != run_id {
+                run = 0.0;
+                run_id = h.0;
+            }
+            let l = (-(e - emin) * lambda).exp();
+            run += l;
+            total += l;
+            if h.0 == id {
+                mine = run;
+            }
+        }
+        let confidence = mine / total;
         let rate = emin / self.weight.max(1e-9);
         // Bits count by their weight: a few strong bits among many faint ones are few bits.
         let identified = self.weight >= self.params.min_bits as f64

@@ -333,6 +333,9 @@ pub struct Decoder {
     detector: Detector,
     active: Vec<Track>,
     closed: Vec<Track>,
+    /// Tracks of tentative detections that died, kept for reuse so that the noise and glint
+    /// blobs that start tracks every frame allocate nothing in steady state.
+    spare: Vec<Track>,
     next_number: u64,
     frames: u64,
     detections: u64,
@@ -383,7 +386,8 @@ impl Decoder {
             ids: ids.to_vec(),
             detector,
             active: Vec::with_capacity(64),
-            closed: Vec::new(),
+            closed: Vec::with_capacity(256),
+            spare: Vec::new(),
             next_number: 0,
             frames: 0,
             detections: 0,
@@ -509,6 +513,8 @@ impl Decoder {
                     if tr.confirmed || !sw.predictive_tracker {
                         finish_track(&mut tr, &self.cfg, &self.ids);
                         self.closed.push(tr);
+                    } else {
+                        self.spare.push(tr);
                     }
                     continue;
                 }
@@ -520,7 +526,13 @@ impl Decoder {
             if self.det_track[di].is_some() {
                 continue;
             }
-            let mut tr = new_track(self.next_number, t, d, &self.cfg, &self.ids);
+            let mut tr = match self.spare.pop() {
+                Some(mut old) => {
+                    reuse_track(&mut old, self.next_number, t, d, &self.cfg);
+                    old
+                }
+                None => new_track(self.next_number, t, d, &self.cfg, &self.ids),
+            };
             self.next_number += 1;
             update_track(&mut tr, t, dt, d, &self.cfg, &self.ids);
             if tr.confirmed {
@@ -645,6 +657,42 @@ fn new_track(number: u64, t: u64, d: &Detection, cfg: &DecoderConfig, ids: &[Id]
         decision: None,
         confirmed: !sw.predictive_tracker,
     }
+}
+
+/// Resets a dead tentative track for a new detection, keeping every buffer.
+fn reuse_track(tr: &mut Track, number: u64, t: u64, d: &Detection, cfg: &DecoderConfig) {
+    tr.number = number;
+    tr.first_t_ns = t;
+    tr.last_t_ns = t;
+    tr.path.clear();
+    tr.estimates.clear();
+    tr.bits.clear();
+    tr.bit_t_ns.clear();
+    tr.recognitions.clear();
+    tr.recog_ids.clear();
+    tr.since_recog = usize::MAX / 2;
+    tr.x = d.x;
+    tr.y = d.y;
+    tr.vx = 0.0;
+    tr.vy = 0.0;
+    tr.mean_pixels = f64::from(d.blob.pixels);
+    tr.missed = 0;
+    match &mut tr.decoder {
+        BitDecoder::Clock { bank, samples, cutter, slots } => {
+            bank.reset();
+            samples.clear();
+            *cutter = None;
+            slots.clear();
+        }
+        BitDecoder::Schmitt { dec } => dec.reset(),
+    }
+    if let Some(sc) = tr.scorer.as_mut() {
+        sc.reset();
+    }
+    tr.soft_scale = 0.0;
+    tr.scored = 0;
+    tr.decision = None;
+    tr.confirmed = !cfg.switches.predictive_tracker;
 }
 
 fn estimate_of(d: &Detection, soft: bool) -> f64 {
