@@ -205,8 +205,15 @@ fn mode_name(m: Mode) -> &'static str {
     }
 }
 
+/// The 1-minute load average (Linux), to tell whether other work shared the cores.
+fn load_average() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/loadavg").ok()?;
+    text.split_whitespace().next()?.parse().ok()
+}
+
 /// Runs `irbeacon bench`.
 pub fn run(a: Args) -> Result<ExitCode> {
+    let load_before = load_average();
     let t0 = Instant::now();
     let frames = render(&a)?;
     eprintln!(
@@ -370,6 +377,17 @@ pub fn run(a: Args) -> Result<ExitCode> {
             frames.count as f64 / secs,
             secs * 1e9 / frames.pixel_count(),
             secs / bound.as_secs_f64()
+        );
+    }
+    if let (Some(b), Some(e)) = (load_before, load_average()) {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        println!(
+            "load average {b:.2} before, {e:.2} after, on {cores} cores{}",
+            if b.max(e) > 0.5 {
+                " (other work shared the machine: rerun to confirm)"
+            } else {
+                ""
+            }
         );
     }
     for (m, n) in &detections {

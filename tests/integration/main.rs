@@ -1,6 +1,7 @@
 //! End-to-end tests of the `irbeacon` binary and the libraries, one module per topic.
 
 mod beacon;
+mod bench;
 mod capture;
 mod codebook;
 mod decode;
