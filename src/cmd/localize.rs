@@ -867,11 +867,8 @@ pub fn run_eval(a: EvalArgs) -> Result<ExitCode> {
         if a.odometry {
             let speed =
                 truth.vehicle.speed * (1.0 + ODOMETRY_SCALE_ERROR) + ODOMETRY_NOISE * noise.gauss();
-            loc.update_speed(
-                truth.t_ns,
-                speed,
-                ODOMETRY_NOISE + ODOMETRY_SCALE_ERROR * speed.abs(),
-            );
+            // The filter learns the scale error; the stated noise is the reading's own.
+            loc.update_speed(truth.t_ns, speed, ODOMETRY_NOISE);
         }
         let estimate = loc.update(truth.t_ns, &observations);
         stats.add(&observations, loc.outcomes(), truth);

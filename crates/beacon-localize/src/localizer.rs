@@ -4,7 +4,9 @@
 //!
 //! State: `x, y` (m, map frame), `heading` (rad, counter-clockwise from the map's x axis),
 //! `speed` (m/s along the heading), `yaw_rate` (rad/s), and the body's `pitch` and `roll`
-//! (rad, small deviations from level such as suspension travel; first-order Gauss-Markov).
+//! (rad, small deviations from level such as suspension travel; first-order Gauss-Markov),
+//! and the wheel-speed sensor's relative scale error (learnt while beacons constrain the
+//! speed, so that odometry bridges stretches with few beacons without a bias).
 //! Measurements: the undistorted normalized image point of each identified beacon, with the
 //! pixel noise carried through the undistortion Jacobian.
 
@@ -18,7 +20,7 @@ use crate::map::BeaconMap;
 use crate::model::{wrap_angle, BodyPose, Geometry};
 use crate::resection::{resect, Bearing};
 
-const N: usize = 7;
+const N: usize = 8;
 type State = SVector<f64, N>;
 type Cov = SMatrix<f64, N, N>;
 const X: usize = 0;
@@ -28,7 +30,11 @@ const SPEED: usize = 3;
 const YAW_RATE: usize = 4;
 const PITCH: usize = 5;
 const ROLL: usize = 6;
+/// Relative scale error of the wheel-speed sensor: it reads `speed * (1 + scale)`.
+const ODO_SCALE: usize = 7;
 
+/// Random walk of the odometer scale error, 1/sqrt(s).
+const ODO_SCALE_DRIFT: f64 = 1e-4;
 /// Chi-square 99.9 % quantile for one degree of freedom (scalar odometry gate).
 const GATE_1DOF: f64 = 10.83;
 /// Chi-square 99.9 % quantile for three degrees of freedom (filter vs. resection).
@@ -153,6 +159,8 @@ pub struct LocalizerConfig {
     pub initial_speed_sigma: f64,
     /// Initial yaw-rate standard deviation after a resection, rad/s.
     pub initial_yaw_rate_sigma: f64,
+    /// Prior standard deviation of the wheel-speed sensor's relative scale error.
+    pub odometry_scale_sigma: f64,
 }
 
 impl Default for LocalizerConfig {
@@ -173,6 +181,7 @@ impl Default for LocalizerConfig {
             min_depth_m: 1.0,
             initial_speed_sigma: 20.0,
             initial_yaw_rate_sigma: 0.5,
+            odometry_scale_sigma: 0.02,
         }
     }
 }
@@ -190,6 +199,7 @@ impl LocalizerConfig {
             ("max_update_sigma_m", self.max_update_sigma_m),
             ("initial_speed_sigma", self.initial_speed_sigma),
             ("initial_yaw_rate_sigma", self.initial_yaw_rate_sigma),
+            ("odometry_scale_sigma", self.odometry_scale_sigma),
         ];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -374,33 +384,54 @@ impl Localizer {
     /// A wheel-speed measurement (m/s along the heading, with its standard deviation).
     /// Returns whether it was applied: not before the first fix, not out of time order, and
     /// not when the gate rejects it.
+    ///
+    /// The filter estimates the sensor's scale error (tyre radius) from the beacons, so
+    /// `sigma` should describe the reading's noise, not its calibration.
     pub fn update_speed(&mut self, t_ns: u64, speed: f64, sigma: f64) -> bool {
-        self.scalar_update(t_ns, SPEED, speed, sigma)
+        self.scalar_update(t_ns, sigma, speed, |s| {
+            let mut h = SVector::<f64, N>::zeros();
+            h[SPEED] = 1.0 + s[ODO_SCALE];
+            h[ODO_SCALE] = s[SPEED];
+            (s[SPEED] * (1.0 + s[ODO_SCALE]), h)
+        })
     }
 
     /// A yaw-rate measurement (rad/s, counter-clockwise positive, e.g. from an IMU's z gyro),
     /// with its standard deviation. Applied under the same conditions as
     /// [`Localizer::update_speed`].
     pub fn update_yaw_rate(&mut self, t_ns: u64, yaw_rate: f64, sigma: f64) -> bool {
-        self.scalar_update(t_ns, YAW_RATE, yaw_rate, sigma)
+        self.scalar_update(t_ns, sigma, yaw_rate, |s| {
+            let mut h = SVector::<f64, N>::zeros();
+            h[YAW_RATE] = 1.0;
+            (s[YAW_RATE], h)
+        })
     }
 
-    fn scalar_update(&mut self, t_ns: u64, index: usize, value: f64, sigma: f64) -> bool {
+    /// A gated scalar EKF update; `model` gives the predicted value and its Jacobian.
+    fn scalar_update(
+        &mut self,
+        t_ns: u64,
+        sigma: f64,
+        value: f64,
+        model: impl Fn(&State) -> (f64, SVector<f64, N>),
+    ) -> bool {
         let Some(t) = self.t_ns else { return false };
         if t_ns < t || !value.is_finite() || !(sigma.is_finite() && sigma > 0.0) {
             return false;
         }
         self.predict_to(t_ns);
-        let innovation = value - self.state[index];
-        let s = self.cov[(index, index)] + sigma * sigma;
+        let (predicted, h) = model(&self.state);
+        let innovation = value - predicted;
+        let ph = self.cov * h;
+        let s = h.dot(&ph) + sigma * sigma;
         if innovation * innovation / s > GATE_1DOF {
             return false;
         }
-        let k = self.cov.column(index) / s;
+        let k = ph / s;
         self.state += k * innovation;
-        // Joseph form with H = e_index: P - K H P - P H^T K^T + K (H P H^T + R) K^T.
-        let ph = self.cov.column(index).into_owned();
-        self.cov = self.cov - k * ph.transpose() - ph * k.transpose() + k * k.transpose() * s;
+        self.state[HEADING] = wrap_angle(self.state[HEADING]);
+        let i_kh = Cov::identity() - k * h.transpose();
+        self.cov = i_kh * self.cov * i_kh.transpose() + k * k.transpose() * (sigma * sigma);
         self.symmetrize();
         true
     }
@@ -542,6 +573,8 @@ impl Localizer {
         let qatt = c.attitude_sigma * c.attitude_sigma * (1.0 - decay * decay);
         q[(PITCH, PITCH)] = qatt;
         q[(ROLL, ROLL)] = qatt;
+        // The scale drifts only slowly (tyre temperature and pressure).
+        q[(ODO_SCALE, ODO_SCALE)] = ODO_SCALE_DRIFT * ODO_SCALE_DRIFT * dt;
         self.cov = f * self.cov * f.transpose() + q;
         self.symmetrize();
     }
@@ -715,9 +748,16 @@ impl Localizer {
         if distinct(&agreeing) < c.min_resection_beacons {
             return false;
         }
-        let (speed, yaw_rate) = match self.t_ns {
-            Some(_) => (self.state[SPEED], self.state[YAW_RATE]),
-            None => (0.0, 0.0),
+        // Speed and yaw rate survive a restart as a guess; the odometer's scale is a property
+        // of the vehicle and keeps its estimate.
+        let (speed, yaw_rate, scale, scale_var) = match self.t_ns {
+            Some(_) => (
+                self.state[SPEED],
+                self.state[YAW_RATE],
+                self.state[ODO_SCALE],
+                self.cov[(ODO_SCALE, ODO_SCALE)],
+            ),
+            None => (0.0, 0.0, 0.0, c.odometry_scale_sigma.powi(2)),
         };
         self.state = State::from_column_slice(&[
             fix.x,
@@ -727,6 +767,7 @@ impl Localizer {
             yaw_rate,
             0.0,
             0.0,
+            scale,
         ]);
         self.cov = Cov::zeros();
         self.cov
@@ -736,6 +777,7 @@ impl Localizer {
         self.cov[(YAW_RATE, YAW_RATE)] = c.initial_yaw_rate_sigma.powi(2);
         self.cov[(PITCH, PITCH)] = att;
         self.cov[(ROLL, ROLL)] = att;
+        self.cov[(ODO_SCALE, ODO_SCALE)] = scale_var;
         self.t_ns = Some(t_ns);
         self.last_used_ns = t_ns;
         self.rejected_streak = 0;

@@ -236,6 +236,11 @@ struct Run {
 }
 
 fn run(frames: &[Frame], config: LocalizerConfig, odometry: bool) -> Run {
+    run_with_odometer(frames, config, odometry.then_some(1.0))
+}
+
+/// Runs the localizer; `odometer` is the wheel-speed sensor's scale (reading / true speed).
+fn run_with_odometer(frames: &[Frame], config: LocalizerConfig, odometer: Option<f64>) -> Run {
     let mut loc = Localizer::new(beacon_map(), camera(), config).unwrap();
     let mut run = Run {
         estimates: Vec::new(),
@@ -243,8 +248,8 @@ fn run(frames: &[Frame], config: LocalizerConfig, odometry: bool) -> Run {
         clean_outcomes: Vec::new(),
     };
     for (i, f) in frames.iter().enumerate() {
-        if odometry {
-            loc.update_speed(f.t_ns, f.speed, 0.05);
+        if let Some(scale) = odometer {
+            loc.update_speed(f.t_ns, f.speed * scale, 0.05);
             loc.update_yaw_rate(f.t_ns, f.yaw_rate, 0.005);
         }
         if let Some(e) = loc.update(f.t_ns, &f.observations) {
@@ -622,4 +627,34 @@ fn after_an_outage_a_consistent_misidentification_does_not_move_the_fix() {
     assert!(e.has_fix());
     let (a, b, _) = errors(&frames[*i], e);
     assert!(a.hypot(b) < 0.3, "error after recovery {}", a.hypot(b));
+}
+
+#[test]
+fn the_odometer_scale_error_is_learnt() {
+    // A wheel-speed sensor reading 4 % high: the filter learns the scale while beacons are in
+    // view, so that the reading bridges a 0.9 s outage without the bias.
+    let corruption = Corruption {
+        pixel_sigma: 0.3,
+        outage: Some((10.0, 10.9)),
+        ..Default::default()
+    };
+    let frames = drive(corruption, 11);
+    let r = run_with_odometer(&frames, LocalizerConfig::default(), Some(1.04));
+    let (i, e) = r
+        .estimates
+        .iter()
+        .find(|(i, _)| frames[*i].t_ns as f64 * 1e-9 >= 10.89)
+        .unwrap();
+    let (a, b, _) = errors(&frames[*i], e);
+    eprintln!(
+        "error after the outage with a 4 % odometer error: {:.3} m",
+        a.hypot(b)
+    );
+    assert!(a.hypot(b) < 0.15, "{}", a.hypot(b));
+    assert!(
+        (e.speed - frames[*i].speed).abs() < 0.1,
+        "speed {} vs {}",
+        e.speed,
+        frames[*i].speed
+    );
 }
