@@ -172,6 +172,7 @@ struct Loaded {
     /// The decoder parameters as edited (a change restarts the session).
     edit: DecoderConfig,
     report_tracks: Option<BTreeMap<u64, TrackModel>>,
+    has_report: bool,
     report_error: Option<String>,
     show_report: bool,
     frame: usize,
@@ -370,6 +371,7 @@ fn open_loaded(opts: &ViewerOptions, wake: Option<Waker>) -> Result<Loaded, Stri
         loader,
         session,
         edit: cfg,
+        has_report: report_tracks.is_some(),
         report_tracks,
         report_error,
         show_report,
@@ -406,22 +408,23 @@ impl Loaded {
         if let Some(f) = self.loader.request(self.frame) {
             self.shown = Some(f);
         }
-        let tl_guard = self.session.timeline();
-        // The timeline is copied out of the lock only in parts: hold the guard for this frame.
+        // The guard is held while drawing: the tracks are drawn from the timeline in place.
+        let handle = self.session.handle();
+        let tl_guard = handle.lock();
         let tl: &Timeline = &tl_guard;
         let frame_result = tl.frames.get(self.frame).cloned();
-        let tracks: BTreeMap<u64, TrackModel> = match (&self.report_tracks, self.show_report) {
-            (Some(r), true) => r.clone(),
+        let report_tracks = self.report_tracks.take();
+        let tracks: BTreeMap<u64, &TrackModel> = match (&report_tracks, self.show_report) {
+            (Some(r), true) => r.iter().map(|(&n, t)| (n, t)).collect(),
             _ => tl
                 .visible_tracks(MIN_TRACK_DETECTIONS)
-                .map(|t| (t.number, t.clone()))
+                .map(|t| (t.number, t))
                 .collect(),
         };
         let decoded = tl.frames.len();
         let done = tl.done;
         let decode_error = tl.error.clone();
         let next_recognition = self.next_recognition(tl, &tracks);
-        drop(tl_guard);
 
         let now_t = frame_result
             .as_ref()
@@ -446,12 +449,19 @@ impl Loaded {
         egui::CentralPanel::default().show(ui, |ui| {
             self.frame_view(ui, frame_result.as_ref(), &tracks, now_t);
         });
+        drop(tracks);
+        drop(tl_guard);
+        self.report_tracks = report_tracks;
         if self.playing.is_some() || !done {
             ui.ctx().request_repaint_after(Duration::from_millis(10));
         }
     }
 
-    fn next_recognition(&self, tl: &Timeline, tracks: &BTreeMap<u64, TrackModel>) -> Option<usize> {
+    fn next_recognition(
+        &self,
+        tl: &Timeline,
+        tracks: &BTreeMap<u64, &TrackModel>,
+    ) -> Option<usize> {
         let now = tl.frames.get(self.frame)?.t_ns;
         let candidates = tracks
             .values()
@@ -482,7 +492,7 @@ impl Loaded {
             self.step(1);
         }
         if space {
-            self.toggle_play(ui);
+            self.toggle_play(ui, None);
         }
     }
 
@@ -492,11 +502,13 @@ impl Loaded {
         self.frame = (self.frame as i64 + by).clamp(0, n - 1) as usize;
     }
 
-    fn toggle_play(&mut self, ui: &Ui) {
+    /// Starts or stops playback; `now_t` is the shown frame's time (without it the timeline is
+    /// locked, so the caller must not hold it).
+    fn toggle_play(&mut self, ui: &Ui, now_t: Option<u64>) {
         if self.playing.is_some() {
             self.playing = None;
         } else {
-            let t = self.frame_time(self.frame).unwrap_or(0);
+            let t = now_t.or_else(|| self.frame_time(self.frame)).unwrap_or(0);
             self.playing = Some(Playback {
                 start: (ui.input(|i| i.time), t),
             });
@@ -542,7 +554,7 @@ impl Loaded {
                 "Play"
             };
             if ui.button(play).on_hover_text("space").clicked() {
-                self.toggle_play(ui);
+                self.toggle_play(ui, now_t.or(Some(0)));
             }
             if ui
                 .button("Step forward")
@@ -673,7 +685,8 @@ impl Loaded {
         if let Some(e) = &self.report_error {
             ui.colored_label(REJECTED_COLOUR, format!("report: {e}"));
         }
-        if self.report_tracks.is_some() {
+        // `report_tracks` is taken out while a frame is drawn; `show_report` starts true with one.
+        if self.has_report {
             ui.checkbox(&mut self.show_report, "tracks from the report");
         }
         ui.separator();
@@ -711,7 +724,12 @@ impl Loaded {
         }
     }
 
-    fn track_panel(&mut self, ui: &mut Ui, tracks: &BTreeMap<u64, TrackModel>, now_t: Option<u64>) {
+    fn track_panel(
+        &mut self,
+        ui: &mut Ui,
+        tracks: &BTreeMap<u64, &TrackModel>,
+        now_t: Option<u64>,
+    ) {
         ui.heading("Tracks");
         let now = now_t.unwrap_or(u64::MAX);
         if tracks.is_empty() {
@@ -885,7 +903,7 @@ impl Loaded {
         &mut self,
         ui: &mut Ui,
         result: Option<&FrameResult>,
-        tracks: &BTreeMap<u64, TrackModel>,
+        tracks: &BTreeMap<u64, &TrackModel>,
         now_t: Option<u64>,
     ) {
         // The paper's fixed threshold estimates no background.
@@ -1181,7 +1199,7 @@ mod tests {
 
     #[test]
     fn contrast_maps_the_stretch_ends() {
-        let mut c = Contrast {
+        let c = Contrast {
             low: 10,
             high: 20,
             false_colour: false,

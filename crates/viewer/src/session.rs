@@ -99,6 +99,11 @@ impl DecodeSession {
         lock(&self.shared.0)
     }
 
+    /// A handle on the timeline that does not borrow the session.
+    pub fn handle(&self) -> TimelineHandle {
+        TimelineHandle(self.shared.clone())
+    }
+
     /// Blocks until `frames` frames are decoded or decoding is done, at most `timeout`;
     /// returns whether that happened in time.
     pub fn wait_for(&self, frames: usize, timeout: Duration) -> bool {
@@ -121,6 +126,23 @@ impl DecodeSession {
     /// Blocks until decoding is done, at most `timeout`.
     pub fn wait_done(&self, timeout: Duration) -> bool {
         self.wait_for(usize::MAX, timeout)
+    }
+}
+
+/// Shared access to a session's timeline.
+#[derive(Clone)]
+pub struct TimelineHandle(Shared<Timeline>);
+
+impl std::fmt::Debug for TimelineHandle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TimelineHandle").finish()
+    }
+}
+
+impl TimelineHandle {
+    /// The timeline, locked (the decoder waits while the guard lives; never lock twice).
+    pub fn lock(&self) -> MutexGuard<'_, Timeline> {
+        lock(&self.0 .0)
     }
 }
 
