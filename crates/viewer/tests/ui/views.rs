@@ -32,7 +32,37 @@ fn main_view_shows_the_frame_the_detections_and_the_tracks() {
     h.get_by_label("ground truth");
     // No track selected: no plots.
     assert!(h.query_by_label("Schmitt window sum").is_none());
+}
+
+#[test]
+fn synthetic_capture_decodes_and_renders_as_its_snapshots() {
+    let app = fixture::synthetic_app(FRAME);
+    {
+        let tl = app.session().unwrap().timeline();
+        let f = &tl.frames[FRAME];
+        assert_eq!(f.detections.len(), 1, "{:?}", f.rejected);
+        let d = f.detections[0];
+        assert!((d.x - fixture::SYN_BEACON.0 as f64).abs() < 0.5);
+        assert!((d.y - fixture::SYN_BEACON.1 as f64).abs() < 0.5);
+        let reasons: Vec<String> = f.rejected.iter().map(|r| r.reason.to_string()).collect();
+        assert!(reasons.iter().any(|r| r == "box area 1"), "{reasons:?}");
+        assert!(
+            reasons.iter().any(|r| r.starts_with("box area 5")),
+            "{reasons:?}"
+        );
+        let tr = &tl.tracks[&d.track.expect("on a track")];
+        assert_eq!(
+            tr.beacon.as_ref().map(|b| b.0.as_str()),
+            Some("000100110010")
+        );
+    }
+    let mut h = harness(app, SIZE);
+    h.run_steps(4);
     h.snapshot("main_view");
+    h.get_by_label_contains("000100110010 100%").click();
+    h.run_steps(4);
+    h.get_by_label_contains("true id 000100110010: 0 error bits");
+    h.snapshot("track_selected");
 }
 
 #[test]
@@ -50,7 +80,6 @@ fn selecting_a_track_shows_its_plots_bits_and_error_bits() {
     h.get_by_label_contains("rotation");
     h.get_by_label_contains("true id 000100110010:");
     h.get_by_label_contains("error bits of");
-    h.snapshot("track_selected");
 }
 
 #[test]
