@@ -11,7 +11,6 @@ use beacon_core::Id;
 use beacon_sim::{Lighting, Scenario, Simulator};
 use host_decoder::eval::{evaluate, CaptureEval, TruthFrame};
 use host_decoder::pipeline::{Decoder, DecoderConfig, Switches};
-use rayon::prelude::*;
 use serde::Serialize;
 
 use super::simrun;
@@ -203,27 +202,23 @@ fn standstill(a: StandstillArgs) -> Result<ExitCode> {
     let modes = c.modes();
     let configs: Vec<DecoderConfig> = modes.iter().map(|m| m.1.clone()).collect();
     let progress = super::progress_bar(Some(a.distances.len()), "standstill");
-    let rows: Vec<Result<Vec<StandstillRow>>> = a
-        .distances
-        .par_iter()
-        .map(|&d| {
-            if !(d > 1.0 && d < 2000.0) {
-                bail!("distance {d} m is outside (1, 2000)");
-            }
-            let sc = c.apply(Scenario::standstill(d, a.seconds, c.lighting()));
-            let (reps, truth) = run_sim(sc, c.seed, &configs, &ids)?;
-            progress.inc(1);
-            Ok(reps
-                .iter()
-                .zip(&modes)
-                .map(|(r, m)| StandstillRow {
-                    distance_m: d,
-                    mode: m.0.to_string(),
-                    eval: evaluate(r, &truth, ASSOC_RADIUS_PX),
-                })
-                .collect())
-        })
-        .collect();
+    let rows: Vec<Result<Vec<StandstillRow>>> = simrun::parallel_map(&a.distances, |&d| {
+        if !(d > 1.0 && d < 2000.0) {
+            bail!("distance {d} m is outside (1, 2000)");
+        }
+        let sc = c.apply(Scenario::standstill(d, a.seconds, c.lighting()));
+        let (reps, truth) = run_sim(sc, c.seed, &configs, &ids)?;
+        progress.inc(1);
+        Ok(reps
+            .iter()
+            .zip(&modes)
+            .map(|(r, m)| StandstillRow {
+                distance_m: d,
+                mode: m.0.to_string(),
+                eval: evaluate(r, &truth, ASSOC_RADIUS_PX),
+            })
+            .collect())
+    });
     progress.finish_and_clear();
     let rows: Vec<StandstillRow> = rows
         .into_iter()
@@ -302,24 +297,21 @@ fn drive_rows(runs: u64, seed: u64, lights: &[Lighting], common: &Common) -> Res
         .flat_map(|&l| (0..runs).map(move |r| (r, l)))
         .collect();
     let progress = super::progress_bar(Some(jobs.len()), "drive runs");
-    let rows: Vec<Result<Vec<DriveRow>>> = jobs
-        .par_iter()
-        .map(|&(run, l)| {
-            let sc = common.apply(Scenario::drive(l));
-            let (reps, truth) = run_sim(sc, seed + run, &configs, &ids)?;
-            progress.inc(1);
-            Ok(reps
-                .iter()
-                .zip(&modes)
-                .map(|(r, m)| DriveRow {
-                    run,
-                    lighting: lighting_name(l).into(),
-                    mode: m.0.into(),
-                    eval: evaluate(r, &truth, ASSOC_RADIUS_PX),
-                })
-                .collect())
-        })
-        .collect();
+    let rows: Vec<Result<Vec<DriveRow>>> = simrun::parallel_map(&jobs, |&(run, l)| {
+        let sc = common.apply(Scenario::drive(l));
+        let (reps, truth) = run_sim(sc, seed + run, &configs, &ids)?;
+        progress.inc(1);
+        Ok(reps
+            .iter()
+            .zip(&modes)
+            .map(|(r, m)| DriveRow {
+                run,
+                lighting: lighting_name(l).into(),
+                mode: m.0.into(),
+                eval: evaluate(r, &truth, ASSOC_RADIUS_PX),
+            })
+            .collect())
+    });
     progress.finish_and_clear();
     Ok(rows
         .into_iter()
@@ -476,38 +468,35 @@ fn range(a: RangeArgs) -> Result<ExitCode> {
     let modes = c.modes();
     let configs: Vec<DecoderConfig> = modes.iter().map(|m| m.1.clone()).collect();
     let progress = super::progress_bar(Some(distances.len()), "range");
-    let rows: Vec<Result<Vec<RangeRow>>> = distances
-        .par_iter()
-        .map(|&d| {
-            let sc = c.apply(Scenario::standstill(d, a.seconds, c.lighting()));
-            let (reps, truth) = run_sim(sc, c.seed, &configs, &ids)?;
-            progress.inc(1);
-            Ok(reps
-                .iter()
-                .zip(&modes)
-                .map(|(r, m)| {
-                    let e = evaluate(r, &truth, ASSOC_RADIUS_PX);
-                    let b = &e.beacons[0];
-                    RangeRow {
-                        distance_m: d,
-                        mode: m.0.into(),
-                        ber: if b.bits > 0 {
-                            b.error_bits as f64 / b.bits as f64
-                        } else {
-                            f64::NAN
-                        },
-                        detection_rate: if b.frames_in_view > 0 {
-                            b.detections as f64 / b.frames_in_view as f64
-                        } else {
-                            0.0
-                        },
-                        first_id_s: b.first.map(|f| f.t_s),
-                        wrong: e.wrong_identifications,
-                    }
-                })
-                .collect())
-        })
-        .collect();
+    let rows: Vec<Result<Vec<RangeRow>>> = simrun::parallel_map(&distances, |&d| {
+        let sc = c.apply(Scenario::standstill(d, a.seconds, c.lighting()));
+        let (reps, truth) = run_sim(sc, c.seed, &configs, &ids)?;
+        progress.inc(1);
+        Ok(reps
+            .iter()
+            .zip(&modes)
+            .map(|(r, m)| {
+                let e = evaluate(r, &truth, ASSOC_RADIUS_PX);
+                let b = &e.beacons[0];
+                RangeRow {
+                    distance_m: d,
+                    mode: m.0.into(),
+                    ber: if b.bits > 0 {
+                        b.error_bits as f64 / b.bits as f64
+                    } else {
+                        f64::NAN
+                    },
+                    detection_rate: if b.frames_in_view > 0 {
+                        b.detections as f64 / b.frames_in_view as f64
+                    } else {
+                        0.0
+                    },
+                    first_id_s: b.first.map(|f| f.t_s),
+                    wrong: e.wrong_identifications,
+                }
+            })
+            .collect())
+    });
     progress.finish_and_clear();
     let rows: Vec<RangeRow> = rows
         .into_iter()
@@ -592,17 +581,14 @@ fn ablation(a: AblationArgs) -> Result<ExitCode> {
         ));
     }
     let progress = super::progress_bar(Some(jobs.len()), "ablation");
-    let results: Vec<Result<Vec<CaptureEval>>> = jobs
-        .par_iter()
-        .map(|(_, sc, seed)| {
-            let (reps, truth) = run_sim(sc.clone(), *seed, &configs, &ids)?;
-            progress.inc(1);
-            Ok(reps
-                .iter()
-                .map(|r| evaluate(r, &truth, ASSOC_RADIUS_PX))
-                .collect())
-        })
-        .collect();
+    let results: Vec<Result<Vec<CaptureEval>>> = simrun::parallel_map(&jobs, |(_, sc, seed)| {
+        let (reps, truth) = run_sim(sc.clone(), *seed, &configs, &ids)?;
+        progress.inc(1);
+        Ok(reps
+            .iter()
+            .map(|r| evaluate(r, &truth, ASSOC_RADIUS_PX))
+            .collect())
+    });
     progress.finish_and_clear();
     let results: Vec<Vec<CaptureEval>> = results.into_iter().collect::<Result<_>>()?;
     println!("Ablation ({}, seed {}): error bits / bits decoded; drive: B1 first recognition distance, wrong ids", lighting_name(c.lighting()), c.seed);

@@ -83,3 +83,28 @@ pub fn stream(sim: &Simulator, mut f: impl FnMut(&Frame<'_>, &FrameTruth) -> boo
         start = next_start;
     }
 }
+
+/// Maps `f` over `items` on as many plain threads as there are cores, keeping the order.
+/// Plain threads, not rayon's: each job renders with rayon itself, and a rayon worker blocked
+/// on a job that waits for the pool would deadlock it.
+pub fn parallel_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let workers = std::thread::available_parallelism()
+        .map_or(2, |n| n.get())
+        .min(items.len().max(1));
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut out: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
+    let slots = std::sync::Mutex::new(&mut out);
+    std::thread::scope(|s| {
+        for _ in 0..workers {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(item) = items.get(i) else { break };
+                let r = f(item);
+                if let Ok(mut o) = slots.lock() {
+                    o[i] = Some(r);
+                }
+            });
+        }
+    });
+    out.into_iter().map(|r| r.expect("every job ran")).collect()
+}
