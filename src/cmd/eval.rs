@@ -32,6 +32,8 @@ enum What {
     Range(RangeArgs),
     /// Paper mode, each improvement alone, and all of them, at standstill and in the drive.
     Ablation(AblationArgs),
+    /// Localization accuracy on the simulated street (same as `irbeacon eval-localize`).
+    Localize(super::localize::EvalArgs),
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -153,6 +155,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         What::Drive(d) => drive(d),
         What::Range(r) => range(r),
         What::Ablation(x) => ablation(x),
+        What::Localize(l) => super::localize::run_eval(l),
     }
 }
 
