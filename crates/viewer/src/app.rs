@@ -436,15 +436,23 @@ impl Loaded {
         egui::Panel::bottom("timeline").show(ui, |ui| {
             self.timeline_bar(ui, decoded, done, decode_error.as_deref());
         });
+        // Scroll areas keep the panels' width: shrunk to their content, wrapped labels would
+        // make the panels narrower every frame.
         egui::Panel::left("parameters")
-            .default_size(230.0)
+            .default_size(250.0)
+            .min_size(200.0)
             .show(ui, |ui| {
-                egui::ScrollArea::vertical().show(ui, |ui| self.parameters(ui));
+                egui::ScrollArea::vertical()
+                    .auto_shrink([false, false])
+                    .show(ui, |ui| self.parameters(ui));
             });
         egui::Panel::right("tracks")
             .default_size(380.0)
+            .min_size(280.0)
             .show(ui, |ui| {
-                egui::ScrollArea::vertical().show(ui, |ui| self.track_panel(ui, &tracks, now_t));
+                egui::ScrollArea::vertical()
+                    .auto_shrink([false, false])
+                    .show(ui, |ui| self.track_panel(ui, &tracks, now_t));
             });
         egui::CentralPanel::default().show(ui, |ui| {
             self.frame_view(ui, frame_result.as_ref(), &tracks, now_t);
