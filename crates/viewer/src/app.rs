@@ -960,6 +960,20 @@ impl Loaded {
             );
             return;
         };
+        if frame.width == 0 || frame.height == 0 {
+            let msg = format!(
+                "frame {} is empty ({}x{})",
+                frame.index, frame.width, frame.height
+            );
+            painter.text(
+                rect.center(),
+                Align2::CENTER_CENTER,
+                msg,
+                FontId::proportional(16.0),
+                REJECTED_COLOUR,
+            );
+            return;
+        }
         let size = Vec2::new(frame.width as f32, frame.height as f32);
         if let Some((zoom, centre)) = self.initial_view.take() {
             let half = [f64::from(frame.width) / 2.0, f64::from(frame.height) / 2.0];

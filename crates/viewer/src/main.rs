@@ -23,6 +23,9 @@ struct Cli {
     /// Image topic (MCAP).
     #[arg(long)]
     topic: Option<String>,
+    /// Show the frames before the cut of a truncated MCAP file instead of refusing it.
+    #[arg(long)]
+    allow_truncated: bool,
     /// Frame rate of a frame folder.
     #[arg(long)]
     fps: Option<f64>,
@@ -107,7 +110,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         report: cli.report,
         open: OpenOptions {
             topic: cli.topic,
-            allow_truncated: false,
+            allow_truncated: cli.allow_truncated,
             fps: cli.fps,
         },
         ids: cli.ids.as_deref().map(parse_ids).transpose()?,

@@ -185,6 +185,35 @@ fn a_bad_file_shows_the_error_in_the_window() {
 }
 
 #[test]
+fn a_truncated_capture_is_refused_or_shown_up_to_the_cut_with_the_flag() {
+    let dir = tempfile::tempdir().unwrap();
+    let cut = dir.path().join("cut.mcap");
+    let bytes = std::fs::read(fixture::synthetic()).unwrap();
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let opts = ViewerOptions {
+        capture: cut.clone(),
+        mode: host_decoder::Mode::Paper,
+        ..ViewerOptions::default()
+    };
+    let app = ViewerApp::open(&opts, None);
+    assert!(app.error().expect("refused").contains("cut.mcap"));
+
+    let mut opts = opts;
+    opts.open.allow_truncated = true;
+    let mut app = ViewerApp::open(&opts, None);
+    assert_eq!(app.error(), None);
+    let n = app.capture().unwrap().frame_count;
+    assert!(n > 0 && n < 300, "{n} frames");
+    app.set_frame(n - 1);
+    app.wait_ready(Duration::from_secs(60)).unwrap();
+    assert!(app.session().unwrap().wait_done(Duration::from_secs(60)));
+    let mut h = harness(app, SIZE);
+    h.run_steps(2);
+    h.get_by_label_contains(&format!("frame {} / {n}", n - 1));
+    assert!(h.query_by_label_contains("decoding stopped").is_none());
+}
+
+#[test]
 fn a_bad_report_is_shown_and_the_capture_still_opens() {
     let dir = tempfile::tempdir().unwrap();
     let report = dir.path().join("report.json");
