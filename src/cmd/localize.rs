@@ -830,6 +830,7 @@ pub fn run_eval(a: EvalArgs) -> Result<ExitCode> {
     let mut noise = Noise(a.seed ^ 0x6c6f_6361_6c69_7a65);
     let mut track = Vec::with_capacity(sim.frame_count());
     let mut stats = ObservationStats::default();
+    let mut last_truth: Option<(u64, f64, f64)> = None;
     let mut trace = match &a.trace {
         Some(p) => {
             let f = File::create(p).with_context(|| format!("cannot create {}", p.display()))?;
@@ -864,11 +865,17 @@ pub fn run_eval(a: EvalArgs) -> Result<ExitCode> {
             dec.process(frame);
             observations_of(&dec, &mut observations);
         }
-        if a.odometry {
-            let speed =
-                truth.vehicle.speed * (1.0 + ODOMETRY_SCALE_ERROR) + ODOMETRY_NOISE * noise.gauss();
-            // The filter learns the scale error; the stated noise is the reading's own.
-            loc.update_speed(truth.t_ns, speed, ODOMETRY_NOISE);
+        // A wheel sensor measures the reference point's own ground speed (in a curve the
+        // outer lane is faster than the centreline's), so take it from the true path.
+        let previous = last_truth.replace((truth.t_ns, truth.vehicle.x, truth.vehicle.y));
+        if let (true, Some((t0, x0, y0))) = (a.odometry, previous) {
+            let dt = truth.t_ns.saturating_sub(t0) as f64 * 1e-9;
+            if dt > 0.0 {
+                let ground = (truth.vehicle.x - x0).hypot(truth.vehicle.y - y0) / dt;
+                let speed = ground * (1.0 + ODOMETRY_SCALE_ERROR) + ODOMETRY_NOISE * noise.gauss();
+                // The filter learns the scale error; the stated noise is the reading's own.
+                loc.update_speed(truth.t_ns, speed, ODOMETRY_NOISE);
+            }
         }
         let estimate = loc.update(truth.t_ns, &observations);
         stats.add(&observations, loc.outcomes(), truth);
