@@ -244,7 +244,8 @@ fn eval_localize_on_true_pixels_writes_metrics_plot_and_setup() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
     let out = irbeacon(&[
-        "eval-localize",
+        "eval",
+        "localize",
         "--truth-pixels",
         "--seconds",
         "1",
