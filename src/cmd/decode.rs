@@ -226,23 +226,24 @@ fn decode_one(
         None => None,
     };
     let mut t0 = None;
-    while let Some(frame) = frames.next_frame() {
-        let frame = frame.with_context(|| format!("while decoding {}", path.display()))?;
+    for_each_frame_overlapped(&mut frames, |frame| {
         let start = *t0.get_or_insert(frame.t_ns);
         let rel = (frame.t_ns.saturating_sub(start)) as f64 * 1e-9;
         bar.inc(1);
         if a.from.is_some_and(|f| rel < f) {
-            continue;
+            return Ok(true);
         }
         if a.to.is_some_and(|t| rel > t) {
-            break;
+            return Ok(false);
         }
-        dec.process(&frame);
+        dec.process(frame);
         if let Some(w) = writer.as_mut() {
             let ann = host_decoder::annotate::frame_annotations(&dec, frame.t_ns);
             w.write_annotations(frame.t_ns, &ann.to_string())?;
         }
-    }
+        Ok(true)
+    })
+    .with_context(|| format!("while decoding {}", path.display()))?;
     bar.finish_and_clear();
     if let Some(w) = writer {
         w.finish()?;
@@ -252,6 +253,63 @@ fn decode_one(
         |n| n.to_string_lossy().into_owned(),
     );
     Ok(dec.report(&name))
+}
+
+type Packed = (usize, u64, u32, u32, Vec<u8>);
+
+/// Calls `f` on every frame of `frames` while a second thread reads (and decompresses) the
+/// frames ahead, so reading and decoding overlap. The reader packs each frame into one of a
+/// few recycled buffers; `f` returns `false` to stop early.
+pub fn for_each_frame_overlapped<S: FrameSource + Send>(
+    frames: &mut S,
+    f: impl FnMut(&host_decoder::capture::Frame<'_>) -> Result<bool>,
+) -> Result<()> {
+    use std::sync::mpsc::sync_channel;
+    const DEPTH: usize = 3;
+    let (full_tx, full_rx) = sync_channel::<Result<Packed, host_decoder::Error>>(DEPTH);
+    let (free_tx, free_rx) = sync_channel::<Vec<u8>>(DEPTH + 1);
+    for _ in 0..=DEPTH {
+        let _ = free_tx.send(Vec::new());
+    }
+    std::thread::scope(|s| {
+        s.spawn(move || {
+            while let Some(fr) = frames.next_frame() {
+                let msg = match fr {
+                    Ok(fr) => {
+                        let Ok(mut buf) = free_rx.recv() else { return };
+                        buf.clear();
+                        for y in 0..fr.height {
+                            buf.extend_from_slice(fr.row(y));
+                        }
+                        Ok((fr.index, fr.t_ns, fr.width, fr.height, buf))
+                    }
+                    Err(e) => Err(e),
+                };
+                let last = msg.is_err();
+                if full_tx.send(msg).is_err() || last {
+                    return;
+                }
+            }
+        });
+        // Owns the consumer's channel ends, so that they are dropped (and a reader blocked on
+        // them wakes up and stops) before the scope waits for the reader.
+        let consume = move |mut f: Box<
+            dyn FnMut(&host_decoder::capture::Frame<'_>) -> Result<bool> + '_,
+        >|
+              -> Result<()> {
+            for msg in full_rx {
+                let (index, t_ns, w, h, buf) = msg?;
+                let frame = host_decoder::capture::Frame::new_checked(index, t_ns, w, h, w, &buf)?;
+                let go = f(&frame)?;
+                let _ = free_tx.send(buf);
+                if !go {
+                    break;
+                }
+            }
+            Ok(())
+        };
+        consume(Box::new(f))
+    })
 }
 
 /// Prints the summary table of one report.
