@@ -941,6 +941,11 @@ impl Loaded {
                 _ => "pixel: move the pointer over the frame".to_string(),
             };
             ui.label(status);
+            ui.separator();
+            ui.label(format!(
+                "zoom {:.2} · contrast {}…{}",
+                self.zoom, self.contrast.low, self.contrast.high
+            ));
         });
         let rect = ui.available_rect_before_wrap();
         let response = ui.allocate_rect(rect, Sense::click_and_drag());
@@ -1201,17 +1206,6 @@ impl Loaded {
             let (x, y) = (img.x.floor() as i64, img.y.floor() as i64);
             (x, y, frame.value(x, y))
         });
-        let status = format!(
-            "zoom {:.2} · contrast {}…{}",
-            zoom, self.contrast.low, self.contrast.high
-        );
-        painter.text(
-            rect.left_bottom() + Vec2::new(6.0, -6.0),
-            Align2::LEFT_BOTTOM,
-            status,
-            font,
-            Color32::WHITE,
-        );
     }
 }
 

@@ -257,3 +257,42 @@ fn a_loaded_report_gives_the_tracks() {
     h.get_by_label_contains(&format!("Track {} ", long.track));
     h.get_by_label("tracks from the report");
 }
+
+#[test]
+fn the_pixel_under_the_pointer_is_read_out_and_scrolling_zooms() {
+    let app = fixture::synthetic_app(FRAME);
+    let info = app.capture().unwrap().clone();
+    let frame = viewer::model::read_frame(&info, FRAME).unwrap();
+    let mut h = harness(app, SIZE);
+    h.run_steps(2);
+    let label = h.get_by_label_contains("pixel: move the pointer").rect();
+    // Well inside the frame view, below the label row.
+    let at = egui::pos2(label.min.x + 240.0, label.max.y + 300.0);
+    h.hover_at(at);
+    h.run_steps(2);
+    let text = h
+        .get_by_label_contains("pixel x ")
+        .value()
+        .unwrap_or_default();
+    let nums: Vec<i64> = text
+        .split(|c: char| !c.is_ascii_digit())
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().unwrap())
+        .collect();
+    let (x, y, v) = (nums[0], nums[1], nums[2]);
+    assert_eq!(frame.value(x, y), Some(v as u8), "{text}");
+
+    let before = h.get_by_label_contains("zoom ").value().unwrap_or_default();
+    h.event(egui::Event::MouseWheel {
+        unit: egui::MouseWheelUnit::Point,
+        delta: egui::vec2(0.0, 120.0),
+        phase: egui::TouchPhase::Move,
+        source: egui::MouseWheelSource::Wheel,
+        modifiers: egui::Modifiers::NONE,
+    });
+    h.run_steps(6);
+    let after = h.get_by_label_contains("zoom ").value().unwrap_or_default();
+    assert_ne!(before, after);
+    let zoom = |s: &str| s.split_whitespace().nth(1).unwrap().parse::<f32>().unwrap();
+    assert!(zoom(&after) > zoom(&before), "{before} -> {after}");
+}
