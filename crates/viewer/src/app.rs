@@ -1024,9 +1024,11 @@ impl Loaded {
         let tex = match &self.texture {
             Some(t) if t.index == frame.index && t.contrast == self.contrast => t.handle.clone(),
             _ => {
+                // One colour per pixel value, looked up: the map runs 256 times, not per pixel.
+                let lut: Vec<Color32> = (0..=255u8).map(|v| self.contrast.map(v)).collect();
                 let img = egui::ColorImage::new(
                     [frame.width as usize, frame.height as usize],
-                    frame.pixels.iter().map(|&v| self.contrast.map(v)).collect(),
+                    frame.pixels.iter().map(|&v| lut[v as usize]).collect(),
                 );
                 let handle = match self.texture.take() {
                     Some(mut t) => {
