@@ -40,9 +40,9 @@ pub struct Args {
     /// Scenario TOML file (see `--print-scenario` for the format).
     #[arg(long, value_name = "FILE", conflicts_with = "preset")]
     scenario: Option<PathBuf>,
-    /// Camera-to-beacon distance of the `standstill` preset, in metres.
-    #[arg(long, default_value_t = 40.0)]
-    distance: f64,
+    /// Camera-to-beacon distance of the `standstill` preset, in metres (default 40).
+    #[arg(long)]
+    distance: Option<f64>,
     /// Length of the run in seconds (default: 10 for `standstill`, the scenario's own otherwise).
     #[arg(long)]
     seconds: Option<f64>,
@@ -79,6 +79,9 @@ fn build_scenario(a: &Args) -> Result<Scenario> {
             bail!("--seconds {s}: must be a positive number of seconds");
         }
     }
+    if a.distance.is_some() && a.preset != Some(Preset::Standstill) {
+        bail!("--distance applies to the standstill preset only");
+    }
     let mut sc = match (&a.scenario, a.preset) {
         (Some(path), _) => {
             if a.night {
@@ -93,13 +96,11 @@ fn build_scenario(a: &Args) -> Result<Scenario> {
                 .with_context(|| format!("scenario {} is invalid", path.display()))?
         }
         (None, Some(Preset::Standstill)) => {
-            if !(a.distance.is_finite() && a.distance > 0.0) {
-                bail!(
-                    "--distance {}: must be a positive number of metres",
-                    a.distance
-                );
+            let d = a.distance.unwrap_or(40.0);
+            if !(d.is_finite() && d > 0.0) {
+                bail!("--distance {d}: must be a positive number of metres");
             }
-            Scenario::standstill(a.distance, a.seconds.unwrap_or(10.0), lighting)
+            Scenario::standstill(d, a.seconds.unwrap_or(10.0), lighting)
         }
         (None, Some(Preset::Drive)) => Scenario::drive(lighting),
         (None, Some(Preset::Street)) => Scenario::street(lighting),

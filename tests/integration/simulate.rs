@@ -156,6 +156,10 @@ fn bad_arguments_and_scenarios_exit_2_with_the_reason() {
         ),
         (vec!["simulate", "standstill"], "-o"),
         (
+            vec!["simulate", "drive", "--distance", "50", "-o", out_s],
+            "--distance",
+        ),
+        (
             vec![
                 "simulate",
                 "standstill",
