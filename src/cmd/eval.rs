@@ -236,8 +236,9 @@ fn standstill(a: StandstillArgs) -> Result<ExitCode> {
         c.seed
     );
     println!(
-        "{:>6} {:>7} {:>7} {:>10} {:>7} {:>6} {:>7} {:>8} {:>9}  paper",
-        "dist m", "mode", "frames", "detections", "tracks", "bits", "errors", "BER %", "1st id s"
+        "{:>6} {:>7} {:>7} {:>10} {:>7} {:>6} {:>7} {:>8} {:>9} {:>6}  paper",
+        "dist m", "mode", "frames", "detections", "tracks", "bits", "errors", "BER %", "1st id s",
+        "wrong"
     );
     for r in &rows {
         let b = &r.eval.beacons[0];
@@ -252,7 +253,7 @@ fn standstill(a: StandstillArgs) -> Result<ExitCode> {
             _ => "-",
         };
         println!(
-            "{:>6.0} {:>7} {:>7} {:>10} {:>7} {:>6} {:>7} {:>8.2} {:>9}  {}",
+            "{:>6.0} {:>7} {:>7} {:>10} {:>7} {:>6} {:>7} {:>8.2} {:>9} {:>6}  {}",
             r.distance_m,
             r.mode,
             r.eval.frames,
@@ -262,11 +263,14 @@ fn standstill(a: StandstillArgs) -> Result<ExitCode> {
             b.error_bits,
             ber,
             b.first.map_or("-".into(), |f| format!("{:.2}", f.t_s)),
+            r.eval.wrong_identifications,
             if r.mode == "paper" { paper } else { "" }
         );
     }
-    let wrong: usize = rows.iter().map(|r| r.eval.wrong_identifications).sum();
-    println!("wrong identifications: {wrong}");
+    println!(
+        "(detections, tracks, bits, errors: on the beacon, by ground truth; wrong: tracks \
+         claiming a beacon they are not on, e.g. glints)"
+    );
     if let Some(j) = &c.json {
         super::decode::write_json_atomic(j, &rows)?;
     }
