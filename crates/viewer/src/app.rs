@@ -182,6 +182,8 @@ struct Loaded {
     zoom: f32,
     offset: Vec2,
     fit: bool,
+    /// Screen position of image point (0, 0) in the last drawn frame view.
+    view_origin: Option<Pos2>,
     initial_view: Option<(f32, Option<[f64; 2]>)>,
     contrast: Contrast,
     auto_contrast: bool,
@@ -243,6 +245,13 @@ impl ViewerApp {
         if let Ok(l) = &mut self.state {
             l.selected = track;
         }
+    }
+
+    /// Where image point `(x, y)` (pixel centres at integers) was drawn in the last frame view.
+    pub fn screen_pos_of(&self, x: f64, y: f64) -> Option<Pos2> {
+        let l = self.state.as_ref().ok()?;
+        let origin = l.view_origin?;
+        Some(origin + Vec2::new(x as f32 + 0.5, y as f32 + 0.5) * l.zoom)
     }
 
     /// Whether playback runs.
@@ -381,6 +390,7 @@ fn open_loaded(opts: &ViewerOptions, wake: Option<Waker>) -> Result<Loaded, Stri
         zoom: 1.0,
         offset: Vec2::ZERO,
         fit: true,
+        view_origin: None,
         initial_view: opts.view,
         contrast: Contrast::default(),
         auto_contrast: true,
@@ -1046,6 +1056,7 @@ impl Loaded {
             }
         };
         let origin = rect.min + self.offset;
+        self.view_origin = Some(origin);
         let zoom = self.zoom;
         let to_screen = move |x: f64, y: f64| origin + Vec2::new(x as f32, y as f32) * zoom;
         let img_rect = Rect::from_min_size(origin, size * zoom);

@@ -296,3 +296,40 @@ fn the_pixel_under_the_pointer_is_read_out_and_scrolling_zooms() {
     let zoom = |s: &str| s.split_whitespace().nth(1).unwrap().parse::<f32>().unwrap();
     assert!(zoom(&after) > zoom(&before), "{before} -> {after}");
 }
+
+#[test]
+fn clicking_a_track_in_the_frame_selects_it_and_arrow_keys_step() {
+    let app = fixture::synthetic_app(FRAME);
+    let mut h = harness(app, SIZE);
+    h.run_steps(2);
+    assert_eq!(h.state().selected_track(), None);
+    let (bx, by) = fixture::SYN_BEACON;
+    let at = h
+        .state()
+        .screen_pos_of(bx as f64, by as f64)
+        .expect("frame drawn");
+    h.hover_at(at);
+    h.run_steps(1);
+    h.event(egui::Event::PointerButton {
+        pos: at,
+        button: egui::PointerButton::Primary,
+        pressed: true,
+        modifiers: egui::Modifiers::NONE,
+    });
+    h.event(egui::Event::PointerButton {
+        pos: at,
+        button: egui::PointerButton::Primary,
+        pressed: false,
+        modifiers: egui::Modifiers::NONE,
+    });
+    h.run_steps(2);
+    assert_eq!(h.state().selected_track(), Some(0));
+    h.get_by_label("Track 0");
+    h.key_press(egui::Key::ArrowRight);
+    h.run_steps(1);
+    assert_eq!(h.state().frame(), Some(FRAME + 1));
+    h.key_press(egui::Key::ArrowLeft);
+    h.key_press(egui::Key::ArrowLeft);
+    h.run_steps(2);
+    assert_eq!(h.state().frame(), Some(FRAME - 1));
+}
