@@ -1599,7 +1599,7 @@ mod tests {
             end.vehicle.yaw
         );
         let s = road.project(end.vehicle.x, end.vehicle.y);
-        assert!(s > 950.0 && s < 1050.0, "{s}");
+        assert!(s > 880.0 && s < 910.0, "{s}");
         let mid = sim.render(last / 2, &mut buf);
         let sm = road.project(mid.vehicle.x, mid.vehicle.y);
         let lane = road.point(sm, sc.trajectory.lane_offset_m);
@@ -1613,6 +1613,23 @@ mod tests {
             }
         }
         assert!(seen.iter().all(|&s| s), "{seen:?}");
+    }
+
+    #[test]
+    fn street_always_has_two_beacons_in_view() {
+        for lighting in [crate::Lighting::Night, crate::Lighting::Day] {
+            let sim = Simulator::new(Scenario::street(lighting), 1).unwrap();
+            let mut buf = vec![0u8; sim.width() as usize * sim.height() as usize];
+            for i in (0..sim.frame_count()).step_by(100) {
+                let t = sim.render(i, &mut buf);
+                let seen = t
+                    .beacons
+                    .iter()
+                    .filter(|b| b.in_view && b.peak_dn > 8.0)
+                    .count();
+                assert!(seen >= 2, "{lighting:?} frame {i}: {seen} beacons in view");
+            }
+        }
     }
 
     #[test]

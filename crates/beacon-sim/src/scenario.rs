@@ -676,7 +676,8 @@ impl Scenario {
     /// 350 m straight; beacons every 40 m on alternating sides (5 m from the centreline, 3.5 m
     /// high) with distinct identifiers from the codebook (cyclic distance >= 2, runs <= 4; a
     /// distance of 3 leaves only 11 identifiers); the vehicle
-    /// drives in the right lane, accelerating to 50 km/h.
+    /// drives in the right lane, accelerating to 50 km/h, for 69 s (to about 895 m, the last
+    /// beacons still ahead).
     pub fn street(lighting: Lighting) -> Scenario {
         let road = RoadConfig {
             segments: vec![
@@ -723,7 +724,9 @@ impl Scenario {
         Scenario {
             name: "street".into(),
             lighting,
-            duration_s: 76.0,
+            // Ends at about 895 m, with the last two beacons still ahead: at least two beacons
+            // stand above 8 DN in view in every frame.
+            duration_s: 69.0,
             beacons,
             road,
             trajectory: TrajectoryConfig {
