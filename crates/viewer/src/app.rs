@@ -182,6 +182,8 @@ struct Loaded {
     zoom: f32,
     offset: Vec2,
     fit: bool,
+    /// Time of the first frame.
+    t0_ns: u64,
     /// Screen position of image point (0, 0) in the last drawn frame view.
     view_origin: Option<Pos2>,
     initial_view: Option<(f32, Option<[f64; 2]>)>,
@@ -390,6 +392,7 @@ fn open_loaded(opts: &ViewerOptions, wake: Option<Waker>) -> Result<Loaded, Stri
         zoom: 1.0,
         offset: Vec2::ZERO,
         fit: true,
+        t0_ns: 0,
         view_origin: None,
         initial_view: opts.view,
         contrast: Contrast::default(),
@@ -431,6 +434,9 @@ impl Loaded {
                 .map(|t| (t.number, t))
                 .collect(),
         };
+        if let Some(f) = tl.frames.first() {
+            self.t0_ns = f.t_ns;
+        }
         let decoded = tl.frames.len();
         let done = tl.done;
         let decode_error = tl.error.clone();
@@ -473,6 +479,11 @@ impl Loaded {
         if self.playing.is_some() || !done {
             ui.ctx().request_repaint_after(Duration::from_millis(10));
         }
+    }
+
+    /// Seconds since the first frame (recorded captures carry epoch times).
+    fn seconds(&self, t_ns: u64) -> f64 {
+        t_ns.saturating_sub(self.t0_ns) as f64 * 1e-9
     }
 
     fn next_recognition(
@@ -605,7 +616,7 @@ impl Loaded {
             ui.separator();
             ui.label(format!("frame {} / {}", self.frame, self.info.frame_count));
             if let Some(t) = now_t {
-                ui.label(format!("t = {:.3} s", t as f64 * 1e-9));
+                ui.label(format!("t = {:.3} s", self.seconds(t)));
             }
         });
     }
@@ -784,8 +795,8 @@ impl Loaded {
         ui.label(format!(
             "{} detections, t = {:.2} … {:.2} s{}",
             t.path.len(),
-            t.first_t_ns() as f64 * 1e-9,
-            t.last_t_ns() as f64 * 1e-9,
+            self.seconds(t.first_t_ns()),
+            self.seconds(t.last_t_ns()),
             if t.closed { ", closed" } else { "" }
         ));
         match &t.beacon {
@@ -827,8 +838,7 @@ impl Loaded {
             }
             None => {}
         }
-        let t0 = 0.0;
-        let sec = |ns: u64| ns as f64 * 1e-9 - t0;
+        let sec = |ns: u64| self.seconds(ns);
         let now = now_t.map(sec);
         let group = ui.scope_id().with("track plots");
         let soft = self.session.config().switches.soft_bits;
