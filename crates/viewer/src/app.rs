@@ -476,8 +476,11 @@ impl Loaded {
         drop(tracks);
         drop(tl_guard);
         self.report_tracks = report_tracks;
-        if self.playing.is_some() || !done {
+        if self.playing.is_some() {
             ui.ctx().request_repaint_after(Duration::from_millis(10));
+        } else if !done {
+            // Progress only: the decoder's wakes (every 100 ms) are enough; this is the fallback.
+            ui.ctx().request_repaint_after(Duration::from_millis(100));
         }
     }
 
