@@ -36,8 +36,6 @@ enum Command {
     View(cmd::view::Args),
     /// Vehicle poses from a capture, a beacon map and a camera file (JSON, CSV, MCAP).
     Localize(cmd::localize::Args),
-    /// Localization accuracy on the simulated street (the `eval localize` experiment).
-    EvalLocalize(cmd::localize::EvalArgs),
 }
 
 fn main() -> ExitCode {
@@ -45,7 +43,11 @@ fn main() -> ExitCode {
         Ok(cli) => cli,
         Err(e) => {
             let _ = e.print();
-            return if e.use_stderr() { ExitCode::from(2) } else { ExitCode::SUCCESS };
+            return if e.use_stderr() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            };
         }
     };
     let result = match cli.command {
@@ -59,7 +61,6 @@ fn main() -> ExitCode {
         Command::Simulate(a) => cmd::simulate::run(a),
         Command::View(a) => cmd::view::run(a),
         Command::Localize(a) => cmd::localize::run(a),
-        Command::EvalLocalize(a) => cmd::localize::run_eval(a),
     };
     match result {
         Ok(code) => code,

@@ -32,7 +32,7 @@ enum What {
     Range(RangeArgs),
     /// Paper mode, each improvement alone, and all of them, at standstill and in the drive.
     Ablation(AblationArgs),
-    /// Localization accuracy on the simulated street (same as `irbeacon eval-localize`).
+    /// Localization accuracy on the simulated street.
     Localize(super::localize::EvalArgs),
 }
 

@@ -281,7 +281,7 @@ fn eval_localize_on_true_pixels_writes_metrics_plot_and_setup() {
     assert_eq!(map.beacons().len(), 24);
     beacon_localize::Camera::load(&dir.path().join("setup/street_camera.toml")).unwrap();
 
-    let out = irbeacon(&["eval-localize", "--seconds=0"]);
+    let out = irbeacon(&["eval", "localize", "--seconds=0"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(
         stderr(&out).contains("--seconds must be positive"),
