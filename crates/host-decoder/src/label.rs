@@ -171,6 +171,33 @@ fn block_max(block: &[u8; BLOCK]) -> u8 {
     span_max(&acc)
 }
 
+/// Bit `i` set where `span[i] > threshold`, eight bytes at a time in a `u64` (SWAR): the
+/// high bit of each byte is set by an addition that cannot carry into the next byte, then the
+/// eight high bits are gathered into one byte by a multiplication.
+#[inline(always)]
+fn bright_mask(span: &[u8; SPAN], threshold: u8) -> u64 {
+    const LOW7: u64 = 0x7f7f_7f7f_7f7f_7f7f;
+    const HIGH: u64 = 0x8080_8080_8080_8080;
+    const ONES: u64 = 0x0101_0101_0101_0101;
+    // Gathers bit 8k (k = 0..8) into bit 56 + k.
+    const GATHER: u64 = 0x0102_0408_1020_4080;
+    let t = u64::from(threshold);
+    let mut m = 0u64;
+    for (k, word) in span.chunks_exact(8).enumerate() {
+        let x = u64::from_le_bytes(word.try_into().expect("8 bytes"));
+        // (x & 0x7f) + c <= 0xfe per byte, so no carries between bytes.
+        let high = if t < 128 {
+            // v > t  <=>  v >= 128, or (v & 0x7f) + (127 - t) >= 128.
+            ((x & LOW7) + (127 - t) * ONES | x) & HIGH
+        } else {
+            // v > t  <=>  v >= 128 and (v & 0x7f) + (255 - t) >= 128.
+            ((x & LOW7) + (255 - t) * ONES) & x & HIGH
+        };
+        m |= ((high >> 7).wrapping_mul(GATHER) >> 56) << (8 * k);
+    }
+    m
+}
+
 /// The largest value of a span, written as a fixed-length fold so that it vectorises.
 #[inline(always)]
 fn span_max(span: &[u8; SPAN]) -> u8 {
@@ -218,6 +245,73 @@ impl Labeller {
         }
     }
 
+    /// Appends the runs of one row: dark blocks and spans are skipped with one vector
+    /// comparison; a span with a bright pixel becomes a 64-bit mask whose bit transitions are
+    /// the run ends, so the scan does not branch on every pixel.
+    #[inline]
+    fn scan_row(&mut self, y: u32, row: &[u8], threshold: u8) {
+        let w = row.len();
+        let mut x = 0usize;
+        // Start of a run that goes on at `x`.
+        let mut open: Option<usize> = None;
+        while x < w {
+            if open.is_none() {
+                if let Some(block) = row.get(x..x + BLOCK) {
+                    let block: &[u8; BLOCK] = block.try_into().expect("slice of BLOCK bytes");
+                    if block_max(block) <= threshold {
+                        x += BLOCK;
+                        continue;
+                    }
+                }
+            }
+            let Some(span) = row.get(x..x + SPAN) else {
+                // The row's last few pixels, one at a time.
+                for (i, &v) in row.iter().enumerate().skip(x) {
+                    match open {
+                        Some(s) if v <= threshold => {
+                            self.push_run(y, s, i, row);
+                            open = None;
+                        }
+                        None if v > threshold => open = Some(i),
+                        _ => {}
+                    }
+                }
+                break;
+            };
+            let span: &[u8; SPAN] = span.try_into().expect("slice of SPAN bytes");
+            let bright = if span_max(span) <= threshold {
+                0
+            } else {
+                bright_mask(span, threshold)
+            };
+            // Walk the transitions; `pos < 64` always (a trailing-zero count of a non-zero word).
+            let mut pos = 0u32;
+            loop {
+                let from = !0u64 << pos;
+                if let Some(s) = open {
+                    let dark = !bright & from;
+                    if dark == 0 {
+                        break; // the run goes on into the next span
+                    }
+                    pos = dark.trailing_zeros();
+                    self.push_run(y, s, x + pos as usize, row);
+                    open = None;
+                } else {
+                    let lit = bright & from;
+                    if lit == 0 {
+                        break;
+                    }
+                    pos = lit.trailing_zeros();
+                    open = Some(x + pos as usize);
+                }
+            }
+            x += SPAN;
+        }
+        if let Some(s) = open {
+            self.push_run(y, s, w, row);
+        }
+    }
+
     #[inline]
     fn push_run(&mut self, y: u32, x0: usize, x1: usize, row: &[u8]) {
         let label = self.parent.len() as u32;
@@ -251,39 +345,7 @@ impl Labeller {
         for y in y0..y1 {
             let row = frame.row(y);
             let start = self.runs.len();
-            let w = row.len();
-            let mut x = 0usize;
-            while x < w {
-                if let Some(block) = row.get(x..x + BLOCK) {
-                    let block: &[u8; BLOCK] = block.try_into().expect("slice of BLOCK bytes");
-                    if block_max(block) <= threshold {
-                        x += BLOCK;
-                        continue;
-                    }
-                }
-                if let Some(span) = row.get(x..x + SPAN) {
-                    let span: &[u8; SPAN] = span.try_into().expect("slice of SPAN bytes");
-                    if span_max(span) <= threshold {
-                        x += SPAN;
-                        continue;
-                    }
-                }
-                // Some pixel of this span is bright: find its runs (the last may go on past
-                // the span's end).
-                let end = (x + SPAN).min(w);
-                while x < end {
-                    if row[x] <= threshold {
-                        x += 1;
-                        continue;
-                    }
-                    let rs = x;
-                    x += 1;
-                    while x < w && row[x] > threshold {
-                        x += 1;
-                    }
-                    self.push_run(y, rs, x, row);
-                }
-            }
+            self.scan_row(y, row, threshold);
             // Merge with the previous row's runs (both lists sorted by x).
             let cur = start..self.runs.len();
             let mut j = prev.start;
@@ -357,6 +419,23 @@ mod tests {
     }
 
     #[test]
+    fn bright_mask_agrees_with_a_comparison_for_every_threshold() {
+        let mut span = [0u8; SPAN];
+        for (i, v) in span.iter_mut().enumerate() {
+            *v = (i as u8).wrapping_mul(37).wrapping_add(11);
+        }
+        span[5] = 255;
+        span[6] = 0;
+        for t in 0..=255u8 {
+            let want = span
+                .iter()
+                .enumerate()
+                .fold(0u64, |m, (i, &v)| m | (u64::from(v > t) << i));
+            assert_eq!(bright_mask(&span, t), want, "threshold {t}");
+        }
+    }
+
+    #[test]
     fn u_shape_merges_late() {
         #[rustfmt::skip]
         static PX: [u8; 20] = [
@@ -391,56 +470,81 @@ mod tests {
 
     #[test]
     fn matches_a_flood_fill_on_random_images() {
-        // Independent reference: 8-connected flood fill.
-        let (w, h) = (70u32, 23u32);
+        // Independent reference: 8-connected flood fill. Widths below, at and across the
+        // 64-byte spans and 256-byte blocks; sparse specks and long runs crossing spans.
         let mut state = 12345u32;
-        for _ in 0..20 {
-            let px: std::vec::Vec<u8> = (0..w * h)
-                .map(|_| {
-                    state = state.wrapping_mul(1664525).wrapping_add(1013904223);
-                    if state >> 28 < 5 {
-                        (state >> 8) as u8 | 16
-                    } else {
-                        0
+        let mut next = move || {
+            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+            state
+        };
+        for (w, h, case) in [
+            (70u32, 23u32, 0),
+            (64, 9, 1),
+            (129, 17, 1),
+            (300, 11, 2),
+            (520, 7, 1),
+        ] {
+            for _ in 0..8 {
+                let mut px = vec![0u8; (w * h) as usize];
+                let mut i = 0usize;
+                while i < px.len() {
+                    let r = next();
+                    // case 0: specks; 1: runs of 1..=80 pixels; 2: runs over dark gaps of 0..300.
+                    let (gap, run) = match case {
+                        0 => ((r >> 28 >= 5) as usize, (r >> 28 < 5) as usize),
+                        1 => ((r >> 8) as usize % 40, 1 + (r >> 16) as usize % 80),
+                        _ => ((r >> 8) as usize % 300, 1 + (r >> 20) as usize % 100),
+                    };
+                    i += gap;
+                    for p in px.iter_mut().skip(i).take(run) {
+                        *p = 6 + (next() >> 25) as u8;
                     }
-                })
-                .collect();
-            let mut seen = vec![false; px.len()];
-            let mut sizes = vec![];
-            for s in 0..px.len() {
-                if px[s] <= 5 || seen[s] {
-                    continue;
+                    i += run;
                 }
-                let mut stack = vec![s];
-                seen[s] = true;
-                let mut n = 0;
-                while let Some(p) = stack.pop() {
-                    n += 1;
-                    let (x, y) = ((p as u32 % w) as i32, (p as u32 / w) as i32);
-                    for dy in -1..=1 {
-                        for dx in -1..=1 {
-                            let (nx, ny) = (x + dx, y + dy);
-                            if nx >= 0 && ny >= 0 && nx < w as i32 && ny < h as i32 {
-                                let q = (ny as u32 * w + nx as u32) as usize;
-                                if px[q] > 5 && !seen[q] {
-                                    seen[q] = true;
-                                    stack.push(q);
-                                }
+                let mut want = flood_fill(w, h, &px);
+                let mut l = Labeller::new();
+                let mut got: Vec<(u32, u32, u32, u32, u32)> = l
+                    .label(&frame(w, h, &px), 5)
+                    .iter()
+                    .map(|b| (b.pixels, b.x0, b.y0, b.x1, b.y1))
+                    .collect();
+                want.sort();
+                got.sort();
+                assert_eq!(got, want, "{w}x{h} case {case}");
+            }
+        }
+    }
+
+    /// (pixels, x0, y0, x1, y1) of each 8-connected component above 5.
+    fn flood_fill(w: u32, h: u32, px: &[u8]) -> Vec<(u32, u32, u32, u32, u32)> {
+        let mut seen = vec![false; px.len()];
+        let mut out = vec![];
+        for s in 0..px.len() {
+            if px[s] <= 5 || seen[s] {
+                continue;
+            }
+            let mut stack = vec![s];
+            seen[s] = true;
+            let (mut n, mut x0, mut y0, mut x1, mut y1) = (0, u32::MAX, u32::MAX, 0, 0);
+            while let Some(p) = stack.pop() {
+                n += 1;
+                let (x, y) = (p as u32 % w, p as u32 / w);
+                (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+                for dy in -1..=1i32 {
+                    for dx in -1..=1i32 {
+                        let (nx, ny) = (x as i32 + dx, y as i32 + dy);
+                        if nx >= 0 && ny >= 0 && nx < w as i32 && ny < h as i32 {
+                            let q = (ny as u32 * w + nx as u32) as usize;
+                            if px[q] > 5 && !seen[q] {
+                                seen[q] = true;
+                                stack.push(q);
                             }
                         }
                     }
                 }
-                sizes.push(n);
             }
-            let mut l = Labeller::new();
-            let mut got: Vec<u32> = l
-                .label(&frame(w, h, &px), 5)
-                .iter()
-                .map(|b| b.pixels)
-                .collect();
-            sizes.sort();
-            got.sort();
-            assert_eq!(got, sizes);
+            out.push((n, x0, y0, x1, y1));
         }
+        out
     }
 }
