@@ -291,25 +291,27 @@ pub fn for_each_frame_overlapped<S: FrameSource + Send>(
                 }
             }
         });
-        // Owns the consumer's channel ends, so that they are dropped (and a reader blocked on
+        // The consumer owns its channel ends, so they are dropped (and a reader blocked on
         // them wakes up and stops) before the scope waits for the reader.
-        let consume = move |mut f: Box<
-            dyn FnMut(&host_decoder::capture::Frame<'_>) -> Result<bool> + '_,
-        >|
-              -> Result<()> {
-            for msg in full_rx {
-                let (index, t_ns, w, h, buf) = msg?;
-                let frame = host_decoder::capture::Frame::new_checked(index, t_ns, w, h, w, &buf)?;
-                let go = f(&frame)?;
-                let _ = free_tx.send(buf);
-                if !go {
-                    break;
-                }
-            }
-            Ok(())
-        };
-        consume(Box::new(f))
+        consume(full_rx, free_tx, f)
     })
+}
+
+fn consume(
+    full_rx: std::sync::mpsc::Receiver<Result<Packed, host_decoder::Error>>,
+    free_tx: std::sync::mpsc::SyncSender<Vec<u8>>,
+    mut f: impl FnMut(&host_decoder::capture::Frame<'_>) -> Result<bool>,
+) -> Result<()> {
+    for msg in full_rx {
+        let (index, t_ns, w, h, buf) = msg?;
+        let frame = host_decoder::capture::Frame::new_checked(index, t_ns, w, h, w, &buf)?;
+        let go = f(&frame)?;
+        let _ = free_tx.send(buf);
+        if !go {
+            break;
+        }
+    }
+    Ok(())
 }
 
 /// Prints the summary table of one report.

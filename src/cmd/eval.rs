@@ -462,7 +462,7 @@ struct RangeRow {
 
 fn range(a: RangeArgs) -> Result<ExitCode> {
     let c = &a.common;
-    if !(a.step > 0.0) || a.to < a.from || a.from <= 1.0 {
+    if a.step.is_nan() || a.step <= 0.0 || a.to < a.from || a.from <= 1.0 {
         bail!("need 1 < --from <= --to and --step > 0");
     }
     let mut distances = Vec::new();

@@ -309,7 +309,12 @@ fn shape_test(
     let (w, h) = (blob.width() as usize, blob.height() as usize);
     let step = frame.step as usize;
     let patch = &frame.data[blob.y0 as usize * step + blob.x0 as usize..];
-    let d = match_shapes_i1(&Moments::of_patch(patch, w, h, step).hu(), &reference.hu);
+    hu_test(&Moments::of_patch(patch, w, h, step), reference, max)
+}
+
+/// The Hu distance of box moments `m` to the reference if it is below `max`.
+fn hu_test(m: &Moments, reference: &Reference, max: f64) -> Result<f64, Rejection> {
+    let d = match_shapes_i1(&m.hu(), &reference.hu);
     // NaN-safe: only a distance strictly below the limit passes.
     if d < max {
         Ok(d)
@@ -329,14 +334,10 @@ fn box_detection(
     let start = blob.y0 as usize * step + blob.x0 as usize;
     let patch = &frame.data[start..];
     let m = Moments::of_patch(patch, w, h, step);
-    let mut shape_distance = f64::NAN;
-    if let Some(max) = p.max_shape_distance {
-        shape_distance = match_shapes_i1(&m.hu(), &reference.hu);
-        // NaN-safe: only a distance strictly below the limit passes.
-        if !(shape_distance < max) {
-            return Err(Rejection::Shape(shape_distance));
-        }
-    }
+    let shape_distance = match p.max_shape_distance {
+        Some(max) => hu_test(&m, reference, max)?,
+        None => f64::NAN,
+    };
     let Some((cx, cy)) = m.centroid() else {
         return Err(Rejection::Empty);
     };

@@ -188,7 +188,7 @@ fn bright_mask(span: &[u8; SPAN], threshold: u8) -> u64 {
         // (x & 0x7f) + c <= 0xfe per byte, so no carries between bytes.
         let high = if t < 128 {
             // v > t  <=>  v >= 128, or (v & 0x7f) + (127 - t) >= 128.
-            ((x & LOW7) + (127 - t) * ONES | x) & HIGH
+            (((x & LOW7) + (127 - t) * ONES) | x) & HIGH
         } else {
             // v > t  <=>  v >= 128 and (v & 0x7f) + (255 - t) >= 128.
             ((x & LOW7) + (255 - t) * ONES) & x & HIGH

@@ -51,7 +51,7 @@ impl Moments {
     /// Moments of a `w x h` patch whose rows start `step` bytes apart (coordinates relative
     /// to the patch's top-left pixel). Patches too short for `w x h` give zero moments.
     pub fn of_patch(data: &[u8], w: usize, h: usize, step: usize) -> Moments {
-        Self::of_patch_with(data, w, h, step, |v| f64::from(v))
+        Self::of_patch_with(data, w, h, step, f64::from)
     }
 
     /// Moments of a patch after mapping each value through `f` (e.g. background removal).

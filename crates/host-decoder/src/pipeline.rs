@@ -363,7 +363,8 @@ impl Decoder {
         SchmittDecoder::new(cfg.schmitt).map_err(|e| Error::Config {
             reason: e.to_string(),
         })?;
-        if !(cfg.track.max_distance > 0.0) || !(cfg.track.gate_px > 0.0) {
+        let positive = |v: f64| v > 0.0;
+        if !positive(cfg.track.max_distance) || !positive(cfg.track.gate_px) {
             return Err(Error::Config {
                 reason: "tracking distances must be positive".into(),
             });
@@ -678,7 +679,12 @@ fn reuse_track(tr: &mut Track, number: u64, t: u64, d: &Detection, cfg: &Decoder
     tr.mean_pixels = f64::from(d.blob.pixels);
     tr.missed = 0;
     match &mut tr.decoder {
-        BitDecoder::Clock { bank, samples, cutter, slots } => {
+        BitDecoder::Clock {
+            bank,
+            samples,
+            cutter,
+            slots,
+        } => {
             bank.reset();
             samples.clear();
             *cutter = None;
