@@ -734,6 +734,12 @@ fn update_track(tr: &mut Track, t: u64, dt: f64, d: &Detection, cfg: &DecoderCon
         tr.confirmed = true;
     }
     let half_bit = cfg.schmitt.bit_period_ns / 2;
+    if sw.soft_bits && !sw.clock_recovery {
+        // Running mean magnitude of the soft estimates (the clock path keeps its own per slot).
+        let a = est.abs();
+        tr.soft_scale = if tr.soft_scale == 0.0 { a } else { 0.98 * tr.soft_scale + 0.02 * a };
+    }
+    let soft_scale = tr.soft_scale;
     match &mut tr.decoder {
         BitDecoder::Schmitt { dec } => {
             if sw.track_end_guard && tr.path.len() > 1 && gap_ns > half_bit {
@@ -752,7 +758,12 @@ fn update_track(tr: &mut Track, t: u64, dt: f64, d: &Detection, cfg: &DecoderCon
                 n += 1;
             };
             if sw.soft_bits {
-                dec.push_soft(t, ((est + 1.0) / 2.0) as f32, &mut sink);
+                // The window sums estimates in [0, 1]: map the anisotropy relative to the
+                // track's typical magnitude, so the paper's thresholds keep their meaning for
+                // a faint far blob as for a bright near one.
+                let scale = soft_scale.max(1e-6);
+                let v = 0.5 + 0.5 * (est / scale).clamp(-1.0, 1.0);
+                dec.push_soft(t, v as f32, &mut sink);
             } else {
                 dec.push(t, d.theta > 0.0, &mut sink);
             }
