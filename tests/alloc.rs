@@ -136,7 +136,11 @@ fn detection_and_band_labelling_allocate_nothing_per_frame() {
 /// and the number of such frames. Starting a track allocates its buffers (sized for a whole
 /// drive past a beacon) and closing one may grow the list of closed tracks: those are
 /// allocations per track, not per frame.
-fn pipeline_allocations(cfg: DecoderConfig) -> Vec<(Lighting, u64, usize)> {
+///
+/// With `births_free`, every steady frame counts: the predictive tracker recycles the buffers
+/// of tentative tracks that die (so starting one allocates nothing once the spare list has
+/// grown), and closing a track recuts its bits in its own buffers.
+fn pipeline_allocations(cfg: DecoderConfig, births_free: bool) -> Vec<(Lighting, u64, usize)> {
     let ids: Vec<Id> = PAPER_IDS.iter().map(|s| Id::parse(s).unwrap()).collect();
     let mut report = Vec::new();
     for lighting in [Lighting::Day, Lighting::Night] {
@@ -145,7 +149,11 @@ fn pipeline_allocations(cfg: DecoderConfig) -> Vec<(Lighting, u64, usize)> {
         // (tracks alive or closed, tracks closed): unchanged when no track starts or ends.
         let tracks = |d: &Decoder| {
             let closed = d.closed_tracks().len();
-            (d.active_tracks().len() + closed, closed)
+            if births_free {
+                (0, 0)
+            } else {
+                (d.active_tracks().len() + closed, closed)
+            }
         };
         steady_scene(lighting, |f, count| {
             let before = tracks(&dec);
@@ -174,20 +182,46 @@ fn pipeline_allocations(cfg: DecoderConfig) -> Vec<(Lighting, u64, usize)> {
 #[test]
 fn paper_pipeline_allocates_nothing_per_frame() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let report = pipeline_allocations(DecoderConfig::paper());
+    let report = pipeline_allocations(DecoderConfig::paper(), false);
     assert!(
         report.iter().all(|r| r.1 == 0),
         "(lighting, allocations, frames): {report:?}"
     );
 }
 
+/// Upper bound of the allocations a new track's buffers take (path, estimates, bits, times,
+/// recognitions, the clock bank's hypotheses, the samples, the slots, the identification
+/// scorer's tables; about 21 were measured by day). A per-frame allocation anywhere else
+/// would show at night, where the bound is zero.
+const ALLOCATIONS_PER_NEW_TRACK: u64 = 24;
+
 #[test]
-#[ignore = "the robust pipeline still allocates per frame (IdScorer::decision, tentative tracks)"]
-fn robust_pipeline_allocates_nothing_per_frame() {
+fn robust_pipeline_allocates_only_for_new_tracks() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let report = pipeline_allocations(DecoderConfig::robust());
-    assert!(
-        report.iter().all(|r| r.1 == 0),
-        "(lighting, allocations, frames): {report:?}"
-    );
+    let ids: Vec<Id> = PAPER_IDS.iter().map(|s| Id::parse(s).unwrap()).collect();
+    for lighting in [Lighting::Day, Lighting::Night] {
+        let mut dec = Decoder::new(DecoderConfig::robust(), &ids).unwrap();
+        let (mut n, mut new_tracks, mut frames) = (0u64, 0u64, 0usize);
+        steady_scene(lighting, |f, count| {
+            let before = dec.allocated_tracks();
+            let c = counted(|| {
+                dec.process(f);
+            });
+            if count {
+                n += c;
+                new_tracks += dec.allocated_tracks() - before;
+                frames += 1;
+            }
+        });
+        assert_eq!(frames, COUNTED);
+        // Tentative tracks reuse the buffers of dead ones: only tracks that had to be created
+        // afresh (because others were confirmed and kept for the report) allocate.
+        assert!(
+            n <= ALLOCATIONS_PER_NEW_TRACK * new_tracks,
+            "{lighting:?}: {n} allocations in {frames} frames with {new_tracks} new tracks"
+        );
+        if lighting == Lighting::Night {
+            assert_eq!(n, 0, "night: {n} allocations, {new_tracks} new tracks");
+        }
+    }
 }

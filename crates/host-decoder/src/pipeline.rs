@@ -336,6 +336,7 @@ pub struct Decoder {
     /// Tracks of tentative detections that died, kept for reuse so that the noise and glint
     /// blobs that start tracks every frame allocate nothing in steady state.
     spare: Vec<Track>,
+    allocated_tracks: u64,
     next_number: u64,
     frames: u64,
     detections: u64,
@@ -387,8 +388,9 @@ impl Decoder {
             ids: ids.to_vec(),
             detector,
             active: Vec::with_capacity(64),
-            closed: Vec::with_capacity(256),
+            closed: Vec::with_capacity(4096),
             spare: Vec::new(),
+            allocated_tracks: 0,
             next_number: 0,
             frames: 0,
             detections: 0,
@@ -428,6 +430,12 @@ impl Decoder {
     /// detections that only started a tentative track).
     pub fn detection_tracks(&self) -> &[Option<u64>] {
         &self.det_track
+    }
+
+    /// Tracks whose buffers were allocated (rather than reused from a dead tentative track):
+    /// the only allocations of `process` once the decoder has warmed up.
+    pub fn allocated_tracks(&self) -> u64 {
+        self.allocated_tracks
     }
 
     /// Frames processed.
@@ -532,7 +540,10 @@ impl Decoder {
                     reuse_track(&mut old, self.next_number, t, d, &self.cfg);
                     old
                 }
-                None => new_track(self.next_number, t, d, &self.cfg, &self.ids),
+                None => {
+                    self.allocated_tracks += 1;
+                    new_track(self.next_number, t, d, &self.cfg, &self.ids)
+                }
             };
             self.next_number += 1;
             update_track(&mut tr, t, dt, d, &self.cfg, &self.ids);
@@ -919,18 +930,19 @@ fn append_bit(tr: &mut Track, bit: bool, t: u64, ids: &[Id], likelihood: bool, p
 
 /// Final bits of a clock-recovery track: recut with the final clock estimate.
 fn finish_track(tr: &mut Track, _cfg: &DecoderConfig, _ids: &[Id]) {
-    if let BitDecoder::Clock { bank, samples, .. } = &tr.decoder {
+    let Track { decoder, bits, bit_t_ns, .. } = tr;
+    if let BitDecoder::Clock { bank, samples, slots, .. } = decoder {
         if samples.is_empty() {
             return;
         }
         let clock = bank.best();
         let origin = bank.origin().unwrap_or(0);
-        let mut out = Vec::with_capacity(samples.len() / 4 + 1);
-        crate::clock::slots(samples, origin, &clock, &mut out);
-        tr.bits.clear();
-        tr.bit_t_ns.clear();
+        // The track's own slot buffer: a finished track cuts no more live slots.
+        crate::clock::slots(samples, origin, &clock, slots);
+        bits.clear();
+        bit_t_ns.clear();
         let mut prev = b'0';
-        for sl in &out {
+        for sl in slots.iter() {
             let b = if sl.samples == 0 {
                 prev
             } else if sl.bit() {
@@ -939,8 +951,8 @@ fn finish_track(tr: &mut Track, _cfg: &DecoderConfig, _ids: &[Id]) {
                 b'0'
             };
             prev = b;
-            tr.bits.push(b);
-            tr.bit_t_ns.push(sl.t_ns);
+            bits.push(b);
+            bit_t_ns.push(sl.t_ns);
         }
     }
 }
