@@ -237,7 +237,15 @@ fn standstill(a: StandstillArgs) -> Result<ExitCode> {
     );
     println!(
         "{:>6} {:>7} {:>7} {:>10} {:>7} {:>6} {:>7} {:>8} {:>9} {:>6}  paper",
-        "dist m", "mode", "frames", "detections", "tracks", "bits", "errors", "BER %", "1st id s",
+        "dist m",
+        "mode",
+        "frames",
+        "detections",
+        "tracks",
+        "bits",
+        "errors",
+        "BER %",
+        "1st id s",
         "wrong"
     );
     for r in &rows {

@@ -20,7 +20,12 @@ use beacon_core::Id;
 /// class, with the position of each bad entry in the message.
 pub fn parse_id_list(list: &str) -> Result<Vec<Id>> {
     let mut ids: Vec<Id> = Vec::new();
-    for (i, s) in list.split(',').map(str::trim).filter(|s| !s.is_empty()).enumerate() {
+    for (i, s) in list
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .enumerate()
+    {
         let id = Id::parse_len(s, beacon_core::DEFAULT_BITS)
             .with_context(|| format!("identifier {} ('{s}') is invalid", i + 1))?;
         if let Some(prev) = ids.iter().find(|p| p.same_beacon(&id)) {
@@ -46,7 +51,14 @@ pub fn progress_bar(len: Option<usize>, name: &str) -> indicatif::ProgressBar {
     .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
     .progress_chars("=> ");
     bar.set_style(style);
-    let short: String = name.chars().rev().take(20).collect::<Vec<_>>().into_iter().rev().collect();
+    let short: String = name
+        .chars()
+        .rev()
+        .take(20)
+        .collect::<Vec<_>>()
+        .into_iter()
+        .rev()
+        .collect();
     bar.set_message(short);
     bar
 }

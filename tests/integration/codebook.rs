@@ -54,7 +54,11 @@ fn min_distance_three_holds_pairwise() {
 
 #[test]
 fn check_reports_distance_one_between_paper_ids() {
-    let o = irbeacon(&["codebook", "--check", "000100110010,010100100110,000101010100"]);
+    let o = irbeacon(&[
+        "codebook",
+        "--check",
+        "000100110010,010100100110,000101010100",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = stdout(&o);
     assert_eq!(out.matches("valid").count(), 3, "{out}");

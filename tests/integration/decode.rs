@@ -239,11 +239,18 @@ fn clock_recovery_keeps_bits_aligned_with_half_a_percent_clock_error() {
         assert_eq!(b.tracks, 1, "{ppm}: {e:?}");
         // 8 s at 70 ms * (1 - ppm) a bit: about 114 bits, none added or lost.
         let expect = 8.0 / (0.070 / (1.0 + ppm * 1e-6));
-        assert!((b.bits as f64 - expect).abs() <= 3.0, "{ppm}: {} bits, expected {expect:.0}", b.bits);
+        assert!(
+            (b.bits as f64 - expect).abs() <= 3.0,
+            "{ppm}: {} bits, expected {expect:.0}",
+            b.bits
+        );
         assert_eq!(b.error_bits, 0, "{ppm}: {e:?}");
         let tr = robust.tracks_of("000100110010").next().unwrap();
         let period = tr.bit_period_ns.unwrap();
         let true_period = 70e6 / (1.0 + ppm * 1e-6);
-        assert!((period / true_period - 1.0).abs() < 0.0015, "{ppm}: period {period}");
+        assert!(
+            (period / true_period - 1.0).abs() < 0.0015,
+            "{ppm}: period {period}"
+        );
     }
 }

@@ -5,7 +5,10 @@ use std::process::{Command, Output};
 
 /// Runs the real `irbeacon` binary with `args`.
 pub fn irbeacon(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_irbeacon")).args(args).output().expect("run irbeacon")
+    Command::new(env!("CARGO_BIN_EXE_irbeacon"))
+        .args(args)
+        .output()
+        .expect("run irbeacon")
 }
 
 /// Standard output as text.
@@ -21,5 +24,7 @@ pub fn stderr(o: &Output) -> String {
 /// The shared fixtures folder (`../shared/fixtures` beside the repository).
 #[allow(dead_code)]
 pub fn shared_fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/fixtures").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/fixtures")
+        .join(name)
 }

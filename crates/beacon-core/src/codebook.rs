@@ -33,7 +33,12 @@ pub struct CodebookParams {
 
 impl Default for CodebookParams {
     fn default() -> Self {
-        CodebookParams { bits: crate::DEFAULT_BITS, min_distance: 1, max_run: None, weight: None }
+        CodebookParams {
+            bits: crate::DEFAULT_BITS,
+            min_distance: 1,
+            max_run: None,
+            weight: None,
+        }
     }
 }
 
@@ -43,7 +48,9 @@ impl CodebookParams {
         id.len() == self.bits
             && id.self_distance() >= self.min_distance
             && self.max_run.is_none_or(|r| id.max_run() <= r)
-            && self.weight.is_none_or(|(lo, hi)| (lo..=hi).contains(&id.weight()))
+            && self
+                .weight
+                .is_none_or(|(lo, hi)| (lo..=hi).contains(&id.weight()))
     }
 }
 
@@ -79,7 +86,10 @@ pub struct Codebook {
 
 impl fmt::Debug for Codebook {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("Codebook").field("params", &self.params).field("len", &self.len).finish()
+        f.debug_struct("Codebook")
+            .field("params", &self.params)
+            .field("len", &self.len)
+            .finish()
     }
 }
 
@@ -89,14 +99,22 @@ impl Codebook {
         if !(2..=MAX_BITS).contains(&params.bits) {
             return Err(CodebookError::BadLength { bits: params.bits });
         }
-        let mut book = Codebook { params, words: [0; CAPACITY], len: 0 };
+        let mut book = Codebook {
+            params,
+            words: [0; CAPACITY],
+            len: 0,
+        };
         let top: u32 = 1u32 << params.bits;
         for w in 0..top {
-            let Ok(id) = Id::new(w as u16, params.bits) else { continue };
+            let Ok(id) = Id::new(w as u16, params.bits) else {
+                continue;
+            };
             if id.canonical().word() != id.word() || !params.admits(&id) {
                 continue;
             }
-            if book.iter().all(|m| m.cyclic_distance(&id) >= params.min_distance)
+            if book
+                .iter()
+                .all(|m| m.cyclic_distance(&id) >= params.min_distance)
                 && book.len < CAPACITY
             {
                 book.words[book.len] = id.word();
@@ -123,19 +141,25 @@ impl Codebook {
 
     /// Identifier `i` in generation order.
     pub fn get(&self, i: usize) -> Option<Id> {
-        self.words[..self.len].get(i).and_then(|&w| Id::new(w, self.params.bits).ok())
+        self.words[..self.len]
+            .get(i)
+            .and_then(|&w| Id::new(w, self.params.bits).ok())
     }
 
     /// The identifiers in generation order.
     pub fn iter(&self) -> impl Iterator<Item = Id> + '_ {
-        self.words[..self.len].iter().filter_map(|&w| Id::new(w, self.params.bits).ok())
+        self.words[..self.len]
+            .iter()
+            .filter_map(|&w| Id::new(w, self.params.bits).ok())
     }
 
     /// Smallest cyclic distance between two members (`None` with fewer than two).
     pub fn min_pairwise_distance(&self) -> Option<u32> {
-        min_pairwise_distance(self.words[..self.len].iter().filter_map(|&w| {
-            Id::new(w, self.params.bits).ok()
-        }))
+        min_pairwise_distance(
+            self.words[..self.len]
+                .iter()
+                .filter_map(|&w| Id::new(w, self.params.bits).ok()),
+        )
     }
 }
 
@@ -167,14 +191,29 @@ mod tests {
         // Generation order is numeric order of canonical forms.
         assert_eq!(book.get(0).unwrap().to_string(), "000000000001");
         assert_eq!(book.get(1).unwrap().to_string(), "000000000011");
-        assert!(book.iter().zip(book.iter().skip(1)).all(|(a, b)| a.word() < b.word()));
+        assert!(book
+            .iter()
+            .zip(book.iter().skip(1))
+            .all(|(a, b)| a.word() < b.word()));
     }
 
     #[test]
     fn class_counts_match_necklace_formula() {
         // Aperiodic binary necklaces: (1/n) sum_{d|n} mu(d) 2^(n/d).
-        for (bits, n) in [(2u8, 1usize), (3, 2), (4, 3), (5, 6), (6, 9), (8, 30), (16, 4080)] {
-            let book = Codebook::generate(CodebookParams { bits, ..Default::default() }).unwrap();
+        for (bits, n) in [
+            (2u8, 1usize),
+            (3, 2),
+            (4, 3),
+            (5, 6),
+            (6, 9),
+            (8, 30),
+            (16, 4080),
+        ] {
+            let book = Codebook::generate(CodebookParams {
+                bits,
+                ..Default::default()
+            })
+            .unwrap();
             assert_eq!(book.len(), n, "bits {bits}");
         }
     }
@@ -182,9 +221,11 @@ mod tests {
     #[test]
     fn min_distance_is_respected() {
         for d in 2..=4 {
-            let book =
-                Codebook::generate(CodebookParams { min_distance: d, ..Default::default() })
-                    .unwrap();
+            let book = Codebook::generate(CodebookParams {
+                min_distance: d,
+                ..Default::default()
+            })
+            .unwrap();
             assert!(book.len() > 1);
             assert!(book.min_pairwise_distance().unwrap() >= d);
             assert!(book.iter().all(|i| i.self_distance() >= d));
@@ -193,15 +234,24 @@ mod tests {
 
     #[test]
     fn run_and_weight_constraints() {
-        let p = CodebookParams { max_run: Some(3), weight: Some((5, 7)), ..Default::default() };
+        let p = CodebookParams {
+            max_run: Some(3),
+            weight: Some((5, 7)),
+            ..Default::default()
+        };
         let book = Codebook::generate(p).unwrap();
         assert!(!book.is_empty());
-        assert!(book.iter().all(|i| i.max_run() <= 3 && (5..=7).contains(&i.weight())));
+        assert!(book
+            .iter()
+            .all(|i| i.max_run() <= 3 && (5..=7).contains(&i.weight())));
     }
 
     #[test]
     fn generation_is_deterministic() {
-        let p = CodebookParams { min_distance: 3, ..Default::default() };
+        let p = CodebookParams {
+            min_distance: 3,
+            ..Default::default()
+        };
         let a = Codebook::generate(p).unwrap();
         let b = Codebook::generate(p).unwrap();
         assert!(a.iter().eq(b.iter()));
@@ -209,7 +259,13 @@ mod tests {
 
     #[test]
     fn bad_length_is_an_error() {
-        let p = CodebookParams { bits: 17, ..Default::default() };
-        assert_eq!(Codebook::generate(p).unwrap_err(), CodebookError::BadLength { bits: 17 });
+        let p = CodebookParams {
+            bits: 17,
+            ..Default::default()
+        };
+        assert_eq!(
+            Codebook::generate(p).unwrap_err(),
+            CodebookError::BadLength { bits: 17 }
+        );
     }
 }

@@ -96,14 +96,19 @@ fn rotl(word: u16, len: u8, k: u8) -> u16 {
 
 /// Period of a word: the smallest `p` in `1..=len` with `rotl(word, p) == word`.
 fn period_of(word: u16, len: u8) -> u8 {
-    (1..len).find(|&p| rotl(word, len, p) == word).unwrap_or(len)
+    (1..len)
+        .find(|&p| rotl(word, len, p) == word)
+        .unwrap_or(len)
 }
 
 impl Id {
     /// An identifier from the low `len` bits of `word`.
     pub fn new(word: u16, len: u8) -> Result<Id, IdError> {
         if !(2..=MAX_BITS).contains(&len) {
-            return Err(IdError::BadLength { found: len as usize, expected: 0 });
+            return Err(IdError::BadLength {
+                found: len as usize,
+                expected: 0,
+            });
         }
         if word & !mask(len) != 0 {
             return Err(IdError::ExtraBits);
@@ -117,12 +122,18 @@ impl Id {
 
     /// Parses a `0`/`1` string of any length in `2..=16` (surrounding ASCII spaces ignored).
     pub fn parse(s: &str) -> Result<Id, IdError> {
-        Self::parse_bytes(s.trim_matches(|c: char| c.is_ascii_whitespace()).as_bytes(), 0)
+        Self::parse_bytes(
+            s.trim_matches(|c: char| c.is_ascii_whitespace()).as_bytes(),
+            0,
+        )
     }
 
     /// Parses a `0`/`1` string that must have exactly `len` characters.
     pub fn parse_len(s: &str, len: u8) -> Result<Id, IdError> {
-        Self::parse_bytes(s.trim_matches(|c: char| c.is_ascii_whitespace()).as_bytes(), len)
+        Self::parse_bytes(
+            s.trim_matches(|c: char| c.is_ascii_whitespace()).as_bytes(),
+            len,
+        )
     }
 
     fn parse_bytes(b: &[u8], expected: u8) -> Result<Id, IdError> {
@@ -133,7 +144,10 @@ impl Id {
         if (expected != 0 && b.len() != expected as usize)
             || !(2..=MAX_BITS as usize).contains(&b.len())
         {
-            return Err(IdError::BadLength { found: b.len(), expected });
+            return Err(IdError::BadLength {
+                found: b.len(),
+                expected,
+            });
         }
         let word = b.iter().fold(0u16, |w, &c| (w << 1) | u16::from(c == b'1'));
         Id::new(word, b.len() as u8)
@@ -158,7 +172,10 @@ impl Id {
 
     /// The identifier as seen when watching starts `k` bits later (left rotation).
     pub fn rotate(&self, k: usize) -> Id {
-        Id { word: rotl(self.word, self.len, (k % self.len as usize) as u8), len: self.len }
+        Id {
+            word: rotl(self.word, self.len, (k % self.len as usize) as u8),
+            len: self.len,
+        }
     }
 
     /// All `len` rotations, `rotate(0)` first.
@@ -174,7 +191,9 @@ impl Id {
     /// How many left rotations of the canonical form give this word.
     pub fn canonical_shift(&self) -> usize {
         let c = self.canonical();
-        (0..self.len as usize).find(|&k| c.rotate(k).word == self.word).unwrap_or(0)
+        (0..self.len as usize)
+            .find(|&k| c.rotate(k).word == self.word)
+            .unwrap_or(0)
     }
 
     /// Period of the word; always `len` for a valid identifier.
@@ -207,25 +226,36 @@ impl Id {
         if self.len != other.len {
             return u32::from(self.len.max(other.len));
         }
-        other.rotations().map(|r| self.hamming(&r)).min().unwrap_or(0)
+        other
+            .rotations()
+            .map(|r| self.hamming(&r))
+            .min()
+            .unwrap_or(0)
     }
 
     /// The rotation `k` of `other` that attains [`Id::cyclic_distance`] (smallest such `k`).
     pub fn closest_rotation(&self, other: &Id) -> usize {
-        (0..other.len as usize).min_by_key(|&k| self.hamming(&other.rotate(k))).unwrap_or(0)
+        (0..other.len as usize)
+            .min_by_key(|&k| self.hamming(&other.rotate(k)))
+            .unwrap_or(0)
     }
 
     /// Self-distance: the minimum Hamming distance to a non-trivial rotation of itself. A
     /// decoder that may lose bit alignment confuses the id with its own shift when this is small.
     pub fn self_distance(&self) -> u32 {
-        (1..self.len as usize).map(|k| self.hamming(&self.rotate(k))).min().unwrap_or(0)
+        (1..self.len as usize)
+            .map(|k| self.hamming(&self.rotate(k)))
+            .min()
+            .unwrap_or(0)
     }
 
     /// Longest run of equal bits, counted cyclically (the word is looped).
     pub fn max_run(&self) -> u8 {
         let n = self.len as usize;
         // A valid identifier is never constant, so some run starts after a change.
-        let start = (0..n).find(|&i| self.bit(i) != self.bit(i + n - 1)).unwrap_or(0);
+        let start = (0..n)
+            .find(|&i| self.bit(i) != self.bit(i + n - 1))
+            .unwrap_or(0);
         let (mut best, mut run) = (0u8, 0u8);
         for j in 0..n {
             let i = start + j;
@@ -266,8 +296,8 @@ impl core::str::FromStr for Id {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::string::ToString;
     use proptest::prelude::*;
+    use std::string::ToString;
 
     fn id(s: &str) -> Id {
         Id::parse(s).unwrap()
@@ -290,19 +320,52 @@ mod tests {
     fn parse_errors_name_the_problem() {
         assert_eq!(
             Id::parse_len("00010011001", 12),
-            Err(IdError::BadLength { found: 11, expected: 12 })
+            Err(IdError::BadLength {
+                found: 11,
+                expected: 12
+            })
         );
-        assert_eq!(Id::parse("0001x0110010"), Err(IdError::BadChar { position: 4, byte: b'x' }));
-        assert_eq!(Id::parse("010101010101"), Err(IdError::Periodic { period: 2 }));
-        assert_eq!(Id::parse("001001001001"), Err(IdError::Periodic { period: 3 }));
-        assert_eq!(Id::parse("000000000000"), Err(IdError::Periodic { period: 1 }));
-        assert_eq!(Id::parse("1"), Err(IdError::BadLength { found: 1, expected: 0 }));
+        assert_eq!(
+            Id::parse("0001x0110010"),
+            Err(IdError::BadChar {
+                position: 4,
+                byte: b'x'
+            })
+        );
+        assert_eq!(
+            Id::parse("010101010101"),
+            Err(IdError::Periodic { period: 2 })
+        );
+        assert_eq!(
+            Id::parse("001001001001"),
+            Err(IdError::Periodic { period: 3 })
+        );
+        assert_eq!(
+            Id::parse("000000000000"),
+            Err(IdError::Periodic { period: 1 })
+        );
+        assert_eq!(
+            Id::parse("1"),
+            Err(IdError::BadLength {
+                found: 1,
+                expected: 0
+            })
+        );
         assert_eq!(
             Id::parse("00000000000000001"),
-            Err(IdError::BadLength { found: 17, expected: 0 })
+            Err(IdError::BadLength {
+                found: 17,
+                expected: 0
+            })
         );
         assert_eq!(Id::new(0x1000, 12), Err(IdError::ExtraBits));
-        assert_eq!(Id::new(1, 0), Err(IdError::BadLength { found: 0, expected: 0 }));
+        assert_eq!(
+            Id::new(1, 0),
+            Err(IdError::BadLength {
+                found: 0,
+                expected: 0
+            })
+        );
     }
 
     #[test]

@@ -36,7 +36,12 @@ pub struct SchmittParams {
 
 impl Default for SchmittParams {
     fn default() -> Self {
-        SchmittParams { window: 7, k1: 2.0, k2: 4.0, bit_period_ns: crate::DEFAULT_BIT_PERIOD_NS }
+        SchmittParams {
+            window: 7,
+            k1: 2.0,
+            k2: 4.0,
+            bit_period_ns: crate::DEFAULT_BIT_PERIOD_NS,
+        }
     }
 }
 
@@ -66,7 +71,10 @@ impl fmt::Display for SchmittError {
                 write!(f, "window {window} is outside 1..={MAX_WINDOW}")
             }
             SchmittError::BadThresholds { k1, k2 } => {
-                write!(f, "thresholds k1 = {k1}, k2 = {k2}: need finite values with k1 <= k2")
+                write!(
+                    f,
+                    "thresholds k1 = {k1}, k2 = {k2}: need finite values with k1 <= k2"
+                )
             }
             SchmittError::ZeroBitPeriod => write!(f, "bit period must be positive"),
         }
@@ -102,10 +110,15 @@ impl SchmittDecoder {
     /// A decoder with validated parameters.
     pub fn new(params: SchmittParams) -> Result<SchmittDecoder, SchmittError> {
         if params.window == 0 || params.window > MAX_WINDOW {
-            return Err(SchmittError::BadWindow { window: params.window });
+            return Err(SchmittError::BadWindow {
+                window: params.window,
+            });
         }
         if !params.k1.is_finite() || !params.k2.is_finite() || params.k1 > params.k2 {
-            return Err(SchmittError::BadThresholds { k1: params.k1, k2: params.k2 });
+            return Err(SchmittError::BadThresholds {
+                k1: params.k1,
+                k2: params.k2,
+            });
         }
         if params.bit_period_ns == 0 {
             return Err(SchmittError::ZeroBitPeriod);
@@ -157,7 +170,11 @@ impl SchmittDecoder {
 
     /// Feeds one soft estimate in `[0, 1]` (clamped; NaN counts as `0.5`).
     pub fn push_soft(&mut self, t_ns: u64, estimate: f32, mut emit: impl FnMut(BitEvent)) {
-        let v = if estimate.is_nan() { 0.5 } else { estimate.clamp(0.0, 1.0) };
+        let v = if estimate.is_nan() {
+            0.5
+        } else {
+            estimate.clamp(0.0, 1.0)
+        };
         let w = self.params.window;
         self.ring[self.head] = v;
         self.head = (self.head + 1) % w;
@@ -180,7 +197,11 @@ impl SchmittDecoder {
             self.t_change = t_ns;
             self.copies = 1;
             if let Some(bit) = new {
-                emit(BitEvent { bit, t_ns, change: true });
+                emit(BitEvent {
+                    bit,
+                    t_ns,
+                    change: true,
+                });
             }
         } else if let Some(bit) = self.state {
             self.repeat_until(t_ns, bit, &mut emit);
@@ -193,11 +214,16 @@ impl SchmittDecoder {
         let since = t_ns.saturating_sub(self.t_change);
         let p = u128::from(self.params.bit_period_ns);
         let mut n = 0;
-        while n < MAX_REPEATS_PER_PUSH && 2 * u128::from(since) >= (2 * u128::from(self.copies) + 1) * p
+        while n < MAX_REPEATS_PER_PUSH
+            && 2 * u128::from(since) >= (2 * u128::from(self.copies) + 1) * p
         {
             self.copies += 1;
             n += 1;
-            emit(BitEvent { bit, t_ns, change: false });
+            emit(BitEvent {
+                bit,
+                t_ns,
+                change: false,
+            });
         }
     }
 }
@@ -240,7 +266,8 @@ mod tests {
         let n = s.len();
         // Some rotation of the id, repeated `loops` times, appears in the bit string.
         (0..n).any(|k| {
-            bits.windows(n * loops).any(|w| w.iter().enumerate().all(|(i, &b)| b == s[(i + k) % n]))
+            bits.windows(n * loops)
+                .any(|w| w.iter().enumerate().all(|(i, &b)| b == s[(i + k) % n]))
         })
     }
 
@@ -249,8 +276,19 @@ mod tests {
         let id = Id::parse("000100110010").unwrap();
         let mut out = [0u8; 512];
         // 10 loops = 8.4 s = 840 frames.
-        let len = run(&id, LineCode::default(), 840, |_| false, |_| false, &mut out);
-        assert!(contains_loops(&out[..len], &id, 9), "{:?}", core::str::from_utf8(&out[..len]));
+        let len = run(
+            &id,
+            LineCode::default(),
+            840,
+            |_| false,
+            |_| false,
+            &mut out,
+        );
+        assert!(
+            contains_loops(&out[..len], &id, 9),
+            "{:?}",
+            core::str::from_utf8(&out[..len])
+        );
         // Roughly one bit per 70 ms, minus the start-up of the window.
         assert!((115..=121).contains(&len), "len {len}");
     }
@@ -260,15 +298,33 @@ mod tests {
         // One wrong estimate in 29 frames (about one per four bits) is absorbed by the window.
         let id = Id::parse("000100110010").unwrap();
         let mut out = [0u8; 512];
-        let len = run(&id, LineCode::default(), 840, |i| i % 29 == 5, |_| false, &mut out);
-        assert!(contains_loops(&out[..len], &id, 9), "{:?}", core::str::from_utf8(&out[..len]));
+        let len = run(
+            &id,
+            LineCode::default(),
+            840,
+            |i| i % 29 == 5,
+            |_| false,
+            &mut out,
+        );
+        assert!(
+            contains_loops(&out[..len], &id, 9),
+            "{:?}",
+            core::str::from_utf8(&out[..len])
+        );
     }
 
     #[test]
     fn missed_frames_are_bridged_by_repetitions() {
         let id = Id::parse("000100110010").unwrap();
         let mut out = [0u8; 512];
-        let len = run(&id, LineCode::default(), 840, |_| false, |i| i % 10 == 3, &mut out);
+        let len = run(
+            &id,
+            LineCode::default(),
+            840,
+            |_| false,
+            |i| i % 10 == 3,
+            &mut out,
+        );
         assert!(contains_loops(&out[..len], &id, 8));
     }
 
@@ -277,12 +333,18 @@ mod tests {
         // With the beacon 1% slow, runs of equal bits last longer than the decoder's period
         // predicts; over short ids the decoder stays aligned for several loops.
         let id = Id::parse("000101010100").unwrap();
-        let slow = LineCode { bit_period_ns: 70_700_000, phase_ns: 0 };
+        let slow = LineCode {
+            bit_period_ns: 70_700_000,
+            phase_ns: 0,
+        };
         let mut out = [0u8; 512];
         let len = run(&id, slow, 840, |_| false, |_| false, &mut out);
         assert!(contains_loops(&out[..len], &id, 5));
         // A 1% faster clock: still decodes loops.
-        let fast = LineCode { bit_period_ns: 69_300_000, phase_ns: 0 };
+        let fast = LineCode {
+            bit_period_ns: 69_300_000,
+            phase_ns: 0,
+        };
         let len = run(&id, fast, 840, |_| false, |_| false, &mut out);
         assert!(contains_loops(&out[..len], &id, 5));
     }
@@ -317,8 +379,22 @@ mod tests {
         push(&mut d, 12 * FRAME, false);
         assert_eq!(d.state(), Some(false)); // sum 1 < 2
         let _ = n;
-        assert_eq!(bits[0], Some(BitEvent { bit: true, t_ns: 6 * FRAME, change: true }));
-        assert_eq!(bits[1], Some(BitEvent { bit: false, t_ns: 12 * FRAME, change: true }));
+        assert_eq!(
+            bits[0],
+            Some(BitEvent {
+                bit: true,
+                t_ns: 6 * FRAME,
+                change: true
+            })
+        );
+        assert_eq!(
+            bits[1],
+            Some(BitEvent {
+                bit: false,
+                t_ns: 12 * FRAME,
+                change: true
+            })
+        );
         assert_eq!(bits[2], None);
     }
 
@@ -339,19 +415,46 @@ mod tests {
 
     #[test]
     fn bad_params_are_rejected() {
-        let p = SchmittParams { window: 0, ..Default::default() };
-        assert_eq!(SchmittDecoder::new(p).unwrap_err(), SchmittError::BadWindow { window: 0 });
-        let p = SchmittParams { window: 33, ..Default::default() };
+        let p = SchmittParams {
+            window: 0,
+            ..Default::default()
+        };
+        assert_eq!(
+            SchmittDecoder::new(p).unwrap_err(),
+            SchmittError::BadWindow { window: 0 }
+        );
+        let p = SchmittParams {
+            window: 33,
+            ..Default::default()
+        };
         assert!(SchmittDecoder::new(p).is_err());
-        let p = SchmittParams { k1: 5.0, k2: 4.0, ..Default::default() };
-        assert!(matches!(SchmittDecoder::new(p), Err(SchmittError::BadThresholds { .. })));
-        let p = SchmittParams { bit_period_ns: 0, ..Default::default() };
-        assert_eq!(SchmittDecoder::new(p).unwrap_err(), SchmittError::ZeroBitPeriod);
+        let p = SchmittParams {
+            k1: 5.0,
+            k2: 4.0,
+            ..Default::default()
+        };
+        assert!(matches!(
+            SchmittDecoder::new(p),
+            Err(SchmittError::BadThresholds { .. })
+        ));
+        let p = SchmittParams {
+            bit_period_ns: 0,
+            ..Default::default()
+        };
+        assert_eq!(
+            SchmittDecoder::new(p).unwrap_err(),
+            SchmittError::ZeroBitPeriod
+        );
     }
 
     #[test]
     fn huge_gaps_do_not_overflow() {
-        let p = SchmittParams { window: 1, k1: 0.5, k2: 0.5, ..Default::default() };
+        let p = SchmittParams {
+            window: 1,
+            k1: 0.5,
+            k2: 0.5,
+            ..Default::default()
+        };
         let mut d = SchmittDecoder::new(p).unwrap();
         let mut count = 0u32;
         d.push(0, true, |_| count += 1);

@@ -20,7 +20,10 @@ pub struct LineCode {
 
 impl Default for LineCode {
     fn default() -> Self {
-        LineCode { bit_period_ns: DEFAULT_BIT_PERIOD_NS, phase_ns: 0 }
+        LineCode {
+            bit_period_ns: DEFAULT_BIT_PERIOD_NS,
+            phase_ns: 0,
+        }
     }
 }
 
@@ -73,7 +76,10 @@ mod tests {
     #[test]
     fn phase_shifts_the_loop() {
         let id = Id::parse("000100110010").unwrap();
-        let code = LineCode { bit_period_ns: 70_000_000, phase_ns: 3 * 70_000_000 };
+        let code = LineCode {
+            bit_period_ns: 70_000_000,
+            phase_ns: 3 * 70_000_000,
+        };
         assert_eq!(code.bit_index_at(&id, 0), 3);
         assert_eq!(symbol_at(&id, &code, 0), Symbol::One);
         assert_eq!(code.next_edge_after(0), 70_000_000);
@@ -84,7 +90,10 @@ mod tests {
     #[test]
     fn degenerate_timing_does_not_panic() {
         let id = Id::parse("01").unwrap();
-        let code = LineCode { bit_period_ns: 0, phase_ns: u64::MAX };
+        let code = LineCode {
+            bit_period_ns: 0,
+            phase_ns: u64::MAX,
+        };
         let _ = symbol_at(&id, &code, u64::MAX);
         assert_eq!(code.next_edge_after(u64::MAX), u64::MAX);
     }

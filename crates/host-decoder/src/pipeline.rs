@@ -748,7 +748,11 @@ fn update_track(tr: &mut Track, t: u64, dt: f64, d: &Detection, cfg: &DecoderCon
     if sw.soft_bits && !sw.clock_recovery {
         // Running mean magnitude of the soft estimates (the clock path keeps its own per slot).
         let a = est.abs();
-        tr.soft_scale = if tr.soft_scale == 0.0 { a } else { 0.98 * tr.soft_scale + 0.02 * a };
+        tr.soft_scale = if tr.soft_scale == 0.0 {
+            a
+        } else {
+            0.98 * tr.soft_scale + 0.02 * a
+        };
     }
     let soft_scale = tr.soft_scale;
     match &mut tr.decoder {
@@ -930,8 +934,19 @@ fn append_bit(tr: &mut Track, bit: bool, t: u64, ids: &[Id], likelihood: bool, p
 
 /// Final bits of a clock-recovery track: recut with the final clock estimate.
 fn finish_track(tr: &mut Track, _cfg: &DecoderConfig, _ids: &[Id]) {
-    let Track { decoder, bits, bit_t_ns, .. } = tr;
-    if let BitDecoder::Clock { bank, samples, slots, .. } = decoder {
+    let Track {
+        decoder,
+        bits,
+        bit_t_ns,
+        ..
+    } = tr;
+    if let BitDecoder::Clock {
+        bank,
+        samples,
+        slots,
+        ..
+    } = decoder
+    {
         if samples.is_empty() {
             return;
         }
