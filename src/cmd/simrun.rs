@@ -2,30 +2,22 @@
 
 use beacon_sim::{FrameTruth, Simulator};
 use host_decoder::capture::Frame;
-use host_decoder::eval::{TruthBeacon, TruthFrame, TruthVehicle};
+use host_decoder::eval::TruthFrame;
 use rayon::prelude::*;
 
 /// Frames rendered per batch; one batch renders while the previous one is decoded.
 const BATCH: usize = 16;
 
-/// The subset of the simulator's ground truth that evaluation needs.
+/// The subset of the simulator's ground truth that evaluation needs (the same fields the
+/// simulator writes on `/irbeacon/ground_truth`).
 pub fn truth_frame(t: &FrameTruth) -> TruthFrame {
-    TruthFrame {
-        t_ns: t.t_ns,
-        vehicle: TruthVehicle {
-            x: t.vehicle.x,
-            y: t.vehicle.y,
+    host_decoder::eval::truth_from_json(&serde_json::to_value(t).unwrap_or_default()).unwrap_or(
+        TruthFrame {
+            t_ns: t.t_ns,
+            vehicle: Default::default(),
+            beacons: Vec::new(),
         },
-        beacons: t
-            .beacons
-            .iter()
-            .map(|b| TruthBeacon {
-                id: b.id.clone(),
-                pixel: if b.in_view { b.pixel } else { None },
-                distance_m: b.distance_m,
-            })
-            .collect(),
-    }
+    )
 }
 
 type Batch = Vec<(Vec<u8>, FrameTruth)>;

@@ -4,7 +4,7 @@
 use beacon_core::Id;
 use beacon_sim::{Lighting, Scenario, Simulator};
 use host_decoder::capture::Frame;
-use host_decoder::eval::{error_bits, evaluate, TruthBeacon, TruthFrame, TruthVehicle};
+use host_decoder::eval::{error_bits, evaluate, truth_from_json, TruthFrame};
 use host_decoder::{Decoder, DecoderConfig, Report};
 
 use crate::util::{irbeacon, shared_fixture, stderr, stdout};
@@ -30,22 +30,7 @@ fn simulate_and_decode(sc: Scenario, seed: u64) -> (Report, Report, Vec<TruthFra
         let f = Frame::new_checked(i, t.t_ns, w, h, w, &buf).unwrap();
         paper.process(&f);
         robust.process(&f);
-        truth.push(TruthFrame {
-            t_ns: t.t_ns,
-            vehicle: TruthVehicle {
-                x: t.vehicle.x,
-                y: t.vehicle.y,
-            },
-            beacons: t
-                .beacons
-                .iter()
-                .map(|b| TruthBeacon {
-                    id: b.id.clone(),
-                    pixel: if b.in_view { b.pixel } else { None },
-                    distance_m: b.distance_m,
-                })
-                .collect(),
-        });
+        truth.push(truth_from_json(&serde_json::to_value(&t).unwrap()).unwrap());
     }
     (paper.report("paper"), robust.report("robust"), truth)
 }

@@ -85,6 +85,21 @@ pub struct TruthBeacon {
     pub pixel: Option<[f64; 2]>,
     /// Distance from the camera, metres.
     pub distance_m: f64,
+    /// Whether it can be seen (front towards the camera, centre in the image); a beacon not
+    /// in view is never associated with a track.
+    #[serde(default = "yes")]
+    pub in_view: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl TruthBeacon {
+    /// The projected centre if the beacon is in view.
+    pub fn visible_pixel(&self) -> Option<[f64; 2]> {
+        self.pixel.filter(|_| self.in_view)
+    }
 }
 
 /// One frame of ground truth.
@@ -96,6 +111,11 @@ pub struct TruthFrame {
     pub vehicle: TruthVehicle,
     /// The beacons.
     pub beacons: Vec<TruthBeacon>,
+}
+
+/// Reads one frame of ground truth from the JSON the simulator writes (extra fields ignored).
+pub fn truth_from_json(v: &serde_json::Value) -> Result<TruthFrame, serde_json::Error> {
+    TruthFrame::deserialize(v)
 }
 
 /// A recognition located in time and space.
@@ -161,7 +181,7 @@ pub fn assign_tracks(report: &Report, truth: &[TruthFrame], radius_px: f64) -> V
                 let near = f
                     .beacons
                     .iter()
-                    .filter_map(|b| b.pixel.map(|p| (b, (p[0] - x).hypot(p[1] - y))))
+                    .filter_map(|b| b.visible_pixel().map(|p| (b, (p[0] - x).hypot(p[1] - y))))
                     .filter(|(_, d)| *d <= radius_px)
                     .min_by(|a, b| a.1.total_cmp(&b.1));
                 if let Some((b, _)) = near {
@@ -192,7 +212,7 @@ pub fn evaluate(report: &Report, truth: &[TruthFrame], radius_px: f64) -> Captur
     }
     for f in truth {
         for (i, b) in f.beacons.iter().enumerate() {
-            if b.pixel.is_some() {
+            if b.visible_pixel().is_some() {
                 if let Some(e) = beacons.get_mut(i) {
                     e.frames_in_view += 1;
                 }
@@ -298,11 +318,13 @@ mod tests {
                         id: "000100110010".into(),
                         pixel: Some([100.0, 100.0]),
                         distance_m: 60.0,
+                        in_view: true,
                     },
                     TruthBeacon {
                         id: "010100100110".into(),
                         pixel: Some([300.0, 100.0]),
                         distance_m: 80.0,
+                        in_view: true,
                     },
                 ],
             })
