@@ -42,6 +42,10 @@ pub struct IdParams {
     /// well (see [`IdScorer::push_consistency`]): 16 random bits match one of three ids with
     /// at most one error in 1 % of glint tracks, but such tracks do not hold one sign per bit.
     pub min_consistency: f64,
+    /// Factor by which the evidence of earlier bits fades with each new bit (0.98: about the
+    /// last 50 bits count), so that the noisy bits of a track that started far away do not
+    /// keep it unidentified once the beacon is near and clear.
+    pub memory: f64,
     /// Bits from which the likelihood alone decides (32 random bits match one of three ids
     /// with at most three errors in 0.005 % of tracks).
     pub consistency_bits: usize,
@@ -55,6 +59,7 @@ impl Default for IdParams {
             min_bits: 16,
             min_consistency: 0.7,
             consistency_bits: 32,
+            memory: 0.98,
         }
     }
 }
@@ -127,8 +132,9 @@ impl IdScorer {
     /// Adds one bit's sign agreement: `|sum of its samples|` and `sum of |samples|`. Their
     /// ratio over all bits is 1 for a clean beacon and about `1/sqrt(n)` for noise.
     pub fn push_consistency(&mut self, agree: f64, total: f64) {
-        self.agree += agree.abs();
-        self.total += total.abs();
+        let m = self.params.memory;
+        self.agree = self.agree * m + agree.abs();
+        self.total = self.total * m + total.abs();
     }
 
     /// Sign agreement of the samples within bits so far (1 when never measured).
@@ -147,13 +153,15 @@ impl IdScorer {
             return;
         }
         let bit = soft > 0.0;
+        let m = self.params.memory;
         for (e, &(word, len)) in self.errors.iter_mut().zip(&self.expected) {
+            *e *= m;
             let k = index.rem_euclid(i64::from(len)) as u8;
             if ((word >> (len - 1 - k)) & 1 == 1) != bit {
                 *e += w;
             }
         }
-        self.weight += w;
+        self.weight = self.weight * m + w;
         self.bits += 1;
     }
 
@@ -244,7 +252,8 @@ mod tests {
         }
         let d = s.decision().unwrap();
         assert_eq!((d.id, d.rotation), (0, 5));
-        assert_eq!(d.errors, 1.0);
+        // The one error, faded by the 16 bits that came after it.
+        assert!((d.errors - 0.98f64.powi(16)).abs() < 1e-9, "{d:?}");
         // One loop against the neighbour id B2 is not enough evidence with an error in it.
         let mut s2 = s.clone();
         for k in 24..60i64 {
