@@ -2,7 +2,7 @@
 //!
 //! Two methods: the paper's ([`exact_match`]: the last 12 bits equal a rotation of a known
 //! id) and a likelihood over every rotation of every known id ([`IdScorer`]), accumulated
-//! over all loops seen. The scorer counts, for each (id, rotation), the confidence-weighted
+//! over the loops seen (older bits fading). The scorer counts, for each (id, rotation), the confidence-weighted
 //! disagreements between the decoded soft bits and what that id would have shown, turns them
 //! into a posterior under a binary symmetric channel whose error rate is estimated from the
 //! best hypothesis, and sums rotations per id. A track is identified when the posterior of the
@@ -91,6 +91,8 @@ pub struct IdScorer {
     expected: Vec<(u16, u8)>,
     errors: Vec<f64>,
     weight: f64,
+    /// Sum of the weights without fading: how much evidence the track has shown in all.
+    seen: f64,
     bits: usize,
     agree: f64,
     total: f64,
@@ -114,6 +116,7 @@ impl IdScorer {
             expected,
             errors,
             weight: 0.0,
+            seen: 0.0,
             bits: 0,
             agree: 0.0,
             total: 0.0,
@@ -124,6 +127,7 @@ impl IdScorer {
     pub fn reset(&mut self) {
         self.errors.iter_mut().for_each(|e| *e = 0.0);
         self.weight = 0.0;
+        self.seen = 0.0;
         self.bits = 0;
         self.agree = 0.0;
         self.total = 0.0;
@@ -162,6 +166,7 @@ impl IdScorer {
             }
         }
         self.weight = self.weight * m + w;
+        self.seen += w;
         self.bits += 1;
     }
 
@@ -196,10 +201,10 @@ impl IdScorer {
         let confidence = mine / total;
         let rate = emin / self.weight.max(1e-9);
         // Bits count by their weight: a few strong bits among many faint ones are few bits.
-        let identified = self.weight >= self.params.min_bits as f64
+        let identified = self.seen >= self.params.min_bits as f64
             && confidence >= self.params.min_confidence
             && rate <= self.params.tolerance
-            && (self.weight >= self.params.consistency_bits as f64
+            && (self.seen >= self.params.consistency_bits as f64
                 || self.consistency() >= self.params.min_consistency);
         Some(Decision {
             id,
