@@ -199,17 +199,22 @@ struct StandstillRow {
     eval: CaptureEval,
 }
 
-fn standstill(a: StandstillArgs) -> Result<ExitCode> {
-    let c = &a.common;
+/// Every standstill distance simulated once and decoded in every mode of `c`.
+fn standstill_rows(
+    distances: &[f64],
+    seconds: f64,
+    c: &Common,
+    label: &str,
+) -> Result<Vec<StandstillRow>> {
     let ids = paper_ids();
     let modes = c.modes();
     let configs: Vec<DecoderConfig> = modes.iter().map(|m| m.1.clone()).collect();
-    let progress = super::progress_bar(Some(a.distances.len()), "standstill");
-    let rows: Vec<Result<Vec<StandstillRow>>> = simrun::parallel_map(&a.distances, |&d| {
+    let progress = super::progress_bar(Some(distances.len()), label);
+    let rows: Vec<Result<Vec<StandstillRow>>> = simrun::parallel_map(distances, |&d| {
         if !(d > 1.0 && d < 2000.0) {
             bail!("distance {d} m is outside (1, 2000)");
         }
-        let sc = c.apply(Scenario::standstill(d, a.seconds, c.lighting()));
+        let sc = c.apply(Scenario::standstill(d, seconds, c.lighting()));
         let (reps, truth) = run_sim(sc, c.seed, &configs, &ids)?;
         progress.inc(1);
         Ok(reps
@@ -223,12 +228,17 @@ fn standstill(a: StandstillArgs) -> Result<ExitCode> {
             .collect())
     });
     progress.finish_and_clear();
-    let rows: Vec<StandstillRow> = rows
+    Ok(rows
         .into_iter()
         .collect::<Result<Vec<_>>>()?
         .into_iter()
         .flatten()
-        .collect();
+        .collect())
+}
+
+fn standstill(a: StandstillArgs) -> Result<ExitCode> {
+    let c = &a.common;
+    let rows = standstill_rows(&a.distances, a.seconds, c, "standstill")?;
     println!(
         "Table I (standstill, {}, {:.1} s, seed {}): one beacon 000100110010",
         if c.night { "night" } else { "day" },
@@ -479,45 +489,27 @@ fn range(a: RangeArgs) -> Result<ExitCode> {
         distances.push(d);
         d += a.step;
     }
-    let ids = paper_ids();
-    let modes = c.modes();
-    let configs: Vec<DecoderConfig> = modes.iter().map(|m| m.1.clone()).collect();
-    let progress = super::progress_bar(Some(distances.len()), "range");
-    let rows: Vec<Result<Vec<RangeRow>>> = simrun::parallel_map(&distances, |&d| {
-        let sc = c.apply(Scenario::standstill(d, a.seconds, c.lighting()));
-        let (reps, truth) = run_sim(sc, c.seed, &configs, &ids)?;
-        progress.inc(1);
-        Ok(reps
-            .iter()
-            .zip(&modes)
-            .map(|(r, m)| {
-                let e = evaluate(r, &truth, ASSOC_RADIUS_PX);
-                let b = &e.beacons[0];
-                RangeRow {
-                    distance_m: d,
-                    mode: m.0.into(),
-                    ber: if b.bits > 0 {
-                        b.error_bits as f64 / b.bits as f64
-                    } else {
-                        f64::NAN
-                    },
-                    detection_rate: if b.frames_in_view > 0 {
-                        b.detections as f64 / b.frames_in_view as f64
-                    } else {
-                        0.0
-                    },
-                    first_id_s: b.first.map(|f| f.t_s),
-                    wrong: e.wrong_identifications,
-                }
-            })
-            .collect())
-    });
-    progress.finish_and_clear();
-    let rows: Vec<RangeRow> = rows
+    let rows: Vec<RangeRow> = standstill_rows(&distances, a.seconds, c, "range")?
         .into_iter()
-        .collect::<Result<Vec<_>>>()?
-        .into_iter()
-        .flatten()
+        .map(|r| {
+            let b = &r.eval.beacons[0];
+            RangeRow {
+                distance_m: r.distance_m,
+                ber: if b.bits > 0 {
+                    b.error_bits as f64 / b.bits as f64
+                } else {
+                    f64::NAN
+                },
+                detection_rate: if b.frames_in_view > 0 {
+                    b.detections as f64 / b.frames_in_view as f64
+                } else {
+                    0.0
+                },
+                first_id_s: b.first.map(|f| f.t_s),
+                wrong: r.eval.wrong_identifications,
+                mode: r.mode,
+            }
+        })
         .collect();
     println!(
         "Range ({}, {:.1} s per distance, seed {})",
