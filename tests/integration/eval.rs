@@ -1,0 +1,79 @@
+//! `irbeacon eval` end to end on short simulations: tables, JSON, the range plot, bad input.
+
+use crate::util::{irbeacon, stderr, stdout};
+
+#[test]
+fn standstill_table_and_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("t1.json");
+    let o = irbeacon(&[
+        "eval",
+        "standstill",
+        "--distances",
+        "60",
+        "--seconds",
+        "2",
+        "--night",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.contains("Table I (standstill, night"), "{out}");
+    let rows: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 2, "one row per mode");
+    for r in rows {
+        let b = &r["eval"]["beacons"][0];
+        assert_eq!(b["id"], "000100110010");
+        assert_eq!(b["error_bits"], 0, "{r}");
+        assert!(b["bits"].as_u64().unwrap() >= 20, "{r}");
+        assert!(!b["first"].is_null(), "{r}");
+    }
+}
+
+#[test]
+fn range_writes_a_plot() {
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("range.svg");
+    let o = irbeacon(&[
+        "eval",
+        "range",
+        "--from",
+        "50",
+        "--to",
+        "60",
+        "--step",
+        "10",
+        "--seconds",
+        "1.5",
+        "--plot",
+        svg.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        stdout(&o)
+            .lines()
+            .filter(|l| l.trim_start().starts_with("50 ") || l.trim_start().starts_with("60 "))
+            .count(),
+        4
+    );
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(
+        text.starts_with("<svg") && text.contains("bit error rate"),
+        "{}",
+        &text[..200.min(text.len())]
+    );
+}
+
+#[test]
+fn bad_arguments_exit_2() {
+    for args in [
+        &["eval", "standstill", "--distances", "0.5"][..],
+        &["eval", "range", "--from", "100", "--to", "50"][..],
+        &["eval", "drive", "--mode", "fast"][..],
+    ] {
+        let o = irbeacon(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+    }
+}
