@@ -77,3 +77,18 @@ fn bad_arguments_exit_2() {
         assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
     }
 }
+
+#[test]
+fn demo_passes_and_writes_its_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("demo.json");
+    let o = irbeacon(&["demo", "--quiet", "--json", json.to_str().unwrap()]);
+    let out = stdout(&o);
+    assert!(o.status.success(), "{out}\n{}", stderr(&o));
+    assert!(out.contains("verdict: PASS"), "{out}");
+    let rep: host_decoder::Report = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(rep.frames, 2270);
+    for id in beacon_core::PAPER_IDS {
+        assert!(rep.tracks_of(id).next().is_some(), "{id} not identified");
+    }
+}
