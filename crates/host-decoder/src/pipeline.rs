@@ -230,6 +230,7 @@ impl DecoderConfig {
     }
 }
 
+#[derive(Clone)]
 enum BitDecoder {
     Schmitt {
         dec: SchmittDecoder,
@@ -243,6 +244,7 @@ enum BitDecoder {
 }
 
 /// A track and everything decoded on it.
+#[derive(Clone)]
 pub struct Track {
     /// Track number.
     pub number: u64,
@@ -520,7 +522,7 @@ impl Decoder {
                     self.track_used.remove(i);
                     let mut tr = self.active.remove(i);
                     if tr.confirmed || !sw.predictive_tracker {
-                        finish_track(&mut tr, &self.cfg, &self.ids);
+                        finish_track(&mut tr);
                         self.closed.push(tr);
                     } else {
                         self.spare.push(tr);
@@ -571,8 +573,8 @@ impl Decoder {
             .iter()
             .filter(|t| t.confirmed || !self.cfg.switches.predictive_tracker)
         {
-            let mut tr2 = clone_for_report(tr);
-            finish_track(&mut tr2, &self.cfg, &self.ids);
+            let mut tr2 = tr.clone();
+            finish_track(&mut tr2);
             tracks.push(track_report(&tr2, &self.ids, &self.cfg));
         }
         tracks.sort_by_key(|t| t.track);
@@ -584,46 +586,6 @@ impl Decoder {
             tracks,
             ids: self.ids.iter().map(|i| i.to_string()).collect(),
         }
-    }
-}
-
-fn clone_for_report(tr: &Track) -> Track {
-    Track {
-        number: tr.number,
-        first_t_ns: tr.first_t_ns,
-        last_t_ns: tr.last_t_ns,
-        path: tr.path.clone(),
-        estimates: tr.estimates.clone(),
-        bits: tr.bits.clone(),
-        bit_t_ns: tr.bit_t_ns.clone(),
-        recognitions: tr.recognitions.clone(),
-        recog_ids: tr.recog_ids.clone(),
-        since_recog: tr.since_recog,
-        x: tr.x,
-        y: tr.y,
-        vx: tr.vx,
-        vy: tr.vy,
-        mean_pixels: tr.mean_pixels,
-        missed: tr.missed,
-        decoder: match &tr.decoder {
-            BitDecoder::Schmitt { dec } => BitDecoder::Schmitt { dec: dec.clone() },
-            BitDecoder::Clock {
-                bank,
-                samples,
-                cutter,
-                slots,
-            } => BitDecoder::Clock {
-                bank: bank.clone(),
-                samples: samples.clone(),
-                cutter: *cutter,
-                slots: slots.clone(),
-            },
-        },
-        scorer: tr.scorer.clone(),
-        soft_scale: tr.soft_scale,
-        scored: tr.scored,
-        decision: tr.decision,
-        confirmed: tr.confirmed,
     }
 }
 
@@ -933,7 +895,7 @@ fn append_bit(tr: &mut Track, bit: bool, t: u64, ids: &[Id], likelihood: bool, p
 }
 
 /// Final bits of a clock-recovery track: recut with the final clock estimate.
-fn finish_track(tr: &mut Track, _cfg: &DecoderConfig, _ids: &[Id]) {
+fn finish_track(tr: &mut Track) {
     let Track {
         decoder,
         bits,
