@@ -199,6 +199,30 @@ struct StandstillRow {
     eval: CaptureEval,
 }
 
+/// Simulates each job once (its scenario and seed, in parallel on all cores), decodes it with
+/// every configuration and evaluates each report: one `Vec` of evaluations per job, in
+/// configuration order.
+fn evaluate_jobs<J: Sync>(
+    jobs: &[J],
+    label: &str,
+    configs: &[DecoderConfig],
+    scenario: impl Fn(&J) -> Result<(Scenario, u64)> + Sync,
+) -> Result<Vec<Vec<CaptureEval>>> {
+    let ids = paper_ids();
+    let progress = super::progress_bar(Some(jobs.len()), label);
+    let results = simrun::parallel_map(jobs, |job| {
+        let (sc, seed) = scenario(job)?;
+        let (reps, truth) = run_sim(sc, seed, configs, &ids)?;
+        progress.inc(1);
+        Ok(reps
+            .iter()
+            .map(|r| evaluate(r, &truth, ASSOC_RADIUS_PX))
+            .collect())
+    });
+    progress.finish_and_clear();
+    results.into_iter().collect()
+}
+
 /// Every standstill distance simulated once and decoded in every mode of `c`.
 fn standstill_rows(
     distances: &[f64],
@@ -206,33 +230,29 @@ fn standstill_rows(
     c: &Common,
     label: &str,
 ) -> Result<Vec<StandstillRow>> {
-    let ids = paper_ids();
     let modes = c.modes();
     let configs: Vec<DecoderConfig> = modes.iter().map(|m| m.1.clone()).collect();
-    let progress = super::progress_bar(Some(distances.len()), label);
-    let rows: Vec<Result<Vec<StandstillRow>>> = simrun::parallel_map(distances, |&d| {
+    let evals = evaluate_jobs(distances, label, &configs, |&d| {
         if !(d > 1.0 && d < 2000.0) {
             bail!("distance {d} m is outside (1, 2000)");
         }
-        let sc = c.apply(Scenario::standstill(d, seconds, c.lighting()));
-        let (reps, truth) = run_sim(sc, c.seed, &configs, &ids)?;
-        progress.inc(1);
-        Ok(reps
-            .iter()
-            .zip(&modes)
-            .map(|(r, m)| StandstillRow {
-                distance_m: d,
-                mode: m.0.to_string(),
-                eval: evaluate(r, &truth, ASSOC_RADIUS_PX),
-            })
-            .collect())
-    });
-    progress.finish_and_clear();
-    Ok(rows
-        .into_iter()
-        .collect::<Result<Vec<_>>>()?
-        .into_iter()
-        .flatten()
+        Ok((
+            c.apply(Scenario::standstill(d, seconds, c.lighting())),
+            c.seed,
+        ))
+    })?;
+    Ok(distances
+        .iter()
+        .zip(evals)
+        .flat_map(|(&d, evs)| {
+            evs.into_iter()
+                .zip(&modes)
+                .map(move |(eval, m)| StandstillRow {
+                    distance_m: d,
+                    mode: m.0.to_string(),
+                    eval,
+                })
+        })
         .collect())
 }
 
@@ -314,35 +334,26 @@ fn paper_b1_first_m(lighting: &str) -> &'static str {
 }
 
 fn drive_rows(runs: u64, seed: u64, lights: &[Lighting], common: &Common) -> Result<Vec<DriveRow>> {
-    let ids = paper_ids();
     let modes = common.modes();
     let configs: Vec<DecoderConfig> = modes.iter().map(|m| m.1.clone()).collect();
     let jobs: Vec<(u64, Lighting)> = lights
         .iter()
         .flat_map(|&l| (0..runs).map(move |r| (r, l)))
         .collect();
-    let progress = super::progress_bar(Some(jobs.len()), "drive runs");
-    let rows: Vec<Result<Vec<DriveRow>>> = simrun::parallel_map(&jobs, |&(run, l)| {
-        let sc = common.apply(Scenario::drive(l));
-        let (reps, truth) = run_sim(sc, seed + run, &configs, &ids)?;
-        progress.inc(1);
-        Ok(reps
-            .iter()
-            .zip(&modes)
-            .map(|(r, m)| DriveRow {
+    let evals = evaluate_jobs(&jobs, "drive runs", &configs, |&(run, l)| {
+        Ok((common.apply(Scenario::drive(l)), seed + run))
+    })?;
+    Ok(jobs
+        .iter()
+        .zip(evals)
+        .flat_map(|(&(run, l), evs)| {
+            evs.into_iter().zip(&modes).map(move |(eval, m)| DriveRow {
                 run,
                 lighting: lighting_name(l).into(),
                 mode: m.0.into(),
-                eval: evaluate(r, &truth, ASSOC_RADIUS_PX),
+                eval,
             })
-            .collect())
-    });
-    progress.finish_and_clear();
-    Ok(rows
-        .into_iter()
-        .collect::<Result<Vec<_>>>()?
-        .into_iter()
-        .flatten()
+        })
         .collect())
 }
 
@@ -559,7 +570,6 @@ fn range(a: RangeArgs) -> Result<ExitCode> {
 
 fn ablation(a: AblationArgs) -> Result<ExitCode> {
     let c = &a.common;
-    let ids = paper_ids();
     let mut variants: Vec<(String, DecoderConfig)> = vec![("paper".into(), DecoderConfig::paper())];
     for name in Switches::NAMES {
         variants.push((
@@ -587,17 +597,9 @@ fn ablation(a: AblationArgs) -> Result<ExitCode> {
             c.seed + r,
         ));
     }
-    let progress = super::progress_bar(Some(jobs.len()), "ablation");
-    let results: Vec<Result<Vec<CaptureEval>>> = simrun::parallel_map(&jobs, |(_, sc, seed)| {
-        let (reps, truth) = run_sim(sc.clone(), *seed, &configs, &ids)?;
-        progress.inc(1);
-        Ok(reps
-            .iter()
-            .map(|r| evaluate(r, &truth, ASSOC_RADIUS_PX))
-            .collect())
-    });
-    progress.finish_and_clear();
-    let results: Vec<Vec<CaptureEval>> = results.into_iter().collect::<Result<_>>()?;
+    let results = evaluate_jobs(&jobs, "ablation", &configs, |(_, sc, seed)| {
+        Ok((sc.clone(), *seed))
+    })?;
     println!("Ablation ({}, seed {}): error bits / bits decoded; drive: B1 first recognition distance, wrong ids", lighting_name(c.lighting()), c.seed);
     let mut head = format!("| {:<22} |", "variant");
     for (name, _, _) in &jobs {
