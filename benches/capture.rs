@@ -6,11 +6,11 @@
 
 use std::hint::black_box;
 
-use beacon_sim::{Lighting, Scenario, Simulator};
-use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use host_decoder::capture::{
+use beacon_capture::{
     CaptureWriter, Compression, FrameSource, McapCapture, OpenOptions, WriterOptions,
 };
+use beacon_sim::{Lighting, Scenario, Simulator};
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 
 const FRAMES: usize = 40;
 const START: usize = 600;

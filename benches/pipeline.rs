@@ -7,11 +7,11 @@
 
 use std::hint::black_box;
 
+use beacon_capture::Frame;
 use beacon_core::{Id, SchmittDecoder, SchmittParams, PAPER_IDS};
 use beacon_sim::{Lighting, Scenario, Simulator};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use host_decoder::bands::BandLabeller;
-use host_decoder::capture::Frame;
 use host_decoder::label::Labeller;
 use host_decoder::moments::{match_shapes_i1, Moments};
 use host_decoder::pipeline::{Decoder, DecoderConfig};

@@ -9,10 +9,10 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 
+use beacon_capture::Frame;
 use beacon_core::{Id, PAPER_IDS};
 use beacon_sim::{Lighting, Scenario, Simulator};
 use host_decoder::bands::BandLabeller;
-use host_decoder::capture::Frame;
 use host_decoder::detect::Detector;
 use host_decoder::pipeline::{Decoder, DecoderConfig};
 use host_decoder::reference::Reference;

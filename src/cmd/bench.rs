@@ -11,13 +11,13 @@ use std::process::{Command, ExitCode};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
+use beacon_capture::Frame;
+use beacon_capture::{
+    CaptureWriter, Compression, FrameSource, McapCapture, OpenOptions, WriterOptions,
+};
 use beacon_core::{Id, PAPER_IDS};
 use beacon_sim::{Lighting, Scenario, Simulator};
 use host_decoder::bands::BandLabeller;
-use host_decoder::capture::Frame;
-use host_decoder::capture::{
-    CaptureWriter, Compression, FrameSource, McapCapture, OpenOptions, WriterOptions,
-};
 use host_decoder::detect::{estimate_background, Detector};
 use host_decoder::label::Labeller;
 use host_decoder::pipeline::{Decoder, DecoderConfig, Mode};

@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
+use beacon_capture::{open_capture, CaptureWriter, FrameSource, OpenOptions, WriterOptions};
 use beacon_core::Id;
-use host_decoder::capture::{open_capture, CaptureWriter, FrameSource, OpenOptions, WriterOptions};
 use host_decoder::pipeline::{Decoder, DecoderConfig, Mode, Switches};
 use host_decoder::reference::Reference;
 use host_decoder::Report;
@@ -262,11 +262,11 @@ type Packed = (usize, u64, u32, u32, Vec<u8>);
 /// few recycled buffers; `f` returns `false` to stop early.
 pub fn for_each_frame_overlapped<S: FrameSource + Send>(
     frames: &mut S,
-    f: impl FnMut(&host_decoder::capture::Frame<'_>) -> Result<bool>,
+    f: impl FnMut(&beacon_capture::Frame<'_>) -> Result<bool>,
 ) -> Result<()> {
     use std::sync::mpsc::sync_channel;
     const DEPTH: usize = 3;
-    let (full_tx, full_rx) = sync_channel::<Result<Packed, host_decoder::Error>>(DEPTH);
+    let (full_tx, full_rx) = sync_channel::<Result<Packed, beacon_capture::Error>>(DEPTH);
     let (free_tx, free_rx) = sync_channel::<Vec<u8>>(DEPTH + 1);
     for _ in 0..=DEPTH {
         let _ = free_tx.send(Vec::new());
@@ -298,13 +298,13 @@ pub fn for_each_frame_overlapped<S: FrameSource + Send>(
 }
 
 fn consume(
-    full_rx: std::sync::mpsc::Receiver<Result<Packed, host_decoder::Error>>,
+    full_rx: std::sync::mpsc::Receiver<Result<Packed, beacon_capture::Error>>,
     free_tx: std::sync::mpsc::SyncSender<Vec<u8>>,
-    mut f: impl FnMut(&host_decoder::capture::Frame<'_>) -> Result<bool>,
+    mut f: impl FnMut(&beacon_capture::Frame<'_>) -> Result<bool>,
 ) -> Result<()> {
     for msg in full_rx {
         let (index, t_ns, w, h, buf) = msg?;
-        let frame = host_decoder::capture::Frame::new_checked(index, t_ns, w, h, w, &buf)?;
+        let frame = beacon_capture::Frame::new_checked(index, t_ns, w, h, w, &buf)?;
         let go = f(&frame)?;
         let _ = free_tx.send(buf);
         if !go {

@@ -6,9 +6,9 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use beacon_capture::{CaptureWriter, Compression, WriterOptions};
 use beacon_core::Id;
 use beacon_sim::{Lighting, Scenario, Simulator};
-use host_decoder::capture::{CaptureWriter, Compression, WriterOptions};
 use host_decoder::eval::{evaluate, CaptureEval};
 use host_decoder::pipeline::{Decoder, DecoderConfig};
 

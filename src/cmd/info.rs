@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
-use host_decoder::capture::{open_capture, Capture, FrameSource, OpenOptions};
+use beacon_capture::{open_capture, Capture, FrameSource, OpenOptions};
 use serde_json::json;
 
 /// Arguments of `irbeacon info`.

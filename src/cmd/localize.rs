@@ -13,13 +13,13 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
+use beacon_capture::{open_capture, FrameSource, OpenOptions};
 use beacon_core::Id;
 use beacon_localize::{
     BeaconMap, Camera, Distortion, EnuFrame, Evaluator, Intrinsics, Localizer, LocalizerConfig,
     MapBeacon, MapOptions, Metrics, Mount, Observation, PoseEstimate, TruthPose,
 };
 use beacon_sim::{FrameTruth, Lighting, Scenario, Simulator};
-use host_decoder::capture::{open_capture, FrameSource, OpenOptions};
 use host_decoder::pipeline::{Decoder, DecoderConfig, Mode as DecoderMode, Switches};
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -177,8 +177,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let cap = open_capture(&a.capture, &opts)
         .with_context(|| format!("cannot open {}", a.capture.display()))?;
     let truth = match &cap {
-        host_decoder::capture::Capture::Mcap(m) => read_truth(m)?,
-        host_decoder::capture::Capture::Folder(_) => Vec::new(),
+        beacon_capture::Capture::Mcap(m) => read_truth(m)?,
+        beacon_capture::Capture::Folder(_) => Vec::new(),
     };
     let mut csv = match &a.csv {
         Some(p) => Some(CsvWriter::create(p)?),
@@ -277,7 +277,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
 
 /// The vehicle poses of the simulator's ground truth in a capture, with whether a beacon is
 /// in view (empty if it has none).
-fn read_truth(m: &host_decoder::capture::McapCapture) -> Result<Vec<(TruthPose, bool)>> {
+fn read_truth(m: &beacon_capture::McapCapture) -> Result<Vec<(TruthPose, bool)>> {
     let topic = "/irbeacon/ground_truth";
     if !m.channels().iter().any(|c| c.topic == topic) {
         return Ok(Vec::new());

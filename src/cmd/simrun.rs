@@ -1,7 +1,7 @@
 //! Streams simulated frames straight into decoders: rendering on all cores, decoding in order.
 
+use beacon_capture::Frame;
 use beacon_sim::{FrameTruth, Simulator};
-use host_decoder::capture::Frame;
 use host_decoder::eval::TruthFrame;
 use rayon::prelude::*;
 

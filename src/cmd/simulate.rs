@@ -5,8 +5,8 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
+use beacon_capture::{CaptureWriter, Compression, WriterOptions};
 use beacon_sim::{FrameTruth, Lighting, Scenario, Simulator};
-use host_decoder::capture::{CaptureWriter, Compression, WriterOptions};
 use rayon::prelude::*;
 
 /// Built-in scenarios.
@@ -173,7 +173,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let next_start = written + count;
         let (next_count, result) = rayon::join(
             || render(next_start, &mut spare),
-            || -> Result<(), host_decoder::Error> {
+            || -> Result<(), beacon_capture::Error> {
                 for (buf, truth) in &ready[..count] {
                     writer.write_frame(truth.t_ns, w, h, w, buf)?;
                     json.clear();

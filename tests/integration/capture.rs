@@ -4,10 +4,10 @@
 
 use std::path::{Path, PathBuf};
 
-use host_decoder::capture::{
+use beacon_capture::Error;
+use beacon_capture::{
     open_capture, CaptureWriter, Compression, FrameSource, McapCapture, OpenOptions, WriterOptions,
 };
-use host_decoder::Error;
 use serde_json::Value;
 
 use crate::util::{irbeacon, shared_fixture, stderr, stdout};

@@ -1,9 +1,9 @@
 //! `irbeacon decode` and the decoder library end to end: shared fixtures, bad input, simulated
 //! standstill and drive captures in both modes.
 
+use beacon_capture::Frame;
 use beacon_core::Id;
 use beacon_sim::{Lighting, Scenario, Simulator};
-use host_decoder::capture::Frame;
 use host_decoder::eval::{error_bits, evaluate, truth_from_json, TruthFrame};
 use host_decoder::{Decoder, DecoderConfig, Report};
 

@@ -2,8 +2,8 @@
 
 use std::path::Path;
 
+use beacon_capture::{CaptureWriter, WriterOptions};
 use beacon_sim::{Lighting, Scenario, Simulator};
-use host_decoder::capture::{CaptureWriter, WriterOptions};
 
 use crate::util::{irbeacon, stderr, stdout};
 

@@ -8,11 +8,11 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use beacon_core::{Id, PAPER_IDS};
-use beacon_sim::{Lighting, Scenario, Simulator};
-use host_decoder::capture::{
+use beacon_capture::{
     CaptureWriter, Compression, FrameSource, McapCapture, OpenOptions, WriterOptions,
 };
+use beacon_core::{Id, PAPER_IDS};
+use beacon_sim::{Lighting, Scenario, Simulator};
 use host_decoder::pipeline::{Decoder, DecoderConfig};
 use host_decoder::Report;
 

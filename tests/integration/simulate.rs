@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use beacon_capture::{open_capture, FrameSource, OpenOptions};
 use beacon_sim::{FrameTruth, Scenario, Simulator};
-use host_decoder::capture::{open_capture, FrameSource, OpenOptions};
 
 use crate::util::{irbeacon, stderr, stdout};
 

@@ -16,7 +16,7 @@
 //!
 //! ```
 //! use host_decoder::bands::BandLabeller;
-//! use host_decoder::capture::Frame;
+//! use beacon_capture::Frame;
 //! use host_decoder::label::Labeller;
 //! #[rustfmt::skip]
 //! let px = [
@@ -35,8 +35,8 @@
 
 use rayon::prelude::*;
 
-use crate::capture::Frame;
 use crate::label::{Blob, EdgeRun, Labeller};
+use beacon_capture::Frame;
 
 /// Band-split labelling state (one per decoder or per thread that labels frames).
 #[derive(Debug)]

@@ -10,10 +10,10 @@
 //! still inform the orientation; it leaves the shape decision to the temporal signature of the
 //! track (a beacon's orientation flips with its line code, a glint's does not).
 
-use crate::capture::Frame;
 use crate::label::{Blob, Labeller};
 use crate::moments::{match_shapes_i1, Moments};
 use crate::reference::Reference;
+use beacon_capture::Frame;
 
 /// How the binarisation threshold is chosen.
 #[derive(Debug, Clone, Copy, PartialEq)]

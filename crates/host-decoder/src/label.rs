@@ -8,7 +8,7 @@
 //! frames: labelling allocates nothing once they have grown to the scene's size.
 //!
 //! ```
-//! use host_decoder::capture::Frame;
+//! use beacon_capture::Frame;
 //! use host_decoder::label::Labeller;
 //! #[rustfmt::skip]
 //! let px = [
@@ -24,7 +24,7 @@
 //! assert_eq!(blobs[1].pixels, 3);
 //! ```
 
-use crate::capture::Frame;
+use beacon_capture::Frame;
 
 /// Statistics of one connected component of above-threshold pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]

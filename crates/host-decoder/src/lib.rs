@@ -1,7 +1,7 @@
 //! Host-side decoder of irbeacon: from camera captures to identified beacons.
 //!
-//! - [`capture`]: reading MCAP captures and frame folders as borrowed [`capture::Frame`]s,
-//!   and writing captures with ground truth and overlays.
+//! Frames come from the `beacon_capture` crate (MCAP and folder readers, writers).
+//!
 //! - [`label`]: thresholding and 8-connected components in one pass over the frame.
 //! - [`bands`]: the same labelling split into horizontal bands on worker threads.
 //! - [`moments`]: image moments, Hu invariants, the Hu shape distance and orientation.
@@ -17,7 +17,6 @@
 
 pub mod annotate;
 pub mod bands;
-pub mod capture;
 pub mod clock;
 pub mod detect;
 pub mod error;

@@ -7,13 +7,13 @@
 
 use beacon_core::{Id, SchmittDecoder, SchmittParams};
 
-use crate::capture::Frame;
 use crate::clock::{Clock, ClockBank, ClockParams, Slot, SlotCutter};
 use crate::detect::{DetectParams, Detection, Detector, MomentWindow, Threshold};
 use crate::identify::{exact_match, IdParams, IdScorer};
 use crate::reference::{Reference, ReferenceParams};
 use crate::report::{Report, TrackReport};
 use crate::Error;
+use beacon_capture::Frame;
 
 /// Decoding mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

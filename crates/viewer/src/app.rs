@@ -6,12 +6,12 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
+use beacon_capture::OpenOptions;
 use beacon_core::Id;
 use egui::{
     Align2, Color32, FontId, Pos2, Rect, Sense, Stroke, TextureHandle, TextureOptions, Ui, Vec2,
 };
 use egui_plot::{HLine, Line, MarkerShape, Plot, PlotPoints, Points, VLine};
-use host_decoder::capture::OpenOptions;
 use host_decoder::eval::error_bits;
 use host_decoder::{DecoderConfig, Mode};
 

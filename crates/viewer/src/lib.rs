@@ -25,7 +25,7 @@ pub enum ViewerError {
         path: PathBuf,
         /// Why.
         #[source]
-        source: host_decoder::Error,
+        source: beacon_capture::Error,
     },
     /// A frame could not be read.
     #[error("cannot read a frame of {path}")]
@@ -34,7 +34,7 @@ pub enum ViewerError {
         path: PathBuf,
         /// Why.
         #[source]
-        source: host_decoder::Error,
+        source: beacon_capture::Error,
     },
     /// The capture has no frames.
     #[error("capture {path} has no image frames")]

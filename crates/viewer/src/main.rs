@@ -5,9 +5,9 @@ use std::process::ExitCode;
 use std::sync::Arc;
 
 use anyhow::{Context, Result};
+use beacon_capture::OpenOptions;
 use beacon_core::Id;
 use clap::Parser;
-use host_decoder::capture::OpenOptions;
 use host_decoder::Mode;
 use viewer::{ViewerApp, ViewerOptions};
 

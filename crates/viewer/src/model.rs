@@ -7,11 +7,12 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use beacon_capture::Error as CaptureError;
+use beacon_capture::{open_capture, Capture, FrameSource, OpenOptions, GROUND_TRUTH_TOPIC};
 use beacon_core::Id;
-use host_decoder::capture::{open_capture, Capture, FrameSource, OpenOptions, GROUND_TRUTH_TOPIC};
 use host_decoder::detect::{Background, Rejection};
 use host_decoder::pipeline::Decoder;
-use host_decoder::{DecoderConfig, Error as DecodeError, Report};
+use host_decoder::{DecoderConfig, Report};
 use serde::Deserialize;
 
 use crate::ViewerError;
@@ -33,7 +34,7 @@ pub struct OwnedFrame {
 
 impl OwnedFrame {
     /// Copies a borrowed frame.
-    pub fn from_frame(f: &host_decoder::capture::Frame<'_>) -> OwnedFrame {
+    pub fn from_frame(f: &beacon_capture::Frame<'_>) -> OwnedFrame {
         let mut pixels = Vec::with_capacity(f.width as usize * f.height as usize);
         for row in f.rows() {
             pixels.extend_from_slice(row);
@@ -356,7 +357,7 @@ impl CaptureInfo {
         let (truth, truth_error) = match &cap {
             Capture::Mcap(c) => match c.json_messages(GROUND_TRUTH_TOPIC) {
                 Ok(msgs) => parse_truth(&msgs),
-                Err(DecodeError::MissingTopic { .. }) => (BTreeMap::new(), None),
+                Err(CaptureError::MissingTopic { .. }) => (BTreeMap::new(), None),
                 Err(e) => (BTreeMap::new(), Some(e.to_string())),
             },
             Capture::Folder(_) => (BTreeMap::new(), None),
@@ -412,7 +413,7 @@ impl CaptureInfo {
     }
 }
 
-fn count_frames(cap: &Capture) -> Result<usize, DecodeError> {
+fn count_frames(cap: &Capture) -> Result<usize, CaptureError> {
     let mut frames = cap.frames();
     let mut n = 0;
     while let Some(f) = frames.next_frame() {

@@ -10,8 +10,8 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use beacon_capture::{open_capture, FrameSource};
 use beacon_core::Id;
-use host_decoder::capture::{open_capture, FrameSource};
 use host_decoder::pipeline::Decoder;
 use host_decoder::DecoderConfig;
 

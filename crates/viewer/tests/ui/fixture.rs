@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 use std::time::Duration;
 
+use beacon_capture::{CaptureWriter, WriterOptions};
 use beacon_sim::{Lighting, Scenario, Simulator};
-use host_decoder::capture::{CaptureWriter, WriterOptions};
 use host_decoder::Mode;
 use viewer::{ViewerApp, ViewerOptions};
 

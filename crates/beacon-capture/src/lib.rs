@@ -1,4 +1,4 @@
-//! Reading and writing camera captures (MCAP, frame folders) as borrowed frames.
+//! Capture I/O: camera captures (MCAP, frame folders) read as borrowed frames, and written.
 //!
 //! A capture is an MCAP file with ROS 2 `sensor_msgs/msg/Image` (`mono8`, CDR) messages, as
 //! `contracts.md` §1 fixes it, or a folder of PNG/PGM frames. Readers yield [`Frame`]s that
@@ -8,7 +8,7 @@
 //! `foxglove.ImageAnnotations` channels.
 //!
 //! ```
-//! use host_decoder::capture::{CaptureWriter, FrameSource, McapCapture, OpenOptions, WriterOptions};
+//! use beacon_capture::{CaptureWriter, FrameSource, McapCapture, OpenOptions, WriterOptions};
 //! let dir = tempfile::tempdir()?;
 //! let path = dir.path().join("tiny.mcap");
 //! let mut w = CaptureWriter::create(&path, &WriterOptions::default())?;
@@ -25,7 +25,10 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+#![deny(missing_docs)]
+
 mod cdr;
+mod error;
 mod folder;
 mod lz4;
 mod mcap_read;
@@ -39,7 +42,7 @@ pub use folder::{FolderCapture, FolderFrames};
 pub use mcap_read::{ChannelInfo, McapCapture, McapFrames};
 pub use mcap_write::{CaptureWriter, Compression, WriterOptions};
 
-use crate::Error;
+pub use error::Error;
 
 /// The image topic chosen when the file has it and no `--topic` is given.
 pub const DEFAULT_IMAGE_TOPIC: &str = "/camera/image_raw";
@@ -72,7 +75,7 @@ impl<'a> Frame<'a> {
     /// A frame view over `data`, checking `step >= width` and `data.len() >= step * height`.
     ///
     /// ```
-    /// use host_decoder::capture::Frame;
+    /// use beacon_capture::Frame;
     /// let px = [0, 9, 0, 7, 7, 7];
     /// let f = Frame::new_checked(0, 0, 2, 2, 3, &px).unwrap();
     /// assert_eq!(f.row(0), &[0, 9]);

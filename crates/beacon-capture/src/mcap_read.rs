@@ -120,14 +120,14 @@ struct Plan {
 /// An MCAP capture, memory-mapped, with its image channel chosen.
 ///
 /// ```no_run
-/// use host_decoder::capture::{FrameSource, McapCapture, OpenOptions};
+/// use beacon_capture::{FrameSource, McapCapture, OpenOptions};
 /// let cap = McapCapture::open("run.mcap".as_ref(), &OpenOptions::default())?;
 /// let mut frames = cap.frames();
 /// while let Some(frame) = frames.next_frame() {
 ///     let frame = frame?;
 ///     println!("{} {}x{}", frame.t_ns, frame.width, frame.height);
 /// }
-/// # Ok::<(), host_decoder::Error>(())
+/// # Ok::<(), beacon_capture::Error>(())
 /// ```
 #[derive(Debug)]
 pub struct McapCapture {
@@ -1236,7 +1236,7 @@ mod tests {
     use proptest::prelude::*;
 
     use super::*;
-    use crate::capture::{schemas::IMAGE_MSG_DEF, CaptureWriter, Compression, WriterOptions};
+    use crate::{schemas::IMAGE_MSG_DEF, CaptureWriter, Compression, WriterOptions};
 
     fn pixels(k: usize, width: u32, height: u32, step: u32) -> Vec<u8> {
         (0..step * height)
