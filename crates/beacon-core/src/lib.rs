@@ -7,7 +7,8 @@
 //!   Hamming distance;
 //! - [`codebook`]: deterministic generation and checking of identifier sets ([`Codebook`]);
 //! - [`symbol`]: the two diagonal LED patterns ([`Symbol`]) and their 16-bit group masks;
-//! - [`timing`]: the line code in time ([`LineCode`], [`symbol_at`]);
+//! - [`timing`]: the line code in time ([`LineCode`], [`symbol_at`]) and the pattern of a beacon
+//!   that has no identifier yet ([`unconfigured_symbol_at`]: `1,0,1,0,...`);
 //! - [`schmitt`]: the paper's sliding-window Schmitt-trigger bit reconstruction
 //!   ([`SchmittDecoder`]).
 //!
@@ -32,7 +33,10 @@ pub use codebook::{Codebook, CodebookError, CodebookParams};
 pub use id::{Id, IdError, DEFAULT_BITS, MAX_BITS};
 pub use schmitt::{BitEvent, SchmittDecoder, SchmittError, SchmittParams};
 pub use symbol::{Symbol, GROUPS};
-pub use timing::{symbol_at, LineCode, DEFAULT_BIT_PERIOD_NS};
+pub use timing::{
+    is_unconfigured_word, symbol_at, unconfigured_bit, unconfigured_symbol_at, LineCode,
+    DEFAULT_BIT_PERIOD_NS, UNCONFIGURED_LOOP_BITS,
+};
 
 /// The identifiers of the paper's reference deployment (`contracts.md` section 2).
 pub const PAPER_IDS: [&str; 3] = ["000100110010", "010100100110", "000101010100"];

@@ -56,6 +56,45 @@ pub fn symbol_at(id: &Id, code: &LineCode, t_ns: u64) -> Symbol {
     Symbol::from_bit(id.bit(code.bit_index_at(id, t_ns)))
 }
 
+/// Bits in one loop of the unconfigured pattern: the word `10`, looped.
+pub const UNCONFIGURED_LOOP_BITS: u8 = 2;
+
+/// Bit `index` (counted from a loop start) of the unconfigured pattern: `1, 0, 1, 0, ...`.
+pub const fn unconfigured_bit(index: u64) -> bool {
+    index % 2 == 0
+}
+
+/// The symbol that a beacon with no stored identifier shows at time `t_ns` under `code`.
+///
+/// An unconfigured beacon alternates the two symbols every bit period, starting with symbol
+/// `1` at each loop start: the periodic 2-bit word `10` looped (`contracts.md` section 2 and
+/// PLAN.md decision 4). Periodic words are never valid identifiers, so no configured beacon
+/// can show this pattern, and a decoder can name it "unconfigured" instead of an identifier.
+/// The loop is [`UNCONFIGURED_LOOP_BITS`] bits long, so `code.phase_ns` is taken modulo two
+/// bit periods.
+pub fn unconfigured_symbol_at(code: &LineCode, t_ns: u64) -> Symbol {
+    let p = code.period();
+    let loop_ns = p.saturating_mul(u64::from(UNCONFIGURED_LOOP_BITS));
+    let elapsed = t_ns.wrapping_add(code.phase_ns) % loop_ns;
+    Symbol::from_bit(unconfigured_bit(elapsed / p))
+}
+
+/// Whether the newest `len` bits of `word` (bit `len - 1` the oldest, as in [`Id::word`])
+/// alternate, as a window onto the unconfigured pattern does (`1010...` or `0101...`).
+///
+/// Windows of fewer than 2 bits (or more than 64) are never unconfigured: they cannot tell.
+pub const fn is_unconfigured_word(word: u64, len: u8) -> bool {
+    if len < 2 || len > 64 {
+        return false;
+    }
+    let mask = if len == 64 { u64::MAX } else { (1u64 << len) - 1 };
+    let w = word & mask;
+    // Alternating bits: every neighbouring pair differs, so w ^ (w >> 1) has the low len-1
+    // bits set.
+    let pairs = mask >> 1;
+    (w ^ (w >> 1)) & pairs == pairs
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -88,6 +127,55 @@ mod tests {
     }
 
     #[test]
+    fn unconfigured_alternates_every_bit_from_one() {
+        let code = LineCode::default();
+        let shown: [bool; 8] = core::array::from_fn(|i| {
+            unconfigured_symbol_at(&code, i as u64 * 70_000_000 + 35_000_000).bit()
+        });
+        assert_eq!(shown, [true, false, true, false, true, false, true, false]);
+        // Edges every bit period, exactly at the bit boundaries.
+        assert_eq!(unconfigured_symbol_at(&code, 69_999_999), Symbol::One);
+        assert_eq!(unconfigured_symbol_at(&code, 70_000_000), Symbol::Zero);
+        assert_eq!(unconfigured_symbol_at(&code, 140_000_000), Symbol::One);
+        // A phase of one bit swaps the symbols; a phase of two bits is a whole loop.
+        let one_bit = LineCode {
+            phase_ns: 70_000_000,
+            ..code
+        };
+        assert_eq!(unconfigured_symbol_at(&one_bit, 0), Symbol::Zero);
+        let two_bits = LineCode {
+            phase_ns: 140_000_000,
+            ..code
+        };
+        assert_eq!(unconfigured_symbol_at(&two_bits, 0), Symbol::One);
+        assert_eq!(u64::from(UNCONFIGURED_LOOP_BITS), 2);
+        assert!(unconfigured_bit(0) && !unconfigured_bit(1) && unconfigured_bit(2));
+    }
+
+    #[test]
+    fn unconfigured_pattern_is_no_identifier() {
+        // The 12-bit windows onto the pattern are periodic, so never valid identifiers.
+        for w in [0b1010_1010_1010u16, 0b0101_0101_0101] {
+            assert!(is_unconfigured_word(u64::from(w), 12));
+            assert_eq!(Id::new(w, 12), Err(crate::IdError::Periodic { period: 2 }));
+        }
+        for s in crate::PAPER_IDS {
+            let id = Id::parse(s).unwrap();
+            assert!(!is_unconfigured_word(u64::from(id.word()), 12), "{s}");
+        }
+        assert!(is_unconfigured_word(0b10, 2));
+        assert!(is_unconfigured_word(0b01, 2));
+        assert!(!is_unconfigured_word(0b11, 2));
+        assert!(!is_unconfigured_word(0b1011_0101_0101, 12));
+        // Only the newest `len` bits count.
+        assert!(is_unconfigured_word(0xF00 | 0b1010_1010, 8));
+        assert!(is_unconfigured_word(0xAAAA_AAAA_AAAA_AAAA, 64));
+        assert!(!is_unconfigured_word(0b1, 1));
+        assert!(!is_unconfigured_word(0b10, 0));
+        assert!(!is_unconfigured_word(0b10, 65));
+    }
+
+    #[test]
     fn degenerate_timing_does_not_panic() {
         let id = Id::parse("01").unwrap();
         let code = LineCode {
@@ -95,6 +183,12 @@ mod tests {
             phase_ns: u64::MAX,
         };
         let _ = symbol_at(&id, &code, u64::MAX);
+        let _ = unconfigured_symbol_at(&code, u64::MAX);
+        let huge = LineCode {
+            bit_period_ns: u64::MAX,
+            phase_ns: u64::MAX,
+        };
+        let _ = unconfigured_symbol_at(&huge, u64::MAX);
         assert_eq!(code.next_edge_after(u64::MAX), u64::MAX);
     }
 }
