@@ -7,10 +7,12 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use beacon_capture::{open_capture, CaptureWriter, FrameSource, OpenOptions, WriterOptions};
 use beacon_core::Id;
-use host_decoder::pipeline::{Decoder, DecoderConfig, Mode, Switches};
-use host_decoder::reference::Reference;
+use host_decoder::pipeline::{Decoder, DecoderConfig};
 use host_decoder::Report;
 use rayon::prelude::*;
+
+use super::args::DecoderArgs;
+use super::output::write_json_atomic;
 
 /// Arguments of `irbeacon decode`.
 #[derive(Debug, clap::Args)]
@@ -44,100 +46,6 @@ pub struct Args {
     /// No progress bar.
     #[arg(long, short)]
     quiet: bool,
-}
-
-/// Decoder options shared by the commands that decode.
-#[derive(Debug, Clone, clap::Args)]
-pub struct DecoderArgs {
-    /// Known identifiers, comma separated (default: the paper's three).
-    #[arg(long, value_name = "ID,ID,...", conflicts_with = "ids_file")]
-    pub ids: Option<String>,
-    /// File with one identifier per line (# comments allowed).
-    #[arg(long, value_name = "FILE")]
-    pub ids_file: Option<PathBuf>,
-    /// Pipeline: the paper's or the robust one.
-    #[arg(long, default_value = "robust", value_parser = ["paper", "robust"])]
-    pub mode: String,
-    /// Turn one improvement on (repeatable): adaptive-threshold, background-window, soft-bits,
-    /// clock-recovery, track-end-guard, likelihood-id, predictive-tracker.
-    #[arg(long = "enable", value_name = "SWITCH")]
-    pub enable: Vec<String>,
-    /// Turn one improvement off (repeatable).
-    #[arg(long = "disable", value_name = "SWITCH")]
-    pub disable: Vec<String>,
-    /// Binarisation threshold of the paper's detector (pixels above it are foreground).
-    #[arg(long, default_value_t = 5)]
-    pub threshold: u8,
-    /// Largest Hu-moment shape distance of the paper's detector.
-    #[arg(long, default_value_t = 0.2)]
-    pub max_shape_distance: f64,
-    /// Reference crop (8-bit grayscale PNG/PGM) for the Hu shape test.
-    #[arg(long, value_name = "PNG")]
-    pub reference: Option<PathBuf>,
-    /// Largest centroid distance of the tracker, pixels.
-    #[arg(long, default_value_t = 20.0)]
-    pub max_distance: f64,
-    /// Nominal bit period in milliseconds.
-    #[arg(long, default_value_t = 70.0)]
-    pub bit_period_ms: f64,
-    /// Largest tolerated bit error rate of a likelihood identification.
-    #[arg(long, default_value_t = 0.1)]
-    pub tolerance: f64,
-}
-
-impl DecoderArgs {
-    /// The known identifiers.
-    pub fn ids(&self) -> Result<Vec<Id>> {
-        if let Some(f) = &self.ids_file {
-            let text = std::fs::read_to_string(f)
-                .with_context(|| format!("cannot read identifier file {}", f.display()))?;
-            let list: Vec<&str> = text
-                .lines()
-                .map(|l| l.split('#').next().unwrap_or("").trim())
-                .filter(|l| !l.is_empty())
-                .collect();
-            return super::parse_id_list(&list.join(","))
-                .with_context(|| format!("in identifier file {}", f.display()));
-        }
-        match &self.ids {
-            Some(s) => super::parse_id_list(s),
-            None => super::parse_id_list(&beacon_core::PAPER_IDS.join(",")),
-        }
-    }
-
-    /// The decoder configuration.
-    pub fn config(&self) -> Result<DecoderConfig> {
-        let mode: Mode = self.mode.parse().map_err(anyhow::Error::msg)?;
-        let mut switches = match mode {
-            Mode::Paper => Switches::default(),
-            Mode::Robust => Switches::ALL,
-        };
-        for s in &self.enable {
-            switches.set(s, true)?;
-        }
-        for s in &self.disable {
-            switches.set(s, false)?;
-        }
-        let mut cfg = DecoderConfig::with_switches(switches);
-        cfg.threshold = self.threshold;
-        cfg.max_shape_distance = self.max_shape_distance;
-        cfg.track.max_distance = self.max_distance;
-        if !(self.bit_period_ms > 0.0 && self.bit_period_ms < 10_000.0) {
-            bail!(
-                "--bit-period-ms {} is outside (0, 10000)",
-                self.bit_period_ms
-            );
-        }
-        cfg.schmitt.bit_period_ns = (self.bit_period_ms * 1e6).round() as u64;
-        if !(0.0..0.5).contains(&self.tolerance) {
-            bail!("--tolerance {} is outside [0, 0.5)", self.tolerance);
-        }
-        cfg.id.tolerance = self.tolerance;
-        if let Some(r) = &self.reference {
-            cfg.reference = Some(Reference::load(r)?);
-        }
-        Ok(cfg)
-    }
 }
 
 /// Runs the command.
@@ -190,15 +98,6 @@ pub fn run(a: Args) -> Result<ExitCode> {
         Some(_) => Ok(ExitCode::from(2)),
         None => Ok(ExitCode::SUCCESS),
     }
-}
-
-/// Writes `value` as JSON to `path` through a temporary file, so a failure leaves no half file.
-pub fn write_json_atomic(path: &Path, value: &impl serde::Serialize) -> Result<()> {
-    let tmp = path.with_extension("json.tmp");
-    let text = serde_json::to_string(value)?;
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
 }
 
 fn decode_one(

@@ -1,5 +1,8 @@
 //! One module per subcommand; each has an `Args` (clap) and a `run` returning the exit code.
+//! Options shared by several commands are in [`args`], result writing in [`output`]; the
+//! work itself is in the libraries (`beacon_eval` for evaluation, localization and benches).
 
+pub mod args;
 pub mod beacon;
 pub mod bench;
 pub mod codebook;
@@ -8,8 +11,7 @@ pub mod demo;
 pub mod eval;
 pub mod info;
 pub mod localize;
-pub mod plot;
-pub mod simrun;
+pub mod output;
 pub mod simulate;
 pub mod view;
 

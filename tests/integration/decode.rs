@@ -3,8 +3,8 @@
 
 use beacon_capture::Frame;
 use beacon_core::Id;
+use beacon_eval::{error_bits, evaluate, TruthFrame};
 use beacon_sim::{Lighting, Scenario, Simulator};
-use host_decoder::eval::{error_bits, evaluate, truth_from_json, TruthFrame};
 use host_decoder::{Decoder, DecoderConfig, Report};
 
 use crate::util::{irbeacon, shared_fixture, stderr, stdout};
@@ -30,7 +30,7 @@ fn simulate_and_decode(sc: Scenario, seed: u64) -> (Report, Report, Vec<TruthFra
         let f = Frame::new_checked(i, t.t_ns, w, h, w, &buf).unwrap();
         paper.process(&f);
         robust.process(&f);
-        truth.push(truth_from_json(&serde_json::to_value(&t).unwrap()).unwrap());
+        truth.push(TruthFrame::from_json(&serde_json::to_value(&t).unwrap()).unwrap());
     }
     (paper.report("paper"), robust.report("robust"), truth)
 }

@@ -40,7 +40,6 @@
 
 pub mod camera;
 pub mod error;
-pub mod eval;
 pub mod geo;
 pub mod localizer;
 pub mod map;
@@ -49,7 +48,7 @@ mod resection;
 
 pub use camera::{Camera, Distortion, Intrinsics, Mount};
 pub use error::{LocalizeError, Location};
-pub use eval::{Evaluator, Metrics, PoseError, TruthPose};
 pub use geo::{EnuFrame, Geodetic};
 pub use localizer::{Localizer, LocalizerConfig, Mode, Observation, Outcome, PoseEstimate};
 pub use map::{BeaconMap, MapBeacon, MapOptions};
+pub use model::wrap_angle;

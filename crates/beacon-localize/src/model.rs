@@ -87,7 +87,7 @@ impl Geometry {
 }
 
 /// Wraps an angle into `(-pi, pi]`.
-pub(crate) fn wrap_angle(a: f64) -> f64 {
+pub fn wrap_angle(a: f64) -> f64 {
     use std::f64::consts::{PI, TAU};
     let w = a.rem_euclid(TAU);
     if w > PI {

@@ -11,7 +11,6 @@
 //! - [`identify`]: exact (paper) and likelihood identification.
 //! - [`pipeline`]: the frame-by-frame [`pipeline::Decoder`] tying it all together.
 //! - [`annotate`]: Foxglove image annotations of decoded frames.
-//! - [`eval`]: metrics against ground truth (error bits, recognition range, wrong ids).
 //! - [`report`]: the decode report of `contracts.md` section 3.
 #![deny(missing_docs)]
 
@@ -20,7 +19,6 @@ pub mod bands;
 pub mod clock;
 pub mod detect;
 pub mod error;
-pub mod eval;
 pub mod identify;
 pub mod label;
 pub mod moments;

@@ -8,11 +8,11 @@ use std::time::Duration;
 
 use beacon_capture::OpenOptions;
 use beacon_core::Id;
+use beacon_eval::metrics::error_bits;
 use egui::{
     Align2, Color32, FontId, Pos2, Rect, Sense, Stroke, TextureHandle, TextureOptions, Ui, Vec2,
 };
 use egui_plot::{HLine, Line, MarkerShape, Plot, PlotPoints, Points, VLine};
-use host_decoder::eval::error_bits;
 use host_decoder::{DecoderConfig, Mode};
 
 use crate::error_chain;

@@ -13,7 +13,6 @@ use beacon_core::Id;
 use host_decoder::detect::{Background, Rejection};
 use host_decoder::pipeline::Decoder;
 use host_decoder::{DecoderConfig, Report};
-use serde::Deserialize;
 
 use crate::ViewerError;
 
@@ -292,31 +291,9 @@ pub fn rotation_of(bits: &[u8], id: &Id) -> Option<RotationMatch> {
     })
 }
 
-/// One beacon in one frame of the simulator's ground truth (the fields the viewer shows).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-pub struct TruthBeacon {
-    /// Its identifier.
-    pub id: String,
-    /// Projected centre (pixel centres at integer coordinates), if in the image.
-    pub pixel: Option<[f64; 2]>,
-    /// Distance from the camera, metres.
-    pub distance_m: f64,
-    /// Whether it can be seen.
-    #[serde(default)]
-    pub in_view: bool,
-    /// The bit shown (`None`: dark).
-    #[serde(default)]
-    pub bit: Option<u8>,
-}
-
-/// One frame of ground truth.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-pub struct TruthFrame {
-    /// Frame time.
-    pub t_ns: u64,
-    /// Every beacon of the scenario.
-    pub beacons: Vec<TruthBeacon>,
-}
+/// Ground truth as the evaluation reads it (one definition and one association rule for the
+/// viewer and `beacon_eval`).
+pub use beacon_eval::truth::{TruthBeacon, TruthFrame};
 
 /// What the viewer knows about a capture before decoding it.
 #[derive(Debug, Clone)]
@@ -393,23 +370,8 @@ impl CaptureInfo {
     /// The true id of a track: the ground-truth beacon its detections lie on (within
     /// `radius_px`) in at least half of its frames.
     pub fn true_id_of(&self, track: &TrackModel, radius_px: f64) -> Option<String> {
-        let mut votes: BTreeMap<&str, usize> = BTreeMap::new();
-        for &(t, x, y) in &track.path {
-            let Some(f) = self.truth.get(&t) else {
-                continue;
-            };
-            let near = f
-                .beacons
-                .iter()
-                .filter_map(|b| b.pixel.map(|p| (b, (p[0] - x).hypot(p[1] - y))))
-                .filter(|(_, d)| *d <= radius_px)
-                .min_by(|a, b| a.1.total_cmp(&b.1));
-            if let Some((b, _)) = near {
-                *votes.entry(b.id.as_str()).or_default() += 1;
-            }
-        }
-        let (id, n) = votes.into_iter().max_by_key(|(_, n)| *n)?;
-        (n * 2 >= track.path.len()).then(|| id.to_string())
+        beacon_eval::truth::track_owner(&track.path, |t| self.truth.get(&t), radius_px)
+            .map(str::to_string)
     }
 }
 

@@ -4,8 +4,7 @@
 
 use serde::Serialize;
 
-use crate::localizer::PoseEstimate;
-use crate::model::wrap_angle;
+use beacon_localize::{wrap_angle, PoseEstimate};
 
 /// The true vehicle pose at a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -99,7 +98,7 @@ impl ErrorStats {
 pub struct Metrics {
     /// Frames in the run.
     pub frames: usize,
-    /// Frames with a fix (an estimate that is not [`crate::Mode::Lost`]).
+    /// Frames with a fix (an estimate that is not [`beacon_localize::Mode::Lost`]).
     pub fixes: usize,
     /// `fixes / frames`.
     pub availability: f64,
@@ -207,7 +206,7 @@ impl Evaluator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::localizer::Mode;
+    use beacon_localize::Mode;
 
     fn estimate(x: f64, y: f64, heading: f64, mode: Mode) -> PoseEstimate {
         PoseEstimate {

@@ -1,15 +1,11 @@
-//! Evaluation metrics against ground truth: the paper's error-bit count, recognition range and
+//! Decoder metrics against ground truth: the paper's error-bit count, recognition range and
 //! time, tracks per beacon and wrong identifications.
-//!
-//! Ground truth comes as [`TruthFrame`]s, the subset of the simulator's
-//! `/irbeacon/ground_truth` JSON that evaluation needs, so that recorded captures with such a
-//! channel can be evaluated as well as streamed simulations.
-
-use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::report::{Report, TrackReport};
+use host_decoder::{Report, TrackReport};
+
+use crate::truth::{by_time, track_owner, TruthFrame};
 
 /// The paper's error-bit count of a decoded bit string against the true id: every occurrence
 /// of the id string is replaced by X; a leading fragment that is a suffix of the id and a
@@ -18,7 +14,7 @@ use crate::report::{Report, TrackReport};
 /// `(correct, errors)`.
 ///
 /// ```
-/// use host_decoder::eval::error_bits;
+/// use beacon_eval::metrics::error_bits;
 /// assert_eq!(error_bits("11001000010011001010001001100100001", "000100110010"), (34, 1));
 /// ```
 pub fn error_bits(bits: &str, id: &str) -> (usize, usize) {
@@ -67,60 +63,9 @@ pub fn error_bits(bits: &str, id: &str) -> (usize, usize) {
     (correct, errors)
 }
 
-/// Vehicle state in one frame of ground truth.
+/// Where and when a recognition happened.
 #[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq)]
-pub struct TruthVehicle {
-    /// Position, metres (world x: forward along the road at the start).
-    pub x: f64,
-    /// Position, metres (world y: left).
-    pub y: f64,
-}
-
-/// One beacon in one frame of ground truth.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct TruthBeacon {
-    /// Its identifier.
-    pub id: String,
-    /// Projected centre in the image, if in front of the camera and inside the image.
-    pub pixel: Option<[f64; 2]>,
-    /// Distance from the camera, metres.
-    pub distance_m: f64,
-    /// Whether it can be seen (front towards the camera, centre in the image); a beacon not
-    /// in view is never associated with a track.
-    #[serde(default = "yes")]
-    pub in_view: bool,
-}
-
-fn yes() -> bool {
-    true
-}
-
-impl TruthBeacon {
-    /// The projected centre if the beacon is in view.
-    pub fn visible_pixel(&self) -> Option<[f64; 2]> {
-        self.pixel.filter(|_| self.in_view)
-    }
-}
-
-/// One frame of ground truth.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct TruthFrame {
-    /// Frame time.
-    pub t_ns: u64,
-    /// The vehicle.
-    pub vehicle: TruthVehicle,
-    /// The beacons.
-    pub beacons: Vec<TruthBeacon>,
-}
-
-/// Reads one frame of ground truth from the JSON the simulator writes (extra fields ignored).
-pub fn truth_from_json(v: &serde_json::Value) -> Result<TruthFrame, serde_json::Error> {
-    TruthFrame::deserialize(v)
-}
-
-/// A recognition located in time and space.
-#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq)]
-pub struct Located {
+pub struct RecognitionPoint {
     /// Seconds after the first frame.
     pub t_s: f64,
     /// Vehicle x at that time, metres.
@@ -141,15 +86,35 @@ pub struct BeaconEval {
     /// Frames in which it was inside the image.
     pub frames_in_view: u64,
     /// First correct recognition.
-    pub first: Option<Located>,
+    pub first: Option<RecognitionPoint>,
     /// Last correct recognition.
-    pub last: Option<Located>,
+    pub last: Option<RecognitionPoint>,
     /// Bits decoded on its tracks.
     pub bits: usize,
     /// The paper's error bits on its tracks.
     pub error_bits: usize,
     /// Correct recognitions on its tracks.
     pub recognitions: usize,
+}
+
+impl BeaconEval {
+    /// Error bits per decoded bit (NaN without bits).
+    pub fn bit_error_rate(&self) -> f64 {
+        if self.bits > 0 {
+            self.error_bits as f64 / self.bits as f64
+        } else {
+            f64::NAN
+        }
+    }
+
+    /// Frames with a detection on its tracks per frame in view (0 if never in view).
+    pub fn detection_rate(&self) -> f64 {
+        if self.frames_in_view > 0 {
+            self.detections as f64 / self.frames_in_view as f64
+        } else {
+            0.0
+        }
+    }
 }
 
 /// Results for one capture.
@@ -167,39 +132,31 @@ pub struct CaptureEval {
     pub wrong_identifications: usize,
 }
 
-/// Assigns each track to the beacon its detections fall on most often (within `radius_px` of
-/// the projected centre in the same frame), or `None` for tracks on distractors.
+impl CaptureEval {
+    /// Bits and error bits summed over every beacon.
+    pub fn bits_and_errors(&self) -> (usize, usize) {
+        self.beacons
+            .iter()
+            .fold((0, 0), |(b, e), x| (b + x.bits, e + x.error_bits))
+    }
+}
+
+/// The beacon each track of `report` follows ([`track_owner`]), or `None` for tracks on
+/// distractors.
 pub fn assign_tracks(report: &Report, truth: &[TruthFrame], radius_px: f64) -> Vec<Option<String>> {
-    let by_t: BTreeMap<u64, &TruthFrame> = truth.iter().map(|f| (f.t_ns, f)).collect();
+    let idx = by_time(truth);
     report
         .tracks
         .iter()
-        .map(|tr| {
-            let mut votes: BTreeMap<&str, usize> = BTreeMap::new();
-            for &(t, x, y) in &tr.path {
-                let Some(f) = by_t.get(&t) else { continue };
-                let near = f
-                    .beacons
-                    .iter()
-                    .filter_map(|b| b.visible_pixel().map(|p| (b, (p[0] - x).hypot(p[1] - y))))
-                    .filter(|(_, d)| *d <= radius_px)
-                    .min_by(|a, b| a.1.total_cmp(&b.1));
-                if let Some((b, _)) = near {
-                    *votes.entry(b.id.as_str()).or_default() += 1;
-                }
-            }
-            let best = votes.iter().max_by_key(|(_, &v)| v)?;
-            // A track that is on a beacon in fewer than half its frames is not that beacon's.
-            (*best.1 * 2 >= tr.path.len()).then(|| best.0.to_string())
-        })
+        .map(|tr| track_owner(&tr.path, |t| idx.get(&t).copied(), radius_px).map(str::to_string))
         .collect()
 }
 
 /// Evaluates a report against ground truth (`radius_px`: association radius, see
-/// [`assign_tracks`]).
+/// [`track_owner`]).
 pub fn evaluate(report: &Report, truth: &[TruthFrame], radius_px: f64) -> CaptureEval {
     let owner = assign_tracks(report, truth, radius_px);
-    let by_t: BTreeMap<u64, &TruthFrame> = truth.iter().map(|f| (f.t_ns, f)).collect();
+    let by_t = by_time(truth);
     let t0 = truth.first().map_or(0, |f| f.t_ns);
     let mut beacons: Vec<BeaconEval> = Vec::new();
     if let Some(f) = truth.first() {
@@ -219,9 +176,9 @@ pub fn evaluate(report: &Report, truth: &[TruthFrame], radius_px: f64) -> Captur
             }
         }
     }
-    let locate = |t: u64, id: &str| -> Located {
+    let locate = |t: u64, id: &str| -> RecognitionPoint {
         let f = by_t.range(..=t).next_back().map(|(_, f)| *f);
-        Located {
+        RecognitionPoint {
             t_s: t.saturating_sub(t0) as f64 * 1e-9,
             vehicle_x: f.map_or(0.0, |f| f.vehicle.x),
             distance_m: f
@@ -261,7 +218,7 @@ fn record_recognitions(
     e: &mut BeaconEval,
     tr: &TrackReport,
     id: &str,
-    locate: &impl Fn(u64, &str) -> Located,
+    locate: &impl Fn(u64, &str) -> RecognitionPoint,
 ) {
     e.recognitions += tr.recognitions_t_ns.len();
     if let Some(&t) = tr.recognitions_t_ns.first() {
@@ -279,8 +236,9 @@ fn record_recognitions(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
+    use crate::truth::{TruthBeacon, TruthVehicle};
 
     #[test]
     fn paper_example() {
@@ -305,76 +263,73 @@ mod tests {
         assert_eq!(error_bits("111111111111111", id), (0, 15));
     }
 
-    fn truth(n: u64) -> Vec<TruthFrame> {
+    /// 100 frames 10 ms apart, B1 at (100, 100) 60 m away, B2 at (300, 100) 80 m away.
+    pub(crate) fn truth(n: u64) -> Vec<TruthFrame> {
         (0..n)
             .map(|i| TruthFrame {
                 t_ns: i * 10_000_000,
                 vehicle: TruthVehicle {
                     x: i as f64 * 0.1,
                     y: 0.0,
+                    yaw: 0.0,
                 },
                 beacons: vec![
-                    TruthBeacon {
-                        id: "000100110010".into(),
-                        pixel: Some([100.0, 100.0]),
-                        distance_m: 60.0,
-                        in_view: true,
-                    },
-                    TruthBeacon {
-                        id: "010100100110".into(),
-                        pixel: Some([300.0, 100.0]),
-                        distance_m: 80.0,
-                        in_view: true,
-                    },
+                    TruthBeacon::at("000100110010", [100.0, 100.0], 60.0),
+                    TruthBeacon::at("010100100110", [300.0, 100.0], 80.0),
                 ],
             })
             .collect()
     }
 
-    fn track(n: u64, x: f64, beacon: Option<&str>, bits: &str, rec: Vec<u64>) -> TrackReport {
-        TrackReport {
-            track: n,
-            first_t_ns: 0,
-            last_t_ns: 990_000_000,
-            detections: 100,
-            path: (0..100).map(|i| (i * 10_000_000, x, 100.5)).collect(),
-            bits: bits.into(),
-            bit_t_ns: vec![],
-            beacon: beacon.map(String::from),
-            recognitions_t_ns: rec,
-            confidence: 1.0,
-            bit_period_ns: None,
+    /// A track of 100 points at `(x, 100.5)` as a decode report would have it.
+    pub(crate) fn track(
+        n: u64,
+        x: f64,
+        beacon: Option<&str>,
+        bits: &str,
+        rec: Vec<u64>,
+    ) -> TrackReport {
+        let path: Vec<(u64, f64, f64)> = (0..100).map(|i| (i * 10_000_000, x, 100.5)).collect();
+        serde_json::from_value(serde_json::json!({
+            "track": n, "first_t_ns": 0, "last_t_ns": 990_000_000u64, "detections": 100,
+            "path": path, "bits": bits, "bit_t_ns": [], "beacon": beacon,
+            "recognitions_t_ns": rec, "confidence": 1.0,
+        }))
+        .expect("a contract-shaped track")
+    }
+
+    pub(crate) fn report(tracks: Vec<TrackReport>) -> Report {
+        Report {
+            capture: "x".into(),
+            mode: "paper".into(),
+            frames: 100,
+            detections: 300,
+            tracks,
+            ids: vec![],
         }
     }
 
     #[test]
     fn evaluation_assigns_tracks_and_counts_wrong_ids() {
-        let rep = Report {
-            capture: "x".into(),
-            mode: "paper".into(),
-            frames: 100,
-            detections: 300,
-            tracks: vec![
-                track(
-                    0,
-                    100.0,
-                    Some("000100110010"),
-                    "000100110010",
-                    vec![500_000_000],
-                ),
-                // On B2 but claims B1: wrong.
-                track(
-                    1,
-                    300.0,
-                    Some("000100110010"),
-                    "010100100110",
-                    vec![600_000_000],
-                ),
-                // A glint claiming nothing: fine.
-                track(2, 700.0, None, "000000", vec![]),
-            ],
-            ids: vec![],
-        };
+        let rep = report(vec![
+            track(
+                0,
+                100.0,
+                Some("000100110010"),
+                "000100110010",
+                vec![500_000_000],
+            ),
+            // On B2 but claims B1: wrong.
+            track(
+                1,
+                300.0,
+                Some("000100110010"),
+                "010100100110",
+                vec![600_000_000],
+            ),
+            // A glint claiming nothing: fine.
+            track(2, 700.0, None, "000000", vec![]),
+        ]);
         let e = evaluate(&rep, &truth(100), 5.0);
         assert_eq!(e.wrong_identifications, 1);
         assert_eq!(e.beacons[0].tracks, 1);
@@ -386,5 +341,32 @@ mod tests {
         assert_eq!(e.beacons[1].tracks, 1);
         assert!(e.beacons[1].first.is_none());
         assert_eq!(e.beacons[1].frames_in_view, 100);
+        assert_eq!(e.bits_and_errors(), (24, 0));
+        assert_eq!(e.beacons[0].detection_rate(), 1.0);
+        assert_eq!(e.beacons[0].bit_error_rate(), 0.0);
+    }
+
+    #[test]
+    fn first_and_last_recognitions_span_every_track_of_a_beacon() {
+        let id = "000100110010";
+        let rep = report(vec![
+            track(
+                0,
+                100.0,
+                Some(id),
+                "0001001100",
+                vec![300_000_000, 400_000_000],
+            ),
+            track(1, 101.0, Some(id), "1111", vec![200_000_000]),
+        ]);
+        let e = evaluate(&rep, &truth(100), 5.0);
+        let b = &e.beacons[0];
+        assert_eq!(
+            (b.tracks, b.recognitions, b.bits, b.error_bits),
+            (2, 3, 14, 4)
+        );
+        assert!((b.first.unwrap().t_s - 0.2).abs() < 1e-9);
+        assert!((b.last.unwrap().t_s - 0.4).abs() < 1e-9);
+        assert!(BeaconEval::default().bit_error_rate().is_nan());
     }
 }

@@ -1,0 +1,339 @@
+//! From decoder to localizer: the observations of a frame ([`observations_of`]), a simulated
+//! scenario as a beacon map and a camera, a simulated wheel-speed sensor, and what became of
+//! the observations against the ground truth.
+
+use std::fmt::Write as _;
+
+use beacon_core::Id;
+use beacon_localize::{
+    BeaconMap, Camera, Distortion, Intrinsics, MapBeacon, MapOptions, Mount, Observation, Outcome,
+};
+use beacon_sim::rng::SplitMix;
+use beacon_sim::Scenario;
+use host_decoder::pipeline::Decoder;
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::truth::{TruthFrame, ASSOC_RADIUS_PX};
+
+/// The observations of one frame: tracks seen in it that the decoder identified.
+///
+/// A track counts as identified once it has at least one recognition; its current decision
+/// names the beacon. Wrong identifications are left to the localizer's gate.
+pub fn observations_of(dec: &Decoder, out: &mut Vec<Observation>) {
+    out.clear();
+    let ids = dec.ids();
+    for tr in dec.active_tracks() {
+        if tr.missed() != 0 || tr.recognitions.is_empty() {
+            continue;
+        }
+        let Some((k, _)) = tr.decision else { continue };
+        let Some(&id) = ids.get(k) else { continue };
+        let (x, y) = tr.position();
+        out.push(Observation { id, pixel: [x, y] });
+    }
+}
+
+/// The beacon map of a simulated scenario (local coordinates, its x/y/z).
+pub fn scenario_map(sc: &Scenario) -> Result<BeaconMap> {
+    let beacons = sc
+        .beacons
+        .iter()
+        .enumerate()
+        .map(|(k, b)| {
+            let id = Id::parse(&b.id).map_err(|source| Error::Id {
+                what: format!("scenario beacon {k}"),
+                id: b.id.clone(),
+                source,
+            })?;
+            Ok(MapBeacon {
+                id,
+                position: Vector3::from(b.position),
+                name: None,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(BeaconMap::new(beacons, None, &MapOptions::default())?)
+}
+
+/// The camera of a simulated scenario (pinhole, no distortion, its mount).
+pub fn scenario_camera(sc: &Scenario) -> Result<Camera> {
+    let c = &sc.camera;
+    let [cx, cy] = c.principal_point.unwrap_or([
+        (f64::from(c.width) - 1.0) / 2.0,
+        (f64::from(c.height) - 1.0) / 2.0,
+    ]);
+    let m = &c.mount;
+    Ok(Camera::new(
+        c.width,
+        c.height,
+        Intrinsics {
+            fx: c.focal_px,
+            fy: c.focal_px,
+            cx,
+            cy,
+        },
+        Distortion::default(),
+        Mount {
+            translation: Vector3::new(m.forward_m, m.left_m, m.height_m),
+            roll: m.roll_deg.to_radians(),
+            pitch: m.pitch_deg.to_radians(),
+            yaw: m.yaw_deg.to_radians(),
+        },
+    )?)
+}
+
+/// A beacon map as the TOML that `BeaconMap::load` reads (local coordinates).
+pub fn map_toml(map: &BeaconMap) -> String {
+    let mut s = String::from(
+        "# Beacon map of the simulated street (local metres: x east, y north, z up).\n",
+    );
+    for b in map.beacons() {
+        let _ = write!(
+            s,
+            "\n[[beacon]]\nid = \"{}\"\nx = {:?}\ny = {:?}\nz = {:?}\n",
+            b.id, b.position.x, b.position.y, b.position.z
+        );
+    }
+    s
+}
+
+/// One reading of the simulated wheel-speed sensor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpeedReading {
+    /// Time of the reading (the frame's).
+    pub t_ns: u64,
+    /// Measured ground speed, m/s.
+    pub speed: f64,
+    /// Standard deviation of the reading's own noise, m/s.
+    pub sigma: f64,
+}
+
+/// A simulated wheel-speed sensor: the reference point's true ground speed between two
+/// frames (in a curve the outer lane is faster than the centreline, so it comes from the
+/// true path), with a scale error (tyre radius) and white noise.
+#[derive(Debug, Clone)]
+pub struct WheelOdometry {
+    /// Relative scale error of the readings (0.005: 0.5 % too fast).
+    pub scale_error: f64,
+    /// Standard deviation of the white noise, m/s.
+    pub noise: f64,
+    rng: SplitMix,
+    last: Option<(u64, f64, f64)>,
+}
+
+/// Purpose tag of the wheel-speed noise in the project's generator.
+const ODOMETRY_TAG: u64 = 0x6f64_6f6d;
+
+impl WheelOdometry {
+    /// Scale error of the default sensor (0.5 %).
+    pub const SCALE_ERROR: f64 = 0.005;
+    /// White noise of the default sensor, m/s.
+    pub const NOISE: f64 = 0.05;
+
+    /// The default sensor, its noise drawn from `seed`.
+    pub fn new(seed: u64) -> WheelOdometry {
+        WheelOdometry {
+            scale_error: Self::SCALE_ERROR,
+            noise: Self::NOISE,
+            rng: SplitMix::new(seed, ODOMETRY_TAG),
+            last: None,
+        }
+    }
+
+    /// The reading at this frame of truth (none at the first frame, or when no time passed).
+    /// The stated sigma is the reading's own noise: the filter learns the scale error.
+    pub fn measure(&mut self, truth: &TruthFrame) -> Option<SpeedReading> {
+        let v = &truth.vehicle;
+        let (t0, x0, y0) = self.last.replace((truth.t_ns, v.x, v.y))?;
+        let dt = truth.t_ns.checked_sub(t0).filter(|&d| d > 0)? as f64 * 1e-9;
+        let ground = (v.x - x0).hypot(v.y - y0) / dt;
+        Some(SpeedReading {
+            t_ns: truth.t_ns,
+            speed: ground * (1.0 + self.scale_error) + self.noise * self.rng.normal(),
+            sigma: self.noise,
+        })
+    }
+}
+
+/// What became of the observations of a run.
+#[derive(Debug, Default, Clone, Serialize, PartialEq)]
+pub struct ObservationStats {
+    /// Frames seen.
+    pub frames: usize,
+    /// Frames with at least one observation.
+    pub frames_observed: usize,
+    /// Observations in all.
+    pub observations: usize,
+    /// Used by the filter.
+    pub used: usize,
+    /// Rejected by the gate or superseded by a better one of the same beacon.
+    pub rejected: usize,
+    /// Unknown identifier, unusable pixel, or not judged (no estimate yet).
+    pub other: usize,
+    /// Observations whose true beacon (within the association radius) has another
+    /// identifier.
+    pub wrong_id: usize,
+    /// Of those, the ones the filter used.
+    pub wrong_id_used: usize,
+    /// Observations on no true beacon (clutter, reflections).
+    pub spurious: usize,
+    /// Of those, the ones the filter used.
+    pub spurious_used: usize,
+}
+
+impl ObservationStats {
+    /// Counts one frame, checking each observation against the truth.
+    pub fn add(&mut self, observations: &[Observation], outcomes: &[Outcome], truth: &TruthFrame) {
+        self.frames += 1;
+        self.frames_observed += usize::from(!observations.is_empty());
+        self.observations += observations.len();
+        for (o, outcome) in observations.iter().zip(outcomes) {
+            let used = *outcome == Outcome::Used;
+            match outcome {
+                Outcome::Used => self.used += 1,
+                Outcome::Rejected { .. } | Outcome::Superseded => self.rejected += 1,
+                _ => self.other += 1,
+            }
+            match truth.nearest_beacon(o.pixel, ASSOC_RADIUS_PX) {
+                None => {
+                    self.spurious += 1;
+                    self.spurious_used += usize::from(used);
+                }
+                Some((k, _))
+                    if !Id::parse(&truth.beacons[k].id).is_ok_and(|id| id.same_beacon(&o.id)) =>
+                {
+                    self.wrong_id += 1;
+                    self.wrong_id_used += usize::from(used);
+                }
+                Some(_) => {}
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::truth::{TruthBeacon, TruthVehicle};
+    use beacon_sim::Lighting;
+
+    fn at(t_ns: u64, x: f64, y: f64) -> TruthFrame {
+        TruthFrame {
+            t_ns,
+            vehicle: TruthVehicle { x, y, yaw: 0.0 },
+            beacons: vec![TruthBeacon::at("000100110010", [100.0, 100.0], 50.0)],
+        }
+    }
+
+    #[test]
+    fn wheel_odometry_reads_the_true_ground_speed_with_its_errors() {
+        let mut perfect = WheelOdometry::new(1);
+        perfect.noise = 0.0;
+        assert_eq!(perfect.measure(&at(0, 0.0, 0.0)), None);
+        // 3-4-5 m in 0.5 s: 10 m/s, read 0.5 % fast.
+        let r = perfect.measure(&at(500_000_000, 3.0, 4.0)).unwrap();
+        assert!((r.speed - 10.05).abs() < 1e-12 && r.sigma == 0.0, "{r:?}");
+        assert_eq!(
+            perfect.measure(&at(500_000_000, 3.0, 4.0)),
+            None,
+            "no time passed"
+        );
+
+        let mut noisy = WheelOdometry::new(7);
+        let mut x = 0.0;
+        let readings: Vec<f64> = (0..4000u64)
+            .filter_map(|i| {
+                x += 0.1;
+                noisy.measure(&at(i * 10_000_000, x, 0.0))
+            })
+            .map(|r| r.speed - 10.0 * 1.005)
+            .collect();
+        let n = readings.len() as f64;
+        let mean = readings.iter().sum::<f64>() / n;
+        let sd = (readings.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n).sqrt();
+        assert!(
+            mean.abs() < 0.005 && (sd - 0.05).abs() < 0.005,
+            "{mean} {sd}"
+        );
+        // The same seed gives the same readings.
+        let mut again = WheelOdometry::new(7);
+        again.measure(&at(0, 0.0, 0.0));
+        let mut first = WheelOdometry::new(7);
+        first.measure(&at(0, 0.0, 0.0));
+        assert_eq!(
+            again.measure(&at(10_000_000, 0.1, 0.0)),
+            first.measure(&at(10_000_000, 0.1, 0.0))
+        );
+    }
+
+    #[test]
+    fn observation_stats_judge_each_observation_by_the_nearest_true_beacon() {
+        let truth = at(0, 0.0, 0.0);
+        let b1 = Id::parse("000100110010").unwrap();
+        let rotated = Id::parse("001001100100").unwrap();
+        let b2 = Id::parse("010100100110").unwrap();
+        let obs = [
+            Observation {
+                id: rotated,
+                pixel: [101.0, 100.0],
+            },
+            Observation {
+                id: b2,
+                pixel: [99.0, 100.0],
+            },
+            Observation {
+                id: b1,
+                pixel: [300.0, 100.0],
+            },
+        ];
+        let outcomes = [
+            Outcome::Used,
+            Outcome::Rejected { nis: 30.0 },
+            Outcome::Used,
+        ];
+        let mut st = ObservationStats::default();
+        st.add(&obs, &outcomes, &truth);
+        st.add(&[], &[], &truth);
+        assert_eq!(
+            st,
+            ObservationStats {
+                frames: 2,
+                frames_observed: 1,
+                observations: 3,
+                used: 2,
+                rejected: 1,
+                other: 0,
+                wrong_id: 1,
+                wrong_id_used: 0,
+                spurious: 1,
+                spurious_used: 1,
+            }
+        );
+    }
+
+    #[test]
+    fn the_street_becomes_a_map_and_a_camera() {
+        let sc = Scenario::street(Lighting::Day);
+        let map = scenario_map(&sc).unwrap();
+        assert_eq!(map.beacons().len(), sc.beacons.len());
+        let again = BeaconMap::from_toml_str(&map_toml(&map), &MapOptions::default()).unwrap();
+        assert_eq!(again.beacons(), map.beacons());
+        let cam = scenario_camera(&sc).unwrap();
+        let text = cam.to_toml_string();
+        assert!(
+            text.contains(&format!("width = {}", sc.camera.width)),
+            "{text}"
+        );
+        Camera::from_toml_str(&text).unwrap();
+
+        let mut bad = sc.clone();
+        bad.beacons[2].id = "0101".into();
+        let e = scenario_map(&bad).unwrap_err().to_string();
+        assert!(
+            e.contains("scenario beacon 2") && e.contains("'0101'"),
+            "{e}"
+        );
+    }
+}

@@ -1,0 +1,339 @@
+//! Vehicle poses from a capture: each frame through the decoder and the localizer
+//! ([`CaptureLocalizer`]), scored against the capture's ground truth when it has some, and
+//! written as CSV ([`PoseCsv`]) and Foxglove MCAP channels ([`PoseMcap`]).
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use beacon_capture::Frame;
+use beacon_core::Id;
+use beacon_localize::{
+    BeaconMap, Camera, EnuFrame, Localizer, LocalizerConfig, Observation, PoseEstimate,
+};
+use host_decoder::pipeline::{Decoder, DecoderConfig};
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::accuracy::{Evaluator, Metrics};
+use crate::error::{Error, Result};
+use crate::localization::observations_of;
+use crate::truth::TruthFrame;
+
+/// One line of the pose output.
+#[derive(Debug, Clone, Serialize)]
+pub struct PoseRow {
+    /// The estimate.
+    #[serde(flatten)]
+    pub pose: PoseEstimate,
+    /// WGS84 latitude of the vehicle reference point (maps tied to WGS84).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latitude: Option<f64>,
+    /// WGS84 longitude.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub longitude: Option<f64>,
+    /// WGS84 ellipsoidal height.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub altitude: Option<f64>,
+    /// Map identifiers of the beacons used.
+    pub beacons: Vec<String>,
+}
+
+/// The JSON report of `irbeacon localize`.
+#[derive(Debug, Serialize)]
+pub struct PoseReport<'a> {
+    /// The capture.
+    pub capture: String,
+    /// The beacon map file.
+    pub map: String,
+    /// The camera file.
+    pub camera: String,
+    /// Frames read.
+    pub frames: usize,
+    /// Frames with a fix.
+    pub fixes: usize,
+    /// Set when the capture could not be read to its end; the poses before it are kept.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// Accuracy against the capture's ground truth, when it has one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub evaluation: Option<&'a Metrics>,
+    /// Every pose.
+    pub poses: &'a [PoseRow],
+}
+
+/// Decoder and localizer over the frames of one capture.
+#[derive(Debug)]
+pub struct CaptureLocalizer {
+    decoder: Decoder,
+    localizer: Localizer,
+    geo: Option<EnuFrame>,
+    truth: Vec<TruthFrame>,
+    next_truth: usize,
+    evaluator: Evaluator,
+    observations: Vec<Observation>,
+}
+
+impl CaptureLocalizer {
+    /// A decoder for the map's identifiers with `decoder`, a localizer with `filter`, and the
+    /// capture's ground truth in time order (empty if none).
+    pub fn new(
+        map: BeaconMap,
+        camera: Camera,
+        decoder: DecoderConfig,
+        filter: LocalizerConfig,
+        truth: Vec<TruthFrame>,
+    ) -> Result<CaptureLocalizer> {
+        let ids: Vec<Id> = map.ids().collect();
+        let geo = map.frame().copied();
+        Ok(CaptureLocalizer {
+            decoder: Decoder::new(decoder, &ids)?,
+            localizer: Localizer::new(map, camera, filter)?,
+            geo,
+            truth,
+            next_truth: 0,
+            evaluator: Evaluator::new(),
+            observations: Vec::new(),
+        })
+    }
+
+    /// Whether the map is tied to WGS84 (poses carry latitude and longitude).
+    pub fn has_geo(&self) -> bool {
+        self.geo.is_some()
+    }
+
+    /// Decodes one frame and updates the localizer: the pose, if there is an estimate.
+    pub fn process(&mut self, frame: &Frame<'_>) -> Option<PoseRow> {
+        self.decoder.process(frame);
+        observations_of(&self.decoder, &mut self.observations);
+        let estimate = self.localizer.update(frame.t_ns, &self.observations);
+        while self
+            .truth
+            .get(self.next_truth)
+            .is_some_and(|t| t.t_ns < frame.t_ns)
+        {
+            self.next_truth += 1;
+        }
+        if let Some(t) = self
+            .truth
+            .get(self.next_truth)
+            .filter(|t| t.t_ns == frame.t_ns)
+        {
+            self.evaluator
+                .add(&t.pose(), t.any_in_view(), estimate.as_ref());
+        }
+        let pose = estimate?;
+        let geo = self
+            .geo
+            .map(|g| g.to_geodetic(&Vector3::new(pose.x, pose.y, 0.0)));
+        Some(PoseRow {
+            pose,
+            latitude: geo.map(|g| g.lat_deg),
+            longitude: geo.map(|g| g.lon_deg),
+            altitude: geo.map(|g| g.height_m),
+            beacons: self
+                .localizer
+                .used_ids()
+                .iter()
+                .map(Id::to_string)
+                .collect(),
+        })
+    }
+
+    /// Accuracy against the ground truth (`None` when the capture has none).
+    pub fn metrics(&self) -> Option<Metrics> {
+        (!self.truth.is_empty()).then(|| self.evaluator.metrics())
+    }
+}
+
+/// Poses as CSV, one line per pose, written as they come.
+#[derive(Debug)]
+pub struct PoseCsv {
+    path: PathBuf,
+    out: BufWriter<File>,
+}
+
+impl PoseCsv {
+    /// Creates `path` and writes the header.
+    pub fn create(path: &Path) -> Result<PoseCsv> {
+        let file = File::create(path).map_err(|e| Error::io(path, e))?;
+        let mut w = PoseCsv {
+            path: path.to_path_buf(),
+            out: BufWriter::new(file),
+        };
+        writeln!(
+            w.out,
+            "t_ns,mode,x,y,heading_deg,speed,yaw_rate,sigma_x,sigma_y,sigma_heading_deg,\
+             beacons_used,beacons_rejected,latitude,longitude"
+        )
+        .map_err(|e| Error::io(&w.path, e))?;
+        Ok(w)
+    }
+
+    /// Writes one pose.
+    pub fn write(&mut self, r: &PoseRow) -> Result<()> {
+        let p = &r.pose;
+        let c = &p.covariance;
+        let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.9}"));
+        let mode = serde_json::to_value(p.mode)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_owned));
+        writeln!(
+            self.out,
+            "{},{},{:.4},{:.4},{:.4},{:.3},{:.5},{:.4},{:.4},{:.4},{},{},{},{}",
+            p.t_ns,
+            mode.unwrap_or_default(),
+            p.x,
+            p.y,
+            p.heading.to_degrees(),
+            p.speed,
+            p.yaw_rate,
+            c[0][0].max(0.0).sqrt(),
+            c[1][1].max(0.0).sqrt(),
+            c[2][2].max(0.0).sqrt().to_degrees(),
+            p.beacons_used,
+            p.beacons_rejected,
+            opt(r.latitude),
+            opt(r.longitude)
+        )
+        .map_err(|e| Error::io(&self.path, e))
+    }
+
+    /// Flushes the file.
+    pub fn finish(mut self) -> Result<()> {
+        self.out.flush().map_err(|e| Error::io(&self.path, e))
+    }
+}
+
+const POSE_IN_FRAME_SCHEMA: &str = r#"{"title":"foxglove.PoseInFrame","description":"A timestamped pose for an object or reference frame in 3D space","type":"object","properties":{"timestamp":{"type":"object","title":"time","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"frame_id":{"type":"string"},"pose":{"title":"foxglove.Pose","type":"object","properties":{"position":{"title":"foxglove.Vector3","type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"orientation":{"title":"foxglove.Quaternion","type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}}}"#;
+
+const LOCATION_FIX_SCHEMA: &str = r#"{"title":"foxglove.LocationFix","description":"A navigation satellite fix for any Global Navigation Satellite System","type":"object","properties":{"timestamp":{"type":"object","title":"time","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"frame_id":{"type":"string"},"latitude":{"type":"number"},"longitude":{"type":"number"},"altitude":{"type":"number"},"position_covariance":{"type":"array","items":{"type":"number"},"minItems":9,"maxItems":9},"position_covariance_type":{"type":"integer","oneOf":[{"title":"UNKNOWN","const":0},{"title":"APPROXIMATED","const":1},{"title":"DIAGONAL_KNOWN","const":2},{"title":"KNOWN","const":3}]}}}"#;
+
+/// Topic of the `foxglove.PoseInFrame` channel.
+pub const POSE_TOPIC: &str = "/irbeacon/pose";
+/// Topic of the `foxglove.LocationFix` channel.
+pub const LOCATION_TOPIC: &str = "/irbeacon/location";
+
+/// Poses as `foxglove.PoseInFrame` (map frame) and, for maps tied to WGS84,
+/// `foxglove.LocationFix` MCAP channels.
+pub struct PoseMcap {
+    path: PathBuf,
+    writer: mcap::Writer<BufWriter<File>>,
+    pose_channel: u16,
+    location_channel: Option<u16>,
+    sequence: u32,
+}
+
+impl std::fmt::Debug for PoseMcap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PoseMcap")
+            .field("path", &self.path)
+            .field("sequence", &self.sequence)
+            .finish()
+    }
+}
+
+impl PoseMcap {
+    /// Creates `path` with the pose channel and, `with_location`, the location channel.
+    pub fn create(path: &Path, with_location: bool) -> Result<PoseMcap> {
+        let file = File::create(path).map_err(|e| Error::io(path, e))?;
+        let err = |e: mcap::McapError| Error::io(path, std::io::Error::other(e));
+        let mut writer = mcap::WriteOptions::new()
+            .library(concat!("irbeacon localize ", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::new(file))
+            .map_err(err)?;
+        let schema = writer
+            .add_schema(
+                "foxglove.PoseInFrame",
+                "jsonschema",
+                POSE_IN_FRAME_SCHEMA.as_bytes(),
+            )
+            .map_err(err)?;
+        let pose_channel = writer
+            .add_channel(schema, POSE_TOPIC, "json", &BTreeMap::new())
+            .map_err(err)?;
+        let location_channel = if with_location {
+            let schema = writer
+                .add_schema(
+                    "foxglove.LocationFix",
+                    "jsonschema",
+                    LOCATION_FIX_SCHEMA.as_bytes(),
+                )
+                .map_err(err)?;
+            Some(
+                writer
+                    .add_channel(schema, LOCATION_TOPIC, "json", &BTreeMap::new())
+                    .map_err(err)?,
+            )
+        } else {
+            None
+        };
+        Ok(PoseMcap {
+            path: path.to_path_buf(),
+            writer,
+            pose_channel,
+            location_channel,
+            sequence: 0,
+        })
+    }
+
+    fn put(&mut self, channel_id: u16, t_ns: u64, value: &serde_json::Value) -> Result<()> {
+        let header = mcap::records::MessageHeader {
+            channel_id,
+            sequence: self.sequence,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer
+            .write_to_known_channel(&header, value.to_string().as_bytes())
+            .map_err(|e| Error::io(&self.path, std::io::Error::other(e)))
+    }
+
+    /// Writes one pose (and its location fix when it has latitude and longitude).
+    pub fn write(&mut self, r: &PoseRow) -> Result<()> {
+        let p = &r.pose;
+        let stamp =
+            serde_json::json!({ "sec": p.t_ns / 1_000_000_000, "nsec": p.t_ns % 1_000_000_000 });
+        let (s, c) = (0.5 * p.heading).sin_cos();
+        let pose = serde_json::json!({
+            "timestamp": stamp,
+            "frame_id": "map",
+            "pose": {
+                "position": { "x": p.x, "y": p.y, "z": 0.0 },
+                "orientation": { "x": 0.0, "y": 0.0, "z": s, "w": c },
+            },
+        });
+        self.put(self.pose_channel, p.t_ns, &pose)?;
+        if let (Some(ch), Some(lat), Some(lon), Some(alt)) =
+            (self.location_channel, r.latitude, r.longitude, r.altitude)
+        {
+            // East-north-up covariance, as foxglove.LocationFix (like NavSatFix) expects;
+            // the height is not estimated: its variance says so.
+            let cv = &p.covariance;
+            let cov = [
+                cv[0][0], cv[0][1], 0.0, cv[1][0], cv[1][1], 0.0, 0.0, 0.0, 1e4,
+            ];
+            let fix = serde_json::json!({
+                "timestamp": stamp,
+                "frame_id": "map",
+                "latitude": lat,
+                "longitude": lon,
+                "altitude": alt,
+                "position_covariance": cov,
+                "position_covariance_type": if p.has_fix() { 3 } else { 1 },
+            });
+            self.put(ch, p.t_ns, &fix)?;
+        }
+        Ok(())
+    }
+
+    /// Writes the summary and closes the file.
+    pub fn finish(mut self) -> Result<()> {
+        self.writer
+            .finish()
+            .map_err(|e| Error::io(&self.path, std::io::Error::other(e)))?;
+        Ok(())
+    }
+}

@@ -1,0 +1,134 @@
+//! Command-line options shared by several commands: the decoder's (`decode`, `localize`,
+//! `eval localize`) and the localizer's (`localize`, `eval localize`).
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use beacon_core::Id;
+use beacon_localize::LocalizerConfig;
+use host_decoder::pipeline::{DecoderConfig, Mode, Switches};
+use host_decoder::reference::Reference;
+
+/// Decoder options shared by the commands that decode.
+#[derive(Debug, Clone, clap::Args)]
+pub struct DecoderArgs {
+    /// Known identifiers, comma separated (default: the paper's three).
+    #[arg(long, value_name = "ID,ID,...", conflicts_with = "ids_file")]
+    pub ids: Option<String>,
+    /// File with one identifier per line (# comments allowed).
+    #[arg(long, value_name = "FILE")]
+    pub ids_file: Option<PathBuf>,
+    /// Pipeline: the paper's or the robust one.
+    #[arg(long, default_value = "robust", value_parser = ["paper", "robust"])]
+    pub mode: String,
+    /// Turn one improvement on (repeatable): adaptive-threshold, background-window, soft-bits,
+    /// clock-recovery, track-end-guard, likelihood-id, predictive-tracker.
+    #[arg(long = "enable", value_name = "SWITCH")]
+    pub enable: Vec<String>,
+    /// Turn one improvement off (repeatable).
+    #[arg(long = "disable", value_name = "SWITCH")]
+    pub disable: Vec<String>,
+    /// Binarisation threshold of the paper's detector (pixels above it are foreground).
+    #[arg(long, default_value_t = 5)]
+    pub threshold: u8,
+    /// Largest Hu-moment shape distance of the paper's detector.
+    #[arg(long, default_value_t = 0.2)]
+    pub max_shape_distance: f64,
+    /// Reference crop (8-bit grayscale PNG/PGM) for the Hu shape test.
+    #[arg(long, value_name = "PNG")]
+    pub reference: Option<PathBuf>,
+    /// Largest centroid distance of the tracker, pixels.
+    #[arg(long, default_value_t = 20.0)]
+    pub max_distance: f64,
+    /// Nominal bit period in milliseconds.
+    #[arg(long, default_value_t = 70.0)]
+    pub bit_period_ms: f64,
+    /// Largest tolerated bit error rate of a likelihood identification.
+    #[arg(long, default_value_t = 0.1)]
+    pub tolerance: f64,
+}
+
+impl DecoderArgs {
+    /// The known identifiers.
+    pub fn ids(&self) -> Result<Vec<Id>> {
+        if let Some(f) = &self.ids_file {
+            let text = std::fs::read_to_string(f)
+                .with_context(|| format!("cannot read identifier file {}", f.display()))?;
+            let list: Vec<&str> = text
+                .lines()
+                .map(|l| l.split('#').next().unwrap_or("").trim())
+                .filter(|l| !l.is_empty())
+                .collect();
+            return super::parse_id_list(&list.join(","))
+                .with_context(|| format!("in identifier file {}", f.display()));
+        }
+        match &self.ids {
+            Some(s) => super::parse_id_list(s),
+            None => super::parse_id_list(&beacon_core::PAPER_IDS.join(",")),
+        }
+    }
+
+    /// The decoder configuration.
+    pub fn config(&self) -> Result<DecoderConfig> {
+        let mode: Mode = self.mode.parse().map_err(anyhow::Error::msg)?;
+        let mut switches = match mode {
+            Mode::Paper => Switches::default(),
+            Mode::Robust => Switches::ALL,
+        };
+        for s in &self.enable {
+            switches.set(s, true)?;
+        }
+        for s in &self.disable {
+            switches.set(s, false)?;
+        }
+        let mut cfg = DecoderConfig::with_switches(switches);
+        cfg.threshold = self.threshold;
+        cfg.max_shape_distance = self.max_shape_distance;
+        cfg.track.max_distance = self.max_distance;
+        if !(self.bit_period_ms > 0.0 && self.bit_period_ms < 10_000.0) {
+            bail!(
+                "--bit-period-ms {} is outside (0, 10000)",
+                self.bit_period_ms
+            );
+        }
+        cfg.schmitt.bit_period_ns = (self.bit_period_ms * 1e6).round() as u64;
+        if !(0.0..0.5).contains(&self.tolerance) {
+            bail!("--tolerance {} is outside [0, 0.5)", self.tolerance);
+        }
+        cfg.id.tolerance = self.tolerance;
+        if let Some(r) = &self.reference {
+            cfg.reference = Some(Reference::load(r)?);
+        }
+        Ok(cfg)
+    }
+}
+
+/// Localizer options shared by `localize` and `eval localize`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct FilterArgs {
+    /// Standard deviation of a beacon centroid, pixels.
+    #[arg(long, default_value_t = LocalizerConfig::default().pixel_sigma)]
+    pixel_sigma: f64,
+    /// Chi-square gate on a bearing innovation (2 degrees of freedom).
+    #[arg(long, default_value_t = LocalizerConfig::default().gate_chi2)]
+    gate: f64,
+    /// Fewest agreeing beacons for a resection (start and recovery).
+    #[arg(long, default_value_t = LocalizerConfig::default().min_resection_beacons)]
+    min_resection_beacons: usize,
+    /// Seconds without a used beacon before the estimate is no longer a fix.
+    #[arg(long, default_value_t = LocalizerConfig::default().max_coast_s)]
+    max_coast_s: f64,
+}
+
+impl FilterArgs {
+    /// The localizer configuration.
+    pub fn config(&self) -> LocalizerConfig {
+        LocalizerConfig {
+            pixel_sigma: self.pixel_sigma,
+            gate_chi2: self.gate,
+            min_resection_beacons: self.min_resection_beacons,
+            max_coast_s: self.max_coast_s,
+            ..LocalizerConfig::default()
+        }
+    }
+}
