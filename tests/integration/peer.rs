@@ -20,49 +20,12 @@ fn shared_bench() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/bench")
 }
 
-/// The venv's python once it imports the peer's requirements, or why it cannot.
+/// The venv's python once it imports the peer's requirements (the one `irbeacon bench
+/// --peer` makes), or why it cannot.
 fn peer_python() -> Result<PathBuf, String> {
     let venv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/peer-venv");
-    let python = venv.join("bin/python");
-    let ready = |p: &Path| {
-        Command::new(p)
-            .args(["-c", "import cv2, numpy, mcap, zstandard, lz4"])
-            .output()
-            .is_ok_and(|o| o.status.success())
-    };
-    if ready(&python) {
-        return Ok(python);
-    }
-    let run = |c: &mut Command, what: &str| -> Result<(), String> {
-        let o = c.output().map_err(|e| format!("{what}: {e}"))?;
-        if o.status.success() {
-            Ok(())
-        } else {
-            Err(format!(
-                "{what} failed: {}",
-                String::from_utf8_lossy(&o.stderr).trim()
-            ))
-        }
-    };
-    eprintln!(
-        "creating {} for the OpenCV peer (pip install)",
-        venv.display()
-    );
-    run(
-        Command::new("python3").args(["-m", "venv"]).arg(&venv),
-        "python3 -m venv",
-    )?;
-    run(
-        Command::new(venv.join("bin/pip"))
-            .args(["install", "--quiet", "--disable-pip-version-check", "-r"])
-            .arg(shared_bench().join("requirements.txt")),
-        "pip install",
-    )?;
-    if ready(&python) {
-        Ok(python)
-    } else {
-        Err("the peer's requirements do not import after pip install".into())
-    }
+    beacon_eval::bench::peer::peer_python(&venv, &shared_bench().join("requirements.txt"))
+        .map_err(|e| e.to_string())
 }
 
 /// Writes frames `first..first + count` of the drive to `path` (uncompressed MCAP).
