@@ -1,13 +1,16 @@
 //! The beacon's state machine: the scheduler (clock to group mask) and the request handler.
 
-use beacon_core::{symbol_at, LineCode};
-use beacon_proto::{Deframer, Error as ProtoError, Frame, Info, Mode, Request, Response, MAX_WIRE};
+use beacon_core::{symbol_at, unconfigured_symbol_at, LineCode, UNCONFIGURED_LOOP_BITS};
+use beacon_proto::{
+    Deframer, Error as ProtoError, Frame, Info, Mode, Request, ResetReason, Response, StoreStatus,
+    MAX_WIRE,
+};
 
-use crate::config::{Config, RECORD_LEN};
+use crate::config::Config;
 use crate::store::ConfigStore;
 
 /// Firmware version reported by `GetInfo`.
-pub const FIRMWARE_VERSION: [u8; 3] = [0, 1, 0];
+pub const FIRMWARE_VERSION: [u8; 3] = [0, 2, 0];
 /// How long [`Request::Identify`] blinks.
 pub const IDENTIFY_US: u64 = 5_000_000;
 /// Half period of the identify blink (all groups on, then all off): 4 Hz, far from any
@@ -21,7 +24,8 @@ pub const ALL_GROUPS: u16 = 0xFFFF;
 pub struct Beacon {
     config: Config,
     saved: Option<Config>,
-    store: beacon_proto::StoreStatus,
+    store: StoreStatus,
+    reset_reason: ResetReason,
     mode: Mode,
     /// Mode to return to when identify ends.
     resume: Mode,
@@ -45,22 +49,19 @@ pub struct Reply {
 }
 
 impl Beacon {
-    /// Starts from the store: its configuration if valid, else the safe defaults (and
-    /// `GetInfo` says which). The loop starts at `now_us`.
-    pub fn boot<S: ConfigStore>(store: &mut S, now_us: u64) -> Beacon {
-        let mut rec = [0u8; RECORD_LEN];
-        let loaded = match store.load(&mut rec) {
-            Ok(()) => Config::from_record(&rec),
-            Err(_) => Err(beacon_proto::StoreStatus::Corrupt),
-        };
-        let (config, saved, status) = match loaded {
-            Ok(c) => (c, Some(c), beacon_proto::StoreStatus::Loaded),
-            Err(s) => (Config::defaults(), None, s),
+    /// Starts from the store: its newest valid configuration, else
+    /// [`Config::unconfigured`] (no identifier: the unconfigured pattern), and `GetInfo` says
+    /// which and why the board started. The loop starts at `now_us`.
+    pub fn boot<S: ConfigStore>(store: &mut S, now_us: u64, reset_reason: ResetReason) -> Beacon {
+        let (config, saved, status) = match store.load() {
+            Ok(c) => (c, Some(c), StoreStatus::Loaded),
+            Err(s) => (Config::unconfigured(), None, s),
         };
         Beacon {
             config,
             saved,
             store: status,
+            reset_reason,
             mode: Mode::Run,
             resume: Mode::Run,
             identify_start_us: 0,
@@ -84,10 +85,16 @@ impl Beacon {
         }
     }
 
+    /// Whether the beacon has an identifier to show (else it shows the unconfigured pattern).
+    pub fn is_configured(&self) -> bool {
+        self.config.id.is_some()
+    }
+
     /// The line code of the active configuration, phased so that bit 0 starts at the epoch.
     pub fn line_code(&self) -> LineCode {
         let bit_period_ns = u64::from(self.config.bit_period_us) * 1000;
-        let loop_ns = (bit_period_ns * u64::from(self.config.id.len())).max(1);
+        let bits = self.config.id.map_or(UNCONFIGURED_LOOP_BITS, |id| id.len());
+        let loop_ns = (bit_period_ns * u64::from(bits)).max(1);
         let epoch_ns = self.epoch_us.saturating_mul(1000);
         LineCode {
             bit_period_ns,
@@ -95,21 +102,31 @@ impl Beacon {
         }
     }
 
-    /// Index of the identifier bit shown at `now_us`.
+    /// Index of the identifier bit shown at `now_us` (of the 2-bit unconfigured loop when
+    /// there is no identifier).
     pub fn bit_index_at(&self, now_us: u64) -> usize {
-        self.line_code()
-            .bit_index_at(&self.config.id, now_us.saturating_mul(1000))
+        let code = self.line_code();
+        let t_ns = now_us.saturating_mul(1000);
+        match &self.config.id {
+            Some(id) => code.bit_index_at(id, t_ns),
+            None => {
+                let p = code.bit_period_ns.max(1);
+                (t_ns.wrapping_add(code.phase_ns) / p % u64::from(UNCONFIGURED_LOOP_BITS)) as usize
+            }
+        }
     }
 
     /// The 16-bit group mask to show at `now_us` (bit `4*r + c`), before brightness.
     pub fn mask_at(&self, now_us: u64) -> u16 {
         match self.mode_at(now_us) {
-            Mode::Run => symbol_at(
-                &self.config.id,
-                &self.line_code(),
-                now_us.saturating_mul(1000),
-            )
-            .mask(),
+            Mode::Run => {
+                let t_ns = now_us.saturating_mul(1000);
+                match &self.config.id {
+                    Some(id) => symbol_at(id, &self.line_code(), t_ns),
+                    None => unconfigured_symbol_at(&self.line_code(), t_ns),
+                }
+                .mask()
+            }
             Mode::Identify => {
                 let half = now_us.saturating_sub(self.identify_start_us) / IDENTIFY_HALF_US;
                 if half % 2 == 0 {
@@ -160,6 +177,7 @@ impl Beacon {
             config_crc: self.config.crc(),
             store: self.store,
             unsaved: self.saved != Some(self.config),
+            reset_reason: self.reset_reason,
         }
     }
 
@@ -204,7 +222,7 @@ impl Beacon {
                         expected: beacon_core::DEFAULT_BITS,
                     }));
                 }
-                self.config.id = id;
+                self.config.id = Some(id);
                 self.epoch_us = now_us;
             }
             Request::SetBitPeriod { us } => {
@@ -224,17 +242,13 @@ impl Beacon {
             }
             Request::Test { mask } => self.mode = Mode::Test { mask },
             Request::Save => {
-                if self.saved != Some(self.config)
-                    || self.store != beacon_proto::StoreStatus::Loaded
-                {
-                    store
-                        .save(&self.config.to_record())
-                        .map_err(|_| ProtoError::Store)?;
+                if self.saved != Some(self.config) || self.store != StoreStatus::Loaded {
+                    store.save(&self.config).map_err(|_| ProtoError::Store)?;
                     self.saved = Some(self.config);
-                    self.store = beacon_proto::StoreStatus::Loaded;
+                    self.store = StoreStatus::Loaded;
                 }
             }
-            Request::Reset => *self = Beacon::boot(store, now_us),
+            Request::Reset => *self = Beacon::boot(store, now_us, ResetReason::Requested),
             Request::Run => {
                 if self.mode_at(now_us) != Mode::Run {
                     self.epoch_us = now_us;
@@ -293,8 +307,26 @@ mod tests {
     use crate::config::{MAX_BIT_PERIOD_US, MIN_BIT_PERIOD_US};
     use crate::RamStore;
     use beacon_core::{Id, IdError, Symbol};
-    use beacon_proto::{encode_frame, Error as E, Field, StoreStatus};
+    use beacon_proto::{encode_frame, Error as E, Field};
     use std::vec::Vec;
+
+    impl Beacon {
+        /// A power-on boot.
+        fn boot_now<S: ConfigStore>(store: &mut S, now_us: u64) -> Beacon {
+            Beacon::boot(store, now_us, ResetReason::PowerOn)
+        }
+    }
+
+    /// A store holding `id` at 70 ms and 100 %.
+    fn configured(id: &str) -> RamStore {
+        RamStore {
+            stored: Ok(Config {
+                id: Some(Id::parse(id).unwrap()),
+                ..Config::unconfigured()
+            }),
+            ..RamStore::erased()
+        }
+    }
 
     /// Sends `request` as a wire frame and returns the single reply.
     fn ask(b: &mut Beacon, store: &mut RamStore, now: u64, request: Request) -> (u8, Response) {
@@ -395,21 +427,86 @@ mod tests {
 
     #[test]
     fn sixty_seconds_of_edges_within_100_us() {
-        let mut store = RamStore::erased();
+        let mut store = configured("000100110010");
         let start = 1_234_567;
-        let b = Beacon::boot(&mut store, start);
+        let b = Beacon::boot_now(&mut store, start);
         let end = start + 60_000_000;
         let got = run_loop(&b, start, end, &mut Latency(0x9E37_79B9_7F4A_7C15));
-        let ideal = ideal_edges(b.config().id, 70_000, start, end);
+        let ideal = ideal_edges(b.config().id.unwrap(), 70_000, start, end);
         // 60 s / 70 ms = 857 bits; 000100110010 has 6 edges a loop.
         assert!(ideal.len() > 420);
         assert_edges_close(&got, &ideal, end);
     }
 
     #[test]
+    fn an_unconfigured_beacon_alternates_every_bit_period_and_shows_no_id() {
+        let mut store = RamStore::erased();
+        let start = 4_321;
+        let mut b = Beacon::boot_now(&mut store, start);
+        assert!(!b.is_configured());
+        let end = start + 10_000_000;
+        let got = run_loop(&b, start, end, &mut Latency(3));
+        // An edge every 70 ms, symbol 1 first, then alternating.
+        assert!(got.len() >= 142, "{}", got.len());
+        for (k, &(t, mask)) in got.iter().enumerate() {
+            let ideal = start + k as u64 * 70_000;
+            assert!(
+                t >= ideal && t - ideal <= 100,
+                "edge {k} at {t}, ideal {ideal}"
+            );
+            let sym = if k % 2 == 0 {
+                Symbol::One
+            } else {
+                Symbol::Zero
+            };
+            assert_eq!(mask, sym.mask(), "edge {k}");
+            let code = b.line_code();
+            assert_eq!(unconfigured_symbol_at(&code, t * 1000).mask(), mask);
+        }
+        let i = info(&mut b, &mut store, start + 70_001);
+        assert_eq!(
+            (i.id, i.store, i.mode),
+            (None, StoreStatus::Blank, Mode::Run)
+        );
+        assert_eq!((i.bit_index, i.shown_mask), (1, Symbol::Zero.mask()));
+        assert_eq!(i.reset_reason, ResetReason::PowerOn);
+        // Setting an identifier ends the unconfigured pattern at once.
+        let new = id("010100100110");
+        let t0 = start + 100_000;
+        assert_eq!(
+            ask(&mut b, &mut store, t0, Request::SetId(new)).1,
+            Response::Done
+        );
+        assert!(b.is_configured());
+        let got = run_loop(&b, t0, t0 + 5_000_000, &mut Latency(9));
+        assert_edges_close(
+            &got,
+            &ideal_edges(new, 70_000, t0, t0 + 5_000_000),
+            t0 + 5_000_000,
+        );
+        // A saved configuration without an identifier still boots unconfigured.
+        assert_eq!(
+            ask(&mut b, &mut store, t0, Request::SetBitPeriod { us: 20_000 }).1,
+            Response::Done
+        );
+        let mut only_period = RamStore {
+            stored: Ok(Config {
+                bit_period_us: 20_000,
+                ..Config::unconfigured()
+            }),
+            ..RamStore::erased()
+        };
+        let b = Beacon::boot_now(&mut only_period, 0);
+        assert_eq!(
+            (b.is_configured(), b.next_change_after(0)),
+            (false, Some(20_000))
+        );
+    }
+
+    #[test]
     fn edges_follow_a_new_id_and_period_from_its_first_bit() {
         let mut store = RamStore::erased();
-        let mut b = Beacon::boot(&mut store, 0);
+        let mut b = Beacon::boot_now(&mut store, 0);
         let t0 = 5_432_109;
         let new = id("010100100110");
         assert_eq!(
@@ -432,9 +529,9 @@ mod tests {
     fn edges_stay_on_time_while_requests_wake_the_loop() {
         // As on the board: a handled request wakes the LED loop early; it shows the mask and
         // sleeps again. Requests (GetInfo, SetBrightness) arrive every 0..=37 ms.
-        let mut store = RamStore::erased();
+        let mut store = configured("000100110010");
         let start = 777;
-        let mut b = Beacon::boot(&mut store, start);
+        let mut b = Beacon::boot_now(&mut store, start);
         let end = start + 60_000_000;
         let mut lat = Latency(7);
         let mut t = start;
@@ -471,18 +568,18 @@ mod tests {
         assert!(requests > 3_000, "{requests}");
         assert_edges_close(
             &changes,
-            &ideal_edges(b.config().id, 70_000, start, end),
+            &ideal_edges(b.config().id.unwrap(), 70_000, start, end),
             end,
         );
     }
 
     #[test]
     fn run_mode_shows_exactly_symbol_at() {
-        let mut store = RamStore::erased();
-        let b = Beacon::boot(&mut store, 987_654);
+        let mut store = configured("000100110010");
+        let b = Beacon::boot_now(&mut store, 987_654);
         let code = b.line_code();
         for t in (0..2_000_000u64).step_by(997) {
-            let want = symbol_at(&b.config().id, &code, t * 1000).mask();
+            let want = symbol_at(&b.config().id.unwrap(), &code, t * 1000).mask();
             assert_eq!(b.mask_at(t), want, "t = {t}");
         }
     }
@@ -490,10 +587,11 @@ mod tests {
     #[test]
     fn boot_reports_blank_corrupt_and_loaded_stores() {
         let mut store = RamStore::erased();
-        let mut b = Beacon::boot(&mut store, 0);
+        let mut b = Beacon::boot_now(&mut store, 0);
         let i = info(&mut b, &mut store, 10);
         assert_eq!((i.store, i.unsaved), (StoreStatus::Blank, true));
-        assert_eq!(i.id, id("000100110010"));
+        // Never a deployment identifier from a blank store.
+        assert_eq!(i.id, None);
         assert_eq!(
             (i.bit_period_us, i.brightness, i.mode),
             (70_000, 100, Mode::Run)
@@ -502,23 +600,27 @@ mod tests {
         assert_eq!(i.firmware, FIRMWARE_VERSION);
 
         let mut corrupt = RamStore {
-            record: [0x5A; 16],
+            stored: Err(StoreStatus::Corrupt),
             ..RamStore::erased()
         };
-        let mut b = Beacon::boot(&mut corrupt, 0);
-        assert_eq!(info(&mut b, &mut corrupt, 0).store, StoreStatus::Corrupt);
-        assert_eq!(b.config(), &Config::defaults());
+        let mut b = Beacon::boot(&mut corrupt, 0, ResetReason::Watchdog);
+        let i = info(&mut b, &mut corrupt, 0);
+        assert_eq!(
+            (i.store, i.id, i.reset_reason),
+            (StoreStatus::Corrupt, None, ResetReason::Watchdog)
+        );
+        assert_eq!(b.config(), &Config::unconfigured());
 
         let saved = Config {
-            id: id("000101010100"),
+            id: Some(id("000101010100")),
             bit_period_us: 50_000,
             brightness: 40,
         };
         let mut good = RamStore {
-            record: saved.to_record(),
+            stored: Ok(saved),
             ..RamStore::erased()
         };
-        let mut b = Beacon::boot(&mut good, 0);
+        let mut b = Beacon::boot_now(&mut good, 0);
         let i = info(&mut b, &mut good, 0);
         assert_eq!(
             (i.store, i.unsaved, i.id, i.config_crc),
@@ -529,7 +631,7 @@ mod tests {
     #[test]
     fn set_requests_change_state_and_reject_bad_values() {
         let mut store = RamStore::erased();
-        let mut b = Beacon::boot(&mut store, 0);
+        let mut b = Beacon::boot_now(&mut store, 0);
         let before = b.clone();
         let err = |r: (u8, Response)| match r {
             (77, Response::Error(e)) => e,
@@ -604,14 +706,14 @@ mod tests {
         let i = info(&mut b, &mut store, 6);
         assert_eq!(
             (i.brightness, i.bit_period_us, i.id, i.unsaved),
-            (0, MAX_BIT_PERIOD_US, id("000101010100"), true)
+            (0, MAX_BIT_PERIOD_US, Some(id("000101010100")), true)
         );
     }
 
     #[test]
     fn modes_identify_test_off_run() {
-        let mut store = RamStore::erased();
-        let mut b = Beacon::boot(&mut store, 0);
+        let mut store = configured("000100110010");
+        let mut b = Beacon::boot_now(&mut store, 0);
         assert_eq!(
             ask(&mut b, &mut store, 1_000, Request::Test { mask: 0x8001 }).1,
             Response::Done
@@ -658,7 +760,7 @@ mod tests {
     #[test]
     fn save_reset_and_failing_store() {
         let mut store = RamStore::erased();
-        let mut b = Beacon::boot(&mut store, 0);
+        let mut b = Beacon::boot_now(&mut store, 0);
         assert_eq!(
             ask(&mut b, &mut store, 1, Request::SetId(id("010100100110"))).1,
             Response::Done
@@ -670,7 +772,7 @@ mod tests {
             Response::Error(E::Store)
         );
         assert_eq!(b, before);
-        assert_eq!(store.record, [0xFF; 16]);
+        assert_eq!(store.stored, Err(StoreStatus::Blank));
         store.fail_writes = false;
         assert_eq!(ask(&mut b, &mut store, 3, Request::Save).1, Response::Done);
         assert_eq!(store.writes, 1);
@@ -698,19 +800,22 @@ mod tests {
         assert_eq!((seq, r), (77, Response::Done));
         let i = info(&mut b, &mut store, 1_500);
         assert_eq!(
-            (i.id, i.brightness, i.mode, i.uptime_us),
-            (id("010100100110"), 100, Mode::Run, 500)
+            (i.id, i.brightness, i.mode, i.uptime_us, i.reset_reason),
+            (
+                Some(id("010100100110")),
+                100,
+                Mode::Run,
+                500,
+                ResetReason::Requested
+            )
         );
-        assert_eq!(
-            Config::from_record(&store.record).unwrap().id,
-            id("010100100110")
-        );
+        assert_eq!(store.stored.unwrap().id, Some(id("010100100110")));
     }
 
     #[test]
     fn reset_flag_is_reported() {
         let mut store = RamStore::erased();
-        let mut b = Beacon::boot(&mut store, 0);
+        let mut b = Beacon::boot_now(&mut store, 0);
         let mut wire = [0u8; MAX_WIRE];
         let n = Request::Reset.encode(1, &mut wire).unwrap();
         assert!(Session::new().feed(&wire[..n], &mut b, &mut store, 0, |_| {}));
@@ -721,7 +826,7 @@ mod tests {
     #[test]
     fn malformed_frames_get_errors_and_change_nothing() {
         let mut store = RamStore::erased();
-        let mut b = Beacon::boot(&mut store, 0);
+        let mut b = Beacon::boot_now(&mut store, 0);
         let before = b.clone();
         let mut good = [0u8; MAX_WIRE];
         let n = Request::SetBrightness { percent: 5 }
@@ -777,15 +882,15 @@ mod tests {
             assert_eq!(b, before, "case {i}");
         }
         // Bad version with a valid CRC.
-        let body = [2u8, 1, 6];
+        let body = [3u8, 1, 6];
         let c = beacon_proto::crc16(&body).to_le_bytes();
         let mut w = [0u8; 16];
-        let k = beacon_proto::cobs::encode(&[2, 1, 6, c[0], c[1]], &mut w).unwrap();
+        let k = beacon_proto::cobs::encode(&[3, 1, 6, c[0], c[1]], &mut w).unwrap();
         let mut wire = w[..k].to_vec();
         wire.push(0);
         assert_eq!(
             ask_raw(&mut b, &mut store, 9, &wire),
-            (0, Response::Error(E::BadVersion { found: 2 }))
+            (0, Response::Error(E::BadVersion { found: 3 }))
         );
         // The stream still works afterwards.
         assert_eq!(ask_raw(&mut b, &mut store, 9, good), (3, Response::Done));
@@ -813,7 +918,7 @@ mod tests {
             fail_writes in proptest::bool::ANY,
         ) {
             let mut store = RamStore { fail_writes, ..RamStore::erased() };
-            let mut b = Beacon::boot(&mut store, 0);
+            let mut b = Beacon::boot_now(&mut store, 0);
             let mut d = Deframer::new();
             let mut now = 0u64;
             for chunk in &chunks {

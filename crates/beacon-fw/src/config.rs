@@ -1,7 +1,8 @@
-//! The persistent configuration and its store record (magic, layout version, CRC-16).
+//! The persistent configuration: identifier (or none), bit period, brightness, their bounds
+//! and their byte layout inside a store record.
 
 use beacon_core::Id;
-use beacon_proto::{crc16, Error as ProtoError, Field, StoreStatus};
+use beacon_proto::{crc16, Error as ProtoError, Field};
 
 /// Shortest allowed bit period: 10 ms (a 100 Hz camera sees each bit at least once).
 pub const MIN_BIT_PERIOD_US: u32 = 10_000;
@@ -9,28 +10,34 @@ pub const MIN_BIT_PERIOD_US: u32 = 10_000;
 pub const MAX_BIT_PERIOD_US: u32 = 1_000_000;
 /// Default bit period: 70 ms (`contracts.md` section 2).
 pub const DEFAULT_BIT_PERIOD_US: u32 = 70_000;
-/// Size of the store record.
-pub const RECORD_LEN: usize = 16;
-const MAGIC: [u8; 4] = *b"IRBC";
-const LAYOUT: u8 = 1;
+/// Size of the configuration's bytes inside a store record.
+pub const CONFIG_LEN: usize = 12;
 
 /// What a beacon shows and how, as saved in its store.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Config {
-    /// Identifier (12 bits, aperiodic).
-    pub id: Id,
+    /// Identifier (12 bits, aperiodic), or `None` for a beacon that has none: it then shows
+    /// the unconfigured pattern (`beacon_core::unconfigured_symbol_at`), never an identifier.
+    pub id: Option<Id>,
     /// Microseconds per bit, within [`MIN_BIT_PERIOD_US`]`..=`[`MAX_BIT_PERIOD_US`].
     pub bit_period_us: u32,
     /// Brightness in percent (0..=100).
     pub brightness: u8,
 }
 
+impl Default for Config {
+    fn default() -> Self {
+        Config::unconfigured()
+    }
+}
+
 impl Config {
-    /// The safe defaults used when the store is blank or corrupt: the first identifier of the
-    /// paper's deployment, 70 ms a bit, full brightness.
-    pub fn defaults() -> Config {
+    /// What a beacon uses when its store holds no valid configuration: no identifier (the
+    /// unconfigured pattern), 70 ms a bit, full brightness. A blank or corrupt store must
+    /// never make a beacon show a deployment identifier.
+    pub const fn unconfigured() -> Config {
         Config {
-            id: default_id(),
+            id: None,
             bit_period_us: DEFAULT_BIT_PERIOD_US,
             brightness: 100,
         }
@@ -64,112 +71,93 @@ impl Config {
         }
     }
 
-    /// The store record: magic `IRBC`, layout, id length and word, period, brightness, CRC.
-    pub fn to_record(&self) -> [u8; RECORD_LEN] {
-        let mut r = [0u8; RECORD_LEN];
-        r[0..4].copy_from_slice(&MAGIC);
-        r[4] = LAYOUT;
-        r[5] = self.id.len();
-        r[6..8].copy_from_slice(&self.id.word().to_le_bytes());
-        r[8..12].copy_from_slice(&self.bit_period_us.to_le_bytes());
-        r[12] = self.brightness;
-        r[13] = 0;
-        let crc = crc16(&r[..14]);
-        r[14..16].copy_from_slice(&crc.to_le_bytes());
+    /// The configuration's bytes: id length (0 = none), id word, period, brightness,
+    /// three reserved zero bytes. Little-endian.
+    pub fn to_bytes(&self) -> [u8; CONFIG_LEN] {
+        let mut r = [0u8; CONFIG_LEN];
+        let (len, word) = self.id.map_or((0, 0), |id| (id.len(), id.word()));
+        r[0] = len;
+        r[1..3].copy_from_slice(&word.to_le_bytes());
+        r[3..7].copy_from_slice(&self.bit_period_us.to_le_bytes());
+        r[7] = self.brightness;
         r
     }
 
-    /// CRC-16 of the record (what `GetInfo` reports as the configuration CRC).
-    pub fn crc(&self) -> u16 {
-        let r = self.to_record();
-        u16::from_le_bytes([r[14], r[15]])
-    }
-
-    /// Reads a record: a blank (erased, all `0xFF`, or all zero) store is
-    /// [`StoreStatus::Blank`]; a bad magic, layout, CRC or value is [`StoreStatus::Corrupt`].
-    pub fn from_record(r: &[u8; RECORD_LEN]) -> Result<Config, StoreStatus> {
-        if r.iter().all(|&b| b == 0xFF) || r.iter().all(|&b| b == 0) {
-            return Err(StoreStatus::Blank);
+    /// Reads [`to_bytes`](Self::to_bytes) back, checking every value (`None` when any is not
+    /// one a beacon could have saved).
+    pub fn from_bytes(r: &[u8; CONFIG_LEN]) -> Option<Config> {
+        let word = u16::from_le_bytes([r[1], r[2]]);
+        let id = match r[0] {
+            0 if word == 0 => None,
+            len if len == beacon_core::DEFAULT_BITS => Some(Id::new(word, len).ok()?),
+            _ => return None,
+        };
+        if r[8..] != [0; 4] {
+            return None;
         }
-        if r[0..4] != MAGIC || r[4] != LAYOUT {
-            return Err(StoreStatus::Corrupt);
-        }
-        if crc16(&r[..14]) != u16::from_le_bytes([r[14], r[15]]) {
-            return Err(StoreStatus::Corrupt);
-        }
-        let id = Id::new(u16::from_le_bytes([r[6], r[7]]), r[5])
-            .ok()
-            .filter(|id| id.len() == beacon_core::DEFAULT_BITS)
-            .ok_or(StoreStatus::Corrupt)?;
         let bit_period_us =
-            Config::check_bit_period(u32::from_le_bytes([r[8], r[9], r[10], r[11]]))
-                .map_err(|_| StoreStatus::Corrupt)?;
-        let brightness = Config::check_brightness(r[12]).map_err(|_| StoreStatus::Corrupt)?;
-        Ok(Config {
+            Config::check_bit_period(u32::from_le_bytes([r[3], r[4], r[5], r[6]])).ok()?;
+        let brightness = Config::check_brightness(r[7]).ok()?;
+        Some(Config {
             id,
             bit_period_us,
             brightness,
         })
     }
-}
 
-/// `000100110010`, the first identifier of the paper's deployment (`PAPER_IDS[0]`).
-fn default_id() -> Id {
-    match Id::new(0b0001_0011_0010, 12) {
-        Ok(id) => id,
-        // The word is a constant aperiodic 12-bit identifier (tested below), so this arm is
-        // never taken; it is the crate's only panic site.
-        Err(_) => unreachable!("default identifier is valid"),
+    /// CRC-16 of the configuration's bytes (what `GetInfo` reports as the configuration
+    /// CRC, so a host can compare two beacons or check a save).
+    pub fn crc(&self) -> u16 {
+        crc16(&self.to_bytes())
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use beacon_core::PAPER_IDS;
 
-    // The default configuration's record, written out by hand.
-    static DEFAULT_RECORD_HEAD: [u8; 14] = [
-        b'I', b'R', b'B', b'C', 1, 12, 0x32, 0x01, 0x70, 0x11, 0x01, 0x00, 100, 0,
-    ];
+    // 000101010100, 50 ms, 40 %, written out by hand.
+    static CONFIG_BYTES: [u8; CONFIG_LEN] =
+        [12, 0x54, 0x01, 0x50, 0xC3, 0x00, 0x00, 40, 0, 0, 0, 0];
 
     #[test]
-    fn record_layout_and_round_trip() {
-        let c = Config::defaults();
-        assert_eq!(std::format!("{}", c.id), PAPER_IDS[0]);
-        let r = c.to_record();
-        assert_eq!(r[..14], DEFAULT_RECORD_HEAD);
-        assert_eq!(Config::from_record(&r), Ok(c));
-        assert_eq!(c.crc(), crc16(&DEFAULT_RECORD_HEAD));
+    fn layout_and_round_trip() {
+        let c = Config {
+            id: Some(Id::parse("000101010100").unwrap()),
+            bit_period_us: 50_000,
+            brightness: 40,
+        };
+        assert_eq!(c.to_bytes(), CONFIG_BYTES);
+        assert_eq!(Config::from_bytes(&CONFIG_BYTES), Some(c));
+        assert_eq!(c.crc(), crc16(&CONFIG_BYTES));
+        let u = Config::unconfigured();
+        assert_eq!(u.id, None);
+        assert_eq!(u.to_bytes()[..3], [0, 0, 0]);
+        assert_eq!(Config::from_bytes(&u.to_bytes()), Some(u));
+        assert_ne!(u.crc(), c.crc());
     }
 
     #[test]
-    fn blank_and_corrupt_records() {
-        assert_eq!(
-            Config::from_record(&[0xFF; RECORD_LEN]),
-            Err(StoreStatus::Blank)
-        );
-        assert_eq!(
-            Config::from_record(&[0; RECORD_LEN]),
-            Err(StoreStatus::Blank)
-        );
-        let good = Config::defaults().to_record();
-        for i in 0..RECORD_LEN {
-            let mut r = good;
-            r[i] ^= 0x04;
-            assert_eq!(
-                Config::from_record(&r),
-                Err(StoreStatus::Corrupt),
-                "byte {i}"
-            );
-        }
-        // Valid CRC over an out-of-range period is still corrupt.
-        let mut c = Config::defaults();
-        c.bit_period_us = 5;
-        assert_eq!(
-            Config::from_record(&c.to_record()),
-            Err(StoreStatus::Corrupt)
-        );
+    fn impossible_values_are_rejected() {
+        let mut bad = CONFIG_BYTES;
+        bad[0] = 8; // an 8-bit id is no beacon id
+        assert_eq!(Config::from_bytes(&bad), None);
+        let mut bad = CONFIG_BYTES;
+        bad[1] = 0x55;
+        bad[2] = 0x05; // 010101010101 is periodic
+        assert_eq!(Config::from_bytes(&bad), None);
+        let mut bad = CONFIG_BYTES;
+        bad[0] = 0; // "no id" with a word
+        assert_eq!(Config::from_bytes(&bad), None);
+        let mut bad = CONFIG_BYTES;
+        bad[3..7].copy_from_slice(&5u32.to_le_bytes());
+        assert_eq!(Config::from_bytes(&bad), None);
+        let mut bad = CONFIG_BYTES;
+        bad[7] = 101;
+        assert_eq!(Config::from_bytes(&bad), None);
+        let mut bad = CONFIG_BYTES;
+        bad[11] = 1;
+        assert_eq!(Config::from_bytes(&bad), None);
     }
 
     #[test]

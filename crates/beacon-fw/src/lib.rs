@@ -9,8 +9,9 @@
 //!
 //! - [`beacon`]: [`Beacon`] (identifier, bit period, loop phase, brightness, mode) and
 //!   [`Session`] (bytes in, replies out);
-//! - [`config`]: [`Config`], its bounds and its CRC-protected store record;
-//! - [`store`]: the [`ConfigStore`] trait and an in-memory [`RamStore`];
+//! - [`config`]: [`Config`] (identifier or none, bit period, brightness) and its bounds;
+//! - [`store`]: the [`ConfigStore`] trait, the power-safe flash log [`LogStore`] over any
+//!   [`store::NorFlash`], the power-cutting [`store::RamFlash`] and the simple [`RamStore`];
 //! - [`led`]: [`led::PinDriver`] (16 GPIOs), [`led::ShiftRegisterDriver`] (two 74HC595),
 //!   [`led::PwmDimmer`].
 //!
@@ -46,7 +47,7 @@ pub mod store;
 
 pub use beacon::{Beacon, Reply, Session};
 pub use config::Config;
-pub use store::{ConfigStore, RamStore};
+pub use store::{ConfigStore, LogStore, NorFlash, RamFlash, RamStore};
 
 /// Errors of the firmware's hardware side (LED lines, PWM, flash).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -80,4 +81,8 @@ pub enum Error {
     /// Reading or writing the configuration store failed.
     #[error("configuration store access failed")]
     Store,
+    /// The power went in the middle of a flash operation (only [`store::RamFlash`] in tests
+    /// and the emulator's power-cut injection report this; a real chip just stops).
+    #[error("power cut during a flash operation")]
+    PowerCut,
 }

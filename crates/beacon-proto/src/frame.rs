@@ -185,8 +185,10 @@ mod tests {
     use super::*;
     use std::vec::Vec;
 
-    // GetInfo (kind 0x01), seq 7: version 1, kind 1, seq 7, CRC-16/IBM-3740 of [01 01 07] LE.
-    static GET_INFO_SEQ7: [u8; 7] = [0x06, 0x01, 0x01, 0x07, 0x7A, 0xB8, 0x00];
+    // GetInfo (kind 0x01), seq 7: version 2, kind 1, seq 7, CRC-16/IBM-3740 of [02 01 07] LE.
+    static GET_INFO_SEQ7: [u8; 7] = [0x06, 0x02, 0x01, 0x07, 0x2A, 0xE1, 0x00];
+    // The same request as protocol version 1 sent it.
+    static GET_INFO_SEQ7_V1: [u8; 7] = [0x06, 0x01, 0x01, 0x07, 0x7A, 0xB8, 0x00];
 
     #[test]
     fn crc_check_value() {
@@ -195,6 +197,7 @@ mod tests {
 
     #[test]
     fn encodes_the_reference_frame() {
+        assert_eq!(crc16(&[2, 1, 7]), 0xE12A);
         assert_eq!(crc16(&[1, 1, 7]), 0xB87A);
         let mut out = [0u8; MAX_WIRE];
         let n = encode_frame(0x01, 7, &[], &mut out).unwrap();
@@ -232,6 +235,14 @@ mod tests {
     }
 
     #[test]
+    fn another_version_is_named_not_misread() {
+        assert_eq!(
+            frames(&GET_INFO_SEQ7_V1),
+            [Err(Error::BadVersion { found: 1 })]
+        );
+    }
+
+    #[test]
     fn deframer_reports_each_kind_of_damage() {
         // Flipped payload bit -> CRC error.
         let mut bad = GET_INFO_SEQ7;
@@ -247,14 +258,14 @@ mod tests {
             frames(&[0x03, 0x01, 0x01, 0x00]),
             [Err(Error::TooShort { len: 2 })]
         );
-        // Version 2 with a correct CRC.
-        let body = [2u8, 1, 7];
+        // Version 3 with a correct CRC.
+        let body = [3u8, 1, 7];
         let c = crc16(&body).to_le_bytes();
         let mut enc = [0u8; 16];
-        let n = cobs::encode(&[2, 1, 7, c[0], c[1]], &mut enc).unwrap();
+        let n = cobs::encode(&[3, 1, 7, c[0], c[1]], &mut enc).unwrap();
         let mut s = Vec::from(&enc[..n]);
         s.push(0);
-        assert_eq!(frames(&s), [Err(Error::BadVersion { found: 2 })]);
+        assert_eq!(frames(&s), [Err(Error::BadVersion { found: 3 })]);
         // Too long, then a good frame: resynchronises.
         let mut s = Vec::from(&[0x55u8; 200][..]);
         s.push(0);

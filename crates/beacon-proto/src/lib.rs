@@ -39,12 +39,17 @@ pub mod frame;
 pub mod msg;
 
 pub use frame::{crc16, encode_frame, hid_report, Deframer, Frame};
-pub use msg::{Field, Info, Mode, Request, Response, StoreStatus};
+pub use msg::{Field, Info, Mode, Request, ResetReason, Response, StoreStatus};
 
 use beacon_core::IdError;
 
 /// Protocol version carried in every frame's first byte.
-pub const VERSION: u8 = 1;
+///
+/// Version 2 (firmware 0.2): `GetInfo` reports the reset reason and may report no identifier
+/// (an unconfigured beacon). The frame header (version, kind, seq) and the CRC are the same in
+/// every version, so each side can always read the other's version byte and say which
+/// version it speaks ([`Error::BadVersion`]) instead of misreading the payload.
+pub const VERSION: u8 = 2;
 /// Largest frame before COBS: version, kind, seq, payload and CRC.
 pub const MAX_FRAME: usize = 48;
 /// Largest payload of one frame.

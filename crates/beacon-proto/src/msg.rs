@@ -22,6 +22,8 @@ pub enum Field {
     Flag,
     /// Error code of an error response.
     ErrorCode,
+    /// Reset reason byte.
+    ResetReason,
 }
 
 impl fmt::Display for Field {
@@ -33,6 +35,7 @@ impl fmt::Display for Field {
             Field::StoreStatus => "store status",
             Field::Flag => "flag",
             Field::ErrorCode => "error code",
+            Field::ResetReason => "reset reason",
         })
     }
 }
@@ -46,6 +49,7 @@ impl Field {
             Field::StoreStatus => 4,
             Field::Flag => 5,
             Field::ErrorCode => 6,
+            Field::ResetReason => 7,
         }
     }
 
@@ -57,6 +61,7 @@ impl Field {
             4 => Field::StoreStatus,
             5 => Field::Flag,
             6 => Field::ErrorCode,
+            7 => Field::ResetReason,
             _ => {
                 return Err(Error::BadValue {
                     field: Field::ErrorCode,
@@ -115,6 +120,51 @@ impl fmt::Display for StoreStatus {
     }
 }
 
+/// Why the beacon last started (reported by [`Request::GetInfo`] since protocol version 2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResetReason {
+    /// Power was applied (or the RUN pin / a debugger reset the chip).
+    PowerOn,
+    /// The watchdog expired: the firmware hung.
+    Watchdog,
+    /// The firmware panicked; the panic handler recorded it and reset the chip.
+    Panic,
+    /// The host asked for it ([`Request::Reset`]).
+    Requested,
+}
+
+impl fmt::Display for ResetReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            ResetReason::PowerOn => "power-on",
+            ResetReason::Watchdog => "watchdog",
+            ResetReason::Panic => "panic",
+            ResetReason::Requested => "requested",
+        })
+    }
+}
+
+impl ResetReason {
+    fn code(self) -> u8 {
+        match self {
+            ResetReason::PowerOn => 0,
+            ResetReason::Watchdog => 1,
+            ResetReason::Panic => 2,
+            ResetReason::Requested => 3,
+        }
+    }
+
+    fn from_code(c: u8) -> Option<ResetReason> {
+        Some(match c {
+            0 => ResetReason::PowerOn,
+            1 => ResetReason::Watchdog,
+            2 => ResetReason::Panic,
+            3 => ResetReason::Requested,
+            _ => return None,
+        })
+    }
+}
+
 /// A request from the host.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Request {
@@ -141,7 +191,8 @@ pub enum Request {
     },
     /// Write the configuration (id, period, brightness) to the store.
     Save,
-    /// Restart: reload the store and run.
+    /// Restart the beacon (it reloads the store). Not idempotent: the USB device goes away
+    /// and comes back, so a host never sends it twice blindly ([`Request::is_idempotent`]).
     Reset,
     /// Loop the identifier (leaves test, identify or off).
     Run,
@@ -184,6 +235,14 @@ fn u32_at(p: &[u8], i: usize) -> u32 {
 }
 
 impl Request {
+    /// Whether sending the request twice has the same effect as sending it once, so that a
+    /// host may send it again when no answer came. Everything but [`Request::Reset`] is:
+    /// setting a value twice sets it, `Save` skips an unchanged configuration, and `Identify`
+    /// or `Run` sent again only restart what they started.
+    pub fn is_idempotent(&self) -> bool {
+        !matches!(self, Request::Reset)
+    }
+
     /// Reads a request from a checked frame. Only the layout is checked here (and the
     /// identifier, which cannot be represented otherwise); value ranges are the beacon's.
     pub fn parse(frame: &Frame<'_>) -> Result<Request, Error> {
@@ -261,8 +320,9 @@ impl Request {
 pub struct Info {
     /// Firmware version (major, minor, patch).
     pub firmware: [u8; 3],
-    /// Identifier in use.
-    pub id: Id,
+    /// Identifier in use, or `None` for a beacon that has none yet: it shows the
+    /// unconfigured pattern (`beacon_core::unconfigured_symbol_at`) instead.
+    pub id: Option<Id>,
     /// Bit period in microseconds.
     pub bit_period_us: u32,
     /// Brightness in percent.
@@ -281,6 +341,8 @@ pub struct Info {
     pub store: StoreStatus,
     /// Whether the active configuration differs from the saved one.
     pub unsaved: bool,
+    /// Why the beacon last started.
+    pub reset_reason: ResetReason,
 }
 
 const INFO_LEN: usize = 30;
@@ -288,8 +350,10 @@ const INFO_LEN: usize = 30;
 impl Info {
     fn write(&self, p: &mut [u8; INFO_LEN]) {
         p[0..3].copy_from_slice(&self.firmware);
-        p[3] = self.id.len();
-        p[4..6].copy_from_slice(&self.id.word().to_le_bytes());
+        // Length 0: no identifier (unconfigured).
+        let (len, word) = self.id.map_or((0, 0), |id| (id.len(), id.word()));
+        p[3] = len;
+        p[4..6].copy_from_slice(&word.to_le_bytes());
         p[6..10].copy_from_slice(&self.bit_period_us.to_le_bytes());
         p[10] = self.brightness;
         let (mode, mask) = match self.mode {
@@ -310,7 +374,7 @@ impl Info {
             StoreStatus::Corrupt => 2,
         };
         p[28] = u8::from(self.unsaved);
-        p[29] = 0;
+        p[29] = self.reset_reason.code();
     }
 
     fn read(p: &[u8]) -> Result<Info, Error> {
@@ -339,9 +403,14 @@ impl Info {
             1 => true,
             f => return Err(bad(Field::Flag, f)),
         };
+        let reset_reason = ResetReason::from_code(p[29]).ok_or(bad(Field::ResetReason, p[29]))?;
+        let id = match p[3] {
+            0 if u16_at(p, 4) == 0 => None,
+            len => Some(Id::new(u16_at(p, 4), len).map_err(Error::InvalidId)?),
+        };
         Ok(Info {
             firmware: [p[0], p[1], p[2]],
-            id: Id::new(u16_at(p, 4), p[3]).map_err(Error::InvalidId)?,
+            id,
             bit_period_us: u32_at(p, 6),
             brightness: p[10],
             mode,
@@ -351,6 +420,7 @@ impl Info {
             config_crc: u16_at(p, 25),
             store,
             unsaved,
+            reset_reason,
         })
     }
 }
@@ -554,6 +624,25 @@ mod tests {
     }
 
     #[test]
+    fn only_reset_is_not_idempotent() {
+        let id = Id::parse("000100110010").unwrap();
+        for r in [
+            Request::GetInfo,
+            Request::SetId(id),
+            Request::SetBitPeriod { us: 70_000 },
+            Request::SetBrightness { percent: 55 },
+            Request::Identify,
+            Request::Test { mask: 1 },
+            Request::Save,
+            Request::Run,
+            Request::Off,
+        ] {
+            assert!(r.is_idempotent(), "{r:?}");
+        }
+        assert!(!Request::Reset.is_idempotent());
+    }
+
+    #[test]
     fn set_id_checks_the_identifier() {
         let frame = |p: &[u8]| {
             let mut out = [0u8; MAX_WIRE];
@@ -601,7 +690,7 @@ mod tests {
     fn every_response_and_error_round_trips() {
         let info = Info {
             firmware: [0, 1, 0],
-            id: Id::parse("010100100110").unwrap(),
+            id: Some(Id::parse("010100100110").unwrap()),
             bit_period_us: 70_000,
             brightness: 80,
             mode: Mode::Test { mask: 0x1234 },
@@ -611,11 +700,24 @@ mod tests {
             config_crc: 0xBEEF,
             store: StoreStatus::Corrupt,
             unsaved: true,
+            reset_reason: ResetReason::Panic,
         };
         assert_eq!(
             round_trip_response(Response::Info(info)),
             Response::Info(info)
         );
+        for reset_reason in [
+            ResetReason::PowerOn,
+            ResetReason::Watchdog,
+            ResetReason::Requested,
+        ] {
+            let i = Info {
+                id: None,
+                reset_reason,
+                ..info
+            };
+            assert_eq!(round_trip_response(Response::Info(i)), Response::Info(i));
+        }
         assert_eq!(round_trip_response(Response::Done), Response::Done);
         for e in [
             Error::BufferTooSmall {
@@ -667,7 +769,7 @@ mod tests {
         let mut p = [0u8; INFO_LEN];
         Info {
             firmware: [1, 2, 3],
-            id: Id::parse("000100110010").unwrap(),
+            id: Some(Id::parse("000100110010").unwrap()),
             bit_period_us: 1,
             brightness: 1,
             mode: Mode::Run,
@@ -677,8 +779,28 @@ mod tests {
             config_crc: 0,
             store: StoreStatus::Loaded,
             unsaved: false,
+            reset_reason: ResetReason::PowerOn,
         }
         .write(&mut p);
+        // The identifier layout: length 0 and word 0 is "none", anything else is checked.
+        assert_eq!(p[3], 12);
+        let mut q = p;
+        q[3] = 0;
+        q[4] = 0;
+        q[5] = 0;
+        assert_eq!(Info::read(&q).map(|i| i.id), Ok(None));
+        let mut q = p;
+        q[3] = 0;
+        assert!(matches!(Info::read(&q), Err(Error::InvalidId(_))));
+        let mut q = p;
+        q[29] = 4;
+        assert_eq!(
+            Info::read(&q),
+            Err(Error::BadValue {
+                field: Field::ResetReason,
+                value: 4
+            })
+        );
         let mut q = p;
         q[11] = 9;
         assert_eq!(
