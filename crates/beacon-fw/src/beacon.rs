@@ -19,8 +19,9 @@ pub const IDENTIFY_HALF_US: u64 = 125_000;
 /// All 16 groups.
 pub const ALL_GROUPS: u16 = 0xFFFF;
 
-/// A beacon: configuration, what it shows, and where its loop started.
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// A beacon: configuration, what it shows, and where its loop started. Small and `Copy`, so
+/// the board's LED interrupt can work on its own copy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Beacon {
     config: Config,
     saved: Option<Config>,

@@ -1,38 +1,66 @@
-//! The RP2040 (Raspberry Pi Pico) board: pins, timer, flash store and USB, around the
-//! portable logic.
+//! The RP2040 (Raspberry Pi Pico) board: pins, LED interrupt, flash store, watchdog and USB,
+//! around the portable logic.
 //!
 //! Pin map: GP0..GP15 drive LED group `g = 4*r + c` (high = lit, through two ULN2803A),
-//! GP16 is the brightness PWM (20 kHz, active high, to a high-side P-MOSFET on the LED
-//! supply). USB: one CDC-ACM serial interface and one vendor-defined HID interface (64-byte
-//! reports) carry the configuration protocol. The configuration record lives in the last 4 KiB
-//! flash sector, which `memory.x` keeps out of the image.
+//! GP16 is the brightness PWM (20 kHz, active high, to an inverting gate driver of a
+//! high-side P-MOSFET on the LED supply). USB: one CDC-ACM serial interface and one
+//! vendor-defined HID interface (64-byte reports) carry the configuration protocol; the USB
+//! serial number is the flash chip's 64-bit unique id in hex. The configuration log lives in
+//! the last two 4 KiB flash sectors, which `memory.x` keeps out of the image.
 //!
-//! Tasks: the LED loop sleeps on the hardware alarm until `Beacon::next_change_after` (or a
-//! configuration change) and then writes `Beacon::mask_at(now)`; the USB, CDC and HID tasks
-//! feed received bytes to their own `Session` and write replies without ever blocking the LED
-//! loop.
+//! # Contexts
+//!
+//! - **LED interrupt** (`TIMER_IRQ_1`, hardware alarm 1, the highest priority): at each
+//!   symbol edge it writes the whole 16-group pattern with one store to SIO `GPIO_OUT_XOR`
+//!   (all 16 lines change in the same cycle), then computes the next edge and arms the alarm.
+//!   It works on its own copy of the [`Beacon`], published by the protocol side after each
+//!   request inside a critical section that only copies it. It also runs at least every
+//!   [`HEARTBEAT_US`] so the watchdog can see it is alive.
+//! - **Thread mode** (embassy executor): USB, CDC and HID tasks feed received bytes to their
+//!   own [`Session`] over the protocol side's `Beacon` and flash store, then publish the new
+//!   state to the LED interrupt. Nothing here holds a critical section while it works.
+//! - **Watchdog** ([`WATCHDOG_MS`]): fed by a thread-mode task only while the LED interrupt's
+//!   heartbeat advances, so a hang of either context resets the board. A panic records its
+//!   reason in a watchdog scratch register, darkens the LEDs and resets through the watchdog;
+//!   `GetInfo` reports power-on, watchdog, panic or a requested reset.
+//!
+//! # Flash operations and the pattern
+//!
+//! Flash erase and program stop execution from flash with interrupts off, so no edge can be
+//! placed while one runs. A program (32 bytes, at most 3 ms on a W25Q16JV) is started right
+//! after an edge, so it ends long before the next one (bit periods are 10 ms or more) and the
+//! pattern is not disturbed. A sector erase (45 ms typical, up to 400 ms) may span several
+//! bits, so the pattern is paused cleanly: the LEDs go dark for the erase and the loop
+//! continues at its phase afterwards. A dark gap reads as "no beacon" to a decoder; a frozen
+//! symbol would read as wrong bits. One save in 128 erases.
+
+#![allow(unsafe_code)] // Interrupt enable and the `#[interrupt]` handler; each use is commented.
 
 use core::cell::RefCell;
+use core::panic::PanicInfo;
+use core::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 
-use beacon_fw::config::RECORD_LEN;
-use beacon_fw::led::{LedDriver, PinDriver, PwmDimmer};
-use beacon_fw::{Beacon, ConfigStore, Error, Session};
-use beacon_proto::{HID_REPORT, USB_PID, USB_VID};
+use beacon_fw::led::pwm_compare;
+use beacon_fw::store::{NorFlash, REGION_LEN, SECTOR_LEN};
+use beacon_fw::{Beacon, Error, LogStore, Session};
+use beacon_proto::{ResetReason, HID_REPORT, USB_PID, USB_VID};
 use embassy_executor::Spawner;
 use embassy_rp::bind_interrupts;
-use embassy_rp::flash::{Blocking, Flash, ERASE_SIZE};
+use embassy_rp::flash::{Blocking, Flash};
 use embassy_rp::gpio::{Level, Output};
+use embassy_rp::interrupt;
+use embassy_rp::interrupt::{InterruptExt, Priority};
+use embassy_rp::pac;
 use embassy_rp::peripherals::{FLASH, USB};
 use embassy_rp::pwm::{Config as PwmConfig, Pwm};
 use embassy_rp::usb::{Driver, InterruptHandler};
+use embassy_rp::watchdog::{ResetReason as WdReason, Watchdog};
 use embassy_sync::blocking_mutex::raw::CriticalSectionRawMutex;
 use embassy_sync::blocking_mutex::Mutex;
-use embassy_sync::signal::Signal;
-use embassy_time::{Instant, Timer};
+use embassy_time::{Duration, Instant, Timer};
 use embassy_usb::class::cdc_acm::{CdcAcmClass, State as CdcState};
 use embassy_usb::class::hid::{Config as HidConfig, HidReaderWriter, State as HidState};
 use embassy_usb::{Builder, Config as UsbConfig, UsbDevice};
-use panic_halt as _;
 use static_cell::StaticCell;
 
 bind_interrupts!(struct Irqs {
@@ -40,9 +68,25 @@ bind_interrupts!(struct Irqs {
 });
 
 const FLASH_SIZE: usize = 2 * 1024 * 1024;
-const STORE_OFFSET: u32 = (FLASH_SIZE - ERASE_SIZE) as u32;
+/// The configuration log: the last two sectors.
+const STORE_OFFSET: u32 = (FLASH_SIZE - REGION_LEN) as u32;
 /// 125 MHz / 6250 = 20 kHz.
 const PWM_TOP: u16 = 6249;
+/// The LED interrupt runs at least this often, edge or not (watchdog heartbeat).
+const HEARTBEAT_US: u64 = 100_000;
+/// Watchdog period: five times the longest sector erase of the flash chips the Pico ships
+/// with (400 ms), so a slow erase never resets the board.
+const WATCHDOG_MS: u64 = 2_000;
+/// A program of one log slot takes at most this long (W25Q16JV page program: 3 ms max).
+const PROGRAM_GUARD_US: u64 = 4_000;
+/// Watchdog scratch register 0 says why the firmware asked for the reset.
+const SCRATCH_PANIC: u32 = 0x5041_4E43; // "PANC"
+const SCRATCH_REQUESTED: u32 = 0x5245_5154; // "REQT"
+/// Mask of the 16 LED lines in the SIO registers.
+const LED_PINS: u32 = 0xFFFF;
+/// Milliamps the board itself draws from VBUS (the RP2040 and its flash; the LEDs have their
+/// own supply and never load VBUS).
+const USB_MAX_POWER_MA: u16 = 100;
 
 /// Vendor-defined HID: one 64-byte input and one 64-byte output report, no report ids.
 static HID_DESCRIPTOR: [u8; 34] = [
@@ -66,68 +110,219 @@ static HID_DESCRIPTOR: [u8; 34] = [
 
 type UsbDriver = Driver<'static, USB>;
 
-/// The last flash sector as the configuration store.
-struct FlashStore {
-    flash: Flash<'static, FLASH, Blocking, FLASH_SIZE>,
+/// What the LED interrupt shows.
+struct LedState {
+    beacon: Option<Beacon>,
+    /// A flash erase is running or about to: show nothing.
+    paused: bool,
+    /// The beacon changed since the next edge was planned.
+    changed: bool,
+    /// The next planned edge: (time, mask).
+    next: Option<(u64, u16)>,
 }
 
-impl ConfigStore for FlashStore {
-    fn load(&mut self, buf: &mut [u8; RECORD_LEN]) -> Result<(), Error> {
-        self.flash
-            .blocking_read(STORE_OFFSET, buf)
-            .map_err(|_| Error::Store)
-    }
-
-    fn save(&mut self, record: &[u8; RECORD_LEN]) -> Result<(), Error> {
-        // Erasing stops XIP for ~50 ms with interrupts off: the pattern freezes meanwhile.
-        self.flash
-            .blocking_erase(STORE_OFFSET, STORE_OFFSET + ERASE_SIZE as u32)
-            .map_err(|_| Error::Store)?;
-        self.flash
-            .blocking_write(STORE_OFFSET, record)
-            .map_err(|_| Error::Store)
-    }
-}
-
-struct Shared {
-    beacon: Beacon,
-    store: FlashStore,
-}
-
-static SHARED: Mutex<CriticalSectionRawMutex, RefCell<Option<Shared>>> =
-    Mutex::new(RefCell::new(None));
-/// Raised after every handled request, so the LED loop recomputes its next wake-up.
-static CHANGED: Signal<CriticalSectionRawMutex, ()> = Signal::new();
+static LED: Mutex<CriticalSectionRawMutex, RefCell<LedState>> = Mutex::new(RefCell::new(LedState {
+    beacon: None,
+    paused: false,
+    changed: false,
+    next: None,
+}));
+/// Incremented by every LED interrupt (read by the watchdog task).
+static HEARTBEAT: AtomicU32 = AtomicU32::new(0);
+/// Set by the LED interrupt once it has shown the paused (dark) state.
+static DARK: AtomicBool = AtomicBool::new(false);
 
 fn now_us() -> u64 {
     Instant::now().as_micros()
 }
 
-/// Feeds bytes to `session`, collecting replies in `out`; returns (reply length, reset asked).
-fn handle(session: &mut Session, bytes: &[u8], out: &mut [u8]) -> (usize, bool) {
-    let mut len = 0;
-    let reset = SHARED.lock(|cell| {
-        let mut guard = cell.borrow_mut();
-        let Some(shared) = guard.as_mut() else {
-            return false;
+/// Writes `mask` to GP0..GP15 in one store: XOR with the lines that differ.
+fn write_leds(mask: u16) {
+    let out = pac::SIO.gpio_out(0).value().read();
+    let flip = (out ^ u32::from(mask)) & LED_PINS;
+    pac::SIO.gpio_out(0).value_xor().write_value(flip);
+}
+
+/// Arms hardware alarm 1 for `at_us`, or pends the interrupt when that is already past.
+fn arm_led_alarm(at_us: u64) {
+    pac::TIMER.alarm(1).write_value(at_us as u32);
+    if now_us() >= at_us {
+        interrupt::TIMER_IRQ_1.pend();
+    }
+}
+
+/// Tells the LED interrupt about a new state now.
+fn publish(beacon: &Beacon) {
+    LED.lock(|s| {
+        let mut s = s.borrow_mut();
+        s.beacon = Some(*beacon);
+        s.changed = true;
+    });
+    interrupt::TIMER_IRQ_1.pend();
+}
+
+fn set_paused(paused: bool) {
+    DARK.store(false, Ordering::SeqCst);
+    LED.lock(|s| {
+        let mut s = s.borrow_mut();
+        s.paused = paused;
+        s.changed = true;
+    });
+    interrupt::TIMER_IRQ_1.pend();
+}
+
+// SAFETY (attribute): the handler of TIMER_IRQ_1, which nothing else binds; it touches only
+// the TIMER alarm 1 flag, SIO and the LED state behind its critical-section mutex.
+#[interrupt]
+fn TIMER_IRQ_1() {
+    pac::TIMER.intr().write(|w| w.set_alarm(1, true));
+    let now = now_us();
+    let wake = LED.lock(|s| {
+        let mut s = s.borrow_mut();
+        let Some(beacon) = s.beacon else {
+            return now + HEARTBEAT_US;
         };
-        let Shared { beacon, store } = shared;
-        session.feed(bytes, beacon, store, now_us(), |reply| {
+        // Fast path first: the planned edge is due and nothing changed.
+        let planned = match s.next {
+            Some((at, mask)) if !s.changed && !s.paused && now >= at => Some(mask),
+            _ => None,
+        };
+        let mask = match planned {
+            Some(m) => m,
+            None if s.paused => 0,
+            None => beacon.mask_at(now),
+        };
+        write_leds(mask);
+        if s.paused {
+            DARK.store(true, Ordering::SeqCst);
+        }
+        s.changed = false;
+        let edge = beacon.next_change_after(now);
+        s.next = edge.map(|t| (t, beacon.mask_at(t)));
+        edge.map_or(now + HEARTBEAT_US, |t| t.min(now + HEARTBEAT_US))
+    });
+    HEARTBEAT.store(HEARTBEAT.load(Ordering::Relaxed).wrapping_add(1), Ordering::Relaxed);
+    arm_led_alarm(wake);
+}
+
+/// The last two flash sectors, with the pattern kept safe around each operation.
+struct BoardFlash {
+    flash: Flash<'static, FLASH, Blocking, FLASH_SIZE>,
+}
+
+impl NorFlash for BoardFlash {
+    fn read(&mut self, offset: u32, buf: &mut [u8]) -> Result<(), Error> {
+        self.flash
+            .blocking_read(STORE_OFFSET + offset, buf)
+            .map_err(|_| Error::Store)
+    }
+
+    fn erase_sector(&mut self, offset: u32) -> Result<(), Error> {
+        // The erase stops the LED interrupt for longer than a bit: go dark first, and wait
+        // (the interrupt has the highest priority, so this is microseconds) until it has.
+        set_paused(true);
+        let deadline = now_us() + 10_000;
+        while !DARK.load(Ordering::SeqCst) && now_us() < deadline {}
+        let at = STORE_OFFSET + offset;
+        let r = self.flash.blocking_erase(at, at + SECTOR_LEN as u32);
+        set_paused(false);
+        r.map_err(|_| Error::Store)
+    }
+
+    fn program(&mut self, offset: u32, data: &[u8]) -> Result<(), Error> {
+        // Start right after an edge, so the program ends long before the next one.
+        let next = LED.lock(|s| s.borrow().next.map(|(t, _)| t));
+        if let Some(t) = next {
+            let now = now_us();
+            if t > now && t - now < PROGRAM_GUARD_US {
+                while now_us() <= t + 20 {}
+            }
+        }
+        self.flash
+            .blocking_write(STORE_OFFSET + offset, data)
+            .map_err(|_| Error::Store)
+    }
+}
+
+/// The protocol side: the beacon the requests change and the flash log.
+struct Proto {
+    beacon: Beacon,
+    store: LogStore<BoardFlash>,
+    brightness: Option<u8>,
+    dimmer: Pwm<'static>,
+}
+
+impl Proto {
+    /// Feeds bytes to `session`, collecting replies in `out`; returns (reply length, reset
+    /// asked). Publishes the new state to the LED interrupt.
+    fn handle(&mut self, session: &mut Session, bytes: &[u8], out: &mut [u8]) -> (usize, bool) {
+        let mut len = 0;
+        let reset = session.feed(bytes, &mut self.beacon, &mut self.store, now_us(), |reply| {
             // A reply that does not fit is dropped; the host times out and retries.
             if let Some(dst) = out.get_mut(len..len + reply.len()) {
                 dst.copy_from_slice(reply);
                 len += reply.len();
             }
-        })
-    });
-    CHANGED.signal(());
-    (len, reset)
+        });
+        publish(&self.beacon);
+        self.apply_brightness();
+        (len, reset)
+    }
+
+    fn apply_brightness(&mut self) {
+        let level = self.beacon.config().brightness;
+        if self.brightness != Some(level) {
+            let mut c = PwmConfig::default();
+            c.top = PWM_TOP;
+            // 100 % is compare = TOP + 1: the output never drops, not even for one cycle.
+            c.compare_a = pwm_compare(level, PWM_TOP);
+            self.dimmer.set_config(&c);
+            self.brightness = Some(level);
+        }
+    }
 }
+
+type Shared = RefCell<Proto>;
 
 async fn reset_after_reply() -> ! {
     // Let the host collect the reply before the USB device disappears.
     Timer::after_millis(50).await;
-    cortex_m::peripheral::SCB::sys_reset()
+    pac::WATCHDOG.scratch0().write_value(SCRATCH_REQUESTED);
+    watchdog_reset()
+}
+
+/// Resets the whole chip through the watchdog (its reason register then says "forced").
+fn watchdog_reset() -> ! {
+    // Everything but the oscillators, as embassy-rp's watchdog does.
+    pac::PSM
+        .wdsel()
+        .write_value(pac::psm::regs::Wdsel(0x0001_ffff & !0b11));
+    pac::WATCHDOG.ctrl().write(|w| w.set_trigger(true));
+    loop {
+        cortex_m::asm::nop();
+    }
+}
+
+#[panic_handler]
+fn panic(_info: &PanicInfo<'_>) -> ! {
+    cortex_m::interrupt::disable();
+    // Dark, not frozen: a stuck symbol would read as wrong bits until the reset.
+    pac::SIO.gpio_out(0).value_clr().write_value(LED_PINS);
+    pac::WATCHDOG.scratch0().write_value(SCRATCH_PANIC);
+    watchdog_reset()
+}
+
+/// Why this boot happened, from the watchdog's reason register and scratch 0.
+fn reset_reason(wd: &mut Watchdog) -> ResetReason {
+    let scratch = wd.get_scratch(0);
+    wd.set_scratch(0, 0);
+    match wd.reset_reason() {
+        Some(WdReason::TimedOut) => ResetReason::Watchdog,
+        Some(WdReason::Forced) if scratch == SCRATCH_PANIC => ResetReason::Panic,
+        Some(WdReason::Forced) if scratch == SCRATCH_REQUESTED => ResetReason::Requested,
+        // A forced reset nobody recorded (a debugger) counts as an external reset.
+        Some(WdReason::Forced) | None => ResetReason::PowerOn,
+    }
 }
 
 #[embassy_executor::task]
@@ -136,7 +331,21 @@ async fn usb_task(mut usb: UsbDevice<'static, UsbDriver>) -> ! {
 }
 
 #[embassy_executor::task]
-async fn cdc_task(mut class: CdcAcmClass<'static, UsbDriver>) -> ! {
+async fn watchdog_task(mut wd: Watchdog) -> ! {
+    let mut seen = HEARTBEAT.load(Ordering::Relaxed);
+    loop {
+        Timer::after_millis(250).await;
+        let beat = HEARTBEAT.load(Ordering::Relaxed);
+        // Feed only while both the executor (this task) and the LED interrupt run.
+        if beat != seen {
+            wd.feed(Duration::from_millis(WATCHDOG_MS));
+            seen = beat;
+        }
+    }
+}
+
+#[embassy_executor::task]
+async fn cdc_task(mut class: CdcAcmClass<'static, UsbDriver>, shared: &'static Shared) -> ! {
     let mut rx = [0u8; 64];
     let mut tx = [0u8; 640];
     loop {
@@ -144,7 +353,7 @@ async fn cdc_task(mut class: CdcAcmClass<'static, UsbDriver>) -> ! {
         // A new connection starts with nothing buffered from the last one.
         let mut session = Session::new();
         while let Ok(n) = class.read_packet(&mut rx).await {
-            let (len, reset) = handle(&mut session, &rx[..n], &mut tx);
+            let (len, reset) = shared.borrow_mut().handle(&mut session, &rx[..n], &mut tx);
             for chunk in tx[..len].chunks(64) {
                 if class.write_packet(chunk).await.is_err() {
                     break;
@@ -162,7 +371,10 @@ async fn cdc_task(mut class: CdcAcmClass<'static, UsbDriver>) -> ! {
 }
 
 #[embassy_executor::task]
-async fn hid_task(hid: HidReaderWriter<'static, UsbDriver, HID_REPORT, HID_REPORT>) -> ! {
+async fn hid_task(
+    hid: HidReaderWriter<'static, UsbDriver, HID_REPORT, HID_REPORT>,
+    shared: &'static Shared,
+) -> ! {
     let (mut reader, mut writer) = hid.split();
     let mut session = Session::new();
     let mut rx = [0u8; HID_REPORT];
@@ -173,7 +385,7 @@ async fn hid_task(hid: HidReaderWriter<'static, UsbDriver, HID_REPORT, HID_REPOR
             Timer::after_millis(10).await;
             continue;
         };
-        let (len, reset) = handle(&mut session, &rx[..n], &mut tx);
+        let (len, reset) = shared.borrow_mut().handle(&mut session, &rx[..n], &mut tx);
         for chunk in tx[..len].chunks(HID_REPORT) {
             let Ok(report) = beacon_proto::hid_report(chunk) else {
                 break;
@@ -188,6 +400,16 @@ async fn hid_task(hid: HidReaderWriter<'static, UsbDriver, HID_REPORT, HID_REPOR
     }
 }
 
+/// `bytes` as upper-case hex into `out`.
+fn hex<'a>(bytes: &[u8; 8], out: &'a mut [u8; 16]) -> &'a str {
+    const DIGITS: &[u8; 16] = b"0123456789ABCDEF";
+    for (i, b) in bytes.iter().enumerate() {
+        out[2 * i] = DIGITS[usize::from(b >> 4)];
+        out[2 * i + 1] = DIGITS[usize::from(b & 0xF)];
+    }
+    core::str::from_utf8(out).unwrap_or("0000000000000000")
+}
+
 #[embassy_executor::main(
     executor = "embassy_rp::executor::Executor",
     entry = "cortex_m_rt::entry"
@@ -195,13 +417,12 @@ async fn hid_task(hid: HidReaderWriter<'static, UsbDriver, HID_REPORT, HID_REPOR
 async fn main(spawner: Spawner) {
     let p = embassy_rp::init(Default::default());
 
-    let mut store = FlashStore {
-        flash: Flash::new_blocking(p.FLASH),
-    };
-    let beacon = Beacon::boot(&mut store, now_us());
-    SHARED.lock(|cell| cell.replace(Some(Shared { beacon, store })));
+    let mut wd = Watchdog::new(p.WATCHDOG);
+    let reason = reset_reason(&mut wd);
+    wd.start(Duration::from_millis(WATCHDOG_MS));
 
-    let pins = [
+    // LED lines first, dark, so nothing random shows while the rest starts.
+    let leds = [
         Output::new(p.PIN_0, Level::Low),
         Output::new(p.PIN_1, Level::Low),
         Output::new(p.PIN_2, Level::Low),
@@ -219,18 +440,50 @@ async fn main(spawner: Spawner) {
         Output::new(p.PIN_14, Level::Low),
         Output::new(p.PIN_15, Level::Low),
     ];
-    let mut leds = PinDriver::new(pins);
+    // The lines stay SIO outputs for the whole run; the LED interrupt writes them through SIO.
+    core::mem::forget(leds);
     let mut pwm_config = PwmConfig::default();
     pwm_config.top = PWM_TOP;
     pwm_config.compare_a = 0;
-    let mut dimmer = PwmDimmer::active_high(Pwm::new_output_a(p.PWM_SLICE0, p.PIN_16, pwm_config));
+    let dimmer = Pwm::new_output_a(p.PWM_SLICE0, p.PIN_16, pwm_config);
+
+    let mut flash = Flash::<_, Blocking, FLASH_SIZE>::new_blocking(p.FLASH);
+    let mut uid = [0u8; 8];
+    // Without an id every board would look alike; a zero id still gives a valid descriptor.
+    let _ = flash.blocking_unique_id(&mut uid);
+    static SERIAL: StaticCell<[u8; 16]> = StaticCell::new();
+    let serial = hex(&uid, SERIAL.init([0; 16]));
+
+    let mut store = LogStore::new(BoardFlash { flash });
+    let beacon = Beacon::boot(&mut store, now_us(), reason);
+
+    // LED interrupt: above USB and the time driver, so requests never move an edge.
+    interrupt::USBCTRL_IRQ.set_priority(Priority::P2);
+    interrupt::TIMER_IRQ_0.set_priority(Priority::P2);
+    interrupt::TIMER_IRQ_1.set_priority(Priority::P0);
+    pac::TIMER.inte().modify(|w| w.set_alarm(1, true));
+    // SAFETY: the handler above is defined and only touches state made for it.
+    unsafe { interrupt::TIMER_IRQ_1.enable() };
+
+    static SHARED: StaticCell<Shared> = StaticCell::new();
+    let shared: &'static Shared = SHARED.init(RefCell::new(Proto {
+        beacon,
+        store,
+        brightness: None,
+        dimmer,
+    }));
+    {
+        let mut proto = shared.borrow_mut();
+        proto.apply_brightness();
+        publish(&proto.beacon);
+    }
 
     let driver = Driver::new(p.USB, Irqs);
     let mut config = UsbConfig::new(USB_VID, USB_PID);
     config.manufacturer = Some("irbeacon");
     config.product = Some("irbeacon IR beacon");
-    config.serial_number = Some("irbeacon-rp2040");
-    config.max_power = 100;
+    config.serial_number = Some(serial);
+    config.max_power = USB_MAX_POWER_MA;
     config.max_packet_size_0 = 64;
     config.composite_with_iads = true;
     config.device_class = 0xEF;
@@ -266,35 +519,7 @@ async fn main(spawner: Spawner) {
     );
     let usb = builder.build();
     spawner.spawn(usb_task(usb).expect("usb task slot"));
-    spawner.spawn(cdc_task(cdc).expect("cdc task slot"));
-    spawner.spawn(hid_task(hid).expect("hid task slot"));
-
-    let mut brightness = None;
-    loop {
-        let now = now_us();
-        let (mask, level, next) = SHARED.lock(|cell| {
-            let guard = cell.borrow();
-            match guard.as_ref() {
-                Some(s) => (
-                    s.beacon.mask_at(now),
-                    s.beacon.config().brightness,
-                    s.beacon.next_change_after(now),
-                ),
-                None => (0, 0, None),
-            }
-        });
-        // GPIO writes are infallible on the RP2040; an error here could only be a driver bug.
-        let _ = leds.show(mask);
-        if brightness != Some(level) {
-            let _ = dimmer.set(level);
-            brightness = Some(level);
-        }
-        match next {
-            Some(t) => {
-                embassy_futures::select::select(Timer::at(Instant::from_micros(t)), CHANGED.wait())
-                    .await;
-            }
-            None => CHANGED.wait().await,
-        }
-    }
+    spawner.spawn(cdc_task(cdc, shared).expect("cdc task slot"));
+    spawner.spawn(hid_task(hid, shared).expect("hid task slot"));
+    spawner.spawn(watchdog_task(wd).expect("watchdog task slot"));
 }

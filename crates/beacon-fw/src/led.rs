@@ -110,7 +110,20 @@ impl<S: SpiBus<u8>, L: OutputPin> LedDriver for ShiftRegisterDriver<S, L> {
     }
 }
 
-/// Brightness through the duty cycle of one PWM output.
+/// The PWM compare value for `percent` brightness (values above 100 count as 100) on a counter
+/// that counts `0..=top`, for hardware whose output is high while the counter is below the
+/// compare value (the RP2040's PWM). Full brightness is `top + 1`: the output never drops,
+/// not even for one count per period, which a compare of `top` would do. `top` must be below
+/// `u16::MAX` for that value to exist; with `top == u16::MAX` 100 % saturates at `u16::MAX`.
+pub fn pwm_compare(percent: u8, top: u16) -> u16 {
+    let counts = u32::from(top) + 1;
+    let c = counts * u32::from(percent.min(100)) / 100;
+    u16::try_from(c).unwrap_or(u16::MAX)
+}
+
+/// Brightness through the duty cycle of one PWM output, for HALs whose
+/// `max_duty_cycle()` is steady on. (embassy-rp 0.10's is `TOP`, one count short of that: the
+/// RP2040 board sets its compare register with [`pwm_compare`] instead.)
 #[derive(Debug)]
 pub struct PwmDimmer<P> {
     pwm: P,
@@ -290,6 +303,16 @@ mod tests {
         );
         let (_, mut latch) = d.release();
         latch.done();
+    }
+
+    #[test]
+    fn full_brightness_is_steady_on() {
+        assert_eq!(pwm_compare(100, 6249), 6250);
+        assert_eq!(pwm_compare(200, 6249), 6250);
+        assert_eq!(pwm_compare(0, 6249), 0);
+        assert_eq!(pwm_compare(50, 6249), 3125);
+        assert_eq!(pwm_compare(1, 99), 1);
+        assert_eq!(pwm_compare(100, u16::MAX), u16::MAX);
     }
 
     #[test]
