@@ -151,14 +151,21 @@ fn arm_led_alarm(at_us: u64) {
     }
 }
 
-/// Tells the LED interrupt about a new state now.
+/// Tells the LED interrupt about a new state now. A request that changed nothing (GetInfo)
+/// does not wake it: its next edge stays planned.
 fn publish(beacon: &Beacon) {
-    LED.lock(|s| {
+    let changed = LED.lock(|s| {
         let mut s = s.borrow_mut();
+        if s.beacon == Some(*beacon) {
+            return false;
+        }
         s.beacon = Some(*beacon);
         s.changed = true;
+        true
     });
-    interrupt::TIMER_IRQ_1.pend();
+    if changed {
+        interrupt::TIMER_IRQ_1.pend();
+    }
 }
 
 fn set_paused(paused: bool) {
