@@ -15,8 +15,12 @@ use beacon_proto::{Info, Mode};
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Serial port of the beacon (default: the only USB serial port with the beacon's id).
-    #[arg(long, global = true, conflicts_with = "hid")]
+    #[arg(long, global = true, conflicts_with_all = ["hid", "serial"])]
     port: Option<String>,
+    /// Talk to the beacon with this USB serial number (`irbeacon beacon list` shows them),
+    /// over its serial port or, with --hid, its HID interface.
+    #[arg(long, global = true)]
+    serial: Option<String>,
     /// Use the beacon's vendor HID interface instead of its serial port.
     #[arg(long, global = true)]
     hid: bool,
@@ -73,7 +77,8 @@ enum Action {
     /// Run the beacon firmware logic on this machine behind a pseudo terminal, print its
     /// path, and serve it until killed.
     Emulate {
-        /// Keep the emulated flash in this file (default: in memory, lost on exit).
+        /// Keep the emulated flash (an 8 KiB image of the two configuration-log sectors) in
+        /// this file, created erased if missing (default: in memory, lost on exit).
         #[arg(long)]
         flash: Option<PathBuf>,
         /// Print every change of the shown pattern: `t_us=.. id=.. bit=.. mask=0x.. mode=..`.
@@ -84,7 +89,15 @@ enum Action {
 
 /// Runs `irbeacon beacon`.
 pub fn run(a: Args) -> Result<ExitCode> {
-    let connect = || connect(a.port.as_deref(), a.hid, a.timeout_ms, a.retries);
+    let connect = || {
+        connect(
+            a.port.as_deref(),
+            a.serial.as_deref(),
+            a.hid,
+            a.timeout_ms,
+            a.retries,
+        )
+    };
     match a.action {
         Action::List => list()?,
         Action::Info { json } => {
@@ -145,16 +158,17 @@ pub fn run(a: Args) -> Result<ExitCode> {
 
 fn connect(
     port: Option<&str>,
+    serial: Option<&str>,
     hid: bool,
     timeout_ms: u64,
     retries: u32,
 ) -> Result<Client<Box<dyn Transport>>> {
     let transport: Box<dyn Transport> = if hid {
-        Box::new(HidTransport::open_first()?)
+        Box::new(HidTransport::open_path(&discover::hid_path(serial)?)?)
     } else {
         let path = match port {
             Some(p) => p.to_owned(),
-            None => discover::only_serial_port()?,
+            None => discover::serial_port(serial)?,
         };
         Box::new(SerialTransport::open(&path)?)
     };
@@ -176,21 +190,17 @@ fn list() -> Result<()> {
             beacon_proto::USB_PID
         );
     }
+    // One line a beacon interface: kind, path, USB serial number (pass it to --serial).
     for f in found {
-        match f {
-            Found::Serial {
-                port,
-                serial_number,
-            } => {
-                println!("serial {port} {}", serial_number.unwrap_or_default())
-            }
-            Found::Hid {
-                path,
-                serial_number,
-            } => {
-                println!("hid    {path} {}", serial_number.unwrap_or_default())
-            }
-        }
+        let kind = match f {
+            Found::Serial { .. } => "serial",
+            Found::Hid { .. } => "hid   ",
+        };
+        println!(
+            "{kind} {} {}",
+            f.path(),
+            f.serial_number().unwrap_or("(no serial number)")
+        );
     }
     Ok(())
 }
@@ -239,7 +249,9 @@ fn print_info(port: &str, i: &Info, json: bool) -> Result<()> {
         let v = serde_json::json!({
             "port": port,
             "firmware": fw,
-            "id": i.id.to_string(),
+            "id": i.id.map(|id| id.to_string()),
+            "configured": i.id.is_some(),
+            "reset_reason": i.reset_reason.to_string(),
             "bit_period_us": i.bit_period_us,
             "brightness": i.brightness,
             "mode": mode_json(i.mode),
@@ -256,7 +268,13 @@ fn print_info(port: &str, i: &Info, json: bool) -> Result<()> {
     let mut out = std::io::stdout().lock();
     writeln!(out, "port:        {port}")?;
     writeln!(out, "firmware:    {fw}")?;
-    writeln!(out, "id:          {}", i.id)?;
+    match i.id {
+        Some(id) => writeln!(out, "id:          {id}")?,
+        None => writeln!(
+            out,
+            "id:          none (unconfigured: shows 1,0,1,0,... until `irbeacon beacon set-id`)"
+        )?,
+    }
     writeln!(
         out,
         "bit period:  {:.3} ms",
@@ -268,7 +286,7 @@ fn print_info(port: &str, i: &Info, json: bool) -> Result<()> {
         "mode:        {} (bit {} of {}, mask 0x{:04x})",
         i.mode,
         i.bit_index,
-        i.id.len(),
+        i.id.map_or(beacon_core::UNCONFIGURED_LOOP_BITS, |id| id.len()),
         i.shown_mask
     )?;
     writeln!(out, "uptime:      {:.3} s", i.uptime_us as f64 / 1e6)?;
@@ -279,6 +297,7 @@ fn print_info(port: &str, i: &Info, json: bool) -> Result<()> {
         if i.unsaved { " (unsaved changes)" } else { "" }
     )?;
     writeln!(out, "store:       {}", i.store)?;
+    writeln!(out, "last reset:  {}", i.reset_reason)?;
     Ok(())
 }
 
@@ -299,7 +318,7 @@ fn emulate(flash: Option<PathBuf>, trace: bool) -> Result<()> {
         slave,
         path,
     } = pty;
-    let mut emu = Emulator::new(flash.as_deref());
+    let mut emu = Emulator::new(flash.as_deref()).context("starting the emulated beacon")?;
     let info = emu.beacon().info(emu.now_us());
     {
         let mut out = std::io::stdout().lock();
@@ -308,7 +327,8 @@ fn emulate(flash: Option<PathBuf>, trace: bool) -> Result<()> {
     }
     eprintln!(
         "emulated beacon on {path} (id {}, store {}, flash {}); stop it with Ctrl-C",
-        info.id,
+        info.id
+            .map_or_else(|| "none: unconfigured".to_owned(), |id| id.to_string()),
         info.store,
         flash
             .as_ref()

@@ -76,9 +76,12 @@ fn field<'a>(line: &'a str, key: &str) -> &'a str {
 fn set_id_reads_back_and_the_emulated_scheduler_switches_to_it() {
     let emu = Emulated::start(&[]);
     let i = emu.info();
-    assert_eq!(i["id"], "000100110010");
+    // Never configured: no identifier (the unconfigured pattern), never a deployment id.
+    assert_eq!(i["id"], serde_json::Value::Null);
+    assert_eq!(i["configured"], false);
     assert_eq!(i["store"], "blank");
     assert_eq!(i["mode"], "run");
+    assert_eq!(i["reset_reason"], "power-on");
 
     let o = emu.beacon(&["set-id", "010100100110"]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -107,11 +110,8 @@ fn set_id_reads_back_and_the_emulated_scheduler_switches_to_it() {
         assert!(t >= t_prev, "{l}");
         t_prev = t;
     }
-    // The old code is not shown any more after the switch.
-    let last_old = trace
-        .iter()
-        .rposition(|l| l.contains("id=000100110010"))
-        .unwrap();
+    // The unconfigured pattern is not shown any more after the switch.
+    let last_old = trace.iter().rposition(|l| l.contains("id=none")).unwrap();
     let first_new = trace
         .iter()
         .position(|l| l.contains("id=010100100110"))
@@ -192,7 +192,7 @@ fn garbage_and_truncated_frames_are_answered_with_errors() {
     );
     drop(port);
     // Still running, state untouched.
-    assert_eq!(emu.info()["id"], "000100110010");
+    assert_eq!(emu.info()["id"], serde_json::Value::Null);
 }
 
 #[test]
@@ -210,9 +210,16 @@ fn saved_configuration_survives_an_emulator_restart() {
         assert_eq!(emu.info()["unsaved"], false);
         // Unsaved change then reset: the saved one comes back.
         assert!(emu.beacon(&["brightness", "90"]).status.success());
-        assert!(emu.beacon(&["reset"]).status.success());
-        assert_eq!(emu.info()["brightness"], 40);
+        let o = emu.beacon(&["reset"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let i = emu.info();
+        assert_eq!(
+            (i["brightness"].as_u64(), i["reset_reason"].as_str()),
+            (Some(40), Some("requested"))
+        );
     }
+    // The flash image is the two log sectors.
+    assert_eq!(std::fs::metadata(&flash).unwrap().len(), 8192);
     let emu = Emulated::start(&["--flash", flash_arg]);
     let i = emu.info();
     assert_eq!(
@@ -220,12 +227,182 @@ fn saved_configuration_survives_an_emulator_restart() {
         (Some("000101010100"), Some("loaded"))
     );
     drop(emu);
-    std::fs::write(&flash, b"not a record").unwrap();
+    // Nothing valid in the image: corrupt, and no deployment identifier.
+    std::fs::write(&flash, vec![0x5Au8; 8192]).unwrap();
     let emu = Emulated::start(&["--flash", flash_arg]);
     let i = emu.info();
     assert_eq!(
         (i["id"].as_str(), i["store"].as_str()),
-        (Some("000100110010"), Some("corrupt"))
+        (None, Some("corrupt"))
+    );
+    drop(emu);
+    // A file that is no flash image: the emulator refuses it and says why.
+    std::fs::write(&flash, b"not a record").unwrap();
+    let o = irbeacon(&["beacon", "emulate", "--flash", flash_arg]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("has 12 bytes, a flash image has 8192"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn an_unconfigured_emulator_alternates_its_symbols_every_bit() {
+    let emu = Emulated::start(&[]);
+    std::thread::sleep(Duration::from_millis(600));
+    let trace = emu.trace.lock().unwrap().clone();
+    let lines: Vec<&String> = trace.iter().filter(|l| l.contains("id=none")).collect();
+    assert!(lines.len() >= 6, "{trace:#?}");
+    let mut t_prev = None;
+    for (k, l) in lines.iter().enumerate() {
+        let mask = u16::from_str_radix(field(l, "mask=0x"), 16).unwrap();
+        let bit: u64 = field(l, "bit=").parse().unwrap();
+        let t: u64 = field(l, "t_us=").parse().unwrap();
+        assert_eq!(
+            mask,
+            Symbol::from_bit(beacon_core::unconfigured_bit(bit)).mask(),
+            "{l}"
+        );
+        if k > 0 {
+            // Every bit period is an edge: consecutive trace lines differ.
+            assert_ne!(lines[k - 1], *l);
+        }
+        if let Some(tp) = t_prev {
+            let dt: u64 = t - tp;
+            assert!(
+                dt > 60_000 && dt < 80_000 + 50_000,
+                "{dt} us between edges: {l}"
+            );
+        }
+        t_prev = Some(t);
+    }
+}
+
+/// Serves a pty with `answer(request wire bytes) -> reply bytes` until dropped.
+struct FakeBeacon {
+    path: String,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl FakeBeacon {
+    fn start(answer: fn(&[u8]) -> Vec<u8>) -> FakeBeacon {
+        use std::io::{Read, Write};
+        let pty = Pty::open().unwrap();
+        let path = pty.path.clone();
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let stop2 = stop.clone();
+        std::thread::spawn(move || {
+            let Pty {
+                mut master, slave, ..
+            } = pty;
+            let mut buf = [0u8; 256];
+            let mut frame = Vec::new();
+            beacon_link::serialport::SerialPort::set_timeout(
+                &mut master,
+                Duration::from_millis(20),
+            )
+            .unwrap();
+            while !stop2.load(std::sync::atomic::Ordering::Relaxed) {
+                let n = master.read(&mut buf).unwrap_or(0);
+                for &b in &buf[..n] {
+                    frame.push(b);
+                    if b == 0 {
+                        if frame.len() > 1 {
+                            let _ = master.write_all(&answer(&frame));
+                        }
+                        frame.clear();
+                    }
+                }
+            }
+            drop(slave);
+        });
+        FakeBeacon { path, stop }
+    }
+}
+
+impl Drop for FakeBeacon {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+/// A frame of protocol `version` (COBS, CRC, delimiter) with `kind` and `seq`.
+fn frame(version: u8, kind: u8, seq: u8, payload: &[u8]) -> Vec<u8> {
+    let mut raw = Vec::from([version, kind, seq]);
+    raw.extend_from_slice(payload);
+    let crc = beacon_proto::crc16(&raw).to_le_bytes();
+    raw.extend_from_slice(&crc);
+    let mut w = [0u8; 64];
+    let n = beacon_proto::cobs::encode(&raw, &mut w).unwrap();
+    let mut v = w[..n].to_vec();
+    v.push(0);
+    v
+}
+
+#[test]
+fn a_beacon_of_another_protocol_version_is_named_as_such() {
+    // A version-1 beacon (firmware 0.1) answers "done" in its own version.
+    let fake = FakeBeacon::start(|_| frame(1, 0x82, 0, &[]));
+    let o = irbeacon(&[
+        "beacon",
+        "--port",
+        &fake.path,
+        "--timeout-ms",
+        "200",
+        "info",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains(
+            "speaks configuration protocol version 1, this irbeacon speaks version 2: update \
+             the beacon's firmware"
+        ),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn the_beacons_own_reason_reaches_the_user() {
+    // A beacon that cannot read anything we send (its answer: a CRC error, seq 0).
+    fn crc_error(_: &[u8]) -> Vec<u8> {
+        let mut p = [0u8; 13];
+        p[0] = 5; // BadCrc
+        frame(2, 0xFF, 0, &p)
+    }
+    let fake = FakeBeacon::start(crc_error);
+    let o = irbeacon(&[
+        "beacon",
+        "--port",
+        &fake.path,
+        "--timeout-ms",
+        "200",
+        "brightness",
+        "20",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(
+        e.contains("could not read the brightness request (3 attempt(s)): CRC mismatch"),
+        "{e}"
+    );
+    assert!(!e.contains("plugged in"), "{e}");
+    // Reset is sent once and says so when no answer comes.
+    let silent = FakeBeacon::start(|_| Vec::new());
+    let o = irbeacon(&[
+        "beacon",
+        "--port",
+        &silent.path,
+        "--timeout-ms",
+        "100",
+        "reset",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("it was not sent again"),
+        "{}",
+        stderr(&o)
     );
 }
 
@@ -281,7 +458,19 @@ fn without_a_beacon_auto_detect_and_hid_fail_clearly() {
     let o = irbeacon(&["beacon", "info"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("no beacon found"), "{}", stderr(&o));
+    let o = irbeacon(&["beacon", "--serial", "E6614103E72B5C2F", "info"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("no beacon with serial number E6614103E72B5C2F"),
+        "{}",
+        stderr(&o)
+    );
     let o = irbeacon(&["beacon", "--hid", "info"]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).starts_with("error: HID"), "{}", stderr(&o));
+    // Either hidapi cannot start here, or it finds no beacon's HID interface.
+    assert!(
+        stderr(&o).starts_with("error: HID") || stderr(&o).contains("no HID device"),
+        "{}",
+        stderr(&o)
+    );
 }

@@ -10,10 +10,10 @@ use std::fmt::Write as _;
 use std::process::ExitCode;
 
 use beacon_core::{symbol_at, unconfigured_symbol_at, Id, LineCode};
-use beacon_proto::{Info, Mode, Request, ResetReason, Response, StoreStatus, MAX_WIRE};
 use beacon_fw::config::Config;
 use beacon_fw::store::{REGION_LEN, SLOTS_PER_SECTOR};
 use beacon_fw::{ConfigStore, LogStore, RamFlash};
+use beacon_proto::{Info, Mode, Request, ResetReason, Response, StoreStatus, MAX_WIRE};
 
 const IDS: [&str; 3] = ["000100110010", "010100100110", "000101010100"];
 /// Where the firmware keeps the log (`memory.x`, `board.rs`): the last 8 KiB of 2 MiB.
@@ -31,7 +31,11 @@ fn config(id: &str) -> Result<Config, String> {
 fn image(saves: usize, last: &str) -> Result<String, String> {
     let mut s = LogStore::new(RamFlash::erased());
     for k in 0..saves {
-        let id = if (saves - 1 - k) % 2 == 0 { last } else { IDS[2] };
+        let id = if (saves - 1 - k) % 2 == 0 {
+            last
+        } else {
+            IDS[2]
+        };
         s.save(&config(id)?).map_err(|e| e.to_string())?;
     }
     if s.load() != Ok(config(last)?) {
@@ -67,7 +71,11 @@ fn run() -> Result<String, String> {
     }
     out.push_str("\n  },\n");
     let un: Vec<String> = (0..2u64)
-        .map(|k| unconfigured_symbol_at(&code, k * p + p / 2).mask().to_string())
+        .map(|k| {
+            unconfigured_symbol_at(&code, k * p + p / 2)
+                .mask()
+                .to_string()
+        })
         .collect();
     let _ = writeln!(out, "  \"unconfigured\": [{}],", un.join(", "));
     // Requests the harness sends (sequence numbers: GetInfo 11, SetId 12 + 16 k, Save 13,
@@ -77,10 +85,22 @@ fn run() -> Result<String, String> {
     let _ = writeln!(out, "    \"get_info\": {},", wire(&Request::GetInfo, 11)?);
     for (n, s) in IDS.iter().enumerate() {
         let id = Id::parse(s).map_err(|e| e.to_string())?;
-        let _ = writeln!(out, "    \"set_id_{s}\": {},", wire(&Request::SetId(id), 12 + 16 * n as u8)?);
+        let _ = writeln!(
+            out,
+            "    \"set_id_{s}\": {},",
+            wire(&Request::SetId(id), 12 + 16 * n as u8)?
+        );
     }
-    let _ = writeln!(out, "    \"set_brightness_50\": {},", wire(&Request::SetBrightness { percent: 50 }, 14)?);
-    let _ = writeln!(out, "    \"set_brightness_100\": {},", wire(&Request::SetBrightness { percent: 100 }, 15)?);
+    let _ = writeln!(
+        out,
+        "    \"set_brightness_50\": {},",
+        wire(&Request::SetBrightness { percent: 50 }, 14)?
+    );
+    let _ = writeln!(
+        out,
+        "    \"set_brightness_100\": {},",
+        wire(&Request::SetBrightness { percent: 100 }, 15)?
+    );
     let _ = writeln!(out, "    \"save\": {}", wire(&Request::Save, 13)?);
     out.push_str("  },\n");
     let sample = Info {
@@ -98,7 +118,9 @@ fn run() -> Result<String, String> {
         reset_reason: ResetReason::Watchdog,
     };
     let mut w = [0u8; MAX_WIRE];
-    let n = Response::Info(sample).encode(11, &mut w).map_err(|e| e.to_string())?;
+    let n = Response::Info(sample)
+        .encode(11, &mut w)
+        .map_err(|e| e.to_string())?;
     let _ = writeln!(
         out,
         "  \"sample_info\": {{\"wire\": {:?}, \"id\": \"{}\", \"store\": \"loaded\", \"reset_reason\": \"watchdog\", \"bit_index\": 5, \"unsaved\": true}},",

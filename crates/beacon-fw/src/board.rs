@@ -121,12 +121,13 @@ struct LedState {
     next: Option<(u64, u16)>,
 }
 
-static LED: Mutex<CriticalSectionRawMutex, RefCell<LedState>> = Mutex::new(RefCell::new(LedState {
-    beacon: None,
-    paused: false,
-    changed: false,
-    next: None,
-}));
+static LED: Mutex<CriticalSectionRawMutex, RefCell<LedState>> =
+    Mutex::new(RefCell::new(LedState {
+        beacon: None,
+        paused: false,
+        changed: false,
+        next: None,
+    }));
 /// Incremented by every LED interrupt (read by the watchdog task).
 static HEARTBEAT: AtomicU32 = AtomicU32::new(0);
 /// Set by the LED interrupt once it has shown the paused (dark) state.
@@ -208,7 +209,10 @@ fn TIMER_IRQ_1() {
         s.next = edge.map(|t| (t, beacon.mask_at(t)));
         edge.map_or(now + HEARTBEAT_US, |t| t.min(now + HEARTBEAT_US))
     });
-    HEARTBEAT.store(HEARTBEAT.load(Ordering::Relaxed).wrapping_add(1), Ordering::Relaxed);
+    HEARTBEAT.store(
+        HEARTBEAT.load(Ordering::Relaxed).wrapping_add(1),
+        Ordering::Relaxed,
+    );
     arm_led_alarm(wake);
 }
 
@@ -264,13 +268,19 @@ impl Proto {
     /// asked). Publishes the new state to the LED interrupt.
     fn handle(&mut self, session: &mut Session, bytes: &[u8], out: &mut [u8]) -> (usize, bool) {
         let mut len = 0;
-        let reset = session.feed(bytes, &mut self.beacon, &mut self.store, now_us(), |reply| {
-            // A reply that does not fit is dropped; the host times out and retries.
-            if let Some(dst) = out.get_mut(len..len + reply.len()) {
-                dst.copy_from_slice(reply);
-                len += reply.len();
-            }
-        });
+        let reset = session.feed(
+            bytes,
+            &mut self.beacon,
+            &mut self.store,
+            now_us(),
+            |reply| {
+                // A reply that does not fit is dropped; the host times out and retries.
+                if let Some(dst) = out.get_mut(len..len + reply.len()) {
+                    dst.copy_from_slice(reply);
+                    len += reply.len();
+                }
+            },
+        );
         publish(&self.beacon);
         self.apply_brightness();
         (len, reset)

@@ -1,11 +1,11 @@
 //! Beacon firmware logic, portable and host-tested: state, scheduler, protocol handler,
 //! configuration store and LED drivers.
 //!
-//! The board binary (`src/main.rs`, RP2040) is a thin layer over this library: it reads a
-//! monotonic microsecond clock, asks [`Beacon::mask_at`] what to show and
-//! [`Beacon::next_change_after`] when to wake, writes the mask through a [`led::LedDriver`],
-//! and feeds USB bytes to a [`Session`]. The host emulator (`irbeacon beacon emulate`) runs the
-//! very same code behind a pseudo terminal.
+//! The board binary (`src/main.rs`, RP2040) is a thin layer over this library: its LED
+//! interrupt asks [`Beacon::next_change_after`] when the next edge is and
+//! [`Beacon::mask_at`] what to show then, and writes the whole mask at once; its USB tasks feed
+//! bytes to a [`Session`] over the [`LogStore`] in flash. The host emulator
+//! (`irbeacon beacon emulate`) runs the very same code, log included, behind a pseudo terminal.
 //!
 //! - [`beacon`]: [`Beacon`] (identifier, bit period, loop phase, brightness, mode) and
 //!   [`Session`] (bytes in, replies out);
@@ -15,8 +15,9 @@
 //! - [`led`]: [`led::PinDriver`] (16 GPIOs), [`led::ShiftRegisterDriver`] (two 74HC595),
 //!   [`led::PwmDimmer`].
 //!
-//! The symbol shown in run mode is always `beacon_core::symbol_at(id, line_code, t)`, so the
-//! firmware, the simulator and the decoder cannot disagree about the line code.
+//! The symbol shown in run mode is always `beacon_core::symbol_at(id, line_code, t)`, or
+//! `beacon_core::unconfigured_symbol_at(line_code, t)` for a beacon without an identifier, so
+//! the firmware, the simulator and the decoder cannot disagree about the line code.
 //!
 //! # Building the board binary
 //!
@@ -32,8 +33,7 @@
 //! # Panic contract
 //!
 //! Nothing reachable through the public API panics on any input: every request, byte stream
-//! and store content is handled by returning an error. The one `unreachable!` guards a
-//! constant default identifier that the tests check. Clock arithmetic saturates.
+//! and store content is handled by returning an error. Clock arithmetic saturates.
 #![no_std]
 #![deny(missing_docs)]
 

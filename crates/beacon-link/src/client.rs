@@ -1,9 +1,10 @@
-//! One request at a time to a beacon, with sequence numbers, a timeout and retries.
+//! One request at a time to a beacon, with sequence numbers, a timeout and retries of the
+//! requests that are safe to repeat.
 
 use std::time::{Duration, Instant};
 
 use beacon_core::Id;
-use beacon_proto::{Deframer, Error as ProtoError, Info, Request, Response, MAX_WIRE};
+use beacon_proto::{Deframer, Error as ProtoError, Info, Request, Response, MAX_WIRE, VERSION};
 
 use crate::transport::Transport;
 use crate::Error;
@@ -39,6 +40,17 @@ fn initial_seq() -> u8 {
         .to_le_bytes()
         .iter()
         .fold(0u8, |a, b| a ^ b)
+}
+
+/// What came back for one attempt.
+#[derive(Debug)]
+enum Answer {
+    /// The answer to our request.
+    Response(Response),
+    /// The beacon could not read a frame (sequence number 0) and said why.
+    Unreadable(ProtoError),
+    /// Nothing within the timeout.
+    Timeout,
 }
 
 /// A client on one transport.
@@ -94,9 +106,13 @@ impl<T: Transport> Client<T> {
         self.seq
     }
 
-    /// Sends `request` and waits for its answer. A request whose answer does not come, or
-    /// that the beacon could not read (a frame-level error with sequence number 0), is sent
-    /// again up to the retry count. Every request is idempotent, so retries are safe.
+    /// Sends `request` and waits for its answer. An idempotent request whose answer does not
+    /// come, or that the beacon could not read (a frame-level error with sequence number 0),
+    /// is sent again up to the retry count; a request that is not ([`Request::Reset`]) is
+    /// sent once. What the beacon said is never lost: a rejection is
+    /// [`Error::Rejected`] with its reason, unreadable requests end in [`Error::Unreadable`]
+    /// with the beacon's last reason, and frames of another protocol version in
+    /// [`Error::VersionMismatch`].
     pub fn request(&mut self, request: Request) -> Result<Response, Error> {
         let name = request_name(&request);
         if !self.synced {
@@ -104,7 +120,12 @@ impl<T: Transport> Client<T> {
             self.transport.send(&[0])?;
             self.synced = true;
         }
-        let attempts = self.retries.saturating_add(1);
+        let attempts = if request.is_idempotent() {
+            self.retries.saturating_add(1)
+        } else {
+            1
+        };
+        let mut unreadable = None;
         for _ in 0..attempts {
             let seq = self.next_seq();
             let mut wire = [0u8; MAX_WIRE];
@@ -115,43 +136,77 @@ impl<T: Transport> Client<T> {
                     error,
                 })?;
             self.transport.send(&wire[..n])?;
-            if let Some(r) = self.await_answer(seq, name)? {
-                return match r {
-                    Response::Error(error) => Err(Error::Rejected {
+            match self.await_answer(seq, name)? {
+                Answer::Response(Response::Error(error)) => {
+                    return Err(Error::Rejected {
                         request: name,
                         error,
-                    }),
-                    r => Ok(r),
-                };
+                    })
+                }
+                Answer::Response(r) => return Ok(r),
+                Answer::Unreadable(e) => unreadable = Some(e),
+                Answer::Timeout => {}
             }
         }
-        Err(Error::NoAnswer {
-            port: self.transport.name().to_owned(),
-            attempts,
-            timeout_ms: self.timeout.as_millis() as u64,
+        let port = self.transport.name().to_owned();
+        let timeout_ms = self.timeout.as_millis() as u64;
+        Err(match unreadable {
+            Some(error) => Error::Unreadable {
+                port,
+                request: name,
+                attempts,
+                error,
+            },
+            None if !request.is_idempotent() => Error::NotRetried {
+                port,
+                request: name,
+                timeout_ms,
+            },
+            None => Error::NoAnswer {
+                port,
+                attempts,
+                timeout_ms,
+            },
         })
     }
 
-    /// Reads until the answer with `seq` arrives (`Some`), the beacon says it could not read
-    /// our frame, or the timeout passes (`None`). Stale answers and garbage are skipped.
-    fn await_answer(&mut self, seq: u8, name: &'static str) -> Result<Option<Response>, Error> {
+    /// Reads until the answer with `seq` arrives, the beacon says it could not read our
+    /// frame, or the timeout passes. Stale answers and garbage are skipped; a frame of
+    /// another protocol version ends the request.
+    fn await_answer(&mut self, seq: u8, name: &'static str) -> Result<Answer, Error> {
         let deadline = Instant::now() + self.timeout;
         let mut buf = [0u8; 256];
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
-                return Ok(None);
+                return Ok(Answer::Timeout);
             }
             let n = self.transport.recv(&mut buf, left)?;
             for &b in &buf[..n] {
                 let Some(frame) = self.deframer.push(b) else {
                     continue;
                 };
-                let Ok(frame) = frame else { continue };
+                let frame = match frame {
+                    Ok(f) => f,
+                    Err(ProtoError::BadVersion { found }) => {
+                        return Err(Error::VersionMismatch {
+                            port: self.transport.name().to_owned(),
+                            beacon: found,
+                            host: VERSION,
+                            advice: if found > VERSION {
+                                "update irbeacon"
+                            } else {
+                                "update the beacon's firmware (beacon-fw)"
+                            },
+                        })
+                    }
+                    // Line noise: the beacon's answer, if any, is still to come.
+                    Err(_) => continue,
+                };
                 let parsed = Response::parse(&frame);
                 match (frame.seq(), parsed) {
-                    (s, Ok(r)) if s == seq => return Ok(Some(r)),
-                    (0, Ok(Response::Error(_))) => return Ok(None),
+                    (s, Ok(r)) if s == seq => return Ok(Answer::Response(r)),
+                    (0, Ok(Response::Error(e))) => return Ok(Answer::Unreadable(e)),
                     (s, Err(e)) if s == seq => {
                         return Err(Error::Unexpected {
                             request: name,
@@ -262,7 +317,7 @@ mod tests {
     impl Loopback {
         fn new() -> Self {
             let mut store = RamStore::erased();
-            let beacon = Beacon::boot(&mut store, 0);
+            let beacon = Beacon::boot(&mut store, 0, beacon_proto::ResetReason::PowerOn);
             Loopback {
                 beacon,
                 store,
@@ -368,6 +423,104 @@ mod tests {
             c.request(Request::GetInfo).unwrap(),
             Response::Info(_)
         ));
+    }
+
+    #[test]
+    fn a_request_the_beacon_never_reads_reports_the_beacons_reason() {
+        let mut l = Loopback::new();
+        l.corrupt = 10;
+        let mut c = client(l);
+        let e = c.set_brightness(42).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                Error::Unreadable {
+                    attempts: 3,
+                    error: ProtoError::BadCrc { .. },
+                    ..
+                }
+            ),
+            "{e:?}"
+        );
+        assert!(
+            e.to_string().starts_with(
+                "the beacon on loopback could not read the brightness request (3 attempt(s)): \
+                 CRC mismatch"
+            ),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn reset_is_sent_once() {
+        let mut l = Loopback::new();
+        l.drop_answers = 5;
+        let mut c = client(l);
+        let e = c.reset().unwrap_err();
+        assert!(matches!(e, Error::NotRetried { .. }), "{e:?}");
+        assert!(e.to_string().contains("it was not sent again"), "{e}");
+        // The resync delimiter and a single reset.
+        assert_eq!(c.transport_mut().sends, 2);
+        // Without the fault it is answered.
+        c.transport_mut().drop_answers = 0;
+        c.reset().unwrap();
+    }
+
+    /// A beacon that answers everything with a frame of another protocol version.
+    struct OtherVersion(u8, Vec<u8>);
+    impl Transport for OtherVersion {
+        fn name(&self) -> &str {
+            "old"
+        }
+        fn send(&mut self, bytes: &[u8]) -> Result<(), Error> {
+            if bytes.len() > 1 {
+                let body = [self.0, 0x82, 1];
+                let crc = beacon_proto::crc16(&body).to_le_bytes();
+                let mut w = [0u8; 16];
+                let n = beacon_proto::cobs::encode(
+                    &[body[0], body[1], body[2], crc[0], crc[1]],
+                    &mut w,
+                )
+                .unwrap();
+                self.1.extend_from_slice(&w[..n]);
+                self.1.push(0);
+            }
+            Ok(())
+        }
+        fn recv(&mut self, buf: &mut [u8], _: Duration) -> Result<usize, Error> {
+            let n = self.1.len().min(buf.len());
+            buf[..n].copy_from_slice(&self.1[..n]);
+            self.1.drain(..n);
+            Ok(n)
+        }
+    }
+
+    #[test]
+    fn another_protocol_version_is_named_not_retried() {
+        let mut c = Client::new(OtherVersion(1, Vec::new()))
+            .with_timeout(Duration::from_millis(30))
+            .with_last_seq(0);
+        let e = c.info().unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "the beacon on old speaks configuration protocol version 1, this irbeacon speaks \
+             version 2: update the beacon's firmware (beacon-fw)"
+        );
+        let mut c =
+            Client::new(OtherVersion(3, Vec::new())).with_timeout(Duration::from_millis(30));
+        let e = c.info().unwrap_err();
+        assert!(
+            matches!(
+                e,
+                Error::VersionMismatch {
+                    beacon: 3,
+                    host: 2,
+                    advice: "update irbeacon",
+                    ..
+                }
+            ),
+            "{e:?}"
+        );
     }
 
     #[test]

@@ -1,102 +1,143 @@
 //! The beacon emulator: `beacon-fw`'s logic on the host clock, served over a pseudo terminal,
-//! with its flash emulated in memory or in a file.
+//! with its flash emulated in memory or in a flash-image file.
+//!
+//! The configuration goes through the firmware's own power-safe log ([`LogStore`]) over a
+//! NOR-flash model: a [`FileFlash`] image of the store region, erased and programmed in place
+//! like the chip (erase sets a sector to `0xFF`, programming only clears bits), so killing the
+//! emulator in the middle of a save leaves the same torn state a power cut leaves on a board.
 
-use std::io::{ErrorKind, Write};
+use std::fs::{File, OpenOptions};
+use std::io::{ErrorKind, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use beacon_fw::config::RECORD_LEN;
-use beacon_fw::{Beacon, ConfigStore, RamStore, Session};
+use beacon_fw::store::{NorFlash, REGION_LEN, SECTOR_LEN};
+use beacon_fw::{Beacon, LogStore, RamFlash, Session};
+use beacon_proto::ResetReason;
 
 use crate::Error;
 
 /// Longest the serve loop sleeps without looking at the stop flag.
 const POLL: Duration = Duration::from_millis(50);
 
-/// A flash store in a file of exactly one record; a missing or empty file is an erased
-/// store. Saves go to a temporary file that is then renamed, so a crash never leaves half a
-/// record.
-#[derive(Debug, Clone)]
-pub struct FileStore {
+/// The store region of a beacon's flash kept in a file of exactly [`REGION_LEN`] bytes (two
+/// 4 KiB sectors); a missing or empty file is an erased chip. Erase and program write the
+/// file in place and sync it, as the chip changes its cells in place.
+#[derive(Debug)]
+pub struct FileFlash {
+    file: File,
     path: PathBuf,
 }
 
-impl FileStore {
-    /// A store kept in `path`.
-    pub fn new(path: impl Into<PathBuf>) -> Self {
-        FileStore { path: path.into() }
-    }
-
-    /// Reads the record, saying what is wrong with the file if it is not one.
-    pub fn read(&self) -> Result<[u8; RECORD_LEN], Error> {
-        let bytes = match std::fs::read(&self.path) {
-            Ok(b) => b,
-            Err(e) if e.kind() == ErrorKind::NotFound => Vec::new(),
-            Err(source) => {
-                return Err(Error::Store {
-                    path: self.path.clone(),
-                    source,
-                })
-            }
-        };
-        if bytes.is_empty() {
-            return Ok([0xFF; RECORD_LEN]);
-        }
-        bytes.as_slice().try_into().map_err(|_| Error::StoreSize {
-            path: self.path.clone(),
-            len: bytes.len() as u64,
-            expected: RECORD_LEN,
-        })
-    }
-
-    /// Writes the record (temporary file, then rename).
-    pub fn write(&self, record: &[u8; RECORD_LEN]) -> Result<(), Error> {
-        let tmp = self.path.with_extension("tmp");
+impl FileFlash {
+    /// Opens (or creates, erased) the image at `path`; a file of another size is an error
+    /// that says so.
+    pub fn open(path: impl Into<PathBuf>) -> Result<FileFlash, Error> {
+        let path = path.into();
         let io = |source| Error::Store {
-            path: self.path.clone(),
+            path: path.clone(),
             source,
         };
-        std::fs::write(&tmp, record).map_err(io)?;
-        std::fs::rename(&tmp, &self.path).map_err(io)
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(io)?;
+        let len = file.metadata().map_err(io)?.len();
+        if len == 0 {
+            file.write_all(&[0xFF; REGION_LEN]).map_err(io)?;
+            file.sync_all().map_err(io)?;
+        } else if len != REGION_LEN as u64 {
+            return Err(Error::StoreSize {
+                path,
+                len,
+                expected: REGION_LEN,
+            });
+        }
+        Ok(FileFlash { file, path })
     }
 
-    /// The file path.
+    /// The image's path.
     pub fn path(&self) -> &Path {
         &self.path
     }
-}
 
-impl ConfigStore for FileStore {
-    fn load(&mut self, buf: &mut [u8; RECORD_LEN]) -> Result<(), beacon_fw::Error> {
-        // A file that is not one record boots with defaults and `GetInfo` says "corrupt".
-        *buf = self.read().map_err(|_| beacon_fw::Error::Store)?;
-        Ok(())
+    fn at(&mut self, offset: u32, len: usize) -> Result<(), beacon_fw::Error> {
+        if offset as usize + len > REGION_LEN {
+            return Err(beacon_fw::Error::Store);
+        }
+        self.file
+            .seek(SeekFrom::Start(u64::from(offset)))
+            .map(|_| ())
+            .map_err(|_| beacon_fw::Error::Store)
     }
 
-    fn save(&mut self, record: &[u8; RECORD_LEN]) -> Result<(), beacon_fw::Error> {
-        self.write(record).map_err(|_| beacon_fw::Error::Store)
+    fn write_at(&mut self, offset: u32, bytes: &[u8]) -> Result<(), beacon_fw::Error> {
+        self.at(offset, bytes.len())?;
+        self.file
+            .write_all(bytes)
+            .and_then(|()| self.file.sync_data())
+            .map_err(|_| beacon_fw::Error::Store)
     }
 }
 
-#[derive(Debug, Clone)]
-enum Flash {
-    Ram(RamStore),
-    File(FileStore),
+impl NorFlash for FileFlash {
+    fn read(&mut self, offset: u32, buf: &mut [u8]) -> Result<(), beacon_fw::Error> {
+        self.at(offset, buf.len())?;
+        self.file
+            .read_exact(buf)
+            .map_err(|_| beacon_fw::Error::Store)
+    }
+
+    fn erase_sector(&mut self, offset: u32) -> Result<(), beacon_fw::Error> {
+        if offset as usize % SECTOR_LEN != 0 {
+            return Err(beacon_fw::Error::Store);
+        }
+        self.write_at(offset, &[0xFF; SECTOR_LEN])
+    }
+
+    fn program(&mut self, offset: u32, data: &[u8]) -> Result<(), beacon_fw::Error> {
+        let mut cells = vec![0u8; data.len()];
+        self.read(offset, &mut cells)?;
+        // NOR flash: programming clears bits, it never sets them.
+        for (c, d) in cells.iter_mut().zip(data) {
+            *c &= d;
+        }
+        self.write_at(offset, &cells)
+    }
 }
 
-impl ConfigStore for Flash {
-    fn load(&mut self, buf: &mut [u8; RECORD_LEN]) -> Result<(), beacon_fw::Error> {
+/// The emulator's flash: in memory, or an image file.
+#[derive(Debug)]
+pub enum Flash {
+    /// Erased at start, lost on exit.
+    Ram(RamFlash),
+    /// Kept in a file.
+    File(FileFlash),
+}
+
+impl NorFlash for Flash {
+    fn read(&mut self, offset: u32, buf: &mut [u8]) -> Result<(), beacon_fw::Error> {
         match self {
-            Flash::Ram(s) => s.load(buf),
-            Flash::File(s) => s.load(buf),
+            Flash::Ram(f) => f.read(offset, buf),
+            Flash::File(f) => f.read(offset, buf),
         }
     }
 
-    fn save(&mut self, record: &[u8; RECORD_LEN]) -> Result<(), beacon_fw::Error> {
+    fn erase_sector(&mut self, offset: u32) -> Result<(), beacon_fw::Error> {
         match self {
-            Flash::Ram(s) => s.save(record),
-            Flash::File(s) => s.save(record),
+            Flash::Ram(f) => f.erase_sector(offset),
+            Flash::File(f) => f.erase_sector(offset),
+        }
+    }
+
+    fn program(&mut self, offset: u32, data: &[u8]) -> Result<(), beacon_fw::Error> {
+        match self {
+            Flash::Ram(f) => f.program(offset, data),
+            Flash::File(f) => f.program(offset, data),
         }
     }
 }
@@ -105,26 +146,33 @@ impl ConfigStore for Flash {
 #[derive(Debug)]
 pub struct Emulator {
     beacon: Beacon,
-    flash: Flash,
+    store: LogStore<Flash>,
     session: Session,
     clock: Instant,
 }
 
 impl Emulator {
-    /// Boots with an in-memory (erased) flash, or with the record in `flash_file`.
-    pub fn new(flash_file: Option<&Path>) -> Emulator {
-        let mut flash = match flash_file {
-            Some(p) => Flash::File(FileStore::new(p)),
-            None => Flash::Ram(RamStore::erased()),
+    /// Boots from an in-memory (erased) flash, or from the flash image `flash_file`
+    /// (created erased if missing). A file that is not a flash image is an error.
+    pub fn new(flash_file: Option<&Path>) -> Result<Emulator, Error> {
+        let flash = match flash_file {
+            Some(p) => Flash::File(FileFlash::open(p)?),
+            None => Flash::Ram(RamFlash::erased()),
         };
+        let mut store = LogStore::new(flash);
         let clock = Instant::now();
-        let beacon = Beacon::boot(&mut flash, 0);
-        Emulator {
+        let beacon = Beacon::boot(&mut store, 0, ResetReason::PowerOn);
+        Ok(Emulator {
             beacon,
-            flash,
+            store,
             session: Session::new(),
             clock,
-        }
+        })
+    }
+
+    /// The emulated flash.
+    pub fn flash(&self) -> &Flash {
+        self.store.flash()
     }
 
     /// Microseconds since the emulator started (the beacon's monotonic clock).
@@ -141,16 +189,19 @@ impl Emulator {
     pub fn feed(&mut self, bytes: &[u8], send: impl FnMut(&[u8])) {
         let now = self.now_us();
         self.session
-            .feed(bytes, &mut self.beacon, &mut self.flash, now, send);
+            .feed(bytes, &mut self.beacon, &mut self.store, now, send);
     }
 
     /// One trace line for what is shown at `now_us`:
-    /// `t_us=.. id=.. bit=.. mask=0x.... mode=..`.
+    /// `t_us=.. id=.. bit=.. mask=0x.... mode=..` (`id=none` for an unconfigured beacon).
     pub fn trace_line(&self, now_us: u64) -> String {
         let b = &self.beacon;
+        let id = b
+            .config()
+            .id
+            .map_or_else(|| "none".to_owned(), |id| id.to_string());
         format!(
-            "t_us={now_us} id={} bit={} mask=0x{:04x} mode={}",
-            b.config().id,
+            "t_us={now_us} id={id} bit={} mask=0x{:04x} mode={}",
             b.bit_index_at(now_us),
             b.mask_at(now_us),
             b.mode_at(now_us)
@@ -247,6 +298,7 @@ mod tests {
     use crate::transport::{SerialTransport, Transport};
     use crate::Client;
     use beacon_core::{Id, Symbol};
+    use beacon_fw::store::REGION_LEN;
     use beacon_proto::{Error as ProtoError, Mode, StoreStatus};
     use std::sync::Arc;
 
@@ -266,7 +318,7 @@ mod tests {
             let Pty {
                 mut master, slave, ..
             } = pty;
-            let mut emu = Emulator::new(flash.as_deref());
+            let mut emu = Emulator::new(flash.as_deref()).unwrap();
             let mut trace = Vec::new();
             emu.serve(&mut master, Some(&mut trace), &stop2).unwrap();
             drop(slave);
@@ -286,15 +338,19 @@ mod tests {
     fn set_id_read_back_and_the_scheduler_switches() {
         let (mut c, s, h) = start(None);
         let i = c.info().unwrap();
+        // A fresh emulator has no identifier: it shows the unconfigured pattern.
         assert_eq!(
-            (i.id.to_string(), i.store, i.mode),
-            ("000100110010".into(), StoreStatus::Blank, Mode::Run)
+            (i.id, i.store, i.mode),
+            (None, StoreStatus::Blank, Mode::Run)
         );
         let new = Id::parse("010100100110").unwrap();
         c.set_id(new).unwrap();
         c.set_bit_period_us(10_000).unwrap();
         let i = c.info().unwrap();
-        assert_eq!((i.id, i.bit_period_us, i.unsaved), (new, 10_000, true));
+        assert_eq!(
+            (i.id, i.bit_period_us, i.unsaved),
+            (Some(new), 10_000, true)
+        );
         assert_eq!(
             i.shown_mask,
             Symbol::from_bit(new.bit(i.bit_index as usize)).mask()
@@ -365,7 +421,7 @@ mod tests {
         );
         // Still alive and unchanged.
         let i = c.info().unwrap();
-        assert_eq!(i.id.to_string(), "000100110010");
+        assert_eq!(i.id, None);
         // A rejected request reports the beacon's reason.
         let e = c.set_bit_period_us(5).unwrap_err();
         assert!(e.to_string().contains("out of range"), "{e}");
@@ -374,11 +430,12 @@ mod tests {
     }
 
     #[test]
-    fn save_persists_in_the_flash_file_and_corrupt_files_boot_with_defaults() {
+    fn save_goes_to_the_flash_image_and_a_torn_record_boots_the_previous_one() {
         let dir = tempfile::tempdir().unwrap();
         let file = dir.path().join("flash.bin");
         let (mut c, s, h) = start(Some(file.clone()));
-        c.set_id(Id::parse("000101010100").unwrap()).unwrap();
+        let first = Id::parse("000101010100").unwrap();
+        c.set_id(first).unwrap();
         c.set_brightness(30).unwrap();
         c.save().unwrap();
         let i = c.info().unwrap();
@@ -386,38 +443,55 @@ mod tests {
         c.set_brightness(90).unwrap();
         c.reset().unwrap();
         let i = c.info().unwrap();
-        assert_eq!(
-            (i.id.to_string(), i.brightness),
-            ("000101010100".into(), 30)
-        );
+        assert_eq!((i.id, i.brightness), (Some(first), 30));
+        assert_eq!(i.reset_reason, beacon_proto::ResetReason::Requested);
+        let second = Id::parse("010100100110").unwrap();
+        c.set_id(second).unwrap();
+        c.save().unwrap();
         stop(s, h);
-        assert_eq!(std::fs::metadata(&file).unwrap().len(), RECORD_LEN as u64);
+        let image = std::fs::read(&file).unwrap();
+        assert_eq!(image.len(), REGION_LEN);
+        // Two records in the log, nothing erased.
+        assert!(image[64..].iter().all(|&b| b == 0xFF));
 
-        // A fresh emulator on the same file boots the saved configuration.
+        // A fresh emulator on the same image boots the newest record.
         let (mut c, s, h) = start(Some(file.clone()));
         let i = c.info().unwrap();
         assert_eq!(
-            (i.id.to_string(), i.store, i.config_crc),
-            ("000101010100".into(), StoreStatus::Loaded, i.config_crc)
+            (i.id, i.store, i.reset_reason),
+            (
+                Some(second),
+                StoreStatus::Loaded,
+                beacon_proto::ResetReason::PowerOn
+            )
         );
         stop(s, h);
 
-        // Flip one byte: corrupt, defaults, and it says so.
-        let mut rec = std::fs::read(&file).unwrap();
-        rec[7] ^= 0x20;
-        std::fs::write(&file, &rec).unwrap();
+        // A save the power cut short: the second record's tail never got programmed. The
+        // emulator then boots the first record, as a board would.
+        let mut torn = image.clone();
+        torn[32 + 20..64].fill(0xFF);
+        std::fs::write(&file, &torn).unwrap();
         let (mut c, s, h) = start(Some(file.clone()));
         let i = c.info().unwrap();
-        assert_eq!(
-            (i.id.to_string(), i.store),
-            ("000100110010".into(), StoreStatus::Corrupt)
-        );
+        assert_eq!((i.id, i.store), (Some(first), StoreStatus::Loaded));
         stop(s, h);
-        // Wrong size is corrupt too.
+
+        // Nothing valid at all: corrupt, unconfigured (no deployment identifier).
+        std::fs::write(&file, vec![0x5A; REGION_LEN]).unwrap();
+        let (mut c, s, h) = start(Some(file.clone()));
+        let i = c.info().unwrap();
+        assert_eq!((i.id, i.store), (None, StoreStatus::Corrupt));
+        stop(s, h);
+
+        // A file that is not a flash image is refused with its size.
         std::fs::write(&file, [1u8, 2, 3]).unwrap();
-        let (mut c, s, h) = start(Some(file.clone()));
-        assert_eq!(c.info().unwrap().store, StoreStatus::Corrupt);
-        stop(s, h);
+        let e = Emulator::new(Some(&file)).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("has 3 bytes, a flash image has 8192"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -431,6 +505,7 @@ mod tests {
                 mut master, slave, ..
             } = pty;
             Emulator::new(None)
+                .unwrap()
                 .serve(&mut master, None, &stop2)
                 .unwrap();
             drop(slave);
@@ -449,7 +524,7 @@ mod tests {
         }
         let mut c = Client::new(SerialTransport::open(&path).unwrap())
             .with_timeout(Duration::from_millis(1000));
-        assert_eq!(c.info().unwrap().id.to_string(), "000100110010");
+        assert_eq!(c.info().unwrap().id, None);
         stop.store(true, Ordering::Relaxed);
         handle.join().unwrap();
     }

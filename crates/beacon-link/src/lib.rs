@@ -8,7 +8,8 @@
 //! - [`discover`]: [`discover::serial_ports`] and [`discover::hid_devices`] with the beacon's USB
 //!   VID/PID;
 //! - [`emulator`]: [`Emulator`], the portable firmware logic (`beacon-fw`) on the host clock
-//!   behind a pseudo terminal, with a file-backed or in-memory store.
+//!   behind a pseudo terminal, with the firmware's power-safe configuration log over an
+//!   in-memory flash or a flash-image file ([`FileFlash`]).
 //!
 //! Both USB dependencies are built without system libraries: `serialport` without `libudev`
 //! (ports are found through `/sys/class/tty`) and `hidapi` with its pure-Rust
@@ -22,7 +23,10 @@ pub mod emulator;
 pub mod transport;
 
 pub use client::Client;
-pub use emulator::{Emulator, FileStore};
+pub use emulator::{Emulator, FileFlash};
+/// The serial-port crate the transports and the emulator's pty use (for its `SerialPort`
+/// trait, e.g. to serve a [`emulator::Pty`] by hand).
+pub use serialport;
 pub use transport::{HidTransport, SerialTransport, Transport};
 
 use std::path::PathBuf;
@@ -70,6 +74,47 @@ pub enum Error {
         /// Timeout of each attempt.
         timeout_ms: u64,
     },
+    /// The beacon answers in another protocol version than this host speaks.
+    #[error(
+        "the beacon on {port} speaks configuration protocol version {beacon}, this irbeacon \
+         speaks version {host}: {advice}"
+    )]
+    VersionMismatch {
+        /// Port or device.
+        port: String,
+        /// Version byte of the beacon's frames.
+        beacon: u8,
+        /// [`beacon_proto::VERSION`].
+        host: u8,
+        /// What to update.
+        advice: &'static str,
+    },
+    /// The beacon answered every attempt by saying it could not read the request.
+    #[error("the beacon on {port} could not read the {request} request ({attempts} attempt(s)): {error}")]
+    Unreadable {
+        /// Port or device.
+        port: String,
+        /// Request name.
+        request: &'static str,
+        /// Attempts made.
+        attempts: u32,
+        /// The beacon's reason, from its last answer.
+        error: beacon_proto::Error,
+    },
+    /// A request that must not be sent twice got no answer.
+    #[error(
+        "no answer to {request} on {port} within {timeout_ms} ms; it was not sent again \
+         ({request} is not idempotent: the beacon may have carried it out). Check with \
+         `irbeacon beacon info`"
+    )]
+    NotRetried {
+        /// Port or device.
+        port: String,
+        /// Request name.
+        request: &'static str,
+        /// Timeout waited.
+        timeout_ms: u64,
+    },
     /// The beacon rejected the request (its state is unchanged).
     #[error("beacon rejected {request}: {error}")]
     Rejected {
@@ -95,21 +140,33 @@ pub enum Error {
         error: beacon_proto::Error,
     },
     /// No beacon was found to talk to.
-    #[error("no beacon found: no serial port with USB id {vid:04x}:{pid:04x}; pass --port PATH or --hid")]
+    #[error(
+        "no beacon found: no {what} with USB id {vid:04x}:{pid:04x}; pass --port PATH or --hid"
+    )]
     NoBeacon {
+        /// What was looked for ("serial port", "HID device").
+        what: &'static str,
         /// Vendor id looked for.
         vid: u16,
         /// Product id looked for.
         pid: u16,
     },
     /// Several beacons were found and none was chosen.
-    #[error("several beacons found ({}); pass --port PATH", ports.join(", "))]
+    #[error("several beacons found ({}); pick one with --serial SERIAL (or --port PATH)", found.join(", "))]
     SeveralBeacons {
-        /// Their ports.
-        ports: Vec<String>,
+        /// Each one's path and serial number.
+        found: Vec<String>,
     },
-    /// The emulator's flash file could not be read or written.
-    #[error("flash file {}", path.display())]
+    /// No beacon has the serial number asked for.
+    #[error("no beacon with serial number {serial} (found: {})", if found.is_empty() { "none".to_owned() } else { found.join(", ") })]
+    NoSuchSerial {
+        /// Serial number asked for.
+        serial: String,
+        /// What was found instead: path and serial number.
+        found: Vec<String>,
+    },
+    /// The emulator's flash image could not be read or written.
+    #[error("flash image {}", path.display())]
     Store {
         /// File path.
         path: PathBuf,
@@ -117,14 +174,18 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
-    /// The emulator's flash file has the wrong size.
-    #[error("flash file {} has {len} bytes, a store record has {expected}", path.display())]
+    /// The emulator's flash image has the wrong size.
+    #[error(
+        "flash image {} has {len} bytes, a flash image has {expected} (the two store sectors); \
+         remove it to start erased",
+        path.display()
+    )]
     StoreSize {
         /// File path.
         path: PathBuf,
         /// Its length.
         len: u64,
-        /// Record length.
+        /// Size of a flash image.
         expected: usize,
     },
     /// The pseudo terminal could not be created or served.

@@ -128,19 +128,25 @@ impl std::fmt::Debug for HidTransport {
 }
 
 impl HidTransport {
-    /// Opens the first HID device with the beacon's VID/PID.
-    pub fn open_first() -> Result<HidTransport, Error> {
+    /// Opens the beacon HID device at hidapi path `path` (from [`crate::discover::hid_path`]).
+    pub fn open_path(path: &str) -> Result<HidTransport, Error> {
         let api = hidapi::HidApi::new().map_err(|source| Error::Hid {
             what: "initialising hidapi".into(),
             source,
         })?;
-        let device = api.open(USB_VID, USB_PID).map_err(|source| Error::Hid {
-            what: format!("opening device {USB_VID:04x}:{USB_PID:04x}"),
+        let c_path = std::ffi::CString::new(path).map_err(|_| Error::Hid {
+            what: format!("opening {path:?}"),
+            source: hidapi::HidError::HidApiError {
+                message: "path contains a NUL byte".into(),
+            },
+        })?;
+        let device = api.open_path(&c_path).map_err(|source| Error::Hid {
+            what: format!("opening {path} ({USB_VID:04x}:{USB_PID:04x})"),
             source,
         })?;
         Ok(HidTransport {
             device,
-            name: format!("HID {USB_VID:04x}:{USB_PID:04x}"),
+            name: format!("HID {path}"),
         })
     }
 }
