@@ -633,7 +633,7 @@ mod tests {
     fn set_requests_change_state_and_reject_bad_values() {
         let mut store = RamStore::erased();
         let mut b = Beacon::boot_now(&mut store, 0);
-        let before = b.clone();
+        let before = b;
         let err = |r: (u8, Response)| match r {
             (77, Response::Error(e)) => e,
             other => panic!("{other:?}"),
@@ -767,7 +767,7 @@ mod tests {
             Response::Done
         );
         store.fail_writes = true;
-        let before = b.clone();
+        let before = b;
         assert_eq!(
             ask(&mut b, &mut store, 2, Request::Save).1,
             Response::Error(E::Store)
@@ -828,7 +828,7 @@ mod tests {
     fn malformed_frames_get_errors_and_change_nothing() {
         let mut store = RamStore::erased();
         let mut b = Beacon::boot_now(&mut store, 0);
-        let before = b.clone();
+        let before = b;
         let mut good = [0u8; MAX_WIRE];
         let n = Request::SetBrightness { percent: 5 }
             .encode(3, &mut good)
@@ -926,7 +926,7 @@ mod tests {
                 for &byte in chunk {
                     now += 1_000;
                     if let Some(frame) = d.push(byte) {
-                        let (before, stored) = (b.clone(), store.clone());
+                        let (before, stored) = (b, store.clone());
                         let reply = b.handle(frame, now, &mut store);
                         if let Response::Error(_) = reply.response {
                             proptest::prop_assert_eq!(&b, &before);

@@ -114,7 +114,7 @@ impl NorFlash for FileFlash {
 #[derive(Debug)]
 pub enum Flash {
     /// Erased at start, lost on exit.
-    Ram(RamFlash),
+    Ram(Box<RamFlash>),
     /// Kept in a file.
     File(FileFlash),
 }
@@ -157,7 +157,7 @@ impl Emulator {
     pub fn new(flash_file: Option<&Path>) -> Result<Emulator, Error> {
         let flash = match flash_file {
             Some(p) => Flash::File(FileFlash::open(p)?),
-            None => Flash::Ram(RamFlash::erased()),
+            None => Flash::Ram(Box::new(RamFlash::erased())),
         };
         let mut store = LogStore::new(flash);
         let clock = Instant::now();
