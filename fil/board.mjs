@@ -13,6 +13,15 @@ const CYCLE_NS = 8; // 125 MHz
 export const ERASE_NS_PER_SECTOR = 45e6;
 export const PROGRAM_NS_PER_PAGE = 0.4e6;
 
+/** Thrown when the firmware resets the chip through its watchdog (timeout or forced). */
+export class WatchdogReset extends Error {
+  constructor(reason, scratch) {
+    super(`watchdog reset (reason ${reason})`);
+    this.reason = reason; // REASON register: 1 = timer expired, 2 = forced
+    this.scratch = scratch;
+  }
+}
+
 /** Thrown out of a ROM flash function when the test cuts the power there. */
 export class PowerCut extends Error {
   constructor(where) {
@@ -56,7 +65,8 @@ const ROM_STUBS_ADDR = 0x200;
 export class Board {
   /**
    * @param {Uint8Array} flash 2 MiB flash content (firmware + store region)
-   * @param {object} opts { uid: 8 bytes, cut: (event) => boolean }
+   * @param {object} opts { uid: 8 bytes, cut: (event) => boolean,
+   *   after: a WatchdogReset to boot from (its reason and scratch registers survive) }
    */
   constructor(flash, opts = {}) {
     const mcu = new RP2040();
@@ -76,10 +86,20 @@ export class Board {
     this.fixSsiUniqueId();
     this.fixTimerAlarms();
     this.watchPins();
-    mcu.peripherals[0x40058 >> 0].onWatchdogTrigger = () => {
+    // A watchdog reset keeps the watchdog's REASON and SCRATCH registers (the rest of the
+    // chip restarts): the test boots a new Board with `after`.
+    const wd = mcu.peripherals[0x40058];
+    if (opts.after) {
+      wd.reason = opts.after.reason;
+      wd.scratchData.set(opts.after.scratch);
+    }
+    wd.onWatchdogTrigger = () => {
       this.watchdogFired = true;
-      throw new Error('watchdog reset');
+      throw new WatchdogReset(wd.reason, Array.from(wd.scratchData));
     };
+    /** Fault injection (not a fix): when set, the LED alarm no longer interrupts, as if the
+     * LED interrupt hung. */
+    this.ledHung = false;
     // No bootrom: start at boot2 as the bootrom would, with LR = 0 so boot2 vectors into the
     // image instead of returning.
     mcu.core.SP = 0x20041f00;
@@ -304,7 +324,10 @@ export class Board {
     this.ledAlarms = [];
     const fire = timer.fireAlarm.bind(timer);
     timer.fireAlarm = (index) => {
-      if (index === 1) this.ledAlarms.push(clock.nanos);
+      if (index === 1) {
+        if (this.ledHung) return;
+        this.ledAlarms.push(clock.nanos);
+      }
       fire(index);
     };
     timer.writeUint32 = (offset, value) => {

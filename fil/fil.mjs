@@ -9,7 +9,7 @@
 // every kind of point inside Save, and the unconfigured pattern; prints the measured timing
 // and exits non-zero on any failure.
 import fs from 'node:fs';
-import { Board, PowerCut, flashImageFromElf } from './board.mjs';
+import { Board, PowerCut, WatchdogReset, flashImageFromElf } from './board.mjs';
 
 const [elfPath, vectorsPath, reportPath] = process.argv.slice(2);
 if (!elfPath || !vectorsPath) {
@@ -288,7 +288,41 @@ step('Save that erases a sector', () => {
   check(i.id === NEW, `reboot after the erasing Save shows ${NEW}`, JSON.stringify(i));
 });
 
-// ---- 4. power cuts inside Save ----
+// ---- 4. resets: requested, and the watchdog when the LED interrupt hangs ----
+step('resets', () => {
+  const image = withStore(V.images[`one_${W}`]);
+  let b = boot(image);
+  let reset = null;
+  try {
+    ask(b, V.requests.reset, 16);
+    b.run(500 * MS);
+  } catch (e) {
+    if (!(e instanceof WatchdogReset)) throw e;
+    reset = e;
+  }
+  check(reset !== null && reset.reason === 2, 'Reset restarts the chip through the watchdog', String(reset));
+  let i = getInfo(boot(image, { after: reset })).info;
+  check(i.reset_reason === 'requested' && i.id === W, 'after Reset, GetInfo says requested', JSON.stringify(i));
+  // The LED interrupt stops (fault injected): the watchdog task stops feeding, the chip resets.
+  b = boot(image);
+  b.run(300 * MS);
+  const hungAt = b.nanos;
+  b.ledHung = true;
+  reset = null;
+  try {
+    b.run(5000 * MS);
+  } catch (e) {
+    if (!(e instanceof WatchdogReset)) throw e;
+    reset = e;
+  }
+  const after = reset ? (b.nanos - hungAt) / MS : NaN;
+  report.timing.watchdog_after_hang_ms = after;
+  check(reset !== null && reset.reason === 1 && after > 1900 && after < 2600, 'a hung LED interrupt is reset by the watchdog', `${after.toFixed(1)} ms after the hang`);
+  i = getInfo(boot(image, { after: reset })).info;
+  check(i.reset_reason === 'watchdog' && i.id === W, 'after the watchdog reset, GetInfo says watchdog', JSON.stringify(i));
+});
+
+// ---- 5. power cuts inside Save ----
 function cutScenario(label, image, old, cutWhen) {
   let n = 0;
   const { cutAt, flash } = setIdAndSave(image, (ev) => cutWhen(ev, n++));

@@ -79,7 +79,7 @@ fn run() -> Result<String, String> {
         .collect();
     let _ = writeln!(out, "  \"unconfigured\": [{}],", un.join(", "));
     // Requests the harness sends (sequence numbers: GetInfo 11, SetId 12 + 16 k, Save 13,
-    // SetBrightness 14 and 15), and one
+    // SetBrightness 14 and 15, Reset 16), and one
     // GetInfo answer with known fields to check the harness's reader against.
     out.push_str("  \"requests\": {\n");
     let _ = writeln!(out, "    \"get_info\": {},", wire(&Request::GetInfo, 11)?);
@@ -101,6 +101,7 @@ fn run() -> Result<String, String> {
         "    \"set_brightness_100\": {},",
         wire(&Request::SetBrightness { percent: 100 }, 15)?
     );
+    let _ = writeln!(out, "    \"reset\": {},", wire(&Request::Reset, 16)?);
     let _ = writeln!(out, "    \"save\": {}", wire(&Request::Save, 13)?);
     out.push_str("  },\n");
     let sample = Info {
