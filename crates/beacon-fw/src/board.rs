@@ -233,7 +233,9 @@ impl NorFlash for BoardFlash {
         // (the interrupt has the highest priority, so this is microseconds) until it has.
         set_paused(true);
         let deadline = now_us() + 10_000;
-        while !DARK.load(Ordering::SeqCst) && now_us() < deadline {}
+        while !DARK.load(Ordering::SeqCst) && now_us() < deadline {
+            core::hint::spin_loop();
+        }
         let at = STORE_OFFSET + offset;
         let r = self.flash.blocking_erase(at, at + SECTOR_LEN as u32);
         set_paused(false);
@@ -246,7 +248,9 @@ impl NorFlash for BoardFlash {
         if let Some(t) = next {
             let now = now_us();
             if t > now && t - now < PROGRAM_GUARD_US {
-                while now_us() <= t + 20 {}
+                while now_us() <= t + 20 {
+                    core::hint::spin_loop();
+                }
             }
         }
         self.flash
