@@ -87,7 +87,11 @@ pub const fn is_unconfigured_word(word: u64, len: u8) -> bool {
     if len < 2 || len > 64 {
         return false;
     }
-    let mask = if len == 64 { u64::MAX } else { (1u64 << len) - 1 };
+    let mask = if len == 64 {
+        u64::MAX
+    } else {
+        (1u64 << len) - 1
+    };
     let w = word & mask;
     // Alternating bits: every neighbouring pair differs, so w ^ (w >> 1) has the low len-1
     // bits set.
