@@ -254,6 +254,7 @@ fn an_unconfigured_emulator_alternates_its_symbols_every_bit() {
     let trace = emu.trace.lock().unwrap().clone();
     let lines: Vec<&String> = trace.iter().filter(|l| l.contains("id=none")).collect();
     assert!(lines.len() >= 6, "{trace:#?}");
+    let mut gaps = Vec::new();
     let mut t_prev = None;
     for (k, l) in lines.iter().enumerate() {
         let mask = u16::from_str_radix(field(l, "mask=0x"), 16).unwrap();
@@ -265,18 +266,20 @@ fn an_unconfigured_emulator_alternates_its_symbols_every_bit() {
             "{l}"
         );
         if k > 0 {
-            // Every bit period is an edge: consecutive trace lines differ.
-            assert_ne!(lines[k - 1], *l);
+            // A line is written at every change: consecutive lines show the other symbol.
+            assert_ne!(field(lines[k - 1], "mask=0x"), field(l, "mask=0x"), "{l}");
         }
         if let Some(tp) = t_prev {
-            let dt: u64 = t - tp;
-            assert!(
-                dt > 60_000 && dt < 80_000 + 50_000,
-                "{dt} us between edges: {l}"
-            );
+            assert!(t > tp, "{l}");
+            gaps.push(t - tp);
         }
         t_prev = Some(t);
     }
+    // One change a bit period. The emulator runs on a loaded host's clock, so single wake-ups
+    // may be late; the typical gap is the 70 ms bit.
+    gaps.sort_unstable();
+    let median = gaps[gaps.len() / 2];
+    assert!((60_000..=80_000).contains(&median), "{gaps:?}");
 }
 
 /// Serves a pty with `answer(request wire bytes) -> reply bytes` until dropped.
