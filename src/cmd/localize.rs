@@ -135,11 +135,15 @@ pub fn observations_of(dec: &Decoder, out: &mut Vec<Observation>) {
     out.clear();
     let ids = dec.ids();
     for tr in dec.active_tracks() {
-        if tr.missed() != 0 || tr.recognitions.is_empty() {
+        if tr.missed() != 0 || tr.signal.recognitions().is_empty() {
             continue;
         }
-        let Some((k, _)) = tr.decision else { continue };
-        let Some(&id) = ids.get(k) else { continue };
+        let Some(leader) = tr.signal.leader() else {
+            continue;
+        };
+        let Some(&id) = ids.get(leader.id) else {
+            continue;
+        };
         let (x, y) = tr.position();
         out.push(Observation { id, pixel: [x, y] });
     }

@@ -51,7 +51,10 @@ pub fn frame_annotations(dec: &Decoder, t_ns: u64) -> Value {
         .zip(dec.detection_tracks())
     {
         let track = num.and_then(|n| dec.active_tracks().iter().find(|t| t.number == n));
-        let decided = track.and_then(|t| t.decision).filter(|d| d.1 >= 0.5);
+        let decided = track
+            .and_then(|t| t.signal.leader())
+            .map(|l| (l.id, l.confidence))
+            .filter(|d| d.1 >= 0.5);
         let c = if decided.is_some() {
             color(0.1, 1.0, 0.2, 1.0)
         } else {

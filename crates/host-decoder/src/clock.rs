@@ -162,7 +162,7 @@ impl ClockBank {
 
 /// One reconstructed bit slot.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Slot {
+pub struct BitSlot {
     /// Slot index relative to the track origin.
     pub index: i64,
     /// Mean soft estimate of the samples in the slot (0 for an erased slot).
@@ -175,7 +175,7 @@ pub struct Slot {
     pub t_ns: u64,
 }
 
-impl Slot {
+impl BitSlot {
     /// Hard bit.
     pub fn bit(&self) -> bool {
         self.soft > 0.0
@@ -209,7 +209,7 @@ impl SlotCutter {
 
     /// Adds a sample; every slot completed by it (the open one, then erased slots for a gap)
     /// goes to `emit`.
-    pub fn push(&mut self, t_ns: u64, s: f64, mut emit: impl FnMut(Slot)) {
+    pub fn push(&mut self, t_ns: u64, s: f64, mut emit: impl FnMut(BitSlot)) {
         let k = self.clock.slot_of(t_ns.saturating_sub(self.origin) as f64);
         match self.open {
             Some((ck, acc, n)) if ck == k => {
@@ -218,7 +218,7 @@ impl SlotCutter {
             }
             Some((ck, acc, n)) => {
                 let nf = f64::from(n);
-                emit(Slot {
+                emit(BitSlot {
                     index: ck,
                     soft: acc / nf,
                     samples: n,
@@ -226,7 +226,7 @@ impl SlotCutter {
                     t_ns,
                 });
                 for e in ck + 1..k {
-                    emit(Slot {
+                    emit(BitSlot {
                         index: e,
                         soft: 0.0,
                         samples: 0,
@@ -253,7 +253,7 @@ impl SlotCutter {
 /// Cuts time-ordered samples `(t_ns, soft)` into complete slots under `clock`. A slot is
 /// complete once a later sample exists; slots without samples between two others are erased
 /// (`samples == 0`, `soft == 0`), so slot indices stay aligned with the beacon's bits.
-pub fn slots(samples: &[(u64, f64)], origin: u64, clock: &Clock, out: &mut Vec<Slot>) {
+pub fn slots(samples: &[(u64, f64)], origin: u64, clock: &Clock, out: &mut Vec<BitSlot>) {
     out.clear();
     let mut cut = SlotCutter::new(*clock, origin);
     for &(t, s) in samples {
@@ -282,7 +282,7 @@ mod tests {
             .collect()
     }
 
-    fn bits_of(slots: &[Slot]) -> String {
+    fn bits_of(slots: &[BitSlot]) -> String {
         slots
             .iter()
             .map(|s| if s.bit() { '1' } else { '0' })

@@ -1,6 +1,6 @@
 //! Identification: which known identifier a track's bits belong to.
 //!
-//! Two methods: the paper's ([`exact_match`]: the last 12 bits equal a rotation of a known
+//! Two methods: the paper's ([`exact_match`]: the last bits equal a rotation of a known
 //! id) and a likelihood over every rotation of every known id ([`IdScorer`]), accumulated
 //! over the loops seen (older bits fading). The scorer counts, for each (id, rotation), the confidence-weighted
 //! disagreements between the decoded soft bits and what that id would have shown, turns them
@@ -11,17 +11,20 @@
 
 use beacon_core::Id;
 
-/// The paper's recognition: whether `last` (the most recent bits, oldest first, as `0`/`1`
-/// bytes) equals a rotation of one of `ids`; returns its index.
-pub fn exact_match(last: &[u8], ids: &[Id]) -> Option<usize> {
+/// The paper's recognition: the first of `ids` that the most recent bits end with, in any
+/// rotation. `recent` holds the bits as `0`/`1` bytes, oldest first; an identifier of length
+/// `n` is compared with the last `n` of them, and needs at least `n`.
+pub fn exact_match(recent: &[u8], ids: &[Id]) -> Option<usize> {
     ids.iter().position(|id| {
         let n = id.len() as usize;
-        last.len() == n
-            && (0..n).any(|r| {
-                last.iter()
-                    .enumerate()
-                    .all(|(i, &b)| (b == b'1') == id.bit(i + r))
-            })
+        let Some(last) = recent.len().checked_sub(n).map(|s| &recent[s..]) else {
+            return false;
+        };
+        (0..n).any(|r| {
+            last.iter()
+                .enumerate()
+                .all(|(i, &b)| (b == b'1') == id.bit(i + r))
+        })
     })
 }
 
@@ -235,6 +238,12 @@ mod tests {
         assert_eq!(exact_match(b"010100100110", &ids), Some(1));
         assert_eq!(exact_match(b"111111111111", &ids), None);
         assert_eq!(exact_match(b"0001", &ids), None);
+        // The most recent bits count: older ones before them do not matter.
+        assert_eq!(exact_match(b"1110100110010000", &ids), Some(0));
+        // Other lengths than 12 compare that many bits.
+        let short = [Id::parse_len("00101", 5).unwrap()];
+        assert_eq!(exact_match(b"1110100", &short), Some(0));
+        assert_eq!(exact_match(b"0100", &short), None);
     }
 
     #[test]

@@ -9,7 +9,10 @@
 //! - [`detect`]: per-frame beacon detection (paper and robust).
 //! - [`clock`]: per-beacon bit-clock recovery and bit slots.
 //! - [`identify`]: exact (paper) and likelihood identification.
-//! - [`pipeline`]: the frame-by-frame [`pipeline::Decoder`] tying it all together.
+//! - [`signal`]: one track's signal: bit decoder (Schmitt trigger or clock), bits,
+//!   recognitions and identification.
+//! - [`pipeline`]: the frame-by-frame [`pipeline::Decoder`]: detection, tracking, and each
+//!   track's signal.
 //! - [`annotate`]: Foxglove image annotations of decoded frames.
 //! - [`eval`]: metrics against ground truth (error bits, recognition range, wrong ids).
 //! - [`report`]: the decode report of `contracts.md` section 3.
@@ -27,6 +30,7 @@ pub mod moments;
 pub mod pipeline;
 pub mod reference;
 pub mod report;
+pub mod signal;
 
 pub use error::Error;
 pub use pipeline::{Decoder, DecoderConfig, Mode, Switches};

@@ -1,17 +1,21 @@
-//! The frame-by-frame decoder: detection, tracking, bit reconstruction and identification.
+//! The frame-by-frame decoder: detection, tracking, and each track's signal.
 //!
-//! [`Decoder::process`] takes one borrowed frame at a time; [`Decoder::report`] gives the
+//! Bit reconstruction and identification live in [`crate::signal`]; each track owns a
+//! [`TrackSignal`] that this module feeds. [`Decoder::process`] takes one borrowed frame at a time; [`Decoder::report`] gives the
 //! report of `contracts.md` section 3 at any point. [`DecoderConfig::paper`] reproduces the
 //! paper (and the OpenCV reference decoder); [`DecoderConfig::robust`] turns on every
 //! improvement of [`Switches`], each of which can also be used alone.
 
-use beacon_core::{Id, SchmittDecoder, SchmittParams};
+use std::sync::Arc;
 
-use crate::clock::{Clock, ClockBank, ClockParams, Slot, SlotCutter};
+use beacon_core::{Id, SchmittParams};
+
+use crate::clock::ClockParams;
 use crate::detect::{DetectParams, Detection, Detector, MomentWindow, Threshold};
-use crate::identify::{exact_match, IdParams, IdScorer};
+use crate::identify::IdParams;
 use crate::reference::{Reference, ReferenceParams};
 use crate::report::{Report, TrackReport};
+use crate::signal::{BitEstimate, SignalParams, SignalSetup, TrackSignal};
 use crate::Error;
 use beacon_capture::Frame;
 
@@ -207,6 +211,20 @@ impl DecoderConfig {
         }
     }
 
+    /// Signal-reconstruction and identification parameters implied by the switches.
+    pub fn signal_params(&self) -> SignalParams {
+        let sw = self.switches;
+        SignalParams {
+            soft_bits: sw.soft_bits,
+            clock_recovery: sw.clock_recovery,
+            track_end_guard: sw.track_end_guard,
+            likelihood_id: sw.likelihood_id,
+            schmitt: self.schmitt,
+            clock: self.clock,
+            id: self.id,
+        }
+    }
+
     /// Detector parameters implied by the switches.
     pub fn detect_params(&self) -> DetectParams {
         let mut p = DetectParams::paper();
@@ -230,19 +248,6 @@ impl DecoderConfig {
     }
 }
 
-#[derive(Clone)]
-enum BitDecoder {
-    Schmitt {
-        dec: SchmittDecoder,
-    },
-    Clock {
-        bank: ClockBank,
-        samples: Vec<(u64, f64)>,
-        cutter: Option<SlotCutter>,
-        slots: Vec<Slot>,
-    },
-}
-
 /// A track and everything decoded on it.
 #[derive(Clone)]
 pub struct Track {
@@ -254,28 +259,14 @@ pub struct Track {
     pub last_t_ns: u64,
     /// `(t_ns, x, y)` per detection.
     pub path: Vec<(u64, f64, f64)>,
-    /// Bit estimate per detection (theta or soft value), parallel to `path`.
-    pub estimates: Vec<f64>,
-    /// Bits as `0`/`1` bytes, oldest first.
-    pub bits: Vec<u8>,
-    /// Time each bit was appended.
-    pub bit_t_ns: Vec<u64>,
-    /// Recognition times.
-    pub recognitions: Vec<u64>,
-    recog_ids: Vec<usize>,
-    since_recog: usize,
+    /// Bits, recognitions and identification of the track.
+    pub signal: TrackSignal,
     x: f64,
     y: f64,
     vx: f64,
     vy: f64,
     mean_pixels: f64,
     missed: u32,
-    decoder: BitDecoder,
-    scorer: Option<IdScorer>,
-    soft_scale: f64,
-    scored: usize,
-    /// Best identification so far: index into the known ids and its confidence.
-    pub decision: Option<(usize, f64)>,
     confirmed: bool,
 }
 
@@ -284,7 +275,7 @@ impl std::fmt::Debug for Track {
         f.debug_struct("Track")
             .field("number", &self.number)
             .field("detections", &self.path.len())
-            .field("bits", &String::from_utf8_lossy(&self.bits))
+            .field("bits", &String::from_utf8_lossy(self.signal.bits()))
             .finish()
     }
 }
@@ -298,22 +289,6 @@ impl Track {
     /// Frames since the last detection.
     pub fn missed(&self) -> u32 {
         self.missed
-    }
-
-    /// The recovered bit clock (clock-recovery mode).
-    pub fn clock(&self) -> Option<Clock> {
-        match &self.decoder {
-            BitDecoder::Clock { bank, samples, .. } if !samples.is_empty() => Some(bank.best()),
-            _ => None,
-        }
-    }
-
-    /// The Schmitt decoder's window sum and state (Schmitt mode).
-    pub fn schmitt_state(&self) -> Option<(f32, Option<bool>)> {
-        match &self.decoder {
-            BitDecoder::Schmitt { dec } => Some((dec.window_sum(), dec.state())),
-            BitDecoder::Clock { .. } => None,
-        }
     }
 }
 
@@ -331,7 +306,7 @@ pub struct FrameStats {
 /// The frame-by-frame decoder.
 pub struct Decoder {
     cfg: DecoderConfig,
-    ids: Vec<Id>,
+    signal: Arc<SignalSetup>,
     detector: Detector,
     active: Vec<Track>,
     closed: Vec<Track>,
@@ -363,9 +338,7 @@ const PATH_RESERVE: usize = 2048;
 impl Decoder {
     /// A decoder for the known identifiers `ids` (may be empty: nothing is identified).
     pub fn new(cfg: DecoderConfig, ids: &[Id]) -> Result<Decoder, Error> {
-        SchmittDecoder::new(cfg.schmitt).map_err(|e| Error::Config {
-            reason: e.to_string(),
-        })?;
+        let signal = SignalSetup::new(cfg.signal_params(), ids)?;
         let positive = |v: f64| v > 0.0;
         if !positive(cfg.track.max_distance) || !positive(cfg.track.gate_px) {
             return Err(Error::Config {
@@ -387,7 +360,7 @@ impl Decoder {
         let detector = Detector::new(cfg.detect_params(), reference);
         Ok(Decoder {
             cfg,
-            ids: ids.to_vec(),
+            signal,
             detector,
             active: Vec::with_capacity(64),
             closed: Vec::with_capacity(4096),
@@ -410,7 +383,7 @@ impl Decoder {
 
     /// The known identifiers.
     pub fn ids(&self) -> &[Id] {
-        &self.ids
+        self.signal.ids()
     }
 
     /// The detector (last frame's detections, rejections, background).
@@ -508,7 +481,7 @@ impl Decoder {
         for (di, num) in self.det_track.iter().enumerate() {
             let Some(num) = num else { continue };
             if let Some(tr) = self.active.iter_mut().find(|t| t.number == *num) {
-                update_track(tr, t, dt, &dets[di], &self.cfg, &self.ids);
+                update_track(tr, t, dt, &dets[di], &self.cfg);
             }
         }
         // Age unmatched tracks, close the stale ones.
@@ -522,7 +495,7 @@ impl Decoder {
                     self.track_used.remove(i);
                     let mut tr = self.active.remove(i);
                     if tr.confirmed || !sw.predictive_tracker {
-                        finish_track(&mut tr);
+                        tr.signal.finish();
                         self.closed.push(tr);
                     } else {
                         self.spare.push(tr);
@@ -544,11 +517,11 @@ impl Decoder {
                 }
                 None => {
                     self.allocated_tracks += 1;
-                    new_track(self.next_number, t, d, &self.cfg, &self.ids)
+                    new_track(self.next_number, t, d, &self.cfg, &self.signal)
                 }
             };
             self.next_number += 1;
-            update_track(&mut tr, t, dt, d, &self.cfg, &self.ids);
+            update_track(&mut tr, t, dt, d, &self.cfg);
             if tr.confirmed {
                 self.det_track[di] = Some(tr.number);
             }
@@ -566,16 +539,16 @@ impl Decoder {
         let mut tracks: Vec<TrackReport> =
             Vec::with_capacity(self.closed.len() + self.active.len());
         for tr in &self.closed {
-            tracks.push(track_report(tr, &self.ids, &self.cfg));
+            tracks.push(track_report(tr, &tr.signal));
         }
         for tr in self
             .active
             .iter()
             .filter(|t| t.confirmed || !self.cfg.switches.predictive_tracker)
         {
-            let mut tr2 = tr.clone();
-            finish_track(&mut tr2);
-            tracks.push(track_report(&tr2, &self.ids, &self.cfg));
+            let mut signal = tr.signal.clone();
+            signal.finish();
+            tracks.push(track_report(tr, &signal));
         }
         tracks.sort_by_key(|t| t.track);
         Report {
@@ -584,52 +557,31 @@ impl Decoder {
             frames: self.frames,
             detections: self.detections,
             tracks,
-            ids: self.ids.iter().map(|i| i.to_string()).collect(),
+            ids: self.ids().iter().map(|i| i.to_string()).collect(),
         }
     }
 }
 
-fn new_track(number: u64, t: u64, d: &Detection, cfg: &DecoderConfig, ids: &[Id]) -> Track {
-    let sw = cfg.switches;
-    let decoder = if sw.clock_recovery {
-        let mut clock = cfg.clock;
-        clock.nominal_period_ns = cfg.schmitt.bit_period_ns;
-        BitDecoder::Clock {
-            bank: ClockBank::new(&clock),
-            samples: Vec::with_capacity(PATH_RESERVE),
-            cutter: None,
-            slots: Vec::with_capacity(PATH_RESERVE / 4),
-        }
-    } else {
-        // Parameters were validated in Decoder::new.
-        let dec = SchmittDecoder::new(cfg.schmitt).unwrap_or_else(|_| {
-            SchmittDecoder::new(SchmittParams::default()).expect("default Schmitt parameters")
-        });
-        BitDecoder::Schmitt { dec }
-    };
+fn new_track(
+    number: u64,
+    t: u64,
+    d: &Detection,
+    cfg: &DecoderConfig,
+    signal: &Arc<SignalSetup>,
+) -> Track {
     Track {
         number,
         first_t_ns: t,
         last_t_ns: t,
         path: Vec::with_capacity(PATH_RESERVE),
-        estimates: Vec::with_capacity(PATH_RESERVE),
-        bits: Vec::with_capacity(PATH_RESERVE / 4),
-        bit_t_ns: Vec::with_capacity(PATH_RESERVE / 4),
-        recognitions: Vec::with_capacity(32),
-        recog_ids: Vec::with_capacity(32),
-        since_recog: usize::MAX / 2,
+        signal: TrackSignal::new(signal),
         x: d.x,
         y: d.y,
         vx: 0.0,
         vy: 0.0,
         mean_pixels: f64::from(d.blob.pixels),
         missed: 0,
-        decoder,
-        scorer: (sw.likelihood_id && !ids.is_empty()).then(|| IdScorer::new(ids, cfg.id)),
-        soft_scale: 0.0,
-        scored: 0,
-        decision: None,
-        confirmed: !sw.predictive_tracker,
+        confirmed: !cfg.switches.predictive_tracker,
     }
 }
 
@@ -639,54 +591,18 @@ fn reuse_track(tr: &mut Track, number: u64, t: u64, d: &Detection, cfg: &Decoder
     tr.first_t_ns = t;
     tr.last_t_ns = t;
     tr.path.clear();
-    tr.estimates.clear();
-    tr.bits.clear();
-    tr.bit_t_ns.clear();
-    tr.recognitions.clear();
-    tr.recog_ids.clear();
-    tr.since_recog = usize::MAX / 2;
+    tr.signal.reset();
     tr.x = d.x;
     tr.y = d.y;
     tr.vx = 0.0;
     tr.vy = 0.0;
     tr.mean_pixels = f64::from(d.blob.pixels);
     tr.missed = 0;
-    match &mut tr.decoder {
-        BitDecoder::Clock {
-            bank,
-            samples,
-            cutter,
-            slots,
-        } => {
-            bank.reset();
-            samples.clear();
-            *cutter = None;
-            slots.clear();
-        }
-        BitDecoder::Schmitt { dec } => dec.reset(),
-    }
-    if let Some(sc) = tr.scorer.as_mut() {
-        sc.reset();
-    }
-    tr.soft_scale = 0.0;
-    tr.scored = 0;
-    tr.decision = None;
     tr.confirmed = !cfg.switches.predictive_tracker;
 }
 
-fn estimate_of(d: &Detection, soft: bool) -> f64 {
-    if soft {
-        d.anisotropy
-    } else if d.theta > 0.0 {
-        1.0
-    } else {
-        -1.0
-    }
-}
-
-fn update_track(tr: &mut Track, t: u64, dt: f64, d: &Detection, cfg: &DecoderConfig, ids: &[Id]) {
-    let sw = cfg.switches;
-    if sw.predictive_tracker && !tr.path.is_empty() {
+fn update_track(tr: &mut Track, t: u64, dt: f64, d: &Detection, cfg: &DecoderConfig) {
+    if cfg.switches.predictive_tracker && !tr.path.is_empty() {
         let steps = f64::from(tr.missed + 1);
         let (px, py) = (tr.x + tr.vx * dt * steps, tr.y + tr.vy * dt * steps);
         let (rx, ry) = (d.x - px, d.y - py);
@@ -694,270 +610,20 @@ fn update_track(tr: &mut Track, t: u64, dt: f64, d: &Detection, cfg: &DecoderCon
         tr.vx += 0.4 * rx / span;
         tr.vy += 0.4 * ry / span;
     }
-    let gap_ns = t.saturating_sub(tr.last_t_ns);
     tr.x = d.x;
     tr.y = d.y;
     tr.missed = 0;
     tr.last_t_ns = t;
     tr.mean_pixels = 0.8 * tr.mean_pixels + 0.2 * f64::from(d.blob.pixels);
     tr.path.push((t, d.x, d.y));
-    let est = estimate_of(d, sw.soft_bits);
-    tr.estimates.push(if sw.soft_bits { est } else { d.theta });
     if !tr.confirmed && tr.path.len() as u32 >= cfg.track.confirm_hits {
         tr.confirmed = true;
     }
-    let half_bit = cfg.schmitt.bit_period_ns / 2;
-    if sw.soft_bits && !sw.clock_recovery {
-        // Running mean magnitude of the soft estimates (the clock path keeps its own per slot).
-        let a = est.abs();
-        tr.soft_scale = if tr.soft_scale == 0.0 {
-            a
-        } else {
-            0.98 * tr.soft_scale + 0.02 * a
-        };
-    }
-    let soft_scale = tr.soft_scale;
-    match &mut tr.decoder {
-        BitDecoder::Schmitt { dec } => {
-            if sw.track_end_guard && tr.path.len() > 1 && gap_ns > half_bit {
-                // Do not bridge a gap with repetitions: restart the window.
-                dec.reset();
-            }
-            let mut new_bits: [(bool, u64); 8] = [(false, 0); 8];
-            let mut n = 0usize;
-            let mut overflow: Vec<(bool, u64)> = Vec::new();
-            let mut sink = |e: beacon_core::BitEvent| {
-                if n < new_bits.len() {
-                    new_bits[n] = (e.bit, e.t_ns);
-                } else {
-                    overflow.push((e.bit, e.t_ns));
-                }
-                n += 1;
-            };
-            if sw.soft_bits {
-                // The window sums estimates in [0, 1]: map the anisotropy relative to the
-                // track's typical magnitude, so the paper's thresholds keep their meaning for
-                // a faint far blob as for a bright near one.
-                let scale = soft_scale.max(1e-6);
-                let v = 0.5 + 0.5 * (est / scale).clamp(-1.0, 1.0);
-                dec.push_soft(t, v as f32, &mut sink);
-            } else {
-                dec.push(t, d.theta > 0.0, &mut sink);
-            }
-            let all = new_bits.iter().take(n.min(8)).copied().chain(overflow);
-            for (bit, bt) in all {
-                append_bit(
-                    tr,
-                    bit,
-                    bt,
-                    ids,
-                    sw.likelihood_id,
-                    cfg.schmitt.bit_period_ns,
-                );
-            }
-        }
-        BitDecoder::Clock {
-            bank,
-            samples,
-            cutter,
-            slots,
-        } => {
-            bank.push(t, est);
-            samples.push((t, est));
-            let origin = bank.origin().unwrap_or(t);
-            // Switch clocks only when another hypothesis is clearly better, so that a track
-            // does not recut its bits every frame between two near-equal hypotheses.
-            // The choice is revisited once a bit, when the sample starts a new slot.
-            let dt = t.saturating_sub(origin) as f64;
-            let mut best = None;
-            let switch = match cutter {
-                Some(c) if c.open().is_some_and(|(k, _, _)| c.clock().slot_of(dt) != k) => {
-                    let b = bank.best();
-                    let margin = CLOCK_HYSTERESIS_SAMPLES * tr.soft_scale;
-                    let better = bank.score_of(&b) > bank.score_of(c.clock()) + margin;
-                    best = Some(b);
-                    better
-                }
-                Some(_) => false,
-                None => true,
-            };
-            if switch {
-                let best = best.unwrap_or_else(|| bank.best());
-                let mut c = SlotCutter::new(best, origin);
-                slots.clear();
-                for &(st, s) in samples.iter() {
-                    c.push(st, s, |sl| slots.push(sl));
-                }
-                *cutter = Some(c);
-                tr.scored = 0;
-                if let Some(sc) = tr.scorer.as_mut() {
-                    sc.reset();
-                }
-                if !sw.likelihood_id {
-                    // Exact matching runs on the bit list itself: rebuild it too.
-                    tr.bits.clear();
-                    tr.bit_t_ns.clear();
-                }
-            } else if let Some(c) = cutter.as_mut() {
-                c.push(t, est, |sl| slots.push(sl));
-            }
-            let n = slots.len();
-            while tr.scored < n {
-                let sl = match &tr.decoder {
-                    BitDecoder::Clock { slots, .. } => slots[tr.scored],
-                    BitDecoder::Schmitt { .. } => break,
-                };
-                tr.scored += 1;
-                score_slot(tr, &sl, t, ids, sw.likelihood_id, cfg.schmitt.bit_period_ns);
-            }
-        }
-    }
+    tr.signal.push(t, BitEstimate::from(d));
 }
 
-/// Score margin a clock hypothesis needs to replace the current one, in samples of the
-/// track's typical magnitude.
-const CLOCK_HYSTERESIS_SAMPLES: f64 = 3.0;
-
-fn score_slot(tr: &mut Track, sl: &Slot, now: u64, ids: &[Id], likelihood: bool, period: u64) {
-    if sl.samples > 0 {
-        let a = sl.soft.abs();
-        tr.soft_scale = if tr.soft_scale == 0.0 {
-            a
-        } else {
-            0.95 * tr.soft_scale + 0.05 * a
-        };
-    }
-    if likelihood {
-        let w = if sl.samples == 0 || tr.soft_scale <= 0.0 {
-            0.0
-        } else {
-            (sl.soft.abs() / tr.soft_scale).min(1.0)
-        };
-        if let Some(sc) = tr.scorer.as_mut() {
-            sc.push(sl.index, sl.soft, w);
-            let n = f64::from(sl.samples);
-            sc.push_consistency(sl.soft * n, sl.abs * n);
-        }
-        // Slots rescored after a clock change are history: only a slot completed by this
-        // frame can make a recognition.
-        if sl.t_ns == now {
-            likelihood_recognition(tr, now, ids, period);
-        }
-    } else {
-        let bit = if sl.samples == 0 {
-            tr.bits.last().is_some_and(|&b| b == b'1')
-        } else {
-            sl.bit()
-        };
-        append_bit(tr, bit, sl.t_ns, ids, false, period);
-    }
-}
-
-/// Records a recognition when the scorer identifies the track, at most once a loop.
-fn likelihood_recognition(tr: &mut Track, now: u64, ids: &[Id], period: u64) {
-    let Some(d) = tr.scorer.as_ref().and_then(|s| s.decision()) else {
-        return;
-    };
-    tr.decision = Some((d.id, d.confidence));
-    let loop_ns = period.saturating_mul(u64::from(ids[d.id].len()));
-    let due = tr
-        .recognitions
-        .last()
-        .is_none_or(|&last| now >= last + loop_ns - period / 2);
-    if d.identified && due {
-        tr.recognitions.push(now);
-        tr.recog_ids.push(d.id);
-    }
-}
-
-fn append_bit(tr: &mut Track, bit: bool, t: u64, ids: &[Id], likelihood: bool, period: u64) {
-    tr.bits.push(if bit { b'1' } else { b'0' });
-    tr.bit_t_ns.push(t);
-    if likelihood {
-        // Schmitt bits into the likelihood scorer: hard bits, slot index = bit count.
-        let k = tr.bits.len() as i64 - 1;
-        if let Some(sc) = tr.scorer.as_mut() {
-            sc.push(k, if bit { 1.0 } else { -1.0 }, 1.0);
-        }
-        likelihood_recognition(tr, t, ids, period);
-        return;
-    }
-    tr.since_recog = tr.since_recog.saturating_add(1);
-    let n = tr.bits.len();
-    if n >= 12 && tr.since_recog >= 12 {
-        if let Some(i) = exact_match(&tr.bits[n - 12..], ids) {
-            tr.recognitions.push(t);
-            tr.recog_ids.push(i);
-            tr.since_recog = 0;
-            tr.decision = Some((i, 1.0));
-        }
-    }
-}
-
-/// Final bits of a clock-recovery track: recut with the final clock estimate.
-fn finish_track(tr: &mut Track) {
-    let Track {
-        decoder,
-        bits,
-        bit_t_ns,
-        ..
-    } = tr;
-    if let BitDecoder::Clock {
-        bank,
-        samples,
-        slots,
-        ..
-    } = decoder
-    {
-        if samples.is_empty() {
-            return;
-        }
-        let clock = bank.best();
-        let origin = bank.origin().unwrap_or(0);
-        // The track's own slot buffer: a finished track cuts no more live slots.
-        crate::clock::slots(samples, origin, &clock, slots);
-        bits.clear();
-        bit_t_ns.clear();
-        let mut prev = b'0';
-        for sl in slots.iter() {
-            let b = if sl.samples == 0 {
-                prev
-            } else if sl.bit() {
-                b'1'
-            } else {
-                b'0'
-            };
-            prev = b;
-            bits.push(b);
-            bit_t_ns.push(sl.t_ns);
-        }
-    }
-}
-
-fn track_report(tr: &Track, ids: &[Id], cfg: &DecoderConfig) -> TrackReport {
-    let (beacon, confidence) = if cfg.switches.likelihood_id {
-        // The final decision counts, not a passing one: a track whose evidence faded after a
-        // recognition (a glint that matched for a while) stays unknown.
-        match tr.scorer.as_ref().and_then(|s| s.decision()) {
-            Some(d) if d.identified => (Some(ids[d.id].to_string()), d.confidence),
-            Some(d) => (None, d.confidence),
-            None => (None, 0.0),
-        }
-    } else {
-        // The id recognised most often; ties go to the first in the known list.
-        let mut best: Option<(usize, usize)> = None;
-        for i in 0..ids.len() {
-            let c = tr.recog_ids.iter().filter(|&&r| r == i).count();
-            if c > 0 && best.is_none_or(|(_, bc)| c > bc) {
-                best = Some((i, c));
-            }
-        }
-        match best {
-            Some((i, _)) => (Some(ids[i].to_string()), 1.0),
-            None => (None, 0.0),
-        }
-    };
-    TrackReport {
+fn track_report(tr: &Track, signal: &TrackSignal) -> TrackReport {
+    let mut report = TrackReport {
         track: tr.number,
         first_t_ns: tr.first_t_ns,
         last_t_ns: tr.last_t_ns,
@@ -967,13 +633,10 @@ fn track_report(tr: &Track, ids: &[Id], cfg: &DecoderConfig) -> TrackReport {
             .iter()
             .map(|&(t, x, y)| (t, round2(x), round2(y)))
             .collect(),
-        bits: String::from_utf8_lossy(&tr.bits).into_owned(),
-        bit_t_ns: tr.bit_t_ns.clone(),
-        beacon,
-        recognitions_t_ns: tr.recognitions.clone(),
-        confidence,
-        bit_period_ns: tr.clock().map(|c| c.period_ns),
-    }
+        ..TrackReport::default()
+    };
+    signal.fill_report(&mut report);
+    report
 }
 
 fn round2(v: f64) -> f64 {

@@ -21,7 +21,7 @@ pub struct Report {
 }
 
 /// One track of the report.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct TrackReport {
     /// Track number, unique within the report.
     pub track: u64,

@@ -514,19 +514,19 @@ impl Timeline {
                 x,
                 y,
                 missed: tr.missed(),
-                decision: tr.decision,
+                decision: leader_of(tr),
             });
             let model = self.tracks.entry(tr.number).or_insert_with(|| TrackModel {
                 number: tr.number,
                 ..TrackModel::default()
             });
-            copy_track(model, tr, t_ns, name(tr.decision), !interim);
+            copy_track(model, tr, t_ns, name(leader_of(tr)), !interim);
         }
         // Tracks closed in this frame: their final state (clock mode recuts the bits).
         for tr in dec.closed_tracks().iter().rev() {
             match self.tracks.get_mut(&tr.number) {
                 Some(m) if !m.closed => {
-                    copy_track(m, tr, t_ns, name(tr.decision), true);
+                    copy_track(m, tr, t_ns, name(leader_of(tr)), true);
                     m.closed = true;
                 }
                 _ => break,
@@ -575,6 +575,11 @@ impl Timeline {
     }
 }
 
+/// The leading known identifier of a track and its confidence (shown as the track's name).
+fn leader_of(tr: &host_decoder::pipeline::Track) -> Option<(usize, f64)> {
+    tr.signal.leader().map(|l| (l.id, l.confidence))
+}
+
 fn copy_track(
     m: &mut TrackModel,
     tr: &host_decoder::pipeline::Track,
@@ -583,14 +588,15 @@ fn copy_track(
     copy_bits: bool,
 ) {
     // Paths only grow: copy the new tail.
+    let sig = &tr.signal;
     if tr.path.len() >= m.path.len() {
         let n = m.path.len();
         m.path.extend_from_slice(&tr.path[n..]);
         let ne = m.estimates.len();
-        m.estimates
-            .extend_from_slice(&tr.estimates[ne.min(tr.estimates.len())..]);
+        let est = sig.estimates();
+        m.estimates.extend_from_slice(&est[ne.min(est.len())..]);
         if tr.path.len() > n {
-            if let Some((sum, state)) = tr.schmitt_state() {
+            if let Some((sum, state)) = sig.schmitt_state() {
                 m.schmitt.push(SchmittSample {
                     t_ns,
                     window_sum: sum,
@@ -600,17 +606,17 @@ fn copy_track(
         }
     } else {
         m.path = tr.path.clone();
-        m.estimates = tr.estimates.clone();
+        m.estimates = sig.estimates().to_vec();
     }
     // Bits may be recut (clock recovery): copy them whole; they are short.
-    if copy_bits && m.bits != tr.bits {
-        m.bits.clone_from(&tr.bits);
-        m.bit_t_ns.clone_from(&tr.bit_t_ns);
+    if copy_bits && m.bits != sig.bits() {
+        m.bits = sig.bits().to_vec();
+        m.bit_t_ns = sig.bit_t_ns().to_vec();
     }
-    if m.recognitions.len() != tr.recognitions.len() {
-        m.recognitions.clone_from(&tr.recognitions);
+    if m.recognitions.len() != sig.recognitions().len() {
+        m.recognitions = sig.recognitions().to_vec();
     }
-    m.bit_period_ns = tr.clock().map(|c| c.period_ns);
+    m.bit_period_ns = sig.clock().map(|c| c.period_ns);
     if m.beacon != beacon {
         m.decisions.push((t_ns, beacon.clone()));
         m.beacon = beacon;
