@@ -337,3 +337,105 @@ impl PoseMcap {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::localization::{scenario_camera, scenario_map};
+    use beacon_sim::{Lighting, Scenario, Simulator};
+
+    /// The first `seconds` of the street through a 640x360 crop (the same focal length).
+    fn street(seconds: f64) -> Scenario {
+        let mut sc = Scenario::street(Lighting::Night);
+        sc.duration_s = seconds;
+        sc.camera.width = 640;
+        sc.camera.height = 360;
+        sc
+    }
+
+    #[test]
+    fn a_street_capture_gives_poses_scored_against_its_truth() {
+        let sc = street(2.0);
+        let sim = Simulator::new(sc.clone(), 7).unwrap();
+        let mut session = CaptureLocalizer::new(
+            scenario_map(&sc).unwrap(),
+            scenario_camera(&sc).unwrap(),
+            DecoderConfig::robust(),
+            LocalizerConfig::default(),
+            Vec::new(),
+        )
+        .unwrap();
+        assert!(!session.has_geo());
+        let mut buf = vec![0u8; 640 * 360];
+        let mut truth = Vec::new();
+        let mut frames = Vec::new();
+        for i in 0..sim.frame_count() {
+            let t = sim.render(i, &mut buf);
+            truth.push(TruthFrame::from_sim(&t));
+            frames.push(buf.clone());
+        }
+        let mut scored = CaptureLocalizer::new(
+            scenario_map(&sc).unwrap(),
+            scenario_camera(&sc).unwrap(),
+            DecoderConfig::robust(),
+            LocalizerConfig::default(),
+            truth.clone(),
+        )
+        .unwrap();
+        let mut rows = Vec::new();
+        for (i, px) in frames.iter().enumerate() {
+            let f = Frame::new_checked(i, truth[i].t_ns, 640, 360, 640, px).unwrap();
+            let a = session.process(&f);
+            let b = scored.process(&f);
+            assert_eq!(a.is_some(), b.is_some());
+            rows.extend(b);
+        }
+        assert!(session.metrics().is_none(), "no truth, no scores");
+        let m = scored.metrics().unwrap();
+        assert_eq!(m.frames, 200);
+        // The decoder needs more than a loop of bits (0.84 s) before the first fix; from then
+        // on every frame has one.
+        assert!(m.first_fix_s.is_some_and(|t| t < 1.5), "{m:?}");
+        assert!(m.availability_after_first_fix == 1.0 && m.position.rmse < 0.5, "{m:?}");
+        assert!(rows.iter().all(|r| r.latitude.is_none()));
+        assert!(rows
+            .iter()
+            .any(|r| r.pose.has_fix() && !r.beacons.is_empty()));
+
+        let dir = tempfile::tempdir().unwrap();
+        let csv = dir.path().join("poses.csv");
+        let mut w = PoseCsv::create(&csv).unwrap();
+        for r in &rows {
+            w.write(r).unwrap();
+        }
+        w.finish().unwrap();
+        let text = std::fs::read_to_string(&csv).unwrap();
+        assert_eq!(text.lines().count(), rows.len() + 1);
+        assert!(text.starts_with("t_ns,mode,x,y,heading_deg"));
+
+        let mcap = dir.path().join("poses.mcap");
+        let mut w = PoseMcap::create(&mcap, false).unwrap();
+        for r in &rows {
+            w.write(r).unwrap();
+        }
+        w.finish().unwrap();
+        let bytes = std::fs::read(&mcap).unwrap();
+        let n = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap())
+            .filter(|m| m.channel.topic == POSE_TOPIC)
+            .count();
+        assert_eq!(n, rows.len());
+    }
+
+    #[test]
+    fn writers_name_the_file_they_cannot_create() {
+        let bad = Path::new("/nonexistent-dir/poses.csv");
+        let e = PoseCsv::create(bad).unwrap_err().to_string();
+        assert!(e.contains("/nonexistent-dir/poses.csv"), "{e}");
+        let e = PoseMcap::create(Path::new("/nonexistent-dir/p.mcap"), true)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("/nonexistent-dir/p.mcap"), "{e}");
+    }
+}
