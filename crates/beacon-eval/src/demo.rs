@@ -222,14 +222,7 @@ mod tests {
             seconds: 20.0,
             paper: e.clone(),
             robust: e,
-            robust_report: Report {
-                capture: "demo-drive".into(),
-                mode: "robust".into(),
-                frames: 2270,
-                detections: 0,
-                tracks: vec![],
-                ids: vec![],
-            },
+            robust_report: crate::metrics::tests::report(vec![]),
             lighting: Lighting::Day,
         }
     }

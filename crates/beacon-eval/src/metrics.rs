@@ -298,15 +298,13 @@ pub(crate) mod tests {
         .expect("a contract-shaped track")
     }
 
+    /// A report of 100 frames with `tracks`, as a contract-shaped JSON report reads.
     pub(crate) fn report(tracks: Vec<TrackReport>) -> Report {
-        Report {
-            capture: "x".into(),
-            mode: "paper".into(),
-            frames: 100,
-            detections: 300,
-            tracks,
-            ids: vec![],
-        }
+        serde_json::from_value(serde_json::json!({
+            "capture": "x", "mode": "paper", "frames": 100, "detections": 300,
+            "tracks": tracks,
+        }))
+        .expect("a contract-shaped report")
     }
 
     #[test]

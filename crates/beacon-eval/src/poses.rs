@@ -396,7 +396,10 @@ mod tests {
         // The decoder needs more than a loop of bits (0.84 s) before the first fix; from then
         // on every frame has one.
         assert!(m.first_fix_s.is_some_and(|t| t < 1.5), "{m:?}");
-        assert!(m.availability_after_first_fix == 1.0 && m.position.rmse < 0.5, "{m:?}");
+        assert!(
+            m.availability_after_first_fix == 1.0 && m.position.rmse < 0.5,
+            "{m:?}"
+        );
         assert!(rows.iter().all(|r| r.latitude.is_none()));
         assert!(rows
             .iter()
