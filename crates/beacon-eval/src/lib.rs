@@ -31,6 +31,7 @@ pub mod plot;
 pub mod poses;
 pub mod runner;
 pub mod street;
+pub mod stress;
 pub mod tables;
 pub mod truth;
 

@@ -58,6 +58,12 @@ pub struct TruthBeacon {
     /// The bit it shows (`None`: dark or not given).
     #[serde(default)]
     pub bit: Option<u8>,
+    /// Whether its identifier is in the deployment list (true when the truth does not say).
+    #[serde(default = "yes")]
+    pub listed: bool,
+    /// Whether it shows the unconfigured pattern instead of an identifier.
+    #[serde(default)]
+    pub unconfigured: bool,
 }
 
 fn yes() -> bool {
@@ -73,6 +79,8 @@ impl TruthBeacon {
             distance_m,
             in_view: true,
             bit: None,
+            listed: true,
+            unconfigured: false,
         }
     }
 
@@ -119,6 +127,8 @@ impl TruthFrame {
                     distance_m: b.distance_m,
                     in_view: b.in_view,
                     bit: b.bit,
+                    listed: true,
+                    unconfigured: false,
                 })
                 .collect(),
         }
