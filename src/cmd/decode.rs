@@ -226,7 +226,7 @@ fn decode_one(
         None => None,
     };
     let mut t0 = None;
-    for_each_frame_overlapped(&mut frames, |frame| {
+    let decoded = for_each_frame_overlapped(&mut frames, |frame| {
         let start = *t0.get_or_insert(frame.t_ns);
         let rel = (frame.t_ns.saturating_sub(start)) as f64 * 1e-9;
         bar.inc(1);
@@ -239,15 +239,17 @@ fn decode_one(
         dec.process(frame);
         if let Some(w) = writer.as_mut() {
             let ann = host_decoder::annotate::frame_annotations(&dec, frame.t_ns);
-            w.write_annotations(frame.t_ns, &ann.to_string())?;
+            w.write_annotations(frame.t_ns, &ann)?;
         }
         Ok(true)
     })
-    .with_context(|| format!("while decoding {}", path.display()))?;
+    .with_context(|| format!("while decoding {}", path.display()));
     bar.finish_and_clear();
+    // The overlays of the frames decoded so far are kept even when decoding stopped early.
     if let Some(w) = writer {
         w.finish()?;
     }
+    decoded?;
     let name = path.file_name().map_or_else(
         || path.display().to_string(),
         |n| n.to_string_lossy().into_owned(),

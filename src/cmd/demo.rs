@@ -96,7 +96,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 .and_then(|_| {
                     w.write_ground_truth(frame.t_ns, &serde_json::to_string(t).unwrap_or_default())
                 })
-                .and_then(|_| w.write_annotations(frame.t_ns, &ann.to_string()));
+                .and_then(|_| w.write_annotations(frame.t_ns, &ann));
             if let Err(e) = r {
                 write_err = Some(e.into());
                 return false;

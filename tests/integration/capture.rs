@@ -327,9 +327,11 @@ fn round_trip_every_compression_with_padded_rows() {
                 .write_ground_truth(t, &format!("{{\"frame\":{k}}}"))
                 .unwrap();
             if k % 2 == 0 {
-                writer
-                    .write_annotations(t, "{\"circles\":[],\"points\":[],\"texts\":[]}")
-                    .unwrap();
+                let ann = beacon_capture::foxglove::messages::ImageAnnotations {
+                    timestamp: Some(beacon_capture::foxglove_msgs::timestamp(t)),
+                    ..Default::default()
+                };
+                writer.write_annotations(t, &ann).unwrap();
             }
         }
         writer.finish().unwrap();
@@ -358,7 +360,12 @@ fn round_trip_every_compression_with_padded_rows() {
         let gt = cap.json_messages("/irbeacon/ground_truth").unwrap();
         assert_eq!(gt.len(), 7);
         assert_eq!(gt[3], (times[3], "{\"frame\":3}".to_string()));
-        assert_eq!(cap.json_messages("/irbeacon/annotations").unwrap().len(), 4);
+        let ann = beacon_capture::ros::read_messages::<
+            beacon_capture::foxglove::messages::ImageAnnotations,
+        >(&cap, "/irbeacon/annotations")
+        .unwrap();
+        assert_eq!(ann.len(), 4);
+        assert_eq!(ann[1].t_ns, times[2]);
         assert!(matches!(
             cap.json_messages("/nope"),
             Err(Error::MissingTopic { .. })

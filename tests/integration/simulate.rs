@@ -281,7 +281,11 @@ with open(sys.argv[1], "rb") as f:
             img["log_time"] = msg.log_time
             out["images"].append(img)
         elif channel.topic == "/irbeacon/ground_truth":
-            t = json.loads(msg.data)
+            # std_msgs/msg/String: encapsulation header, u32 length (with the NUL), text, NUL.
+            assert msg.data[:4] == b"\x00\x01\x00\x00"
+            n = struct.unpack_from("<I", msg.data, 4)[0]
+            assert msg.data[8 + n - 1] == 0
+            t = json.loads(msg.data[8:8 + n - 1])
             out["truth"].append([msg.log_time, t["frame"], t["t_ns"], len(t["beacons"])])
 print(json.dumps(out))
 "#;
@@ -354,5 +358,7 @@ fn python_mcap_reads_the_simulated_capture() {
         assert_eq!(schemas["/camera/image_raw"][0], "sensor_msgs/msg/Image");
         assert_eq!(schemas["/camera/image_raw"][1], "ros2msg");
         assert_eq!(schemas["/camera/image_raw"][2], "cdr");
+        assert_eq!(schemas["/irbeacon/ground_truth"][0], "std_msgs/msg/String");
+        assert_eq!(schemas["/irbeacon/ground_truth"][1], "ros2msg");
     }
 }

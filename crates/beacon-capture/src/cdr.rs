@@ -145,7 +145,7 @@ pub fn parse_image(msg: &[u8]) -> Result<ImageMsg<'_>, &'static str> {
 /// Appends `v` to `out` after padding to `align` relative to byte 4 (the body start).
 fn put_aligned(out: &mut Vec<u8>, bytes: &[u8]) {
     let align = bytes.len();
-    while (out.len() - 4) % align != 0 {
+    while !(out.len() - 4).is_multiple_of(align) {
         out.push(0);
     }
     out.extend_from_slice(bytes);

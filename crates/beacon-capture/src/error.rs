@@ -324,6 +324,58 @@ pub enum Error {
         detail: String,
     },
 
+    /// A message that cannot be written (does not fit its ROS type, or the topic has another).
+    #[error("{path}: cannot write message on {topic} at t {t_ns} ns: {detail}")]
+    BadWriteMessage {
+        /// The file.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+        /// The message's log time.
+        t_ns: u64,
+        /// What is wrong.
+        detail: String,
+    },
+
+    /// A message of a topic that does not decode as its type.
+    #[error("{path}: message {index} on {topic} (log time {t_ns} ns): {detail}")]
+    BadMessage {
+        /// The file.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+        /// The message's position on the topic (0-based, log-time order).
+        index: usize,
+        /// Its log time.
+        t_ns: u64,
+        /// What is wrong (type, field, byte offset).
+        detail: String,
+    },
+
+    /// A topic read as one message type carries another.
+    #[error("{path}: topic {topic} carries {found}, not {expected}")]
+    WrongMessageType {
+        /// The file.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+        /// The type asked for.
+        expected: &'static str,
+        /// The channel's schema name (and message encoding).
+        found: String,
+    },
+
+    /// Several topics carry the message type and none was chosen.
+    #[error("{path}: several {msg_type} topics ({}); choose one", .topics.join(", "))]
+    AmbiguousMessageTopic {
+        /// The file.
+        path: PathBuf,
+        /// The type.
+        msg_type: &'static str,
+        /// The topics that carry it.
+        topics: Vec<String>,
+    },
+
     /// The MCAP writer failed.
     #[error("{path}: writing MCAP: {source}")]
     McapWrite {

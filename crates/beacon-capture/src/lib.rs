@@ -4,8 +4,10 @@
 //! `contracts.md` §1 fixes it, or a folder of PNG/PGM frames. Readers yield [`Frame`]s that
 //! borrow the memory-mapped file (uncompressed chunks) or one reused decompression buffer
 //! (lz4/zstd chunks): no pixel data is copied and, in steady state, nothing is allocated per
-//! frame. [`CaptureWriter`] writes captures with the same conventions, plus ground-truth and
-//! `foxglove.ImageAnnotations` channels.
+//! frame. [`CaptureWriter`] writes every MCAP file irbeacon makes, all-ROS 2 (images, ground
+//! truth, [`messages`] such as odometry and IMU, and the Foxglove SDK's overlays, poses and
+//! fixes as `foxglove_msgs` ([`foxglove_msgs`])); [`ros::read_messages`] reads a topic back
+//! decoded.
 //!
 //! ```
 //! use beacon_capture::{CaptureWriter, FrameSource, McapCapture, OpenOptions, WriterOptions};
@@ -30,10 +32,17 @@
 mod cdr;
 mod error;
 mod folder;
+pub mod foxglove_msgs;
 mod lz4;
 mod mcap_read;
 mod mcap_write;
+pub mod messages;
+pub mod ros;
 pub mod schemas;
+
+/// The Foxglove SDK this crate encodes (`foxglove::messages` are the overlay, pose and fix
+/// types of the writer): use this re-export to get the same version.
+pub use foxglove;
 
 use std::path::Path;
 
@@ -52,6 +61,18 @@ pub const IMAGE_SCHEMA_NAME: &str = "sensor_msgs/msg/Image";
 pub const GROUND_TRUTH_TOPIC: &str = "/irbeacon/ground_truth";
 /// The overlay topic `decode --annotate` writes.
 pub const ANNOTATIONS_TOPIC: &str = "/irbeacon/annotations";
+/// The topic of the localizer's `foxglove_msgs/msg/PoseInFrame` poses.
+pub const POSE_TOPIC: &str = "/irbeacon/pose";
+/// The topic of the localizer's `foxglove_msgs/msg/LocationFix` geodetic fixes.
+pub const LOCATION_TOPIC: &str = "/irbeacon/location";
+/// The usual topic of `nav_msgs/msg/Odometry` (wheel odometry).
+pub const DEFAULT_ODOMETRY_TOPIC: &str = "/odom";
+/// The usual topic of `sensor_msgs/msg/Imu`.
+pub const DEFAULT_IMU_TOPIC: &str = "/imu/data";
+/// The usual topic of `sensor_msgs/msg/NavSatFix` (GNSS receiver drivers publish `/fix`).
+pub const DEFAULT_FIX_TOPIC: &str = "/fix";
+/// The usual topic of the camera's `sensor_msgs/msg/CameraInfo`.
+pub const DEFAULT_CAMERA_INFO_TOPIC: &str = "/camera/camera_info";
 
 /// One mono8 image, borrowing its pixels; rows are `step` bytes apart, the first `width` of
 /// each row are pixels.

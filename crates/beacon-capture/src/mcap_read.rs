@@ -600,9 +600,50 @@ impl McapCapture {
         self.truncated_at
     }
 
-    /// All messages on `topic` as (log time, text), in log-time order: for the JSON channels
-    /// (`/irbeacon/ground_truth`, `/irbeacon/annotations`).
+    /// All messages on `topic` as (log time, text), in log-time order: for the text channels
+    /// (`/irbeacon/ground_truth`). A `std_msgs/msg/String` channel (what the writer makes) gives
+    /// its `data`; a JSON or other channel (files of older irbeacon versions) its payload.
     pub fn json_messages(&self, topic: &str) -> Result<Vec<(u64, String)>, Error> {
+        let ros_string = self.channels.iter().any(|c| {
+            c.topic == topic
+                && c.schema_name == crate::schemas::STRING.name
+                && c.message_encoding == "cdr"
+        });
+        let mut out = Vec::new();
+        self.for_each_message(topic, |index, t, payload| {
+            let text = if ros_string {
+                crate::ros::decode_message::<crate::messages::StringMsg>(payload)
+                    .map_err(|e| Error::BadMessage {
+                        path: self.path.clone(),
+                        topic: topic.to_string(),
+                        index,
+                        t_ns: t,
+                        detail: e.to_string(),
+                    })?
+                    .data
+            } else {
+                std::str::from_utf8(payload)
+                    .map_err(|_| Error::NotText {
+                        path: self.path.clone(),
+                        topic: topic.to_string(),
+                        index,
+                        t_ns: t,
+                    })?
+                    .to_string()
+            };
+            out.push((t, text));
+            Ok(())
+        })?;
+        Ok(out)
+    }
+
+    /// Calls `f(index, log_time, payload)` for every message on `topic`, in log-time order
+    /// (`index` counts the topic's messages from 0); stops at the first error, its own or `f`'s.
+    pub fn for_each_message(
+        &self,
+        topic: &str,
+        mut f: impl FnMut(usize, u64, &[u8]) -> Result<(), Error>,
+    ) -> Result<(), Error> {
         let ids: Vec<u16> = self
             .channels
             .iter()
@@ -618,18 +659,11 @@ impl McapCapture {
         }
         let plan = self.plan_for(&ids)?;
         let mut cursor = Cursor::new(self, &plan);
-        let mut out = Vec::with_capacity(plan.entries.len());
         while let Some(m) = cursor.next_message() {
             let (index, t, payload) = m?;
-            let text = std::str::from_utf8(payload).map_err(|_| Error::NotText {
-                path: self.path.clone(),
-                topic: topic.to_string(),
-                index,
-                t_ns: t,
-            })?;
-            out.push((t, text.to_string()));
+            f(index, t, payload)?;
         }
-        Ok(out)
+        Ok(())
     }
 
     /// Builds the play list of the channels `ids`.

@@ -1,18 +1,27 @@
-//! Writing captures: MCAP with CDR `sensor_msgs/msg/Image` frames, ground truth and overlays.
+//! Writing MCAP files: the one writer every irbeacon output goes through (simulated captures
+//! with ground truth and sensors, decode overlays, localization output).
+//!
+//! Every channel is a ROS 2 channel (`ros2msg` schema with its dependencies, `cdr` messages),
+//! so the file is a true `ros2` profile MCAP: rosbags, `ros2 bag` and Foxglove open it. The
+//! file is written under a hidden temporary name in the same folder and renamed to its name by
+//! [`CaptureWriter::finish`]; a writer dropped without `finish` (an error, a panic) removes the
+//! temporary file, so a failed run never leaves a half-written file under the name asked for.
 
-use std::collections::BTreeMap;
+use std::collections::HashMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
+use foxglove::messages::{ImageAnnotations, LocationFix, PoseInFrame};
 use mcap::records::MessageHeader;
 
-use super::schemas::{
-    GROUND_TRUTH_JSONSCHEMA, GROUND_TRUTH_SCHEMA_NAME, IMAGE_ANNOTATIONS_JSONSCHEMA,
-    IMAGE_ANNOTATIONS_SCHEMA_NAME, IMAGE_MSG_DEF,
+use crate::messages::StringMsg;
+use crate::ros::{encode_message, MsgDef, RosMessage};
+use crate::schemas::IMAGE;
+use crate::{
+    cdr, Error, ANNOTATIONS_TOPIC, DEFAULT_IMAGE_TOPIC, GROUND_TRUTH_TOPIC, LOCATION_TOPIC,
+    POSE_TOPIC,
 };
-use super::{cdr, ANNOTATIONS_TOPIC, DEFAULT_IMAGE_TOPIC, GROUND_TRUTH_TOPIC, IMAGE_SCHEMA_NAME};
-use crate::Error;
 
 /// Chunk compression of a written capture.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -50,19 +59,42 @@ impl Default for WriterOptions {
     }
 }
 
-/// Writes an MCAP capture (ROS 2 profile) frame by frame.
+/// The temporary file of a writer: removed when dropped unless the file was renamed.
+#[derive(Debug)]
+struct PartFile {
+    path: PathBuf,
+    keep: bool,
+}
+
+impl Drop for PartFile {
+    fn drop(&mut self) {
+        if !self.keep {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct ChannelSlot {
+    id: u16,
+    msg_type: &'static str,
+    sequence: u32,
+}
+
+/// Writes an MCAP file (ROS 2 profile) message by message.
 ///
-/// Channels are created on first use, so a capture holds only the channels written to. Call
-/// [`CaptureWriter::finish`] to write the summary; a writer dropped without it still finishes the
-/// file (the mcap crate does so on drop) but its error is lost.
+/// Channels are created on first use, so a file holds only the channels written to; a topic
+/// keeps the type it was first written with. Call [`CaptureWriter::finish`] to write the summary
+/// and give the file its name.
 pub struct CaptureWriter {
     path: PathBuf,
+    // Declared before `part` so that it is dropped (and the file closed) before the temporary
+    // file is removed.
     writer: mcap::Writer<BufWriter<File>>,
+    part: PartFile,
     opts: WriterOptions,
     image_channel: Option<u16>,
-    ground_truth_channel: Option<u16>,
-    annotations_channel: Option<u16>,
-    sequence: u32,
+    channels: HashMap<String, ChannelSlot>,
     scratch: Vec<u8>,
 }
 
@@ -70,15 +102,31 @@ impl std::fmt::Debug for CaptureWriter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("CaptureWriter")
             .field("path", &self.path)
+            .field("part", &self.part.path)
             .field("opts", &self.opts)
+            .field("channels", &self.channels.keys().collect::<Vec<_>>())
             .finish()
     }
 }
 
+/// `dir/.name.PID.part` for `dir/name`.
+fn part_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "capture.mcap".into());
+    path.with_file_name(format!(".{name}.{}.part", std::process::id()))
+}
+
 impl CaptureWriter {
-    /// Creates (truncates) `path` and writes the MCAP header.
+    /// Starts writing `path`: creates its temporary file in the same folder and writes the
+    /// MCAP header. An existing file at `path` is replaced only by [`CaptureWriter::finish`].
     pub fn create(path: &Path, opts: &WriterOptions) -> Result<Self, Error> {
-        let file = File::create(path).map_err(|source| Error::Io {
+        let part = PartFile {
+            path: part_path(path),
+            keep: false,
+        };
+        let file = File::create(&part.path).map_err(|source| Error::Io {
             path: path.to_path_buf(),
             source,
         })?;
@@ -90,7 +138,10 @@ impl CaptureWriter {
         let mut wo = mcap::WriteOptions::new()
             .compression(compression)
             .profile("ros2")
-            .library(concat!("irbeacon host-decoder ", env!("CARGO_PKG_VERSION")));
+            .library(concat!(
+                "irbeacon beacon-capture ",
+                env!("CARGO_PKG_VERSION")
+            ));
         if let Some(size) = opts.chunk_size {
             wo = wo.chunk_size(Some(size));
         }
@@ -103,13 +154,17 @@ impl CaptureWriter {
         Ok(CaptureWriter {
             path: path.to_path_buf(),
             writer,
+            part,
             opts: opts.clone(),
             image_channel: None,
-            ground_truth_channel: None,
-            annotations_channel: None,
-            sequence: 0,
+            channels: HashMap::new(),
             scratch: Vec::new(),
         })
+    }
+
+    /// The file this writer gives its name to on [`CaptureWriter::finish`].
+    pub fn path(&self) -> &Path {
+        &self.path
     }
 
     fn err(&self, source: mcap::McapError) -> Error {
@@ -119,37 +174,89 @@ impl CaptureWriter {
         }
     }
 
-    fn channel(
-        &mut self,
-        schema: (&str, &str, &str),
-        topic: &str,
-        message_encoding: &str,
-    ) -> Result<u16, Error> {
-        let (name, encoding, data) = schema;
+    /// The channel of `topic`, created with `def`'s schema on first use.
+    fn channel(&mut self, topic: &str, def: &'static MsgDef, t_ns: u64) -> Result<u16, Error> {
+        if let Some(c) = self.channels.get(topic) {
+            if c.msg_type != def.name {
+                return Err(Error::BadWriteMessage {
+                    path: self.path.clone(),
+                    topic: topic.to_string(),
+                    t_ns,
+                    detail: format!(
+                        "the topic carries {}, this message is {}",
+                        c.msg_type, def.name
+                    ),
+                });
+            }
+            return Ok(c.id);
+        }
         let schema_id = self
             .writer
-            .add_schema(name, encoding, data.as_bytes())
+            .add_schema(def.name, "ros2msg", def.definition().as_bytes())
             .map_err(|e| self.err(e))?;
-        self.writer
-            .add_channel(schema_id, topic, message_encoding, &BTreeMap::new())
-            .map_err(|e| self.err(e))
+        let id = self
+            .writer
+            .add_channel(schema_id, topic, "cdr", &std::collections::BTreeMap::new())
+            .map_err(|e| self.err(e))?;
+        self.channels.insert(
+            topic.to_string(),
+            ChannelSlot {
+                id,
+                msg_type: def.name,
+                sequence: 0,
+            },
+        );
+        Ok(id)
     }
 
-    fn write(&mut self, channel_id: u16, t_ns: u64, data: &[u8]) -> Result<(), Error> {
+    fn put(&mut self, topic: &str, channel_id: u16, t_ns: u64, data: &[u8]) -> Result<(), Error> {
+        let slot = self
+            .channels
+            .get_mut(topic)
+            .expect("channel registered before use");
         let header = MessageHeader {
             channel_id,
-            sequence: self.sequence,
+            sequence: slot.sequence,
             log_time: t_ns,
             publish_time: t_ns,
         };
-        self.sequence = self.sequence.wrapping_add(1);
+        slot.sequence = slot.sequence.wrapping_add(1);
         self.writer
             .write_to_known_channel(&header, data)
             .map_err(|e| self.err(e))
     }
 
-    /// Writes a mono8 frame at `t_ns` (`log_time` = `publish_time` = `header.stamp`): `data`
-    /// holds `height` rows `step` bytes apart, of which the first `width` are pixels.
+    /// Writes `msg` on `topic` with `log_time` = `publish_time` = `t_ns`.
+    ///
+    /// ```
+    /// use beacon_capture::messages::{Header, Imu};
+    /// use beacon_capture::{CaptureWriter, WriterOptions, DEFAULT_IMU_TOPIC};
+    /// let dir = tempfile::tempdir()?;
+    /// let mut w = CaptureWriter::create(&dir.path().join("imu.mcap"), &WriterOptions::default())?;
+    /// let imu = Imu { header: Header::new(5_000_000, "imu_link"), ..Imu::default() };
+    /// w.write(DEFAULT_IMU_TOPIC, 5_000_000, &imu)?;
+    /// w.finish()?;
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    pub fn write<M: RosMessage>(&mut self, topic: &str, t_ns: u64, msg: &M) -> Result<(), Error> {
+        let channel = self.channel(topic, M::DEF, t_ns)?;
+        let mut buf = std::mem::take(&mut self.scratch);
+        let r = match encode_message(msg, &mut buf) {
+            Ok(()) => self.put(topic, channel, t_ns, &buf),
+            Err(e) => Err(Error::BadWriteMessage {
+                path: self.path.clone(),
+                topic: topic.to_string(),
+                t_ns,
+                detail: e.to_string(),
+            }),
+        };
+        self.scratch = buf;
+        r
+    }
+
+    /// Writes a mono8 `sensor_msgs/msg/Image` on the image topic at `t_ns` (`log_time` =
+    /// `publish_time` = `header.stamp`): `data` holds `height` rows `step` bytes apart, of
+    /// which the first `width` are pixels.
     pub fn write_frame(
         &mut self,
         t_ns: u64,
@@ -187,8 +294,7 @@ impl CaptureWriter {
             Some(c) => c,
             None => {
                 let topic = self.opts.topic.clone();
-                let c =
-                    self.channel((IMAGE_SCHEMA_NAME, "ros2msg", IMAGE_MSG_DEF), &topic, "cdr")?;
+                let c = self.channel(&topic, &IMAGE, t_ns)?;
                 *self.image_channel.insert(c)
             }
         };
@@ -203,54 +309,147 @@ impl CaptureWriter {
             step,
             &data[..need as usize],
         );
-        let r = self.write(channel, t_ns, &msg);
+        let topic = std::mem::take(&mut self.opts.topic);
+        let r = self.put(&topic, channel, t_ns, &msg);
+        self.opts.topic = topic;
         self.scratch = msg;
         r
     }
 
-    /// Writes one ground-truth JSON document on `/irbeacon/ground_truth`.
+    /// Writes one ground-truth JSON document on `/irbeacon/ground_truth` as a
+    /// `std_msgs/msg/String` (so that the file stays all-ROS).
     pub fn write_ground_truth(&mut self, t_ns: u64, json: &str) -> Result<(), Error> {
-        let channel = match self.ground_truth_channel {
-            Some(c) => c,
-            None => {
-                let schema = (
-                    GROUND_TRUTH_SCHEMA_NAME,
-                    "jsonschema",
-                    GROUND_TRUTH_JSONSCHEMA,
-                );
-                let c = self.channel(schema, GROUND_TRUTH_TOPIC, "json")?;
-                *self.ground_truth_channel.insert(c)
-            }
+        let msg = StringMsg {
+            data: json.to_string(),
         };
-        self.write(channel, t_ns, json.as_bytes())
+        self.write(GROUND_TRUTH_TOPIC, t_ns, &msg)
     }
 
-    /// Writes one `foxglove.ImageAnnotations` JSON document on `/irbeacon/annotations`.
-    pub fn write_annotations(&mut self, t_ns: u64, json: &str) -> Result<(), Error> {
-        let channel = match self.annotations_channel {
-            Some(c) => c,
-            None => {
-                let schema = (
-                    IMAGE_ANNOTATIONS_SCHEMA_NAME,
-                    "jsonschema",
-                    IMAGE_ANNOTATIONS_JSONSCHEMA,
-                );
-                let c = self.channel(schema, ANNOTATIONS_TOPIC, "json")?;
-                *self.annotations_channel.insert(c)
-            }
-        };
-        self.write(channel, t_ns, json.as_bytes())
+    /// Writes the overlay of the image at `t_ns` on `/irbeacon/annotations`
+    /// (`foxglove_msgs/msg/ImageAnnotations`). Foxglove draws it on the image whose
+    /// `header.stamp` equals the annotations' timestamps, so those should be the frame time.
+    pub fn write_annotations(&mut self, t_ns: u64, ann: &ImageAnnotations) -> Result<(), Error> {
+        self.write(ANNOTATIONS_TOPIC, t_ns, ann)
     }
 
-    /// Writes the last chunk, the summary and the footer, and flushes the file.
+    /// Writes a pose estimate on `/irbeacon/pose` (`foxglove_msgs/msg/PoseInFrame`).
+    pub fn write_pose(&mut self, t_ns: u64, pose: &PoseInFrame) -> Result<(), Error> {
+        self.write(POSE_TOPIC, t_ns, pose)
+    }
+
+    /// Writes a geodetic fix on `/irbeacon/location` (`foxglove_msgs/msg/LocationFix`).
+    pub fn write_fix(&mut self, t_ns: u64, fix: &LocationFix) -> Result<(), Error> {
+        self.write(LOCATION_TOPIC, t_ns, fix)
+    }
+
+    /// Writes the last chunk, the summary and the footer, flushes and syncs the file, and
+    /// renames it to [`CaptureWriter::path`] (replacing a file of that name).
     pub fn finish(mut self) -> Result<(), Error> {
         self.writer.finish().map_err(|e| self.err(e))?;
-        let CaptureWriter { writer, path, .. } = self;
-        // The mcap writer leaves flushing to its stream; flush here so that errors surface.
-        writer.into_inner().into_inner().map_err(|e| Error::Io {
+        let CaptureWriter {
+            writer,
             path,
-            source: e.into_error(),
-        })?;
+            mut part,
+            ..
+        } = self;
+        let io = |source: std::io::Error| Error::Io {
+            path: path.clone(),
+            source,
+        };
+        // The mcap writer leaves flushing to its stream; flush here so that errors surface.
+        let file = writer
+            .into_inner()
+            .into_inner()
+            .map_err(|e| io(e.into_error()))?;
+        file.sync_all().map_err(io)?;
+        drop(file);
+        std::fs::rename(&part.path, &path).map_err(io)?;
+        part.keep = true;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::messages::{Header, NavSatFix, Odometry};
+
+    fn entries(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn the_file_appears_only_when_finished() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.mcap");
+        let mut w = CaptureWriter::create(&path, &WriterOptions::default()).unwrap();
+        w.write_frame(1, 2, 1, 2, &[1, 2]).unwrap();
+        let names = entries(dir.path());
+        assert_eq!(names.len(), 1);
+        assert!(
+            names[0].starts_with(".run.mcap.") && names[0].ends_with(".part"),
+            "{names:?}"
+        );
+        w.finish().unwrap();
+        assert_eq!(entries(dir.path()), ["run.mcap"]);
+    }
+
+    #[test]
+    fn a_writer_dropped_unfinished_leaves_nothing_and_keeps_the_old_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.mcap");
+        std::fs::write(&path, b"old").unwrap();
+        let mut w = CaptureWriter::create(&path, &WriterOptions::default()).unwrap();
+        w.write_frame(1, 2, 1, 2, &[1, 2]).unwrap();
+        // A bad frame, then the caller gives up.
+        assert!(w.write_frame(2, 4, 1, 2, &[1, 2]).is_err());
+        drop(w);
+        assert_eq!(entries(dir.path()), ["run.mcap"]);
+        assert_eq!(std::fs::read(&path).unwrap(), b"old");
+    }
+
+    #[test]
+    fn a_topic_keeps_its_type() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut w =
+            CaptureWriter::create(&dir.path().join("x.mcap"), &WriterOptions::default()).unwrap();
+        w.write("/odom", 1, &Odometry::default()).unwrap();
+        let e = w.write("/odom", 2, &NavSatFix::default()).unwrap_err();
+        let text = e.to_string();
+        assert!(
+            text.contains("/odom") && text.contains("nav_msgs/msg/Odometry"),
+            "{text}"
+        );
+        let e = w.write_frame(3, 1, 1, 1, &[0]);
+        assert!(e.is_ok(), "the image topic is another topic");
+    }
+
+    #[test]
+    fn an_unencodable_message_names_topic_and_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut w =
+            CaptureWriter::create(&dir.path().join("x.mcap"), &WriterOptions::default()).unwrap();
+        let fix = NavSatFix {
+            header: Header::new(0, "bad\0id"),
+            ..NavSatFix::default()
+        };
+        let text = w.write("/fix", 7, &fix).unwrap_err().to_string();
+        assert!(
+            text.contains("/fix") && text.contains("header.frame_id") && text.contains("NUL"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn a_missing_folder_is_an_error_naming_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("nope/run.mcap");
+        let e = CaptureWriter::create(&path, &WriterOptions::default()).unwrap_err();
+        assert!(e.to_string().contains("nope/run.mcap"), "{e}");
     }
 }
