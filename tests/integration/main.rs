@@ -11,3 +11,4 @@ mod peer;
 mod simulate;
 mod util;
 mod view;
+mod writers;
