@@ -68,7 +68,7 @@ async function check(path, decompressHandlers) {
         const m = c.msgReader.readMessage(rec.data);
         // Up to 3 bytes of padding may follow a message; more means the payload does not
         // match the schema.
-        const rest = rec.data.byteLength - 4 - c.msgReader.lastReadByteLength();
+        const rest = rec.data.byteLength - c.msgReader.lastReadByteLength();
         if (rest > 3) c.entry.errors.push(`message ${c.entry.count - 1}: ${rest} bytes left over`);
         if (c.entry.first === null) c.entry.first = plain(m);
       } catch (e) {
