@@ -195,18 +195,20 @@ fn cli_decodes_a_simulated_capture_in_both_modes() {
             "{mode}: {}",
             tr[0].bits
         );
-        // The overlay file holds one foxglove.ImageAnnotations message per frame, each with
-        // a box around the beacon.
+        // The overlay file holds one foxglove_msgs/msg/ImageAnnotations message per frame,
+        // each with a box around the beacon, stamped with the frame's time.
         let bytes = std::fs::read(&ann).unwrap();
         let mut n = 0;
         for m in mcap::MessageStream::new(&bytes).unwrap() {
             let m = m.unwrap();
             assert_eq!(
                 m.channel.schema.as_ref().unwrap().name,
-                "foxglove.ImageAnnotations"
+                "foxglove_msgs/msg/ImageAnnotations"
             );
-            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-            assert!(v["points"].as_array().is_some_and(|p| !p.is_empty()), "{v}");
+            let v: beacon_capture::foxglove::messages::ImageAnnotations =
+                beacon_capture::ros::decode_message(&m.data).unwrap();
+            assert!(!v.points.is_empty(), "{v:?}");
+            assert_eq!(v.timestamp.map(|t| t.total_nanos()), Some(m.log_time));
             n += 1;
         }
         assert_eq!(n, 300);
