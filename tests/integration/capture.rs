@@ -394,7 +394,7 @@ fn round_trip_every_compression_with_padded_rows() {
                 ann.schema_encoding.as_str(),
                 ann.message_encoding.as_str()
             ),
-            ("foxglove.ImageAnnotations", "jsonschema", "json")
+            ("foxglove_msgs/msg/ImageAnnotations", "ros2msg", "cdr")
         );
         assert_eq!(by_topic("/irbeacon/ground_truth").message_count, Some(7));
 
