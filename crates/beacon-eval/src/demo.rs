@@ -125,7 +125,7 @@ impl Demo {
                             &serde_json::to_string(t).unwrap_or_default(),
                         )
                     })
-                    .and_then(|_| w.write_annotations(frame.t_ns, &ann.to_string()));
+                    .and_then(|_| w.write_annotations(frame.t_ns, &ann));
                 if let Err(e) = r {
                     write_err = Some(e);
                     return false;
