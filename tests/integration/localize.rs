@@ -2,6 +2,8 @@
 
 use std::path::Path;
 
+use beacon_capture::foxglove::messages::{LocationFix, PoseInFrame};
+use beacon_capture::ros::decode_message;
 use beacon_capture::{CaptureWriter, WriterOptions};
 use beacon_sim::{Lighting, Scenario, Simulator};
 
@@ -81,6 +83,7 @@ fn localizes_a_simulated_street_capture() {
         serde_json::from_str(&std::fs::read_to_string(p("poses.json")).unwrap()).unwrap();
     assert_eq!(report["frames"], 300);
     let poses = report["poses"].as_array().unwrap();
+    let rows = poses;
     let fixes = report["fixes"].as_u64().unwrap();
     // The decoder needs a full identifier loop (0.84 s) per beacon before the first fix.
     assert!(fixes >= 100, "only {fixes} fixes");
@@ -104,31 +107,39 @@ fn localizes_a_simulated_street_capture() {
         .starts_with("t_ns,mode,x,y,heading_deg"));
     assert_eq!(lines.count(), poses.len());
 
+    // Both channels are foxglove_msgs ROS 2 messages (ros2msg schema, CDR), one of each per
+    // pose, at the frame time. The file has no image topic, so it is read with the mcap crate.
     let bytes = std::fs::read(p("poses.mcap")).unwrap();
-    let mut topics = std::collections::BTreeMap::<String, usize>::new();
+    let mut poses: Vec<(u64, PoseInFrame)> = Vec::new();
+    let mut fixes: Vec<LocationFix> = Vec::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
-        *topics.entry(m.channel.topic.clone()).or_default() += 1;
-        let doc: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
-        assert!(doc["timestamp"]["sec"].is_u64(), "{doc}");
-        if m.channel.topic == "/irbeacon/pose" {
-            assert_eq!(
-                m.channel.schema.as_ref().unwrap().name,
-                "foxglove.PoseInFrame"
-            );
-            let w = doc["pose"]["orientation"]["w"].as_f64().unwrap();
-            let z = doc["pose"]["orientation"]["z"].as_f64().unwrap();
-            assert!((w * w + z * z - 1.0).abs() < 1e-9);
-        } else {
-            assert_eq!(
-                m.channel.schema.as_ref().unwrap().name,
-                "foxglove.LocationFix"
-            );
-            assert_eq!(doc["position_covariance"].as_array().unwrap().len(), 9);
+        let schema = m.channel.schema.as_ref().unwrap();
+        assert_eq!(schema.encoding, "ros2msg");
+        assert_eq!(m.channel.message_encoding, "cdr");
+        match m.channel.topic.as_str() {
+            "/irbeacon/pose" => {
+                assert_eq!(schema.name, "foxglove_msgs/msg/PoseInFrame");
+                poses.push((m.log_time, decode_message(&m.data).unwrap()));
+            }
+            "/irbeacon/location" => {
+                assert_eq!(schema.name, "foxglove_msgs/msg/LocationFix");
+                fixes.push(decode_message(&m.data).unwrap());
+            }
+            t => panic!("unexpected topic {t}"),
         }
     }
-    assert_eq!(topics.get("/irbeacon/pose"), Some(&poses.len()));
-    assert_eq!(topics.get("/irbeacon/location"), Some(&poses.len()));
+    assert_eq!(poses.len(), rows.len());
+    for ((t_ns, msg), row) in poses.iter().zip(rows) {
+        assert_eq!(*t_ns, row["t_ns"].as_u64().unwrap());
+        assert_eq!(msg.frame_id, "map");
+        let q = msg.pose.as_ref().unwrap().orientation.unwrap();
+        assert!((q.w * q.w + q.z * q.z - 1.0).abs() < 1e-9);
+    }
+    assert_eq!(fixes.len(), rows.len());
+    assert!(fixes
+        .iter()
+        .all(|f| (f.latitude - 48.137).abs() < 0.01 && f.position_covariance.len() == 9));
 }
 
 #[test]

@@ -1,13 +1,15 @@
 //! Vehicle poses from a capture: each frame through the decoder and the localizer
 //! ([`CaptureLocalizer`]), scored against the capture's ground truth when it has some, and
-//! written as CSV ([`PoseCsv`]) and Foxglove MCAP channels ([`PoseMcap`]).
+//! written as CSV ([`PoseCsv`]) and as Foxglove pose and fix channels of an MCAP through the
+//! capture writer ([`PoseMcap`]).
 
-use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use beacon_capture::Frame;
+use beacon_capture::foxglove::messages::{LocationFix, Pose, PoseInFrame, Quaternion};
+use beacon_capture::foxglove_msgs::timestamp;
+use beacon_capture::{CaptureWriter, Frame, WriterOptions};
 use beacon_core::Id;
 use beacon_localize::{
     BeaconMap, Camera, EnuFrame, Localizer, LocalizerConfig, Observation, PoseEstimate,
@@ -206,135 +208,74 @@ impl PoseCsv {
     }
 }
 
-const POSE_IN_FRAME_SCHEMA: &str = r#"{"title":"foxglove.PoseInFrame","description":"A timestamped pose for an object or reference frame in 3D space","type":"object","properties":{"timestamp":{"type":"object","title":"time","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"frame_id":{"type":"string"},"pose":{"title":"foxglove.Pose","type":"object","properties":{"position":{"title":"foxglove.Vector3","type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}},"orientation":{"title":"foxglove.Quaternion","type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}}}}}"#;
-
-const LOCATION_FIX_SCHEMA: &str = r#"{"title":"foxglove.LocationFix","description":"A navigation satellite fix for any Global Navigation Satellite System","type":"object","properties":{"timestamp":{"type":"object","title":"time","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}},"frame_id":{"type":"string"},"latitude":{"type":"number"},"longitude":{"type":"number"},"altitude":{"type":"number"},"position_covariance":{"type":"array","items":{"type":"number"},"minItems":9,"maxItems":9},"position_covariance_type":{"type":"integer","oneOf":[{"title":"UNKNOWN","const":0},{"title":"APPROXIMATED","const":1},{"title":"DIAGONAL_KNOWN","const":2},{"title":"KNOWN","const":3}]}}}"#;
-
-/// Topic of the `foxglove.PoseInFrame` channel.
-pub const POSE_TOPIC: &str = "/irbeacon/pose";
-/// Topic of the `foxglove.LocationFix` channel.
-pub const LOCATION_TOPIC: &str = "/irbeacon/location";
-
-/// Poses as `foxglove.PoseInFrame` (map frame) and, for maps tied to WGS84,
-/// `foxglove.LocationFix` MCAP channels.
+/// Poses as `foxglove_msgs/msg/PoseInFrame` (map frame, `/irbeacon/pose`) and, for maps tied
+/// to WGS84, `foxglove_msgs/msg/LocationFix` (`/irbeacon/location`), written through the
+/// capture writer.
+#[derive(Debug)]
 pub struct PoseMcap {
-    path: PathBuf,
-    writer: mcap::Writer<BufWriter<File>>,
-    pose_channel: u16,
-    location_channel: Option<u16>,
-    sequence: u32,
-}
-
-impl std::fmt::Debug for PoseMcap {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("PoseMcap")
-            .field("path", &self.path)
-            .field("sequence", &self.sequence)
-            .finish()
-    }
+    writer: CaptureWriter,
+    with_location: bool,
 }
 
 impl PoseMcap {
-    /// Creates `path` with the pose channel and, `with_location`, the location channel.
+    /// Creates `path`; `with_location` adds a location fix to every pose that has latitude
+    /// and longitude.
     pub fn create(path: &Path, with_location: bool) -> Result<PoseMcap> {
-        let file = File::create(path).map_err(|e| Error::io(path, e))?;
-        let err = |e: mcap::McapError| Error::io(path, std::io::Error::other(e));
-        let mut writer = mcap::WriteOptions::new()
-            .library(concat!("irbeacon localize ", env!("CARGO_PKG_VERSION")))
-            .create(BufWriter::new(file))
-            .map_err(err)?;
-        let schema = writer
-            .add_schema(
-                "foxglove.PoseInFrame",
-                "jsonschema",
-                POSE_IN_FRAME_SCHEMA.as_bytes(),
-            )
-            .map_err(err)?;
-        let pose_channel = writer
-            .add_channel(schema, POSE_TOPIC, "json", &BTreeMap::new())
-            .map_err(err)?;
-        let location_channel = if with_location {
-            let schema = writer
-                .add_schema(
-                    "foxglove.LocationFix",
-                    "jsonschema",
-                    LOCATION_FIX_SCHEMA.as_bytes(),
-                )
-                .map_err(err)?;
-            Some(
-                writer
-                    .add_channel(schema, LOCATION_TOPIC, "json", &BTreeMap::new())
-                    .map_err(err)?,
-            )
-        } else {
-            None
-        };
         Ok(PoseMcap {
-            path: path.to_path_buf(),
-            writer,
-            pose_channel,
-            location_channel,
-            sequence: 0,
+            writer: CaptureWriter::create(path, &WriterOptions::default())?,
+            with_location,
         })
     }
 
-    fn put(&mut self, channel_id: u16, t_ns: u64, value: &serde_json::Value) -> Result<()> {
-        let header = mcap::records::MessageHeader {
-            channel_id,
-            sequence: self.sequence,
-            log_time: t_ns,
-            publish_time: t_ns,
-        };
-        self.sequence = self.sequence.wrapping_add(1);
-        self.writer
-            .write_to_known_channel(&header, value.to_string().as_bytes())
-            .map_err(|e| Error::io(&self.path, std::io::Error::other(e)))
-    }
-
-    /// Writes one pose (and its location fix when it has latitude and longitude).
+    /// Writes one pose (and its location fix).
     pub fn write(&mut self, r: &PoseRow) -> Result<()> {
         let p = &r.pose;
-        let stamp =
-            serde_json::json!({ "sec": p.t_ns / 1_000_000_000, "nsec": p.t_ns % 1_000_000_000 });
         let (s, c) = (0.5 * p.heading).sin_cos();
-        let pose = serde_json::json!({
-            "timestamp": stamp,
-            "frame_id": "map",
-            "pose": {
-                "position": { "x": p.x, "y": p.y, "z": 0.0 },
-                "orientation": { "x": 0.0, "y": 0.0, "z": s, "w": c },
-            },
-        });
-        self.put(self.pose_channel, p.t_ns, &pose)?;
-        if let (Some(ch), Some(lat), Some(lon), Some(alt)) =
-            (self.location_channel, r.latitude, r.longitude, r.altitude)
+        let pose = PoseInFrame {
+            timestamp: Some(timestamp(p.t_ns)),
+            frame_id: "map".into(),
+            pose: Some(Pose {
+                position: Some(beacon_capture::foxglove::messages::Vector3 {
+                    x: p.x,
+                    y: p.y,
+                    z: 0.0,
+                }),
+                orientation: Some(Quaternion {
+                    x: 0.0,
+                    y: 0.0,
+                    z: s,
+                    w: c,
+                }),
+            }),
+        };
+        self.writer.write_pose(p.t_ns, &pose)?;
+        if let (true, Some(latitude), Some(longitude), Some(altitude)) =
+            (self.with_location, r.latitude, r.longitude, r.altitude)
         {
-            // East-north-up covariance, as foxglove.LocationFix (like NavSatFix) expects;
-            // the height is not estimated: its variance says so.
+            // East-north-up covariance, as LocationFix (like NavSatFix) expects; the height is
+            // not estimated: its variance says so.
             let cv = &p.covariance;
-            let cov = [
-                cv[0][0], cv[0][1], 0.0, cv[1][0], cv[1][1], 0.0, 0.0, 0.0, 1e4,
-            ];
-            let fix = serde_json::json!({
-                "timestamp": stamp,
-                "frame_id": "map",
-                "latitude": lat,
-                "longitude": lon,
-                "altitude": alt,
-                "position_covariance": cov,
-                "position_covariance_type": if p.has_fix() { 3 } else { 1 },
-            });
-            self.put(ch, p.t_ns, &fix)?;
+            let fix = LocationFix {
+                timestamp: Some(timestamp(p.t_ns)),
+                frame_id: "map".into(),
+                latitude,
+                longitude,
+                altitude,
+                position_covariance: vec![
+                    cv[0][0], cv[0][1], 0.0, cv[1][0], cv[1][1], 0.0, 0.0, 0.0, 1e4,
+                ],
+                // KNOWN for a fix, APPROXIMATED while coasting.
+                position_covariance_type: if p.has_fix() { 3 } else { 1 },
+                ..LocationFix::default()
+            };
+            self.writer.write_fix(p.t_ns, &fix)?;
         }
         Ok(())
     }
 
     /// Writes the summary and closes the file.
-    pub fn finish(mut self) -> Result<()> {
-        self.writer
-            .finish()
-            .map_err(|e| Error::io(&self.path, std::io::Error::other(e)))?;
-        Ok(())
+    pub fn finish(self) -> Result<()> {
+        Ok(self.writer.finish()?)
     }
 }
 
@@ -422,13 +363,31 @@ mod tests {
             w.write(r).unwrap();
         }
         w.finish().unwrap();
+        // One foxglove_msgs/msg/PoseInFrame CDR message per pose, at the frame time (the file
+        // has no image, so it is read with the mcap crate rather than as a capture).
         let bytes = std::fs::read(&mcap).unwrap();
-        let n = mcap::MessageStream::new(&bytes)
-            .unwrap()
-            .map(|m| m.unwrap())
-            .filter(|m| m.channel.topic == POSE_TOPIC)
-            .count();
-        assert_eq!(n, rows.len());
+        let mut poses = Vec::new();
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            assert_eq!(m.channel.topic, beacon_capture::POSE_TOPIC);
+            assert_eq!(m.channel.message_encoding, "cdr");
+            let schema = m.channel.schema.as_ref().unwrap();
+            assert_eq!(
+                (schema.name.as_str(), schema.encoding.as_str()),
+                ("foxglove_msgs/msg/PoseInFrame", "ros2msg")
+            );
+            let msg: PoseInFrame = beacon_capture::ros::decode_message(&m.data).unwrap();
+            poses.push((m.log_time, msg));
+        }
+        assert_eq!(poses.len(), rows.len());
+        for ((t_ns, msg), r) in poses.iter().zip(&rows) {
+            assert_eq!(*t_ns, r.pose.t_ns);
+            assert_eq!(msg.frame_id, "map");
+            let pos = msg.pose.unwrap().position.unwrap();
+            assert_eq!((pos.x, pos.y), (r.pose.x, r.pose.y));
+            let q = msg.pose.unwrap().orientation.unwrap();
+            assert!((q.z * q.z + q.w * q.w - 1.0).abs() < 1e-9);
+        }
     }
 
     #[test]
@@ -439,6 +398,6 @@ mod tests {
         let e = PoseMcap::create(Path::new("/nonexistent-dir/p.mcap"), true)
             .unwrap_err()
             .to_string();
-        assert!(e.contains("/nonexistent-dir/p.mcap"), "{e}");
+        assert!(e.contains("/nonexistent-dir/p"), "{e}");
     }
 }
