@@ -35,7 +35,8 @@ pub struct Args {
     /// Write the poses as CSV here.
     #[arg(long, value_name = "FILE")]
     csv: Option<PathBuf>,
-    /// Write foxglove.PoseInFrame / foxglove.LocationFix channels to this MCAP.
+    /// Write the poses (foxglove_msgs/msg/PoseInFrame on /irbeacon/pose) and, for a WGS84
+    /// map, the fixes (foxglove_msgs/msg/LocationFix on /irbeacon/location) to this MCAP.
     #[arg(long, value_name = "MCAP")]
     annotate: Option<PathBuf>,
     /// Image topic (default per contracts: /camera/image_raw or the only image channel).
