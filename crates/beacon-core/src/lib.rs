@@ -6,7 +6,8 @@
 //! - [`id`]: cyclic identifiers ([`Id`]) with rotation, canonical form, period and cyclic
 //!   Hamming distance;
 //! - [`codebook`]: deterministic generation and checking of identifier sets ([`Codebook`]);
-//! - [`symbol`]: the two diagonal LED patterns ([`Symbol`]) and their 16-bit group masks;
+//! - [`symbol`]: the beacon's geometry (a 6 cm square of 4 x 4 groups, [`group_offset`]), the
+//!   two diagonal LED patterns ([`Symbol`]) and their 16-bit group masks;
 //! - [`timing`]: the line code in time ([`LineCode`], [`symbol_at`]);
 //! - [`schmitt`]: the paper's sliding-window Schmitt-trigger bit reconstruction
 //!   ([`SchmittDecoder`]).
@@ -31,7 +32,7 @@ pub mod timing;
 pub use codebook::{Codebook, CodebookError, CodebookParams};
 pub use id::{Id, IdError, DEFAULT_BITS, MAX_BITS};
 pub use schmitt::{BitEvent, SchmittDecoder, SchmittError, SchmittParams};
-pub use symbol::{Symbol, GROUPS};
+pub use symbol::{group_offset, Symbol, BEACON_SIDE_M, GRID, GROUPS, GROUP_PITCH_M};
 pub use timing::{symbol_at, LineCode, DEFAULT_BIT_PERIOD_NS};
 
 /// The identifiers of the paper's reference deployment (`contracts.md` section 2).

@@ -7,6 +7,24 @@
 /// Number of LED groups (4 x 4).
 pub const GROUPS: usize = 16;
 
+/// Groups per row and per column of the square.
+pub const GRID: usize = 4;
+
+/// Centre-to-centre pitch of the LED groups in metres: the 6 cm square holds 4 x 4 groups.
+pub const GROUP_PITCH_M: f64 = 0.015;
+
+/// Side of the beacon's LED square in metres (`GRID` pitches).
+pub const BEACON_SIDE_M: f64 = GROUP_PITCH_M * GRID as f64;
+
+/// Offset of the centre of group (row `r`, column `c`) from the centre of the square, in
+/// pitches, as `[right, down]` seen by the camera: `[c - 1.5, r - 1.5]`. Multiply by the pitch
+/// (in metres, or in pixels at a distance) to place the group. Any `r`, `c` is accepted; only
+/// `0..GRID` are groups of the beacon.
+pub const fn group_offset(r: usize, c: usize) -> [f64; 2] {
+    let half = (GRID as f64 - 1.0) / 2.0;
+    [c as f64 - half, r as f64 - half]
+}
+
 /// One line-code symbol: which diagonal band is lit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Symbol {
@@ -100,6 +118,18 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn geometry_is_a_6_cm_square_of_4_by_4() {
+        assert_eq!(GRID * GRID, GROUPS);
+        assert!((BEACON_SIDE_M - 0.06).abs() < 1e-15);
+        assert_eq!(group_offset(0, 0), [-1.5, -1.5]);
+        assert_eq!(group_offset(3, 0), [-1.5, 1.5]);
+        assert_eq!(group_offset(1, 2), [0.5, -0.5]);
+        // The corner groups' centres are 3 pitches apart, half a pitch inside the square.
+        let span = (group_offset(0, 3)[0] - group_offset(0, 0)[0]) * GROUP_PITCH_M;
+        assert!((span + GROUP_PITCH_M - BEACON_SIDE_M).abs() < 1e-15);
     }
 
     #[test]

@@ -4,8 +4,9 @@
 //! vibration, scene) and a seed make a [`Simulator`], which renders frame `i` of the run into
 //! an 8-bit mono buffer with its [`FrameTruth`], deterministically in `(seed, i)`:
 //!
-//! - [`scenario`]: the data and the presets ([`Scenario::standstill`], [`Scenario::drive`],
-//!   [`Scenario::street`]);
+//! - [`scenario`]: the data, TOML in and out;
+//! - [`presets`]: the built-in scenarios ([`Scenario::standstill`], [`Scenario::drive`],
+//!   [`Scenario::street`], [`Scenario::street_hard`]);
 //! - [`road`]: straight/arc road centrelines and speed profiles;
 //! - [`optics`]: radiometry and the pixel-integrated point-spread function;
 //! - [`sensor`]: shot/read/dark noise, gain, black level, saturation, quantisation;
@@ -26,13 +27,17 @@
 #![deny(missing_docs)]
 
 pub mod error;
+pub mod lens;
+pub mod occlusion;
 pub mod optics;
+pub mod presets;
 pub mod render;
 pub mod rng;
 pub mod road;
 pub mod scenario;
 pub mod scene;
 pub mod sensor;
+pub mod sensors;
 
 pub use error::SimError;
 pub use render::{BeaconTruth, FrameTruth, Pose, Scratch, SimFrames, Simulator};

@@ -206,12 +206,23 @@ impl Psf {
         r.min(400.0)
     }
 
-    /// Adds the source's electrons to `acc`, a row-major buffer covering `rect`; `tmp` is
-    /// scratch of at least `rect.width() + rect.height()` entries (times 2).
-    pub fn add(&self, p: &PointSource, rect: Rect, acc: &mut [f32], tmp: &mut Vec<f32>) {
+    /// Adds the source's electrons to `acc`, a row-major buffer covering `rect`, on the pixels
+    /// inside `clip` only (the whole source: `clip = rect`; a rolling-shutter band: its rows);
+    /// `tmp` is scratch, grown as needed.
+    pub fn add(
+        &self,
+        p: &PointSource,
+        clip: Rect,
+        rect: Rect,
+        acc: &mut [f32],
+        tmp: &mut Vec<f32>,
+    ) {
         let (sc, sh) = self.sigmas(p);
         let r = self.radius(p);
-        let Some(own) = Rect::around(p.u, p.v, r, r).intersect(rect) else {
+        let Some(own) = Rect::around(p.u, p.v, r, r)
+            .intersect(clip)
+            .and_then(|o| o.intersect(rect))
+        else {
             return;
         };
         let (w, h) = (own.width(), own.height());
@@ -300,7 +311,7 @@ mod tests {
         };
         let mut acc = vec![0.0f32; rect.area()];
         let mut tmp = Vec::new();
-        p.add(&src, rect, &mut acc, &mut tmp);
+        p.add(&src, rect, rect, &mut acc, &mut tmp);
         let sum: f32 = acc.iter().sum();
         assert!((sum - 1000.0).abs() < 2.0, "{sum}");
         // The halo lights the neighbours: a pixel 2 px away gets more than the core alone gives.

@@ -3,16 +3,19 @@
 
 use std::cell::RefCell;
 
-use beacon_core::{symbol_at, Id, LineCode, Symbol};
+use beacon_core::{group_offset, symbol_at, Id, LineCode, Symbol, GRID};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::SimError;
+use crate::lens::Lens;
+use crate::occlusion::{blocked, PlacedBox};
 use crate::optics::{emission, PointSource, Psf, Radiometry, Rect};
 use crate::rng::{hash3, mix64, NormalTable, SplitMix, GOLDEN};
 use crate::road::{Motion, Road};
-use crate::scenario::Scenario;
-use crate::scene::{Background, Layout, PROFILE_HALF, TEX_SIZE};
+use crate::scenario::{DefectKind, Scenario};
+use crate::scenario::{StreetLampConfig, SunConfig};
+use crate::scene::{Background, Glint, Lamp, Layout, Vehicle, PROFILE_HALF, TEX_SIZE};
 use crate::sensor::{LevelTables, Sensor, EXACT, LEVELS, LUT_SIZE};
 
 /// A pose in the world frame (`x` forward along the road at the start, `y` left, `z` up).
@@ -56,6 +59,21 @@ pub struct BeaconTruth {
     /// Noise-free DN at the brightest pixel of the beacon's image (including the background
     /// and any overlapping source); 0 if not rendered.
     pub peak_dn: f64,
+    /// Whether its identifier is in the deployment list (`listed` in the scenario; never for
+    /// an unconfigured beacon).
+    #[serde(default = "yes")]
+    pub listed: bool,
+    /// Whether it shows the unconfigured pattern (no identifier) instead of `id`.
+    #[serde(default)]
+    pub unconfigured: bool,
+    /// Whether an occluder or a hidden window blocks its centre's line of sight (then it is
+    /// not `in_view` either).
+    #[serde(default)]
+    pub occluded: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// Ground truth of one frame (written as JSON on `/irbeacon/ground_truth`).
@@ -80,6 +98,12 @@ struct BeaconModel {
     id_str: String,
     code: LineCode,
     clock_scale: f64,
+    /// Drift of the clock rate, in 1/ns per ns (`clock_drift_ppm_per_s * 1e-15`).
+    clock_drift: f64,
+    listed: bool,
+    unconfigured: bool,
+    /// Hidden windows in ns.
+    hidden_ns: Vec<[f64; 2]>,
     position: Vector3<f64>,
     normal: Vector3<f64>,
     right: Vector3<f64>,
@@ -87,23 +111,74 @@ struct BeaconModel {
     intensity: f64,
 }
 
+impl BeaconModel {
+    /// The beacon's own clock (ns) at camera time `t_ns`: its rate error grows linearly with
+    /// the drift.
+    #[inline]
+    fn local_ns(&self, t_ns: f64) -> f64 {
+        t_ns * self.clock_scale + 0.5 * self.clock_drift * t_ns * t_ns
+    }
+
+    fn hidden_at(&self, t_ns: f64) -> bool {
+        self.hidden_ns.iter().any(|w| t_ns >= w[0] && t_ns <= w[1])
+    }
+
+    /// Share of the camera-time interval `[ta, tb]` (ns) in which it shows symbol `1`.
+    fn one_share(&self, ta: f64, tb: f64) -> f64 {
+        let a = self.local_ns(ta).round().max(0.0) as u64;
+        let b = self.local_ns(tb).round().max(0.0) as u64;
+        if b <= a {
+            return f64::from(u8::from(symbol_at(&self.id, &self.code, a) == Symbol::One));
+        }
+        let period = self.code.bit_period_ns.max(1);
+        if (b - a) / period > 256 {
+            // Many bits inside the exposure: the loop's average.
+            return f64::from(self.id.weight()) / f64::from(self.id.len());
+        }
+        let (mut t, mut ones) = (a, 0u64);
+        while t < b {
+            let next = self.code.next_edge_after(t).min(b);
+            if symbol_at(&self.id, &self.code, t) == Symbol::One {
+                ones += next - t;
+            }
+            t = next;
+        }
+        ones as f64 / (b - a) as f64
+    }
+}
+
+/// Where the background's horizon and texture lie for a band of rows.
+#[derive(Debug, Clone, Copy, Default)]
+struct RowGeom {
+    /// Horizon row at column 0 and its slope per column.
+    horizon0: f64,
+    horizon_slope: f64,
+    /// Texture column shift (world-fixed texture).
+    tex_shift: i64,
+}
+
+/// Rows per band of the rolling-shutter background (one camera pose per band).
+const ROW_BAND: usize = 16;
+
+/// Largest image motion (px) of a beacon within one row band or one motion-blur sample.
+const MOTION_STEP_PX: f64 = 0.1;
+
 /// Per-frame camera geometry.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Copy)]
 struct FrameGeom {
     index: usize,
     t: f64,
     t_ns: u64,
+    /// Camera time of this geometry in ns (`t_ns` unrounded).
+    t_nsf: f64,
     vehicle: Pose,
     camera: Pose,
     centre: Vector3<f64>,
     world_to_body: Matrix3<f64>,
     /// Vehicle travel since t = 0 (m).
     travel: f64,
-    /// Horizon row at column 0 and its slope per column.
-    horizon0: f64,
-    horizon_slope: f64,
-    /// Texture column shift (world-fixed texture).
-    tex_shift: i64,
+    /// The background's horizon and texture.
+    bg: RowGeom,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -130,7 +205,10 @@ struct SunSpot {
 
 #[derive(Debug, Clone, Copy)]
 enum Kind {
-    Points { start: usize, len: usize },
+    Points {
+        start: usize,
+        len: usize,
+    },
     Ellipse(Ellipse),
     Sun(SunSpot),
 }
@@ -152,6 +230,12 @@ pub struct Scratch {
     acc: Vec<f32>,
     tmp: Vec<f32>,
     levels: Vec<u8>,
+    /// Background geometry per band of [`ROW_BAND`] rows (rolling shutter only).
+    bands: Vec<RowGeom>,
+    /// Occluders placed at the instant being rendered.
+    boxes: Vec<PlacedBox>,
+    /// Blooming: charge carried along a column.
+    carry: Vec<f32>,
 }
 
 thread_local! {
@@ -175,6 +259,12 @@ pub struct Simulator {
     frames: usize,
     fps: f64,
     exposure_ns: f64,
+    /// Rolling shutter: delay between rows (ns); 0 for a global shutter.
+    line_time_ns: f64,
+    /// Whether beacons and distractors take the timed path (rolling shutter, motion blur,
+    /// occlusion); the default path renders exactly as before these existed.
+    timed: bool,
+    lens: Lens,
     vignetting: f64,
     extinction_per_m: f64,
     mount_t: Vector3<f64>,
@@ -192,6 +282,10 @@ pub struct Simulator {
     /// Row profile in level units scaled for the texture product (see `render_background`).
     profile_q: Vec<u32>,
     hot_pixels: Vec<(u32, u8)>,
+    /// Pixels that read a fixed value (applied after everything else).
+    stuck_pixels: Vec<(u32, u8)>,
+    /// Share of the charge above the full well that blooms along the column.
+    blooming: f64,
     layout: Layout,
 }
 
@@ -255,6 +349,14 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
     non_negative("camera.quantum_efficiency", c.quantum_efficiency)?;
     positive("camera.wavelength_nm", c.wavelength_nm)?;
     non_negative("camera.vignetting_exponent", c.vignetting_exponent)?;
+    non_negative("camera.line_time_us", c.line_time_us)?;
+    if c.line_time_us * f64::from(c.height) > 1e6 / c.fps {
+        return Err(SimError::invalid(
+            "camera.line_time_us",
+            c.line_time_us,
+            "reads the rows out more slowly than the frame rate allows (height x line time > frame period)",
+        ));
+    }
     let m = &c.mount;
     for (f, v) in [
         ("camera.mount.forward_m", m.forward_m),
@@ -280,6 +382,57 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
         ));
     }
     non_negative("sensor.hot_pixel_mean_dn", s.hot_pixel_mean_dn)?;
+    if !(0.0..=0.01).contains(&s.stuck_pixel_fraction) {
+        return Err(SimError::invalid(
+            "sensor.stuck_pixel_fraction",
+            s.stuck_pixel_fraction,
+            "must be in 0..=0.01",
+        ));
+    }
+    if !(0.0..=255.0).contains(&s.stuck_pixel_dn) {
+        return Err(SimError::invalid(
+            "sensor.stuck_pixel_dn",
+            s.stuck_pixel_dn,
+            "must be in 0..=255",
+        ));
+    }
+    if !(0.0..=1.0).contains(&s.blooming) {
+        return Err(SimError::invalid(
+            "sensor.blooming",
+            s.blooming,
+            "must be in 0..=1",
+        ));
+    }
+    for (k, d) in s.defects.iter().enumerate() {
+        if !(0.0..=255.0).contains(&d.level_dn) {
+            return Err(SimError::invalid(
+                format!("sensor.defects[{k}].level_dn"),
+                d.level_dn,
+                "must be in 0..=255",
+            ));
+        }
+        match (d.pixel, d.near_beacon) {
+            (Some(_), None) => {}
+            (None, Some(b)) => {
+                if b >= sc.beacons.len() {
+                    return Err(SimError::invalid(
+                        format!("sensor.defects[{k}].near_beacon"),
+                        b,
+                        "is not the index of a beacon",
+                    ));
+                }
+                finite(&format!("sensor.defects[{k}].offset_px[0]"), d.offset_px[0])?;
+                finite(&format!("sensor.defects[{k}].offset_px[1]"), d.offset_px[1])?;
+            }
+            _ => {
+                return Err(SimError::invalid(
+                    format!("sensor.defects[{k}]"),
+                    "pixel/near_beacon",
+                    "give exactly one of `pixel` and `near_beacon`",
+                ))
+            }
+        }
+    }
     let o = &sc.optics;
     positive("optics.core_sigma_px", o.core_sigma_px)?;
     positive("optics.halo_sigma_px", o.halo_sigma_px)?;
@@ -328,7 +481,53 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
         }
         non_negative(&format!("beacons[{k}].brightness"), b.brightness)?;
         positive(&format!("beacons[{k}].bit_period_ms"), b.bit_period_ms)?;
+        if !(b.clock_offset_pct.is_finite() && b.clock_offset_pct.abs() <= 20.0) {
+            return Err(SimError::invalid(
+                format!("beacons[{k}].clock_offset_pct"),
+                b.clock_offset_pct,
+                "must be within +-20",
+            ));
+        }
+        finite(
+            &format!("beacons[{k}].clock_drift_ppm_per_s"),
+            b.clock_drift_ppm_per_s,
+        )?;
+        // The rate error must stay well away from a stopped or reversed clock.
+        let end = b.clock_ppm
+            + 1e4 * b.clock_offset_pct
+            + b.clock_drift_ppm_per_s * sc.duration_s;
+        if end.abs() >= 300_000.0 {
+            return Err(SimError::invalid(
+                format!("beacons[{k}].clock_drift_ppm_per_s"),
+                b.clock_drift_ppm_per_s,
+                "drives the clock error beyond +-30 % within the run",
+            ));
+        }
+        for (j, w) in b.hidden_s.iter().enumerate() {
+            finite(&format!("beacons[{k}].hidden_s[{j}][0]"), w[0])?;
+            finite(&format!("beacons[{k}].hidden_s[{j}][1]"), w[1])?;
+            if w[1] < w[0] {
+                return Err(SimError::invalid(
+                    format!("beacons[{k}].hidden_s[{j}][1]"),
+                    w[1],
+                    "ends before the window starts",
+                ));
+            }
+        }
     }
+    for (k, o) in sc.occluders.iter().enumerate() {
+        finite(&format!("occluders[{k}].start_s_m"), o.start_s_m)?;
+        finite(&format!("occluders[{k}].lane_offset_m"), o.lane_offset_m)?;
+        finite(&format!("occluders[{k}].speed_mps"), o.speed_mps)?;
+        positive(&format!("occluders[{k}].length_m"), o.length_m)?;
+        positive(&format!("occluders[{k}].width_m"), o.width_m)?;
+        positive(&format!("occluders[{k}].height_m"), o.height_m)?;
+        if let Some(w) = o.active_s {
+            finite(&format!("occluders[{k}].active_s[0]"), w[0])?;
+            finite(&format!("occluders[{k}].active_s[1]"), w[1])?;
+        }
+    }
+    crate::sensors::validate(&sc.sensors)?;
     for (k, seg) in sc.road.segments.iter().enumerate() {
         let (len, radius) = match *seg {
             crate::scenario::RoadSegment::Straight { length_m } => (length_m, 1.0),
@@ -488,11 +687,15 @@ impl Simulator {
             .collect();
         let mut beacons = Vec::with_capacity(scenario.beacons.len());
         for (k, b) in scenario.beacons.iter().enumerate() {
-            let id = Id::parse(&b.id).map_err(|source| SimError::BadId {
-                index: k,
-                id: b.id.clone(),
-                source,
-            })?;
+            let id = if b.unconfigured {
+                unconfigured_id()
+            } else {
+                Id::parse(&b.id).map_err(|source| SimError::BadId {
+                    index: k,
+                    id: b.id.clone(),
+                    source,
+                })?
+            };
             let position = Vector3::new(b.position[0], b.position[1], b.position[2]);
             let yaw = match b.facing_yaw_deg {
                 Some(y) => y.to_radians(),
@@ -509,13 +712,21 @@ impl Simulator {
             let loop_ns = bit_period_ns * u64::from(id.len());
             let phase_ns = ((b.phase_ms * 1e6).round() as u64) % loop_ns.max(1);
             beacons.push(BeaconModel {
-                id_str: id.to_string(),
+                id_str: if b.unconfigured {
+                    b.id.clone()
+                } else {
+                    id.to_string()
+                },
                 id,
                 code: LineCode {
                     bit_period_ns,
                     phase_ns,
                 },
-                clock_scale: 1.0 + b.clock_ppm * 1e-6,
+                clock_scale: 1.0 + (b.clock_ppm + 1e4 * b.clock_offset_pct) * 1e-6,
+                clock_drift: b.clock_drift_ppm_per_s * 1e-15,
+                listed: b.listed && !b.unconfigured,
+                unconfigured: b.unconfigured,
+                hidden_ns: b.hidden_s.iter().map(|w| [w[0] * 1e9, w[1] * 1e9]).collect(),
                 position,
                 normal,
                 right,
@@ -555,6 +766,20 @@ impl Simulator {
                 (idx, dn.round().clamp(1.0, 255.0) as u8)
             })
             .collect();
+        let n_stuck = (f64::from(width)
+            * f64::from(height)
+            * scenario.sensor.stuck_pixel_fraction)
+            .round() as usize;
+        let mut stuck_rng = SplitMix::new(seed, 0x57c4);
+        let stuck_dn = scenario.sensor.stuck_pixel_dn.round() as u8;
+        let stuck_pixels = (0..n_stuck)
+            .map(|_| (stuck_rng.below(npix) as u32, stuck_dn))
+            .collect();
+        let lens = Lens::new(cam.focal_px, cx, cy, cam.distortion, width, height)?;
+        let timed = cam.line_time_us > 0.0
+            || cam.motion_blur
+            || !scenario.occluders.is_empty()
+            || scenario.beacons.iter().any(|b| !b.hidden_s.is_empty());
         let layout = Layout::new(
             &scenario.scene,
             &road,
@@ -563,7 +788,7 @@ impl Simulator {
             scenario.duration_s,
             seed,
         );
-        Ok(Simulator {
+        let mut sim = Simulator {
             seed,
             width,
             height,
@@ -573,6 +798,9 @@ impl Simulator {
             frames,
             fps: cam.fps,
             exposure_ns: exposure_s * 1e9,
+            line_time_ns: cam.line_time_us * 1e3,
+            timed,
+            lens,
             vignetting: cam.vignetting_exponent,
             extinction_per_m: scenario.optics.extinction_per_km / 1000.0,
             mount_t,
@@ -589,9 +817,90 @@ impl Simulator {
             background,
             profile_q,
             hot_pixels,
+            stuck_pixels,
+            blooming: scenario.sensor.blooming,
             layout,
             scenario,
-        })
+        };
+        sim.place_defects()?;
+        Ok(sim)
+    }
+
+    /// Adds the scenario's listed defect pixels (after the random ones, so that they win).
+    fn place_defects(&mut self) -> Result<(), SimError> {
+        let g0 = self.geometry(0);
+        let mut placed = Vec::with_capacity(self.scenario.sensor.defects.len());
+        for (k, d) in self.scenario.sensor.defects.iter().enumerate() {
+            let [x, y] = match (d.pixel, d.near_beacon) {
+                (Some(p), _) => p,
+                (None, Some(b)) => {
+                    let Some((u, v)) = self.beacon_centre(&g0, b) else {
+                        return Err(SimError::invalid(
+                            format!("sensor.defects[{k}].near_beacon"),
+                            b,
+                            "that beacon is not in front of the camera in frame 0",
+                        ));
+                    };
+                    [
+                        (u + d.offset_px[0]).round() as i64,
+                        (v + d.offset_px[1]).round() as i64,
+                    ]
+                }
+                // Rejected by the validation.
+                (None, None) => continue,
+            };
+            if !(0..i64::from(self.width)).contains(&x) || !(0..i64::from(self.height)).contains(&y)
+            {
+                return Err(SimError::invalid(
+                    format!("sensor.defects[{k}]"),
+                    format!("[{x}, {y}]"),
+                    "the pixel is outside the image",
+                ));
+            }
+            let idx = (y as u64 * u64::from(self.width) + x as u64) as u32;
+            placed.push((d.kind, idx, d.level_dn.round() as u8));
+        }
+        for (kind, idx, dn) in placed {
+            match kind {
+                DefectKind::Hot => self.hot_pixels.push((idx, dn)),
+                DefectKind::Stuck => self.stuck_pixels.push((idx, dn)),
+            }
+        }
+        Ok(())
+    }
+
+    /// Image position of beacon `k`'s centre in the frame of `g0`: with a rolling shutter,
+    /// where it is when its own row is exposed; with motion blur, at the middle of that
+    /// exposure. Also returns the geometry of that instant.
+    fn beacon_centre(&self, g0: &FrameGeom, k: usize) -> Option<(f64, f64)> {
+        let g = self.beacon_row_geometry(g0, k);
+        let g = if self.scenario.camera.motion_blur {
+            self.geometry_at(g0.index, g.t_nsf + 0.5 * self.exposure_ns, false)
+        } else {
+            g
+        };
+        self.project(&g, &self.beacons[k].position)
+            .map(|(u, v, _)| (u, v))
+    }
+
+    /// The geometry at the start of the exposure of the row where beacon `k`'s centre is
+    /// imaged (the frame's own geometry for a global shutter).
+    fn beacon_row_geometry(&self, g0: &FrameGeom, k: usize) -> FrameGeom {
+        let mut g = *g0;
+        if self.line_time_ns > 0.0 {
+            let last = f64::from(self.height) - 1.0;
+            for _ in 0..4 {
+                let Some((_, v, _)) = self.project(&g, &self.beacons[k].position) else {
+                    break;
+                };
+                let t = g0.t_nsf + v.clamp(0.0, last) * self.line_time_ns;
+                if (t - g.t_nsf).abs() < 1.0 {
+                    break;
+                }
+                g = self.geometry_at(g0.index, t, false);
+            }
+        }
+        g
     }
 
     /// The scenario being rendered.
@@ -622,6 +931,17 @@ impl Simulator {
     /// Time of frame `i` (start of its exposure) in ns.
     pub fn frame_time_ns(&self, i: usize) -> u64 {
         (i as f64 * 1e9 / self.fps).round() as u64
+    }
+
+    /// The lens: intrinsics and distortion.
+    pub fn lens(&self) -> &Lens {
+        &self.lens
+    }
+
+    /// The vehicle and camera poses at camera time `t_ns` (vibration included).
+    pub(crate) fn poses_at(&self, t_ns: f64) -> (Pose, Pose) {
+        let g = self.geometry_at(0, t_ns, false);
+        (g.vehicle, g.camera)
     }
 
     /// The radiometric conversion in use (electrons per W/sr at 1 m, per W m^-2 sr^-1).
@@ -675,8 +995,13 @@ impl Simulator {
     }
 
     fn geometry(&self, i: usize) -> FrameGeom {
-        let t_ns = self.frame_time_ns(i);
-        let t = t_ns as f64 * 1e-9;
+        self.geometry_at(i, self.frame_time_ns(i) as f64, true)
+    }
+
+    /// The vehicle and camera at camera time `t_ns` (within frame `i`); the background's
+    /// horizon only `with_horizon`.
+    fn geometry_at(&self, i: usize, t_ns: f64, with_horizon: bool) -> FrameGeom {
+        let t = t_ns * 1e-9;
         let (speed, travel) = self.motion.at(t);
         let s = self.scenario.trajectory.start_s_m + travel;
         let rp = self.road.at(s);
@@ -709,16 +1034,18 @@ impl Simulator {
         let mut g = FrameGeom {
             index: i,
             t,
-            t_ns,
+            t_ns: t_ns.round().max(0.0) as u64,
+            t_nsf: t_ns,
             vehicle,
             camera,
             centre,
             world_to_body,
             travel,
-            horizon0: 0.0,
-            horizon_slope: 0.0,
-            tex_shift: 0,
+            bg: RowGeom::default(),
         };
+        if !with_horizon {
+            return g;
+        }
         // Horizon: where level directions around the camera's heading project.
         let row_at = |az: f64| -> Option<(f64, f64)> {
             let d = Vector3::new(az.cos(), az.sin(), 0.0);
@@ -726,27 +1053,19 @@ impl Simulator {
         };
         match (row_at(yaw - 0.2), row_at(yaw + 0.2)) {
             (Some((u0, v0)), Some((u1, v1))) if (u1 - u0).abs() > 1e-9 => {
-                g.horizon_slope = (v1 - v0) / (u1 - u0);
-                g.horizon0 = v0 - g.horizon_slope * u0;
+                g.bg.horizon_slope = (v1 - v0) / (u1 - u0);
+                g.bg.horizon0 = v0 - g.bg.horizon_slope * u0;
             }
-            _ => g.horizon0 = self.cy,
+            _ => g.bg.horizon0 = self.cy,
         }
-        g.tex_shift = (-self.focal * yaw).round() as i64;
+        g.bg.tex_shift = (-self.focal * yaw).round() as i64;
         g
     }
 
-    /// Body-frame direction to optical pixel coordinates and depth.
+    /// Body-frame direction to (distorted) pixel coordinates and depth.
     fn project_body(&self, b: &Vector3<f64>) -> Option<(f64, f64, f64)> {
         // Optical frame: x right = -body y, y down = -body z, z forward = body x.
-        let (xo, yo, zo) = (-b.y, -b.z, b.x);
-        if zo <= 1e-3 {
-            return None;
-        }
-        Some((
-            self.cx + self.focal * xo / zo,
-            self.cy + self.focal * yo / zo,
-            zo,
-        ))
+        self.lens.project(-b.y, -b.z, b.x)
     }
 
     fn project(&self, g: &FrameGeom, p: &Vector3<f64>) -> Option<(f64, f64, f64)> {
@@ -807,35 +1126,68 @@ impl Simulator {
                     in_view: false,
                     bit: None,
                     peak_dn: 0.0,
+                    listed: b.listed,
+                    unconfigured: b.unconfigured,
+                    occluded: false,
                 });
             } else if truth.beacons[k].id != b.id_str {
                 truth.beacons[k].id.clone_from(&b.id_str);
             }
-            truth.beacons[k].index = k;
+            let bt = &mut truth.beacons[k];
+            bt.index = k;
+            bt.listed = b.listed;
+            bt.unconfigured = b.unconfigured;
+            bt.occluded = false;
         }
-        self.render_background(&g, buf);
+        scratch.bands.clear();
+        if self.line_time_ns > 0.0 {
+            // One camera pose per band of rows, at the band's middle row.
+            for band in 0..h.div_ceil(ROW_BAND) {
+                let row = (band * ROW_BAND + ROW_BAND / 2).min(h - 1) as f64;
+                let t = g.t_nsf + row * self.line_time_ns;
+                scratch.bands.push(self.geometry_at(i, t, true).bg);
+            }
+        }
+        self.render_background(&g, &scratch.bands, buf);
         scratch.items.clear();
         scratch.points.clear();
-        self.collect_beacons(&g, truth, scratch);
+        if self.timed {
+            self.collect_beacons_timed(&g, truth, scratch);
+        } else {
+            self.collect_beacons(&g, truth, scratch);
+        }
         self.collect_distractors(&g, scratch);
         self.render_items(&g, buf, truth, scratch);
         for &(idx, dn) in &self.hot_pixels {
             let p = &mut buf[idx as usize];
             *p = p.saturating_add(dn);
         }
+        for &(idx, dn) in &self.stuck_pixels {
+            buf[idx as usize] = dn;
+        }
+    }
+
+    /// The background geometry of row `y`.
+    #[inline(always)]
+    fn row_geom<'a>(g: &'a FrameGeom, bands: &'a [RowGeom], y: usize) -> &'a RowGeom {
+        if bands.is_empty() {
+            &g.bg
+        } else {
+            &bands[(y / ROW_BAND).min(bands.len() - 1)]
+        }
     }
 
     /// Background levels of row `y`, columns `x0..x0 + out.len()`, exactly as the fast path
     /// computes them (the horizon offset is taken at the middle of each 16-column block).
-    fn background_levels(&self, g: &FrameGeom, y: usize, x0: usize, out: &mut [u8]) {
+    fn background_levels(&self, rg: &RowGeom, y: usize, x0: usize, out: &mut [u8]) {
         let tex = &self.background.texture;
         let mut x = x0;
         let mut rest = out;
         while !rest.is_empty() {
             let block = x & !15;
             let n = (block + 16 - x).min(rest.len());
-            let (pq, trow) = self.row_block(g, y, block, tex);
-            let tx0 = (x as i64 + g.tex_shift).rem_euclid(TEX_SIZE as i64) as usize;
+            let (pq, trow) = self.row_block(rg, y, block, tex);
+            let tx0 = (x as i64 + rg.tex_shift).rem_euclid(TEX_SIZE as i64) as usize;
             let (head, tail) = rest.split_at_mut(n);
             for (i, o) in head.iter_mut().enumerate() {
                 *o = level_of(pq, trow[(tx0 + i) & (TEX_SIZE - 1)]);
@@ -849,7 +1201,7 @@ impl Simulator {
     #[inline(always)]
     fn row_block<'t>(
         &self,
-        g: &FrameGeom,
+        g: &RowGeom,
         y: usize,
         xb: usize,
         tex: &'t [u8],
@@ -868,16 +1220,17 @@ impl Simulator {
     /// The fast path: every pixel from its background level and 16 hashed bits (four pixels
     /// per 64-bit hash) through the level's quantile table; bins marked exact re-hash for
     /// more bits.
-    fn render_background(&self, g: &FrameGeom, buf: &mut [u8]) {
+    fn render_background(&self, g: &FrameGeom, bands: &[RowGeom], buf: &mut [u8]) {
         let w = self.width as usize;
         let frame_seed = hash3(self.seed, g.index as u64, 0xb6, 0);
         let tex = &self.background.texture;
         for (y, row) in buf.chunks_exact_mut(w).enumerate() {
             let row_seed = mix64(frame_seed ^ (y as u64).wrapping_mul(GOLDEN));
+            let rg = Self::row_geom(g, bands, y);
             for (c, chunk) in row.chunks_mut(16).enumerate() {
                 let x0 = c * 16;
-                let (pq, trow) = self.row_block(g, y, x0, tex);
-                let tx0 = (x0 as i64 + g.tex_shift).rem_euclid(TEX_SIZE as i64) as usize;
+                let (pq, trow) = self.row_block(rg, y, x0, tex);
+                let tx0 = (x0 as i64 + rg.tex_shift).rem_euclid(TEX_SIZE as i64) as usize;
                 for (q, quad) in chunk.chunks_mut(4).enumerate() {
                     let counter = ((x0 >> 2) + q) as u64;
                     let hsh = wyrand(row_seed, counter);
@@ -970,17 +1323,16 @@ impl Simulator {
                     * self.vignette(u, v);
             let (m0, m1) = (s0.mask(), s1.mask());
             let start = scratch.points.len();
-            for r in 0..4 {
-                for c in 0..4 {
-                    let bit = 1u16 << (4 * r + c);
+            for r in 0..GRID {
+                for c in 0..GRID {
+                    let bit = 1u16 << (GRID * r + c);
                     let wgt = if m0 & bit != 0 { f0 } else { 0.0 }
                         + if m1 & bit != 0 { 1.0 - f0 } else { 0.0 };
                     if wgt <= 0.0 {
                         continue;
                     }
-                    let p = b.position
-                        + b.right * ((c as f64 - 1.5) * pitch)
-                        + b.up * ((1.5 - r as f64) * pitch);
+                    let [right, down] = group_offset(r, c);
+                    let p = b.position + b.right * (right * pitch) + b.up * (-down * pitch);
                     let Some((gu, gv, depth)) = self.project(g, &p) else {
                         continue;
                     };
@@ -996,73 +1348,493 @@ impl Simulator {
         }
     }
 
-    fn collect_distractors(&self, g: &FrameGeom, scratch: &mut Scratch) {
-        let scene = &self.scenario.scene;
+    /// Like [`Simulator::push_points`], the item limited to rows `rows.0..rows.1` (a band of a
+    /// rolling-shutter exposure).
+    fn push_points_rows(
+        &self,
+        scratch: &mut Scratch,
+        start: usize,
+        beacon: Option<usize>,
+        rows: (i32, i32),
+    ) {
+        let before = scratch.items.len();
+        self.push_points(scratch, start, beacon);
+        if scratch.items.len() > before {
+            let it = scratch.items.last_mut().expect("an item was pushed");
+            let band = Rect {
+                x0: it.rect.x0,
+                y0: rows.0,
+                x1: it.rect.x1,
+                y1: rows.1,
+            };
+            match it.rect.intersect(band) {
+                Some(r) => it.rect = r,
+                None => {
+                    scratch.items.pop();
+                    scratch.points.truncate(start);
+                }
+            }
+        }
+    }
+
+    /// Places the occluders at camera time `t_ns` into `boxes`.
+    fn place_boxes(&self, t_ns: f64, boxes: &mut Vec<PlacedBox>) {
+        boxes.clear();
+        boxes.extend(
+            self.scenario
+                .occluders
+                .iter()
+                .filter_map(|o| PlacedBox::of(o, &self.road, t_ns * 1e-9)),
+        );
+    }
+
+    /// Pushes the 16 groups of beacon `k` as the camera at `g` sees them, for the exposure
+    /// interval `[ta, tb]` (camera ns) weighted by `weight`, leaving out groups whose line of
+    /// sight an occluder in `boxes` cuts.
+    #[allow(clippy::too_many_arguments)]
+    fn push_beacon_groups(
+        &self,
+        k: usize,
+        g: &FrameGeom,
+        ta: f64,
+        tb: f64,
+        weight: f64,
+        boxes: &[PlacedBox],
+        points: &mut Vec<PointSource>,
+    ) {
+        let b = &self.beacons[k];
+        let to_cam = g.centre - b.position;
+        let d = to_cam.norm().max(1e-6);
+        let e = emission(b.normal.dot(&to_cam) / d, self.scenario.led.half_angle_deg);
+        let Some((u, v, _)) = self.project(g, &b.position) else {
+            return;
+        };
+        if e <= 0.0 {
+            return;
+        }
+        let base = b.intensity * e * self.radiometry.point_e * (-self.extinction_per_m * d).exp()
+            / (d * d)
+            * self.vignette(u, v)
+            * weight;
+        let one = b.one_share(ta, tb);
+        let pitch = self.scenario.led.pitch_m;
+        for r in 0..GRID {
+            for c in 0..GRID {
+                let bit = 1u16 << (GRID * r + c);
+                let wgt = if Symbol::One.mask() & bit != 0 { one } else { 0.0 }
+                    + if Symbol::Zero.mask() & bit != 0 { 1.0 - one } else { 0.0 };
+                if wgt <= 0.0 {
+                    continue;
+                }
+                let [right, down] = group_offset(r, c);
+                let p = b.position + b.right * (right * pitch) + b.up * (-down * pitch);
+                if !boxes.is_empty() && blocked(boxes, &g.centre, &p) {
+                    continue;
+                }
+                let Some((gu, gv, depth)) = self.project(g, &p) else {
+                    continue;
+                };
+                points.push(PointSource {
+                    u: gu,
+                    v: gv,
+                    electrons: base * wgt,
+                    spread_px: self.scenario.led.group_radius_m * self.focal / depth,
+                });
+            }
+        }
+    }
+
+    /// Pushes beacon `k` for one row band whose exposure starts at `t` (camera ns): with
+    /// motion blur as several instants over the exposure, each with its share of the light.
+    fn push_beacon_exposure(&self, k: usize, g0: &FrameGeom, t: f64, scratch: &mut Scratch) {
+        let e = self.exposure_ns;
+        let n = if self.scenario.camera.motion_blur {
+            let b = &self.beacons[k];
+            let a = self.project(&self.geometry_at(g0.index, t, false), &b.position);
+            let z = self.project(&self.geometry_at(g0.index, t + e, false), &b.position);
+            match (a, z) {
+                (Some(a), Some(z)) => {
+                    let path = (z.0 - a.0).hypot(z.1 - a.1);
+                    ((path / MOTION_STEP_PX).ceil() as usize).clamp(1, 64)
+                }
+                _ => 1,
+            }
+        } else {
+            0
+        };
+        let Scratch { points, boxes, .. } = scratch;
+        if n == 0 {
+            // No motion blur: the scene as it is at the start of the exposure.
+            let g = self.geometry_at(g0.index, t, false);
+            self.place_boxes(t, boxes);
+            self.push_beacon_groups(k, &g, t, t + e, 1.0, boxes, points);
+            return;
+        }
+        for j in 0..n {
+            let (ta, tb) = (t + e * j as f64 / n as f64, t + e * (j + 1) as f64 / n as f64);
+            let mid = 0.5 * (ta + tb);
+            let g = self.geometry_at(g0.index, mid, false);
+            self.place_boxes(mid, boxes);
+            self.push_beacon_groups(k, &g, ta, tb, 1.0 / n as f64, boxes, points);
+        }
+    }
+
+    /// The beacons under a rolling shutter, motion blur or occlusion: each row band of a
+    /// beacon's image is exposed at its own time, the light integrated over the exposure.
+    fn collect_beacons_timed(&self, g0: &FrameGeom, truth: &mut FrameTruth, scratch: &mut Scratch) {
+        let e = self.exposure_ns;
+        let l = self.line_time_ns;
+        let blur = self.scenario.camera.motion_blur;
+        let half = self.scenario.led.half_angle_deg;
+        let pitch = self.scenario.led.pitch_m;
+        for (k, b) in self.beacons.iter().enumerate() {
+            let g = self.beacon_row_geometry(g0, k);
+            let t_row = g.t_nsf;
+            // The truth: where the centre is (mid-exposure with motion blur), what it shows.
+            let gt = if blur {
+                self.geometry_at(g0.index, t_row + 0.5 * e, false)
+            } else {
+                g
+            };
+            let bt = &mut truth.beacons[k];
+            bt.position = [b.position.x, b.position.y, b.position.z];
+            let to_cam = gt.centre - b.position;
+            let d = to_cam.norm().max(1e-6);
+            bt.distance_m = d;
+            bt.peak_dn = 0.0;
+            let proj = self.project(&gt, &b.position);
+            bt.pixel = proj
+                .filter(|&(u, v, _)| self.inside(u, v))
+                .map(|(u, v, _)| [u, v]);
+            let cos_theta = b.normal.dot(&to_cam) / d;
+            let hidden = b.hidden_at(gt.t_nsf);
+            self.place_boxes(gt.t_nsf, &mut scratch.boxes);
+            bt.occluded = hidden || blocked(&scratch.boxes, &gt.centre, &b.position);
+            bt.in_view = bt.pixel.is_some() && cos_theta > 0.0 && !bt.occluded;
+            let one = b.one_share(t_row, t_row + e);
+            let first = symbol_at(&b.id, &b.code, b.local_ns(t_row).round().max(0.0) as u64);
+            let shown = if one > 0.5 || (one == 0.5 && first == Symbol::One) {
+                Symbol::One
+            } else {
+                Symbol::Zero
+            };
+            bt.bit = (b.intensity > 0.0).then_some(u8::from(shown == Symbol::One));
+            if hidden || b.intensity <= 0.0 || emission(cos_theta, half) <= 0.0 {
+                continue;
+            }
+            let Some((u, v, _)) = proj else { continue };
+            let margin = 64.0 + 2.0 * pitch * self.focal / d;
+            if u < -margin
+                || v < -margin
+                || u > f64::from(self.width) + margin
+                || v > f64::from(self.height) + margin
+            {
+                continue;
+            }
+            if l <= 0.0 {
+                // Global shutter: one exposure for the whole image.
+                let start = scratch.points.len();
+                self.push_beacon_exposure(k, g0, g0.t_nsf, scratch);
+                self.push_points(scratch, start, Some(k));
+                continue;
+            }
+            // Rolling shutter: the rows the image covers, at the centre row's time ...
+            let start = scratch.points.len();
+            self.push_beacon_exposure(k, g0, t_row, scratch);
+            let mut rows: Option<(i32, i32)> = None;
+            for p in &scratch.points[start..] {
+                let r = self.psf.radius(p);
+                let (y0, y1) = ((p.v - r).floor() as i32, (p.v + r).ceil() as i32 + 1);
+                rows = Some(rows.map_or((y0, y1), |(a, b)| (a.min(y0), b.max(y1))));
+            }
+            scratch.points.truncate(start);
+            let Some((y0, y1)) = rows else { continue };
+            let (y0, y1) = (y0.max(0), y1.min(self.height as i32));
+            // ... then band by band: as many rows per band as keep the image within
+            // MOTION_STEP_PX of where it is at the band's own time, and single rows where the
+            // pattern changes between rows (an edge inside some rows' exposure).
+            let speed = {
+                let a = self.project(&self.geometry_at(g0.index, t_row - 8.0 * l, false), &b.position);
+                let z = self.project(&self.geometry_at(g0.index, t_row + 8.0 * l, false), &b.position);
+                match (a, z) {
+                    (Some(a), Some(z)) => (z.0 - a.0).hypot(z.1 - a.1) / 16.0,
+                    _ => 0.0,
+                }
+            };
+            let max_band = if speed > 0.0 {
+                ((MOTION_STEP_PX / speed).floor() as i32).clamp(1, 32)
+            } else {
+                32
+            };
+            let row_time = |y: i32| g0.t_nsf + f64::from(y) * l;
+            let mut ya = y0;
+            while ya < y1 {
+                let share = b.one_share(row_time(ya), row_time(ya) + e);
+                let mut yb = ya + 1;
+                while yb < y1
+                    && yb - ya < max_band
+                    && b.one_share(row_time(yb), row_time(yb) + e) == share
+                {
+                    yb += 1;
+                }
+                let mid = 0.5 * f64::from(ya + yb - 1);
+                let start = scratch.points.len();
+                self.push_beacon_exposure(k, g0, g0.t_nsf + mid * l, scratch);
+                self.push_points_rows(scratch, start, Some(k), (ya, yb));
+                ya = yb;
+            }
+        }
+    }
+
+    /// The geometry at which something imaged at row `v` in the frame of `g0` is exposed: the
+    /// start of that row's exposure (the frame's own geometry for a global shutter).
+    fn row_time_geometry(&self, g0: &FrameGeom, v: f64) -> FrameGeom {
+        if self.line_time_ns <= 0.0 {
+            return *g0;
+        }
+        let last = f64::from(self.height) - 1.0;
+        self.geometry_at(
+            g0.index,
+            g0.t_nsf + v.clamp(0.0, last) * self.line_time_ns,
+            false,
+        )
+    }
+
+    /// Whether an occluder cuts the line of sight from the camera at `g` to `p`.
+    fn occluded(&self, g: &FrameGeom, p: &Vector3<f64>, boxes: &mut Vec<PlacedBox>) -> bool {
+        if self.scenario.occluders.is_empty() {
+            return false;
+        }
+        self.place_boxes(g.t_nsf, boxes);
+        blocked(boxes, &g.centre, p)
+    }
+
+    /// Pushes a point-like distractor given by `source(g)` (its image and its world position
+    /// as the camera at `g` sees it). The default path takes it as the frame sees it; the
+    /// timed path at its own row's time, left out if occluded, and with motion blur spread
+    /// over instants of the exposure.
+    fn push_point_distractor(
+        &self,
+        g0: &FrameGeom,
+        source: impl Fn(&FrameGeom) -> Option<(PointSource, Vector3<f64>)>,
+        scratch: &mut Scratch,
+    ) {
+        let Some((p, world)) = source(g0) else { return };
+        if !self.timed {
+            scratch.points.push(p);
+            return;
+        }
+        let g = self.row_time_geometry(g0, p.v);
+        let Some((p, world_r)) = (if self.line_time_ns > 0.0 {
+            source(&g)
+        } else {
+            Some((p, world))
+        }) else {
+            return;
+        };
+        if !self.scenario.camera.motion_blur {
+            if !self.occluded(&g, &world_r, &mut scratch.boxes) {
+                scratch.points.push(p);
+            }
+            return;
+        }
+        let e = self.exposure_ns;
+        let end = source(&self.geometry_at(g0.index, g.t_nsf + e, false));
+        let n = end.map_or(1, |(q, _)| {
+            (((q.u - p.u).hypot(q.v - p.v) / (4.0 * MOTION_STEP_PX)).ceil() as usize).clamp(1, 32)
+        });
+        for j in 0..n {
+            let gj = self.geometry_at(g0.index, g.t_nsf + e * (j as f64 + 0.5) / n as f64, false);
+            if let Some((mut q, w)) = source(&gj) {
+                if !self.occluded(&gj, &w, &mut scratch.boxes) {
+                    q.electrons /= n as f64;
+                    scratch.points.push(q);
+                }
+            }
+        }
+    }
+
+    /// The sun's spot as the camera at `g` sees it.
+    fn sun_spot(&self, g: &FrameGeom, sun: &SunConfig) -> Option<(SunSpot, Vector3<f64>)> {
         let ext_e = self.radiometry.extended_e;
+        let (az, el) = (sun.azimuth_deg.to_radians(), sun.elevation_deg.to_radians());
+        let d = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+        let (u, v, _) = self.project_dir(g, &d)?;
+        let disc_px = self.focal * sun.disc_radius_deg.to_radians().tan();
+        let glare_px = self.focal * sun.glare_radius_deg.to_radians().tan();
+        let disc_e = sun.radiance * ext_e * self.vignette(u, v);
+        let glare_e = sun.glare_level * disc_e;
+        Some((
+            SunSpot {
+                u,
+                v,
+                disc_px,
+                disc_e,
+                glare_e,
+                glare_px,
+            },
+            g.centre + d * 1e4,
+        ))
+    }
+
+    /// A glint as the camera at `g` sees it: world position, image centre, size (px), peak.
+    fn glint_view(&self, g: &FrameGeom, gl: &Glint) -> Option<(Vector3<f64>, f64, f64, f64, f64)> {
+        let (world, x_twinkle) = match gl.vehicle {
+            None => {
+                let p = self.road.point(gl.s, gl.lateral);
+                (Vector3::new(p[0], p[1], gl.height), g.travel)
+            }
+            Some(vi) => {
+                let veh = &self.layout.vehicles[vi];
+                let sv = veh.s_at(g.t)?;
+                let p = self.road.point(sv + gl.s, veh.lane + gl.lateral);
+                (Vector3::new(p[0], p[1], gl.height), sv)
+            }
+        };
+        let (u, v, depth) = self.project(g, &world)?;
+        if depth > 800.0 {
+            return None;
+        }
+        let size_px = gl.size * self.focal / depth;
+        if u < -size_px - 8.0
+            || v < -size_px - 8.0
+            || u > f64::from(self.width) + size_px + 8.0
+            || v > f64::from(self.height) + size_px + 8.0
+        {
+            return None;
+        }
+        let tw = gl.twinkle.map_or(1.0, |(period, phase, sharp)| {
+            (std::f64::consts::TAU * x_twinkle / period + phase)
+                .cos()
+                .max(0.0)
+                .powf(sharp)
+        });
+        let peak_e = gl.radiance * self.radiometry.extended_e * tw * self.vignette(u, v);
+        if peak_e < 0.2 {
+            return None;
+        }
+        Some((world, u, v, size_px, peak_e))
+    }
+
+    /// A street lamp as the camera at `g` sees it.
+    fn lamp_source(
+        &self,
+        g: &FrameGeom,
+        lamp: &Lamp,
+        cfg: &StreetLampConfig,
+    ) -> Option<(PointSource, Vector3<f64>)> {
+        let p = Vector3::new(lamp.position[0], lamp.position[1], lamp.position[2]);
+        let (u, v, depth) = self.project(g, &p)?;
+        let d = (p - g.centre).norm();
+        if d > 800.0
+            || !self.inside(u, v)
+                && (u < -200.0
+                    || v < -200.0
+                    || u > f64::from(self.width) + 200.0
+                    || v > f64::from(self.height) + 200.0)
+        {
+            return None;
+        }
+        Some((
+            PointSource {
+                u,
+                v,
+                electrons: cfg.intensity_w_sr
+                    * self.radiometry.point_e
+                    * (-self.extinction_per_m * d).exp()
+                    / (d * d)
+                    * self.vignette(u, v),
+                spread_px: 0.5 * cfg.size_m * self.focal / depth,
+            },
+            p,
+        ))
+    }
+
+    /// One headlight (`side` m left of the vehicle's lane centre) as the camera at `g` sees it.
+    fn headlight_source(
+        &self,
+        g: &FrameGeom,
+        veh: &Vehicle,
+        side: f64,
+    ) -> Option<(PointSource, Vector3<f64>)> {
+        let hl = &self.scenario.scene.headlights;
+        let sv = veh.s_at(g.t)?;
+        let rp = self.road.at(sv);
+        let heading = rp.heading
+            + if veh.speed < 0.0 {
+                std::f64::consts::PI
+            } else {
+                0.0
+            };
+        let axis = Vector3::new(heading.cos(), heading.sin(), 0.0);
+        let q = self.road.point(sv, veh.lane + side);
+        let p = Vector3::new(q[0], q[1], 0.7);
+        let to_cam = g.centre - p;
+        let d = to_cam.norm().max(1e-3);
+        let e = emission(axis.dot(&to_cam) / d, hl.half_angle_deg);
+        if e <= 0.0 || d > 1000.0 {
+            return None;
+        }
+        let (u, v, depth) = self.project(g, &p)?;
+        if u < -300.0
+            || v < -300.0
+            || u > f64::from(self.width) + 300.0
+            || v > f64::from(self.height) + 300.0
+        {
+            return None;
+        }
+        Some((
+            PointSource {
+                u,
+                v,
+                electrons: hl.intensity_w_sr
+                    * e
+                    * self.radiometry.point_e
+                    * (-self.extinction_per_m * d).exp()
+                    / (d * d)
+                    * self.vignette(u, v),
+                spread_px: 0.08 * self.focal / depth,
+            },
+            p,
+        ))
+    }
+
+    fn collect_distractors(&self, g0: &FrameGeom, scratch: &mut Scratch) {
+        let scene = &self.scenario.scene;
         // Sun.
         if let Some(sun) = &scene.sun {
-            let (az, el) = (sun.azimuth_deg.to_radians(), sun.elevation_deg.to_radians());
-            let d = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
-            if let Some((u, v, _)) = self.project_dir(g, &d) {
-                let disc_px = self.focal * sun.disc_radius_deg.to_radians().tan();
-                let glare_px = self.focal * sun.glare_radius_deg.to_radians().tan();
-                let disc_e = sun.radiance * ext_e * self.vignette(u, v);
-                let glare_e = sun.glare_level * disc_e;
-                let r = disc_px + 1.0 + glare_px * (glare_e / SUN_CUTOFF_E).max(1.0).ln();
-                if let Some(rect) = Rect::around(u, v, r, r).clip(self.width, self.height) {
+            let mut spot = self.sun_spot(g0, sun);
+            if self.timed {
+                spot = spot.and_then(|(s, _)| {
+                    let g = self.row_time_geometry(g0, s.v);
+                    self.sun_spot(&g, sun)
+                        .filter(|(_, far)| !self.occluded(&g, far, &mut scratch.boxes))
+                });
+            }
+            if let Some((s, _)) = spot {
+                let r = s.disc_px + 1.0 + s.glare_px * (s.glare_e / SUN_CUTOFF_E).max(1.0).ln();
+                if let Some(rect) = Rect::around(s.u, s.v, r, r).clip(self.width, self.height) {
                     scratch.items.push(Item {
                         rect,
-                        kind: Kind::Sun(SunSpot {
-                            u,
-                            v,
-                            disc_px,
-                            disc_e,
-                            glare_e,
-                            glare_px,
-                        }),
+                        kind: Kind::Sun(s),
                         beacon: None,
                     });
                 }
             }
         }
-        // Glints.
+        // Glints (seen at their row's time; no motion blur: they are extended and faint).
         for gl in &self.layout.glints {
-            let (world, x_twinkle) = match gl.vehicle {
-                None => {
-                    let p = self.road.point(gl.s, gl.lateral);
-                    (Vector3::new(p[0], p[1], gl.height), g.travel)
-                }
-                Some(vi) => {
-                    let veh = &self.layout.vehicles[vi];
-                    let Some(sv) = veh.s_at(g.t) else { continue };
-                    let p = self.road.point(sv + gl.s, veh.lane + gl.lateral);
-                    (Vector3::new(p[0], p[1], gl.height), sv)
-                }
-            };
-            let Some((u, v, depth)) = self.project(g, &world) else {
+            let mut view = self.glint_view(g0, gl);
+            if self.timed {
+                view = view.and_then(|(_, _, v, _, _)| {
+                    let g = self.row_time_geometry(g0, v);
+                    self.glint_view(&g, gl)
+                        .filter(|(w, ..)| !self.occluded(&g, w, &mut scratch.boxes))
+                });
+            }
+            let Some((_, u, v, size_px, peak_e)) = view else {
                 continue;
             };
-            if depth > 800.0 {
-                continue;
-            }
-            let size_px = gl.size * self.focal / depth;
-            if u < -size_px - 8.0
-                || v < -size_px - 8.0
-                || u > f64::from(self.width) + size_px + 8.0
-                || v > f64::from(self.height) + size_px + 8.0
-            {
-                continue;
-            }
-            let tw = gl.twinkle.map_or(1.0, |(period, phase, sharp)| {
-                (std::f64::consts::TAU * x_twinkle / period + phase)
-                    .cos()
-                    .max(0.0)
-                    .powf(sharp)
-            });
-            let peak_e = gl.radiance * ext_e * tw * self.vignette(u, v);
-            if peak_e < 0.2 {
-                continue;
-            }
             for lobe in &gl.lobes {
                 let lu = u + size_px * lobe.offset[0];
                 let lv = v - size_px * lobe.offset[1];
@@ -1110,77 +1882,19 @@ impl Simulator {
         // Street lamps (isotropic towards the road).
         if let Some(cfg) = &scene.street_lamps {
             for lamp in &self.layout.lamps {
-                let p = Vector3::new(lamp.position[0], lamp.position[1], lamp.position[2]);
-                let Some((u, v, depth)) = self.project(g, &p) else {
-                    continue;
-                };
-                let d = (p - g.centre).norm();
-                if d > 800.0
-                    || !self.inside(u, v)
-                        && (u < -200.0
-                            || v < -200.0
-                            || u > f64::from(self.width) + 200.0
-                            || v > f64::from(self.height) + 200.0)
-                {
-                    continue;
-                }
                 let start = scratch.points.len();
-                scratch.points.push(PointSource {
-                    u,
-                    v,
-                    electrons: cfg.intensity_w_sr
-                        * self.radiometry.point_e
-                        * (-self.extinction_per_m * d).exp()
-                        / (d * d)
-                        * self.vignette(u, v),
-                    spread_px: 0.5 * cfg.size_m * self.focal / depth,
-                });
+                self.push_point_distractor(g0, |g| self.lamp_source(g, lamp, cfg), scratch);
                 self.push_points(scratch, start, None);
             }
         }
         // Headlights of oncoming vehicles.
-        let hl = &scene.headlights;
         for veh in self.layout.vehicles.iter().filter(|v| v.headlights) {
-            let Some(sv) = veh.s_at(g.t) else { continue };
-            let rp = self.road.at(sv);
-            let heading = rp.heading
-                + if veh.speed < 0.0 {
-                    std::f64::consts::PI
-                } else {
-                    0.0
-                };
-            let axis = Vector3::new(heading.cos(), heading.sin(), 0.0);
+            if veh.s_at(g0.t).is_none() {
+                continue;
+            }
             let start = scratch.points.len();
             for side in [-0.75, 0.75] {
-                let q = self.road.point(sv, veh.lane + side);
-                let p = Vector3::new(q[0], q[1], 0.7);
-                let to_cam = g.centre - p;
-                let d = to_cam.norm().max(1e-3);
-                let e = emission(axis.dot(&to_cam) / d, hl.half_angle_deg);
-                if e <= 0.0 || d > 1000.0 {
-                    continue;
-                }
-                let Some((u, v, depth)) = self.project(g, &p) else {
-                    continue;
-                };
-                if u < -300.0
-                    || v < -300.0
-                    || u > f64::from(self.width) + 300.0
-                    || v > f64::from(self.height) + 300.0
-                {
-                    continue;
-                }
-                scratch.points.push(PointSource {
-                    u,
-                    v,
-                    electrons: hl.intensity_w_sr
-                        * e
-                        * self.radiometry.point_e
-                        * (-self.extinction_per_m * d).exp()
-                        / (d * d)
-                        * self.vignette(u, v),
-                    spread_px: 0.08 * self.focal / depth,
-                });
+                self.push_point_distractor(g0, |g| self.headlight_source(g, veh, side), scratch);
             }
             self.push_points(scratch, start, None);
         }
@@ -1202,6 +1916,9 @@ impl Simulator {
             acc,
             tmp,
             levels,
+            bands,
+            boxes: _,
+            carry,
         } = scratch;
         clusters.clear();
         for it in items.iter() {
@@ -1232,7 +1949,8 @@ impl Simulator {
             levels.clear();
             levels.resize(cw, 0);
             for (j, row) in acc.chunks_exact_mut(cw).enumerate() {
-                self.background_levels(g, cl.y0 as usize + j, cl.x0 as usize, levels);
+                let y = cl.y0 as usize + j;
+                self.background_levels(Self::row_geom(g, bands, y), y, cl.x0 as usize, levels);
                 for (a, &l) in row.iter_mut().zip(levels.iter()) {
                     *a = (f64::from(l) * self.levels.step_e) as f32;
                 }
@@ -1241,12 +1959,15 @@ impl Simulator {
                 match it.kind {
                     Kind::Points { start, len } => {
                         for p in &points[start..start + len] {
-                            self.psf.add(p, *cl, acc, tmp);
+                            self.psf.add(p, it.rect, *cl, acc, tmp);
                         }
                     }
                     Kind::Ellipse(e) => add_ellipse(&e, it.rect, *cl, acc),
                     Kind::Sun(s) => add_sun(&s, it.rect, *cl, acc),
                 }
+            }
+            if self.blooming > 0.0 {
+                bloom(acc, cw, self.sensor.full_well as f32, self.blooming as f32, carry);
             }
             for it in items.iter().filter(|it| cl.contains(it.rect)) {
                 if let Some(k) = it.beacon {
@@ -1258,7 +1979,8 @@ impl Simulator {
                             peak = peak.max(acc[row + (x - cl.x0) as usize]);
                         }
                     }
-                    truth.beacons[k].peak_dn = self.sensor.mean_dn(f64::from(peak));
+                    let bt = &mut truth.beacons[k];
+                    bt.peak_dn = bt.peak_dn.max(self.sensor.mean_dn(f64::from(peak)));
                 }
             }
             for (j, row) in acc.chunks_exact(cw).enumerate() {
@@ -1275,6 +1997,48 @@ impl Simulator {
                     };
                 }
             }
+        }
+    }
+}
+
+/// What an unconfigured beacon shows: the symbols alternating every bit period, `1, 0, 1, 0`
+/// (the 2-bit word `10` looped; PLAN decision 4).
+fn unconfigured_id() -> Id {
+    Id::new(0b10, 2).expect("the 2-bit word 10 is aperiodic")
+}
+
+/// Blooming over a cluster's mean electrons (`acc`, rows of `cw`): of each pixel's charge
+/// above the full well, the share `share` spills along its column, half up and half down,
+/// filling the neighbours to the full well in turn; the rest is drained. `carry` is scratch.
+fn bloom(acc: &mut [f32], cw: usize, full: f32, share: f32, carry: &mut Vec<f32>) {
+    carry.clear();
+    carry.resize(acc.len(), 0.0);
+    let mut any = false;
+    for (a, c) in acc.iter_mut().zip(carry.iter_mut()) {
+        if *a > full {
+            *c = (*a - full) * share * 0.5;
+            *a = full;
+            any = true;
+        }
+    }
+    if !any {
+        return;
+    }
+    let rows = acc.len() / cw;
+    for x in 0..cw {
+        let mut down = 0.0f32;
+        for y in 0..rows {
+            let i = y * cw + x;
+            let put = down.min((full - acc[i]).max(0.0));
+            acc[i] += put;
+            down += carry[i] - put;
+        }
+        let mut up = 0.0f32;
+        for y in (0..rows).rev() {
+            let i = y * cw + x;
+            let put = up.min((full - acc[i]).max(0.0));
+            acc[i] += put;
+            up += carry[i] - put;
         }
     }
 }

@@ -6,11 +6,10 @@
 //! (yaw about `z`, counter-clockwise seen from above; pitch about `y`, positive nose *down*;
 //! roll about `x`), as in ROS REP 103.
 
-use beacon_core::{Codebook, CodebookParams, PAPER_IDS};
+use beacon_core::GROUP_PITCH_M;
 use serde::{Deserialize, Serialize};
 
 use crate::error::SimError;
-use crate::road::Road;
 
 /// Day or night: picks the background and distractor presets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -51,6 +50,10 @@ pub struct Scenario {
     pub vibration: VibrationConfig,
     /// Background and distractors.
     pub scene: SceneConfig,
+    /// Boxes (other vehicles, parked vans) that hide what is behind them; none by default.
+    pub occluders: Vec<OccluderConfig>,
+    /// Odometry, IMU and GNSS models for the sensor truth ([`crate::sensors`]).
+    pub sensors: SensorsConfig,
 }
 
 /// Camera intrinsics, exposure, radiometry and mounting on the vehicle.
@@ -81,8 +84,49 @@ pub struct CameraConfig {
     pub wavelength_nm: f64,
     /// Exponent of the natural vignetting `cos^n` of the field angle (4 for a thin lens).
     pub vignetting_exponent: f64,
+    /// Rolling shutter: delay between the exposure starts of consecutive rows in microseconds
+    /// (row `y` is exposed from `t + y * line_time` for `exposure_us`); 0 is a global shutter.
+    pub line_time_us: f64,
+    /// Integrate the motion of the scene over the exposure (motion blur). Off by default: with
+    /// the 100 us exposure the image moves by far less than a pixel.
+    pub motion_blur: bool,
+    /// Lens distortion (none by default).
+    pub distortion: DistortionConfig,
     /// Camera pose on the vehicle.
     pub mount: MountConfig,
+}
+
+/// Lens distortion in the Brown-Conrady form that OpenCV and ROS call `plumb_bob`: on
+/// normalised image coordinates `(x, y)` with `r^2 = x^2 + y^2`,
+/// `x_d = x (1 + k1 r^2 + k2 r^4 + k3 r^6) + 2 p1 x y + p2 (r^2 + 2 x^2)` and
+/// `y_d = y (1 + k1 r^2 + k2 r^4 + k3 r^6) + p1 (r^2 + 2 y^2) + 2 p2 x y`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct DistortionConfig {
+    /// Radial coefficient of `r^2` (negative: barrel).
+    pub k1: f64,
+    /// Radial coefficient of `r^4`.
+    pub k2: f64,
+    /// Tangential coefficient `p1` (lens decentring).
+    pub p1: f64,
+    /// Tangential coefficient `p2`.
+    pub p2: f64,
+    /// Radial coefficient of `r^6`.
+    pub k3: f64,
+}
+
+impl DistortionConfig {
+    /// Whether every coefficient is zero (a pinhole).
+    pub fn is_none(&self) -> bool {
+        [self.k1, self.k2, self.p1, self.p2, self.k3]
+            .iter()
+            .all(|&c| c == 0.0)
+    }
+
+    /// The coefficients in OpenCV order `[k1, k2, p1, p2, k3]` (the `D` of a ROS `CameraInfo`).
+    pub fn coefficients(&self) -> [f64; 5] {
+        [self.k1, self.k2, self.p1, self.p2, self.k3]
+    }
 }
 
 /// Camera position and attitude relative to the vehicle reference point (on the ground).
@@ -121,6 +165,46 @@ pub struct SensorConfig {
     pub hot_pixel_fraction: f64,
     /// Mean extra offset of a hot pixel in DN (exponentially distributed).
     pub hot_pixel_mean_dn: f64,
+    /// Share of pixels stuck at `stuck_pixel_dn` whatever the light (none by default).
+    pub stuck_pixel_fraction: f64,
+    /// The value the randomly placed stuck pixels read (255: stuck high; 0: dead).
+    pub stuck_pixel_dn: f64,
+    /// Defect pixels at given places (hot or stuck), on top of the random ones.
+    pub defects: Vec<DefectConfig>,
+    /// Blooming: share of the charge above the full well that spills into the neighbours
+    /// above and below in the same column (0: a perfect anti-blooming drain, the default).
+    pub blooming: f64,
+}
+
+/// What a defect pixel does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DefectKind {
+    /// High dark current: a fixed offset of `level_dn` added to whatever the pixel reads
+    /// (saturating at 255), in every frame.
+    Hot,
+    /// Reads `level_dn` in every frame, whatever the light.
+    Stuck,
+}
+
+/// One defect pixel, at an image position or beside a beacon.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DefectConfig {
+    /// Hot or stuck.
+    pub kind: DefectKind,
+    /// Hot: the DN added; stuck: the DN read (0..=255).
+    pub level_dn: f64,
+    /// Column and row of the pixel. Give this or `near_beacon`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pixel: Option<[i64; 2]>,
+    /// Index of a beacon: the pixel is placed at `offset_px` from that beacon's projected
+    /// centre in frame 0 (rounded to the nearest pixel), for "a hot pixel 3 px from the blob".
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub near_beacon: Option<usize>,
+    /// Offset `[right, down]` in pixels from the beacon's centre (with `near_beacon`).
+    #[serde(default)]
+    pub offset_px: [f64; 2],
 }
 
 /// Point-spread function: a Gaussian core, a Gaussian halo (NIR carrier diffusion in the
@@ -177,13 +261,61 @@ pub struct BeaconConfig {
     /// Brightness relative to `led.group_intensity_w_sr`.
     #[serde(default = "one")]
     pub brightness: f64,
-    /// Bit period in ms (70 by default).
+    /// Bit period in ms (70 by default), as `beacon set-period` configures it; the clock
+    /// error below applies on top.
     #[serde(default = "default_bit_ms")]
     pub bit_period_ms: f64,
+    /// Clock error in percent, added to `clock_ppm` (an RC oscillator instead of a crystal:
+    /// `+3` runs 3 % fast, so a 70 ms bit lasts 67.96 ms).
+    #[serde(default)]
+    pub clock_offset_pct: f64,
+    /// Drift of the clock error in ppm per second (warming up, temperature): the rate error at
+    /// time `t` is `clock_ppm + 1e4 clock_offset_pct + drift t`.
+    #[serde(default)]
+    pub clock_drift_ppm_per_s: f64,
+    /// Whether the identifier is in the deployment list handed to the decoder (`--ids`);
+    /// `false` for a beacon of another road or one not yet in the map. The ground truth says
+    /// which beacons are listed.
+    #[serde(default = "yes")]
+    pub listed: bool,
+    /// The beacon has no stored identifier and shows the unconfigured pattern: the two symbols
+    /// alternate every bit period (`1, 0, 1, 0, ...`). `id` is then ignored (it may be empty)
+    /// and the beacon counts as unlisted.
+    #[serde(default)]
+    pub unconfigured: bool,
+    /// Time windows `[start_s, end_s]` in which something (a pole, a sign, a tree) hides the
+    /// beacon from the camera completely.
+    #[serde(default)]
+    pub hidden_s: Vec<[f64; 2]>,
+}
+
+impl BeaconConfig {
+    /// A listed beacon showing `id` at `position`, with every other field at its default
+    /// (facing the road, phase 0, exact 70 ms clock, full brightness, never hidden).
+    pub fn new(id: &str, position: [f64; 3]) -> BeaconConfig {
+        BeaconConfig {
+            id: id.into(),
+            position,
+            facing_yaw_deg: None,
+            phase_ms: 0.0,
+            clock_ppm: 0.0,
+            brightness: 1.0,
+            bit_period_ms: default_bit_ms(),
+            clock_offset_pct: 0.0,
+            clock_drift_ppm_per_s: 0.0,
+            listed: true,
+            unconfigured: false,
+            hidden_s: Vec::new(),
+        }
+    }
 }
 
 fn one() -> f64 {
     1.0
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn default_bit_ms() -> f64 {
@@ -366,6 +498,153 @@ pub struct HeadlightConfig {
     pub half_angle_deg: f64,
 }
 
+/// A box that hides what is behind it from the camera: a truck ahead in the lane, an
+/// oncoming van, a parked bus. It moves along the road at a constant speed, aligned with the
+/// road's heading, standing on the ground. Its own image is not drawn (its in-band radiance is
+/// close to the background's); it removes the light of every beacon group, lamp, headlight and
+/// glint whose line of sight it cuts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OccluderConfig {
+    /// Arc length of the box's centre along the road at `t = 0` (m).
+    pub start_s_m: f64,
+    /// Lateral offset of its centre from the centreline (m, positive left).
+    pub lane_offset_m: f64,
+    /// Speed along the road (m/s; negative: oncoming; 0: parked).
+    pub speed_mps: f64,
+    /// Length along the road (m).
+    pub length_m: f64,
+    /// Width across the road (m).
+    pub width_m: f64,
+    /// Height above the ground (m).
+    pub height_m: f64,
+    /// Present only from `[0]` to `[1]` seconds (default: the whole run).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub active_s: Option<[f64; 2]>,
+}
+
+impl Default for OccluderConfig {
+    fn default() -> Self {
+        // A box truck.
+        OccluderConfig {
+            start_s_m: 0.0,
+            lane_offset_m: 0.0,
+            speed_mps: 0.0,
+            length_m: 8.0,
+            width_m: 2.5,
+            height_m: 3.6,
+            active_s: None,
+        }
+    }
+}
+
+/// The vehicle's own sensors, for the sensor truth of [`crate::sensors`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorsConfig {
+    /// Wheel odometry (speed and yaw rate).
+    pub odometry: OdometryConfig,
+    /// Inertial measurement unit at the vehicle reference point, axes of the vehicle.
+    pub imu: ImuConfig,
+    /// Satellite positioning.
+    pub gnss: GnssConfig,
+}
+
+/// Wheel odometry: speed from the wheel encoders, yaw rate from the wheel-speed difference.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OdometryConfig {
+    /// Samples per second.
+    pub rate_hz: f64,
+    /// Scale error of the speed (tyre radius): it reads `(1 + scale_error)` times the truth.
+    pub scale_error: f64,
+    /// White noise of the speed (m/s RMS).
+    pub speed_noise_mps: f64,
+    /// Constant bias of the yaw rate (rad/s).
+    pub yaw_rate_bias_rad_s: f64,
+    /// White noise of the yaw rate (rad/s RMS).
+    pub yaw_rate_noise_rad_s: f64,
+}
+
+/// A MEMS IMU: white noise on every axis plus a turn-on bias drawn once per run from the seed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImuConfig {
+    /// Samples per second.
+    pub rate_hz: f64,
+    /// White noise of the angular rate per sample (rad/s RMS).
+    pub gyro_noise_rad_s: f64,
+    /// Standard deviation of the per-axis turn-on bias of the angular rate (rad/s).
+    pub gyro_bias_rad_s: f64,
+    /// White noise of the specific force per sample (m/s^2 RMS).
+    pub accel_noise_mps2: f64,
+    /// Standard deviation of the per-axis turn-on bias of the specific force (m/s^2).
+    pub accel_bias_mps2: f64,
+}
+
+/// A GNSS receiver: fixes at a low rate with a slowly wandering error (multipath, atmosphere)
+/// plus white noise, converted to WGS84 through the map origin.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GnssConfig {
+    /// Fixes per second.
+    pub rate_hz: f64,
+    /// White horizontal noise per axis (m RMS).
+    pub noise_m: f64,
+    /// Slowly varying horizontal error per axis (m RMS).
+    pub wander_m: f64,
+    /// Correlation time of the wandering error (s).
+    pub wander_time_s: f64,
+    /// Vertical errors relative to the horizontal ones.
+    pub vertical_factor: f64,
+    /// WGS84 latitude of the world origin (degrees; world `x` points east, `y` north).
+    pub origin_lat_deg: f64,
+    /// WGS84 longitude of the world origin (degrees).
+    pub origin_lon_deg: f64,
+    /// Ellipsoidal height of the world origin (m).
+    pub origin_alt_m: f64,
+}
+
+impl Default for OdometryConfig {
+    fn default() -> Self {
+        OdometryConfig {
+            rate_hz: 50.0,
+            scale_error: 0.005,
+            speed_noise_mps: 0.05,
+            yaw_rate_bias_rad_s: 0.0005,
+            yaw_rate_noise_rad_s: 0.003,
+        }
+    }
+}
+
+impl Default for ImuConfig {
+    fn default() -> Self {
+        ImuConfig {
+            rate_hz: 200.0,
+            gyro_noise_rad_s: 0.002,
+            gyro_bias_rad_s: 0.0005,
+            accel_noise_mps2: 0.03,
+            accel_bias_mps2: 0.05,
+        }
+    }
+}
+
+impl Default for GnssConfig {
+    fn default() -> Self {
+        // RWTH Aachen, where the paper's beacons stood.
+        GnssConfig {
+            rate_hz: 5.0,
+            noise_m: 0.3,
+            wander_m: 1.0,
+            wander_time_s: 20.0,
+            vertical_factor: 2.0,
+            origin_lat_deg: 50.7786,
+            origin_lon_deg: 6.0600,
+            origin_alt_m: 250.0,
+        }
+    }
+}
+
 impl Default for CameraConfig {
     fn default() -> Self {
         CameraConfig {
@@ -381,6 +660,9 @@ impl Default for CameraConfig {
             quantum_efficiency: 0.1,
             wavelength_nm: 940.0,
             vignetting_exponent: 4.0,
+            line_time_us: 0.0,
+            motion_blur: false,
+            distortion: DistortionConfig::default(),
             mount: MountConfig::default(),
         }
     }
@@ -409,6 +691,10 @@ impl Default for SensorConfig {
             full_well_e: 10_000.0,
             hot_pixel_fraction: 2e-5,
             hot_pixel_mean_dn: 8.0,
+            stuck_pixel_fraction: 0.0,
+            stuck_pixel_dn: 255.0,
+            defects: Vec::new(),
+            blooming: 0.0,
         }
     }
 }
@@ -429,7 +715,7 @@ impl Default for OpticsConfig {
 impl Default for LedConfig {
     fn default() -> Self {
         LedConfig {
-            pitch_m: 0.015,
+            pitch_m: GROUP_PITCH_M,
             group_radius_m: 0.003,
             group_intensity_w_sr: 0.16,
             half_angle_deg: 30.0,
@@ -584,163 +870,23 @@ impl Default for Scenario {
             trajectory: TrajectoryConfig::default(),
             vibration: VibrationConfig::default(),
             scene: SceneConfig::day(),
+            occluders: Vec::new(),
+            sensors: SensorsConfig::default(),
         }
     }
-}
-
-/// Loop phase of beacon `k` in a preset: spread over the loop so that no two beacons switch
-/// together.
-fn preset_phase_ms(k: usize) -> f64 {
-    // 0.84 s loop; the golden-ratio step keeps phases distinct and not bit-aligned.
-    (k as f64 * 0.618_033_988_75 * 840.0 + 13.0) % 840.0
-}
-
-/// Clock error of beacon `k` in a preset (typical crystal tolerance, +-30 ppm).
-fn preset_ppm(k: usize) -> f64 {
-    [12.0, -25.0, 7.0, -9.0, 21.0, -3.0][k % 6]
 }
 
 impl Scenario {
-    /// One beacon `000100110010` at `distance_m` (camera to beacon) in front of a vehicle at
-    /// rest, for `seconds`.
-    pub fn standstill(distance_m: f64, seconds: f64, lighting: Lighting) -> Scenario {
-        let mount = MountConfig::default();
-        let (lateral, height) = (-1.5, 2.0);
-        let dz = height - mount.height_m;
-        let ahead = (distance_m * distance_m - lateral * lateral - dz * dz)
-            .max(0.0)
-            .sqrt();
-        Scenario {
-            name: format!("standstill {distance_m} m"),
-            lighting,
-            duration_s: seconds,
-            beacons: vec![BeaconConfig {
-                id: PAPER_IDS[0].into(),
-                position: [mount.forward_m + ahead, lateral, height],
-                facing_yaw_deg: Some(180.0),
-                phase_ms: preset_phase_ms(0),
-                clock_ppm: preset_ppm(0),
-                brightness: 1.0,
-                bit_period_ms: 70.0,
-            }],
-            road: RoadConfig {
-                segments: vec![RoadSegment::Straight {
-                    length_m: distance_m.max(0.0) + 300.0,
-                }],
-            },
-            scene: SceneConfig::for_lighting(lighting),
-            ..Scenario::default()
+    /// The identifiers of the listed beacons (the deployment list a decoder is given), in
+    /// scenario order, without duplicates.
+    pub fn listed_ids(&self) -> Vec<String> {
+        let mut out: Vec<String> = Vec::new();
+        for b in self.beacons.iter().filter(|b| b.listed && !b.unconfigured) {
+            if !out.contains(&b.id) {
+                out.push(b.id.clone());
+            }
         }
-    }
-
-    /// The paper's drive: beacons B1 `000100110010` at 150 m, B2 `010100100110` at 110 m,
-    /// B3 `000101010100` at 70 m along a straight road, 3 m to the right at 3 m height; the
-    /// vehicle accelerates from rest at 1.2 m/s^2 to 8.3 m/s and passes all three in 22.7 s.
-    pub fn drive(lighting: Lighting) -> Scenario {
-        let beacons = [150.0, 110.0, 70.0]
-            .iter()
-            .enumerate()
-            .map(|(k, &x)| BeaconConfig {
-                id: PAPER_IDS[k].into(),
-                position: [x, -3.0, 3.0],
-                facing_yaw_deg: None,
-                phase_ms: preset_phase_ms(k),
-                clock_ppm: preset_ppm(k),
-                brightness: 1.0,
-                bit_period_ms: 70.0,
-            })
-            .collect();
-        Scenario {
-            name: "drive".into(),
-            lighting,
-            duration_s: 22.7,
-            beacons,
-            road: RoadConfig {
-                segments: vec![RoadSegment::Straight { length_m: 600.0 }],
-            },
-            trajectory: TrajectoryConfig {
-                start_s_m: 0.0,
-                lane_offset_m: 0.0,
-                speed: SpeedProfile::Accelerate {
-                    start_mps: 0.0,
-                    accel_mps2: 1.2,
-                    max_mps: 8.3,
-                },
-            },
-            scene: SceneConfig::for_lighting(lighting),
-            ..Scenario::default()
-        }
-    }
-
-    /// A 1 km street for localization: 350 m straight, a 300 m left curve of 200 m radius,
-    /// 350 m straight; beacons every 40 m on alternating sides (5 m from the centreline, 3.5 m
-    /// high) with distinct identifiers from the codebook (cyclic distance >= 2, runs <= 4; a
-    /// distance of 3 leaves only 11 identifiers); the vehicle
-    /// drives in the right lane, accelerating to 50 km/h, for 69 s (to about 895 m, the last
-    /// beacons still ahead).
-    pub fn street(lighting: Lighting) -> Scenario {
-        let road = RoadConfig {
-            segments: vec![
-                RoadSegment::Straight { length_m: 350.0 },
-                RoadSegment::Arc {
-                    length_m: 300.0,
-                    radius_m: 200.0,
-                },
-                RoadSegment::Straight { length_m: 350.0 },
-            ],
-        };
-        let geometry = Road::new(&road);
-        let params = CodebookParams {
-            bits: 12,
-            min_distance: 2,
-            max_run: Some(4),
-            weight: None,
-        };
-        let book = Codebook::generate(params).expect("12-bit codebook parameters are valid");
-        let ids: Vec<String> = book.iter().map(|i| i.to_string()).collect();
-        let beacons = (0..24)
-            .map(|k| {
-                let s = 40.0 * (k + 1) as f64;
-                let side = if k % 2 == 0 { -1.0 } else { 1.0 };
-                let p = geometry.point(s, side * 5.0);
-                BeaconConfig {
-                    id: ids[k % ids.len()].clone(),
-                    position: [p[0], p[1], 3.5],
-                    facing_yaw_deg: None,
-                    phase_ms: preset_phase_ms(k),
-                    clock_ppm: preset_ppm(k),
-                    brightness: 1.0,
-                    bit_period_ms: 70.0,
-                }
-            })
-            .collect();
-        let mut scene = SceneConfig::for_lighting(lighting);
-        if let Some(l) = scene.street_lamps.as_mut() {
-            l.alternate = true;
-        }
-        scene.glints.static_count *= 4;
-        scene.glints.moving_count *= 3;
-        scene.headlights.count *= 3;
-        Scenario {
-            name: "street".into(),
-            lighting,
-            // Ends at about 895 m, with the last two beacons still ahead: at least two beacons
-            // stand above 8 DN in view in every frame.
-            duration_s: 69.0,
-            beacons,
-            road,
-            trajectory: TrajectoryConfig {
-                start_s_m: 0.0,
-                lane_offset_m: -1.75,
-                speed: SpeedProfile::Accelerate {
-                    start_mps: 0.0,
-                    accel_mps2: 1.5,
-                    max_mps: 13.9,
-                },
-            },
-            scene,
-            ..Scenario::default()
-        }
+        out
     }
 
     /// Parses a scenario from TOML (missing sections take the defaults above).
@@ -759,19 +905,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn presets_round_trip_through_toml() {
-        for sc in [
-            Scenario::standstill(100.0, 5.0, Lighting::Day),
-            Scenario::drive(Lighting::Night),
-            Scenario::street(Lighting::Day),
-        ] {
-            let text = sc.to_toml_string();
-            let back = Scenario::from_toml_str(&text).unwrap();
-            assert_eq!(back, sc, "{text}");
-        }
-    }
-
-    #[test]
     fn partial_toml_takes_defaults_and_typos_are_rejected() {
         let sc = Scenario::from_toml_str(
             "duration_s = 2.0\n[[beacons]]\nid = \"000100110010\"\nposition = [50.0, 0.0, 2.0]\n",
@@ -782,32 +915,5 @@ mod tests {
         assert_eq!(sc.beacons[0].bit_period_ms, 70.0);
         let err = Scenario::from_toml_str("[camera]\nfocal = 3\n").unwrap_err();
         assert!(err.to_string().contains("focal"), "{err}");
-    }
-
-    #[test]
-    fn drive_places_the_paper_beacons() {
-        let sc = Scenario::drive(Lighting::Day);
-        let xs: Vec<f64> = sc.beacons.iter().map(|b| b.position[0]).collect();
-        assert_eq!(xs, vec![150.0, 110.0, 70.0]);
-        let ids: Vec<&str> = sc.beacons.iter().map(|b| b.id.as_str()).collect();
-        assert_eq!(ids, PAPER_IDS.to_vec());
-        let phases: Vec<f64> = sc.beacons.iter().map(|b| b.phase_ms).collect();
-        assert!(phases[0] != phases[1] && phases[1] != phases[2] && phases[0] != phases[2]);
-    }
-
-    #[test]
-    fn street_ids_are_distinct_and_far_apart() {
-        let sc = Scenario::street(Lighting::Night);
-        let ids: Vec<beacon_core::Id> = sc
-            .beacons
-            .iter()
-            .map(|b| beacon_core::Id::parse(&b.id).unwrap())
-            .collect();
-        assert_eq!(ids.len(), 24);
-        for (i, a) in ids.iter().enumerate() {
-            for b in &ids[i + 1..] {
-                assert!(a.cyclic_distance(b) >= 2, "{a} {b}");
-            }
-        }
     }
 }

@@ -7,7 +7,7 @@
 
 use std::path::Path;
 
-use beacon_core::Symbol;
+use beacon_core::{group_offset, Symbol, GROUP_PITCH_M};
 
 use crate::moments::Moments;
 use crate::Error;
@@ -63,7 +63,7 @@ impl Reference {
 
     /// Symbol `1` rendered with `p` (see the module documentation).
     pub fn render(p: &ReferenceParams) -> Reference {
-        let pitch = 0.015 * p.focal_px / p.distance_m;
+        let pitch = GROUP_PITCH_M * p.focal_px / p.distance_m;
         let sigma = p.psf_sigma_px.max(1e-3);
         let size = (2.0 * (2.25 * pitch + 3.0 * sigma).ceil() + 1.0).clamp(3.0, 255.0) as usize;
         let half = (size as f64 - 1.0) / 2.0;
@@ -77,8 +77,8 @@ impl Reference {
                 if !on {
                     continue;
                 }
-                let gx = (c as f64 - 1.5) * pitch;
-                let gy = (r as f64 - 1.5) * pitch;
+                let [ox, oy] = group_offset(r, c);
+                let (gx, gy) = (ox * pitch, oy * pitch);
                 // Pixel-integrated Gaussian: differences of erf at the pixel edges.
                 let edge = |i: usize, g: f64| 0.5 * libm::erf((i as f64 - 0.5 - half - g) / s2);
                 for i in 0..size {
