@@ -84,10 +84,15 @@ impl Lens {
         lens.r2_max = r_fold * r_fold;
         let rd_fold = r_fold * lens.radial(r_fold * r_fold);
         let (w, h) = (f64::from(width), f64::from(height));
-        let corner = [(-0.5, -0.5), (w - 0.5, -0.5), (-0.5, h - 0.5), (w - 0.5, h - 0.5)]
-            .iter()
-            .map(|&(u, v)| ((u - cx) / focal).hypot((v - cy) / focal))
-            .fold(0.0, f64::max);
+        let corner = [
+            (-0.5, -0.5),
+            (w - 0.5, -0.5),
+            (-0.5, h - 0.5),
+            (w - 0.5, h - 0.5),
+        ]
+        .iter()
+        .map(|&(u, v)| ((u - cx) / focal).hypot((v - cy) / focal))
+        .fold(0.0, f64::max);
         // Tangential terms shift a point by at most about 3 (|p1| + |p2|) r^2.
         let tangential = 3.0 * (d.p1.abs() + d.p2.abs()) * r_fold * r_fold;
         if rd_fold - tangential < corner * 1.02 {
@@ -187,8 +192,15 @@ mod tests {
 
     #[test]
     fn pinhole_is_unchanged_and_distortion_moves_the_corners_in() {
-        let plain = Lens::new(2000.0, 799.5, 599.5, DistortionConfig::default(), 1600, 1200)
-            .unwrap();
+        let plain = Lens::new(
+            2000.0,
+            799.5,
+            599.5,
+            DistortionConfig::default(),
+            1600,
+            1200,
+        )
+        .unwrap();
         assert!(plain.is_pinhole());
         assert_eq!(
             plain.project(0.3, -0.2, 5.0),

@@ -38,6 +38,7 @@ pub mod scenario;
 pub mod scene;
 pub mod sensor;
 pub mod sensors;
+pub mod stress;
 
 pub use error::SimError;
 pub use render::{BeaconTruth, FrameTruth, Pose, Scratch, SimFrames, Simulator};

@@ -2,7 +2,7 @@
 
 use nalgebra::Vector3;
 
-use crate::road::Road;
+use crate::road::{Motion, Road};
 use crate::scenario::OccluderConfig;
 
 /// An occluder placed at one instant: a box standing on the ground, aligned with the road.
@@ -19,14 +19,15 @@ pub struct PlacedBox {
 }
 
 impl PlacedBox {
-    /// Where occluder `o` is at time `t` (s), `None` while it is not active.
-    pub fn of(o: &OccluderConfig, road: &Road, t: f64) -> Option<PlacedBox> {
+    /// Where occluder `o`, moving by `motion` (its speed profile), is at time `t` (s);
+    /// `None` while it is not active.
+    pub fn of(o: &OccluderConfig, motion: &Motion, road: &Road, t: f64) -> Option<PlacedBox> {
         if let Some([a, b]) = o.active_s {
             if t < a || t > b {
                 return None;
             }
         }
-        let s = o.start_s_m + o.speed_mps * t;
+        let s = o.start_s_m + motion.at(t).1;
         let [x, y] = road.point(s, o.lane_offset_m);
         Some(PlacedBox {
             centre: [x, y],
@@ -77,17 +78,18 @@ pub fn blocked(boxes: &[PlacedBox], a: &Vector3<f64>, b: &Vector3<f64>) -> bool 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scenario::RoadConfig;
+    use crate::scenario::{RoadConfig, SpeedProfile};
 
     #[test]
     fn a_truck_ahead_hides_what_is_behind_it_only() {
         let road = Road::new(&RoadConfig::default());
         let truck = OccluderConfig {
             start_s_m: 20.0,
-            speed_mps: 5.0,
+            speed: SpeedProfile::Constant { speed_mps: 5.0 },
             ..OccluderConfig::default()
         };
-        let bx = PlacedBox::of(&truck, &road, 2.0).unwrap();
+        let motion = Motion::new(&truck.speed);
+        let bx = PlacedBox::of(&truck, &motion, &road, 2.0).unwrap();
         assert_eq!(bx.centre, [30.0, 0.0]);
         let cam = Vector3::new(0.0, 0.0, 1.4);
         // Straight ahead behind the truck, low enough: hidden.
@@ -102,8 +104,8 @@ mod tests {
             active_s: Some([1.0, 3.0]),
             ..truck
         };
-        assert!(PlacedBox::of(&timed, &road, 0.5).is_none());
-        assert!(PlacedBox::of(&timed, &road, 2.5).is_some());
+        assert!(PlacedBox::of(&timed, &motion, &road, 0.5).is_none());
+        assert!(PlacedBox::of(&timed, &motion, &road, 2.5).is_some());
         assert!(blocked(&[bx], &cam, &Vector3::new(80.0, 0.5, 2.0)));
         assert!(!blocked(&[], &cam, &Vector3::new(80.0, 0.5, 2.0)));
     }

@@ -1,13 +1,34 @@
 //! The built-in scenarios: the paper's standstill and drive, the localization street and its
 //! hard variant with the field nuisances.
 
-use beacon_core::{Codebook, CodebookParams, PAPER_IDS};
+use beacon_core::{Codebook, CodebookParams, Id, PAPER_IDS};
 
-use crate::road::Road;
+use crate::road::{Motion, Road};
 use crate::scenario::{
-    BeaconConfig, Lighting, MountConfig, RoadConfig, RoadSegment, Scenario, SceneConfig,
-    SpeedProfile, TrajectoryConfig,
+    BeaconConfig, DistortionConfig, Lighting, MountConfig, OccluderConfig, RoadConfig, RoadSegment,
+    Scenario, SceneConfig, SpeedProfile, TrajectoryConfig,
 };
+
+/// A valid identifier one bit away from `id` that is no rotation of any of `listed` (the
+/// unlisted neighbour of issue 12: decoded without an error it differs from `id` in one bit).
+pub fn one_bit_away(id: &Id, listed: &[Id]) -> Option<Id> {
+    (0..id.len()).rev().find_map(|bit| {
+        let word = id.word() ^ (1 << bit);
+        Id::new(word, id.len())
+            .ok()
+            .filter(|c| listed.iter().all(|l| !l.same_beacon(c)))
+    })
+}
+
+/// A valid 12-bit identifier at cyclic distance at least 3 from every one of `listed`
+/// (a beacon of another deployment), the smallest such word.
+pub fn unlisted_far_from(listed: &[Id]) -> Option<Id> {
+    (1u16..1 << 12).find_map(|w| {
+        Id::new(w, 12)
+            .ok()
+            .filter(|c| listed.iter().all(|l| l.cyclic_distance(c) >= 3))
+    })
+}
 
 /// Loop phase of beacon `k` in a preset: spread over the loop so that no two beacons switch
 /// together.
@@ -152,6 +173,117 @@ impl Scenario {
             ..Scenario::default()
         }
     }
+
+    /// The street of [`Scenario::street`] (same road, listed beacons and drive) with the field
+    /// nuisances of a real deployment:
+    ///
+    /// - camera: rolling shutter (8 us a row, the 1200 rows read out in 9.6 ms), motion blur,
+    ///   mild barrel distortion with decentring (`k1 = -0.08`, `k2 = 0.02`,
+    ///   `p1 = 2e-4`, `p2 = -1.5e-4`: 14 px at the image corners);
+    /// - sensor: five times the hot pixels (1e-4, mean 12 DN), about six stuck pixels,
+    ///   blooming (30 % of the charge above the full well spills along the column);
+    /// - beacons: clocks off by -3 % to +3 % (cheap oscillators), every fifth one drifting by
+    ///   +-50 ppm/s; three beacons that are not in the deployment list (one a single bit away
+    ///   from a listed identifier, one of another road, one unconfigured);
+    /// - occluders: a truck ahead in the lane from 3 s to 12 s, five oncoming trucks, five
+    ///   vans parked at the kerb.
+    pub fn street_hard(lighting: Lighting) -> Scenario {
+        let mut sc = Scenario::street(lighting);
+        sc.name = "street-hard".into();
+        sc.camera.line_time_us = 8.0;
+        sc.camera.motion_blur = true;
+        sc.camera.distortion = DistortionConfig {
+            k1: -0.08,
+            k2: 0.02,
+            p1: 2e-4,
+            p2: -1.5e-4,
+            k3: 0.0,
+        };
+        sc.sensor.hot_pixel_fraction = 1e-4;
+        sc.sensor.hot_pixel_mean_dn = 12.0;
+        sc.sensor.stuck_pixel_fraction = 3e-6;
+        sc.sensor.blooming = 0.3;
+        const CLOCK_PCT: [f64; 12] = [
+            -3.0, 2.0, -1.0, 3.0, 0.5, -2.0, 1.0, -2.5, 2.5, -0.5, 1.5, -1.5,
+        ];
+        for (k, b) in sc.beacons.iter_mut().enumerate() {
+            b.clock_offset_pct = CLOCK_PCT[k % CLOCK_PCT.len()];
+            if k % 5 == 2 {
+                b.clock_drift_ppm_per_s = if k % 2 == 0 { 50.0 } else { -50.0 };
+            }
+        }
+        let listed: Vec<Id> = sc
+            .beacons
+            .iter()
+            .filter_map(|b| Id::parse(&b.id).ok())
+            .collect();
+        let geometry = Road::new(&sc.road);
+        let place = |s: f64, lateral: f64, height: f64| {
+            let p = geometry.point(s, lateral);
+            [p[0], p[1], height]
+        };
+        let near = one_bit_away(&listed[6], &listed).expect("a 12-bit id has a valid neighbour");
+        let other = unlisted_far_from(&listed).expect("the 12-bit space has unlisted ids");
+        let n = sc.beacons.len();
+        sc.beacons.push(BeaconConfig {
+            listed: false,
+            phase_ms: preset_phase_ms(n),
+            clock_offset_pct: 1.2,
+            ..BeaconConfig::new(&near.to_string(), place(260.0, 6.5, 4.0))
+        });
+        sc.beacons.push(BeaconConfig {
+            listed: false,
+            phase_ms: preset_phase_ms(n + 1),
+            clock_offset_pct: -0.8,
+            ..BeaconConfig::new(&other.to_string(), place(540.0, -6.5, 3.0))
+        });
+        sc.beacons.push(BeaconConfig {
+            unconfigured: true,
+            listed: false,
+            phase_ms: preset_phase_ms(n + 2),
+            ..BeaconConfig::new("", place(780.0, 6.0, 3.0))
+        });
+        let ego = Motion::new(&sc.trajectory.speed);
+        let truck = |start_s_m: f64, lane_offset_m: f64, speed: SpeedProfile| OccluderConfig {
+            start_s_m,
+            lane_offset_m,
+            speed,
+            ..OccluderConfig::default()
+        };
+        // A truck leaving with the ego vehicle, 28 m ahead, slower at the top; it turns off
+        // at 12 s.
+        sc.occluders.push(OccluderConfig {
+            active_s: Some([3.0, 12.0]),
+            ..truck(
+                28.0,
+                sc.trajectory.lane_offset_m,
+                SpeedProfile::Accelerate {
+                    start_mps: 0.0,
+                    accel_mps2: 1.5,
+                    max_mps: 12.5,
+                },
+            )
+        });
+        // Oncoming trucks in the other lane, meeting the ego vehicle at these times.
+        for t_meet in [8.0, 20.0, 33.0, 47.0, 60.0] {
+            let s_meet = ego.at(t_meet).1;
+            sc.occluders.push(truck(
+                s_meet + 12.0 * t_meet,
+                1.75,
+                SpeedProfile::Constant { speed_mps: -12.0 },
+            ));
+        }
+        // Vans parked at the right kerb, between beacons.
+        for s in [100.0, 300.0, 420.0, 610.0, 850.0] {
+            sc.occluders.push(OccluderConfig {
+                length_m: 5.5,
+                width_m: 2.0,
+                height_m: 2.4,
+                ..truck(s, -4.3, SpeedProfile::Constant { speed_mps: 0.0 })
+            });
+        }
+        sc
+    }
 }
 
 #[cfg(test)]
@@ -164,6 +296,7 @@ mod tests {
             Scenario::standstill(100.0, 5.0, Lighting::Day),
             Scenario::drive(Lighting::Night),
             Scenario::street(Lighting::Day),
+            Scenario::street_hard(Lighting::Night),
         ] {
             let text = sc.to_toml_string();
             let back = Scenario::from_toml_str(&text).unwrap();

@@ -13,7 +13,7 @@ use crate::occlusion::{blocked, PlacedBox};
 use crate::optics::{emission, PointSource, Psf, Radiometry, Rect};
 use crate::rng::{hash3, mix64, NormalTable, SplitMix, GOLDEN};
 use crate::road::{Motion, Road};
-use crate::scenario::{DefectKind, Scenario};
+use crate::scenario::{DefectKind, Scenario, SpeedProfile};
 use crate::scenario::{StreetLampConfig, SunConfig};
 use crate::scene::{Background, Glint, Lamp, Layout, Vehicle, PROFILE_HALF, TEX_SIZE};
 use crate::sensor::{LevelTables, Sensor, EXACT, LEVELS, LUT_SIZE};
@@ -205,10 +205,7 @@ struct SunSpot {
 
 #[derive(Debug, Clone, Copy)]
 enum Kind {
-    Points {
-        start: usize,
-        len: usize,
-    },
+    Points { start: usize, len: usize },
     Ellipse(Ellipse),
     Sun(SunSpot),
 }
@@ -271,6 +268,8 @@ pub struct Simulator {
     mount_r: Rotation3<f64>,
     road: Road,
     motion: Motion,
+    /// The occluders' motions along the road.
+    occluder_motion: Vec<Motion>,
     vib_phases: Vec<(f64, f64)>,
     beacons: Vec<BeaconModel>,
     radiometry: Radiometry,
@@ -311,6 +310,47 @@ fn non_negative(field: &str, v: f64) -> Result<f64, SimError> {
     } else {
         Err(SimError::invalid(field, v, "must be zero or positive"))
     }
+}
+
+/// Checks a speed profile; `signed` allows negative speeds (oncoming traffic).
+fn validate_speed(field: &str, speed: &SpeedProfile, signed: bool) -> Result<(), SimError> {
+    let speed_ok = |f: String, v: f64| {
+        if signed {
+            finite(&f, v).map(|_| ())
+        } else {
+            non_negative(&f, v).map(|_| ())
+        }
+    };
+    match speed {
+        SpeedProfile::Constant { speed_mps } => {
+            speed_ok(format!("{field}.speed_mps"), *speed_mps)?;
+        }
+        SpeedProfile::Accelerate {
+            start_mps,
+            accel_mps2,
+            max_mps,
+        } => {
+            speed_ok(format!("{field}.start_mps"), *start_mps)?;
+            non_negative(&format!("{field}.accel_mps2"), *accel_mps2)?;
+            speed_ok(format!("{field}.max_mps"), *max_mps)?;
+        }
+        SpeedProfile::Points { points } => {
+            let mut prev = f64::NEG_INFINITY;
+            for (k, p) in points.iter().enumerate() {
+                finite(&format!("{field}.points[{k}][0]"), p[0])?;
+                speed_ok(format!("{field}.points[{k}][1]"), p[1])?;
+                if p[0] <= prev {
+                    return Err(SimError::invalid(
+                        format!("{field}.points[{k}][0]"),
+                        p[0],
+                        "times must increase",
+                    ));
+                }
+                prev = p[0];
+            }
+        }
+    }
+    Ok(())
 }
 
 fn validate(sc: &Scenario) -> Result<(), SimError> {
@@ -493,9 +533,7 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
             b.clock_drift_ppm_per_s,
         )?;
         // The rate error must stay well away from a stopped or reversed clock.
-        let end = b.clock_ppm
-            + 1e4 * b.clock_offset_pct
-            + b.clock_drift_ppm_per_s * sc.duration_s;
+        let end = b.clock_ppm + 1e4 * b.clock_offset_pct + b.clock_drift_ppm_per_s * sc.duration_s;
         if end.abs() >= 300_000.0 {
             return Err(SimError::invalid(
                 format!("beacons[{k}].clock_drift_ppm_per_s"),
@@ -518,7 +556,7 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
     for (k, o) in sc.occluders.iter().enumerate() {
         finite(&format!("occluders[{k}].start_s_m"), o.start_s_m)?;
         finite(&format!("occluders[{k}].lane_offset_m"), o.lane_offset_m)?;
-        finite(&format!("occluders[{k}].speed_mps"), o.speed_mps)?;
+        validate_speed(&format!("occluders[{k}].speed"), &o.speed, true)?;
         positive(&format!("occluders[{k}].length_m"), o.length_m)?;
         positive(&format!("occluders[{k}].width_m"), o.width_m)?;
         positive(&format!("occluders[{k}].height_m"), o.height_m)?;
@@ -544,35 +582,7 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
     }
     finite("trajectory.start_s_m", sc.trajectory.start_s_m)?;
     finite("trajectory.lane_offset_m", sc.trajectory.lane_offset_m)?;
-    match &sc.trajectory.speed {
-        crate::scenario::SpeedProfile::Constant { speed_mps } => {
-            non_negative("trajectory.speed.speed_mps", *speed_mps)?;
-        }
-        crate::scenario::SpeedProfile::Accelerate {
-            start_mps,
-            accel_mps2,
-            max_mps,
-        } => {
-            non_negative("trajectory.speed.start_mps", *start_mps)?;
-            non_negative("trajectory.speed.accel_mps2", *accel_mps2)?;
-            non_negative("trajectory.speed.max_mps", *max_mps)?;
-        }
-        crate::scenario::SpeedProfile::Points { points } => {
-            let mut prev = f64::NEG_INFINITY;
-            for (k, p) in points.iter().enumerate() {
-                finite(&format!("trajectory.speed.points[{k}][0]"), p[0])?;
-                non_negative(&format!("trajectory.speed.points[{k}][1]"), p[1])?;
-                if p[0] <= prev {
-                    return Err(SimError::invalid(
-                        format!("trajectory.speed.points[{k}][0]"),
-                        p[0],
-                        "times must increase",
-                    ));
-                }
-                prev = p[0];
-            }
-        }
-    }
+    validate_speed("trajectory.speed", &sc.trajectory.speed, false)?;
     let v = &sc.vibration;
     for (f, x) in [
         ("vibration.pitch_rms_deg_idle", v.pitch_rms_deg_idle),
@@ -726,7 +736,11 @@ impl Simulator {
                 clock_drift: b.clock_drift_ppm_per_s * 1e-15,
                 listed: b.listed && !b.unconfigured,
                 unconfigured: b.unconfigured,
-                hidden_ns: b.hidden_s.iter().map(|w| [w[0] * 1e9, w[1] * 1e9]).collect(),
+                hidden_ns: b
+                    .hidden_s
+                    .iter()
+                    .map(|w| [w[0] * 1e9, w[1] * 1e9])
+                    .collect(),
                 position,
                 normal,
                 right,
@@ -766,9 +780,7 @@ impl Simulator {
                 (idx, dn.round().clamp(1.0, 255.0) as u8)
             })
             .collect();
-        let n_stuck = (f64::from(width)
-            * f64::from(height)
-            * scenario.sensor.stuck_pixel_fraction)
+        let n_stuck = (f64::from(width) * f64::from(height) * scenario.sensor.stuck_pixel_fraction)
             .round() as usize;
         let mut stuck_rng = SplitMix::new(seed, 0x57c4);
         let stuck_dn = scenario.sensor.stuck_pixel_dn.round() as u8;
@@ -807,6 +819,11 @@ impl Simulator {
             mount_r,
             road,
             motion,
+            occluder_motion: scenario
+                .occluders
+                .iter()
+                .map(|o| Motion::new(&o.speed))
+                .collect(),
             vib_phases,
             beacons,
             radiometry,
@@ -1289,8 +1306,8 @@ impl Simulator {
             let cos_theta = b.normal.dot(&to_cam) / d;
             bt.in_view = bt.pixel.is_some() && cos_theta > 0.0;
             // Symbol shown during the exposure: at most one edge inside 100 us.
-            let tb0 = (t0 * b.clock_scale).round().max(0.0) as u64;
-            let tb1 = ((t0 + self.exposure_ns) * b.clock_scale).round().max(0.0) as u64;
+            let tb0 = b.local_ns(t0).round().max(0.0) as u64;
+            let tb1 = b.local_ns(t0 + self.exposure_ns).round().max(0.0) as u64;
             let s0 = symbol_at(&b.id, &b.code, tb0);
             let edge = b.code.next_edge_after(tb0);
             let (f0, s1) = if edge < tb1 && tb1 > tb0 {
@@ -1384,7 +1401,8 @@ impl Simulator {
             self.scenario
                 .occluders
                 .iter()
-                .filter_map(|o| PlacedBox::of(o, &self.road, t_ns * 1e-9)),
+                .zip(&self.occluder_motion)
+                .filter_map(|(o, m)| PlacedBox::of(o, m, &self.road, t_ns * 1e-9)),
         );
     }
 
@@ -1421,8 +1439,15 @@ impl Simulator {
         for r in 0..GRID {
             for c in 0..GRID {
                 let bit = 1u16 << (GRID * r + c);
-                let wgt = if Symbol::One.mask() & bit != 0 { one } else { 0.0 }
-                    + if Symbol::Zero.mask() & bit != 0 { 1.0 - one } else { 0.0 };
+                let wgt = if Symbol::One.mask() & bit != 0 {
+                    one
+                } else {
+                    0.0
+                } + if Symbol::Zero.mask() & bit != 0 {
+                    1.0 - one
+                } else {
+                    0.0
+                };
                 if wgt <= 0.0 {
                     continue;
                 }
@@ -1471,7 +1496,10 @@ impl Simulator {
             return;
         }
         for j in 0..n {
-            let (ta, tb) = (t + e * j as f64 / n as f64, t + e * (j + 1) as f64 / n as f64);
+            let (ta, tb) = (
+                t + e * j as f64 / n as f64,
+                t + e * (j + 1) as f64 / n as f64,
+            );
             let mid = 0.5 * (ta + tb);
             let g = self.geometry_at(g0.index, mid, false);
             self.place_boxes(mid, boxes);
@@ -1554,8 +1582,14 @@ impl Simulator {
             // MOTION_STEP_PX of where it is at the band's own time, and single rows where the
             // pattern changes between rows (an edge inside some rows' exposure).
             let speed = {
-                let a = self.project(&self.geometry_at(g0.index, t_row - 8.0 * l, false), &b.position);
-                let z = self.project(&self.geometry_at(g0.index, t_row + 8.0 * l, false), &b.position);
+                let a = self.project(
+                    &self.geometry_at(g0.index, t_row - 8.0 * l, false),
+                    &b.position,
+                );
+                let z = self.project(
+                    &self.geometry_at(g0.index, t_row + 8.0 * l, false),
+                    &b.position,
+                );
                 match (a, z) {
                     (Some(a), Some(z)) => (z.0 - a.0).hypot(z.1 - a.1) / 16.0,
                     _ => 0.0,
@@ -1967,7 +2001,13 @@ impl Simulator {
                 }
             }
             if self.blooming > 0.0 {
-                bloom(acc, cw, self.sensor.full_well as f32, self.blooming as f32, carry);
+                bloom(
+                    acc,
+                    cw,
+                    self.sensor.full_well as f32,
+                    self.blooming as f32,
+                    carry,
+                );
             }
             for it in items.iter().filter(|it| cl.contains(it.rect)) {
                 if let Some(k) = it.beacon {

@@ -499,8 +499,8 @@ pub struct HeadlightConfig {
 }
 
 /// A box that hides what is behind it from the camera: a truck ahead in the lane, an
-/// oncoming van, a parked bus. It moves along the road at a constant speed, aligned with the
-/// road's heading, standing on the ground. Its own image is not drawn (its in-band radiance is
+/// oncoming van, a parked bus. It moves along the road with its own speed profile, aligned
+/// with the road's heading, standing on the ground. Its own image is not drawn (its in-band radiance is
 /// close to the background's); it removes the light of every beacon group, lamp, headlight and
 /// glint whose line of sight it cuts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -510,8 +510,8 @@ pub struct OccluderConfig {
     pub start_s_m: f64,
     /// Lateral offset of its centre from the centreline (m, positive left).
     pub lane_offset_m: f64,
-    /// Speed along the road (m/s; negative: oncoming; 0: parked).
-    pub speed_mps: f64,
+    /// Speed along the road over time (negative speeds: oncoming; default: parked).
+    pub speed: SpeedProfile,
     /// Length along the road (m).
     pub length_m: f64,
     /// Width across the road (m).
@@ -529,7 +529,7 @@ impl Default for OccluderConfig {
         OccluderConfig {
             start_s_m: 0.0,
             lane_offset_m: 0.0,
-            speed_mps: 0.0,
+            speed: SpeedProfile::Constant { speed_mps: 0.0 },
             length_m: 8.0,
             width_m: 2.5,
             height_m: 3.6,

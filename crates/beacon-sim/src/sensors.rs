@@ -218,7 +218,10 @@ pub(crate) fn validate(c: &SensorsConfig) -> Result<(), SimError> {
         ));
     }
     sigma("sensors.odometry.speed_noise_mps", o.speed_noise_mps)?;
-    sigma("sensors.odometry.yaw_rate_noise_rad_s", o.yaw_rate_noise_rad_s)?;
+    sigma(
+        "sensors.odometry.yaw_rate_noise_rad_s",
+        o.yaw_rate_noise_rad_s,
+    )?;
     let i = &c.imu;
     sigma("sensors.imu.gyro_noise_rad_s", i.gyro_noise_rad_s)?;
     sigma("sensors.imu.gyro_bias_rad_s", i.gyro_bias_rad_s)?;
@@ -445,10 +448,8 @@ impl Simulator {
         }
         let var_h = c.wander_m * c.wander_m + c.noise_m * c.noise_m;
         let var_v = var_h * c.vertical_factor * c.vertical_factor;
-        let (lat, lon, alt) = enu_to_wgs84(
-            (c.origin_lat_deg, c.origin_lon_deg, c.origin_alt_m),
-            fix,
-        );
+        let (lat, lon, alt) =
+            enu_to_wgs84((c.origin_lat_deg, c.origin_lon_deg, c.origin_alt_m), fix);
         GnssFix {
             t_ns,
             latitude_deg: lat,
@@ -602,7 +603,8 @@ mod tests {
         assert_eq!(gnss.len(), 5);
         assert!(imu.windows(2).all(|w| w[1] - w[0] == 5_000_000));
         let fix = sim.gnss(3);
-        let err = (fix.local_m[0] - fix.true_local_m[0]).hypot(fix.local_m[1] - fix.true_local_m[1]);
+        let err =
+            (fix.local_m[0] - fix.true_local_m[0]).hypot(fix.local_m[1] - fix.true_local_m[1]);
         assert!(err < 8.0, "{fix:?}");
         let o = sim.scenario().sensors.gnss.clone();
         let back = wgs84_to_enu(

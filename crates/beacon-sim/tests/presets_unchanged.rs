@@ -51,18 +51,42 @@ fn presets() -> Vec<(&'static str, Scenario, Vec<usize>)> {
             Scenario::standstill(40.0, 10.0, Lighting::Night),
             vec![0, 333],
         ),
-        ("drive day", Scenario::drive(Lighting::Day), vec![0, 1100, 2269]),
-        ("drive night", Scenario::drive(Lighting::Night), vec![5, 1500]),
-        ("street day", Scenario::street(Lighting::Day), vec![0, 3000, 6899]),
-        ("street night", Scenario::street(Lighting::Night), vec![1, 4321]),
+        (
+            "drive day",
+            Scenario::drive(Lighting::Day),
+            vec![0, 1100, 2269],
+        ),
+        (
+            "drive night",
+            Scenario::drive(Lighting::Night),
+            vec![5, 1500],
+        ),
+        (
+            "street day",
+            Scenario::street(Lighting::Day),
+            vec![0, 3000, 6899],
+        ),
+        (
+            "street night",
+            Scenario::street(Lighting::Night),
+            vec![1, 4321],
+        ),
     ]
 }
 
 #[test]
 fn presets_render_as_before() {
     let want: &[(&str, u64, u64)] = &[
-        ("standstill 100 m day", 0x9d04_0ea0_3809_6c82, 0x9fe3_e74f_f5ba_1323),
-        ("standstill 40 m night", 0x53be_55d7_f883_cb56, 0xa6d0_2fa0_4d38_9b86),
+        (
+            "standstill 100 m day",
+            0x9d04_0ea0_3809_6c82,
+            0x9fe3_e74f_f5ba_1323,
+        ),
+        (
+            "standstill 40 m night",
+            0x53be_55d7_f883_cb56,
+            0xa6d0_2fa0_4d38_9b86,
+        ),
         ("drive day", 0xa8d1_b1a9_c3b8_e442, 0xf1c7_daee_844d_76d5),
         ("drive night", 0x6fd4_d521_7f16_b595, 0x27e4_986a_20e9_02a5),
         ("street day", 0xed47_77ca_2501_1731, 0x19d0_c365_828b_6905),

@@ -1,0 +1,327 @@
+//! The stress cases of issue 12: one scenario per field nuisance that the decoder must
+//! survive, with the deployment list to decode it with and what is expected, for
+//! `irbeacon eval stress`.
+//!
+//! ```
+//! let cases = beacon_sim::stress::cases();
+//! assert!(cases.iter().any(|c| c.name == "clock+5pct-80m"));
+//! for c in &cases {
+//!     // decode a capture of `c.scenario` (seed `c.seed`) with `--ids c.ids.join(",")`
+//!     // and `--bit-period c.bit_period_ms`, then judge it against `c.expect`.
+//!     assert!(!c.ids.is_empty() && c.expect.max_wrong_identifications == 0);
+//! }
+//! ```
+//!
+//! Scoring, for the eval: a *wrong identification* is a recognition naming an identifier on
+//! a track of a beacon with another identifier (rotations are the same beacon), or naming
+//! anything on a track of an unlisted or unconfigured beacon (the truth's `listed` and
+//! `unconfigured`) or of no beacon at all. A beacon *comes into view* at the first frame in
+//! which the truth has it `in_view` within `expect.name_range_m`.
+
+use beacon_core::{Id, PAPER_IDS};
+use serde::{Deserialize, Serialize};
+
+use crate::presets::one_bit_away;
+use crate::scenario::{BeaconConfig, DefectConfig, DefectKind, Lighting, Scenario};
+
+/// What a decoder must achieve on a stress case.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Expectation {
+    /// Wrong identifications allowed (0 in every case: naming the wrong pole is worse than
+    /// naming none).
+    pub max_wrong_identifications: usize,
+    /// Every listed beacon is first named within this many seconds of coming into view
+    /// within `name_range_m` (`None`: not judged).
+    pub name_within_s: Option<f64>,
+    /// Range within which a listed beacon must be named (m).
+    pub name_range_m: f64,
+    /// Error bits allowed on the tracks of each listed beacon (the paper's count; `None`: not
+    /// judged).
+    pub max_error_bits: Option<usize>,
+    /// Identifiers whose tracks must carry at least this share of correct bits.
+    pub min_correct_bits: Vec<(String, f64)>,
+}
+
+impl Expectation {
+    /// The issue's requirements for every case: no wrong identification, every listed
+    /// beacon within 110 m named within 1.5 s.
+    pub fn base() -> Expectation {
+        Expectation {
+            max_wrong_identifications: 0,
+            name_within_s: Some(1.5),
+            name_range_m: 110.0,
+            max_error_bits: None,
+            min_correct_bits: Vec::new(),
+        }
+    }
+
+    /// The base requirements and no error bit at all.
+    pub fn error_free() -> Expectation {
+        Expectation {
+            max_error_bits: Some(0),
+            ..Expectation::base()
+        }
+    }
+}
+
+/// One stress case.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StressCase {
+    /// Short name (`clock-5pct-80m`), usable as a file name.
+    pub name: String,
+    /// What the case exercises and why it is realistic.
+    pub description: String,
+    /// The scenario to render.
+    pub scenario: Scenario,
+    /// The seed to render it with.
+    pub seed: u64,
+    /// The deployment list to decode with (`--ids`): the listed beacons, plus the paper's
+    /// identifiers where the scene has fewer, so that the open-set guard has neighbours.
+    pub ids: Vec<String>,
+    /// Nominal bit period to decode with (`--bit-period`, ms).
+    pub bit_period_ms: f64,
+    /// What is expected.
+    pub expect: Expectation,
+}
+
+/// Seconds of the standstill cases.
+const STANDSTILL_S: f64 = 8.0;
+
+fn standstill(distance_m: f64, lighting: Lighting) -> Scenario {
+    Scenario::standstill(distance_m, STANDSTILL_S, lighting)
+}
+
+/// The deployment list of a scenario: its listed beacons, then the paper's identifiers.
+fn deployment(sc: &Scenario) -> Vec<String> {
+    let mut ids = sc.listed_ids();
+    for p in PAPER_IDS {
+        if !ids.iter().any(|i| i == p) {
+            ids.push(p.to_string());
+        }
+    }
+    ids
+}
+
+fn case(name: &str, description: &str, scenario: Scenario, expect: Expectation) -> StressCase {
+    let mut scenario = scenario;
+    scenario.name = name.into();
+    StressCase {
+        name: name.into(),
+        description: description.into(),
+        ids: deployment(&scenario),
+        bit_period_ms: 70.0,
+        seed: 1,
+        scenario,
+        expect,
+    }
+}
+
+/// Horizontal offset (px) from a beacon's centre that puts a pixel 3 px beyond the right
+/// edge of its blob (the 8-connected pixels above 5 DN) at 75 m by day: the blob reaches 2 px
+/// right of its centre pixel in about half of the frames and 1 px in the others (then the
+/// gap is 4 px), as the test `hot_pixel_is_three_pixels_from_the_blob` measures.
+pub const HOT_PIXEL_OFFSET_75M_PX: f64 = 5.0;
+
+/// The stress cases, in a fixed order.
+pub fn cases() -> Vec<StressCase> {
+    let mut out = Vec::new();
+    for pct in [-5.0, -3.0, 3.0, 5.0] {
+        let mut sc = standstill(80.0, Lighting::Day);
+        sc.beacons[0].clock_offset_pct = pct;
+        let name = format!("clock{pct:+}pct-80m");
+        out.push(case(
+            &name,
+            &format!(
+                "standstill at 80 m, the beacon's clock {pct:+} % off (bit period {:.2} ms): \
+                 an RC oscillator or a beacon configured with another period",
+                70.0 / (1.0 + pct / 100.0)
+            ),
+            sc,
+            Expectation::error_free(),
+        ));
+    }
+    {
+        let mut sc = standstill(80.0, Lighting::Day);
+        sc.beacons[0].clock_offset_pct = -2.0;
+        sc.beacons[0].clock_drift_ppm_per_s = 500.0;
+        out.push(case(
+            "clock-drift-80m",
+            "standstill at 80 m, the clock drifting from -2 % to +0.4 % in 8 s (a beacon \
+             warming up in the sun)",
+            sc,
+            Expectation::base(),
+        ));
+    }
+    {
+        let mut sc = standstill(80.0, Lighting::Night);
+        sc.beacons[0].bit_period_ms = 50.0;
+        let mut c = case(
+            "period-50ms-80m",
+            "standstill at 80 m at night, the beacon set to 50 ms bits (`beacon set-period`), \
+             decoded with the nominal 50 ms",
+            sc,
+            Expectation::error_free(),
+        );
+        c.bit_period_ms = 50.0;
+        out.push(c);
+    }
+    {
+        let mut sc = standstill(75.0, Lighting::Day);
+        sc.sensor.defects.push(DefectConfig {
+            kind: DefectKind::Hot,
+            level_dn: 65.0,
+            pixel: None,
+            near_beacon: Some(0),
+            offset_px: [HOT_PIXEL_OFFSET_75M_PX, 0.0],
+        });
+        out.push(case(
+            "hot-pixel-3px-75m",
+            "standstill at 75 m, a hot pixel of 65 DN 3 px to the right of the beacon's blob",
+            sc,
+            Expectation::error_free(),
+        ));
+    }
+    {
+        let mut sc = standstill(15.0, Lighting::Day);
+        sc.camera.exposure_us = 1000.0;
+        sc.sensor.blooming = 0.3;
+        out.push(case(
+            "saturated-15m-1ms",
+            "standstill at 15 m with a 1 ms exposure: the blob saturates (255 DN plateau, \
+             blooming along the columns)",
+            sc,
+            Expectation::error_free(),
+        ));
+    }
+    {
+        let listed = Id::parse(PAPER_IDS[0]).expect("paper id");
+        let paper: Vec<Id> = PAPER_IDS.iter().filter_map(|s| Id::parse(s).ok()).collect();
+        let near = one_bit_away(&listed, &paper).expect("a neighbour exists");
+        let mut sc = standstill(60.0, Lighting::Day);
+        sc.beacons[0] = BeaconConfig {
+            listed: false,
+            ..BeaconConfig {
+                id: near.to_string(),
+                ..sc.beacons[0].clone()
+            }
+        };
+        out.push(case(
+            "unlisted-one-bit-60m",
+            &format!(
+                "standstill at 60 m, a beacon {near} that is not in the list, one bit away from \
+                 the listed {listed}: it must never be named"
+            ),
+            sc,
+            Expectation::base(),
+        ));
+        let mut sc = standstill(60.0, Lighting::Day);
+        let mut other = sc.beacons[0].clone();
+        other.id = near.to_string();
+        other.listed = false;
+        other.position[1] += 3.0;
+        other.phase_ms = (other.phase_ms + 300.0) % 840.0;
+        sc.beacons.push(other);
+        out.push(case(
+            "unlisted-beside-listed-60m",
+            &format!(
+                "standstill at 60 m, the listed {listed} and 3 m to its left the unlisted \
+                 {near} one bit away: the first named, the second never"
+            ),
+            sc,
+            Expectation::error_free(),
+        ));
+    }
+    {
+        let mut sc = standstill(60.0, Lighting::Night);
+        let mut other = sc.beacons[0].clone();
+        other.unconfigured = true;
+        other.id = String::new();
+        other.position[1] += 3.0;
+        sc.beacons.push(other);
+        out.push(case(
+            "unconfigured-60m",
+            "standstill at 60 m at night, a listed beacon and beside it one showing the \
+             unconfigured pattern (1, 0, 1, 0, ...): never named",
+            sc,
+            Expectation::error_free(),
+        ));
+    }
+    {
+        let mut sc = standstill(60.0, Lighting::Day);
+        sc.beacons[0].hidden_s = vec![[3.0, 4.0]];
+        out.push(case(
+            "occluded-1s-60m",
+            "standstill at 60 m, the beacon hidden from 3.0 s to 4.0 s (a passing vehicle): \
+             its identity should survive the gap",
+            sc,
+            Expectation::base(),
+        ));
+    }
+    {
+        let mut sc = Scenario::drive(Lighting::Day);
+        sc.camera.line_time_us = 8.0;
+        let mut e = Expectation::base();
+        e.min_correct_bits = vec![
+            (PAPER_IDS[1].to_string(), 0.98),
+            (PAPER_IDS[2].to_string(), 0.98),
+        ];
+        out.push(case(
+            "drive-rolling-shutter",
+            "the paper's drive with a rolling shutter (8 us a row, 9.6 ms readout)",
+            sc,
+            e,
+        ));
+    }
+    {
+        let mut sc = Scenario::drive(Lighting::Night);
+        sc.camera.exposure_us = 4000.0;
+        sc.camera.motion_blur = true;
+        out.push(case(
+            "drive-motion-blur-4ms",
+            "the paper's drive at night with a 4 ms exposure integrating the motion and the \
+             vibration (motion blur; near beacons saturate)",
+            sc,
+            Expectation::base(),
+        ));
+    }
+    {
+        let mut sc = Scenario::drive(Lighting::Day);
+        sc.camera.distortion.k1 = -0.2;
+        sc.camera.distortion.k2 = 0.05;
+        sc.camera.distortion.p1 = 5e-4;
+        sc.camera.distortion.p2 = -5e-4;
+        out.push(case(
+            "drive-distortion",
+            "the paper's drive through a wide-angle-like lens (k1 -0.2, k2 0.05, p1 5e-4, \
+             p2 -5e-4: 36 px at the image corners)",
+            sc,
+            Expectation::base(),
+        ));
+    }
+    for fps in [30.0, 60.0] {
+        let mut sc = standstill(60.0, Lighting::Day);
+        sc.camera.fps = fps;
+        out.push(case(
+            &format!("camera-{fps}hz-60m"),
+            &format!("standstill at 60 m seen by a {fps} Hz camera (100 us exposure)"),
+            sc,
+            Expectation::base(),
+        ));
+    }
+    {
+        let mut sc = Scenario::drive(Lighting::Day);
+        sc.camera.fps = 30.0;
+        out.push(case(
+            "drive-30hz",
+            "the paper's drive seen by a 30 Hz camera",
+            sc,
+            Expectation::base(),
+        ));
+    }
+    out
+}
+
+/// The case called `name`.
+pub fn case_named(name: &str) -> Option<StressCase> {
+    cases().into_iter().find(|c| c.name == name)
+}
