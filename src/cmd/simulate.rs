@@ -1,11 +1,13 @@
-//! `irbeacon simulate`: render a scenario (preset or TOML) to an MCAP capture with ground truth.
+//! `irbeacon simulate`: render a scenario (preset, stress case or TOML) to an MCAP capture with
+//! ground truth; camera and defect nuisances can be set from the command line.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use beacon_sim::{FrameTruth, Lighting, Scenario, Simulator};
+use beacon_sim::scenario::{DefectConfig, DefectKind, DistortionConfig};
+use beacon_sim::{stress, FrameTruth, Lighting, Scenario, Simulator};
 use host_decoder::capture::{CaptureWriter, Compression, WriterOptions};
 use rayon::prelude::*;
 
@@ -18,6 +20,9 @@ pub enum Preset {
     Drive,
     /// A 1 km street with a curve and a beacon every 40 m, for localization.
     Street,
+    /// The street with the field nuisances: occluding vehicles, rolling shutter, lens
+    /// distortion, defect pixels, clock errors, unlisted and unconfigured beacons.
+    StreetHard,
 }
 
 /// Chunk compression of the written capture.
@@ -34,12 +39,18 @@ pub enum CompressionArg {
 /// Arguments of `irbeacon simulate`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Built-in scenario (or give `--scenario FILE`).
-    #[arg(value_enum, required_unless_present = "scenario")]
+    /// Built-in scenario (or give `--scenario FILE` or `--stress NAME`).
+    #[arg(value_enum, required_unless_present_any = ["scenario", "stress", "list_stress"])]
     preset: Option<Preset>,
     /// Scenario TOML file (see `--print-scenario` for the format).
-    #[arg(long, value_name = "FILE", conflicts_with = "preset")]
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["preset", "stress"])]
     scenario: Option<PathBuf>,
+    /// The scenario of a stress case of `irbeacon eval stress` (see `--list-stress`).
+    #[arg(long, value_name = "NAME", conflicts_with = "preset")]
+    stress: Option<String>,
+    /// List the stress cases (name, deployment list, what they exercise) and exit.
+    #[arg(long)]
+    list_stress: bool,
     /// Camera-to-beacon distance of the `standstill` preset, in metres (default 40).
     #[arg(long)]
     distance: Option<f64>,
@@ -60,12 +71,103 @@ pub struct Args {
         short,
         long,
         value_name = "FILE",
-        required_unless_present = "print_scenario"
+        required_unless_present_any = ["print_scenario", "list_stress", "calibration"]
     )]
     output: Option<PathBuf>,
     /// Print the scenario as TOML and exit (a starting point for `--scenario`).
     #[arg(long)]
     print_scenario: bool,
+    /// Camera frame rate in frames per second (overrides the scenario's).
+    #[arg(long, value_name = "HZ")]
+    fps: Option<f64>,
+    /// Exposure time in microseconds (overrides the scenario's).
+    #[arg(long, value_name = "US")]
+    exposure_us: Option<f64>,
+    /// Rolling shutter: delay between the exposure starts of consecutive rows (us; 0: global).
+    #[arg(long, value_name = "US")]
+    line_time_us: Option<f64>,
+    /// Integrate the motion over the exposure (motion blur).
+    #[arg(long)]
+    motion_blur: bool,
+    /// Lens distortion `k1,k2,p1,p2[,k3]` (OpenCV `plumb_bob` order).
+    #[arg(long, value_name = "K1,K2,P1,P2[,K3]", allow_hyphen_values = true)]
+    distortion: Option<String>,
+    /// A hot pixel `X,Y,DN` at column X, row Y adding DN (repeatable).
+    #[arg(long, value_name = "X,Y,DN")]
+    hot_pixel: Vec<String>,
+    /// Write the camera calibration (ROS/OpenCV camera YAML: intrinsics and distortion) here.
+    #[arg(long, value_name = "FILE")]
+    calibration: Option<PathBuf>,
+}
+
+fn hot_pixel(arg: &str) -> Result<DefectConfig> {
+    let parts: Vec<&str> = arg.split(',').map(str::trim).collect();
+    let bad = || anyhow::anyhow!("--hot-pixel {arg}: expected X,Y,DN (column, row, 0..=255 DN)");
+    let [x, y, dn] = parts[..] else {
+        return Err(bad());
+    };
+    let (x, y): (i64, i64) = (x.parse().map_err(|_| bad())?, y.parse().map_err(|_| bad())?);
+    let dn: f64 = dn.parse().map_err(|_| bad())?;
+    Ok(DefectConfig {
+        kind: DefectKind::Hot,
+        level_dn: dn,
+        pixel: Some([x, y]),
+        near_beacon: None,
+        offset_px: [0.0; 2],
+    })
+}
+
+/// Applies the camera and defect options to the scenario.
+fn apply_options(a: &Args, sc: &mut Scenario) -> Result<()> {
+    let cam = &mut sc.camera;
+    if let Some(f) = a.fps {
+        cam.fps = f;
+    }
+    if let Some(e) = a.exposure_us {
+        cam.exposure_us = e;
+    }
+    if let Some(l) = a.line_time_us {
+        cam.line_time_us = l;
+    }
+    cam.motion_blur |= a.motion_blur;
+    if let Some(arg) = &a.distortion {
+        let d: Vec<f64> = arg
+            .split(',')
+            .map(|v| v.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .ok()
+            .filter(|d: &Vec<f64>| (4..=5).contains(&d.len()))
+            .ok_or_else(|| {
+                anyhow::anyhow!("--distortion {arg}: expected k1,k2,p1,p2 or k1,k2,p1,p2,k3")
+            })?;
+        cam.distortion = DistortionConfig {
+            k1: d[0],
+            k2: d[1],
+            p1: d[2],
+            p2: d[3],
+            k3: d.get(4).copied().unwrap_or(0.0),
+        };
+    }
+    for h in &a.hot_pixel {
+        sc.sensor.defects.push(hot_pixel(h)?);
+    }
+    Ok(())
+}
+
+fn list_stress() {
+    for c in stress::cases() {
+        println!(
+            "{}
+    {}
+    --ids {}",
+            c.name,
+            c.description,
+            c.ids.join(",")
+        );
+        if c.bit_period_ms != 70.0 {
+            println!("    --bit-period {}", c.bit_period_ms);
+        }
+    }
 }
 
 fn build_scenario(a: &Args) -> Result<Scenario> {
@@ -81,6 +183,24 @@ fn build_scenario(a: &Args) -> Result<Scenario> {
     }
     if a.distance.is_some() && a.preset != Some(Preset::Standstill) {
         bail!("--distance applies to the standstill preset only");
+    }
+    if let Some(name) = &a.stress {
+        if a.night {
+            bail!("--night applies to presets only; stress case {name} sets its own lighting");
+        }
+        let Some(case) = stress::case_named(name) else {
+            let names: Vec<String> = stress::cases().into_iter().map(|c| c.name).collect();
+            bail!(
+                "--stress {name}: no such stress case (there are: {})",
+                names.join(", ")
+            );
+        };
+        let mut sc = case.scenario;
+        if let Some(s) = a.seconds {
+            sc.duration_s = s;
+        }
+        apply_options(a, &mut sc)?;
+        return Ok(sc);
     }
     let mut sc = match (&a.scenario, a.preset) {
         (Some(path), _) => {
@@ -104,26 +224,41 @@ fn build_scenario(a: &Args) -> Result<Scenario> {
         }
         (None, Some(Preset::Drive)) => Scenario::drive(lighting),
         (None, Some(Preset::Street)) => Scenario::street(lighting),
-        (None, None) => bail!("give a preset (standstill, drive, street) or --scenario FILE"),
+        (None, Some(Preset::StreetHard)) => Scenario::street_hard(lighting),
+        (None, None) => bail!(
+            "give a preset (standstill, drive, street, street-hard), --scenario FILE or --stress NAME"
+        ),
     };
     if let Some(s) = a.seconds {
         sc.duration_s = s;
     }
+    apply_options(a, &mut sc)?;
     Ok(sc)
 }
 
 /// Runs the command.
 pub fn run(a: Args) -> Result<ExitCode> {
+    if a.list_stress {
+        list_stress();
+        return Ok(ExitCode::SUCCESS);
+    }
     let scenario = build_scenario(&a)?;
     if a.print_scenario {
         print!("{}", scenario.to_toml_string());
         return Ok(ExitCode::SUCCESS);
     }
-    let Some(output) = a.output.as_ref() else {
-        bail!("give the output capture with -o FILE");
-    };
     let name = scenario.name.clone();
     let sim = Simulator::new(scenario, a.seed).context("cannot set up the simulation")?;
+    if let Some(path) = &a.calibration {
+        std::fs::write(path, sim.calibration().to_ros_yaml("irbeacon"))
+            .with_context(|| format!("cannot write the calibration {}", path.display()))?;
+    }
+    let Some(output) = a.output.as_ref() else {
+        if a.calibration.is_some() {
+            return Ok(ExitCode::SUCCESS);
+        }
+        bail!("give the output capture with -o FILE");
+    };
     let compression = match a.compression {
         CompressionArg::None => Compression::None,
         CompressionArg::Lz4 => Compression::Lz4,

@@ -103,6 +103,130 @@ fn print_scenario_is_a_loadable_preset() {
 }
 
 #[test]
+fn camera_and_defect_options_reach_the_renderer() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = dir.path().join("small.toml");
+    let sc = small_scenario();
+    std::fs::write(&toml, sc.to_toml_string()).unwrap();
+    let out = dir.path().join("nuisances.mcap");
+    let calib = dir.path().join("camera.yaml");
+    simulate(&[
+        "simulate",
+        "--scenario",
+        toml.to_str().unwrap(),
+        "--fps",
+        "50",
+        "--exposure-us",
+        "300",
+        "--line-time-us",
+        "20",
+        "--motion-blur",
+        "--distortion=-0.1,0.02,0.001,-0.001",
+        "--hot-pixel",
+        "5,6,70",
+        "--hot-pixel",
+        "300,200,40",
+        "--calibration",
+        calib.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    let mut want_sc = sc.clone();
+    let cam = &mut want_sc.camera;
+    cam.fps = 50.0;
+    cam.exposure_us = 300.0;
+    cam.line_time_us = 20.0;
+    cam.motion_blur = true;
+    cam.distortion.k1 = -0.1;
+    cam.distortion.k2 = 0.02;
+    cam.distortion.p1 = 0.001;
+    cam.distortion.p2 = -0.001;
+    for (x, y, dn) in [(5, 6, 70.0), (300, 200, 40.0)] {
+        want_sc
+            .sensor
+            .defects
+            .push(beacon_sim::scenario::DefectConfig {
+                kind: beacon_sim::scenario::DefectKind::Hot,
+                level_dn: dn,
+                pixel: Some([x, y]),
+                near_beacon: None,
+                offset_px: [0.0; 2],
+            });
+    }
+    let want = expected(&want_sc, 1);
+    assert_eq!(want.len(), 6);
+    let cap = open_capture(&out, &OpenOptions::default()).unwrap();
+    let mut frames = cap.frames();
+    let mut n = 0;
+    while let Some(f) = frames.next_frame() {
+        let f = f.unwrap();
+        let (t, _, bytes, _) = &want[n];
+        assert_eq!(f.t_ns, *t, "frame {n}");
+        assert_eq!(&f.data[..320 * 240], &bytes[..], "frame {n}");
+        assert!(f.data[6 * 320 + 5] >= 71);
+        n += 1;
+    }
+    assert_eq!(n, 6);
+    let yaml = std::fs::read_to_string(&calib).unwrap();
+    assert!(yaml.contains("image_width: 320"), "{yaml}");
+    assert!(
+        yaml.contains("data: [-0.1, 0.02, 0.001, -0.001, 0.0]"),
+        "{yaml}"
+    );
+}
+
+#[test]
+fn stress_cases_are_listed_and_render_by_name() {
+    let o = irbeacon(&["simulate", "--list-stress"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let list = stdout(&o);
+    for c in beacon_sim::stress::cases() {
+        assert!(list.contains(&c.name), "{list}");
+        assert!(
+            list.contains(&format!("--ids {}", c.ids.join(","))),
+            "{list}"
+        );
+    }
+    let o = irbeacon(&[
+        "simulate",
+        "--stress",
+        "hot-pixel-3px-75m",
+        "--seconds",
+        "2",
+        "--print-scenario",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sc = Scenario::from_toml_str(&stdout(&o)).unwrap();
+    let mut want = beacon_sim::stress::case_named("hot-pixel-3px-75m")
+        .unwrap()
+        .scenario;
+    want.duration_s = 2.0;
+    assert_eq!(sc, want);
+    let o = irbeacon(&["simulate", "street-hard", "--night", "--print-scenario"]);
+    let sc = Scenario::from_toml_str(&stdout(&o)).unwrap();
+    assert_eq!(sc, Scenario::street_hard(beacon_sim::Lighting::Night));
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("case.mcap");
+    simulate(&[
+        "simulate",
+        "--stress",
+        "unconfigured-60m",
+        "--seconds",
+        "0.03",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    let cap = open_capture(&out, &OpenOptions::default()).unwrap();
+    let mut frames = cap.frames();
+    let mut n = 0;
+    while let Some(f) = frames.next_frame() {
+        assert_eq!(f.unwrap().width, 1600);
+        n += 1;
+    }
+    assert_eq!(n, 3);
+}
+
+#[test]
 fn bad_arguments_and_scenarios_exit_2_with_the_reason() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("x.mcap");
@@ -169,6 +293,43 @@ fn bad_arguments_and_scenarios_exit_2_with_the_reason() {
                 "/nonexistent/dir/x.mcap",
             ],
             "/nonexistent/dir/x.mcap",
+        ),
+        (
+            vec!["simulate", "--stress", "no-such-case", "-o", out_s],
+            "clock+5pct-80m",
+        ),
+        (
+            vec!["simulate", "standstill", "--hot-pixel", "3,4", "-o", out_s],
+            "--hot-pixel 3,4",
+        ),
+        (
+            vec![
+                "simulate",
+                "standstill",
+                "--hot-pixel",
+                "3000,4,60",
+                "-o",
+                out_s,
+            ],
+            "sensor.defects[0]",
+        ),
+        (
+            vec![
+                "simulate",
+                "standstill",
+                "--distortion=-0.9,0,0,0",
+                "-o",
+                out_s,
+            ],
+            "camera.distortion",
+        ),
+        (
+            vec!["simulate", "drive", "--line-time-us", "20", "-o", out_s],
+            "camera.line_time_us",
+        ),
+        (
+            vec!["simulate", "drive", "--distortion", "0.1,0.2", "-o", out_s],
+            "--distortion 0.1,0.2",
         ),
     ];
     for (args, needle) in cases {

@@ -10,9 +10,10 @@ use crate::scenario::{
 };
 
 /// A valid identifier one bit away from `id` that is no rotation of any of `listed` (the
-/// unlisted neighbour of issue 12: decoded without an error it differs from `id` in one bit).
+/// unlisted neighbour of issue 12: decoded without an error it differs from `id` in one bit),
+/// the last shown bit flipped first (`000100110010` gives `000100110011`).
 pub fn one_bit_away(id: &Id, listed: &[Id]) -> Option<Id> {
-    (0..id.len()).rev().find_map(|bit| {
+    (0..id.len()).find_map(|bit| {
         let word = id.word() ^ (1 << bit);
         Id::new(word, id.len())
             .ok()

@@ -116,10 +116,10 @@ fn case(name: &str, description: &str, scenario: Scenario, expect: Expectation) 
     }
 }
 
-/// Horizontal offset (px) from a beacon's centre that puts a pixel 3 px beyond the right
-/// edge of its blob (the 8-connected pixels above 5 DN) at 75 m by day: the blob reaches 2 px
-/// right of its centre pixel in about half of the frames and 1 px in the others (then the
-/// gap is 4 px), as the test `hot_pixel_is_three_pixels_from_the_blob` measures.
+/// Horizontal offset (px) from a beacon's centre in frame 0 that puts a pixel 3 px beyond
+/// the right edge of its blob (the pixels above 5 DN) at 75 m by day: 3 px in most frames, 2
+/// or 4 px in some, as the idle vibration moves the blob and not the defect (the test
+/// `hot_pixel_is_three_pixels_from_the_blob` measures it).
 pub const HOT_PIXEL_OFFSET_75M_PX: f64 = 5.0;
 
 /// The stress cases, in a fixed order.
@@ -324,4 +324,92 @@ pub fn cases() -> Vec<StressCase> {
 /// The case called `name`.
 pub fn case_named(name: &str) -> Option<StressCase> {
     cases().into_iter().find(|c| c.name == name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Simulator;
+
+    #[test]
+    fn cases_are_valid_distinct_and_decodable_with_their_lists() {
+        let cases = cases();
+        assert!(cases.len() >= 15);
+        for (k, c) in cases.iter().enumerate() {
+            assert!(
+                cases[k + 1..].iter().all(|o| o.name != c.name),
+                "{} twice",
+                c.name
+            );
+            let sim = Simulator::new(c.scenario.clone(), c.seed)
+                .unwrap_or_else(|e| panic!("{}: {e}", c.name));
+            assert!(sim.frame_count() > 0);
+            for b in &c.scenario.beacons {
+                let listed = b.listed && !b.unconfigured;
+                assert_eq!(c.ids.contains(&b.id), listed, "{}: {}", c.name, b.id);
+            }
+            assert_eq!(c.expect.max_wrong_identifications, 0);
+            let back = Scenario::from_toml_str(&c.scenario.to_toml_string()).unwrap();
+            assert_eq!(back, c.scenario, "{}", c.name);
+        }
+        let near = case_named("unlisted-one-bit-60m").unwrap();
+        let unlisted = Id::parse(&near.scenario.beacons[0].id).unwrap();
+        let listed = Id::parse(PAPER_IDS[0]).unwrap();
+        assert_eq!(unlisted.cyclic_distance(&listed), 1);
+        assert_eq!(unlisted.to_string(), "000100110011");
+        assert!(case_named("no such case").is_none());
+    }
+
+    #[test]
+    fn hot_pixel_is_three_pixels_from_the_blob() {
+        let c = case_named("hot-pixel-3px-75m").unwrap();
+        let sim = Simulator::new(c.scenario.clone(), c.seed).unwrap();
+        let w = sim.width() as usize;
+        let mut img = vec![0u8; w * sim.height() as usize];
+        let mut gaps = [0usize; 8];
+        let [u0, v0] = sim.render(0, &mut img).beacons[0].pixel.unwrap();
+        let (hot, hot_y) = (
+            (u0 + HOT_PIXEL_OFFSET_75M_PX).round() as usize,
+            v0.round() as usize,
+        );
+        for i in 0..40 {
+            let t = sim.render(i * 5, &mut img);
+            assert!(img[hot_y * w + hot] >= 65, "frame {i}");
+            let [u, v] = t.beacons[0].pixel.unwrap();
+            let (cu, cv) = (u.round() as usize, v.round() as usize);
+            // Rightmost pixel above 5 DN connected to the blob along its rows.
+            let mut edge = cu;
+            for y in cv - 3..=cv + 3 {
+                let mut x = cu;
+                while img[y * w + x] > 5 && x < hot - 1 {
+                    edge = edge.max(x);
+                    x += 1;
+                }
+            }
+            gaps[(hot - edge).min(7)] += 1;
+        }
+        // Mostly 3 px; the idle vibration (0.35 px RMS) moves the blob, not the defect.
+        assert_eq!(gaps[..2].iter().sum::<usize>(), 0, "{gaps:?}");
+        assert!(
+            gaps[3] >= 30 && gaps[2..5].iter().sum::<usize>() == 40,
+            "{gaps:?}"
+        );
+    }
+
+    #[test]
+    fn the_saturation_case_clips_the_blob() {
+        let c = case_named("saturated-15m-1ms").unwrap();
+        let sim = Simulator::new(c.scenario.clone(), c.seed).unwrap();
+        let mut img = vec![0u8; sim.width() as usize * sim.height() as usize];
+        let t = sim.render(0, &mut img);
+        let [u, v] = t.beacons[0].pixel.unwrap();
+        let w = sim.width() as usize;
+        let clipped = (-8i64..=8)
+            .flat_map(|dy| (-8i64..=8).map(move |dx| (dx, dy)))
+            .filter(|&(dx, dy)| {
+                img[(v.round() as i64 + dy) as usize * w + (u.round() as i64 + dx) as usize] == 255
+            })
+            .count();
+        assert!(clipped >= 20, "{clipped}");
+    }
 }
