@@ -1,4 +1,6 @@
-//! Rendering speed of the simulator on one core: frames per second at 1600x1200.
+//! Rendering speed of the simulator on one core: frames per second at 1600x1200, for the
+//! presets and for the field nuisances that cost time (rolling shutter, motion blur, the hard
+//! street with all of them).
 //!
 //! `cargo bench --bench render` (criterion reports the throughput in frames/s).
 
@@ -19,6 +21,19 @@ fn bench_render(c: &mut Criterion) {
             Scenario::standstill(100.0, 10.0, Lighting::Day),
         ),
         ("street_day", Scenario::street(Lighting::Day)),
+        // The field nuisances, each costing time only where it is switched on.
+        ("drive_day_rolling_shutter", {
+            let mut sc = Scenario::drive(Lighting::Day);
+            sc.camera.line_time_us = 8.0;
+            sc
+        }),
+        ("drive_night_motion_blur_4ms", {
+            let mut sc = Scenario::drive(Lighting::Night);
+            sc.camera.exposure_us = 4000.0;
+            sc.camera.motion_blur = true;
+            sc
+        }),
+        ("street_hard_day", Scenario::street_hard(Lighting::Day)),
     ];
     for (name, sc) in cases {
         let sim = Simulator::new(sc, 1).expect("preset is valid");

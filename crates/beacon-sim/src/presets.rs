@@ -21,13 +21,14 @@ pub fn one_bit_away(id: &Id, listed: &[Id]) -> Option<Id> {
     })
 }
 
-/// A valid 12-bit identifier at cyclic distance at least 3 from every one of `listed`
-/// (a beacon of another deployment), the smallest such word.
+/// A valid 12-bit identifier with runs of at most 4 equal bits (as the codebooks generate)
+/// at cyclic distance at least 3 from every one of `listed` (a beacon of another
+/// deployment), the smallest such word.
 pub fn unlisted_far_from(listed: &[Id]) -> Option<Id> {
     (1u16..1 << 12).find_map(|w| {
         Id::new(w, 12)
             .ok()
-            .filter(|c| listed.iter().all(|l| l.cyclic_distance(c) >= 3))
+            .filter(|c| c.max_run() <= 4 && listed.iter().all(|l| l.cyclic_distance(c) >= 3))
     })
 }
 
@@ -180,7 +181,7 @@ impl Scenario {
     ///
     /// - camera: rolling shutter (8 us a row, the 1200 rows read out in 9.6 ms), motion blur,
     ///   mild barrel distortion with decentring (`k1 = -0.08`, `k2 = 0.02`,
-    ///   `p1 = 2e-4`, `p2 = -1.5e-4`: 14 px at the image corners);
+    ///   `p1 = 2e-4`, `p2 = -1.5e-4`: 19 px at the image corners);
     /// - sensor: five times the hot pixels (1e-4, mean 12 DN), about six stuck pixels,
     ///   blooming (30 % of the charge above the full well spills along the column);
     /// - beacons: clocks off by -3 % to +3 % (cheap oscillators), every fifth one drifting by

@@ -293,7 +293,7 @@ pub fn cases() -> Vec<StressCase> {
         out.push(case(
             "drive-distortion",
             "the paper's drive through a wide-angle-like lens (k1 -0.2, k2 0.05, p1 5e-4, \
-             p2 -5e-4: 36 px at the image corners)",
+             p2 -5e-4: 47 px at the image corners)",
             sc,
             Expectation::base(),
         ));
