@@ -8,10 +8,15 @@
 //! - [`presets`]: the built-in scenarios ([`Scenario::standstill`], [`Scenario::drive`],
 //!   [`Scenario::street`], [`Scenario::street_hard`]);
 //! - [`road`]: straight/arc road centrelines and speed profiles;
+//! - [`lens`]: pinhole projection with Brown-Conrady distortion;
 //! - [`optics`]: radiometry and the pixel-integrated point-spread function;
 //! - [`sensor`]: shot/read/dark noise, gain, black level, saturation, quantisation;
 //! - [`scene`]: background texture, sun, glints, street lamps, headlights;
-//! - [`render`]: the [`Simulator`] itself.
+//! - [`occlusion`]: vehicles as boxes that cut lines of sight;
+//! - [`render`]: the [`Simulator`] itself (global or rolling shutter, motion blur, defect
+//!   pixels, blooming);
+//! - [`sensors`]: odometry, IMU and GNSS samples and the camera calibration for a writer;
+//! - [`stress`]: the stress cases of `irbeacon eval stress`.
 //!
 //! ```
 //! use beacon_sim::{Lighting, Scenario, Simulator};
@@ -43,3 +48,5 @@ pub mod stress;
 pub use error::SimError;
 pub use render::{BeaconTruth, FrameTruth, Pose, Scratch, SimFrames, Simulator};
 pub use scenario::{Lighting, Scenario};
+pub use sensors::{CameraCalibration, SensorTruth};
+pub use stress::StressCase;
