@@ -13,17 +13,17 @@ fn main() {
     } else {
         Lighting::Day
     };
-    let step: usize = args
-        .iter()
-        .find_map(|a| a.parse().ok())
-        .unwrap_or(5)
-        .max(1);
+    let step: usize = args.iter().find_map(|a| a.parse().ok()).unwrap_or(5).max(1);
     let sc = Scenario::street_hard(lighting);
     let sim = Simulator::new(sc.clone(), 1).expect("the preset is valid");
     let mut img = vec![0u8; sim.width() as usize * sim.height() as usize];
     let n = sc.beacons.len();
-    let (mut in_view, mut occluded, mut run, mut longest) =
-        (vec![0usize; n], vec![0usize; n], vec![0usize; n], vec![0usize; n]);
+    let (mut in_view, mut occluded, mut run, mut longest) = (
+        vec![0usize; n],
+        vec![0usize; n],
+        vec![0usize; n],
+        vec![0usize; n],
+    );
     for i in (0..sim.frame_count()).step_by(step) {
         let t = sim.render(i, &mut img);
         for b in &t.beacons {
@@ -40,10 +40,16 @@ fn main() {
     }
     let dt = step as f64 / sc.camera.fps;
     println!("street-hard, {lighting:?}, every {step}th frame ({dt} s)");
-    println!("| beacon | id | listed | clock % | in view s | occluded within 110 m s | longest s |");
+    println!(
+        "| beacon | id | listed | clock % | in view s | occluded within 110 m s | longest s |"
+    );
     println!("| --- | --- | --- | --- | --- | --- | --- |");
     for (k, b) in sc.beacons.iter().enumerate() {
-        let id = if b.unconfigured { "unconfigured" } else { &b.id };
+        let id = if b.unconfigured {
+            "unconfigured"
+        } else {
+            &b.id
+        };
         println!(
             "| {k} | {id} | {} | {:+.1} | {:.1} | {:.1} | {:.1} |",
             b.listed && !b.unconfigured,

@@ -565,7 +565,7 @@ fn validate(sc: &Scenario) -> Result<(), SimError> {
             finite(&format!("occluders[{k}].active_s[1]"), w[1])?;
         }
     }
-    crate::sensors::validate(&sc.sensors)?;
+    sc.sensors.validate()?;
     for (k, seg) in sc.road.segments.iter().enumerate() {
         let (len, radius) = match *seg {
             crate::scenario::RoadSegment::Straight { length_m } => (length_m, 1.0),

@@ -52,7 +52,7 @@ pub struct Scenario {
     pub scene: SceneConfig,
     /// Boxes (other vehicles, parked vans) that hide what is behind them; none by default.
     pub occluders: Vec<OccluderConfig>,
-    /// Odometry, IMU and GNSS models for the sensor truth ([`crate::sensors`]).
+    /// Odometry, IMU and GNSS models for the sensor truth (the `sensors` module).
     pub sensors: SensorsConfig,
 }
 
@@ -538,7 +538,7 @@ impl Default for OccluderConfig {
     }
 }
 
-/// The vehicle's own sensors, for the sensor truth of [`crate::sensors`].
+/// The vehicle's own sensors, for the sensor truth (the `sensors` module).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorsConfig {
@@ -603,6 +603,88 @@ pub struct GnssConfig {
     pub origin_lon_deg: f64,
     /// Ellipsoidal height of the world origin (m).
     pub origin_alt_m: f64,
+}
+
+impl SensorsConfig {
+    /// Checks the section (the simulator does when it is built).
+    pub(crate) fn validate(&self) -> Result<(), SimError> {
+        let c = self;
+        let positive = |f: &str, v: f64| {
+            if v.is_finite() && v > 0.0 && v <= 10_000.0 {
+                Ok(())
+            } else {
+                Err(SimError::invalid(f, v, "must be a rate in (0, 10000] Hz"))
+            }
+        };
+        let sigma = |f: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(SimError::invalid(f, v, "must be zero or positive"))
+            }
+        };
+        positive("sensors.odometry.rate_hz", c.odometry.rate_hz)?;
+        positive("sensors.imu.rate_hz", c.imu.rate_hz)?;
+        positive("sensors.gnss.rate_hz", c.gnss.rate_hz)?;
+        let o = &c.odometry;
+        if !(o.scale_error.is_finite() && o.scale_error.abs() < 0.5) {
+            return Err(SimError::invalid(
+                "sensors.odometry.scale_error",
+                o.scale_error,
+                "must be within +-0.5",
+            ));
+        }
+        if !o.yaw_rate_bias_rad_s.is_finite() {
+            return Err(SimError::invalid(
+                "sensors.odometry.yaw_rate_bias_rad_s",
+                o.yaw_rate_bias_rad_s,
+                "must be a finite number",
+            ));
+        }
+        sigma("sensors.odometry.speed_noise_mps", o.speed_noise_mps)?;
+        sigma(
+            "sensors.odometry.yaw_rate_noise_rad_s",
+            o.yaw_rate_noise_rad_s,
+        )?;
+        let i = &c.imu;
+        sigma("sensors.imu.gyro_noise_rad_s", i.gyro_noise_rad_s)?;
+        sigma("sensors.imu.gyro_bias_rad_s", i.gyro_bias_rad_s)?;
+        sigma("sensors.imu.accel_noise_mps2", i.accel_noise_mps2)?;
+        sigma("sensors.imu.accel_bias_mps2", i.accel_bias_mps2)?;
+        let g = &c.gnss;
+        sigma("sensors.gnss.noise_m", g.noise_m)?;
+        sigma("sensors.gnss.wander_m", g.wander_m)?;
+        sigma("sensors.gnss.vertical_factor", g.vertical_factor)?;
+        if !(g.wander_time_s.is_finite() && g.wander_time_s > 0.0) {
+            return Err(SimError::invalid(
+                "sensors.gnss.wander_time_s",
+                g.wander_time_s,
+                "must be a positive number",
+            ));
+        }
+        if !(g.origin_lat_deg.is_finite() && g.origin_lat_deg.abs() <= 89.0) {
+            return Err(SimError::invalid(
+                "sensors.gnss.origin_lat_deg",
+                g.origin_lat_deg,
+                "must be within +-89",
+            ));
+        }
+        if !(g.origin_lon_deg.is_finite() && g.origin_lon_deg.abs() <= 180.0) {
+            return Err(SimError::invalid(
+                "sensors.gnss.origin_lon_deg",
+                g.origin_lon_deg,
+                "must be within +-180",
+            ));
+        }
+        if !g.origin_alt_m.is_finite() {
+            return Err(SimError::invalid(
+                "sensors.gnss.origin_alt_m",
+                g.origin_alt_m,
+                "must be a finite number",
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl Default for OdometryConfig {

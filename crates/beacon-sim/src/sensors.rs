@@ -2,7 +2,7 @@
 //! wheel odometry, IMU and GNSS samples with realistic errors, derived from the simulated
 //! vehicle motion, deterministic in `(seed, sample index)`.
 //!
-//! Each stream has its own rate ([`crate::scenario::SensorsConfig`]); sample `k` of a stream
+//! Each stream has its own rate (`[sensors]` of the scenario); sample `k` of a stream
 //! at `rate` Hz is stamped `round(k * 1e9 / rate)` ns. [`Simulator::sensors`] gathers the
 //! samples stamped within one camera frame period, so a writer that walks the frames writes
 //! every sample exactly once, in time order per stream.
@@ -14,10 +14,9 @@
 use nalgebra::{Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::error::SimError;
 use crate::render::{Pose, Simulator};
 use crate::rng::{hash3, inverse_normal_cdf, unit};
-use crate::scenario::{MountConfig, SensorsConfig};
+use crate::scenario::MountConfig;
 
 /// Standard gravity (m/s^2).
 pub const GRAVITY: f64 = 9.806_65;
@@ -181,85 +180,6 @@ impl CameraCalibration {
             list(&self.p()),
         )
     }
-}
-
-/// Checks the sensor section of a scenario.
-pub(crate) fn validate(c: &SensorsConfig) -> Result<(), SimError> {
-    let positive = |f: &str, v: f64| {
-        if v.is_finite() && v > 0.0 && v <= 10_000.0 {
-            Ok(())
-        } else {
-            Err(SimError::invalid(f, v, "must be a rate in (0, 10000] Hz"))
-        }
-    };
-    let sigma = |f: &str, v: f64| {
-        if v.is_finite() && v >= 0.0 {
-            Ok(())
-        } else {
-            Err(SimError::invalid(f, v, "must be zero or positive"))
-        }
-    };
-    positive("sensors.odometry.rate_hz", c.odometry.rate_hz)?;
-    positive("sensors.imu.rate_hz", c.imu.rate_hz)?;
-    positive("sensors.gnss.rate_hz", c.gnss.rate_hz)?;
-    let o = &c.odometry;
-    if !(o.scale_error.is_finite() && o.scale_error.abs() < 0.5) {
-        return Err(SimError::invalid(
-            "sensors.odometry.scale_error",
-            o.scale_error,
-            "must be within +-0.5",
-        ));
-    }
-    if !o.yaw_rate_bias_rad_s.is_finite() {
-        return Err(SimError::invalid(
-            "sensors.odometry.yaw_rate_bias_rad_s",
-            o.yaw_rate_bias_rad_s,
-            "must be a finite number",
-        ));
-    }
-    sigma("sensors.odometry.speed_noise_mps", o.speed_noise_mps)?;
-    sigma(
-        "sensors.odometry.yaw_rate_noise_rad_s",
-        o.yaw_rate_noise_rad_s,
-    )?;
-    let i = &c.imu;
-    sigma("sensors.imu.gyro_noise_rad_s", i.gyro_noise_rad_s)?;
-    sigma("sensors.imu.gyro_bias_rad_s", i.gyro_bias_rad_s)?;
-    sigma("sensors.imu.accel_noise_mps2", i.accel_noise_mps2)?;
-    sigma("sensors.imu.accel_bias_mps2", i.accel_bias_mps2)?;
-    let g = &c.gnss;
-    sigma("sensors.gnss.noise_m", g.noise_m)?;
-    sigma("sensors.gnss.wander_m", g.wander_m)?;
-    sigma("sensors.gnss.vertical_factor", g.vertical_factor)?;
-    if !(g.wander_time_s.is_finite() && g.wander_time_s > 0.0) {
-        return Err(SimError::invalid(
-            "sensors.gnss.wander_time_s",
-            g.wander_time_s,
-            "must be a positive number",
-        ));
-    }
-    if !(g.origin_lat_deg.is_finite() && g.origin_lat_deg.abs() <= 89.0) {
-        return Err(SimError::invalid(
-            "sensors.gnss.origin_lat_deg",
-            g.origin_lat_deg,
-            "must be within +-89",
-        ));
-    }
-    if !(g.origin_lon_deg.is_finite() && g.origin_lon_deg.abs() <= 180.0) {
-        return Err(SimError::invalid(
-            "sensors.gnss.origin_lon_deg",
-            g.origin_lon_deg,
-            "must be within +-180",
-        ));
-    }
-    if !g.origin_alt_m.is_finite() {
-        return Err(SimError::invalid(
-            "sensors.gnss.origin_alt_m",
-            g.origin_alt_m,
-            "must be a finite number",
-        ));
-    }
-    Ok(())
 }
 
 /// WGS84 semi-major axis (m) and first eccentricity squared.
