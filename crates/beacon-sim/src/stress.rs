@@ -116,11 +116,13 @@ fn case(name: &str, description: &str, scenario: Scenario, expect: Expectation) 
     }
 }
 
-/// Horizontal offset (px) from a beacon's centre in frame 0 that puts a pixel 3 px beyond
-/// the right edge of its blob (the pixels above 5 DN) at 75 m by day: 3 px in most frames, 2
-/// or 4 px in some, as the idle vibration moves the blob and not the defect (the test
+/// Offset `[right, down]` (px) from a beacon's centre in frame 0 that puts a pixel 3 px (in
+/// 8-connected steps) beyond its blob (the connected pixels above 5 DN) at 75 m by day,
+/// diagonally up and to the right: there it adds to `mu11` with the sign of symbol `0`, the
+/// worst place for the orientation. The gap is 3 px in most frames, 2 or 4 px in a few, as
+/// the idle vibration moves the blob and not the defect (the test
 /// `hot_pixel_is_three_pixels_from_the_blob` measures it).
-pub const HOT_PIXEL_OFFSET_75M_PX: f64 = 5.0;
+pub const HOT_PIXEL_OFFSET_75M_PX: [f64; 2] = [4.0, -4.0];
 
 /// The stress cases, in a fixed order.
 pub fn cases() -> Vec<StressCase> {
@@ -172,11 +174,12 @@ pub fn cases() -> Vec<StressCase> {
             level_dn: 65.0,
             pixel: None,
             near_beacon: Some(0),
-            offset_px: [HOT_PIXEL_OFFSET_75M_PX, 0.0],
+            offset_px: HOT_PIXEL_OFFSET_75M_PX,
         });
         out.push(case(
             "hot-pixel-3px-75m",
-            "standstill at 75 m, a hot pixel of 65 DN 3 px to the right of the beacon's blob",
+            "standstill at 75 m, a hot pixel of 65 DN 3 px up and right of the beacon's blob \
+             (where it pulls the orientation towards symbol 0)",
             sc,
             Expectation::error_free(),
         ));
@@ -366,27 +369,41 @@ mod tests {
         let sim = Simulator::new(c.scenario.clone(), c.seed).unwrap();
         let w = sim.width() as usize;
         let mut img = vec![0u8; w * sim.height() as usize];
-        let mut gaps = [0usize; 8];
         let [u0, v0] = sim.render(0, &mut img).beacons[0].pixel.unwrap();
-        let (hot, hot_y) = (
-            (u0 + HOT_PIXEL_OFFSET_75M_PX).round() as usize,
-            v0.round() as usize,
-        );
+        let [dx, dy] = HOT_PIXEL_OFFSET_75M_PX;
+        let (hx, hy) = ((u0 + dx).round() as i64, (v0 + dy).round() as i64);
+        let mut gaps = [0usize; 8];
         for i in 0..40 {
             let t = sim.render(i * 5, &mut img);
-            assert!(img[hot_y * w + hot] >= 65, "frame {i}");
+            assert!(img[hy as usize * w + hx as usize] >= 65, "frame {i}");
+            // The blob: pixels above 5 DN 8-connected to its centre, the defect left out.
             let [u, v] = t.beacons[0].pixel.unwrap();
-            let (cu, cv) = (u.round() as usize, v.round() as usize);
-            // Rightmost pixel above 5 DN connected to the blob along its rows.
-            let mut edge = cu;
-            for y in cv - 3..=cv + 3 {
-                let mut x = cu;
-                while img[y * w + x] > 5 && x < hot - 1 {
-                    edge = edge.max(x);
-                    x += 1;
+            let (cu, cv) = (u.round() as i64, v.round() as i64);
+            let mut stack = vec![(cu, cv)];
+            let mut seen = std::collections::HashSet::new();
+            let mut gap = i64::MAX;
+            while let Some((x, y)) = stack.pop() {
+                if (x - cu).abs() > 10 || (y - cv).abs() > 10 || (x, y) == (hx, hy) {
+                    continue;
+                }
+                if !seen.insert((x, y)) || img[y as usize * w + x as usize] <= 5 {
+                    continue;
+                }
+                gap = gap.min((x - hx).abs().max((y - hy).abs()));
+                for (ox, oy) in [
+                    (-1, -1),
+                    (-1, 0),
+                    (-1, 1),
+                    (0, -1),
+                    (0, 1),
+                    (1, -1),
+                    (1, 0),
+                    (1, 1),
+                ] {
+                    stack.push((x + ox, y + oy));
                 }
             }
-            gaps[(hot - edge).min(7)] += 1;
+            gaps[gap.clamp(0, 7) as usize] += 1;
         }
         // Mostly 3 px; the idle vibration (0.35 px RMS) moves the blob, not the defect.
         assert_eq!(gaps[..2].iter().sum::<usize>(), 0, "{gaps:?}");
