@@ -526,3 +526,18 @@ fn the_hard_street_has_the_nuisances_in_its_truth() {
     assert_eq!(flags.iter().filter(|f| !f.0).count(), 3);
     assert_eq!(flags.iter().filter(|f| f.1).count(), 1);
 }
+
+#[test]
+fn the_readme_scenarios_parse_and_build() {
+    let readme = include_str!("../README.md");
+    let blocks: Vec<&str> = readme
+        .split("```toml\n")
+        .skip(1)
+        .filter_map(|b| b.split("```").next())
+        .collect();
+    assert!(blocks.len() >= 2);
+    for b in blocks {
+        let sc = Scenario::from_toml_str(b).unwrap_or_else(|e| panic!("{e}\n{b}"));
+        Simulator::new(sc, 1).unwrap_or_else(|e| panic!("{e}\n{b}"));
+    }
+}
