@@ -3,7 +3,10 @@
 
 use std::cell::RefCell;
 
-use beacon_core::{group_offset, symbol_at, Id, LineCode, Symbol, GRID};
+use beacon_core::{
+    group_offset, symbol_at, unconfigured_symbol_at, Id, LineCode, Symbol, GRID,
+    UNCONFIGURED_LOOP_BITS,
+};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -112,6 +115,17 @@ struct BeaconModel {
 }
 
 impl BeaconModel {
+    /// The symbol it shows at its own time `t` (ns): its identifier's, or the unconfigured
+    /// pattern of `beacon-core`.
+    #[inline]
+    fn symbol_at(&self, t: u64) -> Symbol {
+        if self.unconfigured {
+            unconfigured_symbol_at(&self.code, t)
+        } else {
+            symbol_at(&self.id, &self.code, t)
+        }
+    }
+
     /// The beacon's own clock (ns) at camera time `t_ns`: its rate error grows linearly with
     /// the drift.
     #[inline]
@@ -128,17 +142,21 @@ impl BeaconModel {
         let a = self.local_ns(ta).round().max(0.0) as u64;
         let b = self.local_ns(tb).round().max(0.0) as u64;
         if b <= a {
-            return f64::from(u8::from(symbol_at(&self.id, &self.code, a) == Symbol::One));
+            return f64::from(u8::from(self.symbol_at(a) == Symbol::One));
         }
         let period = self.code.bit_period_ns.max(1);
         if (b - a) / period > 256 {
             // Many bits inside the exposure: the loop's average.
-            return f64::from(self.id.weight()) / f64::from(self.id.len());
+            return if self.unconfigured {
+                0.5
+            } else {
+                f64::from(self.id.weight()) / f64::from(self.id.len())
+            };
         }
         let (mut t, mut ones) = (a, 0u64);
         while t < b {
             let next = self.code.next_edge_after(t).min(b);
-            if symbol_at(&self.id, &self.code, t) == Symbol::One {
+            if self.symbol_at(t) == Symbol::One {
                 ones += next - t;
             }
             t = next;
@@ -698,7 +716,8 @@ impl Simulator {
         let mut beacons = Vec::with_capacity(scenario.beacons.len());
         for (k, b) in scenario.beacons.iter().enumerate() {
             let id = if b.unconfigured {
-                unconfigured_id()
+                // Only its length is used: the unconfigured loop of UNCONFIGURED_LOOP_BITS.
+                unconfigured_loop()
             } else {
                 Id::parse(&b.id).map_err(|source| SimError::BadId {
                     index: k,
@@ -1308,13 +1327,10 @@ impl Simulator {
             // Symbol shown during the exposure: at most one edge inside 100 us.
             let tb0 = b.local_ns(t0).round().max(0.0) as u64;
             let tb1 = b.local_ns(t0 + self.exposure_ns).round().max(0.0) as u64;
-            let s0 = symbol_at(&b.id, &b.code, tb0);
+            let s0 = b.symbol_at(tb0);
             let edge = b.code.next_edge_after(tb0);
             let (f0, s1) = if edge < tb1 && tb1 > tb0 {
-                (
-                    (edge - tb0) as f64 / (tb1 - tb0) as f64,
-                    symbol_at(&b.id, &b.code, edge),
-                )
+                ((edge - tb0) as f64 / (tb1 - tb0) as f64, b.symbol_at(edge))
             } else {
                 (1.0, s0)
             };
@@ -1540,7 +1556,7 @@ impl Simulator {
             bt.occluded = hidden || blocked(&scratch.boxes, &gt.centre, &b.position);
             bt.in_view = bt.pixel.is_some() && cos_theta > 0.0 && !bt.occluded;
             let one = b.one_share(t_row, t_row + e);
-            let first = symbol_at(&b.id, &b.code, b.local_ns(t_row).round().max(0.0) as u64);
+            let first = b.symbol_at(b.local_ns(t_row).round().max(0.0) as u64);
             let shown = if one > 0.5 || (one == 0.5 && first == Symbol::One) {
                 Symbol::One
             } else {
@@ -2041,10 +2057,10 @@ impl Simulator {
     }
 }
 
-/// What an unconfigured beacon shows: the symbols alternating every bit period, `1, 0, 1, 0`
-/// (the 2-bit word `10` looped; PLAN decision 4).
-fn unconfigured_id() -> Id {
-    Id::new(0b10, 2).expect("the 2-bit word 10 is aperiodic")
+/// A stand-in identifier as long as the unconfigured loop, for the loop phase of an
+/// unconfigured beacon (what it shows comes from `unconfigured_symbol_at`).
+fn unconfigured_loop() -> Id {
+    Id::new(0b10, UNCONFIGURED_LOOP_BITS).expect("the 2-bit word 10 is aperiodic")
 }
 
 /// Blooming over a cluster's mean electrons (`acc`, rows of `cw`): of each pixel's charge

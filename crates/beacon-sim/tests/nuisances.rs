@@ -1,6 +1,6 @@
 //! Each field nuisance of the simulator is really in the rendered frames (and in the truth).
 
-use beacon_core::{symbol_at, Id, LineCode, Symbol};
+use beacon_core::{symbol_at, unconfigured_symbol_at, Id, LineCode, Symbol};
 use beacon_sim::scenario::{
     DefectConfig, DefectKind, HeadlightConfig, OccluderConfig, SceneConfig, SpeedProfile,
     VibrationConfig,
@@ -218,9 +218,15 @@ fn unlisted_and_unconfigured_beacons_are_marked_and_shown() {
         assert_eq!(m[5] > 0.0, b.bit == Some(1), "frame {i}");
         shown.push(b.bit.unwrap());
     }
-    // The unconfigured pattern alternates every 70 ms, starting with 1 at phase 0.
+    // The unconfigured pattern of beacon-core: alternating every 70 ms, 1 first at phase 0.
+    let code = LineCode {
+        bit_period_ns: 70_000_000,
+        phase_ns: 0,
+    };
     for (i, &bit) in shown.iter().enumerate() {
         assert_eq!(bit, u8::from((i / 7) % 2 == 0), "frame {i}");
+        let t = i as u64 * 10_000_000 + 50_000;
+        assert_eq!(bit == 1, unconfigured_symbol_at(&code, t) == Symbol::One);
     }
 }
 
