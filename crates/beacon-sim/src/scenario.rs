@@ -278,9 +278,10 @@ pub struct BeaconConfig {
     /// which beacons are listed.
     #[serde(default = "yes")]
     pub listed: bool,
-    /// The beacon has no stored identifier and shows the unconfigured pattern (`beacon_core::unconfigured_symbol_at`): the two symbols
-    /// alternate every bit period (`1, 0, 1, 0, ...`). `id` is then ignored (it may be empty)
-    /// and the beacon counts as unlisted.
+    /// The beacon has no stored identifier and shows the unconfigured pattern
+    /// (`beacon_core::unconfigured_symbol_at`): the two symbols alternate every bit period
+    /// (`1, 0, 1, 0, ...`). `id` is then ignored (it may be empty) and the beacon counts as
+    /// unlisted.
     #[serde(default)]
     pub unconfigured: bool,
     /// Time windows `[start_s, end_s]` in which something (a pole, a sign, a tree) hides the
