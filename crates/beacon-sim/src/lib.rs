@@ -4,13 +4,19 @@
 //! vibration, scene) and a seed make a [`Simulator`], which renders frame `i` of the run into
 //! an 8-bit mono buffer with its [`FrameTruth`], deterministically in `(seed, i)`:
 //!
-//! - [`scenario`]: the data and the presets ([`Scenario::standstill`], [`Scenario::drive`],
-//!   [`Scenario::street`]);
+//! - [`scenario`]: the data, TOML in and out;
+//! - [`presets`]: the built-in scenarios ([`Scenario::standstill`], [`Scenario::drive`],
+//!   [`Scenario::street`], [`Scenario::street_hard`]);
 //! - [`road`]: straight/arc road centrelines and speed profiles;
+//! - [`lens`]: pinhole projection with Brown-Conrady distortion;
 //! - [`optics`]: radiometry and the pixel-integrated point-spread function;
 //! - [`sensor`]: shot/read/dark noise, gain, black level, saturation, quantisation;
 //! - [`scene`]: background texture, sun, glints, street lamps, headlights;
-//! - [`render`]: the [`Simulator`] itself.
+//! - [`occlusion`]: vehicles as boxes that cut lines of sight;
+//! - [`render`]: the [`Simulator`] itself (global or rolling shutter, motion blur, defect
+//!   pixels, blooming);
+//! - [`sensors`]: odometry, IMU and GNSS samples and the camera calibration for a writer;
+//! - [`stress`]: the stress cases of `irbeacon eval stress`.
 //!
 //! ```
 //! use beacon_sim::{Lighting, Scenario, Simulator};
@@ -26,14 +32,21 @@
 #![deny(missing_docs)]
 
 pub mod error;
+pub mod lens;
+pub mod occlusion;
 pub mod optics;
+pub mod presets;
 pub mod render;
 pub mod rng;
 pub mod road;
 pub mod scenario;
 pub mod scene;
 pub mod sensor;
+pub mod sensors;
+pub mod stress;
 
 pub use error::SimError;
 pub use render::{BeaconTruth, FrameTruth, Pose, Scratch, SimFrames, Simulator};
 pub use scenario::{Lighting, Scenario};
+pub use sensors::{CameraCalibration, SensorTruth};
+pub use stress::StressCase;
