@@ -6,8 +6,10 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 use beacon_eval::experiments::{self, Modes, Setup};
-use beacon_eval::{plot, tables};
+use beacon_eval::runner::parallel_map;
+use beacon_eval::{plot, stress, tables};
 use beacon_sim::Lighting;
+use host_decoder::Mode;
 
 use super::output::write_json_atomic;
 
@@ -30,6 +32,9 @@ enum What {
     Ablation(AblationArgs),
     /// Localization accuracy on the simulated street.
     Localize(super::localize::EvalArgs),
+    /// Issue 12's stress cases (field nuisances): bits, error bits, time to name, wrong and
+    /// false identifications against each case's targets, and the reliability table.
+    Stress(StressArgs),
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -138,6 +143,26 @@ struct AblationArgs {
     common: Common,
 }
 
+#[derive(Debug, clap::Args)]
+struct StressArgs {
+    /// Only these cases (by name; repeatable; default every case).
+    #[arg(long = "case", value_name = "NAME")]
+    cases: Vec<String>,
+    /// List the cases and exit.
+    #[arg(long)]
+    list: bool,
+    /// paper, robust or both.
+    #[arg(long, default_value = "both", value_parser = ["paper", "robust", "both"])]
+    mode: String,
+    /// Cut every case to at most this many seconds (quicker, but a beacon may then never
+    /// come within range).
+    #[arg(long, value_name = "S")]
+    max_seconds: Option<f64>,
+    /// Also write the outcomes as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
 /// Runs the command.
 pub fn run(a: Args) -> Result<ExitCode> {
     match a.what {
@@ -146,6 +171,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         What::Range(r) => range(r),
         What::Ablation(x) => ablation(x),
         What::Localize(l) => super::localize::run_eval(l),
+        What::Stress(s) => stress(s),
     }
 }
 
@@ -201,5 +227,54 @@ fn ablation(a: AblationArgs) -> Result<ExitCode> {
     bar.finish_and_clear();
     print!("{}", tables::ablation(&result, c.lighting(), c.seed));
     c.write_json(&result)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn stress(a: StressArgs) -> Result<ExitCode> {
+    let mut cases = beacon_sim::stress::cases();
+    if a.list {
+        for c in &cases {
+            println!("{:<28} {}", c.name, c.description);
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    if let Some(name) = a
+        .cases
+        .iter()
+        .find(|n| !cases.iter().any(|c| &c.name == *n))
+    {
+        anyhow::bail!("no stress case named '{name}' (see `irbeacon eval stress --list`)");
+    }
+    if !a.cases.is_empty() {
+        cases.retain(|c| a.cases.contains(&c.name));
+    }
+    if let Some(s) = a.max_seconds {
+        anyhow::ensure!(s > 0.0, "--max-seconds {s} must be positive");
+        for c in &mut cases {
+            c.scenario.duration_s = c.scenario.duration_s.min(s);
+        }
+    }
+    let modes = match a.mode.as_str() {
+        "paper" => vec![Mode::Paper],
+        "robust" => vec![Mode::Robust],
+        _ => vec![Mode::Paper, Mode::Robust],
+    };
+    let bar = super::progress_bar(Some(cases.len()), "stress cases");
+    let runs = parallel_map(&cases, |c| {
+        let r = stress::run_case(c, &modes);
+        bar.inc(1);
+        r
+    });
+    bar.finish_and_clear();
+    let outcomes: Vec<_> = runs
+        .into_iter()
+        .collect::<beacon_eval::Result<Vec<_>>>()?
+        .into_iter()
+        .flatten()
+        .collect();
+    print!("{}", stress::table(&outcomes));
+    if let Some(j) = &a.json {
+        write_json_atomic(j, &outcomes)?;
+    }
     Ok(ExitCode::SUCCESS)
 }

@@ -92,3 +92,46 @@ fn demo_passes_and_writes_its_report() {
         assert!(rep.tracks_of(id).next().is_some(), "{id} not identified");
     }
 }
+
+#[test]
+fn stress_lists_runs_and_judges_a_case() {
+    let o = irbeacon(&["eval", "stress", "--list"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("unlisted-one-bit-60m"),
+        "{}",
+        stdout(&o)
+    );
+
+    let o = irbeacon(&["eval", "stress", "--case", "no-such-case"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("no-such-case"), "{}", stderr(&o));
+
+    // One second of one case in one mode: the table, the reliability table and the JSON.
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("stress.json");
+    let o = irbeacon(&[
+        "eval",
+        "stress",
+        "--case",
+        "unlisted-one-bit-60m",
+        "--mode",
+        "paper",
+        "--max-seconds",
+        "1",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let out = stdout(&o);
+    assert!(o.status.success(), "{out}\n{}", stderr(&o));
+    assert!(
+        out.contains("unlisted-one-bit-60m") && out.contains("paper"),
+        "{out}"
+    );
+    assert!(out.contains("reliability (paper, every case)"), "{out}");
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let rows = v.as_array().unwrap();
+    assert_eq!(rows.len(), 1);
+    assert_eq!(rows[0]["case"], "unlisted-one-bit-60m");
+    assert_eq!(rows[0]["false_ids"], 0, "{out}");
+}

@@ -15,7 +15,12 @@ use beacon_core::Id;
 use host_decoder::{Report, TrackReport};
 use serde::Serialize;
 
+use beacon_sim::stress::StressCase;
+use host_decoder::{DecoderConfig, Mode};
+
+use crate::error::{Error, Result};
 use crate::metrics::error_bits;
+use crate::runner::decode_simulation;
 use crate::truth::{by_time, track_owner, TruthFrame, ASSOC_RADIUS_PX};
 
 /// One recognition as the decoder decided it.
@@ -270,6 +275,217 @@ pub fn verdict_counts(s: &TrustScore) -> BTreeMap<&'static str, usize> {
     .collect()
 }
 
+/// One stress case decoded in one mode and judged against the case's expectation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CaseOutcome {
+    /// The case's name.
+    pub case: String,
+    /// `paper` or `robust`.
+    pub mode: String,
+    /// Bits decoded on the tracks of listed beacons.
+    pub bits: usize,
+    /// The paper's error bits on those tracks.
+    pub error_bits: usize,
+    /// Per listed beacon that came within the naming range: its identifier and the seconds
+    /// from then to its first right recognition (`None`: never named).
+    pub time_to_name_s: Vec<(String, Option<f64>)>,
+    /// Wrong identifications.
+    pub wrong: usize,
+    /// False identifications of unlisted or unconfigured beacons.
+    pub false_ids: usize,
+    /// Every target the case misses (empty: it passes).
+    pub failures: Vec<String>,
+    /// The decode scored.
+    pub score: TrustScore,
+}
+
+impl CaseOutcome {
+    /// Whether every target of the case is met.
+    pub fn pass(&self) -> bool {
+        self.failures.is_empty()
+    }
+
+    /// The slowest time to name of the listed beacons in range (`None` if one was never
+    /// named or none came within range).
+    pub fn slowest_name_s(&self) -> Option<f64> {
+        let mut worst: Option<f64> = None;
+        for (_, t) in &self.time_to_name_s {
+            let t = (*t)?;
+            worst = Some(worst.map_or(t, |w: f64| w.max(t)));
+        }
+        worst
+    }
+}
+
+/// Judges a scored decode of `case` against its expectation.
+pub fn judge(case: &StressCase, mode: &str, score: TrustScore) -> CaseOutcome {
+    let e = &case.expect;
+    let listed: Vec<&BeaconScore> = score.beacons.iter().filter(|b| b.listed).collect();
+    let mut failures = Vec::new();
+    let time_to_name_s: Vec<(String, Option<f64>)> = listed
+        .iter()
+        .filter(|b| b.in_range_s.is_some())
+        .map(|b| (b.id.clone(), b.time_to_name_s()))
+        .collect();
+    if let Some(limit) = e.name_within_s {
+        for (id, t) in &time_to_name_s {
+            match t {
+                None => failures.push(format!("{id} never named")),
+                Some(t) if *t > limit => {
+                    failures.push(format!("{id} named after {t:.2} s (> {limit} s)"))
+                }
+                Some(_) => {}
+            }
+        }
+    }
+    let (wrong, false_ids) = (score.count(Verdict::Wrong), score.count(Verdict::False));
+    if wrong + false_ids > e.max_wrong_identifications {
+        failures.push(format!(
+            "{wrong} wrong and {false_ids} false identifications (at most {} allowed)",
+            e.max_wrong_identifications
+        ));
+    }
+    if let Some(max) = e.max_error_bits {
+        for b in listed.iter().filter(|b| b.error_bits > max) {
+            failures.push(format!("{}: {} error bits (> {max})", b.id, b.error_bits));
+        }
+    }
+    for (id, min) in &e.min_correct_bits {
+        for b in score.beacons.iter().filter(|b| same_beacon(&b.id, id)) {
+            let share = b.correct_share();
+            if share.is_nan() || share < *min {
+                failures.push(format!(
+                    "{id}: {:.1} % correct bits (< {:.1} %)",
+                    100.0 * share,
+                    100.0 * min
+                ));
+            }
+        }
+    }
+    CaseOutcome {
+        case: case.name.clone(),
+        mode: mode.to_string(),
+        bits: listed.iter().map(|b| b.bits).sum(),
+        error_bits: listed.iter().map(|b| b.error_bits).sum(),
+        time_to_name_s,
+        wrong,
+        false_ids,
+        failures,
+        score,
+    }
+}
+
+/// Simulates `case` (its scenario and seed), decodes it in each of `modes` with the case's
+/// deployment list and bit period, and judges each decode: one outcome per mode, in order.
+pub fn run_case(case: &StressCase, modes: &[Mode]) -> Result<Vec<CaseOutcome>> {
+    let ids = case
+        .ids
+        .iter()
+        .map(|i| {
+            Id::parse(i).map_err(|source| Error::Id {
+                what: format!("stress case {}", case.name),
+                id: i.clone(),
+                source,
+            })
+        })
+        .collect::<Result<Vec<Id>>>()?;
+    let configs: Vec<DecoderConfig> = modes
+        .iter()
+        .map(|&m| {
+            let mut c = DecoderConfig::for_mode(m);
+            c.schmitt.bit_period_ns = (case.bit_period_ms * 1e6).round() as u64;
+            c
+        })
+        .collect();
+    let d = decode_simulation(case.scenario.clone(), case.seed, &configs, &ids)?;
+    Ok(modes
+        .iter()
+        .zip(&d.reports)
+        .map(|(m, r)| {
+            let s = score(r, &d.truth, case.expect.name_range_m);
+            judge(case, mode_name(*m), s)
+        })
+        .collect())
+}
+
+fn mode_name(m: Mode) -> &'static str {
+    match m {
+        Mode::Paper => "paper",
+        Mode::Robust => "robust",
+    }
+}
+
+/// The stress table: one row per case and mode, then the reliability table of each mode over
+/// every case.
+pub fn table(outcomes: &[CaseOutcome]) -> String {
+    use std::fmt::Write as _;
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "{:<28} {:<6} {:>6} {:>5} {:>9} {:>5} {:>5}  result",
+        "case", "mode", "bits", "err", "name s", "wrong", "false"
+    );
+    for o in outcomes {
+        let name = match (o.time_to_name_s.is_empty(), o.slowest_name_s()) {
+            (true, _) => "-".to_string(),
+            (false, Some(s)) => format!("{s:.2}"),
+            (false, None) => "never".to_string(),
+        };
+        let _ = writeln!(
+            t,
+            "{:<28} {:<6} {:>6} {:>5} {:>9} {:>5} {:>5}  {}",
+            o.case,
+            o.mode,
+            o.bits,
+            o.error_bits,
+            name,
+            o.wrong,
+            o.false_ids,
+            if o.pass() {
+                "pass".to_string()
+            } else {
+                format!("FAIL: {}", o.failures.join("; "))
+            }
+        );
+    }
+    let mut modes: Vec<&str> = outcomes.iter().map(|o| o.mode.as_str()).collect();
+    modes.dedup();
+    modes.sort_unstable();
+    modes.dedup();
+    for m in modes {
+        let judged = outcomes
+            .iter()
+            .filter(|o| o.mode == m)
+            .flat_map(|o| o.score.recognitions.iter());
+        let _ = writeln!(
+            t,
+            "\nreliability ({m}, every case): among recognitions with confidence >= c, the share not right"
+        );
+        let _ = writeln!(
+            t,
+            "{:>7} {:>12} {:>9} {:>9}  holds",
+            "c", "recognitions", "not right", "share"
+        );
+        for r in reliability(judged) {
+            let share = if r.recognitions == 0 {
+                "-".to_string()
+            } else {
+                format!("{:.4}", r.fraction())
+            };
+            let _ = writeln!(
+                t,
+                "{:>7} {:>12} {:>9} {:>9}  {}",
+                r.level,
+                r.recognitions,
+                r.not_right,
+                share,
+                if r.holds() { "yes" } else { "NO" }
+            );
+        }
+    }
+    t
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -387,5 +603,37 @@ mod tests {
         let none = reliability(&[]);
         assert!(none.iter().all(|r| r.holds() && r.fraction().is_nan()));
         assert!(reliability(&all[1..4]).iter().all(Reliability::holds));
+    }
+
+    #[test]
+    fn a_case_is_judged_against_its_targets() {
+        let case = beacon_sim::stress::case_named("unlisted-one-bit-60m").unwrap();
+        let named = || track(0, 100.0, Some(B1), &B1.repeat(2), vec![600_000_000]);
+        let rep = report(vec![
+            named(),
+            track(1, 300.0, Some(B1), NEAR, vec![500_000_000]),
+        ]);
+        let o = judge(&case, "robust", score(&rep, &truth(), 110.0));
+        assert_eq!((o.wrong, o.false_ids, o.error_bits), (0, 1, 0));
+        assert!(!o.pass());
+        // B1 comes within 110 m at 0.4 s and is named at 0.6 s.
+        assert_eq!(o.time_to_name_s.len(), 1);
+        assert!((o.slowest_name_s().unwrap() - 0.2).abs() < 1e-9);
+        assert!(table(std::slice::from_ref(&o)).contains("FAIL"));
+
+        let o = judge(
+            &case,
+            "robust",
+            score(&report(vec![named()]), &truth(), 110.0),
+        );
+        assert!(o.pass(), "{:?}", o.failures);
+        let t = table(&[o]);
+        assert!(
+            t.contains(" pass") && t.contains("reliability (robust"),
+            "{t}"
+        );
+
+        let o = judge(&case, "paper", score(&report(vec![]), &truth(), 110.0));
+        assert_eq!(o.failures, ["000100110010 never named"]);
     }
 }

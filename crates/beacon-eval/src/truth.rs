@@ -127,8 +127,8 @@ impl TruthFrame {
                     distance_m: b.distance_m,
                     in_view: b.in_view,
                     bit: b.bit,
-                    listed: true,
-                    unconfigured: false,
+                    listed: b.listed,
+                    unconfigured: b.unconfigured,
                 })
                 .collect(),
         }
