@@ -1,6 +1,7 @@
 //! Decoder stages per frame, single-threaded: threshold + labelling (day, night, many small
-//! blobs; one thread and band-split), moments and Hu invariants per blob, the tracking step
-//! with 10 and 100 tracks, Schmitt decoding, and the whole pipeline in both modes.
+//! blobs; one thread and band-split), moments and Hu invariants per blob, detection per frame
+//! (label, tests and orientation) in both modes, the tracking step with 10 and 100 tracks,
+//! Schmitt decoding, and the whole pipeline in both modes.
 //!
 //! `cargo bench --bench pipeline` (throughput in bytes = pixels, or elements = blobs / frames).
 //! Frames are 1600x1200 consecutive frames of the simulated paper drive, six seconds in.
@@ -12,6 +13,7 @@ use beacon_core::{Id, SchmittDecoder, SchmittParams, PAPER_IDS};
 use beacon_sim::{Lighting, Scenario, Simulator};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use host_decoder::bands::BandLabeller;
+use host_decoder::detect::Detector;
 use host_decoder::label::Labeller;
 use host_decoder::moments::{match_shapes_i1, Moments};
 use host_decoder::pipeline::{Decoder, DecoderConfig};
@@ -154,6 +156,32 @@ fn bench_moments(c: &mut Criterion) {
     g.finish();
 }
 
+fn bench_detect(c: &mut Criterion) {
+    let mut g = c.benchmark_group("detect");
+    g.throughput(Throughput::Bytes(u64::from(W * H)));
+    g.sample_size(20);
+    for (light, frames) in [
+        ("day", drive(Lighting::Day)),
+        ("night", drive(Lighting::Night)),
+    ] {
+        for (mode, cfg) in [
+            ("paper", DecoderConfig::paper()),
+            ("robust", DecoderConfig::robust()),
+        ] {
+            let mut det = Detector::new(cfg.detect_params(), Reference::default());
+            det.set_keep_rejected(false);
+            let mut i = 0usize;
+            g.bench_function(BenchmarkId::new(mode, light), |b| {
+                b.iter(|| {
+                    i += 1;
+                    black_box(det.detect(&frame(i, &frames[i % frames.len()])).len())
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
 fn bench_tracking(c: &mut Criterion) {
     let mut g = c.benchmark_group("tracking");
     g.throughput(Throughput::Elements(1));
@@ -224,6 +252,7 @@ criterion_group!(
     benches,
     bench_label,
     bench_moments,
+    bench_detect,
     bench_tracking,
     bench_schmitt,
     bench_pipeline
