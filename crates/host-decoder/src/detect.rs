@@ -11,7 +11,7 @@
 //! track (a beacon's orientation flips with its line code, a glint's does not).
 
 use crate::label::{Blob, Labeller};
-use crate::moments::{match_shapes_i1, Moments};
+use crate::moments::{anisotropy, match_shapes_i1, orientation, Moments};
 use crate::reference::Reference;
 use beacon_capture::Frame;
 
@@ -115,7 +115,9 @@ pub struct Detection {
     pub theta: f64,
     /// Signed diagonal anisotropy `2 mu11 / (mu20 + mu02)`.
     pub anisotropy: f64,
-    /// Signal-to-noise ratio of the window's background-removed sum (paper mode: of the box).
+    /// Signal-to-noise ratio of the window's background-removed, Gaussian-weighted sum: the
+    /// sum over the noise of such a sum of background pixels. NaN with the paper's box window,
+    /// which has no noise estimate (the blob's peak value is `blob.peak`).
     pub snr: f64,
     /// Hu distance to the reference (NaN when not computed).
     pub shape_distance: f64,
@@ -347,7 +349,7 @@ fn box_detection(
         blob: *blob,
         theta: m.orientation(),
         anisotropy: m.anisotropy(),
-        snr: f64::from(blob.peak),
+        snr: f64::NAN,
         shape_distance,
     })
 }
@@ -409,20 +411,14 @@ fn window_detection(
             sum += p;
         }
     }
-    let spread = m20 + m02;
-    let anisotropy = if spread > 0.0 {
-        (2.0 * m11 / spread).clamp(-1.0, 1.0)
-    } else {
-        0.0
-    };
     let sigma = bg.sigma.max(0.5);
     let snr = sum.max(0.0) / (sigma * (2.0 * std::f64::consts::PI * s2).sqrt());
     Ok(Detection {
         x: f64::from(x0) + cx,
         y: f64::from(y0) + cy,
         blob: *blob,
-        theta: 0.5 * (2.0 * m11).atan2(m20 - m02),
-        anisotropy,
+        theta: orientation(m20, m11, m02),
+        anisotropy: anisotropy(m20, m11, m02),
         snr,
         shape_distance: f64::NAN,
     })

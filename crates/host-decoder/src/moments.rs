@@ -145,20 +145,14 @@ impl Moments {
         (self.m00 > 0.0).then(|| (self.m10 / self.m00, self.m01 / self.m00))
     }
 
-    /// Orientation `theta = 0.5 * atan2(2 mu11, mu20 - mu02)`; positive for symbol `1`.
+    /// Orientation of the patch ([`orientation`] of its central moments).
     pub fn orientation(&self) -> f64 {
-        0.5 * (2.0 * self.mu11).atan2(self.mu20 - self.mu02)
+        orientation(self.mu20, self.mu11, self.mu02)
     }
 
-    /// Signed diagonal anisotropy `2 mu11 / (mu20 + mu02)` in `[-1, 1]`: the strength of the
-    /// diagonal elongation, positive for symbol `1`. Zero for an empty or round patch.
+    /// Signed diagonal anisotropy of the patch ([`anisotropy`] of its central moments).
     pub fn anisotropy(&self) -> f64 {
-        let s = self.mu20 + self.mu02;
-        if s > 0.0 {
-            (2.0 * self.mu11 / s).clamp(-1.0, 1.0)
-        } else {
-            0.0
-        }
+        anisotropy(self.mu20, self.mu11, self.mu02)
     }
 
     /// The seven Hu invariants.
@@ -182,6 +176,24 @@ impl Moments {
         hu[4] = q0 * t0 + q1 * t1;
         hu[6] = q1 * t0 - q0 * t1;
         hu
+    }
+}
+
+/// Orientation `theta = 0.5 * atan2(2 mu11, mu20 - mu02)` of second central moments (any
+/// weighting); positive for symbol `1`.
+pub fn orientation(mu20: f64, mu11: f64, mu02: f64) -> f64 {
+    0.5 * (2.0 * mu11).atan2(mu20 - mu02)
+}
+
+/// Signed diagonal anisotropy `2 mu11 / (mu20 + mu02)` in `[-1, 1]` of second central moments:
+/// the strength of the diagonal elongation, positive for symbol `1`. Zero for an empty or
+/// round patch.
+pub fn anisotropy(mu20: f64, mu11: f64, mu02: f64) -> f64 {
+    let s = mu20 + mu02;
+    if s > 0.0 {
+        (2.0 * mu11 / s).clamp(-1.0, 1.0)
+    } else {
+        0.0
     }
 }
 
