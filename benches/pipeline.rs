@@ -1,5 +1,5 @@
 //! Decoder stages per frame, single-threaded: threshold + labelling (day, night, many small
-//! blobs; one thread and band-split), moments and Hu invariants per blob, detection per frame
+//! blobs), moments and Hu invariants per blob, detection per frame
 //! (label, tests and orientation) in both modes, the tracking step with 10 and 100 tracks,
 //! Schmitt decoding, and the whole pipeline in both modes.
 //!
@@ -12,7 +12,6 @@ use beacon_capture::Frame;
 use beacon_core::{Id, SchmittDecoder, SchmittParams, PAPER_IDS};
 use beacon_sim::{Lighting, Scenario, Simulator};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use host_decoder::bands::BandLabeller;
 use host_decoder::detect::Detector;
 use host_decoder::label::Labeller;
 use host_decoder::moments::{match_shapes_i1, Moments};
@@ -97,10 +96,6 @@ fn bench_label(c: &mut Criterion) {
         ("night", drive(Lighting::Night)),
         ("speckle", vec![speckle()]),
     ];
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(2)
-        .build()
-        .expect("two threads");
     for (name, frames) in &cases {
         let mut lab = Labeller::new();
         let mut i = 0usize;
@@ -108,15 +103,6 @@ fn bench_label(c: &mut Criterion) {
             b.iter(|| {
                 i = (i + 1) % frames.len();
                 black_box(lab.label(&frame(i, &frames[i]), 5).len())
-            })
-        });
-        let mut bands = BandLabeller::new(8);
-        g.bench_function(BenchmarkId::new("bands_2_threads", name), |b| {
-            pool.install(|| {
-                b.iter(|| {
-                    i = (i + 1) % frames.len();
-                    black_box(bands.label(&frame(i, &frames[i]), 5).len())
-                })
             })
         });
     }

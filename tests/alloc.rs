@@ -1,9 +1,9 @@
-//! Heap allocations per frame in steady state: none, for the whole decoder in both modes and
-//! for the band-split labelling.
+//! Heap allocations per frame in steady state: none, for detection and for the whole decoder
+//! in both modes.
 //!
 //! A separate test binary, because it replaces the global allocator with one that counts
-//! every allocation on every thread (band labelling runs on rayon workers); its tests take a
-//! lock so that nothing else allocates while a frame is being counted.
+//! every allocation on every thread; its tests take a lock so that nothing else allocates
+//! while a frame is being counted.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -12,7 +12,6 @@ use std::sync::Mutex;
 use beacon_capture::Frame;
 use beacon_core::{Id, PAPER_IDS};
 use beacon_sim::{Lighting, Scenario, Simulator};
-use host_decoder::bands::BandLabeller;
 use host_decoder::detect::Detector;
 use host_decoder::pipeline::{Decoder, DecoderConfig};
 use host_decoder::reference::Reference;
@@ -85,12 +84,8 @@ fn counted(f: impl FnOnce()) -> u64 {
 }
 
 #[test]
-fn detection_and_band_labelling_allocate_nothing_per_frame() {
+fn detection_allocates_nothing_per_frame() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(2)
-        .build()
-        .unwrap();
     let mut report = Vec::new();
     for lighting in [Lighting::Day, Lighting::Night] {
         let mut paper = Detector::new(DecoderConfig::paper().detect_params(), Reference::default());
@@ -98,26 +93,19 @@ fn detection_and_band_labelling_allocate_nothing_per_frame() {
             DecoderConfig::robust().detect_params(),
             Reference::default(),
         );
-        let mut bands = BandLabeller::new(8);
-        let (mut n, mut detections) = ([0u64; 3], 0usize);
-        // The frame loop runs inside the pool, as a band-labelling caller should run it.
-        pool.install(|| {
-            steady_scene(lighting, |f, count| {
-                let c = [
-                    counted(|| detections += usize::from(count) * paper.detect(f).len()),
-                    counted(|| {
-                        robust.detect(f);
-                    }),
-                    counted(|| {
-                        bands.label(f, 5);
-                    }),
-                ];
-                if count {
-                    for (a, b) in n.iter_mut().zip(c) {
-                        *a += b;
-                    }
+        let (mut n, mut detections) = ([0u64; 2], 0usize);
+        steady_scene(lighting, |f, count| {
+            let c = [
+                counted(|| detections += usize::from(count) * paper.detect(f).len()),
+                counted(|| {
+                    robust.detect(f);
+                }),
+            ];
+            if count {
+                for (a, b) in n.iter_mut().zip(c) {
+                    *a += b;
                 }
-            })
+            }
         });
         // The scene must exercise the detector: the beacon is found in most frames.
         assert!(
@@ -127,8 +115,8 @@ fn detection_and_band_labelling_allocate_nothing_per_frame() {
         report.push((lighting, n));
     }
     assert!(
-        report.iter().all(|(_, n)| *n == [0, 0, 0]),
-        "allocations in {COUNTED} steady frames (paper, robust, bands): {report:?}"
+        report.iter().all(|(_, n)| *n == [0, 0]),
+        "allocations in {COUNTED} steady frames (paper, robust): {report:?}"
     );
 }
 

@@ -17,15 +17,11 @@ use beacon_capture::{
 };
 use beacon_core::{Id, PAPER_IDS};
 use beacon_sim::{Lighting, Scenario, Simulator};
-use host_decoder::bands::BandLabeller;
 use host_decoder::detect::{estimate_background, Detector};
 use host_decoder::label::Labeller;
 use host_decoder::pipeline::{Decoder, DecoderConfig, Mode};
 use host_decoder::reference::Reference;
 use rayon::prelude::*;
-
-/// Bands per worker thread in the band-split stage (evens out uneven blob density).
-const BANDS_PER_THREAD: usize = 4;
 
 /// Which decoder modes to time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -62,7 +58,7 @@ pub struct Args {
     /// Timed passes over the frames per stage; the fastest counts.
     #[arg(long, default_value_t = 3)]
     passes: usize,
-    /// Worker threads of the band-split labelling stage (0 or 1: skip that stage).
+    /// Worker threads of the parallel memory-read stage (0 or 1: skip that stage).
     #[arg(long, default_value_t = 2)]
     threads: usize,
     /// Also run the OpenCV peer (`../shared/bench/refdecode.py`) on the same frames.
@@ -307,25 +303,6 @@ pub fn run(a: Args) -> Result<ExitCode> {
             ),
             best: d,
         });
-        if threads > 1 {
-            let mut bl = BandLabeller::new(threads * BANDS_PER_THREAD);
-            let mut band_blobs = 0usize;
-            let d = time_passes(passes, || {
-                band_blobs = 0;
-                pool.install(|| {
-                    for (i, &thr) in thresholds.iter().enumerate() {
-                        band_blobs += bl.label(&frames.frame(i), thr).len();
-                    }
-                });
-            });
-            if band_blobs != blobs {
-                bail!("band labelling found {band_blobs} blobs, one-thread labelling {blobs}");
-            }
-            stages.push(Stage {
-                name: format!("{m}: threshold + label, {threads} bands/threads"),
-                best: d,
-            });
-        }
         let reference = Reference::render(&cfg.reference_params);
         let mut det = Detector::new(cfg.detect_params(), reference);
         let d = time_passes(passes, || {
@@ -357,7 +334,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     std::hint::black_box(sink);
 
     println!(
-        "irbeacon bench: {} frames {}x{}, {} passes per stage (fastest shown), {} threads for bands",
+        "irbeacon bench: {} frames {}x{}, {} passes per stage (fastest shown), {} threads for the parallel read",
         frames.count, frames.width, frames.height, passes, threads
     );
     println!(

@@ -21,7 +21,6 @@ fn bench_reports_every_stage_as_a_ratio_to_the_read_bound() {
         "memory read (1 thread)",
         "memory read (2 threads)",
         "paper: threshold + label",
-        "paper: threshold + label, 2 bands/threads",
         "paper: whole pipeline",
         "robust: background estimate",
         "robust: whole pipeline",

@@ -3,7 +3,6 @@
 //! Frames come from the `beacon_capture` crate (MCAP and folder readers, writers).
 //!
 //! - [`label`]: thresholding and 8-connected components in one pass over the frame.
-//! - [`bands`]: the same labelling split into horizontal bands on worker threads.
 //! - [`moments`]: image moments, Hu invariants, the Hu shape distance and orientation.
 //! - [`reference`]: the reference patch of the paper's shape test.
 //! - [`detect`]: per-frame beacon detection (paper and robust).
@@ -16,7 +15,6 @@
 #![deny(missing_docs)]
 
 pub mod annotate;
-pub mod bands;
 pub mod clock;
 pub mod detect;
 pub mod error;
