@@ -1,17 +1,25 @@
-//! Beacon detection in one frame: threshold, components, size and shape tests, orientation.
+//! Beacon detection in one frame: the threshold, the size tests and the paper's Hu shape test
+//! on the components, and their orientation.
 //!
 //! The paper's detector ([`DetectParams::paper`]) binarises at a fixed threshold, keeps
 //! components whose bounding box area `w*h` lies in `[3, 400]`, compares the Hu invariants of
 //! the grayscale box with a [`Reference`] patch (`D < 0.2`) and takes the orientation from the
 //! central moments of the box. The robust detector ([`DetectParams::robust`]) estimates the
 //! background level and noise of every frame from a sparse sample of its pixels, sets the
-//! threshold a few noise widths above it, and computes the moments in a window a little larger
-//! than the blob with the local background removed, so that halo pixels below the threshold
-//! still inform the orientation; it leaves the shape decision to the temporal signature of the
+//! threshold a few noise widths above it, learns the sensor's defect pixels
+//! ([`crate::defects`]), and takes the orientation from a background-removed window a little
+//! larger than the blob into which only the blob's own pixels and the background enter
+//! ([`crate::orientation`]); it leaves the shape decision to the temporal signature of the
 //! track (a beacon's orientation flips with its line code, a glint's does not).
+//!
+//! The stages live in their own modules: thresholding and components in [`crate::label`],
+//! the shape test's moments in [`crate::moments`] against [`crate::reference`], the
+//! orientation in [`crate::orientation`], the defect map in [`crate::defects`].
 
+use crate::defects::DefectMap;
 use crate::label::{Blob, Labeller};
-use crate::moments::{anisotropy, match_shapes_i1, orientation, Moments};
+use crate::moments::{match_shapes_i1, Moments};
+use crate::orientation::{box_estimate, NoEstimate, WindowContext, WindowEstimator};
 use crate::reference::Reference;
 use beacon_capture::Frame;
 
@@ -34,7 +42,8 @@ pub enum Threshold {
 pub enum MomentWindow {
     /// The blob's bounding box, raw values (the paper).
     Box,
-    /// The bounding box grown by `margin` pixels on each side, local background removed.
+    /// The bounding box grown by `margin` pixels on each side, local background removed,
+    /// other components and learned defect pixels kept out ([`crate::orientation`]).
     Expanded {
         /// Extra pixels on each side.
         margin: u32,
@@ -48,7 +57,9 @@ pub struct DetectParams {
     pub threshold: Threshold,
     /// Smallest bounding-box area `w*h`.
     pub min_box_area: u32,
-    /// Largest bounding-box area `w*h`.
+    /// Largest bounding-box area `w*h`. With the robust window a saturated blob (a plateau at
+    /// the sensor's ceiling) may be up to [`SATURATED_AREA_FACTOR`] times larger: its size
+    /// follows the exposure, not the beacon's distance.
     pub max_box_area: u32,
     /// Smallest number of foreground pixels.
     pub min_pixels: u32,
@@ -115,6 +126,14 @@ pub struct Detection {
     pub theta: f64,
     /// Signed diagonal anisotropy `2 mu11 / (mu20 + mu02)`.
     pub anisotropy: f64,
+    /// Whether `theta` and `anisotropy` estimate the symbol. False when the image border cuts
+    /// the blob (the light may go on beyond it): the signal side must take such a detection
+    /// as no estimate. The robust window then sets both to zero; the paper's box keeps its
+    /// own values, as the paper does.
+    pub oriented: bool,
+    /// Whether the blob reached the sensor's ceiling ([`Detector::ceiling`]) in at least three
+    /// pixels (robust window only; false with the paper's box).
+    pub saturated: bool,
     /// Signal-to-noise ratio of the window's background-removed, Gaussian-weighted sum: the
     /// sum over the noise of such a sum of background pixels. NaN with the paper's box window,
     /// which has no noise estimate (the blob's peak value is `blob.peak`).
@@ -127,6 +146,11 @@ impl Detection {
     /// The hard bit estimate (`theta > 0`).
     pub fn bit(&self) -> bool {
         self.theta > 0.0
+    }
+
+    /// The hard bit estimate, `None` when the detection has no orientation estimate.
+    pub fn oriented_bit(&self) -> Option<bool> {
+        self.oriented.then(|| self.bit())
     }
 }
 
@@ -141,6 +165,8 @@ pub enum Rejection {
     Shape(f64),
     /// No signal left in the moment window.
     Empty,
+    /// Made of learned defect pixels: fewer than the minimum pixels without them.
+    Defect,
 }
 
 impl std::fmt::Display for Rejection {
@@ -150,6 +176,7 @@ impl std::fmt::Display for Rejection {
             Rejection::Pixels(n) => write!(f, "{n} px"),
             Rejection::Shape(d) => write!(f, "shape D {d:.3}"),
             Rejection::Empty => write!(f, "empty window"),
+            Rejection::Defect => write!(f, "defect pixels"),
         }
     }
 }
@@ -169,16 +196,25 @@ pub struct Detector {
     params: DetectParams,
     reference: Reference,
     labeller: Labeller,
+    window: WindowEstimator,
+    defects: Option<DefectMap>,
     detections: Vec<Detection>,
     rejected: Vec<Rejected>,
-    ring: Vec<u8>,
     background: Background,
     threshold_used: u8,
+    ceiling: u8,
     keep_rejected: bool,
 }
 
 /// Samples per frame for the background estimate (a sparse grid).
 const BG_SAMPLES: usize = 8192;
+
+/// How much larger than `max_box_area` a saturated blob's box may be (robust window).
+pub const SATURATED_AREA_FACTOR: u32 = 16;
+
+/// Pixels at the ceiling that make a blob saturated: more than a peak pixel and its twin,
+/// which an unsaturated optical image can share by chance.
+const PLATEAU_PIXELS: u32 = 3;
 
 impl Detector {
     /// A detector with the given parameters and reference patch.
@@ -187,11 +223,13 @@ impl Detector {
             params,
             reference,
             labeller: Labeller::new(),
+            window: WindowEstimator::new(),
+            defects: matches!(params.window, MomentWindow::Expanded { .. }).then(DefectMap::new),
             detections: Vec::with_capacity(256),
             rejected: Vec::with_capacity(1024),
-            ring: Vec::with_capacity(1024),
             background: Background::default(),
             threshold_used: 0,
+            ceiling: 0,
             keep_rejected: true,
         }
     }
@@ -221,6 +259,12 @@ impl Detector {
         self.threshold_used
     }
 
+    /// The sensor's ceiling as learned so far: the highest blob peak of any frame (255 once
+    /// anything saturated an 8-bit sensor; lower for a camera scaled to fewer levels).
+    pub fn ceiling(&self) -> u8 {
+        self.ceiling
+    }
+
     /// Rejected proposals of the last frame.
     pub fn rejected(&self) -> &[Rejected] {
         &self.rejected
@@ -229,6 +273,17 @@ impl Detector {
     /// Detections of the last frame.
     pub fn detections(&self) -> &[Detection] {
         &self.detections
+    }
+
+    /// The defect pixels learned so far (robust window only).
+    pub fn defects(&self) -> Option<&DefectMap> {
+        self.defects.as_ref()
+    }
+
+    /// The first row of the last frame that was not labelled because the frame had too many
+    /// components ([`crate::label::MAX_RUNS`]), if any.
+    pub fn truncated_at(&self) -> Option<u32> {
+        self.labeller.truncated_at()
     }
 
     /// Runs detection on one frame.
@@ -253,10 +308,26 @@ impl Detector {
         };
         self.threshold_used = thr;
         let p = self.params;
-        let blobs = self.labeller.label(frame, thr);
-        for blob in blobs {
+        self.labeller.label(frame, thr);
+        let blobs = self.labeller.blobs();
+        let bg = self.background;
+        if let Some(map) = self.defects.as_mut() {
+            map.observe(frame, blobs, bg.level, bg.sigma, thr);
+        }
+        let expanded = matches!(p.window, MomentWindow::Expanded { .. });
+        if expanded {
+            let top = blobs.iter().map(|b| b.peak).max().unwrap_or(0);
+            self.ceiling = self.ceiling.max(top);
+        }
+        let ceiling = self.ceiling;
+        for (index, blob) in blobs.iter().enumerate() {
             let area = blob.box_area();
-            let reject = if area < p.min_box_area || area > p.max_box_area {
+            let too_large = area > p.max_box_area
+                && !(expanded
+                    && area <= p.max_box_area.saturating_mul(SATURATED_AREA_FACTOR)
+                    && blob.peak >= ceiling
+                    && plateau_pixels(frame, blob, ceiling) >= PLATEAU_PIXELS);
+            let reject = if area < p.min_box_area || too_large {
                 Some(Rejection::Area(area))
             } else if blob.pixels < p.min_pixels {
                 Some(Rejection::Pixels(blob.pixels))
@@ -276,12 +347,30 @@ impl Detector {
                 MomentWindow::Box => box_detection(frame, blob, &self.reference, p),
                 MomentWindow::Expanded { margin } => shape_test(frame, blob, &self.reference, p)
                     .and_then(|shape_distance| {
-                        window_detection(frame, blob, margin, self.background, &mut self.ring).map(
-                            |d| Detection {
-                                shape_distance,
-                                ..d
-                            },
-                        )
+                        let ctx = WindowContext {
+                            labeller: &self.labeller,
+                            defects: self.defects.as_ref(),
+                            margin,
+                            level: bg.level,
+                            sigma: bg.sigma,
+                            min_pixels: p.min_pixels,
+                            ceiling,
+                        };
+                        let e = self
+                            .window
+                            .estimate(frame, blob, index, &ctx)
+                            .map_err(rejection)?;
+                        Ok(Detection {
+                            x: e.x,
+                            y: e.y,
+                            blob: *blob,
+                            theta: e.theta,
+                            anisotropy: e.anisotropy,
+                            oriented: e.oriented,
+                            saturated: e.saturated,
+                            snr: e.snr,
+                            shape_distance,
+                        })
                     }),
             };
             match result {
@@ -294,6 +383,13 @@ impl Detector {
             }
         }
         &self.detections
+    }
+}
+
+fn rejection(e: NoEstimate) -> Rejection {
+    match e {
+        NoEstimate::Empty => Rejection::Empty,
+        NoEstimate::Defect => Rejection::Defect,
     }
 }
 
@@ -325,103 +421,42 @@ fn hu_test(m: &Moments, reference: &Reference, max: f64) -> Result<f64, Rejectio
     }
 }
 
+/// The paper's detection: Hu test and orientation from the same box moments.
 fn box_detection(
     frame: &Frame<'_>,
     blob: &Blob,
     reference: &Reference,
     p: DetectParams,
 ) -> Result<Detection, Rejection> {
-    let (w, h) = (blob.width() as usize, blob.height() as usize);
-    let step = frame.step as usize;
-    let start = blob.y0 as usize * step + blob.x0 as usize;
-    let patch = &frame.data[start..];
-    let m = Moments::of_patch(patch, w, h, step);
+    let e = box_estimate(frame, blob).map_err(rejection);
+    // The Hu test comes first, as in the paper (an empty box fails it too).
+    let m = e.map(|e| e.moments).unwrap_or_default();
     let shape_distance = match p.max_shape_distance {
         Some(max) => hu_test(&m, reference, max)?,
         None => f64::NAN,
     };
-    let Some((cx, cy)) = m.centroid() else {
-        return Err(Rejection::Empty);
-    };
+    let e = e?;
     Ok(Detection {
-        x: f64::from(blob.x0) + cx,
-        y: f64::from(blob.y0) + cy,
+        x: e.x,
+        y: e.y,
         blob: *blob,
-        theta: m.orientation(),
-        anisotropy: m.anisotropy(),
-        snr: f64::NAN,
+        theta: e.theta,
+        anisotropy: e.anisotropy,
+        oriented: e.oriented,
+        saturated: e.saturated,
+        snr: e.snr,
         shape_distance,
     })
 }
 
-fn window_detection(
-    frame: &Frame<'_>,
-    blob: &Blob,
-    margin: u32,
-    bg: Background,
-    ring: &mut Vec<u8>,
-) -> Result<Detection, Rejection> {
-    let x0 = blob.x0.saturating_sub(margin);
-    let y0 = blob.y0.saturating_sub(margin);
-    let x1 = (blob.x1 + margin).min(frame.width - 1);
-    let y1 = (blob.y1 + margin).min(frame.height - 1);
-    let (w, h) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
-    let step = frame.step as usize;
-    let base = y0 as usize * step + x0 as usize;
-    let patch = &frame.data[base..];
-    // Local background: median of the window's border ring.
-    ring.clear();
-    for y in 0..h {
-        let row = &patch[y * step..y * step + w];
-        if y == 0 || y == h - 1 {
-            ring.extend_from_slice(row);
-        } else {
-            ring.push(row[0]);
-            ring.push(row[w - 1]);
-        }
-    }
-    let mid = ring.len() / 2;
-    let local = if ring.is_empty() {
-        bg.level
-    } else {
-        f64::from(*ring.select_nth_unstable(mid).1)
-    };
-    let m = Moments::of_patch_with(patch, w, h, step, |v| (f64::from(v) - local).max(0.0));
-    let Some((cx, cy)) = m.centroid() else {
-        return Err(Rejection::Empty);
-    };
-    // Second moments weighted by a Gaussian around the centroid, as wide as the blob: the
-    // diagonal signal of a far beacon sits within a pixel or two of its centre, while noise
-    // in the window's corners would dominate unweighted moments (its lever arm grows as r^2).
-    let bw = f64::from(blob.width());
-    let bh = f64::from(blob.height());
-    let s2 = ((bw * bw + bh * bh) / 24.0).max(0.6);
-    let inv = -0.5 / s2;
-    let (mut m20, mut m11, mut m02, mut sum) = (0.0, 0.0, 0.0, 0.0);
-    for y in 0..h {
-        let row = &patch[y * step..y * step + w];
-        let dy = y as f64 - cy;
-        for (x, &v) in row.iter().enumerate() {
-            let dx = x as f64 - cx;
-            let g = ((dx * dx + dy * dy) * inv).exp();
-            let p = (f64::from(v) - local) * g;
-            m20 += p * dx * dx;
-            m11 += p * dx * dy;
-            m02 += p * dy * dy;
-            sum += p;
-        }
-    }
-    let sigma = bg.sigma.max(0.5);
-    let snr = sum.max(0.0) / (sigma * (2.0 * std::f64::consts::PI * s2).sqrt());
-    Ok(Detection {
-        x: f64::from(x0) + cx,
-        y: f64::from(y0) + cy,
-        blob: *blob,
-        theta: orientation(m20, m11, m02),
-        anisotropy: anisotropy(m20, m11, m02),
-        snr,
-        shape_distance: f64::NAN,
-    })
+/// Pixels of the blob's box at or above `ceiling`.
+fn plateau_pixels(frame: &Frame<'_>, blob: &Blob, ceiling: u8) -> u32 {
+    (blob.y0..=blob.y1)
+        .map(|y| {
+            let row = &frame.row(y)[blob.x0 as usize..=blob.x1 as usize];
+            row.iter().filter(|&&v| v >= ceiling).count() as u32
+        })
+        .sum()
 }
 
 /// Estimates the background level (median) and noise (from the lower half of the histogram,
@@ -555,5 +590,311 @@ mod tests {
         let b = estimate_background(&frame(w as u32, h as u32, &px));
         assert!((b.level - 20.0).abs() < 0.5, "{b:?}");
         assert!((b.sigma - 3.0).abs() < 0.5, "{b:?}");
+    }
+
+    /// A far beacon showing symbol `one`: a 5x5 diagonal with its halo, top-left corner at
+    /// `(x, y)`, on a background of 2.
+    fn far_beacon(px: &mut [u8], w: usize, x: usize, y: usize, one: bool) {
+        #[rustfmt::skip]
+        const ONE: [[u8; 5]; 5] = [
+            [30, 12,  3,  2,  2],
+            [12, 40, 14,  3,  2],
+            [ 3, 14, 40, 14,  3],
+            [ 2,  3, 14, 40, 12],
+            [ 2,  2,  3, 12, 30],
+        ];
+        for (r, row) in ONE.iter().enumerate() {
+            for c in 0..5 {
+                px[(y + r) * w + x + c] = if one { row[c] } else { row[4 - c] };
+            }
+        }
+    }
+
+    fn robust() -> Detector {
+        Detector::new(DetectParams::robust(), Reference::default())
+    }
+
+    /// Detects in `f` and returns the detection nearest to `(x, y)`.
+    fn detect_near(d: &mut Detector, f: &Frame<'_>, x: f64, y: f64) -> Detection {
+        d.detect(f);
+        near(d, x, y)
+    }
+
+    /// The robust detection nearest to `(x, y)`.
+    fn near(d: &Detector, x: f64, y: f64) -> Detection {
+        *d.detections()
+            .iter()
+            .min_by(|a, b| {
+                (a.x - x)
+                    .hypot(a.y - y)
+                    .total_cmp(&(b.x - x).hypot(b.y - y))
+            })
+            .expect("a detection")
+    }
+
+    #[test]
+    fn a_hot_pixel_beside_a_blob_stays_out_of_its_window() {
+        let (w, h) = (16usize, 12usize);
+        for one in [true, false] {
+            let mut clean = vec![2u8; w * h];
+            far_beacon(&mut clean, w, 4, 4, one);
+            let mut hot = clean.clone();
+            // Two columns right of the blob's box, inside the window's margin.
+            hot[6 * w + 10] = 65;
+            let (mut a, mut b) = (robust(), robust());
+            let want = detect_near(&mut a, &frame(w as u32, h as u32, &clean), 6.0, 6.0);
+            b.detect(&frame(w as u32, h as u32, &hot));
+            // The hot pixel is a component of its own (too small to be a detection) and
+            // leaves the beacon's estimate exactly as it is without it.
+            assert_eq!(b.detections().len(), 1);
+            let got = near(&b, 6.0, 6.0);
+            assert!(
+                got.oriented && got.bit() == one && (got.anisotropy > 0.2) == one,
+                "{got:?}"
+            );
+            assert_eq!(
+                (got.x, got.y, got.anisotropy, got.theta),
+                (want.x, want.y, want.anisotropy, want.theta)
+            );
+        }
+    }
+
+    #[test]
+    fn a_neighbouring_component_inside_the_window_is_left_out() {
+        let (w, h) = (16usize, 12usize);
+        let mut clean = vec![2u8; w * h];
+        far_beacon(&mut clean, w, 4, 4, true);
+        let mut busy = clean.clone();
+        // Another light up and to the right (where it would pull the moments towards
+        // symbol `0`), one pixel apart from the blob: inside its window.
+        for (x, y, v) in [(9, 2, 90), (10, 2, 70), (9, 3, 80), (10, 3, 60)] {
+            busy[y * w + x] = v;
+        }
+        let mut a = robust();
+        a.detect(&frame(w as u32, h as u32, &clean));
+        let want = near(&a, 6.0, 6.0);
+        let mut b = robust();
+        b.detect(&frame(w as u32, h as u32, &busy));
+        assert_eq!(b.detections().len(), 2, "{:?}", b.rejected());
+        let got = near(&b, 6.0, 6.0);
+        assert_eq!(
+            (got.x, got.y, got.anisotropy),
+            (want.x, want.y, want.anisotropy)
+        );
+        assert!(got.bit());
+        // The light itself is measured without the beacon's pixels either (only the faint
+        // halo below the threshold is shared).
+        let other = near(&b, 9.5, 2.5);
+        let (cx, cy) = other.blob.centroid();
+        assert!(
+            (other.x - cx).abs() < 0.02 && (other.y - cy).abs() < 0.02,
+            "{other:?}"
+        );
+    }
+
+    #[test]
+    fn a_hot_pixel_merged_into_a_blob_is_learned_and_repaired() {
+        let (w, h) = (16usize, 12usize);
+        let hot = (9usize, 6usize);
+        // Frames: the blob one column left of its place (the hot pixel a component of its
+        // own) until the defect is learned, then in its place, touching the hot pixel.
+        let render = |k: u32, with_hot: bool| {
+            let mut px = vec![2u8; w * h];
+            let x = if k < crate::defects::LEARN_FRAMES + 5 {
+                3
+            } else {
+                4
+            };
+            far_beacon(&mut px, w, x, 4, (k / 7) % 2 == 0);
+            if with_hot {
+                px[hot.1 * w + hot.0] = 65;
+            }
+            px
+        };
+        let mut lab = Labeller::new();
+        assert_eq!(
+            lab.label(&frame(w as u32, h as u32, &render(0, true)), 4)
+                .len(),
+            2
+        );
+        let late = crate::defects::LEARN_FRAMES + 20;
+        assert_eq!(
+            lab.label(&frame(w as u32, h as u32, &render(late, true)), 4)
+                .len(),
+            1
+        );
+
+        let mut learned = robust();
+        for k in 0..late {
+            learned.detect(&frame(w as u32, h as u32, &render(k, true)));
+        }
+        assert!(learned
+            .defects()
+            .unwrap()
+            .is_defect(hot.0 as u32, hot.1 as u32));
+        assert_eq!(learned.defects().unwrap().len(), 1);
+        let mut fresh = robust();
+        let mut clean = robust();
+        for k in late..late + 14 {
+            let (wu, hu) = (w as u32, h as u32);
+            let got = detect_near(&mut learned, &frame(wu, hu, &render(k, true)), 7.0, 6.0);
+            let naive = detect_near(&mut fresh, &frame(wu, hu, &render(k, true)), 7.0, 6.0);
+            let want = detect_near(&mut clean, &frame(wu, hu, &render(k, false)), 7.0, 6.0);
+            assert_eq!(got.bit(), want.bit());
+            // Repaired from its neighbours, the defect changes the estimate by a hair; left
+            // in, it pulls it many times as far.
+            let (err, naive_err) = (
+                (got.anisotropy - want.anisotropy).abs(),
+                (naive.anisotropy - want.anisotropy).abs(),
+            );
+            assert!(
+                err < 0.01 && naive_err > 10.0 * err,
+                "{k}: {err} vs {naive_err}"
+            );
+            assert!((got.x - want.x).abs() < 0.05, "{got:?} {want:?}");
+        }
+    }
+
+    #[test]
+    fn a_blob_of_defect_pixels_is_rejected() {
+        let (w, h) = (12usize, 10usize);
+        let mut d = robust();
+        let mut px = vec![2u8; w * h];
+        px[5 * w + 6] = 70;
+        for _ in 0..crate::defects::LEARN_FRAMES {
+            d.detect(&frame(w as u32, h as u32, &px));
+        }
+        // Now a dim neighbour joins it above the threshold: two pixels, one of them a defect.
+        px[5 * w + 7] = 9;
+        d.detect(&frame(w as u32, h as u32, &px));
+        assert!(d.detections().is_empty(), "{:?}", d.detections());
+        assert_eq!(
+            d.rejected().iter().map(|r| r.reason).collect::<Vec<_>>(),
+            vec![Rejection::Defect]
+        );
+    }
+
+    #[test]
+    fn a_blob_cut_by_the_border_gives_no_orientation() {
+        let (w, h) = (16usize, 11usize);
+        for (x, oriented) in [
+            (0usize, false),
+            (1, false),
+            (2, true),
+            (9, true),
+            (10, false),
+            (11, false),
+        ] {
+            let mut px = vec![2u8; w * h];
+            far_beacon(&mut px, w, x, 3, true);
+            let mut d = robust();
+            d.detect(&frame(w as u32, h as u32, &px));
+            let det = near(&d, x as f64 + 2.0, 5.0);
+            assert_eq!(det.oriented, oriented, "x {x}");
+            assert_eq!(det.oriented_bit(), oriented.then_some(true), "x {x}");
+            if !oriented {
+                assert_eq!((det.theta, det.anisotropy), (0.0, 0.0));
+            }
+            // The paper's box flags it too where the blob itself touches the border, but
+            // keeps the box's orientation as the paper computes it.
+            let mut p = Detector::new(DetectParams::paper(), Reference::default());
+            let mut big = px.clone();
+            for v in big.iter_mut() {
+                *v = v.saturating_sub(2).saturating_mul(5);
+            }
+            p.detect(&frame(w as u32, h as u32, &big));
+            if let Some(b) = p.detections().first() {
+                assert_eq!(b.oriented, x > 0 && x < 11, "paper x {x}");
+                assert!(b.theta > 0.0);
+            }
+        }
+    }
+
+    /// A near beacon rendered `scale` pixels per LED group: lit groups saturate at 255, with
+    /// a one-pixel rim of 120 around them and charge blooming `bloom` pixels up and down
+    /// each saturated column.
+    fn saturated_beacon(one: bool, scale: usize, bloom: usize) -> (usize, usize, Vec<u8>) {
+        let side = 4 * scale;
+        let (w, h) = (side + 12, side + 2 * bloom + 12);
+        let (x0, y0) = (6, bloom + 6);
+        let mut px = vec![2u8; w * h];
+        let p = beacon_core::Symbol::from_bit(one).pattern();
+        let lit = |x: usize, y: usize| {
+            (x0..x0 + side).contains(&x)
+                && (y0..y0 + side).contains(&y)
+                && p[(y - y0) / scale][(x - x0) / scale]
+        };
+        for y in 1..h - 1 {
+            for x in 1..w - 1 {
+                if lit(x, y) {
+                    px[y * w + x] = 255;
+                } else if (0..3).any(|dy| (0..3).any(|dx| lit(x + dx - 1, y + dy - 1))) {
+                    px[y * w + x] = 120;
+                }
+            }
+        }
+        for x in 0..w {
+            let col: Vec<usize> = (0..h).filter(|&y| px[y * w + x] == 255).collect();
+            if let (Some(&top), Some(&bottom)) = (col.first(), col.last()) {
+                for k in 1..=bloom {
+                    px[(top - k) * w + x] = 255;
+                    px[(bottom + k) * w + x] = 255;
+                }
+            }
+        }
+        (w, h, px)
+    }
+
+    #[test]
+    fn a_saturated_blob_keeps_its_orientation() {
+        // A literal plateau: symbol `1` at one pixel a group, every lit pixel at 255.
+        #[rustfmt::skip]
+        let px: Vec<u8> = vec![
+            2,   2,   2,   2,   2,   2,   2,   2,   2,
+            2,   2,   2,   2,   2,   2,   2,   2,   2,
+            2,   2, 255, 255, 120,   2,   2,   2,   2,
+            2,   2, 255, 255, 255, 120,   2,   2,   2,
+            2,   2, 120, 255, 255, 255, 120,   2,   2,
+            2,   2,   2, 120, 255, 255, 255,   2,   2,
+            2,   2,   2,   2, 120, 255, 255,   2,   2,
+            2,   2,   2,   2,   2,   2,   2,   2,   2,
+            2,   2,   2,   2,   2,   2,   2,   2,   2,
+        ];
+        let mut d = robust();
+        d.detect(&frame(9, 9, &px));
+        let det = near(&d, 4.5, 4.5);
+        assert!(
+            det.saturated && det.oriented && det.anisotropy > 0.2,
+            "{det:?}"
+        );
+        assert_eq!(d.ceiling(), 255);
+        // Larger and blooming: the box outgrows the paper's area limit (400) and is kept
+        // because it is saturated; both symbols keep their sign.
+        for one in [true, false] {
+            for (scale, bloom) in [(2, 0), (3, 4), (4, 12)] {
+                let (w, h, px) = saturated_beacon(one, scale, bloom);
+                let mut d = robust();
+                d.detect(&frame(w as u32, h as u32, &px));
+                let det = near(&d, w as f64 / 2.0, h as f64 / 2.0);
+                assert!(det.saturated, "{det:?}");
+                assert_eq!(det.bit(), one, "scale {scale} bloom {bloom}: {det:?}");
+                assert!(
+                    det.anisotropy.abs() > 0.1,
+                    "scale {scale} bloom {bloom}: {det:?}"
+                );
+                if bloom == 12 {
+                    assert!(det.blob.box_area() > 400);
+                }
+            }
+        }
+        // As large but below the ceiling the detector has seen (255), a blob is refused.
+        let (w, h, px) = saturated_beacon(true, 4, 12);
+        let dim: Vec<u8> = px.iter().map(|&v| if v == 255 { 200 } else { v }).collect();
+        let mut d = robust();
+        d.detect(&frame(w as u32, h as u32, &px));
+        assert_eq!(d.detections().len(), 1);
+        d.detect(&frame(w as u32, h as u32, &dim));
+        assert!(d.detections().is_empty(), "{:?}", d.detections());
+        assert!(matches!(d.rejected()[0].reason, Rejection::Area(a) if a > 400));
     }
 }

@@ -7,6 +7,13 @@
 //! run's pixels are in cache, so the frame is read exactly once. All buffers are kept between
 //! frames: labelling allocates nothing once they have grown to the scene's size.
 //!
+//! Memory follows the pixels actually present, never a frame's claimed size: a frame without
+//! pixels (width or height 0) is not scanned at all, the buffers are reserved up front for at
+//! most two runs a row and [`RESERVE_RUNS`] runs, and beyond that grow only as runs are found.
+//! A frame is labelled up to [`MAX_RUNS`] runs (about 120 MB of buffers); the rows after the
+//! one that would exceed it are left out and [`Labeller::truncated_at`] names the first of
+//! them. A real scene has a few thousand runs; only noise at the threshold comes near the cap.
+//!
 //! ```
 //! use beacon_capture::Frame;
 //! use host_decoder::label::Labeller;
@@ -47,6 +54,10 @@ pub struct Blob {
     pub sum_y: u64,
     /// Largest value.
     pub peak: u8,
+    /// Column of the first pixel (in raster order of the runs) with the largest value.
+    pub peak_x: u32,
+    /// Row of that pixel.
+    pub peak_y: u32,
 }
 
 impl Blob {
@@ -61,17 +72,23 @@ impl Blob {
             sum_x: 0,
             sum_y: 0,
             peak: 0,
+            peak_x: x0,
+            peak_y: y,
         };
-        let (mut s, mut sx, mut p) = (0u64, 0u64, 0u8);
+        let (mut s, mut sx, mut p, mut at) = (0u64, 0u64, 0u8, 0usize);
         for (i, &v) in row.iter().enumerate() {
             s += u64::from(v);
             sx += (u64::from(x0) + i as u64) * u64::from(v);
-            p = p.max(v);
+            if v > p {
+                p = v;
+                at = i;
+            }
         }
         b.sum = s;
         b.sum_x = sx;
         b.sum_y = s * u64::from(y);
         b.peak = p;
+        b.peak_x = x0 + at as u32;
         b
     }
 
@@ -81,11 +98,15 @@ impl Blob {
         self.y0 = self.y0.min(o.y0);
         self.x1 = self.x1.max(o.x1);
         self.y1 = self.y1.max(o.y1);
-        self.pixels += o.pixels;
+        self.pixels = self.pixels.saturating_add(o.pixels);
         self.sum += o.sum;
         self.sum_x += o.sum_x;
         self.sum_y += o.sum_y;
-        self.peak = self.peak.max(o.peak);
+        if o.peak > self.peak {
+            self.peak = o.peak;
+            self.peak_x = o.peak_x;
+            self.peak_y = o.peak_y;
+        }
     }
 
     /// Bounding-box width.
@@ -98,9 +119,9 @@ impl Blob {
         self.y1 - self.y0 + 1
     }
 
-    /// Bounding-box area `w * h` (the paper's size criterion).
+    /// Bounding-box area `w * h` (the paper's size criterion), saturating at `u32::MAX`.
     pub fn box_area(&self) -> u32 {
-        self.width() * self.height()
+        self.width().saturating_mul(self.height())
     }
 
     /// Intensity-weighted centroid of the above-threshold pixels.
@@ -120,23 +141,33 @@ impl Blob {
 
 #[derive(Debug, Clone, Copy)]
 struct Run {
+    y: u32,
     x0: u32,
     x1: u32,
     label: u32,
 }
 
-/// A run of above-threshold pixels in the first or last labelled row, with the index of its
-/// component in the labeller's output; band labelling joins components across band edges
-/// with these.
+/// A run of above-threshold pixels of the last labelled frame, with the index of its
+/// component in [`Labeller::blobs`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct EdgeRun {
+pub struct ComponentRun {
+    /// Row of the run.
+    pub y: u32,
     /// First column of the run.
     pub x0: u32,
     /// Last column of the run (inclusive).
     pub x1: u32,
-    /// Index of the run's component in the slice [`Labeller::label_rows`] returned.
+    /// Index of the run's component in [`Labeller::blobs`].
     pub blob: u32,
 }
+
+/// Runs reserved up front, at most (two runs a row below that): a day frame of 1600x1200
+/// has about 500 runs, a 4K frame about 2,000.
+pub const RESERVE_RUNS: usize = 1 << 16;
+
+/// Most runs labelled in one frame: beyond a million runs (about 120 bytes each over the
+/// labeller's buffers) a frame is noise at the threshold, not a scene with beacons.
+pub const MAX_RUNS: usize = 1 << 20;
 
 /// Reusable labelling state (one per decoder).
 #[derive(Debug, Default)]
@@ -146,8 +177,7 @@ pub struct Labeller {
     stats: Vec<Blob>,
     blobs: Vec<Blob>,
     blob_of_label: Vec<u32>,
-    first_row: std::ops::Range<usize>,
-    last_row: std::ops::Range<usize>,
+    truncated_at: Option<u32>,
 }
 
 /// Bytes tested at once when skipping dark spans: one comparison of the span's maximum, which
@@ -234,8 +264,11 @@ impl Labeller {
     /// Grows the per-run buffers to two runs a row (more than the night or day scenes have)
     /// in one step, so that a noisy steady scene does not reallocate each time its run count
     /// finds a new maximum; scenes with more runs grow the buffers as usual, by doubling.
-    fn reserve_for_rows(&mut self, rows: u32) {
-        let want = 2 * rows as usize + 256;
+    /// The reserve never exceeds what the rows can hold (one run per two pixels, rounded up)
+    /// nor [`RESERVE_RUNS`].
+    fn reserve_for_rows(&mut self, rows: u32, width: u32) {
+        let per_row = (width as usize).div_ceil(2).min(2);
+        let want = (per_row * rows as usize + 256).min(RESERVE_RUNS);
         if self.runs.capacity() < want {
             self.runs.reserve(want);
             self.parent.reserve(want);
@@ -318,6 +351,7 @@ impl Labeller {
         self.parent.push(label);
         self.stats.push(Blob::from_run(y, x0 as u32, &row[x0..x1]));
         self.runs.push(Run {
+            y,
             x0: x0 as u32,
             x1: x1 as u32 - 1,
             label,
@@ -327,22 +361,24 @@ impl Labeller {
     /// Labels the pixels of `frame` strictly above `threshold` and returns the components in
     /// order of their first (top-most, then left-most) run.
     pub fn label(&mut self, frame: &Frame<'_>, threshold: u8) -> &[Blob] {
-        self.label_rows(frame, threshold, 0, frame.height)
-    }
-
-    /// Like [`Labeller::label`] for the rows `y0..y1` only (clamped to the frame); components
-    /// are cut at the band's edges.
-    pub fn label_rows(&mut self, frame: &Frame<'_>, threshold: u8, y0: u32, y1: u32) -> &[Blob] {
         self.runs.clear();
         self.parent.clear();
         self.stats.clear();
         self.blobs.clear();
-        self.first_row = 0..0;
-        self.last_row = 0..0;
-        let y1 = y1.min(frame.height);
-        self.reserve_for_rows(y1.saturating_sub(y0));
+        self.blob_of_label.clear();
+        self.truncated_at = None;
+        if frame.width == 0 || frame.height == 0 {
+            return &self.blobs;
+        }
+        self.reserve_for_rows(frame.height, frame.width);
+        // A row adds at most one run per two pixels.
+        let row_runs = (frame.width as usize).div_ceil(2);
         let mut prev = 0..0usize;
-        for y in y0..y1 {
+        for y in 0..frame.height {
+            if self.runs.len() + row_runs > MAX_RUNS {
+                self.truncated_at = Some(y);
+                break;
+            }
             let row = frame.row(y);
             let start = self.runs.len();
             self.scan_row(y, row, threshold);
@@ -361,17 +397,10 @@ impl Labeller {
                     k += 1;
                 }
             }
-            if y == y0 {
-                self.first_row = cur.clone();
-            }
-            if y + 1 == y1 {
-                self.last_row = cur.clone();
-            }
             prev = cur;
         }
         // Roots have the smallest label of their component (union keeps the smaller), so
         // each root is met before the rest of its component.
-        self.blob_of_label.clear();
         for l in 0..self.parent.len() as u32 {
             let r = self.find(l);
             if r == l {
@@ -390,23 +419,25 @@ impl Labeller {
         &self.blobs
     }
 
-    /// The runs of the first and of the last row of the last call, left to right, each with
-    /// its component's index in [`Labeller::blobs`].
-    pub fn edge_runs(
-        &self,
-    ) -> (
-        impl ExactSizeIterator<Item = EdgeRun> + '_,
-        impl ExactSizeIterator<Item = EdgeRun> + '_,
-    ) {
-        let edge = move |r: &Run| EdgeRun {
-            x0: r.x0,
-            x1: r.x1,
-            blob: self.blob_of_label[r.label as usize],
-        };
-        (
-            self.runs[self.first_row.clone()].iter().map(edge),
-            self.runs[self.last_row.clone()].iter().map(edge),
-        )
+    /// The first row the last call left out because the frame reached [`MAX_RUNS`] runs, or
+    /// `None` when every row was labelled.
+    pub fn truncated_at(&self) -> Option<u32> {
+        self.truncated_at
+    }
+
+    /// The runs of the last call in the rows `y0..=y1`, top to bottom and left to right within
+    /// a row, each with its component's index in [`Labeller::blobs`].
+    pub fn runs_in_rows(&self, y0: u32, y1: u32) -> impl Iterator<Item = ComponentRun> + '_ {
+        let start = self.runs.partition_point(|r| r.y < y0);
+        self.runs[start..]
+            .iter()
+            .take_while(move |r| r.y <= y1)
+            .map(move |r| ComponentRun {
+                y: r.y,
+                x0: r.x0,
+                x1: r.x1,
+                blob: self.blob_of_label[r.label as usize],
+            })
     }
 }
 

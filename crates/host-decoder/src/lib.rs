@@ -3,9 +3,11 @@
 //! Frames come from the `beacon_capture` crate (MCAP and folder readers, writers).
 //!
 //! - [`label`]: thresholding and 8-connected components in one pass over the frame.
-//! - [`moments`]: image moments, Hu invariants, the Hu shape distance and orientation.
+//! - [`moments`]: image moments, Hu invariants, the Hu shape distance, orientation formulas.
 //! - [`reference`]: the reference patch of the paper's shape test.
-//! - [`detect`]: per-frame beacon detection (paper and robust).
+//! - [`defects`]: hot and stuck pixels learned online.
+//! - [`orientation`]: which diagonal a blob shows (box moments, or the robust masked window).
+//! - [`detect`]: per-frame beacon detection: threshold, size and shape tests (paper and robust).
 //! - [`clock`]: per-beacon bit-clock recovery and bit slots.
 //! - [`identify`]: exact (paper) and likelihood identification.
 //! - [`pipeline`]: the frame-by-frame [`pipeline::Decoder`] tying it all together.
@@ -16,12 +18,14 @@
 
 pub mod annotate;
 pub mod clock;
+pub mod defects;
 pub mod detect;
 pub mod error;
 pub mod eval;
 pub mod identify;
 pub mod label;
 pub mod moments;
+pub mod orientation;
 pub mod pipeline;
 pub mod reference;
 pub mod report;
