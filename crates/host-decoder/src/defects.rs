@@ -215,14 +215,26 @@ impl DefectMap {
             if !self.inside(x, y) {
                 continue;
             }
-            let l = local(frame, x, y);
+            let idx = y * self.width + x;
+            // A pixel already followed is looked at below anyway.
+            if self.entries.binary_search_by_key(&idx, |e| e.idx).is_ok() {
+                continue;
+            }
+            let n = Neighbourhood::of(frame, x, y);
+            // A neighbour as bright as the pixel fails the tests below whatever the
+            // background: skip the sorting.
+            if n.near.iter().any(|&v| v >= n.centre) {
+                continue;
+            }
+            let background = n.background();
+            if f32::from(n.centre) - background <= min_excess {
+                continue;
+            }
+            let l = n.local(background);
             // Also no neighbour half as bright: the corner of a flat plateau has a quiet
             // median too, but neighbours as bright as itself.
-            if l.excess > min_excess
-                && l.shoulder <= ISOLATION * l.excess
-                && l.brightest <= 0.5 * l.excess
-            {
-                self.fresh.push(y * self.width + x);
+            if l.shoulder <= ISOLATION * l.excess && l.brightest <= 0.5 * l.excess {
+                self.fresh.push(idx);
             }
         }
         self.fresh.sort_unstable();
@@ -268,11 +280,13 @@ impl DefectMap {
                 }
             };
             let (x, y) = (e.idx % self.width, e.idx / self.width);
-            let l = local(frame, x, y);
-            let lit = l.excess > min_excess;
+            let n = Neighbourhood::of(frame, x, y);
+            let background = n.background();
+            let lit = f32::from(n.centre) - background > min_excess;
             e.seen += 1;
             e.bright += (f32::from(u8::from(lit)) - e.bright) / e.seen.min(MEMORY_FRAMES) as f32;
             if lit {
+                let l = n.local(background);
                 e.bright_frames += 1;
                 let k = e.bright_frames.min(MEMORY_FRAMES) as f32;
                 e.excess += (l.excess - e.excess) / k;
@@ -318,47 +332,94 @@ impl DefectMap {
 }
 
 /// The median of eight values (the mean of the middle two).
-fn median8(mut v: [u8; 8]) -> f32 {
-    v.sort_unstable();
+fn median8(v: [u8; 8]) -> f32 {
+    let v = sort8(v);
     (f32::from(v[3]) + f32::from(v[4])) * 0.5
 }
 
-/// Excess of pixel `(x, y)` and of its neighbours' median over the local background, the
-/// median of the eight pixels two steps away. The caller keeps `(x, y)` two pixels from
-/// the frame's edges.
-fn local(frame: &Frame<'_>, x: u32, y: u32) -> Local {
-    let x = x as usize;
-    let r0 = frame.row(y - 2);
-    let r1 = frame.row(y - 1);
-    let r2 = frame.row(y);
-    let r3 = frame.row(y + 1);
-    let r4 = frame.row(y + 2);
-    let ring = [
-        r0[x - 2],
-        r0[x],
-        r0[x + 2],
-        r2[x - 2],
-        r2[x + 2],
-        r4[x - 2],
-        r4[x],
-        r4[x + 2],
+/// Eight values sorted by Knuth's 19-comparator network: branch-free minima and maxima.
+fn sort8(mut v: [u8; 8]) -> [u8; 8] {
+    const NET: [(usize, usize); 19] = [
+        (0, 2),
+        (1, 3),
+        (4, 6),
+        (5, 7),
+        (0, 4),
+        (1, 5),
+        (2, 6),
+        (3, 7),
+        (0, 1),
+        (2, 3),
+        (4, 5),
+        (6, 7),
+        (2, 4),
+        (3, 5),
+        (1, 4),
+        (3, 6),
+        (1, 2),
+        (3, 4),
+        (5, 6),
     ];
-    let near = [
-        r1[x - 1],
-        r1[x],
-        r1[x + 1],
-        r2[x - 1],
-        r2[x + 1],
-        r3[x - 1],
-        r3[x],
-        r3[x + 1],
-    ];
-    let background = median8(ring);
-    let top = near.iter().copied().max().unwrap_or(0);
-    Local {
-        excess: f32::from(r2[x]) - background,
-        shoulder: median8(near) - background,
-        brightest: f32::from(top) - background,
+    for (a, b) in NET {
+        let (lo, hi) = (v[a].min(v[b]), v[a].max(v[b]));
+        v[a] = lo;
+        v[b] = hi;
+    }
+    v
+}
+
+/// A pixel, its eight neighbours and the eight pixels two steps away.
+#[derive(Debug, Clone, Copy)]
+struct Neighbourhood {
+    centre: u8,
+    near: [u8; 8],
+    ring: [u8; 8],
+}
+
+impl Neighbourhood {
+    /// The neighbourhood of `(x, y)`, which the caller keeps two pixels from the frame's edges.
+    fn of(frame: &Frame<'_>, x: u32, y: u32) -> Neighbourhood {
+        let (d, s) = (frame.data, frame.step as usize);
+        let c = y as usize * s + x as usize;
+        let (up2, up, down, down2) = (c - 2 * s, c - s, c + s, c + 2 * s);
+        Neighbourhood {
+            centre: d[c],
+            near: [
+                d[up - 1],
+                d[up],
+                d[up + 1],
+                d[c - 1],
+                d[c + 1],
+                d[down - 1],
+                d[down],
+                d[down + 1],
+            ],
+            ring: [
+                d[up2 - 2],
+                d[up2],
+                d[up2 + 2],
+                d[c - 2],
+                d[c + 2],
+                d[down2 - 2],
+                d[down2],
+                d[down2 + 2],
+            ],
+        }
+    }
+
+    /// The local background: the median of the pixels two steps away.
+    fn background(&self) -> f32 {
+        median8(self.ring)
+    }
+
+    /// Excess of the pixel and of its neighbours' median over `background`.
+    fn local(&self, background: f32) -> Local {
+        let top = self.near.iter().copied().max().unwrap_or(0);
+        Local {
+            excess: f32::from(self.centre) - background,
+            shoulder: median8(self.near) - background,
+            brightest: f32::from(top) - background,
+        }
     }
 }
 
@@ -485,6 +546,18 @@ mod tests {
             }
         });
         assert_eq!(map.followed(), 0);
+    }
+
+    #[test]
+    fn the_median_network_sorts_every_input() {
+        // 0-1 principle: a comparator network that sorts every 0/1 input sorts every input.
+        for bits in 0u32..256 {
+            let v: [u8; 8] = std::array::from_fn(|i| ((bits >> i) & 1) as u8);
+            let mut want = v;
+            want.sort_unstable();
+            assert_eq!(sort8(v), want, "{bits:08b}");
+        }
+        assert_eq!(median8([9, 1, 8, 2, 7, 3, 6, 4]), 5.0);
     }
 
     #[test]

@@ -75,15 +75,15 @@ impl Blob {
             peak_x: x0,
             peak_y: y,
         };
-        let (mut s, mut sx, mut p, mut at) = (0u64, 0u64, 0u8, 0usize);
+        let (mut s, mut sx, mut p) = (0u64, 0u64, 0u8);
         for (i, &v) in row.iter().enumerate() {
             s += u64::from(v);
             sx += (u64::from(x0) + i as u64) * u64::from(v);
-            if v > p {
-                p = v;
-                at = i;
-            }
+            p = p.max(v);
         }
+        // The peak's place in a second, short scan: a running arg-max would keep the loop
+        // above from vectorising.
+        let at = row.iter().position(|&v| v == p).unwrap_or(0);
         b.sum = s;
         b.sum_x = sx;
         b.sum_y = s * u64::from(y);

@@ -148,103 +148,25 @@ impl WindowEstimator {
         WindowEstimator::default()
     }
 
-    /// The window estimate of `blob`, the `index`-th component of `ctx.labeller`.
-    pub fn estimate(
+    /// Background-removed values of a window that holds other components or defects: those
+    /// count as background, a defect takes the mean of its usable edge neighbours.
+    #[allow(clippy::too_many_arguments)]
+    fn mixed_values(
         &mut self,
-        frame: &Frame<'_>,
-        blob: &Blob,
-        index: usize,
-        ctx: &WindowContext<'_>,
-    ) -> Result<Estimate, NoEstimate> {
-        let margin = ctx.margin;
-        let (fw, fh) = (frame.width, frame.height);
-        let x0 = blob.x0.saturating_sub(margin);
-        let y0 = blob.y0.saturating_sub(margin);
-        let x1 = blob.x1.saturating_add(margin).min(fw - 1);
-        let y1 = blob.y1.saturating_add(margin).min(fh - 1);
-        let clipped = blob.x0 < margin
-            || blob.y0 < margin
-            || blob.x1.saturating_add(margin) >= fw
-            || blob.y1.saturating_add(margin) >= fh;
-        let (w, h) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
-        let n = w * h;
-        self.kind.clear();
-        self.kind.resize(n, FREE);
-        self.value.clear();
-        self.value.resize(n, 0.0);
-
-        // Above-threshold pixels: the blob's own or another component's.
-        for r in ctx.labeller.runs_in_rows(y0, y1) {
-            if r.x1 < x0 || r.x0 > x1 {
-                continue;
-            }
-            let class = if r.blob as usize == index { OWN } else { OTHER };
-            let row = (r.y - y0) as usize * w;
-            let (a, b) = (r.x0.max(x0) - x0, r.x1.min(x1) - x0);
-            self.kind[row + a as usize..=row + b as usize].fill(class);
-        }
-        let mut own_defects = 0u32;
-        if let Some(map) = ctx.defects {
-            for y in y0..=y1 {
-                let row = (y - y0) as usize * w;
-                for x in map.defects_in_row(y, x0, x1) {
-                    let k = &mut self.kind[row + (x - x0) as usize];
-                    own_defects += u32::from(*k == OWN);
-                    *k = DEFECT;
-                }
-            }
-            if own_defects > 0 && blob.pixels.saturating_sub(own_defects) < ctx.min_pixels {
-                return Err(NoEstimate::Defect);
-            }
-        }
-        // The blob's extent without its defects sets the width of the weighting below.
-        let (bw, bh) = if own_defects > 0 {
-            let (mut lo, mut hi) = ((w, h), (0, 0));
-            for (i, _) in self.kind.iter().enumerate().filter(|(_, &k)| k == OWN) {
-                let (x, y) = (i % w, i / w);
-                lo = (lo.0.min(x), lo.1.min(y));
-                hi = (hi.0.max(x), hi.1.max(y));
-            }
-            (
-                (hi.0 + 1).saturating_sub(lo.0) as f64,
-                (hi.1 + 1).saturating_sub(lo.1) as f64,
-            )
-        } else {
-            (f64::from(blob.width()), f64::from(blob.height()))
-        };
-
-        // Local background: median of the window's border ring, of the pixels that are
-        // neither another component nor a defect.
-        let step = frame.step as usize;
-        let patch = &frame.data[y0 as usize * step + x0 as usize..];
-        self.ring.clear();
-        for y in 0..h {
-            let row = &patch[y * step..y * step + w];
-            let kinds = &self.kind[y * w..(y + 1) * w];
-            let edge = y == 0 || y == h - 1;
-            for (x, (&v, &k)) in row.iter().zip(kinds).enumerate() {
-                if (edge || x == 0 || x == w - 1) && k == FREE {
-                    self.ring.push(v);
-                }
-            }
-        }
-        let local = if self.ring.is_empty() {
-            ctx.level
-        } else {
-            let mid = self.ring.len() / 2;
-            f64::from(*self.ring.select_nth_unstable(mid).1)
-        };
-
-        // Background-removed values; other components count as background, defects take
-        // the mean of their usable edge neighbours.
-        let (mut m00, mut m10, mut m01) = (0.0f64, 0.0f64, 0.0f64);
-        let mut plateau = 0u32;
+        patch: &[u8],
+        step: usize,
+        w: usize,
+        h: usize,
+        local: f64,
+        ceiling: u8,
+        plateau: &mut u32,
+    ) {
         for y in 0..h {
             let row = &patch[y * step..y * step + w];
             for (x, &raw) in row.iter().enumerate() {
                 let v = match self.kind[y * w + x] {
                     OWN => {
-                        plateau += u32::from(raw >= ctx.ceiling);
+                        *plateau += u32::from(raw >= ceiling);
                         f64::from(raw) - local
                     }
                     FREE => f64::from(raw) - local,
@@ -277,10 +199,144 @@ impl WindowEstimator {
                     _ => 0.0,
                 };
                 self.value[y * w + x] = v;
-                let p = v.max(0.0);
-                m00 += p;
-                m10 += p * x as f64;
-                m01 += p * y as f64;
+            }
+        }
+    }
+
+    /// The window estimate of `blob`, the `index`-th component of `ctx.labeller`.
+    pub fn estimate(
+        &mut self,
+        frame: &Frame<'_>,
+        blob: &Blob,
+        index: usize,
+        ctx: &WindowContext<'_>,
+    ) -> Result<Estimate, NoEstimate> {
+        let margin = ctx.margin;
+        let (fw, fh) = (frame.width, frame.height);
+        let x0 = blob.x0.saturating_sub(margin);
+        let y0 = blob.y0.saturating_sub(margin);
+        let x1 = blob.x1.saturating_add(margin).min(fw - 1);
+        let y1 = blob.y1.saturating_add(margin).min(fh - 1);
+        let clipped = blob.x0 < margin
+            || blob.y0 < margin
+            || blob.x1.saturating_add(margin) >= fw
+            || blob.y1.saturating_add(margin) >= fh;
+        let (w, h) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
+        let n = w * h;
+        self.kind.clear();
+        self.kind.resize(n, FREE);
+        self.value.clear();
+        self.value.resize(n, 0.0);
+
+        // Above-threshold pixels: the blob's own or another component's.
+        let mut mixed = false;
+        for r in ctx.labeller.runs_in_rows(y0, y1) {
+            if r.x1 < x0 || r.x0 > x1 {
+                continue;
+            }
+            let own = r.blob as usize == index;
+            mixed |= !own;
+            let row = (r.y - y0) as usize * w;
+            let (a, b) = (r.x0.max(x0) - x0, r.x1.min(x1) - x0);
+            self.kind[row + a as usize..=row + b as usize].fill(if own { OWN } else { OTHER });
+        }
+        let mut own_defects = 0u32;
+        if let Some(map) = ctx.defects {
+            for y in y0..=y1 {
+                let row = (y - y0) as usize * w;
+                for x in map.defects_in_row(y, x0, x1) {
+                    let k = &mut self.kind[row + (x - x0) as usize];
+                    own_defects += u32::from(*k == OWN);
+                    *k = DEFECT;
+                    mixed = true;
+                }
+            }
+            if own_defects > 0 && blob.pixels.saturating_sub(own_defects) < ctx.min_pixels {
+                return Err(NoEstimate::Defect);
+            }
+        }
+        // The blob's extent without its defects sets the width of the weighting below.
+        let (bw, bh) = if own_defects > 0 {
+            let (mut lo, mut hi) = ((w, h), (0, 0));
+            for (i, _) in self.kind.iter().enumerate().filter(|(_, &k)| k == OWN) {
+                let (x, y) = (i % w, i / w);
+                lo = (lo.0.min(x), lo.1.min(y));
+                hi = (hi.0.max(x), hi.1.max(y));
+            }
+            (
+                (hi.0 + 1).saturating_sub(lo.0) as f64,
+                (hi.1 + 1).saturating_sub(lo.1) as f64,
+            )
+        } else {
+            (f64::from(blob.width()), f64::from(blob.height()))
+        };
+
+        // Local background: median of the window's border ring, of the pixels that are
+        // neither another component nor a defect.
+        let step = frame.step as usize;
+        let patch = &frame.data[y0 as usize * step + x0 as usize..];
+        self.ring.clear();
+        for y in 0..h {
+            let row = &patch[y * step..y * step + w];
+            let edge = y == 0 || y == h - 1;
+            if !mixed {
+                if edge {
+                    self.ring.extend_from_slice(row);
+                } else {
+                    self.ring.push(row[0]);
+                    self.ring.push(row[w - 1]);
+                }
+                continue;
+            }
+            let kinds = &self.kind[y * w..(y + 1) * w];
+            for (x, (&v, &k)) in row.iter().zip(kinds).enumerate() {
+                if (edge || x == 0 || x == w - 1) && k == FREE {
+                    self.ring.push(v);
+                }
+            }
+        }
+        let local = if self.ring.is_empty() {
+            ctx.level
+        } else {
+            let mid = self.ring.len() / 2;
+            f64::from(*self.ring.select_nth_unstable(mid).1)
+        };
+
+        // Background-removed values; other components count as background, defects take
+        // the mean of their usable edge neighbours. The centroid takes the positive part.
+        let (mut m00, mut m10, mut m01) = (0.0f64, 0.0f64, 0.0f64);
+        let mut plateau = 0u32;
+        if !mixed {
+            // Only the blob's own pixels and background: integer sums, exact and fast (the
+            // local background is a pixel value here, the ring being the whole border).
+            let base = local as i32;
+            let (mut s0, mut s1, mut s2) = (0i64, 0i64, 0i64);
+            for y in 0..h {
+                let row = &patch[y * step..y * step + w];
+                let out = &mut self.value[y * w..(y + 1) * w];
+                let (mut r0, mut r1) = (0i64, 0i64);
+                for (x, (&raw, o)) in row.iter().zip(out.iter_mut()).enumerate() {
+                    let d = i32::from(raw) - base;
+                    *o = f64::from(d);
+                    let p = i64::from(d.max(0));
+                    r0 += p;
+                    r1 += p * x as i64;
+                    plateau += u32::from(raw >= ctx.ceiling);
+                }
+                s0 += r0;
+                s1 += r1;
+                s2 += r0 * y as i64;
+            }
+            (m00, m10, m01) = (s0 as f64, s1 as f64, s2 as f64);
+        } else {
+            self.mixed_values(patch, step, w, h, local, ctx.ceiling, &mut plateau);
+            for y in 0..h {
+                for (x, &v) in self.value[y * w..(y + 1) * w].iter().enumerate() {
+                    let p = v.max(0.0);
+                    m00 += p;
+                    m10 += p * x as f64;
+                    m01 += p * y as f64;
+                }
             }
         }
         if m00 <= 0.0 {
