@@ -897,4 +897,54 @@ mod tests {
         assert!(d.detections().is_empty(), "{:?}", d.detections());
         assert!(matches!(d.rejected()[0].reason, Rejection::Area(a) if a > 400));
     }
+
+    #[test]
+    fn frames_without_pixels_are_not_scanned() {
+        for params in [DetectParams::paper(), DetectParams::robust()] {
+            let mut d = Detector::new(params, Reference::default());
+            // The frame of issue 13: width 0, height 2^32 - 1, no data.
+            let f = Frame::new_checked(0, 0, 0, u32::MAX, 0, &[]).unwrap();
+            assert!(d.detect(&f).is_empty());
+            assert!(d
+                .detect(&Frame::new_checked(1, 0, 9, 0, 9, &[]).unwrap())
+                .is_empty());
+        }
+    }
+
+    proptest::proptest! {
+        /// Any small frame sequence, odd sizes and saturated pixels included: no panic, every
+        /// detection inside the frame with finite numbers.
+        #[test]
+        fn small_arbitrary_frames_are_harmless(
+            w in 1u32..14,
+            h in 1u32..14,
+            seed in proptest::prelude::any::<u64>(),
+            frames in 1usize..40,
+        ) {
+            let mut state = seed | 1;
+            let mut next = move || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                state
+            };
+            let mut px = vec![0u8; (w * h) as usize];
+            let mut dets = [Detector::new(DetectParams::paper(), Reference::default()), robust()];
+            for k in 0..frames {
+                for p in px.iter_mut() {
+                    let r = next();
+                    *p = match r % 8 { 0 => 255, 1 | 2 => (r >> 8) as u8, _ => 2 + (r >> 16) as u8 % 3 };
+                }
+                let f = Frame::new_checked(k, k as u64, w, h, w, &px).unwrap();
+                for d in dets.iter_mut() {
+                    for det in d.detect(&f) {
+                        proptest::prop_assert!(det.x >= -0.5 && det.x <= f64::from(w) - 0.5, "{det:?}");
+                        proptest::prop_assert!(det.y >= -0.5 && det.y <= f64::from(h) - 0.5, "{det:?}");
+                        proptest::prop_assert!(det.theta.is_finite() && det.anisotropy.is_finite());
+                        proptest::prop_assert!(det.oriented || (det.theta == 0.0 && det.anisotropy == 0.0) || det.snr.is_nan());
+                    }
+                }
+            }
+        }
+    }
 }

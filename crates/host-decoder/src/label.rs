@@ -10,9 +10,10 @@
 //! Memory follows the pixels actually present, never a frame's claimed size: a frame without
 //! pixels (width or height 0) is not scanned at all, the buffers are reserved up front for at
 //! most two runs a row and [`RESERVE_RUNS`] runs, and beyond that grow only as runs are found.
-//! A frame is labelled up to [`MAX_RUNS`] runs (about 120 MB of buffers); the rows after the
-//! one that would exceed it are left out and [`Labeller::truncated_at`] names the first of
-//! them. A real scene has a few thousand runs; only noise at the threshold comes near the cap.
+//! A frame is labelled up to [`MAX_RUNS`] runs (about 70 MB of buffers, at most twice that
+//! while they grow by doubling); the rows after the one that would exceed it are left out and
+//! [`Labeller::truncated_at`] names the first of them. A real scene has a few thousand runs;
+//! only noise at the threshold comes near the cap.
 //!
 //! ```
 //! use beacon_capture::Frame;
@@ -165,9 +166,9 @@ pub struct ComponentRun {
 /// has about 500 runs, a 4K frame about 2,000.
 pub const RESERVE_RUNS: usize = 1 << 16;
 
-/// Most runs labelled in one frame: beyond a million runs (about 120 bytes each over the
+/// Most runs labelled in one frame: beyond half a million runs (about 140 bytes each over the
 /// labeller's buffers) a frame is noise at the threshold, not a scene with beacons.
-pub const MAX_RUNS: usize = 1 << 20;
+pub const MAX_RUNS: usize = 1 << 19;
 
 /// Reusable labelling state (one per decoder).
 #[derive(Debug, Default)]
@@ -497,6 +498,64 @@ mod tests {
         assert_eq!(b[0].pixels, 2);
         let (cx, cy) = b[0].centroid();
         assert!((cx - (6.0 + 20.0) / 16.0).abs() < 1e-12 && cy == 0.0);
+    }
+
+    #[test]
+    fn a_frame_without_pixels_is_not_scanned_and_reserves_nothing() {
+        // Width 0 and a height of 2^32 - 1: a valid frame of no bytes (step * height = 0).
+        let f = Frame::new_checked(0, 0, 0, u32::MAX, 0, &[]).unwrap();
+        let mut l = Labeller::new();
+        assert!(l.label(&f, 5).is_empty());
+        assert_eq!(l.runs.capacity(), 0);
+        assert_eq!(l.truncated_at(), None);
+        let f = Frame::new_checked(0, 0, 7, 0, 7, &[]).unwrap();
+        assert!(l.label(&f, 5).is_empty());
+    }
+
+    #[test]
+    fn buffers_follow_the_pixels_present() {
+        // A column one pixel wide and a million rows tall holds at most one run a row: the
+        // reserve stays at the stated maximum, not two runs a row.
+        let px = vec![0u8; 1_000_000];
+        let f = Frame::new_checked(0, 0, 1, 1_000_000, 1, &px).unwrap();
+        let mut l = Labeller::new();
+        assert!(l.label(&f, 5).is_empty());
+        assert!(
+            l.runs.capacity() <= RESERVE_RUNS + 256,
+            "{}",
+            l.runs.capacity()
+        );
+        // A small frame reserves two runs a row.
+        let px = vec![0u8; 64 * 10];
+        let mut l = Labeller::new();
+        l.label(&Frame::new_checked(0, 0, 64, 10, 64, &px).unwrap(), 5);
+        assert!(l.runs.capacity() >= 2 * 10 + 256 && l.runs.capacity() < 1024);
+    }
+
+    #[test]
+    fn labelling_stops_at_the_run_limit_and_says_where() {
+        // Every other pixel bright: 1024 runs a row, more than MAX_RUNS in 600 rows.
+        let (w, h) = (2048u32, 600u32);
+        let px: Vec<u8> = (0..w * h)
+            .map(|i| if (i % w) % 2 == 0 { 9 } else { 0 })
+            .collect();
+        let f = Frame::new_checked(0, 0, w, h, w, &px).unwrap();
+        let mut l = Labeller::new();
+        let n = l.label(&f, 5).len();
+        let row = l.truncated_at().expect("truncated");
+        assert_eq!(row as usize, MAX_RUNS / 1024);
+        // The rows before it are labelled (each column a component of `row` pixels).
+        assert_eq!(n, 1024);
+        assert!(l.blobs().iter().all(|b| b.pixels == row && b.y1 + 1 == row));
+        assert!(l.runs.capacity() <= 2 * MAX_RUNS);
+        // The next, ordinary frame is labelled whole.
+        let small = vec![9u8; 64];
+        assert_eq!(
+            l.label(&Frame::new_checked(0, 0, 8, 8, 8, &small).unwrap(), 5)
+                .len(),
+            1
+        );
+        assert_eq!(l.truncated_at(), None);
     }
 
     #[test]
