@@ -5,6 +5,7 @@ mod bench;
 mod capture;
 mod codebook;
 mod decode;
+mod detect;
 mod eval;
 mod localize;
 mod peer;
