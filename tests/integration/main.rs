@@ -12,3 +12,4 @@ mod peer;
 mod simulate;
 mod util;
 mod view;
+mod writers;
