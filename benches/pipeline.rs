@@ -45,7 +45,7 @@ fn speckle() -> Vec<u8> {
             state ^= state << 13;
             state ^= state >> 17;
             state ^= state << 5;
-            if state % 8 == 0 {
+            if state.is_multiple_of(8) {
                 64 + (state >> 24) as u8 % 128
             } else {
                 (state >> 28) as u8 % 4
@@ -63,7 +63,7 @@ fn beacons(n: usize, phase: usize) -> Vec<u8> {
     for k in 0..n {
         let (gx, gy) = (k % cols, k / cols);
         let (x0, y0) = (40 + gx * 75, 40 + gy * 110);
-        let one = (k + phase / 7) % 2 == 0;
+        let one = (k + phase / 7).is_multiple_of(2);
         for y in 0..r.height {
             for x in 0..r.width {
                 let sx = if one { x } else { r.width - 1 - x };
@@ -200,7 +200,7 @@ fn bench_schmitt(c: &mut Criterion) {
         b.iter(|| {
             t += PERIOD_NS;
             // 70 ms bits at 10 ms frames: the estimate flips every seven frames.
-            let est = (t / 70_000_000) % 3 != 0;
+            let est = !(t / 70_000_000).is_multiple_of(3);
             dec.push(t, black_box(est), |_| bits += 1);
         })
     });

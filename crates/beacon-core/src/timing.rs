@@ -61,7 +61,7 @@ pub const UNCONFIGURED_LOOP_BITS: u8 = 2;
 
 /// Bit `index` (counted from a loop start) of the unconfigured pattern: `1, 0, 1, 0, ...`.
 pub const fn unconfigured_bit(index: u64) -> bool {
-    index % 2 == 0
+    index.is_multiple_of(2)
 }
 
 /// The symbol that a beacon with no stored identifier shows at time `t_ns` under `code`.

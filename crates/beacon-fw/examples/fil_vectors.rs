@@ -31,7 +31,7 @@ fn config(id: &str) -> Result<Config, String> {
 fn image(saves: usize, last: &str) -> Result<String, String> {
     let mut s = LogStore::new(RamFlash::erased());
     for k in 0..saves {
-        let id = if (saves - 1 - k) % 2 == 0 {
+        let id = if (saves - 1 - k).is_multiple_of(2) {
             last
         } else {
             IDS[2]

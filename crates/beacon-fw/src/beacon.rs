@@ -130,7 +130,7 @@ impl Beacon {
             }
             Mode::Identify => {
                 let half = now_us.saturating_sub(self.identify_start_us) / IDENTIFY_HALF_US;
-                if half % 2 == 0 {
+                if half.is_multiple_of(2) {
                     ALL_GROUPS
                 } else {
                     0
@@ -544,7 +544,7 @@ mod tests {
             let edge = b.next_change_after(t).unwrap();
             if next_request < edge {
                 t = next_request;
-                let r = if requests % 2 == 0 {
+                let r = if requests.is_multiple_of(2) {
                     Request::GetInfo
                 } else {
                     Request::SetBrightness {

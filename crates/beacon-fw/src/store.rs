@@ -349,7 +349,7 @@ impl NorFlash for RamFlash {
     }
 
     fn erase_sector(&mut self, offset: u32) -> Result<(), Error> {
-        if offset as usize % SECTOR_LEN != 0 {
+        if !(offset as usize).is_multiple_of(SECTOR_LEN) {
             return Err(Error::Store);
         }
         let r = RamFlash::range(offset, SECTOR_LEN)?;
@@ -452,7 +452,11 @@ mod tests {
         let other = config("000100110010", 30_000);
         let mut s = LogStore::new(RamFlash::erased());
         for k in 0..n {
-            let c = if (n - 1 - k) % 2 == 0 { last } else { other };
+            let c = if (n - 1 - k).is_multiple_of(2) {
+                last
+            } else {
+                other
+            };
             s.save(&c).unwrap();
         }
         let mut f = s.into_flash();

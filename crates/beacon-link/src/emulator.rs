@@ -93,7 +93,7 @@ impl NorFlash for FileFlash {
     }
 
     fn erase_sector(&mut self, offset: u32) -> Result<(), beacon_fw::Error> {
-        if offset as usize % SECTOR_LEN != 0 {
+        if !(offset as usize).is_multiple_of(SECTOR_LEN) {
             return Err(beacon_fw::Error::Store);
         }
         self.write_at(offset, &[0xFF; SECTOR_LEN])

@@ -705,7 +705,7 @@ mod tests {
             } else {
                 4
             };
-            far_beacon(&mut px, w, x, 4, (k / 7) % 2 == 0);
+            far_beacon(&mut px, w, x, 4, (k / 7).is_multiple_of(2));
             if with_hot {
                 px[hot.1 * w + hot.0] = 65;
             }
