@@ -212,6 +212,7 @@ fn decode_one(
         topic: a.topic.clone(),
         allow_truncated: a.allow_truncated,
         fps: a.fps,
+        ..OpenOptions::default()
     };
     let cap =
         open_capture(path, &opts).with_context(|| format!("cannot open {}", path.display()))?;

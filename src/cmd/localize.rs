@@ -173,6 +173,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         topic: a.topic.clone(),
         allow_truncated: a.allow_truncated,
         fps: a.fps,
+        ..OpenOptions::default()
     };
     let cap = open_capture(&a.capture, &opts)
         .with_context(|| format!("cannot open {}", a.capture.display()))?;

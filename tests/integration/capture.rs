@@ -80,7 +80,27 @@ fn good_fixtures_match_their_readme() {
         ("padded.mcap", 61, 48, 64, 82644, 8203),
     ];
     for (name, w, h, step, sum, first_sum) in table {
-        let v = info_json(&shared_fixture(name), &[]);
+        // Headers only (the default) and every pixel agree on everything but the sums.
+        let quick = info_json(&shared_fixture(name), &[]);
+        let v = info_json(&shared_fixture(name), &["--pixels"]);
+        for key in [
+            "frames",
+            "width",
+            "height",
+            "step",
+            "first_t_ns",
+            "last_t_ns",
+            "encoding",
+        ] {
+            assert_eq!(quick[key], v[key], "{name}: {key}");
+        }
+        assert_eq!(
+            quick["pixel_sum"],
+            Value::Null,
+            "{name}: no pixel sum by default"
+        );
+        assert_eq!(v["encoding"], "mono8", "{name}");
+        assert_eq!(v["frames_skipped"], 0, "{name}");
         assert_eq!(v["topic"], "/camera/image_raw", "{name}");
         assert_eq!(v["frames"], 10, "{name}");
         assert_eq!(
@@ -105,7 +125,11 @@ fn good_fixtures_match_their_readme() {
 
 #[test]
 fn info_text_output_names_topic_size_and_sums() {
-    let o = irbeacon(&["info", shared_fixture("padded.mcap").to_str().unwrap()]);
+    let o = irbeacon(&[
+        "info",
+        shared_fixture("padded.mcap").to_str().unwrap(),
+        "--pixels",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = stdout(&o);
     for needle in [
@@ -131,7 +155,7 @@ fn two_cameras_need_a_topic() {
     );
     assert!(e.contains("--topic"), "{e}");
 
-    let v = info_json(&path, &["--topic", "/cam_right/image_raw"]);
+    let v = info_json(&path, &["--topic", "/cam_right/image_raw", "--pixels"]);
     assert_eq!(v["topic"], "/cam_right/image_raw");
     assert_eq!(v["frames"], 10);
     assert_eq!(v["pixel_sum"], 86193);
@@ -162,10 +186,10 @@ fn rgb8_is_rejected_naming_the_encoding() {
     let e = info_error(&shared_fixture("rgb8.mcap"), &[]);
     assert!(e.contains("`rgb8`") && e.contains("mono8"), "{e}");
     match read_all(&shared_fixture("rgb8.mcap"), &opts()) {
-        Err(Error::NotMono8 {
+        Err(Error::UnsupportedEncoding {
             encoding, index: 0, ..
         }) => assert_eq!(encoding, "rgb8"),
-        other => panic!("expected NotMono8, got {other:?}"),
+        other => panic!("expected UnsupportedEncoding, got {other:?}"),
     }
 }
 
@@ -549,15 +573,19 @@ fn folder_errors_name_the_file() {
     write_pgm(&dir.path().join("100.pgm"), 3, 2, &[1; 6]);
     write_pgm(&dir.path().join("200.pgm"), 4, 2, &[1; 8]);
     match read_all(dir.path(), &opts()) {
-        Err(Error::FrameSizeMismatch {
+        Err(Error::FrameFile {
             path,
-            width: 4,
-            first_width: 3,
+            index: 1,
+            detail,
             ..
         }) => {
-            assert!(path.ends_with("200.pgm"))
+            assert!(path.ends_with("200.pgm"));
+            assert!(
+                detail.contains("4x2") && detail.contains("first frame is 3x2"),
+                "{detail}"
+            );
         }
-        other => panic!("expected FrameSizeMismatch, got {other:?}"),
+        other => panic!("expected FrameFile, got {other:?}"),
     }
 
     let rgb = tempfile::tempdir().unwrap();

@@ -1,9 +1,11 @@
-//! ROS 2 CDR (XCDR1) encoding and decoding of `sensor_msgs/msg/Image`, borrowing the pixel data.
+//! ROS 2 CDR (XCDR1) encoding and decoding of `sensor_msgs/msg/Image` and
+//! `sensor_msgs/msg/CompressedImage`, borrowing the pixel data.
 //!
-//! Layout after the 4-byte encapsulation header (`00 01 00 00` little endian, `00 00 00 00` big
-//! endian): `header.stamp.sec: i32`, `header.stamp.nanosec: u32`, `header.frame_id: string`,
-//! `height: u32`, `width: u32`, `encoding: string`, `is_bigendian: u8`, `step: u32`,
-//! `data: sequence<u8>`. Primitives are aligned to their size relative to the first byte after
+//! Image layout after the 4-byte encapsulation header (`00 01 00 00` little endian,
+//! `00 00 00 00` big endian): `header.stamp.sec: i32`, `header.stamp.nanosec: u32`,
+//! `header.frame_id: string`, `height: u32`, `width: u32`, `encoding: string`,
+//! `is_bigendian: u8`, `step: u32`, `data: sequence<u8>`. CompressedImage: the same header, then
+//! `format: string`, `data: sequence<u8>`. Primitives are aligned to their size relative to the first byte after
 //! the encapsulation header; a string is a `u32` length that counts its terminating NUL, then the
 //! bytes and the NUL; a sequence is a `u32` element count, then the elements.
 
@@ -92,11 +94,24 @@ impl<'a> Reader<'a> {
     }
 }
 
-/// Parses a CDR `sensor_msgs/msg/Image`; the error says what is malformed.
-///
-/// `data` is the `data` sequence as far as the message holds it: a count larger than the bytes
-/// present is an error here, and `data.len() < step * height` is left to the caller to report.
-pub fn parse_image(msg: &[u8]) -> Result<ImageMsg<'_>, &'static str> {
+/// The fields of an Image before its pixel data, from a message or a prefix of one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct ImageHeader<'a> {
+    pub stamp_ns: u64,
+    pub frame_id: &'a [u8],
+    pub height: u32,
+    pub width: u32,
+    pub encoding: &'a [u8],
+    pub is_bigendian: u8,
+    pub step: u32,
+    /// Where the pixel data starts in the message.
+    pub data_at: usize,
+    /// The `data` sequence's element count as stated (not checked against the message).
+    pub data_count: u32,
+}
+
+/// A reader positioned after the encapsulation header of `msg`.
+fn body_reader(msg: &[u8]) -> Result<Reader<'_>, &'static str> {
     let (header, body) = msg
         .split_first_chunk::<4>()
         .ok_or("message shorter than the 4-byte encapsulation header")?;
@@ -106,31 +121,38 @@ pub fn parse_image(msg: &[u8]) -> Result<ImageMsg<'_>, &'static str> {
         [0, 2] | [0, 3] => return Err("parameter-list CDR encapsulation is not supported"),
         _ => return Err("unknown CDR encapsulation (expected 00 01 or 00 00)"),
     };
-    let mut r = Reader {
+    Ok(Reader {
         body,
         pos: 0,
         little,
-    };
+    })
+}
+
+/// `std_msgs/msg/Header`: the stamp in ns (0 for negative seconds) and the frame id.
+fn std_header<'a>(r: &mut Reader<'a>) -> Result<(u64, &'a [u8]), &'static str> {
     let sec = r.u32()? as i32;
     let nanosec = r.u32()?;
     let frame_id = r.string()?;
-    let height = r.u32()?;
-    let width = r.u32()?;
-    let encoding = r.string()?;
-    let is_bigendian = r.u8()?;
-    let step = r.u32()?;
-    let count = r.u32()? as usize;
-    let available = r.body.len() - r.pos;
-    if count > available {
-        return Err("data sequence count exceeds the message length");
-    }
-    let data = r.bytes(count)?;
     let stamp_ns = if sec < 0 {
         0
     } else {
         (sec as u64) * 1_000_000_000 + u64::from(nanosec)
     };
-    Ok(ImageMsg {
+    Ok((stamp_ns, frame_id))
+}
+
+/// Parses an Image's fields up to its pixel data, which need not be in `msg` (a prefix of
+/// the message is enough).
+pub(crate) fn parse_image_header(msg: &[u8]) -> Result<ImageHeader<'_>, &'static str> {
+    let mut r = body_reader(msg)?;
+    let (stamp_ns, frame_id) = std_header(&mut r)?;
+    let height = r.u32()?;
+    let width = r.u32()?;
+    let encoding = r.string()?;
+    let is_bigendian = r.u8()?;
+    let step = r.u32()?;
+    let data_count = r.u32()?;
+    Ok(ImageHeader {
         stamp_ns,
         frame_id,
         height,
@@ -138,6 +160,60 @@ pub fn parse_image(msg: &[u8]) -> Result<ImageMsg<'_>, &'static str> {
         encoding,
         is_bigendian,
         step,
+        data_at: 4 + r.pos,
+        data_count,
+    })
+}
+
+/// Parses a CDR `sensor_msgs/msg/Image`; the error says what is malformed.
+///
+/// `data` is the `data` sequence as far as the message holds it: a count larger than the bytes
+/// present is an error here, and `data.len() < step * height` is left to the caller to report.
+pub fn parse_image(msg: &[u8]) -> Result<ImageMsg<'_>, &'static str> {
+    let h = parse_image_header(msg)?;
+    let data = msg
+        .get(h.data_at..)
+        .and_then(|rest| rest.get(..h.data_count as usize))
+        .ok_or("data sequence count exceeds the message length")?;
+    Ok(ImageMsg {
+        stamp_ns: h.stamp_ns,
+        frame_id: h.frame_id,
+        height: h.height,
+        width: h.width,
+        encoding: h.encoding,
+        is_bigendian: h.is_bigendian,
+        step: h.step,
+        data,
+    })
+}
+
+/// A parsed `sensor_msgs/msg/CompressedImage`, borrowing the message bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CompressedImageMsg<'a> {
+    /// `header.stamp` in nanoseconds (negative seconds saturate at 0).
+    pub stamp_ns: u64,
+    /// `header.frame_id`.
+    pub frame_id: &'a [u8],
+    /// The format (`png`, `jpeg`, or image_transport's `mono8; jpeg compressed mono8`).
+    pub format: &'a [u8],
+    /// The compressed image.
+    pub data: &'a [u8],
+}
+
+/// Parses a CDR `sensor_msgs/msg/CompressedImage`; the error says what is malformed.
+pub fn parse_compressed_image(msg: &[u8]) -> Result<CompressedImageMsg<'_>, &'static str> {
+    let mut r = body_reader(msg)?;
+    let (stamp_ns, frame_id) = std_header(&mut r)?;
+    let format = r.string()?;
+    let count = r.u32()? as usize;
+    if count > r.body.len() - r.pos {
+        return Err("data sequence count exceeds the message length");
+    }
+    let data = r.bytes(count)?;
+    Ok(CompressedImageMsg {
+        stamp_ns,
+        frame_id,
+        format,
         data,
     })
 }
@@ -259,6 +335,42 @@ mod tests {
                 "prefix of {n} bytes parsed"
             );
         }
+    }
+
+    /// A CompressedImage, stamp 2 s + 7 ns, frame_id "ir", format "png", data [9, 8, 7],
+    /// little endian, written out by hand.
+    static LE_COMPRESSED: [u8; 31] = [
+        0x00, 0x01, 0x00, 0x00, //
+        0x02, 0x00, 0x00, 0x00, // sec 2
+        0x07, 0x00, 0x00, 0x00, // nanosec 7
+        0x03, 0x00, 0x00, 0x00, b'i', b'r', 0x00, // frame_id
+        0x00, // pad to 4 (body offset 15 -> 16)
+        0x04, 0x00, 0x00, 0x00, b'p', b'n', b'g', 0x00, // format
+        0x03, 0x00, 0x00, // data count 3 (continues)
+    ];
+
+    #[test]
+    fn compressed_image() {
+        let mut bytes = LE_COMPRESSED.to_vec();
+        bytes.extend_from_slice(&[0x00, 9, 8, 7]);
+        let m = parse_compressed_image(&bytes).unwrap();
+        assert_eq!(m.stamp_ns, 2_000_000_007);
+        assert_eq!(
+            (m.frame_id, m.format, m.data),
+            (&b"ir"[..], &b"png"[..], &[9, 8, 7][..])
+        );
+        for n in 0..bytes.len() {
+            assert!(parse_compressed_image(&bytes[..n]).is_err(), "prefix {n}");
+        }
+    }
+
+    #[test]
+    fn header_of_a_prefix() {
+        let h = parse_image_header(&LE_IMAGE[..48]).unwrap();
+        assert_eq!((h.width, h.height, h.step, h.data_count), (3, 2, 4, 8));
+        assert_eq!(h.data_at, 48);
+        assert_eq!(h.encoding, b"mono8");
+        assert!(parse_image_header(&LE_IMAGE[..47]).is_err());
     }
 
     #[test]

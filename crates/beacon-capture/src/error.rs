@@ -1,11 +1,16 @@
 //! The error type of capture reading and writing.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 
 /// Everything that can go wrong reading or writing a capture.
 ///
 /// Errors name the file and, where it applies, the byte offset, the image message index
-/// (0-based, in `log_time` order, on the selected topic) and its time.
+/// (0-based, in `log_time` order, on the selected topic) and its time (the message's
+/// `log_time`: a frame that cannot be parsed has no usable `header.stamp`).
+///
+/// Errors about one frame ([`Error::is_recoverable`]) let a reader go on with the next frame;
+/// [`Error::frame`] gives that frame's index and time.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum Error {
@@ -93,15 +98,53 @@ pub enum Error {
         detail: String,
     },
 
-    /// A chunk that cannot be read (bad CRC, corrupt compression), met at this image message.
+    /// An image message in a chunk that cannot be read (bad CRC, corrupt compression, bad
+    /// sizes): every frame of that chunk gives this error, with the chunk's error shared.
     #[error("image message {index} (t {t_ns} ns): {chunk_error}")]
     DamagedChunk {
-        /// The first message of the chunk group being loaded.
+        /// The image message.
         index: usize,
         /// Its log time.
         t_ns: u64,
         /// What is wrong with the chunk ([`Error::BadCrc`], [`Error::Decompress`], ...).
-        chunk_error: Box<Error>,
+        chunk_error: Arc<Error>,
+    },
+
+    /// An image message record that cannot be found or parsed where the index says it is.
+    #[error("{path}: image message {index} (t {t_ns} ns): {detail}")]
+    BadMessage {
+        /// The file.
+        path: PathBuf,
+        /// The message index.
+        index: usize,
+        /// Its log time (from the message index).
+        t_ns: u64,
+        /// What is wrong.
+        detail: String,
+    },
+
+    /// The file changed (shrank, grew or was rewritten) while it was being read.
+    #[error("{path}: the capture changed while it was being read: {detail}")]
+    Changed {
+        /// The file.
+        path: PathBuf,
+        /// What changed.
+        detail: String,
+    },
+
+    /// A size in the file exceeds a stated limit ([`crate::limits`]).
+    #[error("{path}: {what} at byte {offset} is {size} bytes, more than the limit of {max}")]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// What is too large.
+        what: &'static str,
+        /// Byte offset of the record.
+        offset: u64,
+        /// The size found.
+        size: u64,
+        /// The limit.
+        max: u64,
     },
 
     /// No channel of the capture carries `sensor_msgs/msg/Image`.
@@ -136,10 +179,11 @@ pub enum Error {
         image_topics: Vec<String>,
     },
 
-    /// The selected topic is not a CDR `sensor_msgs/msg/Image` channel.
+    /// The selected topic is not a CDR `sensor_msgs/msg/Image` or
+    /// `sensor_msgs/msg/CompressedImage` channel.
     #[error(
         "{path}: topic {topic} has schema `{schema}` and message encoding `{message_encoding}`, \
-         not sensor_msgs/msg/Image in cdr"
+         not sensor_msgs/msg/Image or sensor_msgs/msg/CompressedImage in cdr"
     )]
     NotAnImageTopic {
         /// The file.
@@ -152,19 +196,34 @@ pub enum Error {
         message_encoding: String,
     },
 
-    /// An image is not `mono8`.
+    /// An image encoding (or CompressedImage format) this reader does not convert.
     #[error(
-        "{path}: image message {index} (t {t_ns} ns): image encoding `{encoding}` is not `mono8`"
+        "{path}: image message {index} (t {t_ns} ns): image encoding `{encoding}` is not supported \
+         (supported: mono8, 8UC1, mono16, 16UC1; CompressedImage png or jpeg)"
     )]
-    NotMono8 {
+    UnsupportedEncoding {
         /// The file.
         path: PathBuf,
         /// The message index.
         index: usize,
         /// Its log time.
         t_ns: u64,
-        /// The encoding the message declares.
+        /// The encoding (or format) the message declares.
         encoding: String,
+    },
+
+    /// An image whose geometry or pixel data is unusable (zero or huge size, step too small,
+    /// a compressed image that does not decode to grey).
+    #[error("{path}: image message {index} (t {t_ns} ns): {detail}")]
+    BadImage {
+        /// The file.
+        path: PathBuf,
+        /// The message index.
+        index: usize,
+        /// Its log time.
+        t_ns: u64,
+        /// What is wrong.
+        detail: String,
     },
 
     /// An image's pixel data is shorter than `step * height`.
@@ -200,21 +259,46 @@ pub enum Error {
         detail: &'static str,
     },
 
-    /// A frame view whose geometry does not fit its buffer.
-    #[error("invalid frame {index}: {width}x{height} with step {step} needs {need} bytes, buffer has {len}")]
+    /// A frame view whose geometry is invalid (zero or above the limits of
+    /// [`crate::limits`]) or does not fit its buffer.
+    #[error("invalid frame {index} (t {t_ns} ns): {width}x{height} with step {step} over {len} bytes: {detail}")]
     InvalidFrame {
         /// The frame index.
         index: usize,
+        /// The frame time.
+        t_ns: u64,
         /// Width in pixels.
         width: u32,
         /// Height in rows.
         height: u32,
         /// Row stride in bytes.
         step: u32,
-        /// Bytes needed (`step * height`, or `u64::MAX` when `step < width`).
-        need: u64,
         /// Bytes present.
         len: usize,
+        /// What is wrong.
+        detail: String,
+    },
+
+    /// A frame file of a folder that cannot be used; the folder's other frames still can.
+    #[error("{path}: frame {index} (t {t_ns} ns): {detail}")]
+    FrameFile {
+        /// The frame file.
+        path: PathBuf,
+        /// The frame index (position in time order).
+        index: usize,
+        /// The frame time.
+        t_ns: u64,
+        /// What is wrong (the image decoder's message, a colour type, a size).
+        detail: String,
+    },
+
+    /// A rosbag2 folder whose `metadata.yaml` cannot be used.
+    #[error("{path}: {detail}")]
+    BadBag {
+        /// The `metadata.yaml` file (or the folder).
+        path: PathBuf,
+        /// What is wrong.
+        detail: String,
     },
 
     /// A topic asked for by name that the capture does not have.
@@ -276,43 +360,6 @@ pub enum Error {
         fps: f64,
     },
 
-    /// A frame image that cannot be decoded.
-    #[error("{path}")]
-    Image {
-        /// The frame file.
-        path: PathBuf,
-        /// The decoder's error.
-        source: image::ImageError,
-    },
-
-    /// A frame image that is not 8-bit grey.
-    #[error("{path}: frame is {color} ({width}x{height}), not 8-bit grey (L8)")]
-    NotGray8 {
-        /// The frame file.
-        path: PathBuf,
-        /// The colour type found.
-        color: String,
-        /// Width.
-        width: u32,
-        /// Height.
-        height: u32,
-    },
-
-    /// A frame whose size differs from the first frame of its folder.
-    #[error("{path}: frame is {width}x{height}, the folder's first frame is {first_width}x{first_height}")]
-    FrameSizeMismatch {
-        /// The frame file.
-        path: PathBuf,
-        /// Its width.
-        width: u32,
-        /// Its height.
-        height: u32,
-        /// The first frame's width.
-        first_width: u32,
-        /// The first frame's height.
-        first_height: u32,
-    },
-
     /// A frame handed to the writer that is not well formed.
     #[error("{path}: cannot write frame at t {t_ns} ns: {detail}")]
     BadWriteFrame {
@@ -332,6 +379,31 @@ pub enum Error {
         /// The writer's error.
         source: mcap::McapError,
     },
+}
+
+impl Error {
+    /// Whether the error concerns one frame only, so that a reader can skip that frame and go
+    /// on with the next (bad CDR, unsupported encoding, short or unusable pixel data, a damaged
+    /// chunk's frames, a bad frame file). File-level errors (bad magic, unreadable summary,
+    /// truncation, I/O, a file that changed) are not recoverable: the source ends after them.
+    pub fn is_recoverable(&self) -> bool {
+        self.frame().is_some()
+    }
+
+    /// The index and time (ns) of the frame a recoverable error is about.
+    pub fn frame(&self) -> Option<(usize, u64)> {
+        match self {
+            Error::DamagedChunk { index, t_ns, .. }
+            | Error::BadMessage { index, t_ns, .. }
+            | Error::UnsupportedEncoding { index, t_ns, .. }
+            | Error::BadImage { index, t_ns, .. }
+            | Error::ShortData { index, t_ns, .. }
+            | Error::BadCdr { index, t_ns, .. }
+            | Error::InvalidFrame { index, t_ns, .. }
+            | Error::FrameFile { index, t_ns, .. } => Some((*index, *t_ns)),
+            _ => None,
+        }
+    }
 }
 
 fn list_or_none(items: &[String]) -> String {

@@ -1,20 +1,30 @@
 //! Captures stored as a folder of PNG/PGM frames (raw frame dumps).
 //!
 //! Frames are the folder's `.png`, `.pgm` and `.pnm` files (any letter case; other files and
-//! sub-folders are ignored), 8-bit grey, all of one size. Their times come from:
+//! sub-folders are ignored), 8-bit grey (16-bit grey is scaled as [`crate::Mono16Scale`]
+//! says), all of one size. A file that cannot be used (undecodable, another size or colour
+//! type, a header that claims more pixels than [`crate::limits`] allow or than the file's bytes
+//! can hold) is a recoverable [`Error::FrameFile`]: the next frame follows. Their times come
+//! from:
 //! - `fps` ([`OpenOptions::fps`]): frame `i` of the files in natural name order (`f2` before
 //!   `f10`) is at `round(i * 1e9 / fps)` ns;
 //! - otherwise the file names: a stem of digits only is the time in nanoseconds
 //!   (`1700000000010000000.png`), a stem `digits.digits` is seconds with up to 9 decimals
 //!   (`1700000000.01.pgm`). Frames are ordered by that time; any other name is an error.
 
-use std::cmp::Ordering;
 use std::path::{Path, PathBuf};
 
-use image::ImageDecoder;
+use image::{ColorType, ImageDecoder};
 
 use super::{Frame, FrameSource, OpenOptions};
-use crate::Error;
+use crate::bag::natural_cmp;
+use crate::limits::check_size;
+use crate::pixels::decode_limits;
+use crate::{Error, FrameHeader, Mono16Scale, PixelEncoding, TimeOrder};
+
+/// Deflate cannot compress better than about 1032:1 and raw PNM stores every pixel, so a
+/// frame file's pixels never exceed its length times this (plus a little for tiny files).
+const MAX_EXPANSION: u64 = 1100;
 
 /// A folder of frame images with their times.
 #[derive(Debug, Clone)]
@@ -48,54 +58,49 @@ fn stem_time(stem: &str) -> Option<u64> {
     }
 }
 
-/// Orders names with digit runs compared as numbers (`f2` < `f10`).
-fn natural_cmp(a: &str, b: &str) -> Ordering {
-    let (mut a, mut b) = (a.as_bytes(), b.as_bytes());
-    loop {
-        match (a.first(), b.first()) {
-            (None, None) => return Ordering::Equal,
-            (None, Some(_)) => return Ordering::Less,
-            (Some(_), None) => return Ordering::Greater,
-            (Some(x), Some(y)) if x.is_ascii_digit() && y.is_ascii_digit() => {
-                let run = |s: &[u8]| s.iter().take_while(|c| c.is_ascii_digit()).count();
-                let (na, nb) = (run(a), run(b));
-                let (da, db) = (&a[..na], &b[..nb]);
-                let strip = |d: &'_ [u8]| -> usize { d.iter().take_while(|&&c| c == b'0').count() };
-                let (ta, tb) = (&da[strip(da)..], &db[strip(db)..]);
-                let ord = ta
-                    .len()
-                    .cmp(&tb.len())
-                    .then_with(|| ta.cmp(tb))
-                    .then(na.cmp(&nb));
-                if ord != Ordering::Equal {
-                    return ord;
-                }
-                a = &a[na..];
-                b = &b[nb..];
-            }
-            (Some(x), Some(y)) => {
-                if x != y {
-                    return x.cmp(y);
-                }
-                a = &a[1..];
-                b = &b[1..];
-            }
-        }
+/// A frame file's decoder, its size and colour type, checked against the limits and the
+/// file's length before any pixel is decoded; the error says what is wrong.
+fn decoder(path: &Path) -> Result<(impl ImageDecoder, u32, u32, ColorType), String> {
+    let file_len = std::fs::metadata(path)
+        .map_err(|e| format!("cannot read: {e}"))?
+        .len();
+    let mut reader = image::ImageReader::open(path).map_err(|e| format!("cannot read: {e}"))?;
+    reader.limits(decode_limits());
+    let dec = reader
+        .into_decoder()
+        .map_err(|e| format!("cannot decode: {e}"))?;
+    let (width, height) = dec.dimensions();
+    let color = dec.color_type();
+    check_size(width, height)?;
+    let bytes = u64::from(width) * u64::from(height) * u64::from(color.bytes_per_pixel());
+    if bytes
+        > file_len
+            .saturating_mul(MAX_EXPANSION)
+            .saturating_add(1 << 20)
+    {
+        return Err(format!(
+            "the header claims {width}x{height} ({bytes} bytes of pixels) but the file has only \
+             {file_len} bytes"
+        ));
     }
+    if !matches!(color, ColorType::L8 | ColorType::L16) {
+        return Err(format!(
+            "frame is {color:?} ({width}x{height}), not 8-bit grey (L8) or 16-bit grey (L16)"
+        ));
+    }
+    Ok((dec, width, height, color))
 }
 
-fn decoder(path: &Path) -> Result<impl ImageDecoder, Error> {
-    let image_err = |source| Error::Image {
-        path: path.to_path_buf(),
-        source,
-    };
-    image::ImageReader::open(path)
-        .map_err(|source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        })?
-        .into_decoder()
-        .map_err(image_err)
+fn encoding_of(path: &Path) -> PixelEncoding {
+    let png = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+    if png {
+        PixelEncoding::Png
+    } else {
+        PixelEncoding::Pnm
+    }
 }
 
 impl FolderCapture {
@@ -156,7 +161,20 @@ impl FolderCapture {
                 timed
             }
         };
-        let (width, height) = decoder(&files[0].0)?.dimensions();
+        // The folder's size is the first usable frame's; with none usable, the first file's
+        // problem is the error.
+        let (width, height) = files
+            .iter()
+            .find_map(|(p, _)| decoder(p).ok().map(|(_, w, h, _)| (w, h)))
+            .ok_or_else(|| {
+                let detail = decoder(&files[0].0).err().unwrap_or_default();
+                Error::FrameFile {
+                    path: files[0].0.clone(),
+                    index: 0,
+                    t_ns: files[0].1,
+                    detail: format!("{detail} (no frame of the folder is usable)"),
+                }
+            })?;
         Ok(FolderCapture {
             path: dir.to_path_buf(),
             files,
@@ -171,8 +189,15 @@ impl FolderCapture {
             cap: self,
             next: 0,
             buf: Vec::new(),
-            failed: false,
+            raw: Vec::new(),
+            scale: Mono16Scale::default(),
+            order: TimeOrder::default(),
         }
+    }
+
+    /// The frames' headers in time order: each file's header is read, no pixel decoded.
+    pub fn frame_headers(&self) -> FolderHeaders<'_> {
+        FolderHeaders { cap: self, next: 0 }
     }
 
     /// The number of frame files.
@@ -202,65 +227,121 @@ pub struct FolderFrames<'a> {
     cap: &'a FolderCapture,
     next: usize,
     buf: Vec<u8>,
-    failed: bool,
+    raw: Vec<u8>,
+    scale: Mono16Scale,
+    order: TimeOrder,
+}
+
+impl FolderCapture {
+    /// Checks frame file `index` and returns its decoder, or what is wrong with it.
+    fn usable(&self, index: usize) -> Result<(impl ImageDecoder, ColorType), String> {
+        let (path, _) = &self.files[index];
+        let (dec, width, height, color) = decoder(path)?;
+        if (width, height) != (self.width, self.height) {
+            return Err(format!(
+                "frame is {width}x{height}, the folder's first frame is {}x{}",
+                self.width, self.height
+            ));
+        }
+        Ok((dec, color))
+    }
+
+    fn frame_error(&self, index: usize, detail: String) -> Error {
+        let (path, t_ns) = &self.files[index];
+        Error::FrameFile {
+            path: path.clone(),
+            index,
+            t_ns: *t_ns,
+            detail,
+        }
+    }
 }
 
 impl FolderFrames<'_> {
-    fn load(&mut self, index: usize) -> Result<(), Error> {
-        let (path, _) = &self.cap.files[index];
-        let dec = decoder(path)?;
-        let (width, height) = dec.dimensions();
-        let color = dec.color_type();
-        if color != image::ColorType::L8 {
-            return Err(Error::NotGray8 {
-                path: path.clone(),
-                color: format!("{color:?}"),
-                width,
-                height,
-            });
+    /// Backwards and repeated frame times among the frames yielded so far (never, for a
+    /// folder: its frames are sorted by time and times are distinct).
+    pub fn time_order(&self) -> TimeOrder {
+        self.order
+    }
+
+    fn load(&mut self, index: usize) -> Result<(), String> {
+        let (dec, color) = self.cap.usable(index)?;
+        let (w, h) = (self.cap.width, self.cap.height);
+        let px = w as usize * h as usize;
+        let decode_err = |e: image::ImageError| format!("cannot decode: {e}");
+        if color == ColorType::L16 {
+            if self.raw.len() < 2 * px {
+                self.raw.resize(2 * px, 0);
+            }
+            dec.read_image(&mut self.raw[..2 * px])
+                .map_err(decode_err)?;
+            let big = cfg!(target_endian = "big");
+            self.scale
+                .convert(&self.raw[..2 * px], w, h, 2 * w, big, &mut self.buf);
+        } else {
+            if self.buf.len() < px {
+                self.buf.resize(px, 0);
+            }
+            dec.read_image(&mut self.buf[..px]).map_err(decode_err)?;
         }
-        if (width, height) != (self.cap.width, self.cap.height) {
-            return Err(Error::FrameSizeMismatch {
-                path: path.clone(),
-                width,
-                height,
-                first_width: self.cap.width,
-                first_height: self.cap.height,
-            });
-        }
-        self.buf.resize(width as usize * height as usize, 0);
-        dec.read_image(&mut self.buf)
-            .map_err(|source| Error::Image {
-                path: path.clone(),
-                source,
-            })
+        Ok(())
     }
 }
 
 impl FrameSource for FolderFrames<'_> {
     fn next_frame(&mut self) -> Option<Result<Frame<'_>, Error>> {
-        if self.failed || self.next >= self.cap.files.len() {
+        if self.next >= self.cap.files.len() {
             return None;
         }
         let index = self.next;
         self.next += 1;
-        if let Err(e) = self.load(index) {
-            self.failed = true;
-            return Some(Err(e));
+        if let Err(detail) = self.load(index) {
+            return Some(Err(self.cap.frame_error(index, detail)));
         }
         let (w, h) = (self.cap.width, self.cap.height);
+        let t = self.cap.files[index].1;
+        self.order.see(t);
         Some(Frame::new_checked(
             index,
-            self.cap.files[index].1,
+            t,
             w,
             h,
             w,
-            &self.buf,
+            &self.buf[..w as usize * h as usize],
         ))
     }
 
     fn len_hint(&self) -> Option<usize> {
         Some(self.cap.files.len())
+    }
+}
+
+/// The frame headers of a [`FolderCapture`] ([`FolderCapture::frame_headers`]).
+#[derive(Debug)]
+pub struct FolderHeaders<'a> {
+    cap: &'a FolderCapture,
+    next: usize,
+}
+
+impl Iterator for FolderHeaders<'_> {
+    type Item = Result<FrameHeader, Error>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let index = self.next;
+        let (path, t_ns) = self.cap.files.get(index)?;
+        self.next += 1;
+        Some(match self.cap.usable(index) {
+            Ok(_) => Ok(FrameHeader {
+                index,
+                t_ns: *t_ns,
+                log_time_ns: *t_ns,
+                width: self.cap.width,
+                height: self.cap.height,
+                step: self.cap.width,
+                encoding: encoding_of(path),
+            }),
+            Err(detail) => Err(self.cap.frame_error(index, detail)),
+        })
     }
 }
 

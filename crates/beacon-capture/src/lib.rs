@@ -1,11 +1,30 @@
-//! Capture I/O: camera captures (MCAP, frame folders) read as borrowed frames, and written.
+//! Capture I/O: camera captures (MCAP, rosbag2 folders, frame folders) read as borrowed
+//! frames, and written.
 //!
-//! A capture is an MCAP file with ROS 2 `sensor_msgs/msg/Image` (`mono8`, CDR) messages, as
-//! `contracts.md` §1 fixes it, or a folder of PNG/PGM frames. Readers yield [`Frame`]s that
-//! borrow the memory-mapped file (uncompressed chunks) or one reused decompression buffer
-//! (lz4/zstd chunks): no pixel data is copied and, in steady state, nothing is allocated per
-//! frame. [`CaptureWriter`] writes captures with the same conventions, plus ground-truth and
-//! `foxglove.ImageAnnotations` channels.
+//! A capture is an MCAP file with ROS 2 `sensor_msgs/msg/Image` or
+//! `sensor_msgs/msg/CompressedImage` (CDR) messages, as `contracts.md` §1 fixes it, a rosbag2
+//! folder (`metadata.yaml` and `.mcap` files, read as one capture), or a folder of PNG/PGM
+//! frames. Readers yield 8-bit grey [`Frame`]s that borrow one reused buffer: the chunk as read
+//! (`mono8`/`8UC1`), or a conversion buffer (`mono16`/`16UC1`, scaled by the rule of
+//! [`Mono16Scale`]; PNG/JPEG, whose decoder allocates its working state per image). In steady
+//! state nothing else is allocated per frame. [`CaptureWriter`] writes captures with the same
+//! conventions, plus ground-truth and `foxglove.ImageAnnotations` channels.
+//!
+//! # Time
+//! A frame's time ([`Frame::t_ns`]) is the image's `header.stamp` when it is non-zero, else the
+//! MCAP `log_time` ([`TimeSource::Stamp`], the default); [`TimeSource::Log`] (`--time log`)
+//! always takes `log_time`. Frames come in `log_time` order either way, so frame times may
+//! repeat or go backwards: they are passed on as they are ([`TimeOrder`] counts them).
+//!
+//! # Bad input
+//! Every size read from a file is checked against the bytes present and the maxima of
+//! [`limits`] before anything is reserved. A problem with one frame (bad CDR, unsupported
+//! encoding, short data, a damaged chunk's frames, a bad frame file) is an error for which
+//! [`Error::is_recoverable`] is true: the source goes on with the next frame at the next call,
+//! so a caller may skip and count it or stop (strict use). Any other error ends the source.
+//! Files are read with `pread`, never mapped: a capture that changes while it is read gives
+//! [`Error::Changed`], not SIGBUS; pipes and other special files are read into memory as the
+//! data arrives, up to [`limits::MAX_STREAM_BYTES`].
 //!
 //! ```
 //! use beacon_capture::{CaptureWriter, FrameSource, McapCapture, OpenOptions, WriterOptions};
@@ -27,20 +46,27 @@
 
 #![deny(missing_docs)]
 
+mod bag;
 mod cdr;
 mod error;
 mod folder;
+pub mod limits;
 mod lz4;
+mod mcap_index;
 mod mcap_read;
 mod mcap_write;
+mod pixels;
 pub mod schemas;
+mod source;
+mod unpack;
 
 use std::path::Path;
 
-pub use cdr::{encode_image, parse_image, ImageMsg};
-pub use folder::{FolderCapture, FolderFrames};
-pub use mcap_read::{ChannelInfo, McapCapture, McapFrames};
+pub use cdr::{encode_image, parse_compressed_image, parse_image, CompressedImageMsg, ImageMsg};
+pub use folder::{FolderCapture, FolderFrames, FolderHeaders};
+pub use mcap_read::{ChannelInfo, McapCapture, McapFrames, McapHeaders};
 pub use mcap_write::{CaptureWriter, Compression, WriterOptions};
+pub use pixels::Mono16Scale;
 
 pub use error::Error;
 
@@ -48,19 +74,24 @@ pub use error::Error;
 pub const DEFAULT_IMAGE_TOPIC: &str = "/camera/image_raw";
 /// The schema name of image channels.
 pub const IMAGE_SCHEMA_NAME: &str = "sensor_msgs/msg/Image";
+/// The schema name of compressed image channels (PNG or JPEG data).
+pub const COMPRESSED_IMAGE_SCHEMA_NAME: &str = "sensor_msgs/msg/CompressedImage";
 /// The ground-truth topic the simulator writes.
 pub const GROUND_TRUTH_TOPIC: &str = "/irbeacon/ground_truth";
 /// The overlay topic `decode --annotate` writes.
 pub const ANNOTATIONS_TOPIC: &str = "/irbeacon/annotations";
 
-/// One mono8 image, borrowing its pixels; rows are `step` bytes apart, the first `width` of
-/// each row are pixels.
+/// One 8-bit grey image, borrowing its pixels; rows are `step` bytes apart, the first `width`
+/// of each row are pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Frame<'a> {
-    /// Position in the capture (0-based, in time order).
+    /// Position in the capture (0-based, in `log_time` order).
     pub index: usize,
-    /// Capture time in ns (the MCAP `log_time`).
+    /// Frame time in ns: `header.stamp` when non-zero, else the MCAP `log_time` (see
+    /// [`TimeSource`]); for frame folders, the time from the file name or `--fps`.
     pub t_ns: u64,
+    /// The MCAP `log_time` (receive time in recorded bags); equal to `t_ns` for folders.
+    pub log_time_ns: u64,
     /// Columns.
     pub width: u32,
     /// Rows.
@@ -72,7 +103,9 @@ pub struct Frame<'a> {
 }
 
 impl<'a> Frame<'a> {
-    /// A frame view over `data`, checking `step >= width` and `data.len() >= step * height`.
+    /// A frame view over `data` (`log_time_ns` = `t_ns`), checking that the size is at least
+    /// 1x1 and within [`limits::MAX_SIDE`] and [`limits::MAX_PIXELS`], `step >= width` and
+    /// `data.len() >= step * height`. So no consumer ever sizes a buffer from an absurd header.
     ///
     /// ```
     /// use beacon_capture::Frame;
@@ -82,6 +115,8 @@ impl<'a> Frame<'a> {
     /// assert_eq!(f.pixel_sum(), 9 + 7 + 7);
     /// assert!(Frame::new_checked(0, 0, 4, 2, 3, &px).is_err()); // step < width
     /// assert!(Frame::new_checked(0, 0, 2, 3, 3, &px).is_err()); // 6 bytes < 3 * 3
+    /// assert!(Frame::new_checked(0, 0, 0, u32::MAX, 0, &[]).is_err()); // no pixels
+    /// assert!(Frame::new_checked(0, 0, 70_000, 1, 70_000, &[0; 70_000]).is_err()); // too wide
     /// ```
     pub fn new_checked(
         index: usize,
@@ -91,24 +126,40 @@ impl<'a> Frame<'a> {
         step: u32,
         data: &'a [u8],
     ) -> Result<Frame<'a>, Error> {
-        let need = if step < width {
-            u64::MAX
-        } else {
-            u64::from(step) * u64::from(height)
+        Frame::checked(index, t_ns, t_ns, width, height, step, data)
+    }
+
+    /// [`Frame::new_checked`] with a `log_time_ns` of its own.
+    pub fn checked(
+        index: usize,
+        t_ns: u64,
+        log_time_ns: u64,
+        width: u32,
+        height: u32,
+        step: u32,
+        data: &'a [u8],
+    ) -> Result<Frame<'a>, Error> {
+        let invalid = |detail: String| Error::InvalidFrame {
+            index,
+            t_ns,
+            width,
+            height,
+            step,
+            len: data.len(),
+            detail,
         };
+        limits::check_size(width, height).map_err(invalid)?;
+        if step < width {
+            return Err(invalid("step smaller than width".into()));
+        }
+        let need = u64::from(step) * u64::from(height);
         if need > data.len() as u64 {
-            return Err(Error::InvalidFrame {
-                index,
-                width,
-                height,
-                step,
-                need,
-                len: data.len(),
-            });
+            return Err(invalid(format!("needs {need} bytes")));
         }
         Ok(Frame {
             index,
             t_ns,
+            log_time_ns,
             width,
             height,
             step,
@@ -146,8 +197,10 @@ impl<'a> Frame<'a> {
 
 /// A source of frames in time order: MCAP captures, frame folders, the simulator.
 ///
-/// Sources stop after the first error: once `next_frame` returned `Some(Err(_))` it returns
-/// `None`.
+/// After an error `e` for which [`Error::is_recoverable`] holds (a bad frame, named by
+/// [`Error::frame`]), the next call goes on with the next frame; after any other error the
+/// source returns `None`. A strict consumer stops at the first error; a tolerant one skips
+/// and counts recoverable errors.
 pub trait FrameSource {
     /// The next frame, borrowed until the next call; `None` at the end.
     fn next_frame(&mut self) -> Option<Result<Frame<'_>, Error>>;
@@ -168,6 +221,102 @@ impl<S: FrameSource + ?Sized> FrameSource for Box<S> {
     }
 }
 
+/// Which clock gives a frame's time ([`Frame::t_ns`]).
+#[derive(Default, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TimeSource {
+    /// `header.stamp` (the exposure time the camera driver stamped) when it is non-zero, else
+    /// the MCAP `log_time` (contracts §1).
+    #[default]
+    Stamp,
+    /// Always the MCAP `log_time` (`--time log`); in recorded ROS 2 bags the receive time.
+    Log,
+}
+
+impl std::str::FromStr for TimeSource {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "stamp" => Ok(TimeSource::Stamp),
+            "log" => Ok(TimeSource::Log),
+            other => Err(format!("unknown time source `{other}` (stamp or log)")),
+        }
+    }
+}
+
+/// Frame times that went backwards or repeated, as a reader yields them (frames are in
+/// `log_time` order, stamps need not be).
+#[derive(Default, Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TimeOrder {
+    /// Frames whose time is earlier than the previous frame's.
+    pub backwards: u64,
+    /// Frames whose time equals the previous frame's.
+    pub repeated: u64,
+    last: Option<u64>,
+}
+
+impl TimeOrder {
+    /// Takes the next frame time.
+    pub fn see(&mut self, t_ns: u64) {
+        match self.last {
+            Some(l) if t_ns < l => self.backwards += 1,
+            Some(l) if t_ns == l => self.repeated += 1,
+            _ => {}
+        }
+        self.last = Some(t_ns);
+    }
+}
+
+/// How pixels are stored in a capture.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PixelEncoding {
+    /// 8-bit grey (`mono8`, `8UC1`), or an 8-bit grey frame file.
+    Mono8,
+    /// 16-bit grey (`mono16`, `16UC1`), scaled to 8 bit ([`Mono16Scale`]).
+    Mono16 {
+        /// `is_bigendian` of the message.
+        big_endian: bool,
+    },
+    /// A PNG (`CompressedImage`, or a frame file), 8- or 16-bit grey.
+    Png,
+    /// A JPEG (`CompressedImage`), grey.
+    Jpeg,
+    /// A PGM/PNM frame file, 8- or 16-bit grey.
+    Pnm,
+}
+
+impl std::fmt::Display for PixelEncoding {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            PixelEncoding::Mono8 => "mono8",
+            PixelEncoding::Mono16 { big_endian: false } => "mono16 (little endian)",
+            PixelEncoding::Mono16 { big_endian: true } => "mono16 (big endian)",
+            PixelEncoding::Png => "png",
+            PixelEncoding::Jpeg => "jpeg",
+            PixelEncoding::Pnm => "pnm",
+        })
+    }
+}
+
+/// What a frame is, without its pixels ([`Capture::frame_headers`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FrameHeader {
+    /// Position in the capture (as [`Frame::index`]).
+    pub index: usize,
+    /// Frame time (as [`Frame::t_ns`]).
+    pub t_ns: u64,
+    /// The MCAP `log_time` (as [`Frame::log_time_ns`]).
+    pub log_time_ns: u64,
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// Bytes from one row to the next as stored (`width` for compressed images and files).
+    pub step: u32,
+    /// How the pixels are stored.
+    pub encoding: PixelEncoding,
+}
+
 /// How to open a capture.
 #[derive(Default, Clone, Debug)]
 pub struct OpenOptions {
@@ -177,21 +326,29 @@ pub struct OpenOptions {
     pub allow_truncated: bool,
     /// Frame rate for folders: frame `i` (in file-name order) is at `i / fps` seconds.
     pub fps: Option<f64>,
+    /// Which clock gives frame times (MCAP): `header.stamp` (default) or `log_time`.
+    pub time: TimeSource,
 }
 
 /// An opened capture of either kind.
 #[derive(Debug)]
 pub enum Capture {
-    /// An MCAP file.
+    /// An MCAP file, or a rosbag2 folder of MCAP files.
     Mcap(McapCapture),
     /// A folder of PNG/PGM frames.
     Folder(FolderCapture),
 }
 
-/// Opens `path`: a folder as a [`FolderCapture`], anything else as an [`McapCapture`].
+/// Opens `path`: a rosbag2 folder (one with `metadata.yaml`, or with `.mcap` files and no
+/// frame images) as an [`McapCapture`] of its files, another folder as a [`FolderCapture`],
+/// anything else as an [`McapCapture`].
 pub fn open_capture(path: &Path, opts: &OpenOptions) -> Result<Capture, Error> {
     if path.is_dir() {
-        FolderCapture::open(path, opts).map(Capture::Folder)
+        if bag::is_bag(path) {
+            McapCapture::open_bag(path, opts).map(Capture::Mcap)
+        } else {
+            FolderCapture::open(path, opts).map(Capture::Folder)
+        }
     } else {
         McapCapture::open(path, opts).map(Capture::Mcap)
     }
@@ -203,6 +360,25 @@ impl Capture {
         match self {
             Capture::Mcap(c) => CaptureFrames::Mcap(c.frames()),
             Capture::Folder(c) => CaptureFrames::Folder(c.frames()),
+        }
+    }
+
+    /// The frame headers in time order, without decoding pixels where that can be avoided
+    /// ([`McapCapture::frame_headers`], [`FolderCapture::frame_headers`]); errors as for
+    /// [`Capture::frames`].
+    pub fn frame_headers(&self) -> Box<dyn Iterator<Item = Result<FrameHeader, Error>> + '_> {
+        match self {
+            Capture::Mcap(c) => Box::new(c.frame_headers()),
+            Capture::Folder(c) => Box::new(c.frame_headers()),
+        }
+    }
+
+    /// `mcap`, `rosbag2` or `folder`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Capture::Mcap(c) if c.path().is_dir() => "rosbag2",
+            Capture::Mcap(_) => "mcap",
+            Capture::Folder(_) => "folder",
         }
     }
 
@@ -238,6 +414,16 @@ pub enum CaptureFrames<'a> {
     Mcap(McapFrames<'a>),
     /// Of a folder.
     Folder(FolderFrames<'a>),
+}
+
+impl CaptureFrames<'_> {
+    /// Backwards and repeated frame times among the frames yielded so far.
+    pub fn time_order(&self) -> TimeOrder {
+        match self {
+            CaptureFrames::Mcap(f) => f.time_order(),
+            CaptureFrames::Folder(f) => f.time_order(),
+        }
+    }
 }
 
 impl FrameSource for CaptureFrames<'_> {

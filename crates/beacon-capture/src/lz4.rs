@@ -1,10 +1,13 @@
-//! LZ4 frame-format decompression straight into a caller-owned buffer.
+//! LZ4 frame-format decompression straight into a caller-owned, growing buffer.
 //!
 //! `lz4_flex::frame::FrameDecoder` decompresses into its own buffer and copies out through
 //! `io::Read`; chunks of a capture are decompressed once per chunk into a reused buffer, so this
 //! walks the frame format itself and lets `lz4_flex::block` write each block in place. Linked
 //! blocks use the output written so far as their dictionary, which is exactly the preceding
-//! bytes of the buffer. Checksums (xxHash32) are skipped: the MCAP chunk CRC covers the result.
+//! bytes of the buffer. The buffer grows block by block, by no more than a block's input can
+//! expand to (an LZ4 block cannot expand beyond 255 times its size), so a chunk that claims a
+//! huge size but holds a few bytes never makes it grow. Checksums (xxHash32) are skipped: the
+//! MCAP chunk CRC covers the result.
 
 const MAGIC: u32 = 0x184D_2204;
 const SKIPPABLE_MASK: u32 = 0xFFFF_FFF0;
@@ -13,15 +16,25 @@ const SKIPPABLE: u32 = 0x184D_2A50;
 const WINDOW: usize = 64 * 1024;
 
 fn u32_at(b: &[u8], at: usize) -> Result<u32, &'static str> {
-    b.get(at..at + 4)
-        .and_then(|s| s.try_into().ok())
-        .map(u32::from_le_bytes)
-        .ok_or("input ends inside a 32-bit field")
+    b.get(
+        at..at
+            .checked_add(4)
+            .ok_or("input ends inside a 32-bit field")?,
+    )
+    .and_then(|s| s.try_into().ok())
+    .map(u32::from_le_bytes)
+    .ok_or("input ends inside a 32-bit field")
 }
 
-/// Decompresses the LZ4 frames in `input` into `out`, which must be exactly as long as the
-/// decompressed data; the error says what is malformed.
-pub fn decompress_frames(input: &[u8], out: &mut [u8]) -> Result<(), &'static str> {
+/// Decompresses the LZ4 frames in `input` into `out`, producing at most `limit` bytes, and
+/// returns how many were written to the front of `out`. `out` only grows (its length is kept
+/// as a high-water mark, so a reused buffer is not zero-filled again); the error says what is
+/// malformed.
+pub fn decompress_frames(
+    input: &[u8],
+    out: &mut Vec<u8>,
+    limit: usize,
+) -> Result<usize, &'static str> {
     let mut at = 0usize;
     let mut written = 0usize;
     while at < input.len() {
@@ -29,7 +42,8 @@ pub fn decompress_frames(input: &[u8], out: &mut [u8]) -> Result<(), &'static st
         if magic & SKIPPABLE_MASK == SKIPPABLE {
             let n = u32_at(input, at + 4)? as usize;
             at = at
-                .checked_add(8 + n)
+                .checked_add(8)
+                .and_then(|a| a.checked_add(n))
                 .ok_or("skippable frame length overflows")?;
             if at > input.len() {
                 return Err("input ends inside a skippable frame");
@@ -83,23 +97,40 @@ pub fn decompress_frames(input: &[u8], out: &mut [u8]) -> Result<(), &'static st
             }
             let block = input.get(at..at + len).ok_or("input ends inside a block")?;
             at += len + if block_checksum { 4 } else { 0 };
+            let room = limit - written;
+            // What this block can produce at most: its own bytes when stored, else no more
+            // than the block maximum, the chunk's claimed size, or 255 bytes per input byte.
+            let cap = if stored {
+                len
+            } else {
+                max_block
+                    .min(room)
+                    .min(len.saturating_mul(255).saturating_add(64))
+            };
+            if stored && len > room {
+                return Err("decompressed data longer than the chunk's uncompressed size");
+            }
+            if out.len() < written + cap {
+                out.resize(written + cap, 0);
+            }
             if stored {
-                let dst = out
-                    .get_mut(written..written + len)
-                    .ok_or("decompressed data longer than the chunk's uncompressed size")?;
-                dst.copy_from_slice(block);
+                out[written..written + len].copy_from_slice(block);
                 written += len;
             } else {
                 let (head, tail) = out.split_at_mut(written);
-                // Output capped at the block maximum, so a corrupt block cannot write past it.
-                let cap = tail.len().min(max_block);
                 let n = if independent {
                     lz4_flex::block::decompress_into(block, &mut tail[..cap])
                 } else {
                     let dict = &head[frame_start.max(written.saturating_sub(WINDOW))..];
                     lz4_flex::block::decompress_into_with_dict(block, &mut tail[..cap], dict)
                 }
-                .map_err(|_| "corrupt LZ4 block")?;
+                .map_err(|_| {
+                    if cap == room {
+                        "corrupt LZ4 block, or decompressed data longer than the chunk's uncompressed size"
+                    } else {
+                        "corrupt LZ4 block"
+                    }
+                })?;
                 written += n;
             }
         }
@@ -110,10 +141,7 @@ pub fn decompress_frames(input: &[u8], out: &mut [u8]) -> Result<(), &'static st
             return Err("input ends inside a checksum");
         }
     }
-    if written != out.len() {
-        return Err("decompressed data shorter than the chunk's uncompressed size");
-    }
-    Ok(())
+    Ok(written)
 }
 
 #[cfg(test)]
@@ -134,14 +162,18 @@ mod tests {
 
     #[test]
     fn decodes_a_frame_written_by_another_implementation() {
-        let mut out = [0u8; 184];
-        decompress_frames(&PY_FRAME, &mut out).unwrap();
+        let mut out = Vec::new();
+        assert_eq!(decompress_frames(&PY_FRAME, &mut out, 1000).unwrap(), 184);
         let expected: Vec<u8> = b"abcabcabcabcabcabc"
             .repeat(8)
             .into_iter()
             .chain(0u8..40)
             .collect();
-        assert_eq!(out.as_slice(), expected.as_slice());
+        assert_eq!(&out[..184], expected.as_slice());
+        // A claimed size smaller than the data is an error, and the buffer stays small.
+        let mut small = Vec::new();
+        assert!(decompress_frames(&PY_FRAME, &mut small, 100).is_err());
+        assert!(small.len() <= 100, "{}", small.len());
     }
 
     #[test]
@@ -155,19 +187,28 @@ mod tests {
             f
         };
         let input = [frame(b"hello "), frame(b"world")].concat();
-        let mut out = [0u8; 11];
-        decompress_frames(&input, &mut out).unwrap();
-        assert_eq!(&out, b"hello world");
-        let mut short = [0u8; 10];
-        assert!(decompress_frames(&input, &mut short).is_err());
-        let mut long = [0u8; 12];
-        assert!(decompress_frames(&input, &mut long).is_err());
+        let mut out = vec![9u8; 40];
+        assert_eq!(decompress_frames(&input, &mut out, 11).unwrap(), 11);
+        assert_eq!(&out[..11], b"hello world");
+        assert_eq!(out.len(), 40, "a larger buffer is reused as it is");
+        assert!(decompress_frames(&input, &mut out, 10).is_err());
+        assert_eq!(decompress_frames(&input, &mut out, 12), Ok(11));
         for n in 0..input.len() {
-            let mut out = [0u8; 11];
-            assert!(
-                decompress_frames(&input[..n], &mut out).is_err(),
-                "prefix {n} accepted"
-            );
+            let r = decompress_frames(&input[..n], &mut Vec::new(), 11);
+            assert!(r.is_err() || r.is_ok_and(|w| w < 11), "prefix {n} accepted");
         }
+    }
+
+    #[test]
+    fn a_huge_claimed_size_does_not_grow_the_buffer() {
+        // One compressed block of 8 bytes in a frame with 4 MiB blocks, claimed 1 GiB.
+        let mut f = vec![0x04, 0x22, 0x4d, 0x18, 0x60, 0x70, 0x00];
+        f.extend_from_slice(&8u32.to_le_bytes());
+        f.extend_from_slice(&[0x10, b'a', 0x01, 0x00, 0xff, 0xff, 0xff, 0x00]);
+        f.extend_from_slice(&[0, 0, 0, 0]);
+        let mut out = Vec::new();
+        let r = decompress_frames(&f, &mut out, 1 << 30);
+        assert!(out.len() <= 8 * 255 + 64, "grew to {}", out.len());
+        assert!(r.is_err() || r.is_ok_and(|n| n <= out.len()));
     }
 }

@@ -1,100 +1,62 @@
-//! Memory-mapped MCAP reading: record walking, chunk decompression and frames in `log_time` order.
+//! MCAP captures (one file, or the files of a rosbag2 folder) read frame by frame in
+//! `log_time` order, without memory mapping.
 //!
-//! The file is mapped once. Opening reads the summary (schemas, channels, chunk indexes,
-//! statistics) and the message indexes of the image channel, and builds a play list: every image
-//! message as (log time, chunk, offset in the chunk), sorted by log time. Chunks whose time ranges
-//! (of the selected channel's messages) overlap form one group that is held decompressed at once;
-//! the common case, chunks in time order, is one chunk per group. Iteration then touches each
-//! chunk once: an uncompressed chunk is borrowed straight from the map, an lz4/zstd chunk is
-//! decompressed into a buffer that is reused for the next chunk. A file without summary or
-//! chunk indexes (and a truncated file with `allow_truncated`) is scanned record by record once
-//! at open instead.
+//! Opening reads each file's summary (or scans it: [`crate::mcap_index`]) and the message
+//! indexes of the image channel, and builds a play list: every image message as (log time,
+//! chunk, offset in the chunk), sorted by log time over all files. Iteration reads each chunk
+//! with `pread` into a reused buffer (decompressing lz4/zstd chunks with the output growing
+//! as it arrives) and yields frames that borrow that buffer; nothing is allocated per frame in
+//! steady state. Chunks whose messages interleave in time are kept decompressed while they
+//! fit in [`MAX_CHUNK_CACHE_BYTES`](crate::limits::MAX_CHUNK_CACHE_BYTES); past that budget
+//! the chunk needed latest is dropped and read again when its turn comes (the play list says
+//! exactly when each chunk is needed next), so the working set stays bounded whatever the
+//! times in the file. A file that changes while it is read gives [`Error::Changed`].
+//!
+//! A frame-local problem (bad CDR, unsupported encoding, short data, a damaged chunk's frames)
+//! is reported for that frame and the next call goes on with the next frame
+//! ([`Error::is_recoverable`]); a file-level problem ends the frames.
 
-use std::collections::{BTreeMap, HashMap};
-use std::fs::File;
-use std::ops::Range;
+use std::cell::Cell;
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
-use mcap::records::{op, Record};
-use memmap2::Mmap;
+use mcap::records::op;
 
-use super::{cdr, lz4, Frame, FrameSource, OpenOptions, DEFAULT_IMAGE_TOPIC, IMAGE_SCHEMA_NAME};
-use crate::Error;
+use crate::cdr;
+use crate::limits::{check_size, MAX_CHUNK_CACHE_BYTES, MAX_RECORD_BYTES};
+pub use crate::mcap_index::ChannelInfo;
+use crate::mcap_index::{
+    index_file, message_at, message_body, message_index, ChunkInfo, Codec, IndexedFile, Located,
+    MESSAGE_HEADER_LEN, RECORD_PREFIX, TOP_LEVEL,
+};
+use crate::pixels::{decode_compressed, decode_limits, CompressedFormat, Mono16Scale, RawEncoding};
+use crate::source::FileSource;
+use crate::unpack::Unpacker;
+use crate::{
+    Error, Frame, FrameHeader, FrameSource, OpenOptions, PixelEncoding, TimeOrder, TimeSource,
+    COMPRESSED_IMAGE_SCHEMA_NAME, DEFAULT_IMAGE_TOPIC, IMAGE_SCHEMA_NAME,
+};
 
-/// The MCAP magic, at the start and at the end of every complete file.
-pub(crate) const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
-/// Opcode, length and the three footer fields.
-const FOOTER_RECORD_LEN: usize = 1 + 8 + 8 + 8 + 4;
-/// Opcode and length before every record body.
-const RECORD_PREFIX: usize = 1 + 8;
-/// channel_id, sequence, log_time, publish_time.
-const MESSAGE_HEADER_LEN: usize = 2 + 4 + 8 + 8;
-/// The play-list slot of a message that lies outside any chunk (read from the map directly).
-const TOP_LEVEL: u32 = u32::MAX;
-
-/// One channel of a capture, as its Channel and Schema records describe it.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ChannelInfo {
-    /// The channel id in the file.
-    pub id: u16,
-    /// The topic.
-    pub topic: String,
-    /// The message encoding (`cdr`, `json`, ...).
-    pub message_encoding: String,
-    /// The schema name (empty for a channel without schema).
-    pub schema_name: String,
-    /// The schema encoding (`ros2msg`, `jsonschema`, ...; empty without schema).
-    pub schema_encoding: String,
-    /// Messages on this channel, when the file's statistics or the scan say.
-    pub message_count: Option<u64>,
-}
+/// No further use of a chunk.
+const NEVER: u32 = u32::MAX;
+/// How much of an image message the header pass reads from an uncompressed chunk: enough for
+/// the header, frame id and encoding of any sensible message.
+const HEADER_PREFIX: usize = 4096;
 
 impl ChannelInfo {
-    fn is_image(&self) -> bool {
-        self.schema_name == IMAGE_SCHEMA_NAME
+    /// Whether the channel carries images this reader decodes (`sensor_msgs/msg/Image` or
+    /// `sensor_msgs/msg/CompressedImage`).
+    pub fn is_image(&self) -> bool {
+        self.schema_name == IMAGE_SCHEMA_NAME || self.schema_name == COMPRESSED_IMAGE_SCHEMA_NAME
     }
 }
 
+/// Raw or compressed images.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Codec {
-    None,
-    Lz4,
-    Zstd,
-}
-
-impl Codec {
-    fn name(self) -> &'static str {
-        match self {
-            Codec::None => "uncompressed",
-            Codec::Lz4 => "lz4",
-            Codec::Zstd => "zstd",
-        }
-    }
-}
-
-/// Where a chunk's data lies and how to unpack it.
-#[derive(Debug, Clone)]
-struct ChunkInfo {
-    /// File offset of the chunk record (its opcode byte).
-    offset: u64,
-    /// The compressed records, as a range of the map.
-    data: Range<usize>,
-    codec: Codec,
-    uncompressed_size: usize,
-    uncompressed_crc: u32,
-    /// From the chunk index; empty when the file has no message indexes for this chunk.
-    message_index_offsets: BTreeMap<u16, u64>,
-}
-
-/// A message location found by scanning.
-#[derive(Debug, Clone, Copy)]
-struct ScannedMessage {
-    channel: u16,
-    t: u64,
-    /// Index into `chunks`, or `TOP_LEVEL`.
-    chunk: u32,
-    /// Offset of the message record in the chunk's records (or in the file for top level).
-    offset: u64,
+enum ImageKind {
+    Raw,
+    Compressed,
 }
 
 /// A message of the play list.
@@ -102,463 +64,106 @@ struct ScannedMessage {
 struct PlanEntry {
     t: u64,
     offset: u64,
-    group: u32,
-    /// Position of the message's chunk within its group, or `TOP_LEVEL`.
-    slot: u32,
+    /// Global chunk index, or `TOP_LEVEL`.
+    chunk: u32,
+    file: u16,
 }
 
-/// Messages of some channels in log-time order, with the chunks each group needs.
+/// Messages of some channels in log-time order, and when each chunk is needed next.
 #[derive(Debug, Clone, Default)]
 struct Plan {
     entries: Vec<PlanEntry>,
-    /// For each group, a range of `group_chunks`.
-    groups: Vec<Range<usize>>,
-    /// Chunk indices, group after group.
-    group_chunks: Vec<u32>,
+    /// For each entry, the position of the next entry in the same chunk (`NEVER` if none).
+    next_use: Vec<u32>,
 }
 
-/// An MCAP capture, memory-mapped, with its image channel chosen.
+/// An MCAP capture with its image channel chosen: one file, or the `.mcap` files of a rosbag2
+/// folder read as one capture.
 ///
 /// ```no_run
 /// use beacon_capture::{FrameSource, McapCapture, OpenOptions};
 /// let cap = McapCapture::open("run.mcap".as_ref(), &OpenOptions::default())?;
 /// let mut frames = cap.frames();
 /// while let Some(frame) = frames.next_frame() {
-///     let frame = frame?;
-///     println!("{} {}x{}", frame.t_ns, frame.width, frame.height);
+///     match frame {
+///         Ok(f) => println!("{} {}x{}", f.t_ns, f.width, f.height),
+///         Err(e) if e.is_recoverable() => eprintln!("skipped: {e}"),
+///         Err(e) => return Err(e),
+///     }
 /// }
 /// # Ok::<(), beacon_capture::Error>(())
 /// ```
 #[derive(Debug)]
 pub struct McapCapture {
     path: PathBuf,
-    map: Mmap,
-    channels: Vec<ChannelInfo>,
+    files: Vec<IndexedFile>,
     chunks: Vec<ChunkInfo>,
-    /// `Some` when the file was scanned (no usable summary, or truncated).
-    scanned: Option<Vec<ScannedMessage>>,
-    /// Where the records stop, for a truncated file opened with `allow_truncated`.
-    truncated_at: Option<u64>,
+    channels: Vec<ChannelInfo>,
     topic: String,
-    image_channels: Vec<u16>,
+    kind: ImageKind,
+    time: TimeSource,
     plan: Plan,
 }
 
-fn malformed(path: &Path, what: &'static str, offset: u64, detail: impl ToString) -> Error {
-    Error::Malformed {
-        path: path.to_path_buf(),
-        what,
-        offset,
-        detail: detail.to_string(),
-    }
-}
-
-fn le_u64(b: &[u8], at: usize) -> Option<u64> {
-    b.get(at..at.checked_add(8)?)?
-        .try_into()
-        .ok()
-        .map(u64::from_le_bytes)
-}
-
-fn le_u32(b: &[u8], at: usize) -> Option<u32> {
-    b.get(at..at.checked_add(4)?)?
-        .try_into()
-        .ok()
-        .map(u32::from_le_bytes)
-}
-
-/// Walks the records of a byte range; each item is (offset of the record, opcode, body).
-struct RecordWalker<'b> {
-    buf: &'b [u8],
-    pos: usize,
-    end: usize,
-}
-
-/// A record whose length runs past the end of its buffer, at this offset.
-struct CutRecord(usize);
-
-impl<'b> Iterator for RecordWalker<'b> {
-    type Item = Result<(usize, u8, &'b [u8]), CutRecord>;
-
-    fn next(&mut self) -> Option<Self::Item> {
-        if self.pos >= self.end {
-            return None;
-        }
-        let at = self.pos;
-        let item = (|| {
-            let opcode = *self.buf.get(at)?;
-            let len = usize::try_from(le_u64(self.buf, at + 1)?).ok()?;
-            let start = at + RECORD_PREFIX;
-            let stop = start.checked_add(len).filter(|&s| s <= self.end)?;
-            Some((opcode, start..stop))
-        })();
-        match item {
-            Some((opcode, body)) => {
-                self.pos = body.end;
-                Some(Ok((at, opcode, &self.buf[body])))
-            }
-            None => {
-                self.pos = self.end;
-                Some(Err(CutRecord(at)))
-            }
-        }
-    }
-}
-
-fn walk(buf: &[u8], range: Range<usize>) -> RecordWalker<'_> {
-    RecordWalker {
-        buf,
-        pos: range.start,
-        end: range.end.min(buf.len()),
-    }
-}
-
-/// A message record's channel, log time and payload; the error says what is wrong.
-fn message_at(buf: &[u8], offset: usize) -> Result<(u16, u64, &[u8]), &'static str> {
-    if buf.get(offset) != Some(&op::MESSAGE) {
-        return Err("message index points at a record that is not a message");
-    }
-    let len = le_u64(buf, offset + 1).ok_or("message record cut short")?;
-    let start = offset + RECORD_PREFIX;
-    let body = usize::try_from(len)
-        .ok()
-        .and_then(|l| buf.get(start..start.checked_add(l)?))
-        .ok_or("message record runs past the end of its chunk")?;
-    message_body(body)
-}
-
-fn message_body(body: &[u8]) -> Result<(u16, u64, &[u8]), &'static str> {
-    if body.len() < MESSAGE_HEADER_LEN {
-        return Err("message record shorter than its header");
-    }
-    let channel = u16::from_le_bytes([body[0], body[1]]);
-    let t = le_u64(body, 6).ok_or("message record shorter than its header")?;
-    Ok((channel, t, &body[MESSAGE_HEADER_LEN..]))
-}
-
-/// Parses a chunk record body by hand (no allocation); `body_at` is the body's file offset.
-fn parse_chunk(
-    path: &Path,
-    record_at: usize,
-    body_at: usize,
-    body: &[u8],
-) -> Result<ChunkInfo, Error> {
-    let bad = |d: &str| malformed(path, "chunk", record_at as u64, d);
-    let uncompressed_size = le_u64(body, 16).ok_or_else(|| bad("header cut short"))?;
-    let uncompressed_crc = le_u32(body, 24).ok_or_else(|| bad("header cut short"))?;
-    let name_len = le_u32(body, 28).ok_or_else(|| bad("header cut short"))? as usize;
-    let name = body
-        .get(32..32 + name_len)
-        .ok_or_else(|| bad("compression name cut short"))?;
-    let size_at = 32 + name_len;
-    let compressed_size = le_u64(body, size_at).ok_or_else(|| bad("header cut short"))?;
-    let data_at = size_at + 8;
-    let available = (body.len() - data_at.min(body.len())) as u64;
-    if compressed_size > available {
-        return Err(bad(&format!(
-            "compressed size {compressed_size} exceeds the {available} bytes in the record"
-        )));
-    }
-    let codec = match name {
-        b"" => Codec::None,
-        b"lz4" => Codec::Lz4,
-        b"zstd" => Codec::Zstd,
-        other => {
-            return Err(Error::UnsupportedCompression {
-                path: path.to_path_buf(),
-                offset: record_at as u64,
-                compression: String::from_utf8_lossy(other).into_owned(),
-            })
-        }
-    };
-    let uncompressed_size =
-        usize::try_from(uncompressed_size).map_err(|_| bad("uncompressed size too large"))?;
-    let data = body_at + data_at..body_at + data_at + compressed_size as usize;
-    Ok(ChunkInfo {
-        offset: record_at as u64,
-        data,
-        codec,
-        uncompressed_size,
-        uncompressed_crc,
-        message_index_offsets: BTreeMap::new(),
-    })
-}
-
-/// A reusable buffer for one decompressed chunk, or a range of the map for an uncompressed one.
-#[derive(Debug, Default)]
-struct Slot {
-    buf: Vec<u8>,
-    mapped: Option<Range<usize>>,
-}
-
-impl Slot {
-    fn bytes<'s>(&'s self, map: &'s [u8]) -> &'s [u8] {
-        match &self.mapped {
-            Some(r) => &map[r.clone()],
-            None => &self.buf,
-        }
-    }
-}
-
-/// Decompression state kept across chunks so that steady-state reading allocates nothing.
-#[derive(Default)]
-struct Unpacker {
-    zstd: Option<zstd::bulk::Decompressor<'static>>,
-}
-
-impl std::fmt::Debug for Unpacker {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Unpacker")
-            .field("zstd", &self.zstd.is_some())
-            .finish()
-    }
-}
-
-impl Unpacker {
-    /// Makes `slot` hold the chunk's records and checks the chunk CRC.
-    fn load(
-        &mut self,
-        path: &Path,
-        map: &[u8],
-        c: &ChunkInfo,
-        slot: &mut Slot,
-    ) -> Result<(), Error> {
-        let packed = &map[c.data.clone()];
-        let n = c.uncompressed_size;
-        let fail = |detail: String| Error::Decompress {
-            path: path.to_path_buf(),
-            offset: c.offset,
-            compression: c.codec.name(),
-            detail,
-        };
-        // A compressed stream cannot expand beyond these ratios (lz4: one length byte per 255
-        // output bytes; zstd: a 4-byte RLE block per 128 KiB), so a larger claim is corrupt and
-        // must not make us allocate it.
-        let plausible =
-            |ratio: usize| n <= packed.len().saturating_mul(ratio).saturating_add(1 << 20);
-        match c.codec {
-            Codec::None => {
-                if packed.len() != n {
-                    return Err(malformed(
-                        path,
-                        "chunk",
-                        c.offset,
-                        format!("uncompressed chunk of {} bytes claims {n}", packed.len()),
-                    ));
-                }
-                slot.mapped = Some(c.data.clone());
-            }
-            Codec::Lz4 => {
-                if !plausible(256) {
-                    return Err(fail(format!("implausible uncompressed size {n}")));
-                }
-                slot.mapped = None;
-                if slot.buf.len() < n {
-                    slot.buf
-                        .try_reserve(n - slot.buf.len())
-                        .map_err(|e| fail(format!("cannot allocate {n} bytes: {e}")))?;
-                }
-                slot.buf.resize(n, 0);
-                lz4::decompress_frames(packed, &mut slot.buf).map_err(|d| fail(d.to_string()))?;
-            }
-            Codec::Zstd => {
-                if !plausible(1 << 15) {
-                    return Err(fail(format!("implausible uncompressed size {n}")));
-                }
-                slot.mapped = None;
-                slot.buf.clear();
-                slot.buf
-                    .try_reserve(n)
-                    .map_err(|e| fail(format!("cannot allocate {n} bytes: {e}")))?;
-                let dctx = match &mut self.zstd {
-                    Some(d) => d,
-                    None => self
-                        .zstd
-                        .insert(zstd::bulk::Decompressor::new().map_err(|e| fail(e.to_string()))?),
-                };
-                let got = dctx
-                    .decompress_to_buffer(packed, &mut slot.buf)
-                    .map_err(|e| fail(e.to_string()))?;
-                if got != n {
-                    return Err(fail(format!(
-                        "decompressed to {got} bytes, the chunk says {n}"
-                    )));
-                }
-            }
-        }
-        if c.uncompressed_crc != 0 {
-            let computed = crc32fast::hash(slot.bytes(map));
-            if computed != c.uncompressed_crc {
-                return Err(Error::BadCrc {
-                    path: path.to_path_buf(),
-                    what: "chunk",
-                    offset: c.offset,
-                    stored: c.uncompressed_crc,
-                    computed,
-                });
-            }
-        }
-        Ok(())
-    }
-}
-
-/// Schemas and channels collected while reading records.
-#[derive(Default)]
-struct Catalog {
-    schemas: HashMap<u16, (String, String)>,
-    channels: BTreeMap<u16, (u16, String, String)>,
-    counts: BTreeMap<u16, u64>,
-}
-
-impl Catalog {
-    /// Takes a Schema or Channel record (other opcodes are ignored).
-    fn take(&mut self, path: &Path, at: u64, opcode: u8, body: &[u8]) -> Result<(), Error> {
-        if opcode != op::SCHEMA && opcode != op::CHANNEL {
-            return Ok(());
-        }
-        let what = if opcode == op::SCHEMA {
-            "schema record"
-        } else {
-            "channel record"
-        };
-        match mcap::parse_record(opcode, body).map_err(|e| malformed(path, what, at, e))? {
-            Record::Schema { header, .. } => {
-                self.schemas
-                    .insert(header.id, (header.name, header.encoding));
-            }
-            Record::Channel(c) => {
-                self.channels
-                    .insert(c.id, (c.schema_id, c.topic, c.message_encoding));
-            }
-            _ => {}
-        }
-        Ok(())
-    }
-
-    fn into_channels(self, counts_known: bool) -> Vec<ChannelInfo> {
-        self.channels
-            .into_iter()
-            .map(|(id, (schema_id, topic, message_encoding))| {
-                let (schema_name, schema_encoding) =
-                    self.schemas.get(&schema_id).cloned().unwrap_or_default();
-                let message_count =
-                    counts_known.then(|| self.counts.get(&id).copied().unwrap_or(0));
-                ChannelInfo {
-                    id,
-                    topic,
-                    message_encoding,
-                    schema_name,
-                    schema_encoding,
-                    message_count,
-                }
-            })
-            .collect()
-    }
-}
-
-/// What the summary section gives, if the file has a usable one.
-struct SummaryInfo {
-    catalog: Catalog,
-    chunk_indexes: Vec<mcap::records::ChunkIndex>,
-    counts_known: bool,
-}
-
 impl McapCapture {
-    /// Maps `path`, reads its summary (or scans it) and selects the image topic as
+    /// Opens one MCAP file, reads its summary (or scans it) and selects the image topic as
     /// contracts §1 says: `opts.topic`, else `/camera/image_raw`, else the only
-    /// `sensor_msgs/msg/Image` channel.
+    /// `sensor_msgs/msg/Image` channel (else the only `sensor_msgs/msg/CompressedImage` one).
     pub fn open(path: &Path, opts: &OpenOptions) -> Result<Self, Error> {
-        let io = |source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        let file = File::open(path).map_err(io)?;
-        let len = file.metadata().map_err(io)?.len();
-        if len == 0 {
-            return Err(Error::NotMcap {
-                path: path.to_path_buf(),
-            });
-        }
-        // SAFETY: the map is read-only and private to this process; like every mmap reader
-        // (the mcap crate's own examples included) we rely on nobody truncating the file while it
-        // is open. Every access below is bounds-checked against the map's length.
-        #[allow(unsafe_code)]
-        let map = unsafe { Mmap::map(&file) }.map_err(io)?;
-        let bytes: &[u8] = &map;
-        if !bytes.starts_with(MAGIC) {
-            if MAGIC.starts_with(bytes) {
-                return Err(Error::Truncated {
-                    path: path.to_path_buf(),
-                    offset: len,
-                    detail: "file ends inside the leading magic".into(),
-                });
-            }
-            return Err(Error::NotMcap {
-                path: path.to_path_buf(),
-            });
-        }
+        Self::open_files(path, &[path.to_path_buf()], opts)
+    }
 
+    /// Opens a rosbag2 folder (`metadata.yaml` and its `.mcap` files) as one capture: the files
+    /// in the order `metadata.yaml` lists them (`relative_file_paths`, else `files`), their
+    /// frames merged in `log_time` order. A folder without `metadata.yaml` is read as the
+    /// `.mcap` files it holds, in natural name order.
+    pub fn open_bag(dir: &Path, opts: &OpenOptions) -> Result<Self, Error> {
+        let files = crate::bag::bag_files(dir)?;
+        Self::open_files(dir, &files, opts)
+    }
+
+    /// Opens `files` as one capture named `path` (errors about the whole capture name it).
+    fn open_files(path: &Path, files: &[PathBuf], opts: &OpenOptions) -> Result<Self, Error> {
+        if files.len() > usize::from(u16::MAX) {
+            return Err(Error::BadBag {
+                path: path.to_path_buf(),
+                detail: format!("{} files; at most {} are read", files.len(), u16::MAX),
+            });
+        }
         let mut chunks = Vec::new();
-        let mut scanned = None;
-        let mut truncated_at = None;
-        let channels = match footer_summary_start(bytes) {
-            Some(footer_at) => match read_summary(path, bytes, footer_at)? {
-                Some(summary) => {
-                    for ci in &summary.chunk_indexes {
-                        let mut c = chunk_at(path, bytes, ci.chunk_start_offset)?;
-                        c.message_index_offsets = ci.message_index_offsets.clone();
-                        chunks.push(c);
-                    }
-                    chunks.sort_by_key(|c| c.offset);
-                    summary.catalog.into_channels(summary.counts_known)
-                }
-                None => {
-                    let (catalog, msgs, _) = scan(path, bytes, footer_at, false, &mut chunks)?;
-                    scanned = Some(msgs);
-                    catalog.into_channels(true)
-                }
-            },
-            None => {
-                if !opts.allow_truncated {
-                    let cut = walk(bytes, MAGIC.len()..bytes.len())
-                        .find_map(|r| r.err())
-                        .map_or(len, |CutRecord(at)| at as u64);
-                    return Err(Error::Truncated {
-                        path: path.to_path_buf(),
-                        offset: cut,
-                        detail: if cut < len {
-                            "record runs past the end of the file".into()
-                        } else {
-                            "no footer and closing magic at the end of the file".into()
-                        },
-                    });
-                }
-                let (catalog, msgs, cut) = scan(path, bytes, bytes.len(), true, &mut chunks)?;
-                scanned = Some(msgs);
-                truncated_at = Some(cut.unwrap_or(len));
-                catalog.into_channels(true)
-            }
-        };
-
+        let mut unpacker = Unpacker::default();
+        let mut indexed = Vec::with_capacity(files.len());
+        for (i, f) in files.iter().enumerate() {
+            let src = FileSource::open(f)?;
+            indexed.push(index_file(
+                src,
+                i as u16,
+                opts.allow_truncated,
+                &mut chunks,
+                &mut unpacker,
+            )?);
+        }
+        let channels = merge_channels(&indexed);
         let channel = select_topic(path, &channels, opts.topic.as_deref())?;
         let topic = channel.topic.clone();
-        let image_channels: Vec<u16> = channels
-            .iter()
-            .filter(|c| c.topic == topic)
-            .map(|c| c.id)
-            .collect();
+        let kind = if channel.schema_name == COMPRESSED_IMAGE_SCHEMA_NAME {
+            ImageKind::Compressed
+        } else {
+            ImageKind::Raw
+        };
         let mut cap = McapCapture {
             path: path.to_path_buf(),
-            map,
-            channels,
+            files: indexed,
             chunks,
-            scanned,
-            truncated_at,
+            channels,
             topic,
-            image_channels,
+            kind,
+            time: opts.time,
             plan: Plan::default(),
         };
-        cap.plan = cap.plan_for(&cap.image_channels)?;
+        let schema = channel_schema(kind);
+        let ids = cap.channel_ids(|c| c.topic == cap.topic && c.schema_name == schema);
+        cap.plan = cap.plan_for(&ids)?;
         Ok(cap)
     }
 
@@ -566,6 +171,22 @@ impl McapCapture {
     pub fn frames(&self) -> McapFrames<'_> {
         McapFrames {
             cursor: Cursor::new(self, &self.plan),
+            done: false,
+            scale: Mono16Scale::default(),
+            conv: Vec::new(),
+            raw: Vec::new(),
+            order: TimeOrder::default(),
+        }
+    }
+
+    /// The frames' headers (time, size, encoding) in `log_time` order, without reading or
+    /// checking pixel data where that can be avoided: from uncompressed chunks only the start of
+    /// each message is read (so chunk CRCs are not checked), compressed chunks are decompressed.
+    /// Errors are those of [`McapCapture::frames`] that the headers show.
+    pub fn frame_headers(&self) -> McapHeaders<'_> {
+        McapHeaders {
+            cursor: Cursor::new(self, &self.plan),
+            order: TimeOrder::default(),
         }
     }
 
@@ -574,7 +195,7 @@ impl McapCapture {
         Some(self.plan.entries.len())
     }
 
-    /// How many chunks the file has.
+    /// How many chunks the files have.
     pub fn chunk_count(&self) -> usize {
         self.chunks.len()
     }
@@ -584,32 +205,33 @@ impl McapCapture {
         &self.topic
     }
 
-    /// The file.
+    /// The file, or the rosbag2 folder.
     pub fn path(&self) -> &Path {
         &self.path
     }
 
-    /// All channels of the file, by channel id.
+    /// The MCAP files read (one, or those of a rosbag2 folder in order).
+    pub fn files(&self) -> Vec<&Path> {
+        self.files.iter().map(|f| f.src.path()).collect()
+    }
+
+    /// All channels: by channel id for one file; for a rosbag2 folder, one entry per topic,
+    /// schema and encoding, with the message counts of all files added up.
     pub fn channels(&self) -> &[ChannelInfo] {
         &self.channels
     }
 
     /// For a truncated file opened with `allow_truncated`: the byte offset where the readable
-    /// records end.
+    /// records end (in a rosbag2 folder, of the first truncated file).
     pub fn truncated_at(&self) -> Option<u64> {
-        self.truncated_at
+        self.files.iter().find_map(|f| f.truncated_at)
     }
 
     /// All messages on `topic` as (log time, text), in log-time order: for the JSON channels
-    /// (`/irbeacon/ground_truth`, `/irbeacon/annotations`).
+    /// (`/irbeacon/ground_truth`, `/irbeacon/annotations`). Any error stops.
     pub fn json_messages(&self, topic: &str) -> Result<Vec<(u64, String)>, Error> {
-        let ids: Vec<u16> = self
-            .channels
-            .iter()
-            .filter(|c| c.topic == topic)
-            .map(|c| c.id)
-            .collect();
-        if ids.is_empty() {
+        let ids = self.channel_ids(|c| c.topic == topic);
+        if ids.iter().all(Vec::is_empty) {
             return Err(Error::MissingTopic {
                 path: self.path.clone(),
                 topic: topic.to_string(),
@@ -619,362 +241,127 @@ impl McapCapture {
         let plan = self.plan_for(&ids)?;
         let mut cursor = Cursor::new(self, &plan);
         let mut out = Vec::with_capacity(plan.entries.len());
-        while let Some(m) = cursor.next_message() {
-            let (index, t, payload) = m?;
+        while let Some((index, e)) = cursor.step() {
+            let payload = cursor.payload(index, e)?;
             let text = std::str::from_utf8(payload).map_err(|_| Error::NotText {
-                path: self.path.clone(),
+                path: self.files[e.file as usize].src.path().to_path_buf(),
                 topic: topic.to_string(),
                 index,
-                t_ns: t,
+                t_ns: e.t,
             })?;
-            out.push((t, text.to_string()));
+            out.push((e.t, text.to_string()));
         }
         Ok(out)
     }
 
-    /// Builds the play list of the channels `ids`.
-    fn plan_for(&self, ids: &[u16]) -> Result<Plan, Error> {
-        let mut found: Vec<ScannedMessage> = Vec::new();
-        if let Some(msgs) = &self.scanned {
-            found.extend(msgs.iter().filter(|m| ids.contains(&m.channel)));
-        } else {
-            let mut unpacker = Unpacker::default();
-            let mut slot = Slot::default();
-            for (k, c) in self.chunks.iter().enumerate() {
-                if c.message_index_offsets.is_empty() {
-                    // No message indexes for this chunk: look inside it.
-                    unpacker.load(&self.path, &self.map, c, &mut slot)?;
-                    let records = slot.bytes(&self.map);
-                    for item in walk(records, 0..records.len()) {
-                        let (at, opcode, body) = item.map_err(|_| {
-                            malformed(&self.path, "chunk", c.offset, "chunk ends inside a record")
-                        })?;
-                        if opcode == op::MESSAGE {
-                            let (channel, t, _) = message_body(body)
-                                .map_err(|d| malformed(&self.path, "message", c.offset, d))?;
-                            if ids.contains(&channel) {
-                                found.push(ScannedMessage {
-                                    channel,
-                                    t,
-                                    chunk: k as u32,
-                                    offset: at as u64,
-                                });
-                            }
-                        }
-                    }
-                    continue;
-                }
-                for id in ids {
-                    let Some(&at) = c.message_index_offsets.get(id) else {
+    /// For each file, the ids of its channels that satisfy `f`.
+    fn channel_ids(&self, f: impl Fn(&ChannelInfo) -> bool) -> Vec<Vec<u16>> {
+        self.files
+            .iter()
+            .map(|file| {
+                file.channels
+                    .values()
+                    .filter(|c| f(c))
+                    .map(|c| c.id)
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// Builds the play list of the channels `ids` (per file).
+    fn plan_for(&self, ids: &[Vec<u16>]) -> Result<Plan, Error> {
+        let mut found: Vec<(u16, Located)> = Vec::new();
+        let mut buf = Vec::new();
+        for (fi, (file, want)) in self.files.iter().zip(ids).enumerate() {
+            if want.is_empty() {
+                continue;
+            }
+            let fi = fi as u16;
+            found.extend(
+                file.scanned
+                    .iter()
+                    .filter(|m| want.contains(&m.channel))
+                    .map(|m| (fi, *m)),
+            );
+            for (k, c) in self.chunks.iter().enumerate().filter(|(_, c)| c.file == fi) {
+                for &id in want {
+                    let Some(&at) = c.message_index_offsets.get(&id) else {
                         continue;
                     };
-                    for e in self.message_index(at, *id)? {
-                        found.push(ScannedMessage {
-                            channel: *id,
-                            t: e.log_time,
-                            chunk: k as u32,
-                            offset: e.offset,
-                        });
+                    for (t, offset) in message_index(&file.src, at, id, &mut buf)? {
+                        found.push((
+                            fi,
+                            Located {
+                                channel: id,
+                                t,
+                                chunk: k as u32,
+                                offset,
+                            },
+                        ));
                     }
                 }
             }
         }
-        Ok(self.group(found))
-    }
-
-    /// Reads the MessageIndex record at `at` (of channel `id`).
-    fn message_index(
-        &self,
-        at: u64,
-        id: u16,
-    ) -> Result<Vec<mcap::records::MessageIndexEntry>, Error> {
-        let bad = |d: &str| malformed(&self.path, "message index", at, d);
-        let start = usize::try_from(at).map_err(|_| bad("offset out of range"))?;
-        let (_, opcode, body) = walk(&self.map, start..self.map.len())
-            .next()
-            .ok_or_else(|| bad("offset past the end of the file"))?
-            .map_err(|_| bad("record runs past the end of the file"))?;
-        if opcode != op::MESSAGE_INDEX {
-            return Err(bad(
-                "chunk index points at a record that is not a message index",
-            ));
-        }
-        match mcap::parse_record(opcode, body).map_err(|e| bad(&e.to_string()))? {
-            Record::MessageIndex(mi) if mi.channel_id == id => Ok(mi.records),
-            _ => Err(bad("message index of another channel")),
-        }
-    }
-
-    /// Sorts messages by log time and groups the chunks whose time ranges overlap.
-    fn group(&self, mut found: Vec<ScannedMessage>) -> Plan {
-        // Items to lay on the time line: a chunk (with the time range of the messages found in
-        // it) or a single top-level message.
-        struct Item {
-            t0: u64,
-            t1: u64,
-            pos: u64,
-            chunk: u32,
-        }
-        let pos = |m: &ScannedMessage| {
-            if m.chunk == TOP_LEVEL {
+        let pos = |(f, m): &(u16, Located)| {
+            let at = if m.chunk == TOP_LEVEL {
                 m.offset
             } else {
                 self.chunks[m.chunk as usize].offset
-            }
+            };
+            (m.t, *f, at, m.offset)
         };
-        let mut items: Vec<Item> = Vec::new();
-        let mut per_chunk: HashMap<u32, usize> = HashMap::new();
-        for m in &found {
-            if m.chunk == TOP_LEVEL {
-                items.push(Item {
-                    t0: m.t,
-                    t1: m.t,
-                    pos: m.offset,
-                    chunk: TOP_LEVEL,
-                });
-                continue;
-            }
-            let k = *per_chunk.entry(m.chunk).or_insert_with(|| {
-                items.push(Item {
-                    t0: m.t,
-                    t1: m.t,
-                    pos: pos(m),
-                    chunk: m.chunk,
-                });
-                items.len() - 1
-            });
-            items[k].t0 = items[k].t0.min(m.t);
-            items[k].t1 = items[k].t1.max(m.t);
-        }
-        items.sort_by_key(|i| (i.t0, i.pos));
-
-        // Group index of each chunk, and a group's time span; an item starting at or before the
-        // end of the current group joins it (so equal times stay in file order).
-        let mut plan = Plan::default();
-        let mut group_of_chunk: HashMap<u32, (u32, u32)> = HashMap::new();
-        let mut group_end = 0u64;
-        let mut group_start_of_top: Vec<(u64, u32)> = Vec::new();
-        for item in &items {
-            if plan.groups.is_empty() || item.t0 > group_end {
-                let n = plan.group_chunks.len();
-                plan.groups.push(n..n);
-                group_end = item.t1;
-            } else {
-                group_end = group_end.max(item.t1);
-            }
-            let g = (plan.groups.len() - 1) as u32;
-            if item.chunk == TOP_LEVEL {
-                group_start_of_top.push((item.pos, g));
-            } else {
-                let range = plan.groups.last_mut().expect("a group was pushed above");
-                group_of_chunk.insert(item.chunk, (g, (range.end - range.start) as u32));
-                plan.group_chunks.push(item.chunk);
-                range.end += 1;
-            }
-        }
-        let top_group: HashMap<u64, u32> = group_start_of_top.into_iter().collect();
-
-        found.sort_by_key(|m| (m.t, pos(m), m.offset));
-        plan.entries = found
+        found.sort_by_key(pos);
+        let entries: Vec<PlanEntry> = found
             .iter()
-            .map(|m| {
-                let (group, slot) = if m.chunk == TOP_LEVEL {
-                    (top_group[&m.offset], TOP_LEVEL)
-                } else {
-                    group_of_chunk[&m.chunk]
-                };
-                PlanEntry {
-                    t: m.t,
-                    offset: m.offset,
-                    group,
-                    slot,
-                }
+            .map(|&(file, m)| PlanEntry {
+                t: m.t,
+                offset: m.offset,
+                chunk: m.chunk,
+                file,
             })
             .collect();
-        // Entries of one group are contiguous: groups are disjoint in time and ordered.
-        plan
-    }
-}
-
-/// The footer's position when the file ends with a footer record and the magic.
-fn footer_summary_start(bytes: &[u8]) -> Option<usize> {
-    if bytes.len() < MAGIC.len() * 2 + FOOTER_RECORD_LEN || !bytes.ends_with(MAGIC) {
-        return None;
-    }
-    let at = bytes.len() - MAGIC.len() - FOOTER_RECORD_LEN;
-    (bytes[at] == op::FOOTER && le_u64(bytes, at + 1) == Some(20)).then_some(at)
-}
-
-/// Reads the summary section; `None` when the file has none usable (no chunk indexes or
-/// channels), in which case the caller scans the data section.
-fn read_summary(path: &Path, bytes: &[u8], footer_at: usize) -> Result<Option<SummaryInfo>, Error> {
-    let body = footer_at + RECORD_PREFIX;
-    let summary_start = le_u64(bytes, body).unwrap_or(0);
-    let summary_crc = le_u32(bytes, body + 16).unwrap_or(0);
-    if summary_start == 0 {
-        return Ok(None);
-    }
-    let start = usize::try_from(summary_start)
-        .ok()
-        .filter(|&s| s >= MAGIC.len() && s <= footer_at)
-        .ok_or_else(|| {
-            malformed(
-                path,
-                "footer",
-                footer_at as u64,
-                format!("summary start {summary_start} out of range"),
-            )
-        })?;
-    if summary_crc != 0 {
-        // The CRC covers the summary section and the footer up to its CRC field.
-        let computed = crc32fast::hash(&bytes[start..body + 16]);
-        if computed != summary_crc {
-            return Err(Error::BadCrc {
-                path: path.to_path_buf(),
-                what: "summary section",
-                offset: summary_start,
-                stored: summary_crc,
-                computed,
-            });
-        }
-    }
-    let mut catalog = Catalog::default();
-    let mut chunk_indexes = Vec::new();
-    let mut counts_known = false;
-    for item in walk(bytes, start..footer_at) {
-        let (at, opcode, body) = item.map_err(|CutRecord(at)| {
-            malformed(
-                path,
-                "summary section",
-                at as u64,
-                "record runs past the footer",
-            )
-        })?;
-        match opcode {
-            op::SCHEMA | op::CHANNEL => catalog.take(path, at as u64, opcode, body)?,
-            op::CHUNK_INDEX | op::STATISTICS => {
-                let what = if opcode == op::CHUNK_INDEX {
-                    "chunk index"
-                } else {
-                    "statistics"
-                };
-                match mcap::parse_record(opcode, body)
-                    .map_err(|e| malformed(path, what, at as u64, e))?
-                {
-                    Record::ChunkIndex(ci) => chunk_indexes.push(ci),
-                    Record::Statistics(s) => {
-                        catalog.counts = s.channel_message_counts;
-                        counts_known = true;
-                    }
-                    _ => {}
+        let mut next_use = vec![NEVER; entries.len()];
+        let mut later: HashMap<u32, u32> = HashMap::new();
+        for (i, e) in entries.iter().enumerate().rev() {
+            if e.chunk != TOP_LEVEL {
+                if let Some(n) = later.insert(e.chunk, i as u32) {
+                    next_use[i] = n;
                 }
             }
-            _ => {}
         }
+        Ok(Plan { entries, next_use })
     }
-    if chunk_indexes.is_empty() || catalog.channels.is_empty() {
-        return Ok(None);
-    }
-    Ok(Some(SummaryInfo {
-        catalog,
-        chunk_indexes,
-        counts_known,
-    }))
 }
 
-/// Parses the chunk record at file offset `at` (from a chunk index).
-fn chunk_at(path: &Path, bytes: &[u8], at: u64) -> Result<ChunkInfo, Error> {
-    let bad = |d: &str| malformed(path, "chunk index", at, d);
-    let start = usize::try_from(at)
-        .ok()
-        .filter(|&s| s >= MAGIC.len())
-        .ok_or_else(|| bad("chunk offset out of range"))?;
-    let (rec, opcode, body) = walk(bytes, start..bytes.len())
-        .next()
-        .ok_or_else(|| bad("chunk offset past the end of the file"))?
-        .map_err(|_| bad("chunk record runs past the end of the file"))?;
-    if opcode != op::CHUNK {
-        return Err(bad("chunk index points at a record that is not a chunk"));
+fn channel_schema(kind: ImageKind) -> &'static str {
+    match kind {
+        ImageKind::Raw => IMAGE_SCHEMA_NAME,
+        ImageKind::Compressed => COMPRESSED_IMAGE_SCHEMA_NAME,
     }
-    parse_chunk(path, rec, rec + RECORD_PREFIX, body)
 }
 
-/// Scans the data section from the leading magic to `end` (or to the Data End record):
-/// schemas, channels, chunks and every message location. With `tolerate_cut`, a record that
-/// runs past the end stops the scan and its offset is returned instead of an error.
-fn scan(
-    path: &Path,
-    bytes: &[u8],
-    end: usize,
-    tolerate_cut: bool,
-    chunks: &mut Vec<ChunkInfo>,
-) -> Result<(Catalog, Vec<ScannedMessage>, Option<u64>), Error> {
-    let mut catalog = Catalog::default();
-    let mut msgs = Vec::new();
-    let mut unpacker = Unpacker::default();
-    let mut slot = Slot::default();
-    let mut cut = None;
-    for item in walk(bytes, MAGIC.len()..end) {
-        let (at, opcode, body) = match item {
-            Ok(r) => r,
-            Err(CutRecord(at)) if tolerate_cut => {
-                cut = Some(at as u64);
-                break;
-            }
-            Err(CutRecord(at)) => {
-                return Err(malformed(
-                    path,
-                    "data section",
-                    at as u64,
-                    "record runs past the end of the data section",
-                ))
-            }
-        };
-        match opcode {
-            op::SCHEMA | op::CHANNEL => catalog.take(path, at as u64, opcode, body)?,
-            op::MESSAGE => {
-                let (channel, t, _) =
-                    message_body(body).map_err(|d| malformed(path, "message", at as u64, d))?;
-                *catalog.counts.entry(channel).or_default() += 1;
-                msgs.push(ScannedMessage {
-                    channel,
-                    t,
-                    chunk: TOP_LEVEL,
-                    offset: at as u64,
-                });
-            }
-            op::CHUNK => {
-                let c = parse_chunk(path, at, at + RECORD_PREFIX, body)?;
-                unpacker.load(path, bytes, &c, &mut slot)?;
-                let k = chunks.len() as u32;
-                let records = slot.bytes(bytes);
-                for inner in walk(records, 0..records.len()) {
-                    let (off, iop, ibody) = inner.map_err(|_| {
-                        malformed(path, "chunk", c.offset, "chunk ends inside a record")
-                    })?;
-                    match iop {
-                        op::SCHEMA | op::CHANNEL => catalog.take(path, c.offset, iop, ibody)?,
-                        op::MESSAGE => {
-                            let (channel, t, _) = message_body(ibody)
-                                .map_err(|d| malformed(path, "message", c.offset, d))?;
-                            *catalog.counts.entry(channel).or_default() += 1;
-                            msgs.push(ScannedMessage {
-                                channel,
-                                t,
-                                chunk: k,
-                                offset: off as u64,
-                            });
-                        }
-                        _ => {}
-                    }
+/// The channels of all files: one file's as they are; several files' merged by topic, schema
+/// and encoding, counts added.
+fn merge_channels(files: &[IndexedFile]) -> Vec<ChannelInfo> {
+    if let [one] = files {
+        return one.channels.values().cloned().collect();
+    }
+    let mut out: Vec<ChannelInfo> = Vec::new();
+    for f in files {
+        for c in f.channels.values() {
+            match out.iter_mut().find(|o| {
+                o.topic == c.topic
+                    && o.schema_name == c.schema_name
+                    && o.message_encoding == c.message_encoding
+            }) {
+                Some(o) => {
+                    o.message_count = o.message_count.zip(c.message_count).map(|(a, b)| a + b)
                 }
-                chunks.push(c);
+                None => out.push(c.clone()),
             }
-            op::DATA_END | op::FOOTER => break,
-            _ => {}
         }
     }
-    Ok((catalog, msgs, cut))
+    out
 }
 
 /// Picks the image channel (contracts §1).
@@ -983,13 +370,19 @@ fn select_topic<'c>(
     channels: &'c [ChannelInfo],
     topic: Option<&str>,
 ) -> Result<&'c ChannelInfo, Error> {
-    let image_topics = || {
+    let topics_with = |schema: &str| {
         let mut t: Vec<String> = channels
             .iter()
-            .filter(|c| c.is_image())
+            .filter(|c| c.schema_name == schema)
             .map(|c| c.topic.clone())
             .collect();
+        t.sort();
         t.dedup();
+        t
+    };
+    let image_topics = || {
+        let mut t = topics_with(IMAGE_SCHEMA_NAME);
+        t.extend(topics_with(COMPRESSED_IMAGE_SCHEMA_NAME));
         t
     };
     let check = |c: &'c ChannelInfo| {
@@ -1005,7 +398,8 @@ fn select_topic<'c>(
         }
     };
     if let Some(t) = topic {
-        return match channels.iter().find(|c| c.topic == t) {
+        let on_topic: Vec<&ChannelInfo> = channels.iter().filter(|c| c.topic == t).collect();
+        return match on_topic.iter().find(|c| c.is_image()).or(on_topic.first()) {
             Some(c) => check(c),
             None => Err(Error::UnknownTopic {
                 path: path.to_path_buf(),
@@ -1014,10 +408,22 @@ fn select_topic<'c>(
             }),
         };
     }
-    if let Some(c) = channels.iter().find(|c| c.topic == DEFAULT_IMAGE_TOPIC) {
+    if let Some(c) = channels
+        .iter()
+        .filter(|c| c.topic == DEFAULT_IMAGE_TOPIC)
+        .min_by_key(|c| !c.is_image())
+    {
         return check(c);
     }
-    let candidates: Vec<&ChannelInfo> = channels.iter().filter(|c| c.is_image()).collect();
+    let raw = topics_with(IMAGE_SCHEMA_NAME);
+    let (schema, candidates) = if raw.is_empty() {
+        (
+            COMPRESSED_IMAGE_SCHEMA_NAME,
+            topics_with(COMPRESSED_IMAGE_SCHEMA_NAME),
+        )
+    } else {
+        (IMAGE_SCHEMA_NAME, raw)
+    };
     match candidates.as_slice() {
         [] => Err(Error::NoImageTopic {
             path: path.to_path_buf(),
@@ -1036,29 +442,51 @@ fn select_topic<'c>(
                 })
                 .collect(),
         }),
-        [one] => check(one),
-        several if several.iter().all(|c| c.topic == several[0].topic) => check(several[0]),
+        [one] => check(
+            channels
+                .iter()
+                .find(|c| &c.topic == one && c.schema_name == schema)
+                .expect("a candidate is a channel"),
+        ),
         _ => Err(Error::AmbiguousTopic {
             path: path.to_path_buf(),
-            candidates: image_topics(),
+            candidates,
         }),
     }
 }
 
-/// A message found: (index in the play list, log time, payload).
-type Located<'m> = (usize, u64, &'m [u8]);
+/// One decompressed (or read) chunk held by a cursor.
+#[derive(Debug)]
+struct Slot {
+    /// The chunk, or `NEVER` when the slot is free.
+    chunk: u32,
+    buf: Vec<u8>,
+    len: usize,
+    /// Plan position at which the chunk is needed next (`NEVER`: the slot is free).
+    next_use: u32,
+}
 
-/// Walks a play list, holding the current group's chunks.
+/// Free slots that keep their buffer for reuse; the buffers of further free slots are dropped.
+const KEEP_FREE_BUFFERS: usize = 2;
+
+/// Walks a play list, holding the chunks it still needs within the cache budget.
 #[derive(Debug)]
 struct Cursor<'a> {
     cap: &'a McapCapture,
     plan: &'a Plan,
     next: usize,
-    loaded: Option<u32>,
     slots: Vec<Slot>,
     unpacker: Unpacker,
-    /// Set by the first error; a `Cell` so that it can be set while a message is borrowed.
-    failed: std::cell::Cell<bool>,
+    /// A message read outside a chunk, or the start of one (header pass).
+    top: Vec<u8>,
+    /// Chunks that could not be read, with why; each of their frames reports it.
+    damaged: HashMap<u32, Arc<Error>>,
+    /// Set by a file-level error; a `Cell` so that it can be set while a message is borrowed.
+    done: Cell<bool>,
+}
+
+fn is_fatal(e: &Error) -> bool {
+    matches!(e, Error::Io { .. } | Error::Changed { .. })
 }
 
 impl<'a> Cursor<'a> {
@@ -1067,108 +495,352 @@ impl<'a> Cursor<'a> {
             cap,
             plan,
             next: 0,
-            loaded: None,
             slots: Vec::new(),
             unpacker: Unpacker::default(),
-            failed: Default::default(),
+            top: Vec::new(),
+            damaged: HashMap::new(),
+            done: Cell::new(false),
         }
     }
 
-    /// The next message as (index, log time, payload); after an error, `None`.
-    fn next_message(&mut self) -> Option<Result<Located<'_>, Error>> {
-        let (index, e) = match self.advance()? {
-            Ok(x) => x,
-            Err(err) => return Some(Err(err)),
-        };
-        let r = self.locate(index, e);
-        if r.is_err() {
-            self.failed.set(true);
-        }
-        Some(r)
-    }
-
-    /// Steps to the next play-list entry and makes its group's chunks available.
-    fn advance(&mut self) -> Option<Result<(usize, PlanEntry), Error>> {
-        if self.failed.get() {
+    /// The next play-list position, unless a file-level error ended the walk.
+    fn step(&mut self) -> Option<(usize, PlanEntry)> {
+        if self.done.get() {
             return None;
         }
         let index = self.next;
         let e = *self.plan.entries.get(index)?;
         self.next += 1;
-        if self.loaded != Some(e.group) {
-            self.loaded = None;
-            let cap = self.cap;
-            let chunks = &self.plan.group_chunks[self.plan.groups[e.group as usize].clone()];
-            if self.slots.len() < chunks.len() {
-                self.slots.resize_with(chunks.len(), Slot::default);
-            }
-            for (slot, &k) in self.slots.iter_mut().zip(chunks) {
-                if let Err(err) =
-                    self.unpacker
-                        .load(&cap.path, &cap.map, &cap.chunks[k as usize], slot)
-                {
-                    self.failed.set(true);
-                    let chunk_error = Box::new(err);
-                    return Some(Err(Error::DamagedChunk {
-                        index,
-                        t_ns: e.t,
-                        chunk_error,
-                    }));
-                }
-            }
-            self.loaded = Some(e.group);
-        }
-        Some(Ok((index, e)))
+        Some((index, e))
     }
 
-    /// The message of entry `e`, from the loaded group.
-    fn locate(&self, index: usize, e: PlanEntry) -> Result<Located<'_>, Error> {
-        let cap = self.cap;
-        let (buf, where_) = if e.slot == TOP_LEVEL {
-            (&cap.map[..], e.offset)
-        } else {
-            let k =
-                self.plan.group_chunks[self.plan.groups[e.group as usize].start + e.slot as usize];
-            (
-                self.slots[e.slot as usize].bytes(&cap.map),
-                cap.chunks[k as usize].offset,
-            )
+    /// The error for a message whose record is not where its index says.
+    fn bad_message(&self, index: usize, e: PlanEntry, detail: impl ToString) -> Error {
+        Error::BadMessage {
+            path: self.cap.files[e.file as usize].src.path().to_path_buf(),
+            index,
+            t_ns: e.t,
+            detail: detail.to_string(),
+        }
+    }
+
+    /// Marks a file-level error.
+    fn fatal(&self, e: Error) -> Error {
+        self.done.set(true);
+        e
+    }
+
+    /// The payload of the message at play-list position `index`.
+    fn payload(&mut self, index: usize, e: PlanEntry) -> Result<&[u8], Error> {
+        if e.chunk == TOP_LEVEL {
+            return self.top_level(index, e, usize::MAX).map(|(p, _)| p);
+        }
+        let s = self.chunk_slot(index, e)?;
+        let slot = &self.slots[s];
+        let records = &slot.buf[..slot.len];
+        let offset = usize::try_from(e.offset).unwrap_or(usize::MAX);
+        let (_, t, payload) = match message_at(records, offset) {
+            Ok(m) => m,
+            Err(d) => {
+                return Err(self.bad_message(
+                    index,
+                    e,
+                    format!("at offset {offset} of its chunk: {d}"),
+                ))
+            }
         };
-        let bad = |d: &str| {
-            malformed(
-                &cap.path,
-                "message",
-                where_,
-                format!("message {index} (t {} ns): {d}", e.t),
-            )
+        if t != e.t {
+            return Err(self.bad_message(index, e, "log time differs from the message index"));
+        }
+        Ok(payload)
+    }
+
+    /// The start of the payload (up to `max` bytes) of the message at `index`, and the
+    /// payload's full length: read alone from an uncompressed chunk not held already, else as
+    /// [`Cursor::payload`] does.
+    fn payload_start(
+        &mut self,
+        index: usize,
+        e: PlanEntry,
+        max: usize,
+    ) -> Result<(&[u8], usize), Error> {
+        if e.chunk == TOP_LEVEL {
+            return self.top_level(index, e, max);
+        }
+        let c = &self.cap.chunks[e.chunk as usize];
+        let held = self
+            .slots
+            .iter()
+            .any(|s| s.chunk == e.chunk && s.next_use != NEVER);
+        if c.codec != Codec::None || held || self.damaged.contains_key(&e.chunk) {
+            let p = self.payload(index, e)?;
+            return Ok((p, p.len()));
+        }
+        // Records of an uncompressed chunk start right after its fixed header.
+        let records_len = c
+            .body_len
+            .saturating_sub(crate::mcap_index::CHUNK_FIXED_LEN + 8);
+        let src = &self.cap.files[e.file as usize].src;
+        let mut prefix = [0u8; RECORD_PREFIX as usize];
+        if e.offset
+            .checked_add(RECORD_PREFIX)
+            .is_none_or(|end| end > records_len)
+        {
+            return Err(self.bad_message(index, e, "offset past the end of its chunk"));
+        }
+        let at = c.uncompressed_records_at() + e.offset;
+        src.read_at(at, &mut prefix)
+            .map_err(|err| self.fatal(err))?;
+        let len = u64::from_le_bytes(prefix[1..].try_into().expect("8 bytes"));
+        if prefix[0] != op::MESSAGE {
+            return Err(self.bad_message(
+                index,
+                e,
+                "the message index points at a record that is not a message",
+            ));
+        }
+        if len < MESSAGE_HEADER_LEN as u64 || len > records_len - e.offset - RECORD_PREFIX {
+            return Err(self.bad_message(
+                index,
+                e,
+                "message record runs past the end of its chunk",
+            ));
+        }
+        let want = (len as usize).min(MESSAGE_HEADER_LEN + max);
+        let body = src
+            .read_into(at + RECORD_PREFIX, want, &mut self.top)
+            .map_err(|err| {
+                self.done.set(is_fatal(&err));
+                err
+            })?;
+        let (_, t, payload) = message_body(body).map_err(|d| Error::BadMessage {
+            path: src.path().to_path_buf(),
+            index,
+            t_ns: e.t,
+            detail: d.to_string(),
+        })?;
+        if t != e.t {
+            return Err(Error::BadMessage {
+                path: src.path().to_path_buf(),
+                index,
+                t_ns: e.t,
+                detail: "log time differs from the message index".into(),
+            });
+        }
+        Ok((payload, len as usize - MESSAGE_HEADER_LEN))
+    }
+
+    /// A message outside any chunk: its payload (at most `max` bytes) and full length.
+    fn top_level(
+        &mut self,
+        index: usize,
+        e: PlanEntry,
+        max: usize,
+    ) -> Result<(&[u8], usize), Error> {
+        let src = &self.cap.files[e.file as usize].src;
+        let bad = |d: &str| Error::BadMessage {
+            path: src.path().to_path_buf(),
+            index,
+            t_ns: e.t,
+            detail: d.to_string(),
         };
-        let offset = usize::try_from(e.offset).map_err(|_| bad("offset out of range"))?;
-        let (_, t, payload) = message_at(buf, offset).map_err(bad)?;
+        let mut prefix = [0u8; RECORD_PREFIX as usize];
+        if e.offset
+            .checked_add(RECORD_PREFIX)
+            .is_none_or(|end| end > src.len())
+        {
+            return Err(bad("offset past the end of the file"));
+        }
+        src.check_unchanged().map_err(|err| self.fatal(err))?;
+        src.read_at(e.offset, &mut prefix)
+            .map_err(|err| self.fatal(err))?;
+        let len = u64::from_le_bytes(prefix[1..].try_into().expect("8 bytes"));
+        if prefix[0] != op::MESSAGE {
+            return Err(bad("the index points at a record that is not a message"));
+        }
+        if len > MAX_RECORD_BYTES {
+            return Err(bad(&format!(
+                "message record of {len} bytes, more than the limit of {MAX_RECORD_BYTES}"
+            )));
+        }
+        if len > src.len() - e.offset - RECORD_PREFIX {
+            return Err(bad("message record runs past the end of the file"));
+        }
+        let want = (len as usize).min(MESSAGE_HEADER_LEN.saturating_add(max));
+        let done = &self.done;
+        let body = src
+            .read_into(e.offset + RECORD_PREFIX, want, &mut self.top)
+            .map_err(|err| {
+                done.set(is_fatal(&err));
+                err
+            })?;
+        let (_, t, payload) = message_body(body).map_err(bad)?;
         if t != e.t {
             return Err(bad("log time differs from the message index"));
         }
-        Ok((index, t, payload))
+        Ok((payload, len as usize - MESSAGE_HEADER_LEN))
+    }
+
+    /// The slot holding the chunk of the message at `index`, reading it if needed.
+    fn chunk_slot(&mut self, index: usize, e: PlanEntry) -> Result<usize, Error> {
+        let k = e.chunk;
+        if let Some(err) = self.damaged.get(&k) {
+            return Err(Error::DamagedChunk {
+                index,
+                t_ns: e.t,
+                chunk_error: Arc::clone(err),
+            });
+        }
+        let next_use = self.plan.next_use[index];
+        if let Some(s) = self
+            .slots
+            .iter()
+            .position(|s| s.chunk == k && s.next_use != NEVER)
+        {
+            self.slots[s].next_use = next_use;
+            return Ok(s);
+        }
+        let cap = self.cap;
+        let src = &cap.files[e.file as usize].src;
+        src.check_unchanged().map_err(|err| self.fatal(err))?;
+        // A free slot (its chunk is not needed again), the one with the largest buffer.
+        let s = match self
+            .slots
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.next_use == NEVER)
+            .max_by_key(|(_, s)| s.buf.len())
+        {
+            Some((s, _)) => s,
+            None => {
+                self.slots.push(Slot {
+                    chunk: NEVER,
+                    buf: Vec::new(),
+                    len: 0,
+                    next_use: NEVER,
+                });
+                self.slots.len() - 1
+            }
+        };
+        let slot = &mut self.slots[s];
+        slot.chunk = NEVER;
+        match self
+            .unpacker
+            .load(src, &cap.chunks[k as usize], &mut slot.buf)
+        {
+            Ok(n) => {
+                slot.len = n;
+                slot.chunk = k;
+                slot.next_use = next_use;
+            }
+            Err(err) if is_fatal(&err) => return Err(self.fatal(err)),
+            Err(err) => {
+                let err = Arc::new(err);
+                self.damaged.insert(k, Arc::clone(&err));
+                return Err(Error::DamagedChunk {
+                    index,
+                    t_ns: e.t,
+                    chunk_error: err,
+                });
+            }
+        }
+        self.evict_over_budget(s);
+        Ok(s)
+    }
+
+    /// Frees the held chunks needed latest until the others fit the cache budget, and drops
+    /// the buffers of surplus free slots.
+    fn evict_over_budget(&mut self, keep: usize) {
+        loop {
+            let held: u64 = self
+                .slots
+                .iter()
+                .enumerate()
+                .filter(|(i, s)| *i != keep && s.next_use != NEVER)
+                .map(|(_, s)| s.len as u64)
+                .sum();
+            if held <= MAX_CHUNK_CACHE_BYTES {
+                break;
+            }
+            let Some((i, _)) = self
+                .slots
+                .iter()
+                .enumerate()
+                .filter(|(i, s)| *i != keep && s.next_use != NEVER)
+                .max_by_key(|(_, s)| s.next_use)
+            else {
+                break;
+            };
+            self.slots[i].next_use = NEVER;
+            self.slots[i].chunk = NEVER;
+        }
+        let mut free_with_buffers = 0;
+        for (i, s) in self.slots.iter_mut().enumerate() {
+            if i != keep && s.next_use == NEVER && !s.buf.is_empty() {
+                free_with_buffers += 1;
+                if free_with_buffers > KEEP_FREE_BUFFERS {
+                    s.buf = Vec::new();
+                    s.len = 0;
+                    s.chunk = NEVER;
+                }
+            }
+        }
     }
 }
 
-/// The frames of an [`McapCapture`], borrowing its map or a reused decompression buffer.
+/// The frames of an [`McapCapture`], borrowing a reused chunk buffer or (for 16-bit and
+/// compressed images) a reused conversion buffer.
+///
+/// After an error `e` with `e.is_recoverable()` the next call yields the next frame; after
+/// any other error it returns `None`.
 #[derive(Debug)]
 pub struct McapFrames<'a> {
     cursor: Cursor<'a>,
+    /// Set by a file-level error.
+    done: bool,
+    scale: Mono16Scale,
+    conv: Vec<u8>,
+    raw: Vec<u8>,
+    order: TimeOrder,
+}
+
+impl McapFrames<'_> {
+    /// Backwards and repeated frame times among the frames yielded so far.
+    pub fn time_order(&self) -> TimeOrder {
+        self.order
+    }
+
+    /// The 16-bit scaling state (see [`Mono16Scale`]).
+    pub fn mono16_scale(&self) -> Mono16Scale {
+        self.scale
+    }
 }
 
 impl FrameSource for McapFrames<'_> {
     fn next_frame(&mut self) -> Option<Result<Frame<'_>, Error>> {
-        let (index, e) = match self.cursor.advance()? {
-            Ok(x) => x,
-            Err(err) => return Some(Err(err)),
-        };
-        let cursor = &self.cursor;
-        let r = cursor
-            .locate(index, e)
-            .and_then(|(index, t_ns, payload)| image_frame(&cursor.cap.path, index, t_ns, payload));
-        if r.is_err() {
-            cursor.failed.set(true);
+        if self.done {
+            return None;
+        }
+        let (index, e) = self.cursor.step()?;
+        let McapFrames {
+            cursor,
+            done,
+            scale,
+            conv,
+            raw,
+            order,
+        } = self;
+        let cap = cursor.cap;
+        let path = cap.files[e.file as usize].src.path();
+        let r = cursor.payload(index, e).and_then(|payload| {
+            image_frame(
+                path, index, e.t, payload, cap.kind, cap.time, scale, conv, raw,
+            )
+        });
+        match &r {
+            Ok(f) => order.see(f.t_ns),
+            Err(err) if !err.is_recoverable() => *done = true,
+            Err(_) => {}
         }
         Some(r)
     }
@@ -1178,54 +850,261 @@ impl FrameSource for McapFrames<'_> {
     }
 }
 
-/// Turns a CDR Image payload into a frame, checking encoding and size.
-fn image_frame<'p>(
+/// The frame headers of an [`McapCapture`] ([`McapCapture::frame_headers`]).
+#[derive(Debug)]
+pub struct McapHeaders<'a> {
+    cursor: Cursor<'a>,
+    order: TimeOrder,
+}
+
+impl McapHeaders<'_> {
+    /// Backwards and repeated frame times among the headers yielded so far.
+    pub fn time_order(&self) -> TimeOrder {
+        self.order
+    }
+}
+
+impl Iterator for McapHeaders<'_> {
+    type Item = Result<FrameHeader, Error>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let (index, e) = self.cursor.step()?;
+        let cap = self.cursor.cap;
+        let path = cap.files[e.file as usize].src.path();
+        let max = match cap.kind {
+            ImageKind::Raw => HEADER_PREFIX,
+            ImageKind::Compressed => usize::MAX,
+        };
+        let r = self
+            .cursor
+            .payload_start(index, e, max)
+            .and_then(|(p, full)| image_header(path, index, e.t, p, full, cap.kind, cap.time));
+        // A header longer than the prefix read (a huge frame id): read the whole message.
+        let r = match r {
+            Err(Error::BadCdr { .. }) if cap.kind == ImageKind::Raw => self
+                .cursor
+                .payload(index, e)
+                .and_then(|p| image_header(path, index, e.t, p, p.len(), cap.kind, cap.time)),
+            other => other,
+        };
+        match &r {
+            Ok(h) => self.order.see(h.t_ns),
+            Err(err) if !err.is_recoverable() => self.cursor.done.set(true),
+            Err(_) => {}
+        }
+        Some(r)
+    }
+}
+
+/// The frame time by `time`: the stamp when it is non-zero (and asked for), else the log time.
+fn frame_time(time: TimeSource, stamp_ns: u64, log_t: u64) -> u64 {
+    match time {
+        TimeSource::Stamp if stamp_ns != 0 => stamp_ns,
+        _ => log_t,
+    }
+}
+
+/// A raw Image's header checked as a frame: encoding, sizes, step and data length. `full` is
+/// the payload's length (`payload` may be a prefix).
+fn checked_raw_header<'p>(
     path: &Path,
     index: usize,
     t_ns: u64,
     payload: &'p [u8],
+    full: usize,
+) -> Result<(cdr::ImageHeader<'p>, RawEncoding), Error> {
+    let bad_cdr = |detail| Error::BadCdr {
+        path: path.to_path_buf(),
+        index,
+        t_ns,
+        detail,
+    };
+    let bad_image = |detail| Error::BadImage {
+        path: path.to_path_buf(),
+        index,
+        t_ns,
+        detail,
+    };
+    let h = cdr::parse_image_header(payload).map_err(bad_cdr)?;
+    let enc = RawEncoding::from_name(h.encoding, h.is_bigendian).ok_or_else(|| {
+        Error::UnsupportedEncoding {
+            path: path.to_path_buf(),
+            index,
+            t_ns,
+            encoding: String::from_utf8_lossy(h.encoding).into_owned(),
+        }
+    })?;
+    if h.data_count as usize > full.saturating_sub(h.data_at) {
+        return Err(bad_cdr("data sequence count exceeds the message length"));
+    }
+    check_size(h.width, h.height).map_err(bad_image)?;
+    let row = u64::from(h.width) * u64::from(enc.bytes_per_pixel());
+    if u64::from(h.step) < row {
+        return Err(bad_image(format!(
+            "step {} is smaller than width {} x {} bytes a pixel",
+            h.step,
+            h.width,
+            enc.bytes_per_pixel()
+        )));
+    }
+    if u64::from(h.data_count) < u64::from(h.step) * u64::from(h.height) {
+        return Err(Error::ShortData {
+            path: path.to_path_buf(),
+            index,
+            t_ns,
+            len: h.data_count as usize,
+            step: h.step,
+            height: h.height,
+        });
+    }
+    Ok((h, enc))
+}
+
+/// Turns a CDR image payload into an 8-bit frame (contracts §1 encodings).
+#[allow(clippy::too_many_arguments)]
+fn image_frame<'p>(
+    path: &Path,
+    index: usize,
+    log_t: u64,
+    payload: &'p [u8],
+    kind: ImageKind,
+    time: TimeSource,
+    scale: &mut Mono16Scale,
+    conv: &'p mut Vec<u8>,
+    raw: &mut Vec<u8>,
 ) -> Result<Frame<'p>, Error> {
-    let img = cdr::parse_image(payload).map_err(|detail| Error::BadCdr {
+    match kind {
+        ImageKind::Raw => {
+            let (h, enc) = checked_raw_header(path, index, log_t, payload, payload.len())?;
+            let t = frame_time(time, h.stamp_ns, log_t);
+            let need = h.step as usize * h.height as usize;
+            let data = &payload[h.data_at..h.data_at + need];
+            Ok(match enc {
+                RawEncoding::Mono8 => {
+                    Frame::checked(index, t, log_t, h.width, h.height, h.step, data)?
+                }
+                RawEncoding::Mono16 { big_endian } => {
+                    scale.convert(data, h.width, h.height, h.step, big_endian, conv);
+                    let px = h.width as usize * h.height as usize;
+                    Frame::checked(index, t, log_t, h.width, h.height, h.width, &conv[..px])?
+                }
+            })
+        }
+        ImageKind::Compressed => {
+            let m = compressed(path, index, log_t, payload)?;
+            let (format, data) = (m.1, m.0.data);
+            let (w, h) = decode_compressed(format, data, scale, raw, conv).map_err(|detail| {
+                Error::BadImage {
+                    path: path.to_path_buf(),
+                    index,
+                    t_ns: log_t,
+                    detail,
+                }
+            })?;
+            let t = frame_time(time, m.0.stamp_ns, log_t);
+            let px = w as usize * h as usize;
+            Frame::checked(index, t, log_t, w, h, w, &conv[..px])
+        }
+    }
+}
+
+/// A CompressedImage with a format this reader decodes.
+fn compressed<'p>(
+    path: &Path,
+    index: usize,
+    t_ns: u64,
+    payload: &'p [u8],
+) -> Result<(cdr::CompressedImageMsg<'p>, CompressedFormat), Error> {
+    let m = cdr::parse_compressed_image(payload).map_err(|detail| Error::BadCdr {
         path: path.to_path_buf(),
         index,
         t_ns,
         detail,
     })?;
-    if img.encoding != b"mono8" {
-        return Err(Error::NotMono8 {
+    let format =
+        CompressedFormat::from_format(m.format).ok_or_else(|| Error::UnsupportedEncoding {
             path: path.to_path_buf(),
             index,
             t_ns,
-            encoding: String::from_utf8_lossy(img.encoding).into_owned(),
-        });
+            encoding: String::from_utf8_lossy(m.format).into_owned(),
+        })?;
+    Ok((m, format))
+}
+
+/// A frame header from an image payload (or its start, `full` bytes in all).
+fn image_header(
+    path: &Path,
+    index: usize,
+    log_t: u64,
+    payload: &[u8],
+    full: usize,
+    kind: ImageKind,
+    time: TimeSource,
+) -> Result<FrameHeader, Error> {
+    match kind {
+        ImageKind::Raw => {
+            let (h, enc) = checked_raw_header(path, index, log_t, payload, full)?;
+            Ok(FrameHeader {
+                index,
+                t_ns: frame_time(time, h.stamp_ns, log_t),
+                log_time_ns: log_t,
+                width: h.width,
+                height: h.height,
+                step: h.step,
+                encoding: match enc {
+                    RawEncoding::Mono8 => PixelEncoding::Mono8,
+                    RawEncoding::Mono16 { big_endian } => PixelEncoding::Mono16 { big_endian },
+                },
+            })
+        }
+        ImageKind::Compressed => {
+            let (m, format) = compressed(path, index, log_t, payload)?;
+            let bad = |detail: String| Error::BadImage {
+                path: path.to_path_buf(),
+                index,
+                t_ns: log_t,
+                detail,
+            };
+            let (width, height, color) = compressed_dimensions(format, m.data).map_err(bad)?;
+            check_size(width, height).map_err(bad)?;
+            if !matches!(color, image::ColorType::L8 | image::ColorType::L16) {
+                return Err(bad(format!(
+                    "{format:?} image is {color:?} ({width}x{height}), not 8- or 16-bit grey"
+                )));
+            }
+            Ok(FrameHeader {
+                index,
+                t_ns: frame_time(time, m.stamp_ns, log_t),
+                log_time_ns: log_t,
+                width,
+                height,
+                step: width,
+                encoding: match format {
+                    CompressedFormat::Png => PixelEncoding::Png,
+                    CompressedFormat::Jpeg => PixelEncoding::Jpeg,
+                },
+            })
+        }
     }
-    let need = u64::from(img.step) * u64::from(img.height);
-    if (img.data.len() as u64) < need {
-        return Err(Error::ShortData {
-            path: path.to_path_buf(),
-            index,
-            t_ns,
-            len: img.data.len(),
-            step: img.step,
-            height: img.height,
-        });
-    }
-    if img.step < img.width {
-        return Err(Error::BadCdr {
-            path: path.to_path_buf(),
-            index,
-            t_ns,
-            detail: "step smaller than width",
-        });
-    }
-    Frame::new_checked(
-        index,
-        t_ns,
-        img.width,
-        img.height,
-        img.step,
-        &img.data[..need as usize],
-    )
+}
+
+/// Width, height and colour type from a PNG/JPEG header.
+fn compressed_dimensions(
+    format: CompressedFormat,
+    data: &[u8],
+) -> Result<(u32, u32, image::ColorType), String> {
+    use image::ImageDecoder;
+    let fmt = match format {
+        CompressedFormat::Png => image::ImageFormat::Png,
+        CompressedFormat::Jpeg => image::ImageFormat::Jpeg,
+    };
+    let mut reader = image::ImageReader::with_format(std::io::Cursor::new(data), fmt);
+    reader.limits(decode_limits());
+    let dec = reader
+        .into_decoder()
+        .map_err(|e| format!("cannot decode {format:?}: {e}"))?;
+    let (w, h) = dec.dimensions();
+    Ok((w, h, dec.color_type()))
 }
 
 #[cfg(test)]
@@ -1252,7 +1131,7 @@ mod tests {
 
     /// Writes `times` as 5x4 (step 8) frames with the mcap crate directly, with `opts`.
     fn write_raw(path: &Path, opts: mcap::WriteOptions, times: &[u64]) {
-        let file = std::io::BufWriter::new(File::create(path).unwrap());
+        let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
         let mut w = opts.create(file).unwrap();
         let schema = w
             .add_schema(IMAGE_SCHEMA_NAME, "ros2msg", IMAGE_MSG_DEF.as_bytes())

@@ -112,6 +112,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             topic: cli.topic,
             allow_truncated: cli.allow_truncated,
             fps: cli.fps,
+            ..OpenOptions::default()
         },
         ids: cli.ids.as_deref().map(parse_ids).transpose()?,
         mode: cli.mode,

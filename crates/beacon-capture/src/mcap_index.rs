@@ -1,0 +1,855 @@
+//! Opening an MCAP file: its summary (or a scan of its records), channels and schemas wherever
+//! the file holds them, chunk locations, message counts, and the message locations of chosen
+//! channels from the message indexes.
+//!
+//! Every size is checked against the bytes present and [`crate::limits`] before it is read;
+//! nothing is mapped (see [`crate::source`]).
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::path::Path;
+
+use mcap::records::{op, Record};
+
+use crate::limits::MAX_RECORD_BYTES;
+use crate::source::FileSource;
+use crate::unpack::Unpacker;
+use crate::Error;
+
+/// The MCAP magic, at the start and at the end of every complete file.
+pub(crate) const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+/// Opcode, length and the three footer fields.
+const FOOTER_RECORD_LEN: u64 = 1 + 8 + 8 + 8 + 4;
+/// Opcode and length before every record body.
+pub(crate) const RECORD_PREFIX: u64 = 1 + 8;
+/// channel_id, sequence, log_time, publish_time.
+pub(crate) const MESSAGE_HEADER_LEN: usize = 2 + 4 + 8 + 8;
+/// message_start_time, message_end_time, uncompressed_size, uncompressed_crc, compression
+/// length: the chunk body before the compression name.
+pub(crate) const CHUNK_FIXED_LEN: u64 = 8 + 8 + 8 + 4 + 4;
+/// A chunk's compression name is a short word; more is a corrupt length.
+const MAX_COMPRESSION_NAME: u64 = 64;
+/// The message location of a message outside any chunk.
+pub(crate) const TOP_LEVEL: u32 = u32::MAX;
+
+/// One channel of a capture, as its Channel and Schema records describe it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelInfo {
+    /// The channel id in the file (in a rosbag2 folder: in the first file that has it).
+    pub id: u16,
+    /// The topic.
+    pub topic: String,
+    /// The message encoding (`cdr`, `json`, ...).
+    pub message_encoding: String,
+    /// The schema name (empty for a channel without schema, or whose schema the file lacks).
+    pub schema_name: String,
+    /// The schema encoding (`ros2msg`, `jsonschema`, ...; empty without schema).
+    pub schema_encoding: String,
+    /// Messages on this channel: from the Statistics record, else counted from the message
+    /// indexes (or the records themselves in files without indexes).
+    pub message_count: Option<u64>,
+}
+
+/// How a chunk's records are stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Codec {
+    None,
+    Lz4,
+    Zstd,
+    /// A compression this reader does not support (named in the error when it is loaded).
+    Other,
+}
+
+impl Codec {
+    pub(crate) fn from_name(name: &[u8]) -> Codec {
+        match name {
+            b"" => Codec::None,
+            b"lz4" => Codec::Lz4,
+            b"zstd" => Codec::Zstd,
+            _ => Codec::Other,
+        }
+    }
+
+    pub(crate) fn name(self) -> &'static str {
+        match self {
+            Codec::None => "uncompressed",
+            Codec::Lz4 => "lz4",
+            Codec::Zstd => "zstd",
+            Codec::Other => "unsupported",
+        }
+    }
+}
+
+/// Where a chunk record lies.
+#[derive(Debug, Clone)]
+pub(crate) struct ChunkInfo {
+    /// The file (index into the capture's files).
+    pub file: u16,
+    /// File offset of the chunk record (its opcode byte).
+    pub offset: u64,
+    /// Length of the record body.
+    pub body_len: u64,
+    /// From the chunk index or the chunk header; the header is checked when the chunk is read.
+    pub codec: Codec,
+    /// From the chunk index: the message index record of each channel; empty when the file has
+    /// none for this chunk.
+    pub message_index_offsets: BTreeMap<u16, u64>,
+}
+
+impl ChunkInfo {
+    /// File offset of the records of an uncompressed chunk (empty compression name).
+    pub(crate) fn uncompressed_records_at(&self) -> u64 {
+        self.offset + RECORD_PREFIX + CHUNK_FIXED_LEN + 8
+    }
+}
+
+/// A message location: channel, log time, chunk (global index, or [`TOP_LEVEL`]) and the
+/// offset of its record in the chunk's records (or in the file).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Located {
+    pub channel: u16,
+    pub t: u64,
+    pub chunk: u32,
+    pub offset: u64,
+}
+
+/// What opening one file found.
+#[derive(Debug)]
+pub(crate) struct IndexedFile {
+    pub src: FileSource,
+    /// Channels by id, with their schema names filled in and message counts.
+    pub channels: BTreeMap<u16, ChannelInfo>,
+    /// Messages whose locations are known without message indexes (outside chunks, in chunks
+    /// without message indexes, or everything for a scanned file), all channels.
+    pub scanned: Vec<Located>,
+    /// Where the records stop, for a truncated file opened with `allow_truncated`.
+    pub truncated_at: Option<u64>,
+}
+
+pub(crate) fn malformed(
+    path: &Path,
+    what: &'static str,
+    offset: u64,
+    detail: impl ToString,
+) -> Error {
+    Error::Malformed {
+        path: path.to_path_buf(),
+        what,
+        offset,
+        detail: detail.to_string(),
+    }
+}
+
+pub(crate) fn le_u64(b: &[u8], at: usize) -> Option<u64> {
+    b.get(at..at.checked_add(8)?)?
+        .try_into()
+        .ok()
+        .map(u64::from_le_bytes)
+}
+
+pub(crate) fn le_u32(b: &[u8], at: usize) -> Option<u32> {
+    b.get(at..at.checked_add(4)?)?
+        .try_into()
+        .ok()
+        .map(u32::from_le_bytes)
+}
+
+/// Walks the records of a buffer; each item is (offset of the record, opcode, body).
+pub(crate) struct RecordWalker<'b> {
+    buf: &'b [u8],
+    pos: usize,
+}
+
+/// A record whose length runs past the end of its buffer, at this offset.
+pub(crate) struct CutRecord(pub usize);
+
+impl<'b> Iterator for RecordWalker<'b> {
+    type Item = Result<(usize, u8, &'b [u8]), CutRecord>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.pos >= self.buf.len() {
+            return None;
+        }
+        let at = self.pos;
+        let item = (|| {
+            let opcode = *self.buf.get(at)?;
+            let len = usize::try_from(le_u64(self.buf, at + 1)?).ok()?;
+            let start = at + RECORD_PREFIX as usize;
+            let stop = start.checked_add(len).filter(|&s| s <= self.buf.len())?;
+            Some((opcode, start..stop))
+        })();
+        match item {
+            Some((opcode, body)) => {
+                self.pos = body.end;
+                Some(Ok((at, opcode, &self.buf[body])))
+            }
+            None => {
+                self.pos = self.buf.len();
+                Some(Err(CutRecord(at)))
+            }
+        }
+    }
+}
+
+pub(crate) fn walk(buf: &[u8]) -> RecordWalker<'_> {
+    RecordWalker { buf, pos: 0 }
+}
+
+/// A message record body's channel and log time, and its payload.
+pub(crate) fn message_body(body: &[u8]) -> Result<(u16, u64, &[u8]), &'static str> {
+    if body.len() < MESSAGE_HEADER_LEN {
+        return Err("message record shorter than its header");
+    }
+    let channel = u16::from_le_bytes([body[0], body[1]]);
+    let t = le_u64(body, 6).ok_or("message record shorter than its header")?;
+    Ok((channel, t, &body[MESSAGE_HEADER_LEN..]))
+}
+
+/// The message record at `offset` of a chunk's records: channel, log time, payload.
+pub(crate) fn message_at(buf: &[u8], offset: usize) -> Result<(u16, u64, &[u8]), &'static str> {
+    if buf.get(offset) != Some(&op::MESSAGE) {
+        return Err("the message index points at a record that is not a message");
+    }
+    let len = le_u64(buf, offset + 1).ok_or("message record cut short")?;
+    let start = offset + RECORD_PREFIX as usize;
+    let body = usize::try_from(len)
+        .ok()
+        .and_then(|l| buf.get(start..start.checked_add(l)?))
+        .ok_or("message record runs past the end of its chunk")?;
+    message_body(body)
+}
+
+/// The header of a chunk record, parsed from the first bytes of its body.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ChunkHeader {
+    pub uncompressed_size: u64,
+    pub uncompressed_crc: u32,
+    pub codec: Codec,
+    /// Offset of the stored records in the body.
+    pub data_at: u64,
+    pub compressed_size: u64,
+}
+
+/// Reads and checks the header of the chunk record whose body starts at `body_at` and is
+/// `body_len` bytes long. `scratch` is a reused buffer.
+pub(crate) fn read_chunk_header(
+    src: &FileSource,
+    record_at: u64,
+    body_len: u64,
+    scratch: &mut Vec<u8>,
+) -> Result<(ChunkHeader, String), Error> {
+    let path = src.path();
+    let bad = |d: String| malformed(path, "chunk", record_at, d);
+    let body_at = record_at + RECORD_PREFIX;
+    let head_len = body_len.min(CHUNK_FIXED_LEN + MAX_COMPRESSION_NAME + 8);
+    let head = src.read_into(body_at, head_len as usize, scratch)?;
+    let short = || bad(format!("chunk header cut short ({body_len} byte record)"));
+    let uncompressed_size = le_u64(head, 16).ok_or_else(short)?;
+    let uncompressed_crc = le_u32(head, 24).ok_or_else(short)?;
+    let name_len = u64::from(le_u32(head, 28).ok_or_else(short)?);
+    if name_len > MAX_COMPRESSION_NAME {
+        return Err(bad(format!("compression name of {name_len} bytes")));
+    }
+    let name_at = CHUNK_FIXED_LEN as usize;
+    let name = head
+        .get(name_at..name_at + name_len as usize)
+        .ok_or_else(short)?;
+    let compression = String::from_utf8_lossy(name).into_owned();
+    let codec = Codec::from_name(name);
+    let size_at = name_at + name_len as usize;
+    let compressed_size = le_u64(head, size_at).ok_or_else(short)?;
+    let data_at = size_at as u64 + 8;
+    if compressed_size > body_len - data_at {
+        return Err(bad(format!(
+            "compressed size {compressed_size} exceeds the {} bytes in the record",
+            body_len - data_at
+        )));
+    }
+    Ok((
+        ChunkHeader {
+            uncompressed_size,
+            uncompressed_crc,
+            codec,
+            data_at,
+            compressed_size,
+        },
+        compression,
+    ))
+}
+
+/// Reads the record at file offset `at`: its opcode and body length, checked against the file.
+fn record_prefix(src: &FileSource, at: u64, end: u64) -> Result<Option<(u8, u64)>, u64> {
+    let mut p = [0u8; RECORD_PREFIX as usize];
+    if at + RECORD_PREFIX > end || src.read_at(at, &mut p).is_err() {
+        return Err(at);
+    }
+    let len = u64::from_le_bytes(p[1..9].try_into().expect("8 bytes"));
+    if len > end - at - RECORD_PREFIX {
+        return Err(at);
+    }
+    Ok(Some((p[0], len)))
+}
+
+/// Reads a record body of `len` bytes (checked against [`MAX_RECORD_BYTES`]) into `buf`.
+fn record_body<'b>(
+    src: &FileSource,
+    at: u64,
+    len: u64,
+    what: &'static str,
+    buf: &'b mut Vec<u8>,
+) -> Result<&'b [u8], Error> {
+    if len > MAX_RECORD_BYTES {
+        return Err(Error::TooLarge {
+            path: src.path().to_path_buf(),
+            what,
+            offset: at,
+            size: len,
+            max: MAX_RECORD_BYTES,
+        });
+    }
+    src.read_into(at + RECORD_PREFIX, len as usize, buf)
+}
+
+/// Schemas and channels collected from records.
+#[derive(Default)]
+struct Catalog {
+    schemas: HashMap<u16, (String, String)>,
+    channels: BTreeMap<u16, (u16, String, String)>,
+    counts: BTreeMap<u16, u64>,
+}
+
+impl Catalog {
+    /// Takes a Schema or Channel record (other opcodes are ignored); the first of each id wins.
+    fn take(&mut self, path: &Path, at: u64, opcode: u8, body: &[u8]) -> Result<(), Error> {
+        if opcode != op::SCHEMA && opcode != op::CHANNEL {
+            return Ok(());
+        }
+        let what = if opcode == op::SCHEMA {
+            "schema record"
+        } else {
+            "channel record"
+        };
+        match mcap::parse_record(opcode, body).map_err(|e| malformed(path, what, at, e))? {
+            Record::Schema { header, .. } => {
+                self.schemas
+                    .entry(header.id)
+                    .or_insert((header.name, header.encoding));
+            }
+            Record::Channel(c) => {
+                self.channels
+                    .entry(c.id)
+                    .or_insert((c.schema_id, c.topic, c.message_encoding));
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// Channel ids in `wanted` not described yet, and schema ids of known channels not found
+    /// yet.
+    fn missing(&self, wanted: &BTreeSet<u16>) -> (BTreeSet<u16>, BTreeSet<u16>) {
+        let channels = wanted
+            .iter()
+            .filter(|id| !self.channels.contains_key(id))
+            .copied()
+            .collect();
+        let schemas = self
+            .channels
+            .values()
+            .map(|c| c.0)
+            .filter(|&s| s != 0 && !self.schemas.contains_key(&s))
+            .collect();
+        (channels, schemas)
+    }
+
+    fn into_channels(self) -> BTreeMap<u16, ChannelInfo> {
+        let Catalog {
+            schemas,
+            channels,
+            counts,
+        } = self;
+        channels
+            .into_iter()
+            .map(|(id, (schema_id, topic, message_encoding))| {
+                let (schema_name, schema_encoding) =
+                    schemas.get(&schema_id).cloned().unwrap_or_default();
+                let info = ChannelInfo {
+                    id,
+                    topic,
+                    message_encoding,
+                    schema_name,
+                    schema_encoding,
+                    message_count: Some(counts.get(&id).copied().unwrap_or(0)),
+                };
+                (id, info)
+            })
+            .collect()
+    }
+}
+
+/// Opens one MCAP file: reads its summary or scans it. `file` is its index in the capture;
+/// chunks found are appended to `chunks` (their global indices are what [`Located`] uses).
+pub(crate) fn index_file(
+    src: FileSource,
+    file: u16,
+    allow_truncated: bool,
+    chunks: &mut Vec<ChunkInfo>,
+    unpacker: &mut Unpacker,
+) -> Result<IndexedFile, Error> {
+    let path = src.path().to_path_buf();
+    let len = src.len();
+    if len == 0 {
+        return Err(Error::NotMcap { path });
+    }
+    let mut head = [0u8; 8];
+    let n = head.len().min(len as usize);
+    src.read_at(0, &mut head[..n])?;
+    if &head[..n] != MAGIC {
+        if MAGIC.starts_with(&head[..n]) {
+            return Err(Error::Truncated {
+                path,
+                offset: len,
+                detail: "file ends inside the leading magic".into(),
+            });
+        }
+        return Err(Error::NotMcap { path });
+    }
+    let first_chunk = chunks.len();
+    let mut buf = Vec::new();
+    let footer_at = footer_position(&src)?;
+    if let Some(footer_at) = footer_at {
+        if let Some((channels, scanned)) =
+            read_summary(&src, footer_at, file, chunks, unpacker, &mut buf)?
+        {
+            return Ok(IndexedFile {
+                src,
+                channels,
+                scanned,
+                truncated_at: None,
+            });
+        }
+        // No usable summary: scan the data section.
+        chunks.truncate(first_chunk);
+        let (catalog, scanned, _) = scan(&src, file, footer_at, false, chunks, unpacker, &mut buf)?;
+        return Ok(IndexedFile {
+            src,
+            channels: catalog.into_channels(),
+            scanned,
+            truncated_at: None,
+        });
+    }
+    if !allow_truncated {
+        let cut = first_cut(&src);
+        return Err(Error::Truncated {
+            path,
+            offset: cut,
+            detail: if cut < len {
+                "record runs past the end of the file".into()
+            } else {
+                "no footer and closing magic at the end of the file".into()
+            },
+        });
+    }
+    let (catalog, scanned, cut) = scan(&src, file, len, true, chunks, unpacker, &mut buf)?;
+    Ok(IndexedFile {
+        src,
+        channels: catalog.into_channels(),
+        scanned,
+        truncated_at: Some(cut.unwrap_or(len)),
+    })
+}
+
+/// The footer's file offset when the file ends with a footer record and the magic.
+fn footer_position(src: &FileSource) -> Result<Option<u64>, Error> {
+    let len = src.len();
+    if len < MAGIC.len() as u64 * 2 + FOOTER_RECORD_LEN {
+        return Ok(None);
+    }
+    let at = len - MAGIC.len() as u64 - FOOTER_RECORD_LEN;
+    let mut tail = [0u8; FOOTER_RECORD_LEN as usize + 8];
+    src.read_at(at, &mut tail)?;
+    let ok = tail.ends_with(MAGIC) && tail[0] == op::FOOTER && le_u64(&tail, 1) == Some(20);
+    Ok(ok.then_some(at))
+}
+
+/// Where the first record that runs past the end of the file starts (the file length if none).
+fn first_cut(src: &FileSource) -> u64 {
+    let mut at = MAGIC.len() as u64;
+    loop {
+        match record_prefix(src, at, src.len()) {
+            Ok(Some((_, len))) => at += RECORD_PREFIX + len,
+            Ok(None) => return src.len(),
+            Err(cut) => return cut.min(src.len()),
+        }
+        if at >= src.len() {
+            return src.len();
+        }
+    }
+}
+
+/// What a summary gives: the channels and the messages found outside message indexes.
+type SummaryInfo = (BTreeMap<u16, ChannelInfo>, Vec<Located>);
+
+/// Reads the summary section; `None` when the file has none usable (no chunk indexes or no
+/// channels), in which case the caller scans the data section.
+fn read_summary(
+    src: &FileSource,
+    footer_at: u64,
+    file: u16,
+    chunks: &mut Vec<ChunkInfo>,
+    unpacker: &mut Unpacker,
+    buf: &mut Vec<u8>,
+) -> Result<Option<SummaryInfo>, Error> {
+    let path = src.path();
+    let mut footer = [0u8; 20];
+    src.read_at(footer_at + RECORD_PREFIX, &mut footer)?;
+    let summary_start = le_u64(&footer, 0).unwrap_or(0);
+    let summary_crc = le_u32(&footer, 16).unwrap_or(0);
+    if summary_start == 0 {
+        return Ok(None);
+    }
+    if summary_start < MAGIC.len() as u64 || summary_start > footer_at {
+        return Err(malformed(
+            path,
+            "footer",
+            footer_at,
+            format!("summary start {summary_start} out of range"),
+        ));
+    }
+    let summary_len = footer_at - summary_start;
+    if summary_len > MAX_RECORD_BYTES {
+        return Err(Error::TooLarge {
+            path: path.to_path_buf(),
+            what: "summary section",
+            offset: summary_start,
+            size: summary_len,
+            max: MAX_RECORD_BYTES,
+        });
+    }
+    // The CRC covers the summary section and the footer up to its CRC field.
+    let covered = summary_len + RECORD_PREFIX + 16;
+    let bytes = src.read_into(summary_start, covered as usize, buf)?;
+    if summary_crc != 0 {
+        let computed = crc32fast::hash(bytes);
+        if computed != summary_crc {
+            return Err(Error::BadCrc {
+                path: path.to_path_buf(),
+                what: "summary section",
+                offset: summary_start,
+                stored: summary_crc,
+                computed,
+            });
+        }
+    }
+    let mut catalog = Catalog::default();
+    let mut chunk_indexes = Vec::new();
+    let mut counts_known = false;
+    for item in walk(&bytes[..summary_len as usize]) {
+        let (at, opcode, body) = item.map_err(|CutRecord(at)| {
+            malformed(
+                path,
+                "summary section",
+                summary_start + at as u64,
+                "record runs past the footer",
+            )
+        })?;
+        let at = summary_start + at as u64;
+        match opcode {
+            op::SCHEMA | op::CHANNEL => catalog.take(path, at, opcode, body)?,
+            op::CHUNK_INDEX | op::STATISTICS => {
+                let what = if opcode == op::CHUNK_INDEX {
+                    "chunk index"
+                } else {
+                    "statistics"
+                };
+                match mcap::parse_record(opcode, body).map_err(|e| malformed(path, what, at, e))? {
+                    Record::ChunkIndex(ci) => chunk_indexes.push((at, ci)),
+                    Record::Statistics(s) => {
+                        catalog.counts = s.channel_message_counts;
+                        counts_known = true;
+                    }
+                    _ => {}
+                }
+            }
+            _ => {}
+        }
+    }
+    if chunk_indexes.is_empty() || catalog.channels.is_empty() {
+        return Ok(None);
+    }
+    chunk_indexes.sort_by_key(|(_, ci)| ci.chunk_start_offset);
+    let first_chunk = chunks.len();
+    let mut wanted = BTreeSet::new();
+    for (at, ci) in &chunk_indexes {
+        let bad = |d: &str| malformed(path, "chunk index", *at, d);
+        if ci.chunk_start_offset < MAGIC.len() as u64
+            || ci.chunk_length < RECORD_PREFIX + CHUNK_FIXED_LEN + 8
+            || ci
+                .chunk_start_offset
+                .checked_add(ci.chunk_length)
+                .is_none_or(|e| e > summary_start)
+        {
+            return Err(bad("chunk outside the data section"));
+        }
+        wanted.extend(ci.message_index_offsets.keys().copied());
+        chunks.push(ChunkInfo {
+            file,
+            offset: ci.chunk_start_offset,
+            body_len: ci.chunk_length - RECORD_PREFIX,
+            codec: Codec::from_name(ci.compression.as_bytes()),
+            message_index_offsets: ci.message_index_offsets.clone(),
+        });
+    }
+
+    // Schemas (and channels) that the summary does not repeat: look for them in the data
+    // section, where they come before the first message that uses them.
+    let (miss_channels, miss_schemas) = catalog.missing(&wanted);
+    if !miss_channels.is_empty() || !miss_schemas.is_empty() {
+        find_definitions(src, summary_start, &mut catalog, &wanted, unpacker, buf)?;
+    }
+
+    // Messages of chunks without message indexes, and message counts when the file has no
+    // Statistics record.
+    let mut scanned = Vec::new();
+    let mut counts: BTreeMap<u16, u64> = BTreeMap::new();
+    for (k, c) in chunks.iter().enumerate().skip(first_chunk) {
+        if c.message_index_offsets.is_empty() {
+            let n = unpacker.load(src, c, buf)?;
+            for_each_message(path, c.offset, &buf[..n], |channel, t, offset| {
+                *counts.entry(channel).or_default() += 1;
+                scanned.push(Located {
+                    channel,
+                    t,
+                    chunk: k as u32,
+                    offset,
+                });
+            })?;
+        } else if !counts_known {
+            for (&channel, &at) in &c.message_index_offsets {
+                *counts.entry(channel).or_default() += message_index_count(src, at, channel)?;
+            }
+        }
+    }
+    if !counts_known {
+        catalog.counts = counts;
+    }
+    Ok(Some((catalog.into_channels(), scanned)))
+}
+
+/// Walks the message records in a chunk's records, calling `f(channel, log time, offset)`.
+pub(crate) fn for_each_message(
+    path: &Path,
+    chunk_at: u64,
+    records: &[u8],
+    mut f: impl FnMut(u16, u64, u64),
+) -> Result<(), Error> {
+    for item in walk(records) {
+        let (at, opcode, body) =
+            item.map_err(|_| malformed(path, "chunk", chunk_at, "chunk ends inside a record"))?;
+        if opcode == op::MESSAGE {
+            let (channel, t, _) =
+                message_body(body).map_err(|d| malformed(path, "message", chunk_at, d))?;
+            f(channel, t, at as u64);
+        }
+    }
+    Ok(())
+}
+
+/// The number of entries of the MessageIndex record at `at`, from its header alone.
+fn message_index_count(src: &FileSource, at: u64, channel: u16) -> Result<u64, Error> {
+    let bad = |d: &str| malformed(src.path(), "message index", at, d);
+    let mut h = [0u8; RECORD_PREFIX as usize + 6];
+    if at.checked_add(h.len() as u64).is_none_or(|e| e > src.len()) {
+        return Err(bad("offset past the end of the file"));
+    }
+    src.read_at(at, &mut h)?;
+    let len = le_u64(&h, 1).unwrap_or(0);
+    let array = u64::from(le_u32(&h, 11).unwrap_or(0));
+    if h[0] != op::MESSAGE_INDEX || u16::from_le_bytes([h[9], h[10]]) != channel {
+        return Err(bad(
+            "chunk index points at a record that is not this channel's message index",
+        ));
+    }
+    if array % 16 != 0 || array + 6 > len {
+        return Err(bad("entry array length does not fit the record"));
+    }
+    Ok(array / 16)
+}
+
+/// The entries (log time, offset in the chunk's records) of the MessageIndex record at `at`.
+pub(crate) fn message_index(
+    src: &FileSource,
+    at: u64,
+    channel: u16,
+    buf: &mut Vec<u8>,
+) -> Result<Vec<(u64, u64)>, Error> {
+    let bad = |d: &str| malformed(src.path(), "message index", at, d);
+    let (opcode, len) = match record_prefix(src, at, src.len()) {
+        Ok(Some(p)) => p,
+        _ => return Err(bad("record runs past the end of the file")),
+    };
+    if opcode != op::MESSAGE_INDEX {
+        return Err(bad(
+            "chunk index points at a record that is not a message index",
+        ));
+    }
+    let body = record_body(src, at, len, "message index", buf)?;
+    match mcap::parse_record(opcode, body).map_err(|e| bad(&e.to_string()))? {
+        Record::MessageIndex(mi) if mi.channel_id == channel => Ok(mi
+            .records
+            .into_iter()
+            .map(|e| (e.log_time, e.offset))
+            .collect()),
+        _ => Err(bad("message index of another channel")),
+    }
+}
+
+/// Looks through the data section (top-level records and chunks, in file order) for the
+/// Schema and Channel records the summary lacks; stops once they are all found. A chunk that
+/// cannot be read is passed over (its frames report the damage when they are read).
+fn find_definitions(
+    src: &FileSource,
+    end: u64,
+    catalog: &mut Catalog,
+    wanted: &BTreeSet<u16>,
+    unpacker: &mut Unpacker,
+    buf: &mut Vec<u8>,
+) -> Result<(), Error> {
+    let path = src.path();
+    let mut at = MAGIC.len() as u64;
+    let mut body = Vec::new();
+    while at < end {
+        let Ok(Some((opcode, len))) = record_prefix(src, at, end) else {
+            break;
+        };
+        match opcode {
+            op::SCHEMA | op::CHANNEL => {
+                let b = record_body(src, at, len, "schema or channel record", &mut body)?;
+                catalog.take(path, at, opcode, b)?;
+            }
+            op::CHUNK => {
+                let c = ChunkInfo {
+                    file: 0,
+                    offset: at,
+                    body_len: len,
+                    codec: Codec::None,
+                    message_index_offsets: BTreeMap::new(),
+                };
+                if let Ok(n) = unpacker.load(src, &c, buf) {
+                    for (rat, rop, rbody) in walk(&buf[..n]).map_while(Result::ok) {
+                        catalog.take(path, at + rat as u64, rop, rbody)?;
+                    }
+                }
+            }
+            op::DATA_END | op::FOOTER => break,
+            _ => {}
+        }
+        let (c, s) = catalog.missing(wanted);
+        if c.is_empty() && s.is_empty() {
+            break;
+        }
+        at += RECORD_PREFIX + len;
+    }
+    Ok(())
+}
+
+/// Scans the data section from the leading magic to `end` (or to the Data End record):
+/// schemas, channels, chunks and every message location. With `tolerate_cut`, a record that
+/// runs past the end stops the scan and its offset is returned instead of an error.
+fn scan(
+    src: &FileSource,
+    file: u16,
+    end: u64,
+    tolerate_cut: bool,
+    chunks: &mut Vec<ChunkInfo>,
+    unpacker: &mut Unpacker,
+    buf: &mut Vec<u8>,
+) -> Result<(Catalog, Vec<Located>, Option<u64>), Error> {
+    let path = src.path();
+    let mut catalog = Catalog::default();
+    let mut msgs = Vec::new();
+    let mut cut = None;
+    let mut at = MAGIC.len() as u64;
+    let mut body = Vec::new();
+    while at < end {
+        let (opcode, len) = match record_prefix(src, at, end) {
+            Ok(Some(p)) => p,
+            Ok(None) => break,
+            Err(c) if tolerate_cut => {
+                cut = Some(c);
+                break;
+            }
+            Err(c) => {
+                return Err(malformed(
+                    path,
+                    "data section",
+                    c,
+                    "record runs past the end of the data section",
+                ))
+            }
+        };
+        match opcode {
+            op::SCHEMA | op::CHANNEL => {
+                let b = record_body(src, at, len, "schema or channel record", &mut body)?;
+                catalog.take(path, at, opcode, b)?;
+            }
+            op::MESSAGE => {
+                let mut h = [0u8; MESSAGE_HEADER_LEN];
+                if len < MESSAGE_HEADER_LEN as u64 {
+                    return Err(malformed(
+                        path,
+                        "message",
+                        at,
+                        "record shorter than its header",
+                    ));
+                }
+                src.read_at(at + RECORD_PREFIX, &mut h)?;
+                let (channel, t, _) =
+                    message_body(&h).map_err(|d| malformed(path, "message", at, d))?;
+                *catalog.counts.entry(channel).or_default() += 1;
+                msgs.push(Located {
+                    channel,
+                    t,
+                    chunk: TOP_LEVEL,
+                    offset: at,
+                });
+            }
+            op::CHUNK => {
+                let (header, _) = read_chunk_header(src, at, len, &mut body)?;
+                let c = ChunkInfo {
+                    file,
+                    offset: at,
+                    body_len: len,
+                    codec: header.codec,
+                    message_index_offsets: BTreeMap::new(),
+                };
+                let n = unpacker.load(src, &c, buf)?;
+                let k = chunks.len() as u32;
+                let records = &buf[..n];
+                for item in walk(records) {
+                    let (off, iop, ibody) = item
+                        .map_err(|_| malformed(path, "chunk", at, "chunk ends inside a record"))?;
+                    match iop {
+                        op::SCHEMA | op::CHANNEL => catalog.take(path, at, iop, ibody)?,
+                        op::MESSAGE => {
+                            let (channel, t, _) = message_body(ibody)
+                                .map_err(|d| malformed(path, "message", at, d))?;
+                            *catalog.counts.entry(channel).or_default() += 1;
+                            msgs.push(Located {
+                                channel,
+                                t,
+                                chunk: k,
+                                offset: off as u64,
+                            });
+                        }
+                        _ => {}
+                    }
+                }
+                chunks.push(c);
+            }
+            op::DATA_END | op::FOOTER => break,
+            _ => {}
+        }
+        at += RECORD_PREFIX + len;
+    }
+    Ok((catalog, msgs, cut))
+}
