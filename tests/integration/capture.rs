@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 
 use beacon_capture::Error;
 use beacon_capture::{
-    open_capture, CaptureWriter, Compression, FrameSource, McapCapture, OpenOptions, WriterOptions,
+    open_capture, CaptureWriter, Compression, FrameSource, McapCapture, OpenOptions, TimeSource,
+    WriterOptions,
 };
 use serde_json::Value;
 
@@ -21,6 +22,17 @@ fn info_json(path: &Path, extra: &[&str]) -> Value {
     args.extend_from_slice(extra);
     let o = irbeacon(&args);
     assert!(o.status.success(), "info {p} failed: {}", stderr(&o));
+    serde_json::from_str(&stdout(&o)).expect("info prints JSON")
+}
+
+/// `irbeacon info --json` of `path` that prints its report but exits 2 (frames skipped).
+fn info_json_failing(path: &Path, extra: &[&str]) -> Value {
+    let p = path.to_str().unwrap();
+    let mut args = vec!["info", "--json", p];
+    args.extend_from_slice(extra);
+    let o = irbeacon(&args);
+    assert_eq!(o.status.code(), Some(2), "info {p}: {}", stderr(&o));
+    assert!(!stderr(&o).contains("panicked"));
     serde_json::from_str(&stdout(&o)).expect("info prints JSON")
 }
 
@@ -223,10 +235,23 @@ fn short_data_names_message_4_and_its_time() {
         }
         other => panic!("expected ShortData at 4, got {other:?}"),
     }
-    assert!(
-        frames.next_frame().is_none(),
-        "a source stops after its first error"
+    // A bad frame is skipped: the next call yields the frame after it.
+    for i in 5..10 {
+        let f = frames.next_frame().unwrap().unwrap();
+        assert_eq!((f.index, f.t_ns), (i, T0 + i as u64 * 10_000_000));
+    }
+    assert!(frames.next_frame().is_none());
+
+    let v = info_json_failing(&path, &[]);
+    assert_eq!(
+        (v["frames"].as_u64(), v["frames_skipped"].as_u64()),
+        (Some(9), Some(1))
     );
+    assert_eq!(v["skipped"][0]["index"], 4);
+    assert_eq!(v["skipped"][0]["t_ns"], T0 + 40_000_000);
+    // --strict stops at the bad frame.
+    let e = info_error(&path, &["--strict"]);
+    assert!(e.contains("message 4") && !e.contains("warning"), "{e}");
 }
 
 #[test]
@@ -301,12 +326,14 @@ fn a_flipped_pixel_byte_fails_the_chunk_crc() {
         }
         other => panic!("expected a chunk CRC error, got {other:?}"),
     }
-    let e = info_error(&path, &[]);
+    // Chunk CRCs are checked when pixels are read (`--pixels`), not by the header summary.
+    let e = info_error(&path, &["--pixels"]);
     assert!(
         e.contains("image message 0 (t 1700000000000000000 ns)"),
         "{e}"
     );
     assert!(e.contains("bad CRC of chunk at byte"), "{e}");
+    assert!(irbeacon(&["info", path.to_str().unwrap()]).status.success());
 }
 
 /// A test image whose every pixel depends on frame, row and column; padding bytes are 0xEE so
@@ -415,7 +442,7 @@ fn round_trip_every_compression_with_padded_rows() {
         );
         assert_eq!(by_topic("/irbeacon/ground_truth").message_count, Some(7));
 
-        let v = info_json(&path, &[]);
+        let v = info_json(&path, &["--pixels"]);
         let sum: u64 = (0..7)
             .flat_map(|k| unpadded(&test_frame(k, w, h, step), w, h, step))
             .map(u64::from)
@@ -517,7 +544,7 @@ fn folder_of_png_round_trip() {
     assert_eq!(r.rows[1], test_frame(2, w, h, w));
     assert_eq!(r.rows[2], test_frame(0, w, h, w));
 
-    let v = info_json(dir.path(), &[]);
+    let v = info_json(dir.path(), &["--pixels"]);
     assert_eq!(v["kind"], "folder");
     assert_eq!(v["frames"], 3);
     assert_eq!(
@@ -702,4 +729,502 @@ fn truncated_and_mutated_files_never_panic() {
             read_without_panic(dir.path(), &bytes, &format!("{name} mutation {case}"));
         }
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Hostile and damaged files (issue 13): a clean error or a correct result, in seconds, under
+// 1 GB, with the input unchanged.
+
+/// Runs `irbeacon args` with its address space limited to 1 GiB and 60 s of wall time, so a
+/// reader that trusted a size in the file would fail to allocate (or time out) here.
+fn irbeacon_bounded(args: &[&str]) -> std::process::Output {
+    let mut script = String::from("ulimit -v 1048576; exec timeout 60 \"$0\"");
+    for i in 0..args.len() {
+        script.push_str(&format!(" \"${}\"", i + 1));
+    }
+    let o = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(&script)
+        .arg(env!("CARGO_BIN_EXE_irbeacon"))
+        .args(args)
+        .output()
+        .expect("run irbeacon under ulimit");
+    let e = stderr(&o);
+    assert!(
+        !e.contains("panicked") && !e.contains("memory allocation"),
+        "{args:?}: {e}"
+    );
+    assert_ne!(o.status.code(), Some(124), "{args:?} timed out");
+    assert!(o.status.code().is_some(), "{args:?} was killed by a signal");
+    o
+}
+
+/// The bytes of every file under `path`, to check that reading left them as they were.
+fn snapshot(path: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut out = Vec::new();
+    if path.is_dir() {
+        for e in std::fs::read_dir(path).unwrap() {
+            out.extend(snapshot(&e.unwrap().path()));
+        }
+        out.sort();
+    } else {
+        out.push((path.to_path_buf(), std::fs::read(path).unwrap()));
+    }
+    out
+}
+
+/// Writes CDR Image payloads `(log_time, payload)` on /camera/image_raw with the mcap crate,
+/// one chunk for every `per_chunk` messages.
+fn write_payloads(path: &Path, msgs: &[(u64, Vec<u8>)], per_chunk: usize) {
+    use std::collections::BTreeMap;
+    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::WriteOptions::new()
+        .chunk_size(None)
+        .compression(None)
+        .create(file)
+        .unwrap();
+    let schema = w
+        .add_schema(
+            "sensor_msgs/msg/Image",
+            "ros2msg",
+            beacon_capture::schemas::IMAGE_MSG_DEF.as_bytes(),
+        )
+        .unwrap();
+    let ch = w
+        .add_channel(schema, "/camera/image_raw", "cdr", &BTreeMap::new())
+        .unwrap();
+    for (k, (t, payload)) in msgs.iter().enumerate() {
+        let h = mcap::records::MessageHeader {
+            channel_id: ch,
+            sequence: k as u32,
+            log_time: *t,
+            publish_time: *t,
+        };
+        w.write_to_known_channel(&h, payload).unwrap();
+        if (k + 1) % per_chunk == 0 {
+            w.flush().unwrap();
+        }
+    }
+    w.finish().unwrap();
+}
+
+/// A CDR Image with stamp `stamp`.
+#[allow(clippy::too_many_arguments)]
+fn image_msg(stamp: u64, w: u32, h: u32, encoding: &str, step: u32, data: &[u8]) -> Vec<u8> {
+    let mut m = Vec::new();
+    beacon_capture::encode_image(&mut m, stamp, "cam", h, w, encoding, step, data);
+    m
+}
+
+/// Every frame of `cap` as `Ok(index)` or `Err(error)`, checking that errors are recoverable.
+fn outcomes(path: &Path, o: &OpenOptions) -> Vec<Result<(usize, u64), Error>> {
+    let cap = open_capture(path, o).unwrap();
+    let mut frames = cap.frames();
+    let mut out = Vec::new();
+    while let Some(f) = frames.next_frame() {
+        out.push(f.map(|f| (f.index, f.t_ns)));
+        assert!(out.len() <= 1000, "the source does not end");
+    }
+    out
+}
+
+#[test]
+fn frames_of_zero_or_absurd_size_are_skipped_never_allocated() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("sizes.mcap");
+    let good = test_frame(0, 5, 4, 5);
+    let msgs = vec![
+        (T0, image_msg(T0, 5, 4, "mono8", 5, &good)),
+        // Issue 13 case 3: width 0, step 0, height 4294967295, no data (step * height = 0).
+        (T0 + 1, image_msg(T0 + 1, 0, u32::MAX, "mono8", 0, &[])),
+        (T0 + 2, image_msg(T0 + 2, 5, 4, "mono8", 5, &good)),
+        // Wider than the 65535 limit, with all its bytes present.
+        (
+            T0 + 3,
+            image_msg(T0 + 3, 70_000, 1, "mono8", 70_000, &vec![1; 70_000]),
+        ),
+        // 16384 x 16384 claimed (over the pixel limit), no data.
+        (
+            T0 + 4,
+            image_msg(T0 + 4, 16_384, 16_384, "mono8", 16_384, &[]),
+        ),
+        (T0 + 5, image_msg(T0 + 5, 5, 4, "mono16", 10, &[7; 40])),
+    ];
+    write_payloads(&path, &msgs, 2);
+    let before = snapshot(&path);
+    let got = outcomes(&path, &opts());
+    assert_eq!(got.len(), 6);
+    for (i, r) in got.iter().enumerate() {
+        match (i, r) {
+            (0 | 2 | 5, Ok((index, t))) => assert_eq!((*index, *t), (i, T0 + i as u64)),
+            (1 | 3 | 4, Err(e @ Error::BadImage { index, .. })) => {
+                assert_eq!(*index, i);
+                assert!(e.is_recoverable());
+                assert_eq!(e.frame(), Some((i, T0 + i as u64)));
+                let why = match i {
+                    1 => "a frame needs at least one pixel",
+                    3 => "a side exceeds the maximum of 65535",
+                    _ => "more than the maximum of 67108864",
+                };
+                assert!(e.to_string().contains(why), "{e}");
+            }
+            other => panic!("frame {i}: {other:?}"),
+        }
+    }
+    let o = irbeacon_bounded(&["info", "--json", "--pixels", path.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(
+        (v["frames"].as_u64(), v["frames_skipped"].as_u64()),
+        (Some(3), Some(3))
+    );
+    assert!(
+        stderr(&o).contains("a frame needs at least one pixel"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(snapshot(&path), before, "input unchanged");
+}
+
+#[test]
+fn frame_files_whose_headers_claim_too_much_are_skipped() {
+    let dir = tempfile::tempdir().unwrap();
+    write_pgm(&dir.path().join("100.pgm"), 3, 2, &[1; 6]);
+    // Issue 13 case 5: a 20-byte file claiming 60000 x 60000 (3.6 GB of pixels).
+    std::fs::write(dir.path().join("200.pgm"), b"P5 60000 60000 255\n\0").unwrap();
+    // 4294967295 squared: no capacity overflow.
+    std::fs::write(
+        dir.path().join("300.pgm"),
+        b"P5 4294967295 4294967295 255\n\0",
+    )
+    .unwrap();
+    // Within the size limits, but far more pixels than the file's bytes.
+    std::fs::write(dir.path().join("400.pgm"), b"P5 8000 8000 255\n\0\0\0\0").unwrap();
+    write_pgm(&dir.path().join("500.pgm"), 3, 2, &[5; 6]);
+    let before = snapshot(dir.path());
+
+    let got = outcomes(dir.path(), &opts());
+    assert!(matches!(got[0], Ok((0, 100))), "{:?}", got[0]);
+    assert!(matches!(got[4], Ok((4, 500))), "{:?}", got[4]);
+    for (i, r) in got.iter().enumerate().take(4).skip(1) {
+        match r {
+            Err(e @ Error::FrameFile { path, index, .. }) => {
+                assert_eq!(*index, i);
+                assert!(e.is_recoverable());
+                assert!(path.ends_with(format!("{}00.pgm", i + 1)), "{e}");
+            }
+            other => panic!("frame {i}: {other:?}"),
+        }
+    }
+    let e = got[3].as_ref().unwrap_err().to_string();
+    assert!(e.contains("8000x8000") && e.contains("bytes"), "{e}");
+
+    for extra in [&[][..], &["--pixels"][..]] {
+        let mut args = vec!["info", "--json", dir.path().to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let o = irbeacon_bounded(&args);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+        assert_eq!(
+            (v["frames"].as_u64(), v["frames_skipped"].as_u64()),
+            (Some(2), Some(3))
+        );
+    }
+    assert_eq!(snapshot(dir.path()), before, "input unchanged");
+}
+
+/// File offsets of the chunk records of an MCAP file (walking the top-level records).
+fn chunk_offsets(bytes: &[u8]) -> Vec<usize> {
+    let mut at = 8;
+    let mut out = Vec::new();
+    while at + 9 <= bytes.len() {
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        match bytes[at] {
+            0x06 => out.push(at),
+            0x0F => break, // data end
+            _ => {}
+        }
+        at += 9 + len;
+    }
+    out
+}
+
+#[test]
+fn compressed_chunks_that_lie_about_their_size() {
+    let dir = tempfile::tempdir().unwrap();
+    for compression in [Compression::Lz4, Compression::Zstd] {
+        let src = dir.path().join(format!("{compression:?}.mcap"));
+        let wo = WriterOptions {
+            compression,
+            chunk_size: Some(1000),
+            ..Default::default()
+        };
+        let mut writer = CaptureWriter::create(&src, &wo).unwrap();
+        for k in 0..6 {
+            writer
+                .write_frame(T0 + k * 10_000_000, 30, 20, 30, &test_frame(k, 30, 20, 30))
+                .unwrap();
+        }
+        writer.finish().unwrap();
+        let original = std::fs::read(&src).unwrap();
+        let chunks = chunk_offsets(&original);
+        assert!(chunks.len() >= 3, "{} chunks", chunks.len());
+        // Chunk 1 claims ~1 GiB (within the record limit, far beyond its data), then 1 TiB
+        // (beyond the limit); its frames are skipped, the others read.
+        for claim in [(1u64 << 30) - 1, 1 << 40] {
+            let mut bytes = original.clone();
+            let at = chunks[1] + 9 + 16;
+            bytes[at..at + 8].copy_from_slice(&claim.to_le_bytes());
+            let path = dir.path().join(format!("{compression:?}-{claim}.mcap"));
+            std::fs::write(&path, &bytes).unwrap();
+            let got = outcomes(&path, &opts());
+            assert_eq!(got.len(), 6, "{compression:?} {claim}");
+            let bad: Vec<usize> = got
+                .iter()
+                .filter_map(|r| r.as_ref().err())
+                .map(|e| {
+                    assert!(
+                        matches!(e, Error::DamagedChunk { chunk_error, .. }
+                            if matches!(**chunk_error, Error::Decompress { .. } | Error::TooLarge { .. })),
+                        "{e}"
+                    );
+                    e.frame().unwrap().0
+                })
+                .collect();
+            assert!(!bad.is_empty() && bad.len() < 6, "{compression:?}: {bad:?}");
+            let o = irbeacon_bounded(&["info", "--pixels", path.to_str().unwrap()]);
+            assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+            assert_eq!(std::fs::read(&path).unwrap(), bytes, "input unchanged");
+        }
+    }
+}
+
+#[test]
+fn one_outlying_log_time_is_read_last_and_in_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("outlier.mcap");
+    let wo = WriterOptions {
+        compression: Compression::Zstd,
+        chunk_size: Some(2000),
+        ..Default::default()
+    };
+    let mut writer = CaptureWriter::create(&path, &wo).unwrap();
+    // The first message is stamped 10 years on: its chunk overlaps every other chunk in time.
+    let far = T0 + 10 * 365 * 86_400 * 1_000_000_000;
+    writer
+        .write_frame(far, 40, 30, 40, &test_frame(99, 40, 30, 40))
+        .unwrap();
+    for k in 0..30 {
+        writer
+            .write_frame(T0 + k * 10_000_000, 40, 30, 40, &test_frame(k, 40, 30, 40))
+            .unwrap();
+    }
+    writer.finish().unwrap();
+    let cap = McapCapture::open(&path, &opts()).unwrap();
+    assert!(cap.chunk_count() > 10, "{} chunks", cap.chunk_count());
+    let r = read_all(&path, &opts()).unwrap();
+    let mut want: Vec<u64> = (0..30).map(|k| T0 + k * 10_000_000).collect();
+    want.push(far);
+    assert_eq!(r.t, want);
+    assert_eq!(r.rows[30], test_frame(99, 40, 30, 40));
+    assert_eq!(r.rows[7], test_frame(7, 40, 30, 40));
+}
+
+#[test]
+fn a_capture_that_shrinks_while_read_gives_an_error_not_sigbus() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("shrinks.mcap");
+    let wo = WriterOptions {
+        compression: Compression::None,
+        chunk_size: Some(3000),
+        ..Default::default()
+    };
+    let mut writer = CaptureWriter::create(&path, &wo).unwrap();
+    for k in 0..20 {
+        writer
+            .write_frame(T0 + k * 10_000_000, 64, 40, 64, &test_frame(k, 64, 40, 64))
+            .unwrap();
+    }
+    writer.finish().unwrap();
+    let len = std::fs::metadata(&path).unwrap().len();
+    for headers in [false, true] {
+        let cap = McapCapture::open(&path, &opts()).unwrap();
+        let mut frames = cap.frames();
+        let mut heads = cap.frame_headers();
+        for _ in 0..3 {
+            if headers {
+                heads.next().unwrap().unwrap();
+            } else {
+                frames.next_frame().unwrap().unwrap();
+            }
+        }
+        let f = std::fs::OpenOptions::new().write(true).open(&path).unwrap();
+        f.set_len(len / 2).unwrap();
+        let mut errors = Vec::new();
+        for _ in 0..30 {
+            let r = if headers {
+                heads.next().map(|r| r.map(|_| ()))
+            } else {
+                frames.next_frame().map(|r| r.map(|_| ()))
+            };
+            match r {
+                None => break,
+                Some(Ok(())) => {}
+                Some(Err(e)) => errors.push(e),
+            }
+        }
+        let last = errors.last().expect("the cut is noticed");
+        assert!(
+            matches!(last, Error::Changed { .. }),
+            "headers {headers}: {errors:?}"
+        );
+        assert!(
+            last.to_string().contains("changed while it was being read"),
+            "{last}"
+        );
+        // Restore for the next round.
+        drop(f);
+        let mut writer = CaptureWriter::create(&path, &wo).unwrap();
+        for k in 0..20 {
+            writer
+                .write_frame(T0 + k * 10_000_000, 64, 40, 64, &test_frame(k, 64, 40, 64))
+                .unwrap();
+        }
+        writer.finish().unwrap();
+    }
+}
+
+#[test]
+fn a_capture_from_a_fifo_is_read_without_mapping() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("capture.fifo");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+    if !made.is_ok_and(|s| s.success()) {
+        eprintln!("SKIP: mkfifo is not available");
+        return;
+    }
+    let bytes = std::fs::read(shared_fixture("zstd.mcap")).unwrap();
+    let writer = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || std::fs::write(fifo, bytes).unwrap())
+    };
+    let r = read_all(&fifo, &opts()).unwrap();
+    writer.join().unwrap();
+    assert_eq!(r, read_all(&shared_fixture("zstd.mcap"), &opts()).unwrap());
+}
+
+#[test]
+fn a_damaged_chunk_costs_only_its_own_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    for compression in [Compression::None, Compression::Zstd] {
+        let path = dir.path().join(format!("damaged-{compression:?}.mcap"));
+        let wo = WriterOptions {
+            compression,
+            chunk_size: Some(1000),
+            ..Default::default()
+        };
+        let mut writer = CaptureWriter::create(&path, &wo).unwrap();
+        for k in 0..10 {
+            writer
+                .write_frame(T0 + k * 10_000_000, 40, 30, 40, &test_frame(k, 40, 30, 40))
+                .unwrap();
+        }
+        writer.finish().unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        let chunks = chunk_offsets(&bytes);
+        assert_eq!(chunks.len(), 10, "one frame a chunk");
+        // Damage the stored data in the middle of chunk 4.
+        let mid = (chunks[4] + chunks[5]) / 2;
+        for b in &mut bytes[mid..mid + 8] {
+            *b ^= 0x5A;
+        }
+        std::fs::write(&path, &bytes).unwrap();
+        let got = outcomes(&path, &opts());
+        assert_eq!(got.len(), 10);
+        for (i, r) in got.iter().enumerate() {
+            if i == 4 {
+                let e = r.as_ref().unwrap_err();
+                assert!(matches!(e, Error::DamagedChunk { index: 4, .. }), "{e}");
+                assert!(e.is_recoverable());
+            } else {
+                assert!(
+                    matches!(r, Ok((j, _)) if *j == i),
+                    "{compression:?} frame {i}: {r:?}"
+                );
+            }
+        }
+        let v = info_json_failing(&path, &["--pixels"]);
+        assert_eq!(
+            (v["frames"].as_u64(), v["frames_skipped"].as_u64()),
+            (Some(9), Some(1))
+        );
+        assert_eq!(v["skipped"][0]["index"], 4);
+        let e = info_error(&path, &["--pixels", "--strict"]);
+        assert!(e.contains("image message 4"), "{e}");
+        assert_eq!(std::fs::read(&path).unwrap(), bytes, "input unchanged");
+    }
+}
+
+#[test]
+fn stamps_jump_repeat_and_go_backwards_and_are_passed_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("times.mcap");
+    let px = test_frame(0, 64, 64, 64);
+    // Log times 10 ms apart; stamps: 0 (none: the log time counts), 10 ms, a jump of 1.7e9 s,
+    // +10 ms, a repeat, and one going back.
+    let stamps = [
+        0,
+        10_000_000,
+        1_700_000_000_000_000_000,
+        1_700_000_000_010_000_000,
+        1_700_000_000_010_000_000,
+        1_700_000_000_005_000_000,
+    ];
+    let msgs: Vec<(u64, Vec<u8>)> = stamps
+        .iter()
+        .enumerate()
+        .map(|(k, &s)| {
+            (
+                k as u64 * 10_000_000 + 1,
+                image_msg(s, 64, 64, "mono8", 64, &px),
+            )
+        })
+        .collect();
+    write_payloads(&path, &msgs, 2);
+    let cap = open_capture(&path, &opts()).unwrap();
+    let mut frames = cap.frames();
+    let mut t = Vec::new();
+    while let Some(f) = frames.next_frame() {
+        let f = f.unwrap();
+        t.push((f.t_ns, f.log_time_ns));
+    }
+    let want: Vec<(u64, u64)> = stamps
+        .iter()
+        .enumerate()
+        .map(|(k, &s)| {
+            let log = k as u64 * 10_000_000 + 1;
+            (if s == 0 { log } else { s }, log)
+        })
+        .collect();
+    assert_eq!(t, want);
+    let order = frames.time_order();
+    assert_eq!((order.backwards, order.repeated), (1, 1));
+
+    let log = OpenOptions {
+        time: TimeSource::Log,
+        ..opts()
+    };
+    let r = read_all(&path, &log).unwrap();
+    assert_eq!(r.t, want.iter().map(|w| w.1).collect::<Vec<_>>());
+
+    let v = info_json(&path, &[]);
+    assert_eq!(
+        (v["times_backwards"].as_u64(), v["times_repeated"].as_u64()),
+        (Some(1), Some(1))
+    );
+    assert_eq!(v["time"], "header.stamp");
+    assert_eq!(v["last_t_ns"], 1_700_000_000_005_000_000u64);
+    let v = info_json(&path, &["--time", "log"]);
+    assert_eq!(v["last_t_ns"], 50_000_001);
+    assert_eq!(v["times_backwards"], 0);
 }

@@ -483,6 +483,12 @@ struct Cursor<'a> {
     damaged: HashMap<u32, Arc<Error>>,
     /// Set by a file-level error; a `Cell` so that it can be set while a message is borrowed.
     done: Cell<bool>,
+    /// Bytes of held chunks beyond the one being read (normally
+    /// [`MAX_CHUNK_CACHE_BYTES`]).
+    budget: u64,
+    /// Chunk reads so far, and the most bytes held at once (for tests and benches).
+    loads: usize,
+    peak_held: u64,
 }
 
 fn is_fatal(e: &Error) -> bool {
@@ -500,6 +506,9 @@ impl<'a> Cursor<'a> {
             top: Vec::new(),
             damaged: HashMap::new(),
             done: Cell::new(false),
+            budget: MAX_CHUNK_CACHE_BYTES,
+            loads: 0,
+            peak_held: 0,
         }
     }
 
@@ -732,6 +741,7 @@ impl<'a> Cursor<'a> {
                 slot.len = n;
                 slot.chunk = k;
                 slot.next_use = next_use;
+                self.loads += 1;
             }
             Err(err) if is_fatal(&err) => return Err(self.fatal(err)),
             Err(err) => {
@@ -759,7 +769,8 @@ impl<'a> Cursor<'a> {
                 .filter(|(i, s)| *i != keep && s.next_use != NEVER)
                 .map(|(_, s)| s.len as u64)
                 .sum();
-            if held <= MAX_CHUNK_CACHE_BYTES {
+            if held <= self.budget {
+                self.peak_held = self.peak_held.max(held + self.slots[keep].len as u64);
                 break;
             }
             let Some((i, _)) = self
@@ -1176,7 +1187,24 @@ mod tests {
         let expected: Vec<(u64, Vec<u8>)> = [(10, 1), (20, 2), (30, 0), (40, 3)]
             .map(|(t, k)| (t, pixels(k, 5, 4, 8)))
             .into();
-        let variants: [(&str, mcap::WriteOptions); 5] = [
+        let variants: [(&str, mcap::WriteOptions); 8] = [
+            (
+                "schemas only in chunks",
+                mcap::WriteOptions::new().repeat_schemas(false),
+            ),
+            (
+                "schemas and channels only in chunks, no statistics",
+                mcap::WriteOptions::new()
+                    .repeat_schemas(false)
+                    .repeat_channels(false)
+                    .emit_statistics(false),
+            ),
+            (
+                "no statistics",
+                mcap::WriteOptions::new()
+                    .emit_statistics(false)
+                    .compression(Some(mcap::Compression::Lz4)),
+            ),
             ("default", mcap::WriteOptions::new()),
             ("unchunked", mcap::WriteOptions::new().use_chunks(false)),
             (
@@ -1202,12 +1230,98 @@ mod tests {
             write_raw(&path, opts.chunk_size(Some(200)), &times);
             assert_eq!(read(&path), expected, "{name}");
             let cap = McapCapture::open(&path, &OpenOptions::default()).unwrap();
+            for c in cap.channels() {
+                assert_eq!(c.message_count, Some(4), "{name}: {c:?}");
+            }
+            let image = &cap.channels()[1];
+            assert_eq!(
+                (image.schema_name.as_str(), image.schema_encoding.as_str()),
+                (IMAGE_SCHEMA_NAME, "ros2msg"),
+                "{name}"
+            );
             let other = cap.json_messages("/other").unwrap();
             assert_eq!(
                 other.iter().map(|m| m.0).collect::<Vec<_>>(),
                 [10, 20, 30, 40],
                 "{name}"
             );
+        }
+    }
+
+    /// Chunk `c` of `chunks` holds the frames at times `c + chunks * j`: every chunk overlaps
+    /// every other, the worst case for holding chunks.
+    fn write_interleaved(path: &Path, chunks: u64, per_chunk: u64) {
+        let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(None)
+            .create(file)
+            .unwrap();
+        let schema = w
+            .add_schema(IMAGE_SCHEMA_NAME, "ros2msg", IMAGE_MSG_DEF.as_bytes())
+            .unwrap();
+        let ch = w
+            .add_channel(schema, DEFAULT_IMAGE_TOPIC, "cdr", &BTreeMap::new())
+            .unwrap();
+        let mut msg = Vec::new();
+        for c in 0..chunks {
+            for j in 0..per_chunk {
+                let t = c + chunks * j;
+                let px = pixels(t as usize, 5, 4, 8);
+                cdr::encode_image(&mut msg, t, "cam", 4, 5, "mono8", 8, &px);
+                let h = MessageHeader {
+                    channel_id: ch,
+                    sequence: t as u32,
+                    log_time: t,
+                    publish_time: t,
+                };
+                w.write_to_known_channel(&h, &msg).unwrap();
+            }
+            w.flush().unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    #[test]
+    fn interleaved_chunks_stay_within_the_cache_budget() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("interleaved.mcap");
+        let (chunks, per) = (16u64, 4u64);
+        write_interleaved(&path, chunks, per);
+        let cap = McapCapture::open(&path, &OpenOptions::default()).unwrap();
+        assert_eq!(cap.chunk_count(), chunks as usize);
+        let sizes: Vec<u64> = cap
+            .chunks
+            .iter()
+            .map(|c| {
+                let n = Unpacker::default().load(&cap.files[0].src, c, &mut Vec::new());
+                n.unwrap() as u64
+            })
+            .collect();
+        let (largest, total) = (*sizes.iter().max().unwrap(), sizes.iter().sum::<u64>());
+        for (budget, max_loads) in [(u64::MAX, chunks as usize), (2 * largest, usize::MAX)] {
+            let mut frames = cap.frames();
+            frames.cursor.budget = budget;
+            let mut t = Vec::new();
+            while let Some(f) = frames.next_frame() {
+                let f = f.unwrap();
+                assert_eq!(f.data, pixels(f.t_ns as usize, 5, 4, 8), "t {}", f.t_ns);
+                t.push(f.t_ns);
+            }
+            assert_eq!(t, (0..chunks * per).collect::<Vec<_>>());
+            let c = &frames.cursor;
+            assert!(c.loads <= max_loads, "budget {budget}: {} loads", c.loads);
+            if budget < u64::MAX {
+                // At most the budget plus the chunk being read; chunks were read again instead.
+                assert!(
+                    c.peak_held <= budget + largest,
+                    "held {} bytes",
+                    c.peak_held
+                );
+                assert!(c.loads > chunks as usize, "{} loads", c.loads);
+            } else {
+                assert_eq!(c.peak_held, total, "every chunk held at once");
+            }
         }
     }
 
