@@ -9,7 +9,7 @@ rosbag2 folder), `expect.json` (per case: the topic and every frame's time, log 
 size) and per case a `<case>.gray` file: the expected 8-bit frames, packed row after row,
 frame after frame. 16-bit frames are scaled by the reader's stated rule (a per-capture shift
 that follows the running maximum), JPEG frames are decoded with Pillow (other JPEG decoders
-may differ by a count or two, so `tolerance` says how much).
+may differ by a count or two (Pillow and the image crate: by 1 here), so `tolerance` says how much).
 
 The cases cover what the reader must handle in real files: schemas only inside chunks and no
 Statistics record, messages outside chunks, padded rows, unusual topics and frame ids (a very
@@ -249,7 +249,7 @@ def ros2_mono16(out, expect, name, encoding, bigendian, maxvals, pad, compressio
         width, height = 48, 32
         for k, maxval in enumerate(maxvals):
             stamp, log_t = times(k)
-            px = pattern(k, width, height, maxval)
+            px = pattern(k, width, height, maxval).astype(np.uint16)
             msg = ros2_image(stamp, "ir", px, encoding, bigendian, 2 * width + pad)
             w.write_message("/camera/image_raw", schema, msg, log_time=log_t, publish_time=log_t)
             case.expect(stamp, log_t, shift(px))
@@ -399,7 +399,7 @@ def main():
                 [200, 1023, 700, 1023], 6, CompressionType.NONE)
     ros2_compressed(out, expect, "ros2-png", "png", pil_encode("PNG"), 0, pil_decode)
     ros2_compressed(out, expect, "ros2-jpeg", "mono8; jpeg compressed mono8",
-                    pil_encode("JPEG", quality=92), 3, pil_decode)
+                    pil_encode("JPEG", quality=92), 2, pil_decode)
     rosbags_bag(out, expect)
     split_bag(out, expect)
     (out / "expect.json").write_text(json.dumps(expect, indent=1))
