@@ -969,9 +969,9 @@ fn compressed_chunks_that_lie_about_their_size() {
         let original = std::fs::read(&src).unwrap();
         let chunks = chunk_offsets(&original);
         assert!(chunks.len() >= 3, "{} chunks", chunks.len());
-        // Chunk 1 claims ~1 GiB (within the record limit, far beyond its data), then 1 TiB
-        // (beyond the limit); its frames are skipped, the others read.
-        for claim in [(1u64 << 30) - 1, 1 << 40] {
+        // Chunk 1 claims ~1 GiB (within the record limit, far beyond its data), 1 TiB (beyond
+        // the limit), then less than its data; its frames are skipped, the others read.
+        for claim in [(1u64 << 30) - 1, 1 << 40, 100] {
             let mut bytes = original.clone();
             let at = chunks[1] + 9 + 16;
             bytes[at..at + 8].copy_from_slice(&claim.to_le_bytes());

@@ -26,6 +26,22 @@ fn u32_at(b: &[u8], at: usize) -> Result<u32, &'static str> {
     .ok_or("input ends inside a 32-bit field")
 }
 
+// The block decoders get functions of their own: inlined into the frame walk, LLVM stopped
+// inlining lz4_flex's short fixed-size match copies (a memmove call per match, 38% slower).
+#[inline(never)]
+fn block_into(block: &[u8], out: &mut [u8]) -> Result<usize, lz4_flex::block::DecompressError> {
+    lz4_flex::block::decompress_into(block, out)
+}
+
+#[inline(never)]
+fn block_into_with_dict(
+    block: &[u8],
+    out: &mut [u8],
+    dict: &[u8],
+) -> Result<usize, lz4_flex::block::DecompressError> {
+    lz4_flex::block::decompress_into_with_dict(block, out, dict)
+}
+
 /// Decompresses the LZ4 frames in `input` into `out`, producing at most `limit` bytes, and
 /// returns how many were written to the front of `out`. `out` only grows (its length is kept
 /// as a high-water mark, so a reused buffer is not zero-filled again); the error says what is
@@ -119,10 +135,10 @@ pub fn decompress_frames(
             } else {
                 let (head, tail) = out.split_at_mut(written);
                 let n = if independent {
-                    lz4_flex::block::decompress_into(block, &mut tail[..cap])
+                    block_into(block, &mut tail[..cap])
                 } else {
                     let dict = &head[frame_start.max(written.saturating_sub(WINDOW))..];
-                    lz4_flex::block::decompress_into_with_dict(block, &mut tail[..cap], dict)
+                    block_into_with_dict(block, &mut tail[..cap], dict)
                 }
                 .map_err(|_| {
                     if cap == room {

@@ -15,6 +15,9 @@ const ZSTD_STEP: usize = 256 << 10;
 #[derive(Default)]
 pub(crate) struct Unpacker {
     zstd: Option<Decoder<'static>>,
+    /// One-shot zstd, for when the buffer already holds the claimed size (steady state): it
+    /// writes straight into it, where the streaming decoder copies out of its window.
+    zstd_bulk: Option<zstd::bulk::Decompressor<'static>>,
     /// The stored (compressed) bytes of the chunk being unpacked.
     packed: Vec<u8>,
     /// The chunk header.
@@ -85,6 +88,24 @@ impl Unpacker {
                     src.read_into(data_at, h.compressed_size as usize, &mut self.packed)?;
                 let got =
                     lz4::decompress_frames(packed, out, n).map_err(|d| fail(d.to_string()))?;
+                if got != n {
+                    return Err(fail(format!(
+                        "decompressed to {got} bytes, the chunk says {n}"
+                    )));
+                }
+            }
+            Codec::Zstd if out.len() >= n => {
+                let packed =
+                    src.read_into(data_at, h.compressed_size as usize, &mut self.packed)?;
+                let dec = match &mut self.zstd_bulk {
+                    Some(d) => d,
+                    None => self
+                        .zstd_bulk
+                        .insert(zstd::bulk::Decompressor::new().map_err(|e| fail(e.to_string()))?),
+                };
+                let got = dec
+                    .decompress_to_buffer(packed, &mut out[..n])
+                    .map_err(|e| fail(e.to_string()))?;
                 if got != n {
                     return Err(fail(format!(
                         "decompressed to {got} bytes, the chunk says {n}"
