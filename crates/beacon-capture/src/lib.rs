@@ -408,6 +408,8 @@ impl Capture {
 }
 
 /// The frames of a [`Capture`].
+// One value per pass over a capture: its size does not matter, an extra allocation would.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 pub enum CaptureFrames<'a> {
     /// Of an MCAP file.

@@ -618,10 +618,7 @@ impl<'a> Cursor<'a> {
         let want = (len as usize).min(MESSAGE_HEADER_LEN + max);
         let body = src
             .read_into(at + RECORD_PREFIX, want, &mut self.top)
-            .map_err(|err| {
-                self.done.set(is_fatal(&err));
-                err
-            })?;
+            .inspect_err(|err| self.done.set(is_fatal(err)))?;
         let (_, t, payload) = message_body(body).map_err(|d| Error::BadMessage {
             path: src.path().to_path_buf(),
             index,
@@ -679,10 +676,7 @@ impl<'a> Cursor<'a> {
         let done = &self.done;
         let body = src
             .read_into(e.offset + RECORD_PREFIX, want, &mut self.top)
-            .map_err(|err| {
-                done.set(is_fatal(&err));
-                err
-            })?;
+            .inspect_err(|err| done.set(is_fatal(err)))?;
         let (_, t, payload) = message_body(body).map_err(bad)?;
         if t != e.t {
             return Err(bad("log time differs from the message index"));
