@@ -1,21 +1,23 @@
 //! Beacon firmware logic, portable and host-tested: state, scheduler, protocol handler,
 //! configuration store and LED drivers.
 //!
-//! The board binary (`src/main.rs`, RP2040) is a thin layer over this library: it reads a
-//! monotonic microsecond clock, asks [`Beacon::mask_at`] what to show and
-//! [`Beacon::next_change_after`] when to wake, writes the mask through a [`led::LedDriver`],
-//! and feeds USB bytes to a [`Session`]. The host emulator (`irbeacon beacon emulate`) runs the
-//! very same code behind a pseudo terminal.
+//! The board binary (`src/main.rs`, RP2040) is a thin layer over this library: its LED
+//! interrupt asks [`Beacon::next_change_after`] when the next edge is and
+//! [`Beacon::mask_at`] what to show then, and writes the whole mask at once; its USB tasks feed
+//! bytes to a [`Session`] over the [`LogStore`] in flash. The host emulator
+//! (`irbeacon beacon emulate`) runs the very same code, log included, behind a pseudo terminal.
 //!
 //! - [`beacon`]: [`Beacon`] (identifier, bit period, loop phase, brightness, mode) and
 //!   [`Session`] (bytes in, replies out);
-//! - [`config`]: [`Config`], its bounds and its CRC-protected store record;
-//! - [`store`]: the [`ConfigStore`] trait and an in-memory [`RamStore`];
+//! - [`config`]: [`Config`] (identifier or none, bit period, brightness) and its bounds;
+//! - [`store`]: the [`ConfigStore`] trait, the power-safe flash log [`LogStore`] over any
+//!   [`store::NorFlash`], the power-cutting [`store::RamFlash`] and the simple [`RamStore`];
 //! - [`led`]: [`led::PinDriver`] (16 GPIOs), [`led::ShiftRegisterDriver`] (two 74HC595),
 //!   [`led::PwmDimmer`].
 //!
-//! The symbol shown in run mode is always `beacon_core::symbol_at(id, line_code, t)`, so the
-//! firmware, the simulator and the decoder cannot disagree about the line code.
+//! The symbol shown in run mode is always `beacon_core::symbol_at(id, line_code, t)`, or
+//! `beacon_core::unconfigured_symbol_at(line_code, t)` for a beacon without an identifier, so
+//! the firmware, the simulator and the decoder cannot disagree about the line code.
 //!
 //! # Building the board binary
 //!
@@ -31,8 +33,7 @@
 //! # Panic contract
 //!
 //! Nothing reachable through the public API panics on any input: every request, byte stream
-//! and store content is handled by returning an error. The one `unreachable!` guards a
-//! constant default identifier that the tests check. Clock arithmetic saturates.
+//! and store content is handled by returning an error. Clock arithmetic saturates.
 #![no_std]
 #![deny(missing_docs)]
 
@@ -46,7 +47,7 @@ pub mod store;
 
 pub use beacon::{Beacon, Reply, Session};
 pub use config::Config;
-pub use store::{ConfigStore, RamStore};
+pub use store::{ConfigStore, LogStore, NorFlash, RamFlash, RamStore};
 
 /// Errors of the firmware's hardware side (LED lines, PWM, flash).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -80,4 +81,8 @@ pub enum Error {
     /// Reading or writing the configuration store failed.
     #[error("configuration store access failed")]
     Store,
+    /// The power went in the middle of a flash operation (only [`store::RamFlash`] in tests
+    /// and the emulator's power-cut injection report this; a real chip just stops).
+    #[error("power cut during a flash operation")]
+    PowerCut,
 }
