@@ -225,3 +225,94 @@ fn robust_pipeline_allocates_only_for_new_tracks() {
         }
     }
 }
+
+/// Writes 12 frames of 160x120, one chunk each: mono8 with `compression`, or (`None`) 12-bit
+/// mono16, uncompressed.
+fn small_capture(path: &std::path::Path, compression: Option<beacon_capture::Compression>) {
+    use beacon_capture::{CaptureWriter, WriterOptions};
+    let (w, h) = (160u32, 120u32);
+    let frame =
+        |k: u32| -> Vec<u8> { (0..w * h).map(|i| ((i * 7 + k * 13) % 251) as u8).collect() };
+    match compression {
+        Some(compression) => {
+            let opts = WriterOptions {
+                compression,
+                chunk_size: Some(1000),
+                ..WriterOptions::default()
+            };
+            let mut wr = CaptureWriter::create(path, &opts).unwrap();
+            for k in 0..12 {
+                wr.write_frame(u64::from(k) * 10_000_000, w, h, w, &frame(k))
+                    .unwrap();
+            }
+            wr.finish().unwrap();
+        }
+        None => {
+            let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+            let mut wr = mcap::WriteOptions::new()
+                .compression(None)
+                .chunk_size(Some(1000))
+                .create(file)
+                .unwrap();
+            let schema = wr
+                .add_schema(
+                    beacon_capture::IMAGE_SCHEMA_NAME,
+                    "ros2msg",
+                    beacon_capture::schemas::IMAGE_MSG_DEF.as_bytes(),
+                )
+                .unwrap();
+            let ch = wr
+                .add_channel(schema, "/camera/image_raw", "cdr", &Default::default())
+                .unwrap();
+            let mut msg = Vec::new();
+            for k in 0..12 {
+                let px: Vec<u8> = frame(k)
+                    .iter()
+                    .flat_map(|&v| (u16::from(v) << 4).to_le_bytes())
+                    .collect();
+                beacon_capture::encode_image(&mut msg, 1, "cam", h, w, "mono16", 2 * w, &px);
+                let t = u64::from(k) * 10_000_000 + 1;
+                let header = mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: k,
+                    log_time: t,
+                    publish_time: t,
+                };
+                wr.write_to_known_channel(&header, &msg).unwrap();
+            }
+            wr.finish().unwrap();
+        }
+    }
+}
+
+#[test]
+fn capture_reading_allocates_nothing_per_frame() {
+    use beacon_capture::{Compression, FrameSource, McapCapture, OpenOptions};
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    for (name, compression) in [
+        ("none", Some(Compression::None)),
+        ("lz4", Some(Compression::Lz4)),
+        ("zstd", Some(Compression::Zstd)),
+        ("mono16", None),
+    ] {
+        let path = dir.path().join(format!("{name}.mcap"));
+        small_capture(&path, compression);
+        let cap = McapCapture::open(&path, &OpenOptions::default()).unwrap();
+        assert!(cap.chunk_count() >= 12, "{name}: one frame a chunk");
+        let mut frames = cap.frames();
+        // Three frames grow the buffers (and start the one-shot zstd decoder).
+        for _ in 0..3 {
+            frames.next_frame().unwrap().unwrap();
+        }
+        let mut n = 0;
+        let allocated = counted(|| {
+            while let Some(f) = frames.next_frame() {
+                std::hint::black_box(f.unwrap().data[0]);
+                n += 1;
+            }
+        });
+        assert_eq!(n, 9, "{name}");
+        assert_eq!(allocated, 0, "{name}: allocations while reading 9 frames");
+    }
+}

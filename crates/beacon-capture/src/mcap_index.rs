@@ -229,8 +229,9 @@ pub(crate) struct ChunkHeader {
     pub compressed_size: u64,
 }
 
-/// Reads and checks the header of the chunk record whose body starts at `body_at` and is
-/// `body_len` bytes long. `scratch` is a reused buffer.
+/// Reads and checks the header of the chunk record at `record_at` whose body is `body_len`
+/// bytes long; also returns the compression name when it is not one this reader supports.
+/// `scratch` is a reused buffer.
 pub(crate) fn read_chunk_header(
     src: &FileSource,
     record_at: u64,
@@ -253,8 +254,13 @@ pub(crate) fn read_chunk_header(
     let name = head
         .get(name_at..name_at + name_len as usize)
         .ok_or_else(short)?;
-    let compression = String::from_utf8_lossy(name).into_owned();
     let codec = Codec::from_name(name);
+    // The name is kept only for the error about it (no allocation per chunk otherwise).
+    let compression = if codec == Codec::Other {
+        String::from_utf8_lossy(name).into_owned()
+    } else {
+        String::new()
+    };
     let size_at = name_at + name_len as usize;
     let compressed_size = le_u64(head, size_at).ok_or_else(short)?;
     let data_at = size_at as u64 + 8;
