@@ -110,9 +110,10 @@ pub enum Error {
         chunk_error: Arc<Error>,
     },
 
-    /// An image message record that cannot be found or parsed where the index says it is.
-    #[error("{path}: image message {index} (t {t_ns} ns): {detail}")]
-    BadMessage {
+    /// A message record (image or other) that cannot be found or parsed where the index says
+    /// it is.
+    #[error("{path}: message record {index} (t {t_ns} ns): {detail}")]
+    BadRecord {
         /// The file.
         path: PathBuf,
         /// The message index.
@@ -371,6 +372,58 @@ pub enum Error {
         detail: String,
     },
 
+    /// A message that cannot be written (does not fit its ROS type, or the topic has another).
+    #[error("{path}: cannot write message on {topic} at t {t_ns} ns: {detail}")]
+    BadWriteMessage {
+        /// The file.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+        /// The message's log time.
+        t_ns: u64,
+        /// What is wrong.
+        detail: String,
+    },
+
+    /// A message of a topic that does not decode as its type.
+    #[error("{path}: message {index} on {topic} (log time {t_ns} ns): {detail}")]
+    BadMessage {
+        /// The file.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+        /// The message's position on the topic (0-based, log-time order).
+        index: usize,
+        /// Its log time.
+        t_ns: u64,
+        /// What is wrong (type, field, byte offset).
+        detail: String,
+    },
+
+    /// A topic read as one message type carries another.
+    #[error("{path}: topic {topic} carries {found}, not {expected}")]
+    WrongMessageType {
+        /// The file.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+        /// The type asked for.
+        expected: &'static str,
+        /// The channel's schema name (and message encoding).
+        found: String,
+    },
+
+    /// Several topics carry the message type and none was chosen.
+    #[error("{path}: several {msg_type} topics ({}); choose one", .topics.join(", "))]
+    AmbiguousMessageTopic {
+        /// The file.
+        path: PathBuf,
+        /// The type.
+        msg_type: &'static str,
+        /// The topics that carry it.
+        topics: Vec<String>,
+    },
+
     /// The MCAP writer failed.
     #[error("{path}: writing MCAP: {source}")]
     McapWrite {
@@ -394,7 +447,7 @@ impl Error {
     pub fn frame(&self) -> Option<(usize, u64)> {
         match self {
             Error::DamagedChunk { index, t_ns, .. }
-            | Error::BadMessage { index, t_ns, .. }
+            | Error::BadRecord { index, t_ns, .. }
             | Error::UnsupportedEncoding { index, t_ns, .. }
             | Error::BadImage { index, t_ns, .. }
             | Error::ShortData { index, t_ns, .. }

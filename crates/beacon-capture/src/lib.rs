@@ -7,8 +7,10 @@
 //! frames. Readers yield 8-bit grey [`Frame`]s that borrow one reused buffer: the chunk as read
 //! (`mono8`/`8UC1`), or a conversion buffer (`mono16`/`16UC1`, scaled by the rule of
 //! [`Mono16Scale`]; PNG/JPEG, whose decoder allocates its working state per image). In steady
-//! state nothing else is allocated per frame. [`CaptureWriter`] writes captures with the same
-//! conventions, plus ground-truth and `foxglove.ImageAnnotations` channels.
+//! state nothing else is allocated per frame. [`CaptureWriter`] writes every MCAP file irbeacon
+//! makes, all-ROS 2 (images, ground truth, [`messages`] such as odometry and IMU, and the
+//! Foxglove SDK's overlays, poses and fixes as `foxglove_msgs` ([`foxglove_msgs`]));
+//! [`ros::read_messages`] reads a topic back decoded.
 //!
 //! # Time
 //! A frame's time ([`Frame::t_ns`]) is the image's `header.stamp` when it is non-zero, else the
@@ -50,15 +52,22 @@ mod bag;
 mod cdr;
 mod error;
 mod folder;
+pub mod foxglove_msgs;
 pub mod limits;
 mod lz4;
 mod mcap_index;
 mod mcap_read;
 mod mcap_write;
+pub mod messages;
 mod pixels;
+pub mod ros;
 pub mod schemas;
 mod source;
 mod unpack;
+
+/// The Foxglove SDK this crate encodes (`foxglove::messages` are the overlay, pose and fix
+/// types of the writer): use this re-export to get the same version.
+pub use foxglove;
 
 use std::path::Path;
 
@@ -80,6 +89,18 @@ pub const COMPRESSED_IMAGE_SCHEMA_NAME: &str = "sensor_msgs/msg/CompressedImage"
 pub const GROUND_TRUTH_TOPIC: &str = "/irbeacon/ground_truth";
 /// The overlay topic `decode --annotate` writes.
 pub const ANNOTATIONS_TOPIC: &str = "/irbeacon/annotations";
+/// The topic of the localizer's `foxglove_msgs/msg/PoseInFrame` poses.
+pub const POSE_TOPIC: &str = "/irbeacon/pose";
+/// The topic of the localizer's `foxglove_msgs/msg/LocationFix` geodetic fixes.
+pub const LOCATION_TOPIC: &str = "/irbeacon/location";
+/// The usual topic of `nav_msgs/msg/Odometry` (wheel odometry).
+pub const DEFAULT_ODOMETRY_TOPIC: &str = "/odom";
+/// The usual topic of `sensor_msgs/msg/Imu`.
+pub const DEFAULT_IMU_TOPIC: &str = "/imu/data";
+/// The usual topic of `sensor_msgs/msg/NavSatFix` (GNSS receiver drivers publish `/fix`).
+pub const DEFAULT_FIX_TOPIC: &str = "/fix";
+/// The usual topic of the camera's `sensor_msgs/msg/CameraInfo`.
+pub const DEFAULT_CAMERA_INFO_TOPIC: &str = "/camera/camera_info";
 
 /// One 8-bit grey image, borrowing its pixels; rows are `step` bytes apart, the first `width`
 /// of each row are pixels.

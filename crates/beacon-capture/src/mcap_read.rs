@@ -227,9 +227,51 @@ impl McapCapture {
         self.files.iter().find_map(|f| f.truncated_at)
     }
 
-    /// All messages on `topic` as (log time, text), in log-time order: for the JSON channels
-    /// (`/irbeacon/ground_truth`, `/irbeacon/annotations`). Any error stops.
+    /// All messages on `topic` as (log time, text), in log-time order: for the text channels
+    /// (`/irbeacon/ground_truth`). A `std_msgs/msg/String` channel (what the writer makes) gives
+    /// its `data`; a JSON or other channel (files of older irbeacon versions) its payload.
     pub fn json_messages(&self, topic: &str) -> Result<Vec<(u64, String)>, Error> {
+        let ros_string = self.channels.iter().any(|c| {
+            c.topic == topic
+                && c.schema_name == crate::schemas::STRING.name
+                && c.message_encoding == "cdr"
+        });
+        let mut out = Vec::new();
+        self.for_each_message(topic, |index, t, payload| {
+            let text = if ros_string {
+                crate::ros::decode_message::<crate::messages::StringMsg>(payload)
+                    .map_err(|e| Error::BadMessage {
+                        path: self.path.clone(),
+                        topic: topic.to_string(),
+                        index,
+                        t_ns: t,
+                        detail: e.to_string(),
+                    })?
+                    .data
+            } else {
+                std::str::from_utf8(payload)
+                    .map_err(|_| Error::NotText {
+                        path: self.path.clone(),
+                        topic: topic.to_string(),
+                        index,
+                        t_ns: t,
+                    })?
+                    .to_string()
+            };
+            out.push((t, text));
+            Ok(())
+        })?;
+        Ok(out)
+    }
+
+    /// Calls `f(index, log_time, payload)` for every message on `topic`, in log-time order
+    /// (`index` counts the topic's messages from 0, over all files of a rosbag2 folder); stops
+    /// at the first error, its own or `f`'s.
+    pub fn for_each_message(
+        &self,
+        topic: &str,
+        mut f: impl FnMut(usize, u64, &[u8]) -> Result<(), Error>,
+    ) -> Result<(), Error> {
         let ids = self.channel_ids(|c| c.topic == topic);
         if ids.iter().all(Vec::is_empty) {
             return Err(Error::MissingTopic {
@@ -240,18 +282,10 @@ impl McapCapture {
         }
         let plan = self.plan_for(&ids)?;
         let mut cursor = Cursor::new(self, &plan);
-        let mut out = Vec::with_capacity(plan.entries.len());
         while let Some((index, e)) = cursor.step() {
-            let payload = cursor.payload(index, e)?;
-            let text = std::str::from_utf8(payload).map_err(|_| Error::NotText {
-                path: self.files[e.file as usize].src.path().to_path_buf(),
-                topic: topic.to_string(),
-                index,
-                t_ns: e.t,
-            })?;
-            out.push((e.t, text.to_string()));
+            f(index, e.t, cursor.payload(index, e)?)?;
         }
-        Ok(out)
+        Ok(())
     }
 
     /// For each file, the ids of its channels that satisfy `f`.
@@ -525,7 +559,7 @@ impl<'a> Cursor<'a> {
 
     /// The error for a message whose record is not where its index says.
     fn bad_message(&self, index: usize, e: PlanEntry, detail: impl ToString) -> Error {
-        Error::BadMessage {
+        Error::BadRecord {
             path: self.cap.files[e.file as usize].src.path().to_path_buf(),
             index,
             t_ns: e.t,
@@ -619,14 +653,14 @@ impl<'a> Cursor<'a> {
         let body = src
             .read_into(at + RECORD_PREFIX, want, &mut self.top)
             .inspect_err(|err| self.done.set(is_fatal(err)))?;
-        let (_, t, payload) = message_body(body).map_err(|d| Error::BadMessage {
+        let (_, t, payload) = message_body(body).map_err(|d| Error::BadRecord {
             path: src.path().to_path_buf(),
             index,
             t_ns: e.t,
             detail: d.to_string(),
         })?;
         if t != e.t {
-            return Err(Error::BadMessage {
+            return Err(Error::BadRecord {
                 path: src.path().to_path_buf(),
                 index,
                 t_ns: e.t,
@@ -644,7 +678,7 @@ impl<'a> Cursor<'a> {
         max: usize,
     ) -> Result<(&[u8], usize), Error> {
         let src = &self.cap.files[e.file as usize].src;
-        let bad = |d: &str| Error::BadMessage {
+        let bad = |d: &str| Error::BadRecord {
             path: src.path().to_path_buf(),
             index,
             t_ns: e.t,
