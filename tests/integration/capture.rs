@@ -1440,3 +1440,169 @@ fn captures_from_other_writers_read_exactly_as_written() {
         "{e}"
     );
 }
+
+/// File offsets of the top-level records with opcode `op`.
+fn record_offsets(bytes: &[u8], op: u8) -> Vec<usize> {
+    let mut at = 8;
+    let mut out = Vec::new();
+    while at + 9 <= bytes.len() {
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        if bytes[at] == op {
+            out.push(at);
+        }
+        at = at.saturating_add(9).saturating_add(len);
+    }
+    out
+}
+
+#[test]
+fn records_that_claim_huge_lengths_give_clean_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("plain.mcap");
+    let wo = WriterOptions {
+        compression: Compression::None,
+        chunk_size: Some(2000),
+        ..Default::default()
+    };
+    let mut writer = CaptureWriter::create(&src, &wo).unwrap();
+    for k in 0..6 {
+        writer
+            .write_frame(T0 + k * 10_000_000, 30, 20, 30, &test_frame(k, 30, 20, 30))
+            .unwrap();
+    }
+    writer.finish().unwrap();
+    let original = std::fs::read(&src).unwrap();
+    let n = original.len();
+    let chunk = record_offsets(&original, 0x06)[1];
+    let index = record_offsets(&original, 0x07)[0];
+    // Byte positions of lengths and offsets, and the values they are made to claim.
+    let footer = n - 8 - 29;
+    // With the summary, chunk indexes locate chunks (a lying record length does not matter)
+    // and a chunk whose sizes lie costs its own frames (3 of 6); without it (footer zeroed,
+    // the file is scanned) the scan cannot go past the lie: an error naming the record.
+    let frames = |good: usize, bad: usize| -> Result<(usize, usize), String> { Ok((good, bad)) };
+    let error = |e: &str| -> Result<(usize, usize), String> { Err(e.to_string()) };
+    let cases = vec![
+        (
+            "chunk record length 1 TiB",
+            chunk + 1,
+            1 << 40,
+            frames(6, 0),
+        ),
+        (
+            "chunk record length u64::MAX",
+            chunk + 1,
+            u64::MAX,
+            frames(6, 0),
+        ),
+        (
+            "chunk uncompressed size u64::MAX",
+            chunk + 9 + 16,
+            u64::MAX,
+            frames(3, 3),
+        ),
+        // Past the 4-byte CRC and the empty compression string: the records' length.
+        (
+            "chunk records length 1 TiB",
+            chunk + 9 + 16 + 8 + 4 + 4,
+            1 << 40,
+            frames(3, 3),
+        ),
+        (
+            "message index length u64::MAX",
+            index + 1,
+            u64::MAX,
+            error("malformed MCAP message index at byte"),
+        ),
+        (
+            "summary start past the end",
+            footer + 9,
+            1 << 40,
+            error("summary start 1099511627776 out of range"),
+        ),
+        (
+            "summary offset start u64::MAX",
+            footer + 17,
+            u64::MAX,
+            error("bad CRC of summary section"),
+        ),
+    ];
+    let scan_errors = [
+        "record runs past the end of the data section",
+        "record runs past the end of the data section",
+        "bytes, more than the limit of 1073741824",
+        "compressed size 1099511627776 exceeds the 2049 bytes in the record",
+        "record runs past the end of the data section",
+    ];
+    let scanned: Vec<(String, usize, u64, Result<(usize, usize), String>, bool)> = cases
+        .iter()
+        .map(|(what, at, claim, want)| (what.to_string(), *at, *claim, want.clone(), false))
+        .chain(cases.iter().filter(|c| c.1 < footer).zip(scan_errors).map(
+            |((what, at, claim, _), want)| {
+                (
+                    format!("{what}, no summary"),
+                    *at,
+                    *claim,
+                    error(want),
+                    true,
+                )
+            },
+        ))
+        .collect();
+    for (what, at, claim, want, no_summary) in scanned {
+        let what = what.as_str();
+        let mut bytes = original.clone();
+        if no_summary {
+            bytes[footer + 9..footer + 29].fill(0);
+        }
+        bytes[at..at + 8].copy_from_slice(&claim.to_le_bytes());
+        let path = dir.path().join("claims.mcap");
+        std::fs::write(&path, &bytes).unwrap();
+        // Through the library: an error on opening, or frames that end, each an image or an
+        // error of its own; never a panic.
+        let read = std::panic::catch_unwind(|| match open_capture(&path, &opts()) {
+            Err(e) => Err(e.to_string()),
+            Ok(cap) => {
+                let mut frames = cap.frames();
+                let (mut good, mut bad) = (0, 0);
+                while let Some(f) = frames.next_frame() {
+                    match f {
+                        Ok(_) => good += 1,
+                        Err(e) if e.is_recoverable() => bad += 1,
+                        Err(e) => return Err(e.to_string()),
+                    }
+                    assert!(good + bad <= 6, "{what}: more frames than written");
+                }
+                Ok((good, bad))
+            }
+        });
+        let read = read.unwrap_or_else(|_| panic!("{what}: the reader panicked"));
+        match (&read, &want) {
+            (Err(e), Err(w)) => assert!(e.contains(w.as_str()), "{what}: {e}"),
+            _ => assert_eq!(read, want, "{what}"),
+        }
+        // Through the CLI with 1 GiB of address space: no allocation from the claim.
+        for extra in [&[][..], &["--pixels"][..]] {
+            let mut args = vec!["info", path.to_str().unwrap()];
+            args.extend_from_slice(extra);
+            let o = irbeacon_bounded(&args);
+            // The header pass reads only the start of each message of an uncompressed chunk:
+            // it does not see chunk sizes that lie about intact messages (`--pixels` does).
+            let clean = matches!(want, Ok((6, 0))) || (want.is_ok() && extra.is_empty());
+            assert_eq!(
+                o.status.code(),
+                Some(if clean { 0 } else { 2 }),
+                "{what}: {extra:?}: {}",
+                stderr(&o)
+            );
+            if let Err(w) = &want {
+                assert!(stderr(&o).contains(w.as_str()), "{what}: {}", stderr(&o));
+            }
+        }
+        assert_eq!(
+            std::fs::read(&path).unwrap(),
+            bytes,
+            "{what}: input unchanged"
+        );
+    }
+}
