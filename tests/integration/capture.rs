@@ -1482,7 +1482,7 @@ fn records_that_claim_huge_lengths_give_clean_errors() {
     // the file is scanned) the scan cannot go past the lie: an error naming the record.
     let frames = |good: usize, bad: usize| -> Result<(usize, usize), String> { Ok((good, bad)) };
     let error = |e: &str| -> Result<(usize, usize), String> { Err(e.to_string()) };
-    let cases = vec![
+    let cases = [
         (
             "chunk record length 1 TiB",
             chunk + 1,
@@ -1534,7 +1534,8 @@ fn records_that_claim_huge_lengths_give_clean_errors() {
         "compressed size 1099511627776 exceeds the 2049 bytes in the record",
         "record runs past the end of the data section",
     ];
-    let scanned: Vec<(String, usize, u64, Result<(usize, usize), String>, bool)> = cases
+    type Case = (String, usize, u64, Result<(usize, usize), String>, bool);
+    let scanned: Vec<Case> = cases
         .iter()
         .map(|(what, at, claim, want)| (what.to_string(), *at, *claim, want.clone(), false))
         .chain(cases.iter().filter(|c| c.1 < footer).zip(scan_errors).map(
