@@ -783,6 +783,12 @@ fn snapshot(path: &Path) -> Vec<(PathBuf, Vec<u8>)> {
 /// Writes CDR Image payloads `(log_time, payload)` on /camera/image_raw with the mcap crate,
 /// one chunk for every `per_chunk` messages.
 fn write_payloads(path: &Path, msgs: &[(u64, Vec<u8>)], per_chunk: usize) {
+    write_schema_payloads(path, "sensor_msgs/msg/Image", msgs, per_chunk);
+}
+
+/// [`write_payloads`] for messages of schema `schema` (its text is the Image definition: the
+/// reader goes by the name).
+fn write_schema_payloads(path: &Path, schema: &str, msgs: &[(u64, Vec<u8>)], per_chunk: usize) {
     use std::collections::BTreeMap;
     let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
     let mut w = mcap::WriteOptions::new()
@@ -792,7 +798,7 @@ fn write_payloads(path: &Path, msgs: &[(u64, Vec<u8>)], per_chunk: usize) {
         .unwrap();
     let schema = w
         .add_schema(
-            "sensor_msgs/msg/Image",
+            schema,
             "ros2msg",
             beacon_capture::schemas::IMAGE_MSG_DEF.as_bytes(),
         )
@@ -1606,4 +1612,124 @@ fn records_that_claim_huge_lengths_give_clean_errors() {
             "{what}: input unchanged"
         );
     }
+}
+
+/// A CDR `sensor_msgs/msg/CompressedImage` (little endian) with stamp `stamp`.
+fn compressed_msg(stamp: u64, format: &str, data: &[u8]) -> Vec<u8> {
+    fn string(m: &mut Vec<u8>, s: &str) {
+        while m.len() % 4 != 0 {
+            m.push(0);
+        }
+        m.extend_from_slice(&(s.len() as u32 + 1).to_le_bytes());
+        m.extend_from_slice(s.as_bytes());
+        m.push(0);
+    }
+    let mut m = vec![0, 1, 0, 0];
+    m.extend_from_slice(&((stamp / 1_000_000_000) as i32).to_le_bytes());
+    m.extend_from_slice(&((stamp % 1_000_000_000) as u32).to_le_bytes());
+    string(&mut m, "cam");
+    string(&mut m, format);
+    while m.len() % 4 != 0 {
+        m.push(0);
+    }
+    m.extend_from_slice(&(data.len() as u32).to_le_bytes());
+    m.extend_from_slice(data);
+    m
+}
+
+/// The CRC-32 of PNG chunks (bitwise; for a few bytes in tests).
+fn png_crc(bytes: &[u8]) -> u32 {
+    let mut c = !0u32;
+    for &b in bytes {
+        c ^= u32::from(b);
+        for _ in 0..8 {
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+        }
+    }
+    !c
+}
+
+/// `png` with its IHDR claiming `width` x `height` (CRC fixed up).
+fn png_claiming(png: &[u8], width: u32, height: u32) -> Vec<u8> {
+    let mut p = png.to_vec();
+    // Signature (8), IHDR length (4), "IHDR" (4), then width and height; CRC after 13 bytes.
+    assert_eq!(&p[12..16], b"IHDR");
+    p[16..20].copy_from_slice(&width.to_be_bytes());
+    p[20..24].copy_from_slice(&height.to_be_bytes());
+    let crc = png_crc(&p[12..29]);
+    p[29..33].copy_from_slice(&crc.to_be_bytes());
+    p
+}
+
+#[test]
+fn compressed_images_whose_headers_claim_too_much_are_skipped() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut png = Vec::new();
+    image::GrayImage::from_raw(5, 4, test_frame(0, 5, 4, 5))
+        .unwrap()
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    let msgs = vec![
+        (T0, compressed_msg(T0, "png", &png)),
+        // Within the pixel limit (64 Mi), but far more than a PNG of this length can hold.
+        (
+            T0 + 1,
+            compressed_msg(T0 + 1, "png", &png_claiming(&png, 8000, 8000)),
+        ),
+        // Over the limits: 3.6 G pixels, and sides of 4294967295.
+        (
+            T0 + 2,
+            compressed_msg(T0 + 2, "png", &png_claiming(&png, 60_000, 60_000)),
+        ),
+        (
+            T0 + 3,
+            compressed_msg(T0 + 3, "png", &png_claiming(&png, u32::MAX, u32::MAX)),
+        ),
+        (
+            T0 + 4,
+            compressed_msg(T0 + 4, "png", &png_claiming(&png, 0, 4)),
+        ),
+        (
+            T0 + 5,
+            compressed_msg(T0 + 5, "mono8; png compressed mono8", &png),
+        ),
+    ];
+    let path = dir.path().join("claims.mcap");
+    write_schema_payloads(&path, "sensor_msgs/msg/CompressedImage", &msgs, 2);
+    let before = snapshot(&path);
+    let got = outcomes(&path, &opts());
+    assert_eq!(got.len(), 6, "{got:?}");
+    assert!(matches!(got[0], Ok((0, T0))), "{:?}", got[0]);
+    assert!(matches!(got[5], Ok((5, t)) if t == T0 + 5), "{:?}", got[5]);
+    for (i, r) in got.iter().enumerate().take(5).skip(1) {
+        match r {
+            Err(e @ Error::BadImage { index, .. }) => {
+                assert_eq!(*index, i);
+                assert!(e.is_recoverable());
+                if i == 1 {
+                    let e = e.to_string();
+                    assert!(e.contains("claims 8000x8000") && e.contains("bytes"), "{e}");
+                }
+            }
+            other => panic!("frame {i}: {other:?}"),
+        }
+    }
+    // The header pass (default) and the pixel pass (`--pixels`) both decode the PNG headers.
+    for extra in [&[][..], &["--pixels"][..]] {
+        let mut args = vec!["info", "--json", path.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let o = irbeacon_bounded(&args);
+        assert_eq!(o.status.code(), Some(2), "{extra:?}: {}", stderr(&o));
+        let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+        assert_eq!(
+            (v["frames"].as_u64(), v["frames_skipped"].as_u64()),
+            (Some(2), Some(4)),
+            "{extra:?}"
+        );
+    }
+    assert_eq!(snapshot(&path), before, "input unchanged");
 }

@@ -19,12 +19,8 @@ use image::{ColorType, ImageDecoder};
 use super::{Frame, FrameSource, OpenOptions};
 use crate::bag::natural_cmp;
 use crate::limits::check_size;
-use crate::pixels::decode_limits;
+use crate::pixels::{decode_limits, max_png_pixel_bytes};
 use crate::{Error, FrameHeader, Mono16Scale, PixelEncoding, TimeOrder};
-
-/// Deflate cannot compress better than about 1032:1 and raw PNM stores every pixel, so a
-/// frame file's pixels never exceed its length times this (plus a little for tiny files).
-const MAX_EXPANSION: u64 = 1100;
 
 /// A folder of frame images with their times.
 #[derive(Debug, Clone)]
@@ -73,11 +69,8 @@ fn decoder(path: &Path) -> Result<(impl ImageDecoder, u32, u32, ColorType), Stri
     let color = dec.color_type();
     check_size(width, height)?;
     let bytes = u64::from(width) * u64::from(height) * u64::from(color.bytes_per_pixel());
-    if bytes
-        > file_len
-            .saturating_mul(MAX_EXPANSION)
-            .saturating_add(1 << 20)
-    {
+    // Deflate cannot compress better than about 1032:1 and raw PNM stores every pixel.
+    if bytes > max_png_pixel_bytes(file_len) {
         return Err(format!(
             "the header claims {width}x{height} ({bytes} bytes of pixels) but the file has only \
              {file_len} bytes"

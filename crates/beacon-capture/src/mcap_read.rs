@@ -30,7 +30,9 @@ use crate::mcap_index::{
     index_file, message_at, message_body, message_index, ChunkInfo, Codec, IndexedFile, Located,
     MESSAGE_HEADER_LEN, RECORD_PREFIX, TOP_LEVEL,
 };
-use crate::pixels::{decode_compressed, decode_limits, CompressedFormat, Mono16Scale, RawEncoding};
+use crate::pixels::{
+    check_claim, decode_compressed, decode_limits, CompressedFormat, Mono16Scale, RawEncoding,
+};
 use crate::source::FileSource;
 use crate::unpack::Unpacker;
 use crate::{
@@ -649,7 +651,7 @@ impl<'a> Cursor<'a> {
                 "message record runs past the end of its chunk",
             ));
         }
-        let want = (len as usize).min(MESSAGE_HEADER_LEN + max);
+        let want = (len as usize).min(MESSAGE_HEADER_LEN.saturating_add(max));
         let body = src
             .read_into(at + RECORD_PREFIX, want, &mut self.top)
             .inspect_err(|err| self.done.set(is_fatal(err)))?;
@@ -1106,6 +1108,7 @@ fn image_header(
             };
             let (width, height, color) = compressed_dimensions(format, m.data).map_err(bad)?;
             check_size(width, height).map_err(bad)?;
+            check_claim(format, width, height, color, m.data.len()).map_err(bad)?;
             if !matches!(color, image::ColorType::L8 | image::ColorType::L16) {
                 return Err(bad(format!(
                     "{format:?} image is {color:?} ({width}x{height}), not 8- or 16-bit grey"

@@ -185,6 +185,7 @@ pub(crate) fn decode_compressed(
     let dec = reader.into_decoder().map_err(bad)?;
     let (width, height) = dec.dimensions();
     check_size(width, height).map_err(|d| format!("{format:?} image {d}"))?;
+    check_claim(format, width, height, dec.color_type(), data.len())?;
     let px = width as usize * height as usize;
     match dec.color_type() {
         ColorType::L8 => {
@@ -209,6 +210,36 @@ pub(crate) fn decode_compressed(
         }
     }
     Ok((width, height))
+}
+
+/// Deflate cannot compress better than about 1032:1, so a PNG of `len` bytes holds at most
+/// about `len * MAX_PNG_EXPANSION` bytes of pixels (plus a little for tiny images): a header
+/// that claims more is refused before any pixel buffer is sized. (PNM stores every pixel; JPEG
+/// has no such bound and is limited by [`MAX_PIXELS`] alone.)
+pub(crate) const MAX_PNG_EXPANSION: u64 = 1100;
+
+/// The most pixel bytes a PNG (or PNM) file of `len` bytes can hold.
+pub(crate) fn max_png_pixel_bytes(len: u64) -> u64 {
+    len.saturating_mul(MAX_PNG_EXPANSION)
+        .saturating_add(1 << 20)
+}
+
+/// Refuses a PNG header that claims more pixels than `len` bytes of PNG can hold.
+pub(crate) fn check_claim(
+    format: CompressedFormat,
+    width: u32,
+    height: u32,
+    color: ColorType,
+    len: usize,
+) -> Result<(), String> {
+    let bytes = u64::from(width) * u64::from(height) * u64::from(color.bytes_per_pixel());
+    if format == CompressedFormat::Png && bytes > max_png_pixel_bytes(len as u64) {
+        return Err(format!(
+            "the Png header claims {width}x{height} ({bytes} bytes of pixels) but the image \
+             has only {len} bytes"
+        ));
+    }
+    Ok(())
 }
 
 /// What the image crate may allocate for one frame: the largest frame at 16 bits.
