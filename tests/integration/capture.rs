@@ -1617,7 +1617,7 @@ fn records_that_claim_huge_lengths_give_clean_errors() {
 /// A CDR `sensor_msgs/msg/CompressedImage` (little endian) with stamp `stamp`.
 fn compressed_msg(stamp: u64, format: &str, data: &[u8]) -> Vec<u8> {
     fn string(m: &mut Vec<u8>, s: &str) {
-        while m.len() % 4 != 0 {
+        while !m.len().is_multiple_of(4) {
             m.push(0);
         }
         m.extend_from_slice(&(s.len() as u32 + 1).to_le_bytes());
