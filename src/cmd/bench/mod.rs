@@ -59,7 +59,7 @@ pub struct Args {
     /// Timed passes over the frames per stage; the fastest counts.
     #[arg(long, default_value_t = 3)]
     passes: usize,
-    /// Worker threads of the band-split labelling stage (0 or 1: skip that stage).
+    /// Worker threads of the parallel memory-read stage (0 or 1: skip that stage).
     #[arg(long, default_value_t = 2)]
     threads: usize,
     /// Also run the OpenCV peer (`../shared/bench/refdecode.py`) on the same frames.

@@ -1,12 +1,11 @@
 //! Every decoder stage timed over the same frames: the memory-read bound (one and several
-//! threads), background estimate, threshold and labelling (one thread and split into bands),
+//! threads), background estimate, threshold and labelling,
 //! detection, and the whole pipeline, in each mode.
 
 use std::fmt::Write as _;
 use std::time::Duration;
 
 use beacon_core::Id;
-use host_decoder::bands::BandLabeller;
 use host_decoder::detect::{estimate_background, Detector};
 use host_decoder::label::Labeller;
 use host_decoder::pipeline::{Decoder, DecoderConfig, Mode};
@@ -16,9 +15,6 @@ use rayon::prelude::*;
 use super::{load_average, read_bound, time_passes, Frames};
 use crate::error::{Error, Result};
 
-/// Bands per worker thread in the band-split stage (evens out uneven blob density).
-const BANDS_PER_THREAD: usize = 4;
-
 /// How to time the stages.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StageOptions {
@@ -26,8 +22,7 @@ pub struct StageOptions {
     pub modes: Vec<Mode>,
     /// Timed passes over the frames per stage; the fastest counts.
     pub passes: usize,
-    /// Worker threads of the band-split labelling stage and of the parallel read bound
-    /// (0 or 1: neither runs).
+    /// Worker threads of the parallel read bound (0 or 1: it does not run).
     pub threads: usize,
 }
 
@@ -151,28 +146,6 @@ pub fn run(frames: &Frames, ids: &[Id], o: &StageOptions) -> Result<StageTimes> 
             best: d,
             parallel: false,
         });
-        if threads > 1 {
-            let mut bl = BandLabeller::new(threads * BANDS_PER_THREAD);
-            let mut band_blobs = 0usize;
-            let d = time_passes(passes, || {
-                band_blobs = 0;
-                pool.install(|| {
-                    for (i, &thr) in thresholds.iter().enumerate() {
-                        band_blobs += bl.label(&frames.frame(i), thr).len();
-                    }
-                });
-            });
-            if band_blobs != blobs {
-                return Err(Error::Bench(format!(
-                    "band labelling found {band_blobs} blobs, one-thread labelling {blobs}"
-                )));
-            }
-            stages.push(Stage {
-                name: format!("{m}: threshold + label, {threads} bands/threads"),
-                best: d,
-                parallel: true,
-            });
-        }
         let reference = Reference::render(&cfg.reference_params);
         let mut det = Detector::new(cfg.detect_params(), reference);
         let d = time_passes(passes, || {
@@ -223,7 +196,7 @@ pub fn table(frames: &Frames, t: &StageTimes, passes: usize, threads: usize) -> 
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "irbeacon bench: {} frames {}x{}, {} passes per stage (fastest shown), {} threads for bands",
+        "irbeacon bench: {} frames {}x{}, {} passes per stage (fastest shown), {} threads for the parallel read",
         frames.count, frames.width, frames.height, passes, threads
     );
     let _ = writeln!(
@@ -291,7 +264,6 @@ mod tests {
         for want in [
             "memory read (1 thread)",
             "memory read (2 threads)",
-            "paper: threshold + label, 2 bands/threads",
             "paper: whole pipeline",
             "robust: background estimate",
             "robust: whole pipeline",
