@@ -49,7 +49,9 @@ pub struct Args {
 /// Decoder options shared by the commands that decode.
 #[derive(Debug, Clone, clap::Args)]
 pub struct DecoderArgs {
-    /// Known identifiers, comma separated (default: the paper's three).
+    /// Listed identifiers, comma separated. Without a list the likelihood identification
+    /// (robust mode) names any admissible identifier it reads; the paper's exact match needs
+    /// a list and uses the paper's three.
     #[arg(long, value_name = "ID,ID,...", conflicts_with = "ids_file")]
     pub ids: Option<String>,
     /// File with one identifier per line (# comments allowed).
@@ -78,15 +80,28 @@ pub struct DecoderArgs {
     #[arg(long, default_value_t = 20.0)]
     pub max_distance: f64,
     /// Nominal bit period in milliseconds.
-    #[arg(long, default_value_t = 70.0)]
+    #[arg(long, alias = "bit-period", default_value_t = 70.0)]
     pub bit_period_ms: f64,
+    /// How far each beacon's bit period may be from the nominal one, in percent (clock
+    /// recovery searches this range).
+    #[arg(long, value_name = "PERCENT", default_value_t = 5.0)]
+    pub clock_range: f64,
     /// Largest tolerated bit error rate of a likelihood identification.
     #[arg(long, default_value_t = 0.1)]
     pub tolerance: f64,
 }
 
 impl DecoderArgs {
-    /// The known identifiers.
+    /// The listed identifiers: as given, else none for the likelihood identification (open
+    /// set) and the paper's three for the exact match.
+    pub fn ids_for(&self, cfg: &DecoderConfig) -> Result<Vec<Id>> {
+        if self.ids.is_none() && self.ids_file.is_none() && cfg.switches.likelihood_id {
+            return Ok(Vec::new());
+        }
+        self.ids()
+    }
+
+    /// The listed identifiers (default: the paper's three).
     pub fn ids(&self) -> Result<Vec<Id>> {
         if let Some(f) = &self.ids_file {
             let text = std::fs::read_to_string(f)
@@ -129,6 +144,16 @@ impl DecoderArgs {
             );
         }
         cfg.schmitt.bit_period_ns = (self.bit_period_ms * 1e6).round() as u64;
+        if !(0.0..50.0).contains(&self.clock_range) {
+            bail!(
+                "--clock-range {} is outside [0, 50) percent",
+                self.clock_range
+            );
+        }
+        cfg.clock = host_decoder::clock::ClockParams::with_range(
+            cfg.schmitt.bit_period_ns,
+            self.clock_range / 100.0,
+        );
         if !(0.0..0.5).contains(&self.tolerance) {
             bail!("--tolerance {} is outside [0, 0.5)", self.tolerance);
         }
@@ -142,8 +167,8 @@ impl DecoderArgs {
 
 /// Runs the command.
 pub fn run(a: Args) -> Result<ExitCode> {
-    let ids = a.decoder.ids()?;
     let cfg = a.decoder.config()?;
+    let ids = a.decoder.ids_for(&cfg)?;
     if a.annotate.is_some() && a.captures.len() > 1 {
         bail!("--annotate takes one capture");
     }
@@ -325,7 +350,16 @@ pub fn print_summary(rep: &Report) {
         rep.mode
     );
     let mut any = false;
-    for id in &rep.ids {
+    // The listed identifiers first, then any other identifier named (no list given).
+    let mut names: Vec<&str> = rep.ids.iter().map(String::as_str).collect();
+    for t in &rep.tracks {
+        if let Some(b) = t.beacon.as_deref() {
+            if !names.contains(&b) {
+                names.push(b);
+            }
+        }
+    }
+    for id in names {
         let tracks: Vec<_> = rep.tracks_of(id).collect();
         if tracks.is_empty() {
             continue;
@@ -365,5 +399,11 @@ pub fn print_summary(rep: &Report) {
     }
     if !any {
         println!("  no beacon identified");
+    }
+    let unconfigured = rep.tracks.iter().filter(|t| t.unconfigured).count();
+    if unconfigured > 0 {
+        println!(
+            "  {unconfigured} track(s) show the unconfigured pattern (a beacon with no identifier)"
+        );
     }
 }

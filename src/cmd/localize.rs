@@ -129,19 +129,16 @@ struct PoseReport<'a> {
 
 /// The observations of one frame: tracks seen in it that the decoder identified.
 ///
-/// A track counts as identified once it has at least one recognition; its current decision
-/// names the beacon. Wrong identifications are left to the localizer's gate.
+/// A track counts while the decoder names a beacon of the map on it now (its posterior passes
+/// the identification criterion); a best guess does not count. Wrong identifications are left
+/// to the localizer's gate.
 pub fn observations_of(dec: &Decoder, out: &mut Vec<Observation>) {
     out.clear();
-    let ids = dec.ids();
     for tr in dec.active_tracks() {
-        if tr.missed() != 0 || tr.signal.recognitions().is_empty() {
+        if tr.missed() != 0 {
             continue;
         }
-        let Some(leader) = tr.signal.leader() else {
-            continue;
-        };
-        let Some(&id) = ids.get(leader.id) else {
+        let Some(id) = tr.signal.identification().id else {
             continue;
         };
         let (x, y) = tr.position();

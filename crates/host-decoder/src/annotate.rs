@@ -43,7 +43,6 @@ pub fn frame_annotations(dec: &Decoder, t_ns: u64) -> Value {
             &grey,
         ));
     }
-    let ids = dec.ids();
     for (d, num) in dec
         .detector()
         .detections()
@@ -51,10 +50,10 @@ pub fn frame_annotations(dec: &Decoder, t_ns: u64) -> Value {
         .zip(dec.detection_tracks())
     {
         let track = num.and_then(|n| dec.active_tracks().iter().find(|t| t.number == n));
+        // Green only for an identification; a best guess is not one.
         let decided = track
-            .and_then(|t| t.signal.leader())
-            .map(|l| (l.id, l.confidence))
-            .filter(|d| d.1 >= 0.5);
+            .map(|t| t.signal.identification())
+            .and_then(|i| i.id.map(|id| (id, i.confidence)));
         let c = if decided.is_some() {
             color(0.1, 1.0, 0.2, 1.0)
         } else {
@@ -71,7 +70,7 @@ pub fn frame_annotations(dec: &Decoder, t_ns: u64) -> Value {
             &c,
         ));
         let label = match (num, decided) {
-            (Some(n), Some((i, conf))) => format!("T{n} {} {:.0}%", ids[i], conf * 100.0),
+            (Some(n), Some((id, conf))) => format!("T{n} {id} {:.1}%", conf * 100.0),
             (Some(n), None) => format!("T{n}"),
             (None, _) => "new".to_string(),
         };

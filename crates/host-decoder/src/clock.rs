@@ -1,8 +1,9 @@
 //! Bit-clock recovery: each beacon's true bit period and phase, estimated from its samples.
 //!
-//! A beacon's clock may be off by a fraction of a percent, and a decoder that counts bits from
-//! the nominal period adds or drops bits in long runs. [`ClockBank`] keeps a bank of
-//! hypotheses (period within `±max_error` of nominal, phase on a grid finer than a bit) and
+//! A beacon's clock may be off by a few percent (cheap oscillators, drift, a beacon configured
+//! to another period), and a decoder that counts bits from the nominal period adds or drops
+//! bits in long runs. [`ClockBank`] keeps a bank of hypotheses (period within `±max_error` of
+//! nominal on a 0.1 % grid, phase on a grid finer than a bit) and
 //! scores each by how well its bit slots hold samples of one sign: a slot that straddles a
 //! transition mixes positive and negative orientation estimates and its sum shrinks, so the
 //! score `sum over slots of |sum of the soft estimates in the slot|` is largest for the true
@@ -13,7 +14,7 @@
 pub struct ClockParams {
     /// Nominal bit period in nanoseconds.
     pub nominal_period_ns: u64,
-    /// Largest relative clock error searched (0.01 = 1 %).
+    /// Largest relative clock error searched (0.05 = 5 %).
     pub max_error: f64,
     /// Number of period hypotheses across `±max_error`.
     pub period_steps: usize,
@@ -21,14 +22,36 @@ pub struct ClockParams {
     pub phase_steps: usize,
 }
 
-impl Default for ClockParams {
-    fn default() -> Self {
+/// Spacing of the period hypotheses, relative to the nominal period. Over the 0.84 s loop of a
+/// 12-bit identifier a 0.1 % period error moves the slots by 0.01 bit, and over 30 s (430 bits)
+/// by 0.2 bit at most (half the spacing): well within a slot.
+pub const PERIOD_RESOLUTION: f64 = 0.001;
+
+/// Phase hypotheses per bit: 14 (5 ms at 70 ms a bit, half a frame at 100 Hz).
+pub const PHASE_STEPS: usize = 14;
+
+impl ClockParams {
+    /// Periods within `±range` (a fraction: 0.05 = 5 %) of `nominal_period_ns`, on the
+    /// [`PERIOD_RESOLUTION`] grid.
+    pub fn with_range(nominal_period_ns: u64, range: f64) -> ClockParams {
+        let range = if range.is_finite() {
+            range.clamp(0.0, 0.5)
+        } else {
+            0.0
+        };
         ClockParams {
-            nominal_period_ns: beacon_core::DEFAULT_BIT_PERIOD_NS,
-            max_error: 0.01,
-            period_steps: 21,
-            phase_steps: 14,
+            nominal_period_ns,
+            max_error: range,
+            period_steps: 2 * (range / PERIOD_RESOLUTION).round() as usize + 1,
+            phase_steps: PHASE_STEPS,
         }
+    }
+}
+
+impl Default for ClockParams {
+    /// ±5 % of the default bit period.
+    fn default() -> Self {
+        ClockParams::with_range(beacon_core::DEFAULT_BIT_PERIOD_NS, 0.05)
     }
 }
 
@@ -175,6 +198,11 @@ pub struct BitSlot {
     pub t_ns: u64,
 }
 
+/// Most erased slots emitted for one gap between samples, so that a track resumed after a
+/// long gap (or a clock jump) costs bounded work: 255 slots are 17.9 s at 70 ms a bit. Slot
+/// indices stay exact beyond it; only the erased slots in between are not listed.
+pub const MAX_ERASED_SLOTS: i64 = 255;
+
 impl BitSlot {
     /// Hard bit.
     pub fn bit(&self) -> bool {
@@ -207,8 +235,8 @@ impl SlotCutter {
         &self.clock
     }
 
-    /// Adds a sample; every slot completed by it (the open one, then erased slots for a gap)
-    /// goes to `emit`.
+    /// Adds a sample; every slot completed by it (the open one, then erased slots for a gap,
+    /// at most [`MAX_ERASED_SLOTS`]) goes to `emit`.
     pub fn push(&mut self, t_ns: u64, s: f64, mut emit: impl FnMut(BitSlot)) {
         let k = self.clock.slot_of(t_ns.saturating_sub(self.origin) as f64);
         match self.open {
@@ -225,7 +253,7 @@ impl SlotCutter {
                     abs: self.abs / nf,
                     t_ns,
                 });
-                for e in ck + 1..k {
+                for e in ck + 1..k.min(ck + 1 + MAX_ERASED_SLOTS) {
                     emit(BitSlot {
                         index: e,
                         soft: 0.0,
@@ -252,7 +280,8 @@ impl SlotCutter {
 
 /// Cuts time-ordered samples `(t_ns, soft)` into complete slots under `clock`. A slot is
 /// complete once a later sample exists; slots without samples between two others are erased
-/// (`samples == 0`, `soft == 0`), so slot indices stay aligned with the beacon's bits.
+/// (`samples == 0`, `soft == 0`; at most [`MAX_ERASED_SLOTS`] for one gap), and slot indices
+/// stay aligned with the beacon's bits.
 pub fn slots(samples: &[(u64, f64)], origin: u64, clock: &Clock, out: &mut Vec<BitSlot>) {
     out.clear();
     let mut cut = SlotCutter::new(*clock, origin);

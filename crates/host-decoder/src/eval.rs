@@ -344,6 +344,7 @@ mod tests {
             recognitions_t_ns: rec,
             confidence: 1.0,
             bit_period_ns: None,
+            ..TrackReport::default()
         }
     }
 
@@ -374,6 +375,7 @@ mod tests {
                 track(2, 700.0, None, "000000", vec![]),
             ],
             ids: vec![],
+            decision_latency_ns: 0,
         };
         let e = evaluate(&rep, &truth(100), 5.0);
         assert_eq!(e.wrong_identifications, 1);

@@ -1,15 +1,34 @@
-//! Identification: which known identifier a track's bits belong to.
+//! Identification: which beacon a track's bits show, or that they show none.
 //!
-//! Two methods: the paper's ([`exact_match`]: the last bits equal a rotation of a known
-//! id) and a likelihood over every rotation of every known id ([`IdScorer`]), accumulated
-//! over the loops seen (older bits fading). The scorer counts, for each (id, rotation), the confidence-weighted
-//! disagreements between the decoded soft bits and what that id would have shown, turns them
-//! into a posterior under a binary symmetric channel whose error rate is estimated from the
-//! best hypothesis, and sums rotations per id. A track is identified when the posterior of the
-//! best id reaches `min_confidence` and its bit error rate is within `tolerance`; otherwise it
-//! is explicitly unknown.
+//! Two methods. The paper's [`exact_match`]: the most recent bits equal a rotation of a known
+//! identifier. And an open-set posterior ([`IdModel`]) over everything a track can show:
+//!
+//! - every phase-aligned word of the identifier length `L` (4096 for 12 bits), grouped into
+//!   rotation classes: each aperiodic class is an admissible beacon identifier, listed or not
+//!   (335 classes for 12 bits); the alternating words are the *unconfigured* pattern
+//!   (`beacon_core::unconfigured_bit`, in either phase; a period-2 hypothesis of its own when
+//!   `L` is odd);
+//!   the other periodic words (constant, `001001...`) are no beacon, as a steady glint;
+//! - random bits: a track that is no beacon at all (noise, a flickering glint).
+//!
+//! A track's bits reach the model through an [`Evidence`]: per phase `k mod L` and bit value,
+//! the (faded, weighted) number of bit slots that showed it. This is a sufficient statistic
+//! for every word hypothesis at once: a word's disagreement count `e` is a sum over phases,
+//! and a new bit slot costs `O(1)`. A word with `e` disagreements out of `n` weighted bits has
+//! the likelihood of a binary symmetric channel whose error rate `p` is not known: it is
+//! integrated out, `E[p^e (1 - p)^(n - e)]`, under a prior that is uniform on the scale of `p`
+//! (log-uniform from 1e-6 to 1/2: nothing is assumed about its order of magnitude), so that
+//! the confidence accounts for what the data say about the channel rather than for a guessed
+//! error rate. The prior over hypotheses is uniform:
+//! half the mass on "random bits", half spread evenly over the phase-aligned words, so each
+//! beacon class gets the same prior whether it is listed or not. A listed identifier is named
+//! only when its class's posterior reaches `min_confidence`, which means it beats every
+//! unlisted identifier, the unconfigured pattern and "no beacon" together by that margin.
+//! Without a list every admissible identifier can be named.
 
 use beacon_core::Id;
+
+use crate::Error;
 
 /// The paper's recognition: the first of `ids` that the most recent bits end with, in any
 /// rotation. `recent` holds the bits as `0`/`1` bytes, oldest first; an identifier of length
@@ -28,212 +47,639 @@ pub fn exact_match(recent: &[u8], ids: &[Id]) -> Option<usize> {
     })
 }
 
-/// Pseudo-count of errors added to the best hypothesis when estimating the channel's error
-/// rate, so that a short clean track does not claim a vanishing error rate.
-const ERROR_PRIOR: f64 = 0.1;
-
 /// Likelihood identification parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IdParams {
-    /// Largest tolerated fraction of bit errors against the best id (0.1 = 10 %).
-    pub tolerance: f64,
-    /// Smallest posterior probability for an identification.
+    /// Smallest posterior probability for naming an identifier (and for calling a track
+    /// unconfigured). Calibrated: among namings at confidence `c`, at most `1 - c` are wrong
+    /// when the channel behaves as modelled (see the module documentation).
     pub min_confidence: f64,
-    /// Smallest number of decoded bits before any decision.
-    pub min_bits: usize,
-    /// Below `consistency_bits` bits, the samples of each bit must also agree in sign this
-    /// well (see [`IdScorer::push_consistency`]): 16 random bits match one of three ids with
-    /// at most one error in 1 % of glint tracks, but such tracks do not hold one sign per bit.
-    pub min_consistency: f64,
-    /// Factor by which the evidence of earlier bits fades with each new bit (0.98: about the
-    /// last 50 bits count), so that the noisy bits of a track that started far away do not
-    /// keep it unidentified once the beacon is near and clear.
+    /// Largest fraction of (weighted) bit disagreements with a named identifier: a user limit
+    /// on top of the posterior (0.1 = 10 %).
+    pub tolerance: f64,
+    /// Factor by which the evidence of earlier bits fades with each new bit slot once the
+    /// track has shown `1 / (1 - memory)` weighted bits (0.98: the last 50 bits, 3.5 s at
+    /// 70 ms a bit), so that the noisy bits of a track that started far away do not keep it
+    /// unidentified once the beacon is near and clear. Fading only removes evidence, so it
+    /// makes the posterior more cautious, never more confident.
     pub memory: f64,
-    /// Bits from which the likelihood alone decides (32 random bits match one of three ids
-    /// with at most three errors in 0.005 % of tracks).
-    pub consistency_bits: usize,
+    /// Identifier length when no identifiers are listed (every admissible identifier of this
+    /// length may then be named).
+    pub bits: u8,
 }
 
 impl Default for IdParams {
     fn default() -> Self {
         IdParams {
-            tolerance: 0.1,
             min_confidence: 0.999,
-            min_bits: 16,
-            min_consistency: 0.7,
-            consistency_bits: 32,
+            tolerance: 0.1,
             memory: 0.98,
+            bits: beacon_core::DEFAULT_BITS,
         }
     }
 }
 
-/// The current identification of a track.
+/// What a rotation class of words is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PatternKind {
+    /// An aperiodic word: an admissible beacon identifier.
+    Beacon,
+    /// The alternating pattern of a beacon without an identifier.
+    Unconfigured,
+    /// Another periodic word (constant, `001001...`): no beacon shows it.
+    Periodic,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Class {
+    /// Least rotation.
+    canonical: u16,
+    kind: PatternKind,
+    /// Index in the listed identifiers.
+    listed: Option<u16>,
+    /// Number of distinct rotations (the period).
+    words: u8,
+}
+
+/// Nodes of the quadrature over the channel error rate (odd: composite Simpson).
+const QUAD_NODES: usize = 49;
+/// Smallest error rate the prior considers: one wrong bit in about 20 hours of one beacon at
+/// 14 bits a second, far below what any track can show. The prior is log-uniform between it
+/// and 1/2, so the confidence depends on it only logarithmically.
+const P_MIN: f64 = 1e-6;
+/// Classes kept while scanning the words (by their best word), of which the posterior is
+/// computed exactly. The others' best words are further from the bits, so each holds less
+/// mass than any kept one.
+const TOP_CLASSES: usize = 3;
+
+/// One beacon identifier that the evidence supports, with its posterior.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Candidate {
+    /// The identifier: as listed, or its least rotation when it is not listed.
+    pub id: Id,
+    /// Its index in the listed identifiers.
+    pub listed: Option<usize>,
+    /// Posterior probability of its class.
+    pub confidence: f64,
+    /// Weighted bit disagreements with its best rotation, per weighted bit.
+    pub error_rate: f64,
+}
+
+/// The posterior of one track's evidence.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Decision {
-    /// Index of the best id in the known list.
-    pub id: usize,
-    /// Its best rotation: slot `k` carries bit `(k + rotation) mod len` of the id.
-    pub rotation: usize,
-    /// Posterior probability of that id.
-    pub confidence: f64,
-    /// Weighted bit disagreements with it.
-    pub errors: f64,
-    /// Bits scored.
-    pub bits: usize,
-    /// Whether the decision passes the confidence and tolerance tests.
-    pub identified: bool,
+    /// The most probable beacon identifier, listed or not.
+    pub best: Option<Candidate>,
+    /// The most probable identifier that is not listed (`None` without a list).
+    pub best_unlisted: Option<Candidate>,
+    /// The identifier named: `best` when it is admissible (listed, or no list given), its
+    /// posterior reaches `min_confidence` and its error rate is within `tolerance`.
+    pub named: Option<Candidate>,
+    /// Posterior probability of the unconfigured pattern.
+    pub unconfigured: f64,
+    /// Whether that posterior reaches `min_confidence`.
+    pub is_unconfigured: bool,
+    /// Weighted bits the decision rests on (after fading).
+    pub bits: f64,
 }
 
-/// Accumulated per-(id, rotation) disagreements of one track.
+/// Quadrature over the channel error rate `p` under its prior, log-uniform on
+/// `[P_MIN, 1/2]`: `E[f(p)] ≈ Σ w_i f(p_i)`, composite Simpson in `ln p` (where the prior is
+/// flat and the integrands `p^e (1 - p)^(n - e)` are smooth).
 #[derive(Debug, Clone)]
-pub struct IdScorer {
-    params: IdParams,
-    /// `(id index, rotation)` per hypothesis.
-    hyps: Vec<(usize, usize)>,
-    /// Word of each hypothesis, first bit most significant, and its length.
-    expected: Vec<(u16, u8)>,
-    errors: Vec<f64>,
-    weight: f64,
-    /// Sum of the weights without fading: how much evidence the track has shown in all.
-    seen: f64,
-    bits: usize,
-    agree: f64,
-    total: f64,
+struct Quadrature {
+    ln_p: [f64; QUAD_NODES],
+    ln_q: [f64; QUAD_NODES],
+    ln_w: [f64; QUAD_NODES],
 }
 
-impl IdScorer {
-    /// A scorer over `ids`.
-    pub fn new(ids: &[Id], params: IdParams) -> IdScorer {
-        let mut hyps = Vec::new();
-        let mut expected = Vec::new();
-        for (i, id) in ids.iter().enumerate() {
-            for r in 0..id.len() as usize {
-                hyps.push((i, r));
-                expected.push((id.rotate(r).word(), id.len()));
-            }
+impl Quadrature {
+    fn new() -> Quadrature {
+        let (a, b) = (P_MIN.ln(), 0.5f64.ln());
+        let h = (b - a) / (QUAD_NODES - 1) as f64;
+        let mut q = Quadrature {
+            ln_p: [0.0; QUAD_NODES],
+            ln_q: [0.0; QUAD_NODES],
+            ln_w: [0.0; QUAD_NODES],
+        };
+        for i in 0..QUAD_NODES {
+            let lp = a + h * i as f64;
+            let simpson = if i == 0 || i == QUAD_NODES - 1 {
+                1.0
+            } else if i % 2 == 1 {
+                4.0
+            } else {
+                2.0
+            };
+            q.ln_p[i] = lp;
+            q.ln_q[i] = (-lp.exp()).ln_1p();
+            q.ln_w[i] = (simpson * h / 3.0 / (b - a)).ln();
         }
-        let errors = vec![0.0; hyps.len()];
-        IdScorer {
-            params,
-            hyps,
-            expected,
-            errors,
+        q
+    }
+
+    /// `ln E[p^e (1 - p)^(n - e)]` over the prior of `p`.
+    fn ln_likelihood(&self, e: f64, n: f64) -> f64 {
+        let c = n - e;
+        let mut terms = [0.0; QUAD_NODES];
+        let mut top = f64::NEG_INFINITY;
+        for (i, t) in terms.iter_mut().enumerate() {
+            *t = self.ln_w[i] + e * self.ln_p[i] + c * self.ln_q[i];
+            top = top.max(*t);
+        }
+        // Terms more than e^-40 below the largest change nothing.
+        let floor = top - 40.0;
+        let sum: f64 = terms
+            .iter()
+            .filter(|&&t| t > floor)
+            .map(|t| (t - top).exp())
+            .sum();
+        top + sum.ln()
+    }
+}
+
+fn ln_add(a: f64, b: f64) -> f64 {
+    if a == f64::NEG_INFINITY {
+        return b;
+    }
+    if b == f64::NEG_INFINITY {
+        return a;
+    }
+    let (hi, lo) = if a > b { (a, b) } else { (b, a) };
+    hi + (lo - hi).exp().ln_1p()
+}
+
+fn rotl(word: u16, len: u8, k: u8) -> u16 {
+    let mask = if len >= 16 {
+        u16::MAX
+    } else {
+        (1u16 << len) - 1
+    };
+    let k = k % len;
+    if k == 0 {
+        word
+    } else {
+        ((word << k) | (word >> (len - k))) & mask
+    }
+}
+
+/// Per-phase evidence of one track: the sufficient statistic of every word hypothesis.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evidence {
+    len: u8,
+    memory: f64,
+    /// `acc[b][j]`: weighted bit slots at phase `j = index mod len` that showed bit `b`.
+    acc: [[f64; 16]; 2],
+    /// The same per phase `index mod 2` (the unconfigured pattern).
+    alt: [[f64; 2]; 2],
+    weight: f64,
+    seen: f64,
+}
+
+impl Evidence {
+    /// Empty evidence for identifiers of `len` bits, fading by `memory` each bit slot.
+    pub fn new(len: u8, memory: f64) -> Evidence {
+        Evidence {
+            len: len.clamp(2, 16),
+            memory,
+            acc: [[0.0; 16]; 2],
+            alt: [[0.0; 2]; 2],
             weight: 0.0,
             seen: 0.0,
-            bits: 0,
-            agree: 0.0,
-            total: 0.0,
         }
     }
 
     /// Forgets every bit.
     pub fn reset(&mut self) {
-        self.errors.iter_mut().for_each(|e| *e = 0.0);
-        self.weight = 0.0;
-        self.seen = 0.0;
-        self.bits = 0;
-        self.agree = 0.0;
-        self.total = 0.0;
+        *self = Evidence::new(self.len, self.memory);
     }
 
-    /// Adds one bit's sign agreement: `|sum of its samples|` and `sum of |samples|`. Their
-    /// ratio over all bits is 1 for a clean beacon and about `1/sqrt(n)` for noise.
-    pub fn push_consistency(&mut self, agree: f64, total: f64) {
-        let m = self.params.memory;
-        self.agree = self.agree * m + agree.abs();
-        self.total = self.total * m + total.abs();
-    }
-
-    /// Sign agreement of the samples within bits so far (1 when never measured).
-    pub fn consistency(&self) -> f64 {
-        if self.total > 0.0 {
-            self.agree / self.total
-        } else {
-            1.0
-        }
-    }
-
-    /// Adds the bit of slot `index` with soft value `soft` and weight `w` in `[0, 1]`
-    /// (0 for an erased slot).
-    pub fn push(&mut self, index: i64, soft: f64, w: f64) {
-        if w <= 0.0 || soft == 0.0 {
+    /// Adds the bit of slot `index` (slot indices count bit periods from any fixed origin)
+    /// with weight `w` in `[0, 1]`; a weight of 0 (an erased slot) adds nothing.
+    pub fn push(&mut self, index: i64, bit: bool, w: f64) {
+        if w.is_nan() || w <= 0.0 {
             return;
         }
-        let bit = soft > 0.0;
-        let m = self.params.memory;
-        for (e, &(word, len)) in self.errors.iter_mut().zip(&self.expected) {
-            *e *= m;
-            let k = index.rem_euclid(i64::from(len)) as u8;
-            if ((word >> (len - 1 - k)) & 1 == 1) != bit {
-                *e += w;
-            }
+        let w = w.min(1.0);
+        // Fading keeps about the last 1 / (1 - memory) bits; until that much evidence has
+        // come in, nothing fades (a young track's first bits are all it has).
+        let window = 1.0 / (1.0 - self.memory).max(1e-9);
+        let m = if self.weight + w > window {
+            self.memory
+        } else {
+            1.0
+        };
+        for row in &mut self.acc {
+            row.iter_mut().for_each(|a| *a *= m);
         }
-        self.weight = self.weight * m + w;
+        for row in &mut self.alt {
+            row.iter_mut().for_each(|a| *a *= m);
+        }
+        self.weight *= m;
+        let b = usize::from(bit);
+        self.acc[b][index.rem_euclid(i64::from(self.len)) as usize] += w;
+        self.alt[b][index.rem_euclid(2) as usize] += w;
+        self.weight += w;
         self.seen += w;
-        self.bits += 1;
     }
 
-    /// The best hypothesis and its posterior, or `None` with no known ids or no bits.
-    pub fn decision(&self) -> Option<Decision> {
-        if self.hyps.is_empty() || self.bits == 0 {
+    /// Weighted bits after fading.
+    pub fn weight(&self) -> f64 {
+        self.weight
+    }
+
+    /// Weighted bits without fading (all the evidence the track has shown).
+    pub fn seen(&self) -> f64 {
+        self.seen
+    }
+
+    /// Whether every phase has been seen. Until then the bit of an unseen phase is unknown,
+    /// and flipping it gives another class of equal likelihood: no class can reach 1/2.
+    pub fn complete(&self) -> bool {
+        (0..self.len as usize).all(|j| self.acc[0][j] + self.acc[1][j] > 0.0)
+    }
+}
+
+/// The open-set identification model of one decoder: hypothesis tables shared by all tracks.
+#[derive(Debug, Clone)]
+pub struct IdModel {
+    params: IdParams,
+    len: u8,
+    lo_bits: u8,
+    class_of: Vec<u16>,
+    classes: Vec<Class>,
+    /// The words of class `c` are `class_words[class_start[c]..class_start[c + 1]]`.
+    class_words: Vec<u16>,
+    class_start: Vec<u32>,
+    listed: Vec<Id>,
+    ln_word_prior: f64,
+    ln_noise_prior: f64,
+    quad: Quadrature,
+}
+
+/// Posterior masses of one evaluation, before they become a [`Decision`].
+struct Scan {
+    lo: [f64; 256],
+    hi: [f64; 256],
+    top: [(f64, u16); TOP_CLASSES],
+    unlisted: Option<(f64, u16)>,
+    ln_z: f64,
+    ln_unconf: f64,
+    n: f64,
+}
+
+impl IdModel {
+    /// The model for the listed identifiers `ids` (empty: every admissible identifier of
+    /// `params.bits` bits may be named). Listed identifiers must share one length.
+    pub fn new(ids: &[Id], params: IdParams) -> Result<IdModel, Error> {
+        let len = ids.first().map_or(params.bits, Id::len);
+        if let Some(other) = ids.iter().find(|i| i.len() != len) {
+            return Err(Error::Config {
+                reason: format!(
+                    "likelihood identification needs identifiers of one length: {} has {} bits, {} has {}",
+                    ids[0], len, other, other.len()
+                ),
+            });
+        }
+        if !(2..=16).contains(&len) {
+            return Err(Error::Config {
+                reason: format!("identifier length {len} is outside 2..=16"),
+            });
+        }
+        if !(params.min_confidence > 0.0 && params.min_confidence < 1.0) {
+            return Err(Error::Config {
+                reason: format!(
+                    "minimum confidence {} is outside (0, 1)",
+                    params.min_confidence
+                ),
+            });
+        }
+        if !(params.memory > 0.0 && params.memory <= 1.0) {
+            return Err(Error::Config {
+                reason: format!("evidence memory {} is outside (0, 1]", params.memory),
+            });
+        }
+        let words = 1usize << len;
+        let mut class_of = vec![u16::MAX; words];
+        let mut classes = Vec::new();
+        for w in 0..words as u16 {
+            if class_of[w as usize] != u16::MAX {
+                continue;
+            }
+            let period = (1..len).find(|&k| rotl(w, len, k) == w).unwrap_or(len);
+            let kind = if period == len {
+                PatternKind::Beacon
+            } else if period == 2 {
+                // 1010... or 0101...: the unconfigured pattern in either phase.
+                PatternKind::Unconfigured
+            } else {
+                PatternKind::Periodic
+            };
+            let listed = if kind == PatternKind::Beacon {
+                ids.iter()
+                    .position(|id| id.canonical().word() == w)
+                    .map(|i| i as u16)
+            } else {
+                None
+            };
+            let c = classes.len() as u16;
+            for k in 0..period {
+                class_of[rotl(w, len, k) as usize] = c;
+            }
+            classes.push(Class {
+                canonical: w,
+                kind,
+                listed,
+                words: period,
+            });
+        }
+        let mut class_words = Vec::with_capacity(words);
+        let mut class_start = Vec::with_capacity(classes.len() + 1);
+        for cl in &classes {
+            class_start.push(class_words.len() as u32);
+            class_words.extend((0..cl.words).map(|k| rotl(cl.canonical, len, k)));
+        }
+        class_start.push(class_words.len() as u32);
+        // Words with a prior each: all 2^L, plus the period-2 pattern's two when L is odd
+        // (then no L-bit word alternates).
+        let prior_words = words as f64 + if len % 2 == 1 { 2.0 } else { 0.0 };
+        Ok(IdModel {
+            params,
+            len,
+            lo_bits: len / 2,
+            class_of,
+            classes,
+            class_words,
+            class_start,
+            listed: ids.to_vec(),
+            ln_word_prior: 0.5f64.ln() - prior_words.ln(),
+            ln_noise_prior: 0.5f64.ln(),
+            quad: Quadrature::new(),
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &IdParams {
+        &self.params
+    }
+
+    /// Identifier length.
+    pub fn len(&self) -> u8 {
+        self.len
+    }
+
+    /// Whether no beacon class exists (never: every length has aperiodic words).
+    pub fn is_empty(&self) -> bool {
+        self.classes.is_empty()
+    }
+
+    /// The listed identifiers (empty: open set).
+    pub fn listed(&self) -> &[Id] {
+        &self.listed
+    }
+
+    /// Number of admissible identifiers (aperiodic rotation classes), listed or not.
+    pub fn admissible(&self) -> usize {
+        self.classes
+            .iter()
+            .filter(|c| c.kind == PatternKind::Beacon)
+            .count()
+    }
+
+    /// Empty evidence for this model.
+    pub fn evidence(&self) -> Evidence {
+        Evidence::new(self.len, self.params.memory)
+    }
+
+    fn errors(&self, s: &Scan, w: u16) -> f64 {
+        let m = (1u16 << self.lo_bits) - 1;
+        // Both halves have at most 8 bits (len <= 16).
+        s.lo[usize::from((w & m) as u8)] + s.hi[usize::from((w >> self.lo_bits) as u8)]
+    }
+
+    fn words_of(&self, c: u16) -> &[u16] {
+        let c = c as usize;
+        &self.class_words[self.class_start[c] as usize..self.class_start[c + 1] as usize]
+    }
+
+    /// `ln` of the posterior mass (unnormalised) of class `c`, and its best word's errors.
+    fn class_mass(&self, s: &Scan, c: u16) -> (f64, f64) {
+        let mut mass = f64::NEG_INFINITY;
+        let mut emin = f64::INFINITY;
+        for &w in self.words_of(c) {
+            let e = self.errors(s, w);
+            emin = emin.min(e);
+            mass = ln_add(mass, self.quad.ln_likelihood(e, s.n));
+        }
+        (self.ln_word_prior + mass, emin)
+    }
+
+    fn scan(&self, ev: &Evidence) -> Scan {
+        let len = self.len;
+        let (h, rest) = (self.lo_bits, len - self.lo_bits);
+        let mut s = Scan {
+            lo: [0.0; 256],
+            hi: [0.0; 256],
+            top: [(f64::INFINITY, u16::MAX); TOP_CLASSES],
+            unlisted: None,
+            ln_z: 0.0,
+            ln_unconf: 0.0,
+            n: ev.weight,
+        };
+        // Word bit i (least significant first) is shown at phase len - 1 - i: a word with bit
+        // b there disagrees with the slots that showed !b.
+        let err = |bit: u16, phase: usize| ev.acc[usize::from(bit == 0)][phase];
+        for x in 0..1u16 << h {
+            s.lo[x as usize] = (0..h)
+                .map(|i| err((x >> i) & 1, (len - 1 - i) as usize))
+                .sum();
+        }
+        for y in 0..1u16 << rest {
+            s.hi[y as usize] = (0..rest)
+                .map(|i| err((y >> i) & 1, (len - 1 - h - i) as usize))
+                .sum();
+        }
+        let listed = !self.listed.is_empty();
+        for (c, cl) in self.classes.iter().enumerate() {
+            if cl.kind == PatternKind::Unconfigured {
+                continue;
+            }
+            let c = c as u16;
+            let mut e = f64::INFINITY;
+            for &w in self.words_of(c) {
+                let x = self.errors(&s, w);
+                if x < e {
+                    e = x;
+                }
+            }
+            if e < s.top[TOP_CLASSES - 1].0 {
+                s.top[TOP_CLASSES - 1] = (e, c);
+                s.top.sort_by(|a, b| a.0.total_cmp(&b.0));
+            }
+            if listed
+                && cl.kind == PatternKind::Beacon
+                && cl.listed.is_none()
+                && s.unlisted.is_none_or(|u| e < u.0)
+            {
+                s.unlisted = Some((e, c));
+            }
+        }
+        // All 2^L words at once: the sum over words of a product over phases is the product
+        // over phases of the sum over that phase's bit, for each error rate on the grid.
+        let q = &self.quad;
+        let mut total = f64::NEG_INFINITY;
+        for i in 0..QUAD_NODES {
+            let (lp, lq) = (q.ln_p[i], q.ln_q[i]);
+            let mut t = q.ln_w[i];
+            // Each factor is in [1, 2]: their product (at most 2^16) needs no logarithm.
+            let mut factors = 1.0;
+            for j in 0..len as usize {
+                // p^a1 q^a0 + p^a0 q^a1 = (pq)^lo q^d (1 + (p/q)^d), d = |a0 - a1|, p < q.
+                let (a0, a1) = (ev.acc[0][j], ev.acc[1][j]);
+                let (lo, d) = (a0.min(a1), (a0 - a1).abs());
+                t += lo * (lp + lq) + d * lq;
+                factors *= 1.0 + (d * (lp - lq)).exp();
+            }
+            total = ln_add(total, t + factors.ln());
+        }
+        // The unconfigured pattern: bit 1 at even slots (or, other phase, at odd ones).
+        let e_even = ev.alt[0][0] + ev.alt[1][1];
+        let e_odd = ev.alt[1][0] + ev.alt[0][1];
+        s.ln_unconf =
+            self.ln_word_prior + ln_add(q.ln_likelihood(e_even, s.n), q.ln_likelihood(e_odd, s.n));
+        let words = self.ln_word_prior + total;
+        let pattern = if len % 2 == 1 {
+            ln_add(words, s.ln_unconf)
+        } else {
+            words
+        };
+        let noise = self.ln_noise_prior + s.n * 0.5f64.ln();
+        s.ln_z = ln_add(pattern, noise);
+        s
+    }
+
+    fn candidate(&self, s: &Scan, c: u16) -> Option<Candidate> {
+        let cl = self.classes[c as usize];
+        if cl.kind != PatternKind::Beacon {
             return None;
         }
-        let (best, &emin) = self
-            .errors
-            .iter()
-            .enumerate()
-            .min_by(|a, b| a.1.total_cmp(b.1))?;
-        // Error rate of the channel, from the best hypothesis, kept away from 0 and 1/2.
-        let p = ((emin + ERROR_PRIOR) / (self.weight + 1.0)).clamp(0.002, 0.45);
-        let lambda = ((1.0 - p) / p).ln();
-        let (id, rotation) = self.hyps[best];
-        // Posterior per id: the hypotheses are grouped by id, so sum each run of rotations.
-        let (mut total, mut mine, mut run, mut run_id) = (0.0, 0.0, 0.0, usize::MAX);
-        for (h, e) in self.hyps.iter().zip(&self.errors) {
-            if h.0 != run_id {
-                run = 0.0;
-                run_id = h.0;
+        let (mass, emin) = self.class_mass(s, c);
+        let listed = cl.listed.map(usize::from);
+        let id = match listed {
+            Some(i) => self.listed[i],
+            None => Id::new(cl.canonical, self.len).ok()?,
+        };
+        Some(Candidate {
+            id,
+            listed,
+            confidence: (mass - s.ln_z).exp().min(1.0),
+            error_rate: if s.n > 0.0 { emin / s.n } else { 0.0 },
+        })
+    }
+
+    /// The posterior of `ev`, or `None` while some phase has never been seen (no class can
+    /// then reach a posterior of 1/2).
+    pub fn decide(&self, ev: &Evidence) -> Option<Decision> {
+        if ev.len != self.len || !ev.complete() {
+            return None;
+        }
+        let s = self.scan(ev);
+        let mut best: Option<Candidate> = None;
+        for &(e, c) in &s.top {
+            if c == u16::MAX || !e.is_finite() {
+                continue;
             }
-            let l = (-(e - emin) * lambda).exp();
-            run += l;
-            total += l;
-            if h.0 == id {
-                mine = run;
+            let Some(cand) = self.candidate(&s, c) else {
+                continue;
+            };
+            if best.is_none_or(|b| cand.confidence > b.confidence) {
+                best = Some(cand);
             }
         }
-        let confidence = mine / total;
-        let rate = emin / self.weight.max(1e-9);
-        // Bits count by their weight: a few strong bits among many faint ones are few bits.
-        let identified = self.seen >= self.params.min_bits as f64
-            && confidence >= self.params.min_confidence
-            && rate <= self.params.tolerance
-            && (self.seen >= self.params.consistency_bits as f64
-                || self.consistency() >= self.params.min_consistency);
+        let best_unlisted = s.unlisted.and_then(|(_, c)| self.candidate(&s, c));
+        let p = &self.params;
+        let named = best.filter(|b| {
+            (self.listed.is_empty() || b.listed.is_some())
+                && b.confidence >= p.min_confidence
+                && b.error_rate <= p.tolerance
+        });
+        let unconfigured = (s.ln_unconf - s.ln_z).exp().min(1.0);
         Some(Decision {
-            id,
-            rotation,
-            confidence,
-            errors: emin,
-            bits: self.bits,
-            identified,
+            best,
+            best_unlisted,
+            named,
+            unconfigured,
+            is_unconfigured: unconfigured >= p.min_confidence,
+            bits: s.n,
         })
+    }
+
+    /// Natural-log likelihood ratio of identifier `id` (any rotation) against the best
+    /// alternative explanation of `ev`: another identifier (listed or not), another
+    /// pattern, the unconfigured pattern, or random bits. Each hypothesis's likelihood is its
+    /// average over its rotations (a beacon is equally likely in any phase), without the
+    /// decoder's own prior, so a caller with its own prior odds `o` (a localizer that
+    /// predicts which beacon it should see) gets posterior odds of at most `o * exp(value)`
+    /// against that alternative. `None` when `id` has another length or some phase has never
+    /// been seen.
+    pub fn evidence_for(&self, ev: &Evidence, id: &Id) -> Option<f64> {
+        if id.len() != self.len || ev.len != self.len || !ev.complete() {
+            return None;
+        }
+        let s = self.scan(ev);
+        let target = self.class_of[id.word() as usize];
+        let ln_lik = |c: u16| {
+            let (mass, _) = self.class_mass(&s, c);
+            mass - self.ln_word_prior - f64::from(self.classes[c as usize].words).ln()
+        };
+        let mine = ln_lik(target);
+        let mut alt = s.n * 0.5f64.ln();
+        alt = alt.max(s.ln_unconf - self.ln_word_prior - 2f64.ln());
+        for &(e, c) in &s.top {
+            if c != u16::MAX && c != target && e.is_finite() {
+                alt = alt.max(ln_lik(c));
+            }
+        }
+        Some(mine - alt)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use beacon_sim::rng::SplitMix;
 
-    fn ids() -> Vec<Id> {
+    fn paper_ids() -> Vec<Id> {
         beacon_core::PAPER_IDS
             .iter()
             .map(|s| Id::parse(s).unwrap())
             .collect()
     }
 
+    fn id(s: &str) -> Id {
+        Id::parse(s).unwrap()
+    }
+
+    /// Feeds `n` clean bits of `word` (as shown from bit `start` on) and returns the decision
+    /// after each bit.
+    fn feed(
+        model: &IdModel,
+        ev: &mut Evidence,
+        word: &Id,
+        start: usize,
+        n: usize,
+    ) -> Vec<Option<Decision>> {
+        (0..n)
+            .map(|k| {
+                ev.push(k as i64, word.bit(start + k), 1.0);
+                model.decide(ev)
+            })
+            .collect()
+    }
+
     #[test]
     fn exact_match_finds_rotations() {
-        let ids = ids();
+        let ids = paper_ids();
         assert_eq!(exact_match(b"100110010000", &ids), Some(0));
         assert_eq!(exact_match(b"010100100110", &ids), Some(1));
         assert_eq!(exact_match(b"111111111111", &ids), None);
@@ -247,57 +693,235 @@ mod tests {
     }
 
     #[test]
-    fn tells_apart_ids_one_bit_apart_after_two_loops() {
-        let ids = ids();
-        let b1 = ids[0];
-        let mut s = IdScorer::new(&ids, IdParams::default());
-        // 24 bits of B1 from rotation 5, one of them wrong.
-        for k in 0..24i64 {
-            let mut bit = b1.bit(k as usize + 5);
-            if k == 7 {
-                bit = !bit;
+    fn quadrature_integrates_the_error_rate_prior() {
+        let q = Quadrature::new();
+        let span = (0.5 / P_MIN).ln();
+        // The prior integrates to 1.
+        assert!(q.ln_likelihood(0.0, 0.0).abs() < 1e-9);
+        // E[p] = (1/2 - P_MIN) / ln(0.5 / P_MIN).
+        let exact = ((0.5 - P_MIN) / span).ln();
+        assert!((q.ln_likelihood(1.0, 1.0) - exact).abs() < 1e-3);
+        // E[p^e (1-p)^(n-e)] against a fine midpoint rule in ln p.
+        // Tight where decisions are made (few errors), loose for a channel near 1/2, where no
+        // identifier can be named anyway.
+        for (e, n, tol) in [
+            (0.0, 12.0, 2e-3),
+            (0.0, 50.0, 2e-3),
+            (2.0, 24.0, 2e-3),
+            (0.3, 7.5, 2e-3),
+            (5.0, 50.0, 1e-2),
+            (20.0, 50.0, 0.1),
+        ] {
+            let steps = 200_000;
+            let mut sum = 0.0;
+            for i in 0..steps {
+                let u = P_MIN.ln() + span * (i as f64 + 0.5) / steps as f64;
+                let p = u.exp();
+                sum += (e * u + (n - e) * (1.0 - p).ln()).exp();
             }
-            s.push(k, if bit { 0.5 } else { -0.5 }, 1.0);
-            if k == 11 {
-                // After one loop with an error, the one-bit neighbour B2 is still plausible.
-                let d = s.decision().unwrap();
-                assert!(!d.identified, "{d:?}");
-            }
+            let exact = (sum / steps as f64).ln();
+            let got = q.ln_likelihood(e, n);
+            assert!((got - exact).abs() < tol, "e {e} n {n}: {got} vs {exact}");
         }
-        let d = s.decision().unwrap();
-        assert_eq!((d.id, d.rotation), (0, 5));
-        // The one error, faded by the 16 bits that came after it.
-        assert!((d.errors - 0.98f64.powi(16)).abs() < 1e-9, "{d:?}");
-        // One loop against the neighbour id B2 is not enough evidence with an error in it.
-        let mut s2 = s.clone();
-        for k in 24..60i64 {
-            let bit = b1.bit(k as usize + 5);
-            s2.push(k, if bit { 0.5 } else { -0.5 }, 1.0);
-        }
-        let d2 = s2.decision().unwrap();
-        assert!(
-            d2.identified && d2.id == 0 && d2.confidence > 0.999,
-            "{d2:?}"
-        );
     }
 
     #[test]
-    fn random_bits_stay_unknown() {
-        let ids = ids();
-        let mut s = IdScorer::new(&ids, IdParams::default());
-        let mut x = 99u32;
-        for k in 0..120i64 {
-            x ^= x << 13;
-            x ^= x >> 17;
-            x ^= x << 5;
-            s.push(k, if x & 1 == 1 { 0.5 } else { -0.5 }, 1.0);
+    fn twelve_bits_have_335_admissible_identifiers() {
+        let m = IdModel::new(&[], IdParams::default()).unwrap();
+        assert_eq!(m.admissible(), 335);
+        assert_eq!(m.len(), 12);
+        let five =
+            IdModel::new(&[Id::parse_len("00101", 5).unwrap()], IdParams::default()).unwrap();
+        assert_eq!(five.admissible(), 6);
+        assert!(IdModel::new(&[id("0001"), id("000100110010")], IdParams::default()).is_err());
+    }
+
+    #[test]
+    fn a_listed_beacon_is_named_after_about_two_loops() {
+        let ids = paper_ids();
+        let m = IdModel::new(&ids, IdParams::default()).unwrap();
+        let mut ev = m.evidence();
+        let d = feed(&m, &mut ev, &ids[0], 5, 48);
+        // Not before a full loop, not named after one loop (its one-bit neighbours fit as well
+        // as it does but for one bit each).
+        assert!(d[10].is_none());
+        assert!(d[11].unwrap().named.is_none(), "{:?}", d[11]);
+        let first = d
+            .iter()
+            .position(|x| x.is_some_and(|x| x.named.is_some()))
+            .unwrap();
+        assert!((20..=36).contains(&first), "named after {} bits", first + 1);
+        let last = d[47].unwrap();
+        let named = last.named.unwrap();
+        assert_eq!(named.id, ids[0]);
+        assert_eq!(named.listed, Some(0));
+        assert!(named.confidence > 0.9999, "{last:?}");
+    }
+
+    /// Issue 12, failure 1: an unlisted beacon one bit away from a listed one, decoded without
+    /// a single error, is not named as the listed one.
+    #[test]
+    fn an_unlisted_neighbour_of_a_listed_beacon_is_not_named() {
+        let ids = paper_ids();
+        let m = IdModel::new(&ids, IdParams::default()).unwrap();
+        let unlisted = id("000100110011");
+        assert_eq!(unlisted.cyclic_distance(&ids[0]), 1);
+        let mut ev = m.evidence();
+        for d in feed(&m, &mut ev, &unlisted, 3, 120).into_iter().flatten() {
+            assert!(d.named.is_none(), "{d:?}");
         }
-        assert!(!s.decision().unwrap().identified);
-        // A constant track (a glint) is unknown too.
-        let mut c = IdScorer::new(&ids, IdParams::default());
-        for k in 0..120i64 {
-            c.push(k, 0.5, 1.0);
+        let d = m.decide(&ev).unwrap();
+        let b = d.best_unlisted.unwrap();
+        assert!(b.id.same_beacon(&unlisted), "{d:?}");
+        assert!(b.confidence > 0.9999, "{d:?}");
+        // The listed neighbour is far behind: its evidence against the unlisted one is strongly
+        // negative, the unlisted one's strongly positive.
+        assert!(m.evidence_for(&ev, &ids[0]).unwrap() < -10.0);
+        assert!(m.evidence_for(&ev, &unlisted).unwrap() > 10.0);
+        // Without a list it is named for what it is.
+        let open = IdModel::new(&[], IdParams::default()).unwrap();
+        let mut ev = open.evidence();
+        feed(&open, &mut ev, &unlisted, 3, 48);
+        let named = open.decide(&ev).unwrap().named.unwrap();
+        assert_eq!(named.id, unlisted.canonical());
+        assert_eq!(named.listed, None);
+    }
+
+    #[test]
+    fn the_unconfigured_pattern_is_reported_as_such() {
+        let m = IdModel::new(&paper_ids(), IdParams::default()).unwrap();
+        let mut ev = m.evidence();
+        for k in 0..60i64 {
+            ev.push(k, beacon_core::unconfigured_bit(k as u64 + 1), 1.0);
         }
-        assert!(!c.decision().unwrap().identified);
+        let d = m.decide(&ev).unwrap();
+        assert!(d.is_unconfigured && d.unconfigured > 0.999, "{d:?}");
+        assert!(d.named.is_none());
+        // Odd identifier lengths have no alternating word: the pattern is a hypothesis of its
+        // own there.
+        let five =
+            IdModel::new(&[Id::parse_len("00101", 5).unwrap()], IdParams::default()).unwrap();
+        let mut ev = five.evidence();
+        for k in 0..60i64 {
+            ev.push(k, beacon_core::unconfigured_bit(k as u64), 1.0);
+        }
+        let d = five.decide(&ev).unwrap();
+        assert!(d.is_unconfigured && d.named.is_none(), "{d:?}");
+    }
+
+    #[test]
+    fn glints_and_noise_are_no_beacon() {
+        let m = IdModel::new(&[], IdParams::default()).unwrap();
+        // A steady glint: one orientation throughout. Its nearest identifiers (000000000001)
+        // miss one bit a loop, which the constant pattern explains better.
+        let mut ev = m.evidence();
+        for k in 0..120i64 {
+            ev.push(k, false, 1.0);
+            if let Some(d) = m.decide(&ev) {
+                assert!(d.named.is_none() && !d.is_unconfigured, "{k}: {d:?}");
+            }
+        }
+        // Random bits.
+        let mut rng = SplitMix::new(7, 1);
+        for _ in 0..20 {
+            let mut ev = m.evidence();
+            for k in 0..120i64 {
+                ev.push(k, rng.below(2) == 1, 1.0);
+                if let Some(d) = m.decide(&ev) {
+                    assert!(d.named.is_none() && !d.is_unconfigured, "{k}: {d:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn erased_and_weak_slots_carry_no_or_less_evidence() {
+        let m = IdModel::new(&paper_ids(), IdParams::default()).unwrap();
+        let mut ev = m.evidence();
+        ev.push(0, true, 0.0);
+        ev.push(1, true, f64::NAN);
+        assert_eq!(ev.weight(), 0.0);
+        ev.push(2, true, 0.25);
+        assert!((ev.weight() - 0.25).abs() < 1e-12);
+        assert!(!ev.complete());
+    }
+
+    /// The confidence means what it says: over Monte-Carlo bit streams with known error rates
+    /// (listed and unlisted beacons, one-bit neighbours of listed ones, random bits), among
+    /// decisions naming an identifier with confidence >= c, at most 1 - c are wrong.
+    #[test]
+    fn confidence_is_calibrated_on_streams_with_known_error_rates() {
+        let mut rng = SplitMix::new(12, 0x1d);
+        let all = IdModel::new(&[], IdParams::default()).unwrap();
+        let classes: Vec<Id> = all
+            .classes
+            .iter()
+            .filter(|c| c.kind == PatternKind::Beacon)
+            .filter_map(|c| Id::new(c.canonical, 12).ok())
+            .collect();
+        let thresholds = [0.5, 0.9, 0.99, 0.999];
+        let mut named = [0usize; 4];
+        let mut wrong = [0usize; 4];
+        let params = IdParams {
+            min_confidence: 0.5,
+            tolerance: 0.5,
+            ..IdParams::default()
+        };
+        for run in 0..1500 {
+            // Three listed identifiers, a fresh choice each run.
+            let listed: Vec<Id> = (0..3)
+                .map(|_| classes[rng.below(classes.len() as u64) as usize])
+                .collect();
+            let mut uniq = listed.clone();
+            uniq.dedup_by(|a, b| a.same_beacon(b));
+            let m = IdModel::new(&uniq, params).unwrap();
+            // What the track shows: a listed beacon, a one-bit neighbour of one, any beacon,
+            // or random bits.
+            let truth: Option<Id> = match run % 4 {
+                0 => Some(uniq[0]),
+                1 => {
+                    let w = uniq[0].word() ^ (1 << rng.below(12));
+                    Id::new(w, 12).ok()
+                }
+                2 => Some(classes[rng.below(classes.len() as u64) as usize]),
+                _ => None,
+            };
+            let p = [0.0, 0.02, 0.05, 0.1, 0.2][rng.below(5) as usize];
+            let start = rng.below(12) as usize;
+            let mut ev = m.evidence();
+            for k in 0..72usize {
+                let bit = match truth {
+                    Some(t) => t.bit(start + k) ^ (rng.unit() < p),
+                    None => rng.below(2) == 1,
+                };
+                ev.push(k as i64, bit, 1.0);
+                if (k + 1) % 6 != 0 {
+                    continue;
+                }
+                let Some(d) = m.decide(&ev) else { continue };
+                let Some(n) = d.named else { continue };
+                let right = truth.is_some_and(|t| t.same_beacon(&n.id));
+                for (i, &c) in thresholds.iter().enumerate() {
+                    if n.confidence >= c {
+                        named[i] += 1;
+                        wrong[i] += usize::from(!right);
+                    }
+                }
+            }
+        }
+        for (i, &c) in thresholds.iter().enumerate() {
+            let rate = wrong[i] as f64 / named[i].max(1) as f64;
+            eprintln!(
+                "confidence >= {c}: {} named, {} wrong ({rate:.5})",
+                named[i], wrong[i]
+            );
+            assert!(named[i] > 1000, "too few namings at {c}: {}", named[i]);
+            assert!(
+                rate <= 1.0 - c,
+                "confidence >= {c}: {} of {} wrong",
+                wrong[i],
+                named[i]
+            );
+        }
     }
 }

@@ -558,6 +558,7 @@ impl Decoder {
             detections: self.detections,
             tracks,
             ids: self.ids().iter().map(|i| i.to_string()).collect(),
+            decision_latency_ns: self.signal.decision_latency_ns(),
         }
     }
 }

@@ -15,9 +15,39 @@ pub struct Report {
     pub detections: u64,
     /// Tracks in creation order.
     pub tracks: Vec<TrackReport>,
-    /// Known identifiers used for matching (extra field).
+    /// Known identifiers used for matching (extra field; empty: every admissible
+    /// identifier could be named).
     #[serde(default)]
     pub ids: Vec<String>,
+    /// Longest time between the frame a bit is stamped with (`bit_t_ns`) and the last frame
+    /// it was decided from: 0, every bit is final when appended.
+    #[serde(default)]
+    pub decision_latency_ns: u64,
+}
+
+/// One recognition: when, what was named, and how sure.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct Recognition {
+    /// Frame time.
+    pub t_ns: u64,
+    /// The identifier named (as listed; its least rotation when no list was given).
+    pub beacon: String,
+    /// Posterior probability of that identification (1 for the paper's exact match).
+    pub confidence: f64,
+}
+
+/// An identifier that fits a track, with its evidence.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct Candidate {
+    /// The identifier (least rotation).
+    pub id: String,
+    /// Its posterior probability.
+    pub confidence: f64,
+    /// Weighted bit disagreements with its best rotation, per weighted bit.
+    pub error_rate: f64,
+    /// Natural-log likelihood ratio against the best alternative explanation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub log_evidence: Option<f64>,
 }
 
 /// One track of the report.
@@ -33,14 +63,31 @@ pub struct TrackReport {
     pub detections: u64,
     /// `[t_ns, x, y]` per matched frame.
     pub path: Vec<(u64, f64, f64)>,
-    /// Bits appended by the signal reconstruction, oldest first.
+    /// Bits appended by the live signal reconstruction, oldest first (causal: each final
+    /// when appended).
     pub bits: String,
     /// Frame time at which each bit was appended.
     pub bit_t_ns: Vec<u64>,
-    /// The known identifier the bits were matched to, or `None`.
+    /// The whole track re-cut afterwards under its final clock (clock recovery only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bits_offline: Option<String>,
+    /// Time at which each offline bit's slot was complete.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bit_t_ns_offline: Option<Vec<u64>>,
+    /// The identifier this track is identified as at its end, or `None`: set only when the
+    /// identification criterion is met, never as a best guess.
     pub beacon: Option<String>,
     /// Frame times at which a full identifier was recognised.
     pub recognitions_t_ns: Vec<u64>,
+    /// The recognitions with what was decided at each, oldest first.
+    #[serde(default)]
+    pub recognitions: Vec<Recognition>,
+    /// Whether the track shows the unconfigured pattern (a beacon with no identifier).
+    #[serde(default)]
+    pub unconfigured: bool,
+    /// For a track not identified: the unlisted identifier that fits best.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_unlisted: Option<Candidate>,
     /// Confidence of the identification in `[0, 1]` (extra field; 1 for an exact paper match).
     #[serde(default)]
     pub confidence: f64,

@@ -4,9 +4,17 @@
 //! The tracker hands each track's detections to its [`TrackSignal`] with
 //! [`TrackSignal::push`]; the signal turns them into bits (the paper's sliding-window
 //! Schmitt trigger, or per-beacon clock recovery and bit slots), scores the bits against the
-//! known identifiers (the paper's exact match, or the likelihood scorer) and records each
-//! recognition. Everything that the tracks of one decoder share (parameters, known
-//! identifiers) lives once in a [`SignalSetup`].
+//! identifiers (the paper's exact match, or the open-set posterior of [`IdModel`]) and records
+//! each recognition. Everything the tracks of one decoder share (parameters, the listed
+//! identifiers, the hypothesis tables) lives once in a [`SignalSetup`].
+//!
+//! Bits are causal: each bit is appended once, final, stamped with the time of the frame at
+//! which it was decided, from that frame and earlier ones only (the report's
+//! `decision_latency_ns` is therefore 0). A clock-recovery track that later settles on a
+//! better clock does not rewrite its bits; [`TrackSignal::finish`] re-cuts the whole track
+//! under the final clock into separate offline bits. The identification evidence, on the
+//! other hand, is re-mapped onto the new clock at each clock change, so that no evidence is
+//! lost.
 
 use std::sync::Arc;
 
@@ -14,8 +22,8 @@ use beacon_core::{Id, SchmittDecoder, SchmittParams};
 
 use crate::clock::{BitSlot, Clock, ClockBank, ClockParams, SlotCutter};
 use crate::detect::Detection;
-use crate::identify::{exact_match, IdParams, IdScorer};
-use crate::report::TrackReport;
+use crate::identify::{exact_match, Decision, Evidence, IdModel, IdParams};
+use crate::report::{Candidate as ReportCandidate, Recognition as ReportRecognition, TrackReport};
 use crate::Error;
 
 /// Signal-reconstruction and identification parameters of a decoder.
@@ -25,9 +33,11 @@ pub struct SignalParams {
     pub soft_bits: bool,
     /// Per-beacon bit clock recovery instead of the Schmitt trigger's repetitions.
     pub clock_recovery: bool,
-    /// No bits bridged over detection gaps.
+    /// No bits invented where the beacon was not seen: the Schmitt trigger restarts after a
+    /// gap of more than half a bit, and a clock slot without samples gives no bit (without
+    /// the guard it repeats the previous bit).
     pub track_end_guard: bool,
-    /// Likelihood identification instead of the exact match.
+    /// Open-set likelihood identification instead of the exact match.
     pub likelihood_id: bool,
     /// The Schmitt trigger (window, k1, k2) and the nominal bit period.
     pub schmitt: SchmittParams,
@@ -37,26 +47,41 @@ pub struct SignalParams {
     pub id: IdParams,
 }
 
-/// What the signals of one decoder's tracks share: the parameters, the known identifiers and
-/// a validated Schmitt decoder to copy. Built once, handed to every track as an [`Arc`].
+/// What the signals of one decoder's tracks share: the parameters, the listed identifiers,
+/// the identification model and a validated Schmitt decoder to copy. Built once, handed to
+/// every track as an [`Arc`].
 #[derive(Debug)]
 pub struct SignalSetup {
     params: SignalParams,
     ids: Vec<Id>,
     schmitt: SchmittDecoder,
+    model: Option<IdModel>,
 }
 
 impl SignalSetup {
-    /// Validates `params` for the known identifiers `ids`.
+    /// Validates `params` for the listed identifiers `ids`. With likelihood identification an
+    /// empty list means that every admissible identifier may be named; with the exact match
+    /// it means that nothing is.
     pub fn new(mut params: SignalParams, ids: &[Id]) -> Result<Arc<SignalSetup>, Error> {
         let schmitt = SchmittDecoder::new(params.schmitt).map_err(|e| Error::Config {
             reason: e.to_string(),
         })?;
         params.clock.nominal_period_ns = params.schmitt.bit_period_ns;
+        if !(params.clock.max_error >= 0.0 && params.clock.max_error < 0.5) {
+            return Err(Error::Config {
+                reason: format!("clock range {} is outside [0, 0.5)", params.clock.max_error),
+            });
+        }
+        let model = if params.likelihood_id {
+            Some(IdModel::new(ids, params.id)?)
+        } else {
+            None
+        };
         Ok(Arc::new(SignalSetup {
             params,
             ids: ids.to_vec(),
             schmitt,
+            model,
         }))
     }
 
@@ -65,9 +90,20 @@ impl SignalSetup {
         &self.params
     }
 
-    /// The known identifiers.
+    /// The listed identifiers.
     pub fn ids(&self) -> &[Id] {
         &self.ids
+    }
+
+    /// The identification model (likelihood identification).
+    pub fn model(&self) -> Option<&IdModel> {
+        self.model.as_ref()
+    }
+
+    /// The longest time between the frame a bit is stamped with and the last frame it was
+    /// decided from: 0, since every bit is final when appended.
+    pub fn decision_latency_ns(&self) -> u64 {
+        0
     }
 }
 
@@ -137,16 +173,21 @@ enum BitDecoder {
         bank: ClockBank,
         samples: Vec<(u64, f64)>,
         cutter: Option<SlotCutter>,
+        /// Completed slots under the current clock (the evidence is re-mapped from them).
         slots: Vec<BitSlot>,
+        /// End of the last slot that gave a bit, relative to the origin (ns).
+        emitted_until: f64,
     },
 }
 
-/// The leading known identifier of a track and its posterior: a score, not an
+/// The leading identifier of a track and its posterior: a best guess for displays, not an
 /// identification (see [`TrackSignal::identification`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Leader {
-    /// Index into the known identifiers.
-    pub id: usize,
+    /// The identifier (as listed, or its least rotation).
+    pub id: Id,
+    /// Its index in the listed identifiers.
+    pub listed: Option<usize>,
     /// Its posterior (1 for the paper's exact match).
     pub confidence: f64,
 }
@@ -154,10 +195,39 @@ pub struct Leader {
 /// What a track is identified as now.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Identification {
-    /// Index into the known identifiers, when the identification criterion is met.
-    pub id: Option<usize>,
-    /// Confidence of the leading identifier (also when it is not identified).
+    /// The identifier named, when the identification criterion is met.
+    pub id: Option<Id>,
+    /// Its index in the listed identifiers.
+    pub listed: Option<usize>,
+    /// Confidence of the identification (of the leading identifier when none is named).
     pub confidence: f64,
+}
+
+/// One recognition: a full identifier recognised on the track, and what was decided then.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Recognition {
+    /// Frame time.
+    pub t_ns: u64,
+    /// The identifier named (as listed, or its least rotation without a list).
+    pub id: Id,
+    /// Its index in the listed identifiers.
+    pub listed: Option<usize>,
+    /// Posterior probability of the identification (1 for the paper's exact match).
+    pub confidence: f64,
+}
+
+/// Something a [`TrackSignal::push`] decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SignalEvent {
+    /// An identifier was recognised.
+    Recognition(Recognition),
+    /// The track was first found to show the unconfigured pattern.
+    Unconfigured {
+        /// Frame time.
+        t_ns: u64,
+        /// Posterior probability of the unconfigured pattern.
+        confidence: f64,
+    },
 }
 
 const BUF_RESERVE: usize = 2048;
@@ -169,15 +239,20 @@ pub struct TrackSignal {
     estimates: Vec<f64>,
     bits: Vec<u8>,
     bit_t_ns: Vec<u64>,
-    recognitions: Vec<u64>,
-    recog_ids: Vec<usize>,
+    offline: Option<(Vec<u8>, Vec<u64>)>,
+    recognitions: Vec<Recognition>,
+    recog_times: Vec<u64>,
     since_recog: usize,
     last_t_ns: Option<u64>,
     decoder: BitDecoder,
-    scorer: Option<IdScorer>,
+    evidence: Option<Evidence>,
+    decision: Option<Decision>,
+    unconfigured_since: Option<u64>,
     scale: MeanMagnitude,
-    scored: usize,
+    /// Bits given to the evidence in Schmitt mode (their slot index).
+    schmitt_bits: i64,
     leader: Option<Leader>,
+    event: Option<SignalEvent>,
 }
 
 impl TrackSignal {
@@ -191,6 +266,7 @@ impl TrackSignal {
                     samples: Vec::with_capacity(BUF_RESERVE),
                     cutter: None,
                     slots: Vec::with_capacity(BUF_RESERVE / 4),
+                    emitted_until: f64::NEG_INFINITY,
                 },
                 MeanMagnitude::new(SLOT_SCALE_GAIN),
             )
@@ -207,16 +283,19 @@ impl TrackSignal {
             estimates: Vec::with_capacity(BUF_RESERVE),
             bits: Vec::with_capacity(BUF_RESERVE / 4),
             bit_t_ns: Vec::with_capacity(BUF_RESERVE / 4),
+            offline: None,
             recognitions: Vec::with_capacity(32),
-            recog_ids: Vec::with_capacity(32),
+            recog_times: Vec::with_capacity(32),
             since_recog: usize::MAX / 2,
             last_t_ns: None,
             decoder,
-            scorer: (p.likelihood_id && !setup.ids.is_empty())
-                .then(|| IdScorer::new(&setup.ids, p.id)),
+            evidence: setup.model.as_ref().map(IdModel::evidence),
+            decision: None,
+            unconfigured_since: None,
             scale,
-            scored: 0,
+            schmitt_bits: 0,
             leader: None,
+            event: None,
         }
     }
 
@@ -225,8 +304,13 @@ impl TrackSignal {
         self.estimates.clear();
         self.bits.clear();
         self.bit_t_ns.clear();
+        if let Some((b, t)) = self.offline.as_mut() {
+            b.clear();
+            t.clear();
+        }
+        self.offline = None;
         self.recognitions.clear();
-        self.recog_ids.clear();
+        self.recog_times.clear();
         self.since_recog = usize::MAX / 2;
         self.last_t_ns = None;
         match &mut self.decoder {
@@ -235,23 +319,28 @@ impl TrackSignal {
                 samples,
                 cutter,
                 slots,
+                emitted_until,
             } => {
                 bank.reset();
                 samples.clear();
                 *cutter = None;
                 slots.clear();
+                *emitted_until = f64::NEG_INFINITY;
             }
             BitDecoder::Schmitt { dec } => dec.reset(),
         }
-        if let Some(sc) = self.scorer.as_mut() {
-            sc.reset();
+        if let Some(ev) = self.evidence.as_mut() {
+            ev.reset();
         }
+        self.decision = None;
+        self.unconfigured_since = None;
         self.scale.reset();
-        self.scored = 0;
+        self.schmitt_bits = 0;
         self.leader = None;
+        self.event = None;
     }
 
-    /// The known identifiers that indices in this signal refer to.
+    /// The listed identifiers that indices in this signal refer to.
     pub fn ids(&self) -> &[Id] {
         &self.setup.ids
     }
@@ -261,25 +350,61 @@ impl TrackSignal {
         &self.estimates
     }
 
-    /// Bits as `0`/`1` bytes, oldest first.
+    /// Bits as `0`/`1` bytes, oldest first, as the live decoder decided them.
     pub fn bits(&self) -> &[u8] {
         &self.bits
     }
 
-    /// Time each bit was appended.
+    /// Time of the frame at which each bit was decided.
     pub fn bit_t_ns(&self) -> &[u64] {
         &self.bit_t_ns
     }
 
-    /// Times at which a full identifier was recognised.
-    pub fn recognitions(&self) -> &[u64] {
+    /// The whole track re-cut under its final clock (after [`TrackSignal::finish`], clock
+    /// recovery only): bits and the time each became known.
+    pub fn bits_offline(&self) -> Option<(&[u8], &[u64])> {
+        self.offline.as_ref().map(|(b, t)| (&b[..], &t[..]))
+    }
+
+    /// Every recognition, oldest first.
+    pub fn recognitions(&self) -> &[Recognition] {
         &self.recognitions
     }
 
-    /// The leading known identifier at the last bit, identified or not (a best guess, for
+    /// Times of the recognitions, oldest first.
+    pub fn recognition_times(&self) -> &[u64] {
+        &self.recog_times
+    }
+
+    /// The leading identifier at the last bit, identified or not (a best guess, for
     /// displays; use [`TrackSignal::identification`] for decisions).
     pub fn leader(&self) -> Option<Leader> {
         self.leader
+    }
+
+    /// The posterior after the last bit (likelihood identification).
+    pub fn decision(&self) -> Option<&Decision> {
+        self.decision.as_ref()
+    }
+
+    /// Whether the track shows the unconfigured pattern now (likelihood identification).
+    pub fn unconfigured(&self) -> bool {
+        self.decision.is_some_and(|d| d.is_unconfigured)
+    }
+
+    /// What the last [`TrackSignal::push`] decided, if anything.
+    pub fn event(&self) -> Option<SignalEvent> {
+        self.event
+    }
+
+    /// Natural-log likelihood ratio of `id` against the best alternative explanation of the
+    /// track's bits (any other identifier, listed or not, the unconfigured pattern, another
+    /// pattern or random bits); see [`IdModel::evidence_for`]. For a localizer with its own
+    /// prior over which beacon it should see. `None` without likelihood identification,
+    /// for another identifier length, or before every bit of a loop has been seen.
+    pub fn evidence_for(&self, id: &Id) -> Option<f64> {
+        let model = self.setup.model.as_ref()?;
+        model.evidence_for(self.evidence.as_ref()?, id)
     }
 
     /// The recovered bit clock (clock-recovery mode).
@@ -298,30 +423,44 @@ impl TrackSignal {
         }
     }
 
-    /// What the track is identified as now. Likelihood mode: the scorer's current decision
-    /// (a track whose evidence faded after a recognition, such as a glint that matched for a
-    /// while, is unidentified again). Exact mode: the identifier recognised most often (ties
-    /// go to the first in the known list).
+    /// What the track is identified as now. Likelihood mode: the current posterior (a track
+    /// whose evidence faded after a recognition, such as a glint that matched for a while, is
+    /// unidentified again). Exact mode: the identifier recognised most often (ties go to the
+    /// first in the list).
     pub fn identification(&self) -> Identification {
         if self.setup.params.likelihood_id {
-            match self.scorer.as_ref().and_then(|s| s.decision()) {
-                Some(d) => Identification {
-                    id: d.identified.then_some(d.id),
-                    confidence: d.confidence,
+            match self.decision {
+                Some(d) => match d.named {
+                    Some(c) => Identification {
+                        id: Some(c.id),
+                        listed: c.listed,
+                        confidence: c.confidence,
+                    },
+                    None => Identification {
+                        id: None,
+                        listed: None,
+                        confidence: d.best.map_or(0.0, |b| b.confidence),
+                    },
                 },
                 None => Identification::default(),
             }
         } else {
+            let ids = &self.setup.ids;
             let mut best: Option<(usize, usize)> = None;
-            for i in 0..self.setup.ids.len() {
-                let c = self.recog_ids.iter().filter(|&&r| r == i).count();
+            for i in 0..ids.len() {
+                let c = self
+                    .recognitions
+                    .iter()
+                    .filter(|r| r.listed == Some(i))
+                    .count();
                 if c > 0 && best.is_none_or(|(_, bc)| c > bc) {
                     best = Some((i, c));
                 }
             }
             match best {
                 Some((i, _)) => Identification {
-                    id: Some(i),
+                    id: Some(ids[i]),
+                    listed: Some(i),
                     confidence: 1.0,
                 },
                 None => Identification::default(),
@@ -329,8 +468,10 @@ impl TrackSignal {
         }
     }
 
-    /// Adds the estimate of a detection at `t_ns` (times increasing).
-    pub fn push(&mut self, t_ns: u64, est: BitEstimate) {
+    /// Adds the estimate of a detection at `t_ns` (times increasing) and returns what it
+    /// decided (a recognition, or the first time the track is found unconfigured).
+    pub fn push(&mut self, t_ns: u64, est: BitEstimate) -> Option<SignalEvent> {
+        self.event = None;
         let p = self.setup.params;
         let gap_ns = self.last_t_ns.map(|l| t_ns.saturating_sub(l));
         self.last_t_ns = Some(t_ns);
@@ -347,6 +488,7 @@ impl TrackSignal {
             BitDecoder::Schmitt { .. } => self.push_schmitt(t_ns, gap_ns, soft, est.theta),
             BitDecoder::Clock { .. } => self.push_clock(t_ns, soft),
         }
+        self.event
     }
 
     fn push_schmitt(&mut self, t: u64, gap_ns: Option<u64>, soft: f64, theta: f64) {
@@ -386,17 +528,27 @@ impl TrackSignal {
         let all = new_bits.iter().take(n.min(8)).copied().chain(overflow);
         for (bit, bt) in all {
             self.append_bit(bit, bt);
+            if self.evidence.is_some() {
+                // Schmitt bits into the likelihood: hard bits, slot index = bit count.
+                let k = self.schmitt_bits;
+                self.schmitt_bits += 1;
+                if let Some(ev) = self.evidence.as_mut() {
+                    ev.push(k, bit, 1.0);
+                }
+                self.decide(bt);
+            }
         }
     }
 
     fn push_clock(&mut self, t: u64, est: f64) {
-        let likelihood = self.setup.params.likelihood_id;
         let margin = CLOCK_HYSTERESIS_SAMPLES * self.scale.value;
+        let guard = self.setup.params.track_end_guard;
         let BitDecoder::Clock {
             bank,
             samples,
             cutter,
             slots,
+            emitted_until,
         } = &mut self.decoder
         else {
             return;
@@ -405,7 +557,7 @@ impl TrackSignal {
         samples.push((t, est));
         let origin = bank.origin().unwrap_or(t);
         // Switch clocks only when another hypothesis is clearly better, so that a track does
-        // not recut its bits every frame between two near-equal hypotheses. The choice is
+        // not recut its slots every frame between two near-equal hypotheses. The choice is
         // revisited once a bit, when the sample starts a new slot.
         let dt = t.saturating_sub(origin) as f64;
         let mut best = None;
@@ -419,7 +571,9 @@ impl TrackSignal {
             Some(_) => false,
             None => true,
         };
+        let first_new;
         if switch {
+            // Re-cut the history under the new clock; the evidence is re-mapped from it below.
             let best = best.unwrap_or_else(|| bank.best());
             let mut c = SlotCutter::new(best, origin);
             slots.clear();
@@ -427,102 +581,153 @@ impl TrackSignal {
                 c.push(st, s, |sl| slots.push(sl));
             }
             *cutter = Some(c);
-            self.scored = 0;
-            if let Some(sc) = self.scorer.as_mut() {
-                sc.reset();
+            first_new = 0;
+            self.scale.reset();
+            if let Some(ev) = self.evidence.as_mut() {
+                ev.reset();
             }
-            if !likelihood {
-                // Exact matching runs on the bit list itself: rebuild it too.
-                self.bits.clear();
-                self.bit_t_ns.clear();
+        } else {
+            first_new = slots.len();
+            if let Some(c) = cutter.as_mut() {
+                c.push(t, est, |sl| slots.push(sl));
             }
-        } else if let Some(c) = cutter.as_mut() {
-            c.push(t, est, |sl| slots.push(sl));
         }
-        while let BitDecoder::Clock { slots, .. } = &self.decoder {
-            let Some(&sl) = slots.get(self.scored) else {
-                break;
+        let clock = match cutter {
+            Some(c) => *c.clock(),
+            None => return,
+        };
+        let mut emitted = *emitted_until;
+        let n = slots.len();
+        for i in first_new..n {
+            let sl = match &self.decoder {
+                BitDecoder::Clock { slots, .. } => slots[i],
+                BitDecoder::Schmitt { .. } => return,
             };
-            self.scored += 1;
-            self.score_slot(&sl, t);
+            let live = sl.t_ns == t;
+            self.slot_evidence(&sl);
+            // A bit is appended once, when its slot completes (or, after a clock change, when
+            // the re-cut finds a slot that no bit covers yet); re-cut slots where bits were
+            // already given are history.
+            let center = clock.slot_end(sl.index) - 0.5 * clock.period_ns;
+            if center > emitted {
+                let bit = if sl.samples > 0 {
+                    Some(sl.bit())
+                } else if guard {
+                    None
+                } else {
+                    // Without the guard an erased slot repeats the previous bit.
+                    Some(self.bits.last() == Some(&b'1'))
+                };
+                if let Some(b) = bit {
+                    self.append_bit(b, t);
+                    emitted = clock.slot_end(sl.index);
+                }
+            }
+            // Only a slot completed by this frame can make a recognition.
+            if live && self.evidence.is_some() {
+                self.decide(t);
+            }
+        }
+        if let BitDecoder::Clock { emitted_until, .. } = &mut self.decoder {
+            *emitted_until = emitted;
         }
     }
 
-    fn score_slot(&mut self, sl: &BitSlot, now: u64) {
+    /// Adds a completed clock slot to the evidence (likelihood identification).
+    fn slot_evidence(&mut self, sl: &BitSlot) {
         if sl.samples > 0 {
             self.scale.update(sl.soft.abs());
         }
-        if self.setup.params.likelihood_id {
-            let scale = self.scale.value;
-            let w = if sl.samples == 0 || scale <= 0.0 {
-                0.0
-            } else {
-                (sl.soft.abs() / scale).min(1.0)
-            };
-            if let Some(sc) = self.scorer.as_mut() {
-                sc.push(sl.index, sl.soft, w);
-                let n = f64::from(sl.samples);
-                sc.push_consistency(sl.soft * n, sl.abs * n);
-            }
-            // Slots rescored after a clock change are history: only a slot completed by this
-            // frame can make a recognition.
-            if sl.t_ns == now {
-                self.likelihood_recognition(now);
-            }
-        } else {
-            let bit = held_bit(sl, self.bits.last().map(|&b| b == b'1'));
-            self.append_bit(bit, sl.t_ns);
-        }
-    }
-
-    /// Records a recognition when the scorer identifies the track, at most once a loop.
-    fn likelihood_recognition(&mut self, now: u64) {
-        let Some(d) = self.scorer.as_ref().and_then(|s| s.decision()) else {
+        let scale = self.scale.value;
+        let Some(ev) = self.evidence.as_mut() else {
             return;
         };
-        self.leader = Some(Leader {
-            id: d.id,
-            confidence: d.confidence,
+        // An erased slot carries no evidence; a weak one (small against the track's typical
+        // magnitude) counts for less.
+        let w = if sl.samples == 0 || scale <= 0.0 {
+            0.0
+        } else {
+            (sl.soft.abs() / scale).min(1.0)
+        };
+        ev.push(sl.index, sl.bit(), w);
+    }
+
+    /// Updates the posterior and records a recognition when it names an identifier, at most
+    /// once a loop.
+    fn decide(&mut self, now: u64) {
+        let (Some(model), Some(ev)) = (self.setup.model.as_ref(), self.evidence.as_ref()) else {
+            return;
+        };
+        let Some(d) = model.decide(ev) else {
+            return;
+        };
+        self.decision = Some(d);
+        self.leader = d.best.map(|b| Leader {
+            id: b.id,
+            listed: b.listed,
+            confidence: b.confidence,
         });
+        if d.is_unconfigured && self.unconfigured_since.is_none() {
+            self.unconfigured_since = Some(now);
+            self.event = Some(SignalEvent::Unconfigured {
+                t_ns: now,
+                confidence: d.unconfigured,
+            });
+        }
+        let Some(named) = d.named else {
+            return;
+        };
         let period = self.setup.params.schmitt.bit_period_ns;
-        let loop_ns = period.saturating_mul(u64::from(self.setup.ids[d.id].len()));
+        let loop_ns = period.saturating_mul(u64::from(named.id.len()));
         let due = self
             .recognitions
             .last()
-            .is_none_or(|&last| now >= last + loop_ns - period / 2);
-        if d.identified && due {
-            self.recognitions.push(now);
-            self.recog_ids.push(d.id);
+            .is_none_or(|r| now >= r.t_ns + loop_ns - period / 2 || !r.id.same_beacon(&named.id));
+        if due {
+            self.record(Recognition {
+                t_ns: now,
+                id: named.id,
+                listed: named.listed,
+                confidence: named.confidence,
+            });
         }
+    }
+
+    fn record(&mut self, r: Recognition) {
+        self.recognitions.push(r);
+        self.recog_times.push(r.t_ns);
+        self.event = Some(SignalEvent::Recognition(r));
     }
 
     fn append_bit(&mut self, bit: bool, t: u64) {
         self.bits.push(if bit { b'1' } else { b'0' });
         self.bit_t_ns.push(t);
         if self.setup.params.likelihood_id {
-            // Schmitt bits into the likelihood scorer: hard bits, slot index = bit count.
-            let k = self.bits.len() as i64 - 1;
-            if let Some(sc) = self.scorer.as_mut() {
-                sc.push(k, if bit { 1.0 } else { -1.0 }, 1.0);
-            }
-            self.likelihood_recognition(t);
             return;
         }
+        // The paper's exact match on the most recent bits, at most once a loop.
         self.since_recog = self.since_recog.saturating_add(1);
         let n = self.bits.len();
         let recent = &self.bits[n - self.since_recog.min(n)..];
         if let Some(i) = exact_match(recent, &self.setup.ids) {
-            self.recognitions.push(t);
-            self.recog_ids.push(i);
+            let id = self.setup.ids[i];
             self.since_recog = 0;
             self.leader = Some(Leader {
-                id: i,
+                id,
+                listed: Some(i),
+                confidence: 1.0,
+            });
+            self.record(Recognition {
+                t_ns: t,
+                id,
+                listed: Some(i),
                 confidence: 1.0,
             });
         }
     }
 
-    /// Ends the track: a clock-recovery track's bits are recut with the final clock estimate.
+    /// Ends the track: a clock-recovery track is re-cut under its final clock estimate into
+    /// [`TrackSignal::bits_offline`] (its causal bits stay as they were decided).
     pub fn finish(&mut self) {
         let BitDecoder::Clock {
             bank,
@@ -540,15 +745,29 @@ impl TrackSignal {
         let origin = bank.origin().unwrap_or(0);
         // The track's own slot buffer: a finished track cuts no more live slots.
         crate::clock::slots(samples, origin, &clock, slots);
-        self.bits.clear();
-        self.bit_t_ns.clear();
+        let (mut bits, mut times) = self.offline.take().unwrap_or_else(|| {
+            (
+                Vec::with_capacity(slots.len()),
+                Vec::with_capacity(slots.len()),
+            )
+        });
+        bits.clear();
+        times.clear();
+        let guard = self.setup.params.track_end_guard;
         let mut prev = None;
         for sl in slots.iter() {
-            let b = held_bit(sl, prev);
+            let b = if sl.samples > 0 {
+                sl.bit()
+            } else if guard {
+                continue;
+            } else {
+                prev.unwrap_or(false)
+            };
             prev = Some(b);
-            self.bits.push(if b { b'1' } else { b'0' });
-            self.bit_t_ns.push(sl.t_ns);
+            bits.push(if b { b'1' } else { b'0' });
+            times.push(sl.t_ns);
         }
+        self.offline = Some((bits, times));
     }
 
     /// Writes the signal's fields of `report`: bits, identification, recognitions, clock.
@@ -556,19 +775,33 @@ impl TrackSignal {
         let ident = self.identification();
         report.bits = String::from_utf8_lossy(&self.bits).into_owned();
         report.bit_t_ns.clone_from(&self.bit_t_ns);
-        report.beacon = ident.id.map(|i| self.setup.ids[i].to_string());
-        report.recognitions_t_ns.clone_from(&self.recognitions);
+        if let Some((b, t)) = &self.offline {
+            report.bits_offline = Some(String::from_utf8_lossy(b).into_owned());
+            report.bit_t_ns_offline = Some(t.clone());
+        }
+        report.beacon = ident.id.map(|i| i.to_string());
         report.confidence = ident.confidence;
+        report.recognitions_t_ns.clone_from(&self.recog_times);
+        report.recognitions = self
+            .recognitions
+            .iter()
+            .map(|r| ReportRecognition {
+                t_ns: r.t_ns,
+                beacon: r.id.to_string(),
+                confidence: r.confidence,
+            })
+            .collect();
+        report.unconfigured = self.unconfigured();
+        report.best_unlisted = self
+            .decision
+            .filter(|d| d.named.is_none())
+            .and_then(|d| d.best_unlisted)
+            .map(|c| ReportCandidate {
+                id: c.id.to_string(),
+                confidence: c.confidence,
+                error_rate: c.error_rate,
+                log_evidence: self.evidence_for(&c.id),
+            });
         report.bit_period_ns = self.clock().map(|c| c.period_ns);
-    }
-}
-
-/// The bit of a slot: its sign, or for an erased slot the previous bit held (`0` at the
-/// start).
-fn held_bit(sl: &BitSlot, prev: Option<bool>) -> bool {
-    if sl.samples == 0 {
-        prev.unwrap_or(false)
-    } else {
-        sl.bit()
     }
 }

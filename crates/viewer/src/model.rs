@@ -575,9 +575,11 @@ impl Timeline {
     }
 }
 
-/// The leading known identifier of a track and its confidence (shown as the track's name).
+/// The leading listed identifier of a track and its confidence (shown as the track's name).
 fn leader_of(tr: &host_decoder::pipeline::Track) -> Option<(usize, f64)> {
-    tr.signal.leader().map(|l| (l.id, l.confidence))
+    tr.signal
+        .leader()
+        .and_then(|l| l.listed.map(|i| (i, l.confidence)))
 }
 
 fn copy_track(
@@ -613,8 +615,8 @@ fn copy_track(
         m.bits = sig.bits().to_vec();
         m.bit_t_ns = sig.bit_t_ns().to_vec();
     }
-    if m.recognitions.len() != sig.recognitions().len() {
-        m.recognitions = sig.recognitions().to_vec();
+    if m.recognitions.len() != sig.recognition_times().len() {
+        m.recognitions = sig.recognition_times().to_vec();
     }
     m.bit_period_ns = sig.clock().map(|c| c.period_ns);
     if m.beacon != beacon {
