@@ -84,7 +84,7 @@ pub struct DecoderArgs {
     pub bit_period_ms: f64,
     /// How far each beacon's bit period may be from the nominal one, in percent (clock
     /// recovery searches this range).
-    #[arg(long, value_name = "PERCENT", default_value_t = 5.0)]
+    #[arg(long, value_name = "PERCENT", default_value_t = host_decoder::clock::DEFAULT_RANGE * 100.0)]
     pub clock_range: f64,
     /// Largest tolerated bit error rate of a likelihood identification.
     #[arg(long, default_value_t = 0.1)]

@@ -177,11 +177,14 @@ fn cli_decodes_a_simulated_capture_in_both_modes() {
             ann.to_str().unwrap(),
         ]);
         assert!(o.status.success(), "{mode}: {}", stderr(&o));
-        assert!(
-            stdout(&o).contains("000100110010"),
-            "{mode}: {}",
-            stdout(&o)
-        );
+        // Paper mode matches the paper's three identifiers by default; robust mode without
+        // `--ids` names any admissible identifier, by its least rotation.
+        let name = if mode == "paper" {
+            "000100110010"
+        } else {
+            "000010011001"
+        };
+        assert!(stdout(&o).contains(name), "{mode}: {}", stdout(&o));
         let rep: Report = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
         assert_eq!(rep.frames, 300);
         assert_eq!(rep.mode, mode);
@@ -189,6 +192,10 @@ fn cli_decodes_a_simulated_capture_in_both_modes() {
         assert_eq!(tr.len(), 1, "{mode}: {rep:?}");
         assert_eq!(tr[0].bits.len(), tr[0].bit_t_ns.len());
         assert!(!tr[0].recognitions_t_ns.is_empty());
+        assert_eq!(tr[0].recognitions.len(), tr[0].recognitions_t_ns.len());
+        assert!(tr[0].recognitions.iter().all(|r| r.beacon == name));
+        assert!(!tr[0].unconfigured);
+        assert_eq!(rep.decision_latency_ns, 0);
         assert_eq!(
             error_bits(&tr[0].bits, "000100110010").1,
             0,
@@ -214,15 +221,16 @@ fn cli_decodes_a_simulated_capture_in_both_modes() {
 }
 
 #[test]
-fn clock_recovery_keeps_bits_aligned_with_half_a_percent_clock_error() {
-    for ppm in [5000.0, -5000.0] {
+fn clock_recovery_keeps_bits_aligned_with_clock_errors_of_3_and_5_percent() {
+    // +3 %: a 67.96 ms bit (issue 12's beacon that was never named); -5 %: a 73.7 ms bit.
+    for ppm in [30_000.0, -50_000.0] {
         let mut sc = Scenario::standstill(60.0, 8.0, Lighting::Night);
         sc.beacons[0].clock_ppm = ppm;
         let (_, robust, truth) = simulate_and_decode(sc, 11);
         let e = evaluate(&robust, &truth, 6.0);
         let b = &e.beacons[0];
         assert_eq!(b.tracks, 1, "{ppm}: {e:?}");
-        // 8 s at 70 ms * (1 - ppm) a bit: about 114 bits, none added or lost.
+        // 8 s at 70 ms / (1 + ppm) a bit: about 110 to 118 bits, none added or lost.
         let expect = 8.0 / (0.070 / (1.0 + ppm * 1e-6));
         assert!(
             (b.bits as f64 - expect).abs() <= 3.0,

@@ -48,10 +48,17 @@ impl ClockParams {
     }
 }
 
+/// Default search range, relative to the nominal period: ±6 %. A clock 5 % slow in frequency
+/// has a period 5.3 % long, so ±6 % covers clock offsets of ±5 % either way they are
+/// stated, with room for the grid. Not chosen from simulator runs: cheap RC oscillators are
+/// specified to a few percent, and a wider range costs only hypotheses (121 periods × 14
+/// phases per track).
+pub const DEFAULT_RANGE: f64 = 0.06;
+
 impl Default for ClockParams {
-    /// ±5 % of the default bit period.
+    /// ±[`DEFAULT_RANGE`] of the default bit period.
     fn default() -> Self {
-        ClockParams::with_range(beacon_core::DEFAULT_BIT_PERIOD_NS, 0.05)
+        ClockParams::with_range(beacon_core::DEFAULT_BIT_PERIOD_NS, DEFAULT_RANGE)
     }
 }
 
@@ -319,9 +326,9 @@ mod tests {
     }
 
     #[test]
-    fn recovers_a_half_percent_clock_error() {
+    fn recovers_clock_errors_across_the_default_five_percent_range() {
         let id = Id::parse("000100110010").unwrap();
-        for rel in [-0.005, 0.0, 0.005] {
+        for rel in [-0.05, -0.03, -0.005, 0.0, 0.005, 0.03, 0.0526] {
             let code = LineCode {
                 bit_period_ns: (70e6 * (1.0 + rel)) as u64,
                 phase_ns: 23_000_000,

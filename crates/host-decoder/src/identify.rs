@@ -231,7 +231,7 @@ pub struct Evidence {
     /// `acc[b][j]`: weighted bit slots at phase `j = index mod len` that showed bit `b`.
     acc: [[f64; 16]; 2],
     /// The same per phase `index mod 2` (the unconfigured pattern).
-    alt: [[f64; 2]; 2],
+    alt: [[f64; beacon_core::UNCONFIGURED_LOOP_BITS as usize]; 2],
     weight: f64,
     seen: f64,
 }
@@ -243,7 +243,7 @@ impl Evidence {
             len: len.clamp(2, 16),
             memory,
             acc: [[0.0; 16]; 2],
-            alt: [[0.0; 2]; 2],
+            alt: [[0.0; beacon_core::UNCONFIGURED_LOOP_BITS as usize]; 2],
             weight: 0.0,
             seen: 0.0,
         }
@@ -278,7 +278,8 @@ impl Evidence {
         self.weight *= m;
         let b = usize::from(bit);
         self.acc[b][index.rem_euclid(i64::from(self.len)) as usize] += w;
-        self.alt[b][index.rem_euclid(2) as usize] += w;
+        let alt = i64::from(beacon_core::UNCONFIGURED_LOOP_BITS);
+        self.alt[b][index.rem_euclid(alt) as usize] += w;
         self.weight += w;
         self.seen += w;
     }
@@ -369,7 +370,7 @@ impl IdModel {
             let period = (1..len).find(|&k| rotl(w, len, k) == w).unwrap_or(len);
             let kind = if period == len {
                 PatternKind::Beacon
-            } else if period == 2 {
+            } else if beacon_core::is_unconfigured_word(u64::from(w), len) {
                 // 1010... or 0101...: the unconfigured pattern in either phase.
                 PatternKind::Unconfigured
             } else {

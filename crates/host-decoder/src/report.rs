@@ -1,5 +1,6 @@
 //! The decode report of `contracts.md` section 3 (serde), plus extra fields.
 
+use beacon_core::Id;
 use serde::{Deserialize, Serialize};
 
 /// One decode report: a capture's tracks and what they were identified as.
@@ -97,10 +98,18 @@ pub struct TrackReport {
 }
 
 impl Report {
-    /// Tracks identified as `id`.
+    /// Tracks identified as `id`, in any rotation: a decoder given no list names each beacon
+    /// by its least rotation (`beacon_core::Id::canonical`), a list keeps the listed
+    /// spelling. Strings that are not identifiers compare as they are.
     pub fn tracks_of<'a>(&'a self, id: &'a str) -> impl Iterator<Item = &'a TrackReport> + 'a {
-        self.tracks
-            .iter()
-            .filter(move |t| t.beacon.as_deref() == Some(id))
+        let want = Id::parse(id).ok();
+        self.tracks.iter().filter(move |t| {
+            t.beacon.as_deref().is_some_and(|b| {
+                b == id
+                    || want
+                        .zip(Id::parse(b).ok())
+                        .is_some_and(|(w, b)| w.same_beacon(&b))
+            })
+        })
     }
 }

@@ -805,3 +805,184 @@ impl TrackSignal {
         report.bit_period_ns = self.clock().map(|c| c.period_ns);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::DecoderConfig;
+    use beacon_core::{symbol_at, unconfigured_symbol_at, LineCode};
+
+    fn id(s: &str) -> Id {
+        Id::parse(s).unwrap()
+    }
+
+    fn paper_ids() -> Vec<Id> {
+        beacon_core::PAPER_IDS.iter().map(|s| id(s)).collect()
+    }
+
+    fn robust_signal(ids: &[Id]) -> TrackSignal {
+        let setup = SignalSetup::new(DecoderConfig::robust().signal_params(), ids).unwrap();
+        TrackSignal::new(&setup)
+    }
+
+    /// Feeds `secs` of clean 100 Hz estimates of the symbol `one(t)` shows.
+    fn feed(sig: &mut TrackSignal, secs: f64, one: impl Fn(u64) -> bool) {
+        for i in 0..(secs * 100.0) as u64 {
+            let t = 1_000_000_000 + i * 10_000_000;
+            let s = if one(t) { 1.0 } else { -1.0 };
+            sig.push(
+                t,
+                BitEstimate {
+                    theta: 0.7 * s,
+                    anisotropy: 0.5 * s,
+                },
+            );
+        }
+    }
+
+    /// Bits that disagree with `id` at its best rotation, after the first (partial) slot.
+    fn wrong_bits(bits: &[u8], id: &Id) -> usize {
+        let n = id.len() as usize;
+        (0..n)
+            .map(|r| {
+                bits.iter()
+                    .enumerate()
+                    .skip(1)
+                    .filter(|&(i, &b)| (b == b'1') != id.bit(i + r))
+                    .count()
+            })
+            .min()
+            .unwrap()
+    }
+
+    /// Issue 12, failure 2: a beacon whose clock is 3 % off (67.9 ms a bit) decodes without
+    /// error bits and is named.
+    #[test]
+    fn a_three_percent_clock_offset_decodes_and_is_named() {
+        let ids = paper_ids();
+        for period in [67_900_000, 72_100_000] {
+            let code = LineCode {
+                bit_period_ns: period,
+                phase_ns: 17_000_000,
+            };
+            let mut sig = robust_signal(&ids);
+            feed(&mut sig, 8.0, |t| symbol_at(&ids[1], &code, t).bit());
+            let expect = 8e9 / period as f64;
+            assert!(
+                (sig.bits().len() as f64 - expect).abs() <= 2.0,
+                "{period}: {} bits, expected {expect:.0}",
+                sig.bits().len()
+            );
+            assert_eq!(sig.bits().len(), sig.bit_t_ns().len());
+            let wrong = wrong_bits(sig.bits(), &ids[1]);
+            assert_eq!(
+                wrong,
+                0,
+                "{period}: {}",
+                String::from_utf8_lossy(sig.bits())
+            );
+            let ident = sig.identification();
+            assert_eq!(ident.id, Some(ids[1]), "{period}: {ident:?}");
+            assert!(ident.confidence >= 0.999);
+            let first = sig.recognitions().first().expect("no recognition");
+            assert_eq!(first.id, ids[1]);
+            // Named within about three loops of the first bit (0.85 s a loop).
+            assert!(first.t_ns < 1_000_000_000 + 3_000_000_000, "{first:?}");
+            let clock = sig.clock().unwrap();
+            assert!(
+                (clock.period_ns / period as f64 - 1.0).abs() < 0.002,
+                "{period}: {clock:?}"
+            );
+            // Causal bits are stamped in order; the offline re-cut is separate.
+            assert!(sig.bit_t_ns().windows(2).all(|w| w[0] <= w[1]));
+            sig.finish();
+            let (off, off_t) = sig.bits_offline().unwrap();
+            assert_eq!(off.len(), off_t.len());
+            assert_eq!(wrong_bits(off, &ids[1]), 0);
+        }
+    }
+
+    /// Issue 12, failure 1 through the whole signal path: an unlisted beacon one bit from a
+    /// listed one is not named, and the report gives it as the best unlisted identifier.
+    #[test]
+    fn an_unlisted_neighbour_is_reported_as_best_unlisted() {
+        let ids = paper_ids();
+        let unlisted = id("000100110011");
+        let code = LineCode {
+            bit_period_ns: 70_000_000,
+            phase_ns: 5_000_000,
+        };
+        let mut sig = robust_signal(&ids);
+        feed(&mut sig, 8.0, |t| symbol_at(&unlisted, &code, t).bit());
+        assert_eq!(wrong_bits(sig.bits(), &unlisted), 0);
+        assert!(sig.recognitions().is_empty(), "{:?}", sig.recognitions());
+        assert_eq!(sig.identification().id, None);
+        let mut rep = TrackReport::default();
+        sig.fill_report(&mut rep);
+        assert_eq!(rep.beacon, None);
+        assert!(!rep.unconfigured);
+        let best = rep.best_unlisted.unwrap();
+        assert!(id(&best.id).same_beacon(&unlisted), "{best:?}");
+        assert!(best.log_evidence.unwrap() > 10.0, "{best:?}");
+        // Without a list it is named for what it is.
+        let mut open = robust_signal(&[]);
+        feed(&mut open, 8.0, |t| symbol_at(&unlisted, &code, t).bit());
+        let named = open.identification().id.unwrap();
+        assert!(named.same_beacon(&unlisted));
+    }
+
+    /// A beacon with no identifier (PLAN.md decision 4) is reported unconfigured, never as an
+    /// identifier, with or without a list.
+    #[test]
+    fn the_unconfigured_pattern_is_reported_unconfigured() {
+        let code = LineCode {
+            bit_period_ns: 70_000_000,
+            phase_ns: 0,
+        };
+        for ids in [paper_ids(), Vec::new()] {
+            let mut sig = robust_signal(&ids);
+            feed(&mut sig, 5.0, |t| unconfigured_symbol_at(&code, t).bit());
+            assert!(sig.unconfigured());
+            assert!(sig.recognitions().is_empty());
+            let mut rep = TrackReport::default();
+            sig.fill_report(&mut rep);
+            assert!(rep.unconfigured && rep.beacon.is_none(), "{rep:?}");
+        }
+    }
+
+    /// With the track-end guard, a detection gap gives no bits: only slots the beacon was seen
+    /// in are decided.
+    #[test]
+    fn no_bits_are_invented_across_a_gap() {
+        let ids = paper_ids();
+        let code = LineCode {
+            bit_period_ns: 70_000_000,
+            phase_ns: 0,
+        };
+        let mut sig = robust_signal(&ids);
+        let gap = 3_000_000_000..4_000_000_000u64;
+        for i in 0..600u64 {
+            let t = 1_000_000_000 + i * 10_000_000;
+            if gap.contains(&t) {
+                continue;
+            }
+            let s = if symbol_at(&ids[0], &code, t).bit() {
+                1.0
+            } else {
+                -1.0
+            };
+            sig.push(
+                t,
+                BitEstimate {
+                    theta: 0.7 * s,
+                    anisotropy: 0.5 * s,
+                },
+            );
+        }
+        // 5 s seen of 6: about 71 bits, not 86.
+        let n = sig.bits().len();
+        assert!((69..=74).contains(&n), "{n} bits");
+        assert!(sig.bit_t_ns().iter().all(|t| !gap.contains(t)));
+        assert_eq!(sig.identification().id, Some(ids[0]));
+    }
+}
