@@ -25,6 +25,33 @@
 //! only when its class's posterior reaches `min_confidence`, which means it beats every
 //! unlisted identifier, the unconfigured pattern and "no beacon" together by that margin.
 //! Without a list every admissible identifier can be named.
+//!
+//! # Constants and where they come from
+//!
+//! Derived, not tuned: the prior (uniform over the `2^L` phase-aligned words, so a class
+//! weighs by its number of rotations; half the mass on random bits), the channel error rate
+//! (integrated out under a log-uniform prior, `P_MIN` to 1/2: the confidence depends on
+//! `P_MIN` only logarithmically), and the numerics (`QUAD_NODES`, `TOP_CLASSES`, checked
+//! by the unit tests against brute force).
+//!
+//! Chosen by the user, not by the simulator: `min_confidence` (0.999: at most 0.1 % of
+//! namings wrong when the channel behaves as modelled) and `tolerance` (0.1: a limit on top
+//! of the posterior that rarely binds, since a 10 % error rate leaves a 1-bit neighbour
+//! competitive).
+//!
+//! Chosen from simulator runs (commit 9e42e7d, the street scene): `memory` (0.98, about the
+//! last 50 bits). It should hold elsewhere because it only bounds how long old, noisy
+//! evidence from a track that started far away keeps a track unidentified; fading removes
+//! evidence and so makes the posterior more cautious, never more confident. The slot
+//! weighting (a slot's magnitude against the track's running mean, `signal.rs`) and its
+//! averaging gains are heuristics of the same kind: a weak slot counts as a fraction of a bit.
+//!
+//! Measured: on synthetic streams with known error rates (0 to 20 %, listed, unlisted and
+//! one-bit neighbours, random bits; `confidence_is_calibrated_on_streams_with_known_error_rates`)
+//! the namings at confidence >= 0.5 / 0.9 / 0.99 / 0.999 were 0.68 % / 0.18 % / 0 / 0 wrong.
+//! The price of the open set is time: against the one-bit neighbours of a listed identifier
+//! a clean beacon needs about two and a half loops (about 30 bits, 2.1 s at 70 ms a bit) to
+//! reach 0.999.
 
 use beacon_core::Id;
 
