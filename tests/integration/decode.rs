@@ -138,6 +138,11 @@ fn bad_captures_and_ids_fail_with_exit_2() {
         assert_eq!(o.status.code(), Some(2), "{ids}");
         assert!(stderr(&o).contains(needle), "{ids}: {}", stderr(&o));
     }
+    for range in ["--clock-range=60", "--clock-range=-1"] {
+        let o = irbeacon(&["decode", plain.to_str().unwrap(), range]);
+        assert_eq!(o.status.code(), Some(2), "{range}");
+        assert!(stderr(&o).contains("outside"), "{range}: {}", stderr(&o));
+    }
     let o = irbeacon(&["decode", "/nonexistent/x.mcap"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("/nonexistent/x.mcap"), "{}", stderr(&o));
