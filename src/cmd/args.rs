@@ -12,7 +12,9 @@ use host_decoder::reference::Reference;
 /// Decoder options shared by the commands that decode.
 #[derive(Debug, Clone, clap::Args)]
 pub struct DecoderArgs {
-    /// Known identifiers, comma separated (default: the paper's three).
+    /// Listed identifiers, comma separated. Without a list the likelihood identification
+    /// (robust mode) names any admissible identifier it reads; the paper's exact match needs
+    /// a list and uses the paper's three.
     #[arg(long, value_name = "ID,ID,...", conflicts_with = "ids_file")]
     pub ids: Option<String>,
     /// File with one identifier per line (# comments allowed).
@@ -41,15 +43,28 @@ pub struct DecoderArgs {
     #[arg(long, default_value_t = 20.0)]
     pub max_distance: f64,
     /// Nominal bit period in milliseconds.
-    #[arg(long, default_value_t = 70.0)]
+    #[arg(long, alias = "bit-period", default_value_t = 70.0)]
     pub bit_period_ms: f64,
+    /// How far each beacon's bit period may be from the nominal one, in percent (clock
+    /// recovery searches this range).
+    #[arg(long, value_name = "PERCENT", default_value_t = host_decoder::clock::DEFAULT_RANGE * 100.0)]
+    pub clock_range: f64,
     /// Largest tolerated bit error rate of a likelihood identification.
     #[arg(long, default_value_t = 0.1)]
     pub tolerance: f64,
 }
 
 impl DecoderArgs {
-    /// The known identifiers.
+    /// The listed identifiers: as given, else none for the likelihood identification (open
+    /// set) and the paper's three for the exact match.
+    pub fn ids_for(&self, cfg: &DecoderConfig) -> Result<Vec<Id>> {
+        if self.ids.is_none() && self.ids_file.is_none() && cfg.switches.likelihood_id {
+            return Ok(Vec::new());
+        }
+        self.ids()
+    }
+
+    /// The listed identifiers (default: the paper's three).
     pub fn ids(&self) -> Result<Vec<Id>> {
         if let Some(f) = &self.ids_file {
             let text = std::fs::read_to_string(f)
@@ -92,6 +107,16 @@ impl DecoderArgs {
             );
         }
         cfg.schmitt.bit_period_ns = (self.bit_period_ms * 1e6).round() as u64;
+        if !(0.0..50.0).contains(&self.clock_range) {
+            bail!(
+                "--clock-range {} is outside [0, 50) percent",
+                self.clock_range
+            );
+        }
+        cfg.clock = host_decoder::clock::ClockParams::with_range(
+            cfg.schmitt.bit_period_ns,
+            self.clock_range / 100.0,
+        );
         if !(0.0..0.5).contains(&self.tolerance) {
             bail!("--tolerance {} is outside [0, 0.5)", self.tolerance);
         }

@@ -50,8 +50,8 @@ pub struct Args {
 
 /// Runs the command.
 pub fn run(a: Args) -> Result<ExitCode> {
-    let ids = a.decoder.ids()?;
     let cfg = a.decoder.config()?;
+    let ids = a.decoder.ids_for(&cfg)?;
     if a.annotate.is_some() && a.captures.len() > 1 {
         bail!("--annotate takes one capture");
     }
@@ -227,7 +227,16 @@ pub fn print_summary(rep: &Report) {
         rep.mode
     );
     let mut any = false;
-    for id in &rep.ids {
+    // The listed identifiers first, then any other identifier named (no list given).
+    let mut names: Vec<&str> = rep.ids.iter().map(String::as_str).collect();
+    for t in &rep.tracks {
+        if let Some(b) = t.beacon.as_deref() {
+            if !names.contains(&b) {
+                names.push(b);
+            }
+        }
+    }
+    for id in names {
         let tracks: Vec<_> = rep.tracks_of(id).collect();
         if tracks.is_empty() {
             continue;
@@ -267,5 +276,11 @@ pub fn print_summary(rep: &Report) {
     }
     if !any {
         println!("  no beacon identified");
+    }
+    let unconfigured = rep.tracks.iter().filter(|t| t.unconfigured).count();
+    if unconfigured > 0 {
+        println!(
+            "  {unconfigured} track(s) show the unconfigured pattern (a beacon with no identifier)"
+        );
     }
 }

@@ -36,9 +36,21 @@ pub struct Recognition {
 
 /// The recognitions of a track, oldest first.
 ///
-/// The report gives the recognition times and the identifier and confidence the track ended
-/// with; every recognition is attributed to that identifier and confidence.
+/// The report's per-recognition decisions (`recognitions[]`: identifier and confidence at
+/// each); a report from before them gives only the times, which are attributed to the
+/// identifier and confidence the track ended with.
 pub fn recognitions(track: &TrackReport) -> Vec<Recognition> {
+    if !track.recognitions.is_empty() {
+        return track
+            .recognitions
+            .iter()
+            .map(|r| Recognition {
+                t_ns: r.t_ns,
+                beacon: r.beacon.clone(),
+                confidence: r.confidence,
+            })
+            .collect();
+    }
     let Some(beacon) = &track.beacon else {
         return Vec::new();
     };
