@@ -213,7 +213,7 @@ mod tests {
             let b = &e.beacons[0];
             assert_eq!(b.id, "000100110010");
             assert!(b.bits >= 20 && b.error_bits == 0, "{b:?}");
-            assert!(b.first.is_some() && e.wrong_identifications == 0);
+            assert!(b.first.is_some() && e.wrong_identifications == 0, "{e:?}");
         }
     }
 }
