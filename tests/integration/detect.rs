@@ -4,9 +4,9 @@
 
 use beacon_capture::Frame;
 use beacon_core::{Id, PAPER_IDS};
+use beacon_eval::error_bits;
 use beacon_sim::{FrameTruth, Lighting, Scenario, Simulator};
 use host_decoder::detect::{Detection, Detector};
-use host_decoder::eval::error_bits;
 use host_decoder::pipeline::{Decoder, DecoderConfig};
 use host_decoder::reference::Reference;
 

@@ -15,7 +15,6 @@
 //! - [`pipeline`]: the frame-by-frame [`pipeline::Decoder`]: detection, tracking, and each
 //!   track's signal.
 //! - [`annotate`]: Foxglove image annotations of decoded frames.
-//! - [`eval`]: metrics against ground truth (error bits, recognition range, wrong ids).
 //! - [`report`]: the decode report of `contracts.md` section 3.
 #![deny(missing_docs)]
 
@@ -24,7 +23,6 @@ pub mod clock;
 pub mod defects;
 pub mod detect;
 pub mod error;
-pub mod eval;
 pub mod identify;
 pub mod label;
 pub mod moments;
