@@ -296,7 +296,7 @@ mod tests {
 
     #[test]
     fn a_street_capture_gives_poses_scored_against_its_truth() {
-        let sc = street(2.0);
+        let sc = street(3.0);
         let sim = Simulator::new(sc.clone(), 7).unwrap();
         let mut session = CaptureLocalizer::new(
             scenario_map(&sc).unwrap(),
@@ -333,10 +333,10 @@ mod tests {
         }
         assert!(session.metrics().is_none(), "no truth, no scores");
         let m = scored.metrics().unwrap();
-        assert_eq!(m.frames, 200);
-        // The decoder needs more than a loop of bits (0.84 s) before the first fix; from then
-        // on every frame has one.
-        assert!(m.first_fix_s.is_some_and(|t| t < 1.5), "{m:?}");
+        assert_eq!(m.frames, 300);
+        // The open-set decoder needs about two and a half loops of bits (about 2.1 s) before it
+        // names a beacon and the first fix comes; from then on every frame has one.
+        assert!(m.first_fix_s.is_some_and(|t| t < 2.8), "{m:?}");
         assert!(
             m.availability_after_first_fix == 1.0 && m.position.rmse < 0.5,
             "{m:?}"

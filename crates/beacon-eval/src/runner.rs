@@ -200,7 +200,7 @@ mod tests {
             &[60.0],
             &configs,
             &ids,
-            |&d| Ok((Scenario::standstill(d, 2.0, Lighting::Night), 1)),
+            |&d| Ok((Scenario::standstill(d, 3.0, Lighting::Night), 1)),
             &|| {
                 calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             },
@@ -209,7 +209,7 @@ mod tests {
         assert_eq!(calls.into_inner(), 1);
         assert_eq!(evals.len(), 1);
         for e in &evals[0] {
-            assert_eq!(e.frames, 200);
+            assert_eq!(e.frames, 300);
             let b = &e.beacons[0];
             assert_eq!(b.id, "000100110010");
             assert!(b.bits >= 20 && b.error_bits == 0, "{b:?}");
