@@ -343,7 +343,7 @@ mod tests {
             beacon: beacon.map(String::from),
             recognitions_t_ns: rec,
             confidence: 1.0,
-            bit_period_ns: None,
+            ..TrackReport::default()
         }
     }
 
@@ -374,6 +374,7 @@ mod tests {
                 track(2, 700.0, None, "000000", vec![]),
             ],
             ids: vec![],
+            ..Report::default()
         };
         let e = evaluate(&rep, &truth(100), 5.0);
         assert_eq!(e.wrong_identifications, 1);

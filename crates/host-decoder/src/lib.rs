@@ -11,8 +11,9 @@
 //! - [`identify`]: exact (paper) and likelihood identification.
 //! - [`signal`]: one track's signal: bit decoder (Schmitt trigger or clock), bits,
 //!   recognitions and identification.
-//! - [`pipeline`]: the frame-by-frame [`pipeline::Decoder`]: detection, tracking, and each
-//!   track's signal.
+//! - [`tracking`]: prediction, gating, association and re-linking of tracks.
+//! - [`pipeline`]: the frame-by-frame [`pipeline::Decoder`]: detection, tracking, each
+//!   track's signal, events, and the report, orchestrated.
 //! - [`annotate`]: Foxglove image annotations of decoded frames.
 //! - [`eval`]: metrics against ground truth (error bits, recognition range, wrong ids).
 //! - [`report`]: the decode report of `contracts.md` section 3.
@@ -31,7 +32,8 @@ pub mod pipeline;
 pub mod reference;
 pub mod report;
 pub mod signal;
+pub mod tracking;
 
 pub use error::Error;
-pub use pipeline::{Decoder, DecoderConfig, Mode, Switches};
-pub use report::{Report, TrackReport};
+pub use pipeline::{DecodeEvent, Decoder, DecoderConfig, Mode, Switches};
+pub use report::{Report, SkippedFrame, TrackReport};

@@ -1,10 +1,33 @@
-//! The frame-by-frame decoder: detection, tracking, and each track's signal.
+//! The frame-by-frame decoder: detection, tracking and each track's signal, orchestrated.
 //!
-//! Bit reconstruction and identification live in [`crate::signal`]; each track owns a
-//! [`TrackSignal`] that this module feeds. [`Decoder::process`] takes one borrowed frame at a time; [`Decoder::report`] gives the
-//! report of `contracts.md` section 3 at any point. [`DecoderConfig::paper`] reproduces the
-//! paper (and the OpenCV reference decoder); [`DecoderConfig::robust`] turns on every
-//! improvement of [`Switches`], each of which can also be used alone.
+//! [`Decoder::process`] takes one borrowed frame at a time: it checks the frame (a frame
+//! without pixels, with a geometry that does not fit its data, or with a time that is not after
+//! the previous frame's is skipped and counted, never decoded), detects beacons
+//! ([`crate::detect`]), associates the detections with the tracks ([`crate::tracking`]:
+//! prediction, gating, re-linking of lost tracks) and feeds each track's [`TrackSignal`]
+//! ([`crate::signal`]: bits, recognitions, identification). After each frame,
+//! [`Decoder::events`] lists what happened in it (recognitions, track ends: contracts §4).
+//! [`Decoder::report`] gives the report of contracts §3 at any point.
+//!
+//! [`DecoderConfig::paper`] reproduces the paper (and the OpenCV reference decoder);
+//! [`DecoderConfig::robust`] turns on every improvement of [`Switches`], each of which can
+//! also be used alone.
+//!
+//! # Memory
+//! Nothing is allocated per frame in steady state. A track's buffers are allocated when it
+//! starts (or taken from a pool of ended tracks); when it is closed, only its report entry is
+//! kept (and none for a track that never named an identifier unless
+//! [`DecoderConfig::all_tracks`]), and its buffers go back to the pool. The pool, the lost
+//! tracks awaiting re-linking and the tracks alive are bounded, so memory does not grow with
+//! the length of a recording beyond the report entries of named tracks.
+//!
+//! # Time
+//! Frame times must increase. A frame whose time is not after the previous frame's by at
+//! most [`TrackParams::max_gap_ns`] back (a duplicate, a frame out of order) is skipped and
+//! counted ([`FrameProblem::TimeNotIncreasing`]); a jump back by more is a new clock (every
+//! track ends, [`Report::time_resets`]); a gap forward longer than `max_gap_ns` ends every
+//! track ([`Report::time_gaps`]). So no track ever spans more than `max_gap_ns` without a
+//! detection and nothing is bridged, predicted or repeated in proportion to a time jump.
 
 use std::sync::Arc;
 
@@ -14,10 +37,13 @@ use crate::clock::ClockParams;
 use crate::detect::{DetectParams, Detection, Detector, MomentWindow, Threshold};
 use crate::identify::IdParams;
 use crate::reference::{Reference, ReferenceParams};
-use crate::report::{Report, TrackReport};
+use crate::report::{Report, SkippedFrame, TrackReport, MAX_LISTED_SKIPS};
 use crate::signal::{BitEstimate, SignalParams, SignalSetup, TrackSignal};
+use crate::tracking::{self, Appearance, Associator, Fate, Measurement, Motion, Relink};
 use crate::Error;
 use beacon_capture::Frame;
+
+pub use crate::tracking::TrackParams;
 
 /// Decoding mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -111,35 +137,6 @@ impl Switches {
     }
 }
 
-/// Tracker parameters.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TrackParams {
-    /// Largest centroid distance for an association, pixels. Default 20: a beacon 10 m to
-    /// the side at 15 m moves about 6 px a frame at 8.3 m/s, and vibration adds a few; 20 px
-    /// covers that with margin while staying far below the spacing of distinct beacons.
-    pub max_distance: f64,
-    /// A track is dropped after more than this many frames without a match (paper: 30).
-    pub max_missed: u32,
-    /// Predictive tracker: gate radius around the prediction, pixels (grows with misses).
-    pub gate_px: f64,
-    /// Predictive tracker: largest ratio of blob pixel counts between track and detection.
-    pub size_ratio: f64,
-    /// Predictive tracker: detections a track needs before it is reported.
-    pub confirm_hits: u32,
-}
-
-impl Default for TrackParams {
-    fn default() -> Self {
-        TrackParams {
-            max_distance: 20.0,
-            max_missed: 30,
-            gate_px: 6.0,
-            size_ratio: 4.0,
-            confirm_hits: 5,
-        }
-    }
-}
-
 /// Full decoder configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DecoderConfig {
@@ -163,6 +160,11 @@ pub struct DecoderConfig {
     pub id: IdParams,
     /// Tracking.
     pub track: TrackParams,
+    /// Keep the report entry of every closed track, also of tracks that never named an
+    /// identifier (`decode --all-tracks`). Default `true` here, so that evaluations see
+    /// every track; `irbeacon decode` turns it off unless asked, so that memory stays
+    /// bounded on long recordings (the report then counts the others in `tracks_omitted`).
+    pub all_tracks: bool,
 }
 
 impl DecoderConfig {
@@ -197,6 +199,7 @@ impl DecoderConfig {
             clock: ClockParams::default(),
             id: IdParams::default(),
             track: TrackParams::default(),
+            all_tracks: true,
         }
     }
 
@@ -261,13 +264,18 @@ pub struct Track {
     pub path: Vec<(u64, f64, f64)>,
     /// Bits, recognitions and identification of the track.
     pub signal: TrackSignal,
-    x: f64,
-    y: f64,
-    vx: f64,
-    vy: f64,
-    mean_pixels: f64,
-    missed: u32,
-    confirmed: bool,
+    motion: Motion,
+    /// The first detection (where the track appeared, for re-linking).
+    first: Measurement,
+    /// Estimates of a track whose identity is not settled yet (a tentative track of the
+    /// predictive tracker, which may turn out to continue a lost track): fed to a signal once
+    /// it is.
+    pending: Vec<(u64, BitEstimate, f64, f64)>,
+    /// Whether the track's identity is settled (its estimates go to its own signal).
+    settled: bool,
+    relinks: u32,
+    /// Whether a recognition event was emitted for this track (its end is then an event too).
+    announced: bool,
 }
 
 impl std::fmt::Debug for Track {
@@ -275,6 +283,7 @@ impl std::fmt::Debug for Track {
         f.debug_struct("Track")
             .field("number", &self.number)
             .field("detections", &self.path.len())
+            .field("relinks", &self.relinks)
             .field("bits", &String::from_utf8_lossy(self.signal.bits()))
             .finish()
     }
@@ -283,14 +292,105 @@ impl std::fmt::Debug for Track {
 impl Track {
     /// Current position estimate (last centroid).
     pub fn position(&self) -> (f64, f64) {
-        (self.x, self.y)
+        (self.motion.x, self.motion.y)
     }
 
     /// Frames since the last detection.
     pub fn missed(&self) -> u32 {
-        self.missed
+        self.motion.missed
+    }
+
+    /// Whether the track is confirmed (always, for the paper's tracker).
+    pub fn confirmed(&self) -> bool {
+        self.motion.confirmed
+    }
+
+    /// The tracker's state of the track (position, velocity, size).
+    pub fn motion(&self) -> &Motion {
+        &self.motion
+    }
+
+    /// Times the track was lost and re-linked.
+    pub fn relinks(&self) -> u32 {
+        self.relinks
+    }
+
+    fn appearance(&self) -> Appearance {
+        Appearance {
+            t_ns: self.first_t_ns,
+            at: self.first,
+        }
     }
 }
+
+/// Why [`Decoder::process`] skipped a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameProblem {
+    /// No pixels: width or height 0.
+    Empty {
+        /// Width.
+        width: u32,
+        /// Height.
+        height: u32,
+    },
+    /// A side or a pixel count above [`MAX_FRAME_SIDE`] / [`MAX_FRAME_PIXELS`].
+    TooLarge {
+        /// Width.
+        width: u32,
+        /// Height.
+        height: u32,
+    },
+    /// A row step smaller than the width, or pixel data shorter than `step * height`.
+    BadGeometry {
+        /// Width.
+        width: u32,
+        /// Height.
+        height: u32,
+        /// Row step.
+        step: u32,
+        /// Bytes of pixel data.
+        len: usize,
+    },
+    /// A time not after the previous frame's (a duplicate, or a step back by at most the gap
+    /// limit).
+    TimeNotIncreasing {
+        /// The previous frame's time.
+        previous_t_ns: u64,
+    },
+}
+
+impl std::fmt::Display for FrameProblem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            FrameProblem::Empty { width, height } => {
+                write!(f, "frame of {width}x{height} pixels has no pixels")
+            }
+            FrameProblem::TooLarge { width, height } => write!(
+                f,
+                "frame of {width}x{height} pixels exceeds the decoder's limit \
+                 ({MAX_FRAME_SIDE} a side, {MAX_FRAME_PIXELS} pixels)"
+            ),
+            FrameProblem::BadGeometry {
+                width,
+                height,
+                step,
+                len,
+            } => write!(
+                f,
+                "frame of {width}x{height} pixels with row step {step} does not fit its {len} bytes"
+            ),
+            FrameProblem::TimeNotIncreasing { previous_t_ns } => write!(
+                f,
+                "frame time is not after the previous frame's ({previous_t_ns} ns)"
+            ),
+        }
+    }
+}
+
+/// Largest frame side the decoder takes, pixels.
+pub const MAX_FRAME_SIDE: u32 = 65_535;
+/// Largest frame the decoder takes, pixels (64 Mpixel).
+pub const MAX_FRAME_PIXELS: u64 = 1 << 26;
 
 /// What happened in one frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -301,26 +401,85 @@ pub struct FrameStats {
     pub detections: usize,
     /// Tracks alive after the frame.
     pub active_tracks: usize,
+    /// Why the frame was skipped, if it was (then nothing else happened).
+    pub skipped: Option<FrameProblem>,
 }
+
+/// An event of one frame (contracts §4), from [`Decoder::events`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DecodeEvent {
+    /// A track recognised a full identifier.
+    Recognition {
+        /// Time of the frame whose detection completed the recognition.
+        t_ns: u64,
+        /// Track number.
+        track: u64,
+        /// The identifier recognised.
+        beacon: Id,
+        /// Its confidence (1 for the paper's exact match).
+        confidence: f64,
+        /// Position of the track (centroid, pixels).
+        x: f64,
+        /// Position of the track.
+        y: f64,
+    },
+    /// A track that had announced a recognition ended (unseen past the re-link horizon, a
+    /// time gap, or the end of the input).
+    TrackEnd {
+        /// Time of the frame at which the decoder ended it (the last frame before a gap or at
+        /// the end of the input).
+        t_ns: u64,
+        /// Track number.
+        track: u64,
+        /// What it is identified as at its end, if anything.
+        beacon: Option<Id>,
+    },
+}
+
+/// Lost tracks kept for re-linking at most (the oldest is closed first).
+const MAX_LOST: usize = 64;
+/// Ended tracks kept for reuse at most.
+const MAX_SPARE: usize = 64;
+/// Detections a track's path has room for when it starts (a drive past a beacon); a track
+/// whose buffers grew beyond twice this is not kept for reuse.
+const PATH_RESERVE: usize = 2048;
 
 /// The frame-by-frame decoder.
 pub struct Decoder {
     cfg: DecoderConfig,
     signal: Arc<SignalSetup>,
     detector: Detector,
+    /// Tracks being associated (tentative and confirmed), in creation order.
     active: Vec<Track>,
-    closed: Vec<Track>,
-    /// Tracks of tentative detections that died, kept for reuse so that the noise and glint
-    /// blobs that start tracks every frame allocate nothing in steady state.
+    /// Confirmed tracks unseen past coasting, awaiting re-linking (predictive tracker).
+    lost: Vec<Track>,
+    /// Tracks ended by the last call (their final state, for [`Decoder::ended_tracks`]).
+    ended: Vec<Track>,
+    /// Buffers of ended tracks for reuse, so that the noise blobs that start tracks every
+    /// frame allocate nothing in steady state.
     spare: Vec<Track>,
+    /// Report entries of closed tracks.
+    closed: Vec<TrackReport>,
+    tracks_closed: u64,
+    tracks_omitted: u64,
     allocated_tracks: u64,
     next_number: u64,
     frames: u64,
     detections: u64,
-    pairs: Vec<(f64, usize, usize)>,
-    track_used: Vec<bool>,
+    assoc: Associator,
+    points: Vec<Measurement>,
+    matched: Vec<bool>,
+    confirmed_now: Vec<u64>,
+    lost_motions: Vec<Motion>,
+    young: Vec<Appearance>,
     det_track: Vec<Option<u64>>,
+    events: Vec<DecodeEvent>,
+    frames_skipped: u64,
+    skipped_frames: Vec<SkippedFrame>,
+    time_resets: u64,
+    time_gaps: u64,
     last_t: Option<u64>,
+    last_size: Option<(u32, u32)>,
 }
 
 impl std::fmt::Debug for Decoder {
@@ -329,11 +488,11 @@ impl std::fmt::Debug for Decoder {
             .field("mode", &self.cfg.mode_name())
             .field("frames", &self.frames)
             .field("active", &self.active.len())
+            .field("lost", &self.lost.len())
+            .field("closed", &self.tracks_closed)
             .finish()
     }
 }
-
-const PATH_RESERVE: usize = 2048;
 
 impl Decoder {
     /// A decoder for the known identifiers `ids` (may be empty: nothing is identified).
@@ -343,6 +502,15 @@ impl Decoder {
         if !positive(cfg.track.max_distance) || !positive(cfg.track.gate_px) {
             return Err(Error::Config {
                 reason: "tracking distances must be positive".into(),
+            });
+        }
+        if cfg.track.max_gap_ns == 0 || cfg.track.coast_ns > cfg.track.relink_ns {
+            return Err(Error::Config {
+                reason: format!(
+                    "tracking times: the gap limit must be positive and coasting ({} ns) must \
+                     not exceed the re-link horizon ({} ns)",
+                    cfg.track.coast_ns, cfg.track.relink_ns
+                ),
             });
         }
         if cfg.box_area.0 > cfg.box_area.1 {
@@ -363,16 +531,30 @@ impl Decoder {
             signal,
             detector,
             active: Vec::with_capacity(64),
-            closed: Vec::with_capacity(4096),
-            spare: Vec::new(),
+            lost: Vec::with_capacity(MAX_LOST + 1),
+            ended: Vec::with_capacity(64),
+            spare: Vec::with_capacity(MAX_SPARE),
+            closed: Vec::with_capacity(256),
+            tracks_closed: 0,
+            tracks_omitted: 0,
             allocated_tracks: 0,
             next_number: 0,
             frames: 0,
             detections: 0,
-            pairs: Vec::with_capacity(256),
-            track_used: Vec::with_capacity(64),
+            assoc: Associator::with_capacity(64, 256),
+            points: Vec::with_capacity(256),
+            matched: Vec::with_capacity(64),
+            confirmed_now: Vec::with_capacity(16),
+            lost_motions: Vec::with_capacity(MAX_LOST + 1),
+            young: Vec::with_capacity(64),
             det_track: Vec::with_capacity(256),
+            events: Vec::with_capacity(16),
+            frames_skipped: 0,
+            skipped_frames: Vec::new(),
+            time_resets: 0,
+            time_gaps: 0,
             last_t: None,
+            last_size: None,
         })
     }
 
@@ -391,14 +573,36 @@ impl Decoder {
         &self.detector
     }
 
-    /// Tracks alive now.
+    /// Tracks being associated now (tentative ones included).
     pub fn active_tracks(&self) -> &[Track] {
         &self.active
     }
 
-    /// Tracks already closed.
-    pub fn closed_tracks(&self) -> &[Track] {
+    /// Confirmed tracks unseen for a while, kept for re-linking (predictive tracker).
+    pub fn lost_tracks(&self) -> &[Track] {
+        &self.lost
+    }
+
+    /// The tracks that the last [`Decoder::process`] (or [`Decoder::finish`]) closed, in
+    /// their final state; their buffers are reused from the next call on.
+    pub fn ended_tracks(&self) -> &[Track] {
+        &self.ended
+    }
+
+    /// Report entries of the closed tracks kept so far (in closing order).
+    pub fn closed_reports(&self) -> &[TrackReport] {
         &self.closed
+    }
+
+    /// Tracks closed so far (kept or omitted).
+    pub fn tracks_closed(&self) -> u64 {
+        self.tracks_closed
+    }
+
+    /// The events of the last [`Decoder::process`] (followed by those of [`Decoder::finish`]
+    /// when it was called after it), oldest first.
+    pub fn events(&self) -> &[DecodeEvent] {
+        &self.events
     }
 
     /// For each detection of the last frame, the number of the track it went to (`None` for
@@ -407,149 +611,237 @@ impl Decoder {
         &self.det_track
     }
 
-    /// Tracks whose buffers were allocated (rather than reused from a dead tentative track):
-    /// the only allocations of `process` once the decoder has warmed up.
+    /// Tracks whose buffers were allocated (rather than reused from an ended track): the only
+    /// allocations of `process` besides the report entries of closed tracks, once the decoder
+    /// has warmed up.
     pub fn allocated_tracks(&self) -> u64 {
         self.allocated_tracks
     }
 
-    /// Frames processed.
+    /// Frames decoded (skipped frames not included).
     pub fn frames(&self) -> u64 {
         self.frames
     }
 
-    /// Processes one frame.
+    /// Frames skipped so far ([`Decoder::process`]'s own, and [`Decoder::skip_frame`]'s).
+    pub fn frames_skipped(&self) -> u64 {
+        self.frames_skipped
+    }
+
+    /// Counts a frame that was not decoded (for a frame the reader could not deliver: the
+    /// report lists the first [`MAX_LISTED_SKIPS`] with their reason).
+    pub fn skip_frame(&mut self, index: usize, t_ns: u64, reason: &dyn std::fmt::Display) {
+        self.frames_skipped += 1;
+        if self.skipped_frames.len() < MAX_LISTED_SKIPS {
+            self.skipped_frames.push(SkippedFrame {
+                index: index as u64,
+                t_ns,
+                reason: reason.to_string(),
+            });
+        }
+    }
+
+    /// Why `frame` cannot be decoded now, if it cannot.
+    pub fn check(&self, frame: &Frame<'_>) -> Option<FrameProblem> {
+        let (width, height, step) = (frame.width, frame.height, frame.step);
+        if width == 0 || height == 0 {
+            return Some(FrameProblem::Empty { width, height });
+        }
+        if width > MAX_FRAME_SIDE
+            || height > MAX_FRAME_SIDE
+            || u64::from(width) * u64::from(height) > MAX_FRAME_PIXELS
+        {
+            return Some(FrameProblem::TooLarge { width, height });
+        }
+        if step < width || (frame.data.len() as u64) < u64::from(step) * u64::from(height) {
+            return Some(FrameProblem::BadGeometry {
+                width,
+                height,
+                step,
+                len: frame.data.len(),
+            });
+        }
+        match self.last_t {
+            Some(l) if frame.t_ns <= l && l - frame.t_ns <= self.cfg.track.max_gap_ns => {
+                Some(FrameProblem::TimeNotIncreasing { previous_t_ns: l })
+            }
+            _ => None,
+        }
+    }
+
+    /// Processes one frame (or skips it, see [`Decoder::check`]).
     pub fn process(&mut self, frame: &Frame<'_>) -> FrameStats {
+        self.events.clear();
+        self.recycle_ended();
+        self.det_track.clear();
         let t = frame.t_ns;
-        let dt = self
-            .last_t
-            .map_or(0.01, |l| (t.saturating_sub(l)) as f64 * 1e-9)
-            .max(1e-4);
+        if let Some(problem) = self.check(frame) {
+            self.skip_frame(frame.index, t, &problem);
+            return FrameStats {
+                t_ns: t,
+                detections: 0,
+                active_tracks: self.active.len(),
+                skipped: Some(problem),
+            };
+        }
+        let tp = self.cfg.track;
+        let frame_s = match self.last_t {
+            Some(l) if t < l => {
+                // Checked above: back by more than the gap limit, a new clock.
+                self.time_resets += 1;
+                self.end_all(l);
+                0.01
+            }
+            Some(l) if t - l > tp.max_gap_ns => {
+                self.time_gaps += 1;
+                self.end_all(l);
+                0.01
+            }
+            Some(l) => {
+                if self.last_size != Some((frame.width, frame.height)) {
+                    // Another image size: another camera or stream, nothing carries over.
+                    self.end_all(l);
+                }
+                (t - l) as f64 * 1e-9
+            }
+            None => 0.01,
+        };
         self.last_t = Some(t);
+        self.last_size = Some((frame.width, frame.height));
         self.frames += 1;
         self.detector.detect(frame);
-        let dets = self.detector.detections();
-        self.detections += dets.len() as u64;
-        let sw = self.cfg.switches;
-        let tp = self.cfg.track;
+        let predictive = self.cfg.switches.predictive_tracker;
+        self.points.clear();
+        self.points
+            .extend(self.detector.detections().iter().map(|d| Measurement {
+                x: d.x,
+                y: d.y,
+                pixels: d.blob.pixels,
+            }));
+        let ndet = self.points.len();
+        self.detections += ndet as u64;
+        if predictive {
+            self.expire(t);
+        }
 
-        // Greedy association from the smallest distance up.
-        self.pairs.clear();
-        for (ti, tr) in self.active.iter().enumerate() {
-            let (px, py, gate) = if sw.predictive_tracker {
-                let steps = f64::from(tr.missed + 1);
-                let px = tr.x + tr.vx * dt * steps;
-                let py = tr.y + tr.vy * dt * steps;
-                let speed = (tr.vx * tr.vx + tr.vy * tr.vy).sqrt() * dt;
-                (
-                    px,
-                    py,
-                    tp.gate_px + 0.5 * speed + 2.0 * f64::from(tr.missed),
-                )
-            } else {
-                (tr.x, tr.y, tp.max_distance)
+        self.assoc.associate(
+            self.active.iter().map(|tr| &tr.motion),
+            &self.points,
+            t,
+            frame_s,
+            &tp,
+            predictive,
+        );
+        self.det_track.resize(ndet, None);
+        self.confirmed_now.clear();
+        self.matched.clear();
+        let ids = self.signal.ids();
+        for (ti, tr) in self.active.iter_mut().enumerate() {
+            let Some(di) = self.assoc.detection_of(ti) else {
+                self.matched.push(false);
+                continue;
             };
-            for (di, d) in dets.iter().enumerate() {
-                let dd = ((d.x - px).powi(2) + (d.y - py).powi(2)).sqrt();
-                if dd > gate {
-                    continue;
-                }
-                if sw.predictive_tracker && tr.mean_pixels > 4.0 {
-                    let r = f64::from(d.blob.pixels) / tr.mean_pixels;
-                    if r > tp.size_ratio || r < 1.0 / tp.size_ratio {
+            self.matched.push(true);
+            self.det_track[di] = Some(tr.number);
+            if tr.motion.update(t, &self.points[di], predictive, &tp) {
+                self.confirmed_now.push(tr.number);
+            }
+            take_detection(
+                tr,
+                t,
+                &self.detector.detections()[di],
+                ids,
+                &mut self.events,
+            );
+        }
+
+        // Unmatched tracks age: closed (paper), lost or discarded (predictive).
+        let mut i = 0;
+        for k in 0..self.matched.len() {
+            if !self.matched[k] {
+                match tracking::miss(&mut self.active[i].motion, t, &tp, predictive) {
+                    Fate::Keep => {}
+                    fate => {
+                        let tr = self.active.remove(i);
+                        self.retire(tr, fate, t);
                         continue;
                     }
-                }
-                self.pairs.push((dd, ti, di));
-            }
-        }
-        self.pairs
-            .sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
-        self.track_used.clear();
-        self.track_used.resize(self.active.len(), false);
-        self.det_track.clear();
-        self.det_track.resize(dets.len(), None);
-        for &(_, ti, di) in &self.pairs {
-            if self.track_used[ti] || self.det_track[di].is_some() {
-                continue;
-            }
-            self.track_used[ti] = true;
-            self.det_track[di] = Some(self.active[ti].number);
-        }
-        // Update matched tracks.
-        let dets: &[Detection] = self.detector.detections();
-        for (di, num) in self.det_track.iter().enumerate() {
-            let Some(num) = num else { continue };
-            if let Some(tr) = self.active.iter_mut().find(|t| t.number == *num) {
-                update_track(tr, t, dt, &dets[di], &self.cfg);
-            }
-        }
-        // Age unmatched tracks, close the stale ones.
-        let mut i = 0;
-        while i < self.active.len() {
-            if !self.track_used[i] {
-                let tr = &mut self.active[i];
-                tr.missed += 1;
-                let tentative_dead = sw.predictive_tracker && !tr.confirmed && tr.missed >= 2;
-                if tr.missed > tp.max_missed || tentative_dead {
-                    self.track_used.remove(i);
-                    let mut tr = self.active.remove(i);
-                    if tr.confirmed || !sw.predictive_tracker {
-                        tr.signal.finish();
-                        self.closed.push(tr);
-                    } else {
-                        self.spare.push(tr);
-                    }
-                    continue;
                 }
             }
             i += 1;
         }
+
         // New tracks for unmatched detections.
-        for (di, d) in dets.iter().enumerate() {
-            if self.det_track[di].is_some() {
+        for di in 0..ndet {
+            if self.assoc.track_of(di).is_some() {
                 continue;
             }
-            let mut tr = match self.spare.pop() {
-                Some(mut old) => {
-                    reuse_track(&mut old, self.next_number, t, d, &self.cfg);
-                    old
-                }
-                None => {
-                    self.allocated_tracks += 1;
-                    new_track(self.next_number, t, d, &self.cfg, &self.signal)
-                }
-            };
-            self.next_number += 1;
-            update_track(&mut tr, t, dt, d, &self.cfg);
-            if tr.confirmed {
+            let d = self.detector.detections()[di];
+            let m = self.points[di];
+            let mut tr = self.start_track(t, &m);
+            if predictive && tr.motion.confirmed {
+                self.confirmed_now.push(tr.number);
+            }
+            if tr.motion.confirmed {
                 self.det_track[di] = Some(tr.number);
             }
+            take_detection(&mut tr, t, &d, self.signal.ids(), &mut self.events);
             self.active.push(tr);
+        }
+
+        for k in 0..self.confirmed_now.len() {
+            let number = self.confirmed_now[k];
+            self.settle(number, t);
         }
         FrameStats {
             t_ns: t,
-            detections: dets.len(),
+            detections: ndet,
             active_tracks: self.active.len(),
+            skipped: None,
         }
     }
 
-    /// The report so far (active tracks included, decoded up to now).
+    /// Ends every track now (at the end of the input): their report entries are final, and
+    /// [`Decoder::events`] gets a track end for each track that announced a recognition.
+    /// Decoding may go on afterwards with new tracks.
+    pub fn finish(&mut self) {
+        if let Some(t) = self.last_t {
+            self.end_all(t);
+        }
+    }
+
+    /// The report so far (tracks alive and lost included, decoded up to now), without
+    /// changing the decoder.
     pub fn report(&self, capture: &str) -> Report {
         let mut tracks: Vec<TrackReport> =
-            Vec::with_capacity(self.closed.len() + self.active.len());
-        for tr in &self.closed {
-            tracks.push(track_report(tr, &tr.signal));
+            Vec::with_capacity(self.closed.len() + self.active.len() + self.lost.len());
+        tracks.extend(self.closed.iter().cloned());
+        let mut omitted = self.tracks_omitted;
+        for tr in self.active.iter().chain(&self.lost) {
+            if !tr.motion.confirmed {
+                continue;
+            }
+            if self.keeps(tr) {
+                let mut r = track_report(tr);
+                tr.signal.fill_report_finished(&mut r);
+                tracks.push(r);
+            } else {
+                omitted += 1;
+            }
         }
-        for tr in self
-            .active
-            .iter()
-            .filter(|t| t.confirmed || !self.cfg.switches.predictive_tracker)
-        {
-            let mut signal = tr.signal.clone();
-            signal.finish();
-            tracks.push(track_report(tr, &signal));
-        }
+        self.report_with(capture, tracks, omitted)
+    }
+
+    /// The final report: every track ended ([`Decoder::finish`]), the report entries moved
+    /// out rather than copied.
+    pub fn into_report(mut self, capture: &str) -> Report {
+        self.finish();
+        let tracks = std::mem::take(&mut self.closed);
+        let omitted = self.tracks_omitted;
+        self.report_with(capture, tracks, omitted)
+    }
+
+    fn report_with(&self, capture: &str, mut tracks: Vec<TrackReport>, omitted: u64) -> Report {
         tracks.sort_by_key(|t| t.track);
         Report {
             capture: capture.to_string(),
@@ -558,72 +850,293 @@ impl Decoder {
             detections: self.detections,
             tracks,
             ids: self.ids().iter().map(|i| i.to_string()).collect(),
+            tracks_omitted: omitted,
+            frames_skipped: self.frames_skipped,
+            skipped_frames: self.skipped_frames.clone(),
+            time_resets: self.time_resets,
+            time_gaps: self.time_gaps,
+        }
+    }
+
+    /// Whether the report keeps this track: it named an identifier, or every track is kept.
+    fn keeps(&self, tr: &Track) -> bool {
+        self.cfg.all_tracks || !tr.signal.recognitions().is_empty()
+    }
+
+    /// Ended tracks from the previous call go back to the pool (or are freed, when the pool is
+    /// full or their buffers grew large on a long track).
+    fn recycle_ended(&mut self) {
+        while let Some(tr) = self.ended.pop() {
+            self.discard(tr);
+        }
+    }
+
+    fn discard(&mut self, tr: Track) {
+        if self.spare.len() < MAX_SPARE && tr.path.capacity() <= 2 * PATH_RESERVE {
+            self.spare.push(tr);
+        }
+    }
+
+    /// A new track for the detection `m` at `t`, with buffers from the pool when there are.
+    fn start_track(&mut self, t: u64, m: &Measurement) -> Track {
+        let predictive = self.cfg.switches.predictive_tracker;
+        let confirmed = !predictive || self.cfg.track.confirm_hits <= 1;
+        let number = self.next_number;
+        self.next_number += 1;
+        let motion = Motion::start(t, m, confirmed);
+        match self.spare.pop() {
+            Some(mut tr) => {
+                tr.number = number;
+                tr.first_t_ns = t;
+                tr.last_t_ns = t;
+                tr.path.clear();
+                tr.signal.reset();
+                tr.motion = motion;
+                tr.first = *m;
+                tr.pending.clear();
+                tr.settled = !predictive;
+                tr.relinks = 0;
+                tr.announced = false;
+                tr
+            }
+            None => {
+                self.allocated_tracks += 1;
+                Track {
+                    number,
+                    first_t_ns: t,
+                    last_t_ns: t,
+                    path: Vec::with_capacity(PATH_RESERVE),
+                    signal: TrackSignal::new(&self.signal),
+                    motion,
+                    first: *m,
+                    pending: Vec::with_capacity(self.cfg.track.confirm_hits as usize + 1),
+                    settled: !predictive,
+                    relinks: 0,
+                    announced: false,
+                }
+            }
+        }
+    }
+
+    /// Predictive tracker, before association: lost tracks past the re-link horizon are
+    /// closed, and live tracks unseen past coasting (after a time gap, say) are lost or
+    /// discarded without being offered this frame's detections.
+    fn expire(&mut self, t: u64) {
+        let tp = self.cfg.track;
+        let mut i = 0;
+        while i < self.lost.len() {
+            if self.lost[i].motion.unseen_ns(t) > tp.relink_ns {
+                let tr = self.lost.remove(i);
+                self.close(tr, t);
+            } else {
+                i += 1;
+            }
+        }
+        let mut i = 0;
+        while i < self.active.len() {
+            match tracking::expire(&self.active[i].motion, t, &tp, true) {
+                Fate::Keep => i += 1,
+                fate => {
+                    let tr = self.active.remove(i);
+                    self.retire(tr, fate, t);
+                }
+            }
+        }
+    }
+
+    fn retire(&mut self, tr: Track, fate: Fate, t: u64) {
+        match fate {
+            Fate::Keep => self.active.push(tr),
+            Fate::Lose => {
+                self.lost.push(tr);
+                if self.lost.len() > MAX_LOST {
+                    let oldest = self.lost.remove(0);
+                    self.close(oldest, t);
+                }
+            }
+            Fate::Close => self.close(tr, t),
+            Fate::Discard => self.discard(tr),
+        }
+    }
+
+    /// Closes a track at `t`: its signal finishes, its report entry is kept (or counted as
+    /// omitted), a track end is announced if it announced a recognition, and it joins the
+    /// tracks ended by this call.
+    fn close(&mut self, mut tr: Track, t: u64) {
+        if !tr.settled {
+            flush_pending(&mut tr, self.signal.ids(), &mut self.events);
+        }
+        tr.signal.finish();
+        if tr.announced {
+            let ident = tr.signal.identification();
+            self.events.push(DecodeEvent::TrackEnd {
+                t_ns: t,
+                track: tr.number,
+                beacon: ident.id.map(|i| self.signal.ids()[i]),
+            });
+        }
+        self.tracks_closed += 1;
+        if self.keeps(&tr) {
+            let mut r = track_report(&tr);
+            tr.signal.fill_report(&mut r);
+            self.closed.push(r);
+        } else {
+            self.tracks_omitted += 1;
+        }
+        self.ended.push(tr);
+    }
+
+    /// Ends every track (a gap, a new clock, another image size, the end of the input).
+    fn end_all(&mut self, t: u64) {
+        while !self.active.is_empty() {
+            let tr = self.active.remove(0);
+            if tr.motion.confirmed {
+                self.close(tr, t);
+            } else {
+                self.discard(tr);
+            }
+        }
+        while !self.lost.is_empty() {
+            let tr = self.lost.remove(0);
+            self.close(tr, t);
+        }
+    }
+
+    /// Settles the identity of the track `number`, confirmed in this frame: it continues a
+    /// lost track when exactly that one is where it appeared and nothing else is (see
+    /// [`tracking::relink_decision`]); otherwise it is a track of its own.
+    fn settle(&mut self, number: u64, t: u64) {
+        let Some(yi) = self.active.iter().position(|tr| tr.number == number) else {
+            return;
+        };
+        if self.active[yi].settled {
+            return;
+        }
+        let tp = self.cfg.track;
+        let decision = if self.lost.is_empty() {
+            Relink::New
+        } else {
+            self.lost_motions.clear();
+            self.lost_motions.extend(self.lost.iter().map(|l| l.motion));
+            self.young.clear();
+            self.young.extend(
+                self.active
+                    .iter()
+                    .enumerate()
+                    .filter(|&(i, _)| i != yi)
+                    .map(|(_, tr)| tr.appearance()),
+            );
+            tracking::relink_decision(
+                &self.lost_motions,
+                &self.active[yi].appearance(),
+                &self.young,
+                &tp,
+            )
+        };
+        match decision {
+            Relink::Into(li) => {
+                let old = self.lost.remove(li);
+                let young = std::mem::replace(&mut self.active[yi], old);
+                let tr = &mut self.active[yi];
+                tr.motion = Motion {
+                    hits: tr.motion.hits.saturating_add(young.motion.hits),
+                    ..young.motion
+                };
+                tr.last_t_ns = young.last_t_ns;
+                tr.path.extend_from_slice(&young.path);
+                tr.relinks += 1;
+                for &(pt, est, x, y) in &young.pending {
+                    feed(tr, pt, est, x, y, self.signal.ids(), &mut self.events);
+                }
+                let (from, to) = (young.number, tr.number);
+                for d in self.det_track.iter_mut().filter(|d| **d == Some(from)) {
+                    *d = Some(to);
+                }
+                self.discard(young);
+            }
+            Relink::New => {
+                let tr = &mut self.active[yi];
+                flush_pending(tr, self.signal.ids(), &mut self.events);
+            }
+            Relink::Ambiguous => {
+                let a = self.active[yi].appearance();
+                let mut i = 0;
+                while i < self.lost.len() {
+                    if tracking::relink_compatible(&self.lost[i].motion, &a, &tp) {
+                        let tr = self.lost.remove(i);
+                        self.close(tr, t);
+                    } else {
+                        i += 1;
+                    }
+                }
+                let tr = &mut self.active[yi];
+                flush_pending(tr, self.signal.ids(), &mut self.events);
+            }
         }
     }
 }
 
-fn new_track(
-    number: u64,
+/// Adds the detection `d` at `t` to the track's path and to its signal (or, while its
+/// identity is not settled, to its pending estimates).
+fn take_detection(
+    tr: &mut Track,
     t: u64,
     d: &Detection,
-    cfg: &DecoderConfig,
-    signal: &Arc<SignalSetup>,
-) -> Track {
-    Track {
-        number,
-        first_t_ns: t,
-        last_t_ns: t,
-        path: Vec::with_capacity(PATH_RESERVE),
-        signal: TrackSignal::new(signal),
-        x: d.x,
-        y: d.y,
-        vx: 0.0,
-        vy: 0.0,
-        mean_pixels: f64::from(d.blob.pixels),
-        missed: 0,
-        confirmed: !cfg.switches.predictive_tracker,
-    }
-}
-
-/// Resets a dead tentative track for a new detection, keeping every buffer.
-fn reuse_track(tr: &mut Track, number: u64, t: u64, d: &Detection, cfg: &DecoderConfig) {
-    tr.number = number;
-    tr.first_t_ns = t;
+    ids: &[Id],
+    events: &mut Vec<DecodeEvent>,
+) {
     tr.last_t_ns = t;
-    tr.path.clear();
-    tr.signal.reset();
-    tr.x = d.x;
-    tr.y = d.y;
-    tr.vx = 0.0;
-    tr.vy = 0.0;
-    tr.mean_pixels = f64::from(d.blob.pixels);
-    tr.missed = 0;
-    tr.confirmed = !cfg.switches.predictive_tracker;
-}
-
-fn update_track(tr: &mut Track, t: u64, dt: f64, d: &Detection, cfg: &DecoderConfig) {
-    if cfg.switches.predictive_tracker && !tr.path.is_empty() {
-        let steps = f64::from(tr.missed + 1);
-        let (px, py) = (tr.x + tr.vx * dt * steps, tr.y + tr.vy * dt * steps);
-        let (rx, ry) = (d.x - px, d.y - py);
-        let span = dt * steps;
-        tr.vx += 0.4 * rx / span;
-        tr.vy += 0.4 * ry / span;
-    }
-    tr.x = d.x;
-    tr.y = d.y;
-    tr.missed = 0;
-    tr.last_t_ns = t;
-    tr.mean_pixels = 0.8 * tr.mean_pixels + 0.2 * f64::from(d.blob.pixels);
     tr.path.push((t, d.x, d.y));
-    if !tr.confirmed && tr.path.len() as u32 >= cfg.track.confirm_hits {
-        tr.confirmed = true;
+    let est = BitEstimate::from(d);
+    if tr.settled {
+        feed(tr, t, est, d.x, d.y, ids, events);
+    } else {
+        tr.pending.push((t, est, d.x, d.y));
     }
-    tr.signal.push(t, BitEstimate::from(d));
 }
 
-fn track_report(tr: &Track, signal: &TrackSignal) -> TrackReport {
-    let mut report = TrackReport {
+/// Settles a track as its own: the pending estimates go to its signal.
+fn flush_pending(tr: &mut Track, ids: &[Id], events: &mut Vec<DecodeEvent>) {
+    tr.settled = true;
+    let mut pending = std::mem::take(&mut tr.pending);
+    for &(t, est, x, y) in &pending {
+        feed(tr, t, est, x, y, ids, events);
+    }
+    pending.clear();
+    tr.pending = pending;
+}
+
+/// One estimate into the track's signal; a recognition it completes is an event.
+fn feed(
+    tr: &mut Track,
+    t: u64,
+    est: BitEstimate,
+    x: f64,
+    y: f64,
+    ids: &[Id],
+    events: &mut Vec<DecodeEvent>,
+) {
+    let before = tr.signal.recognitions().len();
+    tr.signal.push(t, est);
+    let recs = tr.signal.recognitions();
+    if recs.len() > before {
+        if let (Some(&rt), Some(leader)) = (recs.last(), tr.signal.leader()) {
+            tr.announced = true;
+            events.push(DecodeEvent::Recognition {
+                t_ns: rt,
+                track: tr.number,
+                beacon: ids[leader.id],
+                confidence: leader.confidence,
+                x,
+                y,
+            });
+        }
+    }
+}
+
+/// The tracker's fields of a track's report entry (the signal's are filled by the caller).
+fn track_report(tr: &Track) -> TrackReport {
+    TrackReport {
         track: tr.number,
         first_t_ns: tr.first_t_ns,
         last_t_ns: tr.last_t_ns,
@@ -633,12 +1146,330 @@ fn track_report(tr: &Track, signal: &TrackSignal) -> TrackReport {
             .iter()
             .map(|&(t, x, y)| (t, round2(x), round2(y)))
             .collect(),
+        relinks: tr.relinks,
         ..TrackReport::default()
-    };
-    signal.fill_report(&mut report);
-    report
+    }
 }
 
 fn round2(v: f64) -> f64 {
     (v * 100.0).round() / 100.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use beacon_core::{symbol_at, LineCode, PAPER_IDS};
+
+    const MS: u64 = 1_000_000;
+    const W: u32 = 64;
+    const H: u32 = 48;
+
+    fn paper_ids() -> Vec<Id> {
+        PAPER_IDS.iter().map(|s| Id::parse(s).unwrap()).collect()
+    }
+
+    /// A frame with background 3 and the beacons `(id, x, y)` drawn as 4x4 groups of 2x2
+    /// pixels each, showing the symbol of their line code at `t_ns`.
+    fn render(t_ns: u64, beacons: &[(Id, usize, usize)], px: &mut Vec<u8>) {
+        px.clear();
+        px.resize((W * H) as usize, 3);
+        for (id, x0, y0) in beacons {
+            let p = symbol_at(id, &LineCode::default(), t_ns).pattern();
+            for (r, row) in p.iter().enumerate() {
+                for (c, &on) in row.iter().enumerate() {
+                    if on {
+                        for (dy, dx) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                            px[(y0 + 2 * r + dy) * W as usize + x0 + 2 * c + dx] = 200;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Decodes 100 Hz frames from 0 to `until_ns`; `beacons(t)` says what is in view.
+    fn run(
+        dec: &mut Decoder,
+        until_ns: u64,
+        beacons: impl Fn(u64) -> Vec<(Id, usize, usize)>,
+    ) -> Vec<(u64, DecodeEvent)> {
+        let mut px = Vec::new();
+        let mut events = Vec::new();
+        for i in 0..until_ns / (10 * MS) {
+            let t = i * 10 * MS;
+            render(t, &beacons(t), &mut px);
+            let f = Frame::new_checked(i as usize, t, W, H, W, &px).unwrap();
+            dec.process(&f);
+            events.extend(dec.events().iter().map(|e| (t, *e)));
+        }
+        dec.finish();
+        events.extend(dec.events().iter().map(|e| (until_ns, *e)));
+        events
+    }
+
+    fn recognitions(events: &[(u64, DecodeEvent)]) -> Vec<(u64, u64, Id)> {
+        events
+            .iter()
+            .filter_map(|(_, e)| match *e {
+                DecodeEvent::Recognition {
+                    t_ns,
+                    track,
+                    beacon,
+                    ..
+                } => Some((t_ns, track, beacon)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_beacon_hidden_for_a_second_keeps_its_track_and_identification() {
+        let ids = paper_ids();
+        let b1 = ids[0];
+        // In view 0..3 s, hidden 3..4 s (a truck), in view again 4..7 s.
+        let seen = |t: u64| {
+            if (3000 * MS..4000 * MS).contains(&t) {
+                vec![]
+            } else {
+                vec![(b1, 20, 16)]
+            }
+        };
+        let mut dec = Decoder::new(DecoderConfig::robust(), &ids).unwrap();
+        let events = run(&mut dec, 7000 * MS, seen);
+        let rep = dec.report("hidden");
+        assert_eq!(rep.tracks.len(), 1, "{:?}", rep.tracks);
+        let tr = &rep.tracks[0];
+        assert_eq!(tr.relinks, 1);
+        assert_eq!(tr.beacon.as_deref(), Some(PAPER_IDS[0]));
+        let recs = recognitions(&events);
+        let before: Vec<_> = recs.iter().filter(|r| r.0 < 3000 * MS).collect();
+        let after: Vec<_> = recs.iter().filter(|r| r.0 >= 4000 * MS).collect();
+        assert!(!before.is_empty() && !after.is_empty(), "{recs:?}");
+        // The same track number and identifier on both sides of the gap.
+        assert!(
+            recs.iter().all(|r| r.1 == tr.track && r.2 == b1),
+            "{recs:?}"
+        );
+        // The evidence carried over: recognised again sooner after the gap than the first
+        // recognition took from a standing start.
+        let first = before[0].0;
+        let again = after[0].0 - 4000 * MS;
+        assert!(
+            again < first,
+            "first after {first} ns, again {again} ns after the gap"
+        );
+        // Nothing was detected in the gap, so the path has a hole there.
+        assert!(tr
+            .path
+            .iter()
+            .all(|p| !(3000 * MS..4000 * MS).contains(&p.0)));
+        // One track end, at the end of the input.
+        let ends: Vec<_> = events
+            .iter()
+            .filter(|(_, e)| matches!(e, DecodeEvent::TrackEnd { .. }))
+            .collect();
+        assert_eq!(ends.len(), 1);
+        assert!(matches!(
+            ends[0].1,
+            DecodeEvent::TrackEnd { track, beacon: Some(b), .. } if track == tr.track && b == b1
+        ));
+
+        // The paper's tracker drops the track after 30 frames: two tracks.
+        let mut paper = Decoder::new(DecoderConfig::paper(), &ids).unwrap();
+        run(&mut paper, 7000 * MS, seen);
+        let rep = paper.report("hidden");
+        assert_eq!(rep.tracks.len(), 2, "{:?}", rep.tracks);
+        assert!(rep.tracks.iter().all(|t| t.relinks == 0));
+    }
+
+    #[test]
+    fn two_beacons_hidden_side_by_side_are_never_swapped() {
+        let ids = paper_ids();
+        let (b1, b2) = (ids[0], ids[1]);
+        // B1 at x = 20 and B2 at x = 32, both hidden 3..4 s; only B2 comes back, where either
+        // could be expected: a new track, and neither lost track is continued.
+        let seen = |t: u64| {
+            if t < 3000 * MS {
+                vec![(b1, 20, 16), (b2, 32, 16)]
+            } else if t < 4000 * MS {
+                vec![]
+            } else {
+                vec![(b2, 32, 16)]
+            }
+        };
+        let mut dec = Decoder::new(DecoderConfig::robust(), &ids).unwrap();
+        let events = run(&mut dec, 7000 * MS, seen);
+        let rep = dec.report("pair");
+        assert_eq!(rep.tracks.len(), 3, "{:?}", rep.tracks);
+        assert!(rep.tracks.iter().all(|t| t.relinks == 0));
+        let recs = recognitions(&events);
+        // Every track names one identifier only, and the late track is B2.
+        for tr in &rep.tracks {
+            let named: Vec<Id> = recs
+                .iter()
+                .filter(|r| r.1 == tr.track)
+                .map(|r| r.2)
+                .collect();
+            assert!(named.windows(2).all(|w| w[0] == w[1]), "{named:?}");
+        }
+        let late = rep.tracks.iter().max_by_key(|t| t.first_t_ns).unwrap();
+        assert!(late.first_t_ns >= 4000 * MS);
+        assert_eq!(late.beacon.as_deref(), Some(PAPER_IDS[1]));
+        // Alone, B1 would have been re-linked at the same place.
+        let seen1 = |t: u64| {
+            if (3000 * MS..4000 * MS).contains(&t) {
+                vec![]
+            } else {
+                vec![(b1, 20, 16)]
+            }
+        };
+        let mut alone = Decoder::new(DecoderConfig::robust(), &ids).unwrap();
+        run(&mut alone, 5000 * MS, seen1);
+        assert_eq!(alone.report("alone").tracks[0].relinks, 1);
+    }
+
+    #[test]
+    fn time_jumps_are_gaps_and_bad_times_are_skipped_and_counted() {
+        let ids = paper_ids();
+        let b1 = ids[0];
+        let mut px = Vec::new();
+        render(0, &[(b1, 20, 16)], &mut px);
+        for cfg in [DecoderConfig::robust(), DecoderConfig::paper()] {
+            let mut dec = Decoder::new(cfg, &ids).unwrap();
+            let mut stats = Vec::new();
+            // Issue 13 case 2: 0, 10 ms, 1700000000 s, +10 ms; then a duplicate, a step back,
+            // and a clock reset to 0.
+            let big = 1_700_000_000 * 1000 * MS;
+            let times = [
+                0,
+                10 * MS,
+                big,
+                big + 10 * MS,
+                big + 10 * MS,
+                big + 5 * MS,
+                0,
+            ];
+            for (i, &t) in times.iter().enumerate() {
+                let f = Frame::new_checked(i, t, W, H, W, &px).unwrap();
+                stats.push(dec.process(&f));
+            }
+            assert_eq!(
+                stats[4].skipped,
+                Some(FrameProblem::TimeNotIncreasing {
+                    previous_t_ns: big + 10 * MS
+                })
+            );
+            assert!(stats[5].skipped.is_some() && stats[6].skipped.is_none());
+            let rep = dec.into_report("jumps");
+            assert_eq!(
+                (
+                    rep.frames,
+                    rep.frames_skipped,
+                    rep.time_gaps,
+                    rep.time_resets
+                ),
+                (5, 2, 1, 1),
+                "{}",
+                rep.mode
+            );
+            assert_eq!(rep.skipped_frames.len(), 2);
+            assert_eq!(rep.skipped_frames[0].index, 4);
+            assert!(rep.skipped_frames[0].reason.contains("not after"));
+            // Nothing spans a jump: no track longer than the gap limit, no bit slot per
+            // missed bit period.
+            for tr in &rep.tracks {
+                assert!(tr.last_t_ns - tr.first_t_ns <= 2000 * MS, "{tr:?}");
+                assert!(tr.bits.len() < 4, "{tr:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn frames_without_pixels_or_that_do_not_fit_their_data_are_skipped() {
+        let mut dec = Decoder::new(DecoderConfig::robust(), &paper_ids()).unwrap();
+        // Issue 13 case 3: width 0, step 0, height 4294967295, no data.
+        let empty = Frame {
+            index: 0,
+            t_ns: 0,
+            width: 0,
+            height: u32::MAX,
+            step: 0,
+            data: &[],
+        };
+        let s = dec.process(&empty);
+        assert!(matches!(s.skipped, Some(FrameProblem::Empty { .. })));
+        let short = Frame {
+            index: 1,
+            t_ns: 10 * MS,
+            width: 8,
+            height: 8,
+            step: 8,
+            data: &[0; 63],
+        };
+        assert!(matches!(
+            dec.process(&short).skipped,
+            Some(FrameProblem::BadGeometry { len: 63, .. })
+        ));
+        let narrow = Frame {
+            step: 4,
+            data: &[0; 64],
+            ..short
+        };
+        assert!(dec.process(&narrow).skipped.is_some());
+        let huge = Frame {
+            width: 70_000,
+            height: 1,
+            step: 70_000,
+            data: &[],
+            ..short
+        };
+        assert!(matches!(
+            dec.process(&huge).skipped,
+            Some(FrameProblem::TooLarge { .. })
+        ));
+        let good = Frame {
+            data: &[0; 64],
+            ..short
+        };
+        assert_eq!(dec.process(&good).skipped, None);
+        let rep = dec.report("bad");
+        assert_eq!((rep.frames, rep.frames_skipped), (1, 4));
+        assert!(rep.skipped_frames[0].reason.contains("no pixels"));
+    }
+
+    #[test]
+    fn unnamed_tracks_are_counted_not_kept_unless_all_tracks() {
+        let ids = paper_ids();
+        // A steady blob that is no beacon (always symbol 1 would be a beacon showing one
+        // symbol: draw a plain square instead).
+        let mut px = vec![10u8; (W * H) as usize];
+        for y in 10..16 {
+            for x in 10..16 {
+                px[y * W as usize + x] = 200;
+            }
+        }
+        for all in [false, true] {
+            let mut cfg = DecoderConfig::robust();
+            cfg.all_tracks = all;
+            let mut dec = Decoder::new(cfg, &ids).unwrap();
+            for i in 0..100u64 {
+                // Visible 0.5 s, away 2.5 s (the track ends), twice.
+                let visible = i % 30 < 5 || (i >= 50 && i < 55);
+                let t = i * 100 * MS;
+                let blank = vec![10u8; (W * H) as usize];
+                let data = if visible { &px } else { &blank };
+                dec.process(&Frame::new_checked(i as usize, t, W, H, W, data).unwrap());
+            }
+            let rep = dec.report("blob");
+            let expect = if all {
+                (rep.tracks.len() as u64, 0)
+            } else {
+                (0, rep.tracks_omitted)
+            };
+            assert_eq!((rep.tracks.len() as u64, rep.tracks_omitted), expect);
+            assert!(rep.tracks.len() as u64 + rep.tracks_omitted >= 2, "{rep:?}");
+            // The buffers of closed tracks were reused: one allocation for all of them.
+            assert!(dec.allocated_tracks() <= 2, "{}", dec.allocated_tracks());
+        }
+    }
 }

@@ -3,13 +3,13 @@
 use serde::{Deserialize, Serialize};
 
 /// One decode report: a capture's tracks and what they were identified as.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
 pub struct Report {
     /// File name of the capture.
     pub capture: String,
     /// `paper` or `robust` (or `custom` for a non-standard switch set).
     pub mode: String,
-    /// Frames processed.
+    /// Frames decoded (skipped frames not included).
     pub frames: u64,
     /// Detections over all frames.
     pub detections: u64,
@@ -18,6 +18,38 @@ pub struct Report {
     /// Known identifiers used for matching (extra field).
     #[serde(default)]
     pub ids: Vec<String>,
+    /// Tracks left out of `tracks` because they never named an identifier (contracts §3;
+    /// `decode --all-tracks` lists every track).
+    #[serde(default)]
+    pub tracks_omitted: u64,
+    /// Frames skipped: unreadable or malformed frames, and frames whose time is not after the
+    /// previous frame's (duplicates, small steps back).
+    #[serde(default)]
+    pub frames_skipped: u64,
+    /// The first [`MAX_LISTED_SKIPS`] skipped frames with the reason.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub skipped_frames: Vec<SkippedFrame>,
+    /// Times the frame clock jumped back by more than the gap limit: taken as a new clock,
+    /// every track ended (extra field).
+    #[serde(default)]
+    pub time_resets: u64,
+    /// Time gaps between frames longer than the gap limit: every track ended (extra field).
+    #[serde(default)]
+    pub time_gaps: u64,
+}
+
+/// At most this many skipped frames are listed in [`Report::skipped_frames`] (all are counted).
+pub const MAX_LISTED_SKIPS: usize = 100;
+
+/// One skipped frame of [`Report::skipped_frames`].
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct SkippedFrame {
+    /// Position of the frame in the capture.
+    pub index: u64,
+    /// Its time (as read; 0 when unknown).
+    pub t_ns: u64,
+    /// Why it was skipped.
+    pub reason: String,
 }
 
 /// One track of the report.
@@ -47,6 +79,14 @@ pub struct TrackReport {
     /// Estimated bit period of the beacon's clock in ns (extra field; robust mode).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bit_period_ns: Option<f64>,
+    /// Times this track was lost and re-linked (extra field; predictive tracker): the
+    /// detections after each gap continue its path, bits and evidence.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub relinks: u32,
+}
+
+fn is_zero(v: &u32) -> bool {
+    *v == 0
 }
 
 impl Report {

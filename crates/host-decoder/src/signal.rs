@@ -536,19 +536,29 @@ impl TrackSignal {
         if samples.is_empty() {
             return;
         }
-        let clock = bank.best();
-        let origin = bank.origin().unwrap_or(0);
         // The track's own slot buffer: a finished track cuts no more live slots.
-        crate::clock::slots(samples, origin, &clock, slots);
-        self.bits.clear();
-        self.bit_t_ns.clear();
-        let mut prev = None;
-        for sl in slots.iter() {
-            let b = held_bit(sl, prev);
-            prev = Some(b);
-            self.bits.push(if b { b'1' } else { b'0' });
-            self.bit_t_ns.push(sl.t_ns);
+        recut(bank, samples, slots, &mut self.bits, &mut self.bit_t_ns);
+    }
+
+    /// Writes the report fields as [`TrackSignal::finish`] would leave them, without changing
+    /// the signal or copying its buffers: the report of a track that is still alive.
+    pub fn fill_report_finished(&self, report: &mut TrackReport) {
+        self.fill_report(report);
+        let BitDecoder::Clock { bank, samples, .. } = &self.decoder else {
+            return;
+        };
+        if samples.is_empty() {
+            return;
         }
+        let mut bits = Vec::new();
+        recut(
+            bank,
+            samples,
+            &mut Vec::new(),
+            &mut bits,
+            &mut report.bit_t_ns,
+        );
+        report.bits = String::from_utf8_lossy(&bits).into_owned();
     }
 
     /// Writes the signal's fields of `report`: bits, identification, recognitions, clock.
@@ -560,6 +570,29 @@ impl TrackSignal {
         report.recognitions_t_ns.clone_from(&self.recognitions);
         report.confidence = ident.confidence;
         report.bit_period_ns = self.clock().map(|c| c.period_ns);
+    }
+}
+
+/// Cuts a clock-recovery track's samples into slots (in `slots`) with the bank's best clock and
+/// writes the bits and their times.
+fn recut(
+    bank: &ClockBank,
+    samples: &[(u64, f64)],
+    slots: &mut Vec<BitSlot>,
+    bits: &mut Vec<u8>,
+    bit_t_ns: &mut Vec<u64>,
+) {
+    let clock = bank.best();
+    let origin = bank.origin().unwrap_or(0);
+    crate::clock::slots(samples, origin, &clock, slots);
+    bits.clear();
+    bit_t_ns.clear();
+    let mut prev = None;
+    for sl in slots.iter() {
+        let b = held_bit(sl, prev);
+        prev = Some(b);
+        bits.push(if b { b'1' } else { b'0' });
+        bit_t_ns.push(sl.t_ns);
     }
 }
 
