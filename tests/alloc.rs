@@ -146,13 +146,16 @@ fn pipeline_allocations(cfg: DecoderConfig, births_free: bool) -> Vec<(Lighting,
     for lighting in [Lighting::Day, Lighting::Night] {
         let mut dec = Decoder::new(cfg.clone(), &ids).unwrap();
         let (mut n, mut frames) = (0u64, 0usize);
-        // (tracks alive or closed, tracks closed): unchanged when no track starts or ends.
+        // (tracks alive, lost or closed, tracks closed): unchanged when no track starts or ends.
         let tracks = |d: &Decoder| {
-            let closed = d.closed_tracks().len();
+            let closed = d.tracks_closed() as usize;
             if births_free {
                 (0, 0)
             } else {
-                (d.active_tracks().len() + closed, closed)
+                (
+                    d.active_tracks().len() + d.lost_tracks().len() + closed,
+                    closed,
+                )
             }
         };
         steady_scene(lighting, |f, count| {
@@ -189,39 +192,56 @@ fn paper_pipeline_allocates_nothing_per_frame() {
     );
 }
 
-/// Upper bound of the allocations a new track's buffers take (path, estimates, bits, times,
-/// recognitions, the clock bank's hypotheses, the samples, the slots, the identification
-/// scorer's tables; about 21 were measured by day). A per-frame allocation anywhere else
-/// would show at night, where the bound is zero.
+/// Upper bound of the allocations a new track's buffers take (path, pending estimates,
+/// estimates, bits, times, recognitions, the clock bank's hypotheses, the samples, the slots,
+/// the identification scorer's tables; about 22 were measured by day). A per-frame allocation
+/// anywhere else would show at night, where the bound is zero.
 const ALLOCATIONS_PER_NEW_TRACK: u64 = 24;
 
+/// Upper bound of the allocations of a closed track's report entry (path, bits, bit times,
+/// recognition times, the identifier, and growing the list of entries).
+const ALLOCATIONS_PER_REPORT_ENTRY: u64 = 8;
+
 #[test]
-fn robust_pipeline_allocates_only_for_new_tracks() {
+fn robust_pipeline_allocates_only_for_new_tracks_and_kept_reports() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let ids: Vec<Id> = PAPER_IDS.iter().map(|s| Id::parse(s).unwrap()).collect();
-    for lighting in [Lighting::Day, Lighting::Night] {
-        let mut dec = Decoder::new(DecoderConfig::robust(), &ids).unwrap();
-        let (mut n, mut new_tracks, mut frames) = (0u64, 0u64, 0usize);
-        steady_scene(lighting, |f, count| {
-            let before = dec.allocated_tracks();
-            let c = counted(|| {
-                dec.process(f);
+    for all_tracks in [true, false] {
+        for lighting in [Lighting::Day, Lighting::Night] {
+            let mut cfg = DecoderConfig::robust();
+            cfg.all_tracks = all_tracks;
+            let mut dec = Decoder::new(cfg, &ids).unwrap();
+            let (mut n, mut new_tracks, mut entries, mut frames) = (0u64, 0u64, 0u64, 0usize);
+            steady_scene(lighting, |f, count| {
+                let before = (dec.allocated_tracks(), dec.closed_reports().len());
+                let c = counted(|| {
+                    dec.process(f);
+                });
+                if count {
+                    n += c;
+                    new_tracks += dec.allocated_tracks() - before.0;
+                    entries += (dec.closed_reports().len() - before.1) as u64;
+                    frames += 1;
+                }
             });
-            if count {
-                n += c;
-                new_tracks += dec.allocated_tracks() - before;
-                frames += 1;
+            assert_eq!(frames, COUNTED);
+            // Tentative tracks reuse the buffers of dead ones and closed tracks give theirs
+            // back: only tracks that had to be created afresh, and the report entries kept,
+            // allocate.
+            let bound =
+                ALLOCATIONS_PER_NEW_TRACK * new_tracks + ALLOCATIONS_PER_REPORT_ENTRY * entries;
+            eprintln!(
+                "all_tracks {all_tracks}, {lighting:?}: {n} allocations in {frames} frames, \
+                 {new_tracks} new tracks, {entries} report entries"
+            );
+            assert!(
+                n <= bound,
+                "{lighting:?}: {n} allocations in {frames} frames with {new_tracks} new tracks \
+                 and {entries} report entries"
+            );
+            if lighting == Lighting::Night {
+                assert_eq!(n, 0, "night: {n} allocations, {new_tracks} new tracks");
             }
-        });
-        assert_eq!(frames, COUNTED);
-        // Tentative tracks reuse the buffers of dead ones: only tracks that had to be created
-        // afresh (because others were confirmed and kept for the report) allocate.
-        assert!(
-            n <= ALLOCATIONS_PER_NEW_TRACK * new_tracks,
-            "{lighting:?}: {n} allocations in {frames} frames with {new_tracks} new tracks"
-        );
-        if lighting == Lighting::Night {
-            assert_eq!(n, 0, "night: {n} allocations, {new_tracks} new tracks");
         }
     }
 }

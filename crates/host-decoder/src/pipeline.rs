@@ -858,6 +858,15 @@ impl Decoder {
         }
     }
 
+    /// Whether a lost track is kept for re-linking: it named an identifier, or it was tracked
+    /// for at least as long as a track may coast (the glints and noise that make short
+    /// confirmed tracks by day have no evidence worth carrying over, and would crowd out the
+    /// beacons).
+    fn worth_relinking(&self, tr: &Track) -> bool {
+        !tr.signal.recognitions().is_empty()
+            || tr.last_t_ns - tr.first_t_ns >= self.cfg.track.coast_ns
+    }
+
     /// Whether the report keeps this track: it named an identifier, or every track is kept.
     fn keeps(&self, tr: &Track) -> bool {
         self.cfg.all_tracks || !tr.signal.recognitions().is_empty()
@@ -947,13 +956,21 @@ impl Decoder {
     fn retire(&mut self, tr: Track, fate: Fate, t: u64) {
         match fate {
             Fate::Keep => self.active.push(tr),
-            Fate::Lose => {
+            Fate::Lose if self.worth_relinking(&tr) => {
                 self.lost.push(tr);
                 if self.lost.len() > MAX_LOST {
-                    let oldest = self.lost.remove(0);
-                    self.close(oldest, t);
+                    // Room for the new one: the oldest that never named an identifier goes
+                    // first, else the oldest.
+                    let i = self
+                        .lost
+                        .iter()
+                        .position(|l| l.signal.recognitions().is_empty())
+                        .unwrap_or(0);
+                    let old = self.lost.remove(i);
+                    self.close(old, t);
                 }
             }
+            Fate::Lose => self.close(tr, t),
             Fate::Close => self.close(tr, t),
             Fate::Discard => self.discard(tr),
         }

@@ -10,7 +10,8 @@
 //!   the prediction that grows with the speed and the time unseen, a blob-size test, tentative
 //!   tracks confirmed after [`TrackParams::confirm_hits`] detections. A confirmed track unseen
 //!   for [`TrackParams::coast_ns`] is *lost*: it keeps its identity and its evidence for
-//!   [`TrackParams::relink_ns`], and a new track that appears where the lost one is predicted
+//!   [`TrackParams::relink_ns`] (the decoder keeps only lost tracks that named an identifier or
+//!   were tracked for at least `coast_ns`), and a new track that appears where the lost one is predicted
 //!   continues it ([`relink_decision`]), but only when the match is unambiguous; otherwise
 //!   the new track stays new, never a swap.
 //!

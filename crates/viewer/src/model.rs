@@ -523,13 +523,10 @@ impl Timeline {
             copy_track(model, tr, t_ns, name(leader_of(tr)), !interim);
         }
         // Tracks closed in this frame: their final state (clock mode recuts the bits).
-        for tr in dec.closed_tracks().iter().rev() {
-            match self.tracks.get_mut(&tr.number) {
-                Some(m) if !m.closed => {
-                    copy_track(m, tr, t_ns, name(leader_of(tr)), true);
-                    m.closed = true;
-                }
-                _ => break,
+        for tr in dec.ended_tracks() {
+            if let Some(m) = self.tracks.get_mut(&tr.number) {
+                copy_track(m, tr, t_ns, name(leader_of(tr)), true);
+                m.closed = true;
             }
         }
         self.interim_bits(t_ns, dec);
