@@ -158,8 +158,31 @@ fn decoder_for(args: &DecoderArgs, map: &BeaconMap) -> Result<Decoder> {
     Ok(Decoder::new(args.config()?, &ids)?)
 }
 
+/// Refuses outputs that resolve to an input (capture, map, camera, identifier file) or to each
+/// other, before anything is written.
+fn check_outputs(a: &Args) -> Result<()> {
+    let mut inputs = vec![
+        ("capture", a.capture.as_path()),
+        ("beacon map", a.map.as_path()),
+        ("camera file", a.camera.as_path()),
+    ];
+    if let Some(f) = &a.decoder.ids_file {
+        inputs.push(("identifier file", f));
+    }
+    let outputs: Vec<(&str, &Path)> = [
+        ("--json", &a.json),
+        ("--csv", &a.csv),
+        ("--annotate", &a.annotate),
+    ]
+    .into_iter()
+    .filter_map(|(o, p)| p.as_deref().map(|p| (o, p)))
+    .collect();
+    super::output::check_outputs(&inputs, &outputs)
+}
+
 /// Runs `irbeacon localize`.
 pub fn run(a: Args) -> Result<ExitCode> {
+    check_outputs(&a)?;
     let map = BeaconMap::load(
         &a.map,
         &MapOptions {

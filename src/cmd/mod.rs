@@ -8,6 +8,7 @@ pub mod demo;
 pub mod eval;
 pub mod info;
 pub mod localize;
+pub mod output;
 pub mod plot;
 pub mod simrun;
 pub mod simulate;
