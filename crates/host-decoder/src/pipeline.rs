@@ -1471,7 +1471,7 @@ mod tests {
             let mut dec = Decoder::new(cfg, &ids).unwrap();
             for i in 0..100u64 {
                 // Visible 0.5 s, away 2.5 s (the track ends), twice.
-                let visible = i % 30 < 5 || (i >= 50 && i < 55);
+                let visible = i % 30 < 5 || (50..55).contains(&i);
                 let t = i * 100 * MS;
                 let blank = vec![10u8; (W * H) as usize];
                 let data = if visible { &px } else { &blank };

@@ -321,7 +321,9 @@ impl Associator {
             };
             for (di, d) in dets.iter().enumerate() {
                 let dd = ((d.x - px).powi(2) + (d.y - py).powi(2)).sqrt();
-                if !(dd <= gate) || (predictive && !m.size_matches(d.pixels, p)) {
+                // A NaN distance (a degenerate centroid) matches nothing.
+                let inside = dd <= gate;
+                if !inside || (predictive && !m.size_matches(d.pixels, p)) {
                     continue;
                 }
                 self.pairs.push((dd, ti, di));

@@ -1,4 +1,16 @@
 //! `irbeacon decode`: captures to identified beacons, a summary table and the JSON report.
+//!
+//! - [`input`]: frames read ahead on a second thread; raw frames from standard input; which
+//!   reader errors concern one frame only.
+//! - [`output`]: the events stream (`--events`), warnings, the summary table.
+//!
+//! A frame that cannot be read or decoded is skipped, counted in the report
+//! (`frames_skipped`, `skipped_frames`) and warned about on stderr; `--strict` stops at the
+//! first one instead. Outputs are checked against the inputs and each other before anything
+//! is written ([`super::output::check_outputs`]); the report is written whole or not at all.
+
+pub mod input;
+pub mod output;
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -12,10 +24,17 @@ use host_decoder::reference::Reference;
 use host_decoder::Report;
 use rayon::prelude::*;
 
+pub use self::input::for_each_frame_overlapped;
+use self::input::{frame_error, RawFrames};
+pub use self::output::print_summary;
+use self::output::{EventSink, Warnings};
+pub use super::output::write_json_atomic;
+
 /// Arguments of `irbeacon decode`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// MCAP captures or folders of PNG/PGM frames.
+    /// MCAP captures or folders of PNG/PGM frames; `-` reads raw 8-bit grey frames from
+    /// standard input (with `--size` and `--fps`).
     #[arg(required = true)]
     captures: Vec<PathBuf>,
     #[command(flatten)]
@@ -23,9 +42,13 @@ pub struct Args {
     /// Image topic (default per contracts: /camera/image_raw or the only image channel).
     #[arg(long)]
     topic: Option<String>,
-    /// Frame rate of a folder capture (otherwise timestamps come from file names).
+    /// Frame rate of a folder capture (otherwise timestamps come from file names) or of raw
+    /// frames from standard input.
     #[arg(long)]
     fps: Option<f64>,
+    /// Size `WxH` of the raw frames read from standard input (`-`).
+    #[arg(long, value_name = "WxH", value_parser = parse_size)]
+    size: Option<(u32, u32)>,
     /// Decode the frames before the cut of a truncated file instead of failing.
     #[arg(long)]
     allow_truncated: bool,
@@ -35,6 +58,17 @@ pub struct Args {
     /// Write foxglove.ImageAnnotations overlays to this MCAP (one capture only).
     #[arg(long, value_name = "MCAP")]
     annotate: Option<PathBuf>,
+    /// Stream recognitions and track ends as JSON Lines to this file as they happen (`-`:
+    /// standard output, the summary then goes to standard error; one capture only).
+    #[arg(long, value_name = "FILE")]
+    events: Option<PathBuf>,
+    /// List every track in the report, also those that never named an identifier (memory
+    /// then grows with the recording; by default they are only counted, `tracks_omitted`).
+    #[arg(long)]
+    all_tracks: bool,
+    /// Stop at the first frame that cannot be read or decoded instead of skipping it.
+    #[arg(long)]
+    strict: bool,
     /// Start at this many seconds after the first frame.
     #[arg(long, value_name = "SECONDS")]
     from: Option<f64>,
@@ -140,48 +174,86 @@ impl DecoderArgs {
     }
 }
 
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("size '{s}' is not WxH"))?;
+    let num = |v: &str| {
+        v.trim()
+            .parse::<u32>()
+            .ok()
+            .filter(|&v| (1..=65_535).contains(&v))
+            .ok_or_else(|| format!("'{v}' in size '{s}' is not a side of 1 to 65535 pixels"))
+    };
+    Ok((num(w)?, num(h)?))
+}
+
 /// Runs the command.
 pub fn run(a: Args) -> Result<ExitCode> {
     let ids = a.decoder.ids()?;
-    let cfg = a.decoder.config()?;
+    let mut cfg = a.decoder.config()?;
+    cfg.all_tracks = a.all_tracks;
     if a.annotate.is_some() && a.captures.len() > 1 {
         bail!("--annotate takes one capture");
     }
+    if a.events.is_some() && a.captures.len() > 1 {
+        bail!("--events takes one capture");
+    }
+    let stdin = a.captures.iter().any(|c| c.as_os_str() == "-");
+    if stdin && a.captures.len() > 1 {
+        bail!("standard input (-) is decoded alone");
+    }
+    if stdin && (a.size.is_none() || a.fps.is_none()) {
+        bail!("decoding standard input (-) needs --size WxH and --fps F");
+    }
+    let several = a.captures.len() > 1;
+    let json_outs = json_outputs(&a, several)?;
+    check_outputs(&a, &json_outs)?;
     let show_progress = !a.quiet && std::io::stderr().is_terminal();
     let multi = indicatif::MultiProgress::new();
     if !show_progress {
         multi.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
-    let results: Vec<Result<Report>> = a
-        .captures
-        .par_iter()
-        .map(|path| decode_one(path, &a, &cfg, &ids, &multi))
-        .collect();
-    let several = a.captures.len() > 1;
+    let mut events = match &a.events {
+        Some(p) => Some(EventSink::open(p)?),
+        None => None,
+    };
+    let results: Vec<Result<Report>> = if let Some(sink) = events.as_mut() {
+        vec![decode_one(
+            &a.captures[0],
+            &a,
+            &cfg,
+            &ids,
+            &multi,
+            Some(sink),
+        )]
+    } else {
+        a.captures
+            .par_iter()
+            .map(|path| decode_one(path, &a, &cfg, &ids, &multi, None))
+            .collect()
+    };
     if let (Some(dir), true) = (&a.json, several) {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create report folder {}", dir.display()))?;
     }
     let mut failed = None;
-    for (path, r) in a.captures.iter().zip(results) {
+    for ((path, r), out) in a.captures.iter().zip(results).zip(&json_outs) {
         match r {
             Ok(rep) => {
-                print_summary(&rep);
-                if let Some(j) = &a.json {
-                    let out = if several {
-                        let stem = path
-                            .file_stem()
-                            .map_or("capture".into(), |s| s.to_string_lossy().into_owned());
-                        j.join(format!("{stem}.json"))
-                    } else {
-                        j.clone()
-                    };
-                    write_json_atomic(&out, &rep)?;
+                let summary = if a.events.as_deref() == Some(Path::new("-")) {
+                    print_summary(&rep, &mut std::io::stderr())
+                } else {
+                    print_summary(&rep, &mut std::io::stdout())
+                };
+                summary.context("cannot print the summary")?;
+                if let Some(out) = out {
+                    write_json_atomic(out, &rep)?;
                     eprintln!("report written to {}", out.display());
                 }
             }
             Err(e) => {
-                eprintln!("error: {e:#}");
+                eprintln!("error: {}: {e:#}", path.display());
                 failed = Some(e);
             }
         }
@@ -192,13 +264,70 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
 }
 
-/// Writes `value` as JSON to `path` through a temporary file, so a failure leaves no half file.
-pub fn write_json_atomic(path: &Path, value: &impl serde::Serialize) -> Result<()> {
-    let tmp = path.with_extension("json.tmp");
-    let text = serde_json::to_string(value)?;
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+/// The report file of each capture: `--json` itself, or for several captures one file per
+/// capture in the `--json` folder (two captures of the same name are an error, not a lost
+/// report).
+fn json_outputs(a: &Args, several: bool) -> Result<Vec<Option<PathBuf>>> {
+    let Some(j) = &a.json else {
+        return Ok(vec![None; a.captures.len()]);
+    };
+    if !several {
+        return Ok(vec![Some(j.clone())]);
+    }
+    let mut outs: Vec<Option<PathBuf>> = Vec::with_capacity(a.captures.len());
+    for (i, path) in a.captures.iter().enumerate() {
+        let stem = path
+            .file_stem()
+            .map_or("capture".into(), |s| s.to_string_lossy().into_owned());
+        let out = j.join(format!("{stem}.json"));
+        if let Some(k) = outs.iter().position(|o| o.as_ref() == Some(&out)) {
+            bail!(
+                "captures {} and {} would both write the report {}",
+                a.captures[k].display(),
+                a.captures[i].display(),
+                out.display()
+            );
+        }
+        outs.push(Some(out));
+    }
+    Ok(outs)
+}
+
+/// Refuses outputs that resolve to an input (captures, identifier file, reference patch) or
+/// to each other.
+fn check_outputs(a: &Args, json_outs: &[Option<PathBuf>]) -> Result<()> {
+    let mut inputs: Vec<(&str, &Path)> = a
+        .captures
+        .iter()
+        .map(|c| ("capture", c.as_path()))
+        .collect();
+    if let Some(f) = &a.decoder.ids_file {
+        inputs.push(("identifier file", f));
+    }
+    if let Some(f) = &a.decoder.reference {
+        inputs.push(("reference patch", f));
+    }
+    let mut outputs: Vec<(&str, &Path)> = json_outs
+        .iter()
+        .flatten()
+        .map(|p| ("--json", p.as_path()))
+        .collect();
+    if let Some(p) = &a.annotate {
+        outputs.push(("--annotate", p));
+    }
+    if let Some(p) = &a.events {
+        outputs.push(("--events", p));
+    }
+    if json_outs.len() > 1 {
+        // The report folder may exist; when it does it must not be an input (or in one).
+        if let Some(dir) = &a.json {
+            if dir.exists() {
+                let probe = dir.join(".irbeacon-report-folder");
+                super::output::check_outputs(&inputs, &[("--json", &probe)])?;
+            }
+        }
+    }
+    super::output::check_outputs(&inputs, &outputs)
 }
 
 fn decode_one(
@@ -207,7 +336,21 @@ fn decode_one(
     cfg: &DecoderConfig,
     ids: &[Id],
     multi: &indicatif::MultiProgress,
+    events: Option<&mut EventSink>,
 ) -> Result<Report> {
+    let name = path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    if path.as_os_str() == "-" {
+        let (w, h) = a.size.context("--size is needed for standard input")?;
+        let fps = a.fps.context("--fps is needed for standard input")?;
+        if !(fps.is_finite() && fps > 0.0) {
+            bail!("--fps {fps} is not a positive frame rate");
+        }
+        let mut frames = RawFrames::new(std::io::stdin(), path, w, h, fps);
+        return decode_frames(&mut frames, "standard input", a, cfg, ids, multi, events);
+    }
     let opts = OpenOptions {
         topic: a.topic.clone(),
         allow_truncated: a.allow_truncated,
@@ -215,155 +358,92 @@ fn decode_one(
     };
     let cap =
         open_capture(path, &opts).with_context(|| format!("cannot open {}", path.display()))?;
-    let mut dec = Decoder::new(cfg.clone(), ids)?;
     let mut frames = cap.frames();
-    let bar = multi.add(super::progress_bar(
-        frames.len_hint(),
-        &path.display().to_string(),
-    ));
+    decode_frames(&mut frames, &name, a, cfg, ids, multi, events)
+        .with_context(|| format!("while decoding {}", path.display()))
+}
+
+/// Decodes every frame of `frames`: skipped frames counted and warned about (or, with
+/// `--strict`, the end), events streamed, overlays written.
+fn decode_frames<S: FrameSource + Send>(
+    frames: &mut S,
+    name: &str,
+    a: &Args,
+    cfg: &DecoderConfig,
+    ids: &[Id],
+    multi: &indicatif::MultiProgress,
+    mut events: Option<&mut EventSink>,
+) -> Result<Report> {
+    let mut dec = Decoder::new(cfg.clone(), ids)?;
+    let bar = multi.add(super::progress_bar(frames.len_hint(), name));
     let mut writer = match &a.annotate {
         Some(p) => Some(CaptureWriter::create(p, &WriterOptions::default())?),
         None => None,
     };
+    let mut warnings = Warnings::new(name);
     let mut t0 = None;
-    for_each_frame_overlapped(&mut frames, |frame| {
+    let decoded = for_each_frame_overlapped(frames, |frame| {
+        bar.inc(1);
+        let frame = match frame {
+            Ok(f) => f,
+            Err(e) => {
+                let Some((index, t_ns)) = frame_error(&e) else {
+                    return Err(e.into());
+                };
+                if a.strict {
+                    return Err(anyhow::Error::new(e).context("stopped at a bad frame (--strict)"));
+                }
+                warnings.skipped(index, t_ns, &e);
+                dec.skip_frame(index, t_ns, &e);
+                return Ok(true);
+            }
+        };
         let start = *t0.get_or_insert(frame.t_ns);
         let rel = (frame.t_ns.saturating_sub(start)) as f64 * 1e-9;
-        bar.inc(1);
         if a.from.is_some_and(|f| rel < f) {
             return Ok(true);
         }
         if a.to.is_some_and(|t| rel > t) {
             return Ok(false);
         }
-        dec.process(frame);
+        let stats = dec.process(frame);
+        if let Some(problem) = stats.skipped {
+            if a.strict {
+                bail!(
+                    "frame {} (t {} ns): {problem}; stopped at a bad frame (--strict)",
+                    frame.index,
+                    frame.t_ns
+                );
+            }
+            warnings.skipped(frame.index, frame.t_ns, &problem);
+            return Ok(true);
+        }
+        if let Some(sink) = events.as_deref_mut() {
+            sink.write(dec.events())?;
+        }
         if let Some(w) = writer.as_mut() {
             let ann = host_decoder::annotate::frame_annotations(&dec, frame.t_ns);
             w.write_annotations(frame.t_ns, &ann.to_string())?;
         }
         Ok(true)
-    })
-    .with_context(|| format!("while decoding {}", path.display()))?;
+    });
     bar.finish_and_clear();
+    // The overlays of the frames decoded so far are kept even when decoding stopped early.
     if let Some(w) = writer {
         w.finish()?;
     }
-    let name = path.file_name().map_or_else(
-        || path.display().to_string(),
-        |n| n.to_string_lossy().into_owned(),
-    );
-    Ok(dec.report(&name))
-}
-
-type Packed = (usize, u64, u32, u32, Vec<u8>);
-
-/// Calls `f` on every frame of `frames` while a second thread reads (and decompresses) the
-/// frames ahead, so reading and decoding overlap. The reader packs each frame into one of a
-/// few recycled buffers; `f` returns `false` to stop early.
-pub fn for_each_frame_overlapped<S: FrameSource + Send>(
-    frames: &mut S,
-    f: impl FnMut(&beacon_capture::Frame<'_>) -> Result<bool>,
-) -> Result<()> {
-    use std::sync::mpsc::sync_channel;
-    const DEPTH: usize = 3;
-    let (full_tx, full_rx) = sync_channel::<Result<Packed, beacon_capture::Error>>(DEPTH);
-    let (free_tx, free_rx) = sync_channel::<Vec<u8>>(DEPTH + 1);
-    for _ in 0..=DEPTH {
-        let _ = free_tx.send(Vec::new());
-    }
-    std::thread::scope(|s| {
-        s.spawn(move || {
-            while let Some(fr) = frames.next_frame() {
-                let msg = match fr {
-                    Ok(fr) => {
-                        let Ok(mut buf) = free_rx.recv() else { return };
-                        buf.clear();
-                        for y in 0..fr.height {
-                            buf.extend_from_slice(fr.row(y));
-                        }
-                        Ok((fr.index, fr.t_ns, fr.width, fr.height, buf))
-                    }
-                    Err(e) => Err(e),
-                };
-                let last = msg.is_err();
-                if full_tx.send(msg).is_err() || last {
-                    return;
-                }
-            }
-        });
-        // The consumer owns its channel ends, so they are dropped (and a reader blocked on
-        // them wakes up and stops) before the scope waits for the reader.
-        consume(full_rx, free_tx, f)
-    })
-}
-
-fn consume(
-    full_rx: std::sync::mpsc::Receiver<Result<Packed, beacon_capture::Error>>,
-    free_tx: std::sync::mpsc::SyncSender<Vec<u8>>,
-    mut f: impl FnMut(&beacon_capture::Frame<'_>) -> Result<bool>,
-) -> Result<()> {
-    for msg in full_rx {
-        let (index, t_ns, w, h, buf) = msg?;
-        let frame = beacon_capture::Frame::new_checked(index, t_ns, w, h, w, &buf)?;
-        let go = f(&frame)?;
-        let _ = free_tx.send(buf);
-        if !go {
-            break;
-        }
-    }
-    Ok(())
-}
-
-/// Prints the summary table of one report.
-pub fn print_summary(rep: &Report) {
-    println!(
-        "{}: {} frames, {} detections, {} tracks ({} mode)",
-        rep.capture,
-        rep.frames,
-        rep.detections,
-        rep.tracks.len(),
-        rep.mode
-    );
-    let mut any = false;
-    for id in &rep.ids {
-        let tracks: Vec<_> = rep.tracks_of(id).collect();
-        if tracks.is_empty() {
-            continue;
-        }
-        if !any {
-            println!(
-                "  {:<14} {:>6} {:>12} {:>12} {:>6} {:>10}",
-                "beacon", "tracks", "first rec s", "last rec s", "bits", "confidence"
-            );
-            any = true;
-        }
-        let first = tracks
-            .iter()
-            .filter_map(|t| t.recognitions_t_ns.first())
-            .min();
-        let last = tracks
-            .iter()
-            .filter_map(|t| t.recognitions_t_ns.last())
-            .max();
-        let bits: usize = tracks.iter().map(|t| t.bits.len()).sum();
-        let conf = tracks.iter().map(|t| t.confidence).fold(0.0, f64::max);
-        let t0 = rep.tracks.iter().map(|t| t.first_t_ns).min().unwrap_or(0);
-        let s = |t: Option<&u64>| {
-            t.map_or("-".to_string(), |t| {
-                format!("{:.2}", (*t - t0.min(*t)) as f64 * 1e-9)
-            })
-        };
-        println!(
-            "  {:<14} {:>6} {:>12} {:>12} {:>6} {:>10.3}",
-            id,
-            tracks.len(),
-            s(first),
-            s(last),
-            bits,
-            conf
+    decoded?;
+    if dec.frames() == 0 && dec.frames_skipped() > 0 {
+        let rep = dec.report(name);
+        let first = rep.skipped_frames.first().map_or("", |s| s.reason.as_str());
+        bail!(
+            "none of the {} frames could be decoded (the first: {first})",
+            rep.frames_skipped
         );
     }
-    if !any {
-        println!("  no beacon identified");
+    dec.finish();
+    if let Some(sink) = events {
+        sink.write(dec.events())?;
     }
+    Ok(dec.into_report(name))
 }

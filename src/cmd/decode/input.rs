@@ -1,0 +1,206 @@
+//! Where `decode` gets its frames: captures read ahead on a second thread, raw grey frames
+//! from standard input, and which reader errors concern one frame only (skipped and counted)
+//! rather than the whole input.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+use beacon_capture::{Error as CaptureError, Frame, FrameSource};
+
+/// The frame (index, time) a reader error is about, when it concerns that frame only, so that
+/// decoding may skip it and go on.
+///
+/// Once the capture crate's skippable-frame reader lands (`beacon_capture::Error::frame`),
+/// this is that function.
+pub fn frame_error(e: &CaptureError) -> Option<(usize, u64)> {
+    match e {
+        CaptureError::DamagedChunk { index, t_ns, .. }
+        | CaptureError::NotMono8 { index, t_ns, .. }
+        | CaptureError::ShortData { index, t_ns, .. }
+        | CaptureError::BadCdr { index, t_ns, .. } => Some((*index, *t_ns)),
+        _ => None,
+    }
+}
+
+/// Raw 8-bit grey frames of a known size read back to back from a byte stream (what
+/// `ffmpeg ... -pix_fmt gray -f rawvideo -` writes), at a known frame rate: frame `i` is at
+/// `i / fps` seconds. One buffer, reused; a short last frame is an error for that frame.
+pub struct RawFrames<R> {
+    reader: R,
+    name: PathBuf,
+    width: u32,
+    height: u32,
+    fps: f64,
+    buf: Vec<u8>,
+    index: usize,
+    done: bool,
+}
+
+impl<R: Read> RawFrames<R> {
+    /// Frames of `width` x `height` at `fps` from `reader` (`name` for messages).
+    pub fn new(reader: R, name: &Path, width: u32, height: u32, fps: f64) -> RawFrames<R> {
+        RawFrames {
+            reader,
+            name: name.to_path_buf(),
+            width,
+            height,
+            fps,
+            buf: vec![0; width as usize * height as usize],
+            index: 0,
+            done: false,
+        }
+    }
+
+    fn t_ns(&self) -> u64 {
+        (self.index as f64 * 1e9 / self.fps).round() as u64
+    }
+}
+
+impl<R: Read> FrameSource for RawFrames<R> {
+    fn next_frame(&mut self) -> Option<Result<Frame<'_>, CaptureError>> {
+        if self.done {
+            return None;
+        }
+        let mut got = 0;
+        while got < self.buf.len() {
+            match self.reader.read(&mut self.buf[got..]) {
+                Ok(0) => break,
+                Ok(n) => got += n,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(source) => {
+                    self.done = true;
+                    return Some(Err(CaptureError::Io {
+                        path: self.name.clone(),
+                        source,
+                    }));
+                }
+            }
+        }
+        let (index, t_ns) = (self.index, self.t_ns());
+        self.index += 1;
+        if got == 0 {
+            self.done = true;
+            return None;
+        }
+        if got < self.buf.len() {
+            self.done = true;
+            return Some(Err(CaptureError::ShortData {
+                path: self.name.clone(),
+                index,
+                t_ns,
+                len: got,
+                step: self.width,
+                height: self.height,
+            }));
+        }
+        Some(Frame::new_checked(
+            index,
+            t_ns,
+            self.width,
+            self.height,
+            self.width,
+            &self.buf,
+        ))
+    }
+}
+
+type Packed = (usize, u64, u32, u32, Vec<u8>);
+
+/// Calls `f` on every frame of `frames` (or the reader's error for it) while a second thread
+/// reads (and decompresses) the frames ahead, so reading and decoding overlap. The reader
+/// packs each frame into one of a few recycled buffers and goes on after an error (a source
+/// ends itself after an error it cannot go on from); `f` returns `false` to stop early, or an
+/// error to stop with it.
+pub fn for_each_frame_overlapped<S: FrameSource + Send>(
+    frames: &mut S,
+    f: impl FnMut(Result<&Frame<'_>, CaptureError>) -> Result<bool>,
+) -> Result<()> {
+    use std::sync::mpsc::sync_channel;
+    const DEPTH: usize = 3;
+    let (full_tx, full_rx) = sync_channel::<Result<Packed, CaptureError>>(DEPTH);
+    let (free_tx, free_rx) = sync_channel::<Vec<u8>>(DEPTH + 1);
+    for _ in 0..=DEPTH {
+        let _ = free_tx.send(Vec::new());
+    }
+    std::thread::scope(|s| {
+        s.spawn(move || {
+            while let Some(fr) = frames.next_frame() {
+                let msg = match fr {
+                    Ok(fr) => {
+                        let Ok(mut buf) = free_rx.recv() else { return };
+                        buf.clear();
+                        // A frame without pixels is passed on empty (the decoder skips it)
+                        // rather than copied row by empty row.
+                        if fr.width > 0 {
+                            for y in 0..fr.height {
+                                buf.extend_from_slice(fr.row(y));
+                            }
+                        }
+                        Ok((fr.index, fr.t_ns, fr.width, fr.height, buf))
+                    }
+                    Err(e) => Err(e),
+                };
+                if full_tx.send(msg).is_err() {
+                    return;
+                }
+            }
+        });
+        // The consumer owns its channel ends, so they are dropped (and a reader blocked on
+        // them wakes up and stops) before the scope waits for the reader.
+        consume(full_rx, free_tx, f)
+    })
+}
+
+fn consume(
+    full_rx: std::sync::mpsc::Receiver<Result<Packed, CaptureError>>,
+    free_tx: std::sync::mpsc::SyncSender<Vec<u8>>,
+    mut f: impl FnMut(Result<&Frame<'_>, CaptureError>) -> Result<bool>,
+) -> Result<()> {
+    for msg in full_rx {
+        let go = match msg {
+            Ok((index, t_ns, width, height, buf)) => {
+                // Packed rows are `width` apart. The decoder checks the geometry itself, so a
+                // frame it cannot take is skipped and counted there, not here.
+                let frame = Frame {
+                    index,
+                    t_ns,
+                    width,
+                    height,
+                    step: width,
+                    data: &buf,
+                };
+                let go = f(Ok(&frame))?;
+                let _ = free_tx.send(buf);
+                go
+            }
+            Err(e) => f(Err(e))?,
+        };
+        if !go {
+            break;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn raw_frames_are_cut_from_the_stream_with_times_from_the_rate() {
+        let bytes: Vec<u8> = (0..3 * 6 + 4).map(|i| i as u8).collect();
+        let mut src = RawFrames::new(&bytes[..], Path::new("-"), 3, 2, 30.0);
+        let mut got = Vec::new();
+        while let Some(f) = src.next_frame() {
+            got.push(f.map(|f| (f.index, f.t_ns, f.row(1).to_vec())));
+        }
+        assert_eq!(got.len(), 4);
+        assert_eq!(got[0].as_ref().unwrap(), &(0, 0, vec![3, 4, 5]));
+        assert_eq!(got[2].as_ref().unwrap(), &(2, 66_666_667, vec![15, 16, 17]));
+        // The 4 bytes left are a short last frame: an error for that frame.
+        let e = got[3].as_ref().unwrap_err();
+        assert_eq!(frame_error(e), Some((3, 100_000_000)));
+        assert!(e.to_string().contains("4 bytes"), "{e}");
+    }
+}

@@ -1,0 +1,219 @@
+//! What `decode` writes besides the report: the live events stream (contracts §4), warnings
+//! about skipped frames, and the summary table.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use host_decoder::{DecodeEvent, Report};
+
+/// The events of a decode as JSON Lines (contracts §4), each frame's events written and
+/// flushed as soon as the frame is decoded, to a file or to standard output (`-`).
+pub struct EventSink {
+    out: BufWriter<Box<dyn Write + Send>>,
+    name: PathBuf,
+}
+
+impl EventSink {
+    /// Creates (or truncates) `path`, or takes standard output for `-`. The file is written
+    /// in place rather than renamed at the end, so that another program can follow it.
+    pub fn open(path: &Path) -> Result<EventSink> {
+        let out: Box<dyn Write + Send> = if path.as_os_str() == "-" {
+            Box::new(std::io::stdout())
+        } else {
+            Box::new(
+                File::create(path)
+                    .with_context(|| format!("cannot create the events file {}", path.display()))?,
+            )
+        };
+        Ok(EventSink {
+            out: BufWriter::new(out),
+            name: path.to_path_buf(),
+        })
+    }
+
+    /// Writes `events`, one line each, and flushes them.
+    pub fn write(&mut self, events: &[DecodeEvent]) -> Result<()> {
+        if events.is_empty() {
+            return Ok(());
+        }
+        let what = || format!("cannot write the events file {}", self.name.display());
+        for e in events {
+            serde_json::to_writer(&mut self.out, &event_json(e)).with_context(what)?;
+            self.out.write_all(b"\n").with_context(what)?;
+        }
+        self.out.flush().with_context(what)
+    }
+}
+
+/// One event as its JSON line (contracts §4).
+pub fn event_json(e: &DecodeEvent) -> serde_json::Value {
+    let round2 = |v: f64| (v * 100.0).round() / 100.0;
+    match *e {
+        DecodeEvent::Recognition {
+            t_ns,
+            track,
+            beacon,
+            confidence,
+            x,
+            y,
+        } => serde_json::json!({
+            "type": "recognition",
+            "t_ns": t_ns,
+            "track": track,
+            "beacon": beacon.to_string(),
+            "confidence": confidence,
+            "x": round2(x),
+            "y": round2(y),
+        }),
+        DecodeEvent::TrackEnd {
+            t_ns,
+            track,
+            beacon,
+        } => serde_json::json!({
+            "type": "track_end",
+            "t_ns": t_ns,
+            "track": track,
+            "beacon": beacon.map(|b| b.to_string()),
+        }),
+    }
+}
+
+/// Warnings about skipped frames on standard error: the first [`Warnings::SHOWN`] in full,
+/// then one line saying that the rest are only counted (in the report).
+pub struct Warnings {
+    name: String,
+    shown: usize,
+}
+
+impl Warnings {
+    /// Warnings shown in full per capture.
+    pub const SHOWN: usize = 20;
+
+    /// Warnings for the capture `name`.
+    pub fn new(name: &str) -> Warnings {
+        Warnings {
+            name: name.to_string(),
+            shown: 0,
+        }
+    }
+
+    /// Warns that frame `index` (at `t_ns`) was skipped because of `reason`.
+    pub fn skipped(&mut self, index: usize, t_ns: u64, reason: &dyn std::fmt::Display) {
+        self.shown += 1;
+        if self.shown <= Self::SHOWN {
+            eprintln!(
+                "warning: {}: skipped frame {index} (t {t_ns} ns): {reason}",
+                self.name
+            );
+        } else if self.shown == Self::SHOWN + 1 {
+            eprintln!(
+                "warning: {}: more frames skipped; they are counted in the report",
+                self.name
+            );
+        }
+    }
+}
+
+/// Prints the summary table of one report to `out`.
+pub fn print_summary(rep: &Report, out: &mut dyn Write) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "{}: {} frames, {} detections, {} tracks ({} mode)",
+        rep.capture,
+        rep.frames,
+        rep.detections,
+        rep.tracks.len(),
+        rep.mode
+    )?;
+    if rep.tracks_omitted > 0 || rep.frames_skipped > 0 {
+        writeln!(
+            out,
+            "  {} tracks that named no identifier omitted (--all-tracks keeps them), {} frames skipped",
+            rep.tracks_omitted, rep.frames_skipped
+        )?;
+    }
+    let mut any = false;
+    for id in &rep.ids {
+        let tracks: Vec<_> = rep.tracks_of(id).collect();
+        if tracks.is_empty() {
+            continue;
+        }
+        if !any {
+            writeln!(
+                out,
+                "  {:<14} {:>6} {:>12} {:>12} {:>6} {:>10}",
+                "beacon", "tracks", "first rec s", "last rec s", "bits", "confidence"
+            )?;
+            any = true;
+        }
+        let first = tracks
+            .iter()
+            .filter_map(|t| t.recognitions_t_ns.first())
+            .min();
+        let last = tracks
+            .iter()
+            .filter_map(|t| t.recognitions_t_ns.last())
+            .max();
+        let bits: usize = tracks.iter().map(|t| t.bits.len()).sum();
+        let conf = tracks.iter().map(|t| t.confidence).fold(0.0, f64::max);
+        let t0 = rep.tracks.iter().map(|t| t.first_t_ns).min().unwrap_or(0);
+        let s = |t: Option<&u64>| {
+            t.map_or("-".to_string(), |t| {
+                format!("{:.2}", (*t - t0.min(*t)) as f64 * 1e-9)
+            })
+        };
+        writeln!(
+            out,
+            "  {:<14} {:>6} {:>12} {:>12} {:>6} {:>10.3}",
+            id,
+            tracks.len(),
+            s(first),
+            s(last),
+            bits,
+            conf
+        )?;
+    }
+    if !any {
+        writeln!(out, "  no beacon identified")?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use beacon_core::Id;
+
+    #[test]
+    fn events_are_the_json_lines_of_the_contract() {
+        let b = Id::parse("000100110010").unwrap();
+        let r = event_json(&DecodeEvent::Recognition {
+            t_ns: 840_000_000,
+            track: 7,
+            beacon: b,
+            confidence: 0.999,
+            x: 812.4049,
+            y: 604.1,
+        });
+        let line: serde_json::Value = serde_json::from_str(&r.to_string()).unwrap();
+        assert_eq!(line["type"], "recognition");
+        assert_eq!(line["t_ns"], 840_000_000u64);
+        assert_eq!(line["track"], 7);
+        assert_eq!(line["beacon"], "000100110010");
+        assert_eq!(line["confidence"], 0.999);
+        assert_eq!(
+            (line["x"].as_f64(), line["y"].as_f64()),
+            (Some(812.4), Some(604.1))
+        );
+        assert!(!r.to_string().contains('\n'));
+        let e = event_json(&DecodeEvent::TrackEnd {
+            t_ns: 3,
+            track: 7,
+            beacon: None,
+        });
+        assert_eq!(e["type"], "track_end");
+        assert!(e["beacon"].is_null());
+    }
+}
