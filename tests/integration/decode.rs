@@ -113,11 +113,11 @@ fn shared_fixtures_decode_to_reports_without_beacons() {
 
 #[test]
 fn bad_captures_and_ids_fail_with_exit_2() {
+    // Every frame rgb8: nothing decodable is an error, not an empty report.
     let cases = [
         ("rgb8.mcap", "rgb8"),
         ("truncated.mcap", "truncated"),
         ("not-an-mcap.bin", "not an MCAP"),
-        ("short-data.mcap", "message 4"),
         ("two-cameras.mcap", "/cam_right/image_raw"),
     ];
     for (name, needle) in cases {
@@ -138,6 +138,28 @@ fn bad_captures_and_ids_fail_with_exit_2() {
         assert_eq!(o.status.code(), Some(2), "{ids}");
         assert!(stderr(&o).contains(needle), "{ids}: {}", stderr(&o));
     }
+    // A frame whose data is short is skipped and counted (the reader may end there); with
+    // --strict it ends the decode.
+    let short = shared_fixture("short-data.mcap");
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("short.json");
+    let o = irbeacon(&[
+        "decode",
+        short.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("skipped frame 4"), "{}", stderr(&o));
+    let rep: Report = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(rep.frames_skipped, 1);
+    assert!(
+        rep.skipped_frames[0].reason.contains("message 4"),
+        "{rep:?}"
+    );
+    let o = irbeacon(&["decode", short.to_str().unwrap(), "--strict"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--strict"), "{}", stderr(&o));
     let o = irbeacon(&["decode", "/nonexistent/x.mcap"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("/nonexistent/x.mcap"), "{}", stderr(&o));
@@ -238,4 +260,428 @@ fn clock_recovery_keeps_bits_aligned_with_half_a_percent_clock_error() {
             "{ppm}: period {period}"
         );
     }
+}
+
+/// Synthetic frames: 64x48, background 3, beacon B1 at (20, 16) drawn as 4x4 LED groups of
+/// 2x2 pixels showing its line code at `t_ns`, or no beacon.
+fn synthetic_frame(t_ns: u64, visible: bool) -> Vec<u8> {
+    const W: usize = 64;
+    let mut px = vec![3u8; W * 48];
+    if visible {
+        let id = Id::parse("000100110010").unwrap();
+        let p = beacon_core::symbol_at(&id, &beacon_core::LineCode::default(), t_ns).pattern();
+        for (r, row) in p.iter().enumerate() {
+            for (c, &on) in row.iter().enumerate() {
+                for (dy, dx) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                    if on {
+                        px[(16 + 2 * r + dy) * W + 20 + 2 * c + dx] = 200;
+                    }
+                }
+            }
+        }
+    }
+    px
+}
+
+/// Writes an MCAP capture of synthetic frames `(t_ns, beacon visible)`.
+fn write_synthetic(path: &std::path::Path, frames: &[(u64, bool)]) {
+    let mut w = beacon_capture::CaptureWriter::create(path, &Default::default()).unwrap();
+    for &(t, visible) in frames {
+        w.write_frame(t, 64, 48, 64, &synthetic_frame(t, visible))
+            .unwrap();
+    }
+    w.finish().unwrap();
+}
+
+/// Writes CDR image payloads `(log_time, payload)` on /camera/image_raw with the mcap crate
+/// (so that frames our writer refuses can be written).
+fn write_payloads(path: &std::path::Path, msgs: &[(u64, Vec<u8>)]) {
+    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::Writer::new(file).unwrap();
+    let schema = w
+        .add_schema(
+            "sensor_msgs/msg/Image",
+            "ros2msg",
+            beacon_capture::schemas::IMAGE_MSG_DEF.as_bytes(),
+        )
+        .unwrap();
+    let ch = w
+        .add_channel(
+            schema,
+            "/camera/image_raw",
+            "cdr",
+            &std::collections::BTreeMap::new(),
+        )
+        .unwrap();
+    for (k, (t, payload)) in msgs.iter().enumerate() {
+        let h = mcap::records::MessageHeader {
+            channel_id: ch,
+            sequence: k as u32,
+            log_time: *t,
+            publish_time: *t,
+        };
+        w.write_to_known_channel(&h, payload).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+/// A CDR Image message of `w`x`h` mono8 pixels with row step `step`.
+fn image_msg(t_ns: u64, w: u32, h: u32, step: u32, data: &[u8]) -> Vec<u8> {
+    let mut m = Vec::new();
+    beacon_capture::encode_image(&mut m, t_ns, "cam", h, w, "mono8", step, data);
+    m
+}
+
+/// Runs `irbeacon` with at most 1 GB of address space and 60 s, checking that it exited by
+/// itself, without a panic or an allocation failure.
+fn irbeacon_bounded(args: &[&str]) -> std::process::Output {
+    let mut script = String::from("ulimit -v 1048576; exec timeout 60 \"$0\"");
+    for i in 0..args.len() {
+        script.push_str(&format!(" \"${}\"", i + 1));
+    }
+    let o = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(&script)
+        .arg(env!("CARGO_BIN_EXE_irbeacon"))
+        .args(args)
+        .output()
+        .expect("run irbeacon under ulimit");
+    let e = stderr(&o);
+    assert!(
+        !e.contains("panicked") && !e.contains("memory allocation"),
+        "{args:?}: {e}"
+    );
+    assert_ne!(o.status.code(), Some(124), "{args:?} timed out");
+    assert!(o.status.code().is_some(), "{args:?} was killed by a signal");
+    o
+}
+
+const MS: u64 = 1_000_000;
+
+#[test]
+fn outputs_never_overwrite_inputs_or_each_other() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let cap = d.join("a.mcap");
+    let frames: Vec<(u64, bool)> = (0..150).map(|i| (i * 10 * MS, true)).collect();
+    write_synthetic(&cap, &frames);
+    let before = std::fs::read(&cap).unwrap();
+    std::os::unix::fs::symlink(&cap, d.join("link.mcap")).unwrap();
+    let p = |n: &str| d.join(n).to_str().unwrap().to_string();
+    let c = p("a.mcap");
+    // Issue 13 case 4, and the ways round it: same name, a link, a dotted path, two outputs
+    // in one file, decoding through the link.
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec![c.clone(), "--annotate".into(), c.clone()],
+            "refusing to overwrite",
+        ),
+        (
+            vec![c.clone(), "--json".into(), c.clone()],
+            "refusing to overwrite",
+        ),
+        (
+            vec![c.clone(), "--json".into(), p("link.mcap")],
+            "resolves to the capture",
+        ),
+        (
+            vec![
+                c.clone(),
+                "--events".into(),
+                format!("{}/./a.mcap", d.display()),
+            ],
+            "refusing",
+        ),
+        (
+            vec![p("link.mcap"), "--json".into(), c.clone()],
+            "refusing to overwrite",
+        ),
+        (
+            vec![
+                c.clone(),
+                "--json".into(),
+                p("x"),
+                "--annotate".into(),
+                p("x"),
+            ],
+            "are the same file",
+        ),
+        (
+            vec![
+                c.clone(),
+                "--json".into(),
+                p("x"),
+                "--events".into(),
+                p("x"),
+            ],
+            "are the same file",
+        ),
+    ];
+    for (args, needle) in cases {
+        let mut all = vec!["decode"];
+        all.extend(args.iter().map(String::as_str));
+        let o = irbeacon_bounded(&all);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
+        assert_eq!(
+            std::fs::read(&cap).unwrap(),
+            before,
+            "{args:?}: input changed"
+        );
+        assert!(!d.join("x").exists(), "{args:?}");
+    }
+    // Distinct outputs: all written, whole, and nothing else left in the folder.
+    let o = irbeacon_bounded(&[
+        "decode",
+        &c,
+        "--json",
+        &p("r.json"),
+        "--annotate",
+        &p("o.mcap"),
+        "--events",
+        &p("e.jsonl"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read(&cap).unwrap(), before);
+    let mut names: Vec<String> = std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        ["a.mcap", "e.jsonl", "link.mcap", "o.mcap", "r.json"]
+    );
+    let rep: Report = serde_json::from_slice(&std::fs::read(d.join("r.json")).unwrap()).unwrap();
+    assert_eq!(rep.tracks_of("000100110010").count(), 1, "{rep:?}");
+    // Several captures with the same name would write one report over the other.
+    std::fs::create_dir(d.join("b")).unwrap();
+    std::fs::copy(&cap, d.join("b/a.mcap")).unwrap();
+    let o = irbeacon_bounded(&["decode", &c, &p("b/a.mcap"), "--json", &p("reports")]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("would both write"), "{}", stderr(&o));
+}
+
+#[test]
+fn bad_frames_and_bad_times_are_skipped_counted_and_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.mcap");
+    let good = |t: u64| image_msg(t, 64, 48, 64, &synthetic_frame(t, true));
+    let msgs = vec![
+        (0, good(0)),
+        // Issue 13 case 3: width 0, step 0, height 4294967295, no data (step * height = 0).
+        (10 * MS, image_msg(10 * MS, 0, u32::MAX, 0, &[])),
+        (20 * MS, good(20 * MS)),
+        // The same time again: skipped.
+        (20 * MS, good(20 * MS)),
+        (30 * MS, good(30 * MS)),
+        // Data shorter than step * height (the reader may stop after it).
+        (40 * MS, image_msg(40 * MS, 64, 48, 64, &[7; 100])),
+        (50 * MS, good(50 * MS)),
+    ];
+    write_payloads(&path, &msgs);
+    let before = std::fs::read(&path).unwrap();
+    let json = dir.path().join("r.json");
+    let o = irbeacon_bounded(&[
+        "decode",
+        path.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rep: Report = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let skipped: Vec<u64> = rep.skipped_frames.iter().map(|s| s.index).collect();
+    assert_eq!(skipped, [1, 3, 5], "{rep:?}");
+    assert_eq!(rep.frames_skipped, 3);
+    assert!(rep.frames >= 3, "{rep:?}");
+    assert!(
+        rep.skipped_frames[0].reason.contains("no pixels")
+            || rep.skipped_frames[0].reason.contains("pixel")
+    );
+    assert!(
+        rep.skipped_frames[1].reason.contains("not after"),
+        "{rep:?}"
+    );
+    for i in [1, 3, 5] {
+        assert!(
+            stderr(&o).contains(&format!("skipped frame {i} ")),
+            "{}",
+            stderr(&o)
+        );
+    }
+    // --strict: the first bad frame ends it, no report.
+    let strict = dir.path().join("strict.json");
+    let o = irbeacon_bounded(&[
+        "decode",
+        path.to_str().unwrap(),
+        "--strict",
+        "--json",
+        strict.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("frame 1"), "{}", stderr(&o));
+    assert!(!strict.exists());
+    assert_eq!(std::fs::read(&path).unwrap(), before, "input unchanged");
+}
+
+#[test]
+fn a_time_jump_is_a_gap_decoded_at_once() {
+    // Issue 13 case 2: four 64x64 frames stamped 0, 10 ms, 1700000000 s and 10 ms later.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("jump.mcap");
+    let big = 1_700_000_000 * 1000 * MS;
+    let px = vec![9u8; 64 * 64];
+    let mut w = beacon_capture::CaptureWriter::create(&path, &Default::default()).unwrap();
+    for t in [0, 10 * MS, big, big + 10 * MS] {
+        let mut f = px.clone();
+        // A bright blob that starts a track in every frame.
+        for y in 30..34 {
+            f[y * 64 + 30..y * 64 + 34].fill(250);
+        }
+        w.write_frame(t, 64, 64, 64, &f).unwrap();
+    }
+    w.finish().unwrap();
+    let before = std::fs::read(&path).unwrap();
+    let json = dir.path().join("r.json");
+    for mode in ["robust", "paper"] {
+        let o = irbeacon_bounded(&[
+            "decode",
+            path.to_str().unwrap(),
+            "--mode",
+            mode,
+            "--all-tracks",
+            "--json",
+            json.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{mode}: {}", stderr(&o));
+        let rep: Report = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+        assert_eq!((rep.frames, rep.time_gaps), (4, 1), "{mode}: {rep:?}");
+        for tr in &rep.tracks {
+            assert!(tr.last_t_ns - tr.first_t_ns <= 10 * MS, "{mode}: {tr:?}");
+        }
+    }
+    assert_eq!(std::fs::read(&path).unwrap(), before);
+}
+
+/// Reads the complete lines of an events file, checking that each is a JSON object with a
+/// type.
+fn event_lines(path: &std::path::Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let complete = match text.rfind('\n') {
+        Some(i) => &text[..=i],
+        None => "",
+    };
+    complete
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value =
+                serde_json::from_str(l).unwrap_or_else(|e| panic!("{l}: {e}"));
+            assert!(v["type"].is_string(), "{l}");
+            v
+        })
+        .collect()
+}
+
+/// Polls `path` until `done` holds for its events, at most 60 s.
+fn wait_for_events(
+    path: &std::path::Path,
+    child: &mut std::process::Child,
+    done: impl Fn(&[serde_json::Value]) -> bool,
+) -> Vec<serde_json::Value> {
+    let start = std::time::Instant::now();
+    loop {
+        let ev = event_lines(path);
+        if done(&ev) {
+            return ev;
+        }
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the decoder ended early: {ev:?}"
+        );
+        assert!(start.elapsed().as_secs() < 60, "no event in time: {ev:?}");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn events_are_streamed_while_the_decode_runs() {
+    use std::io::Write;
+    use std::process::{Command, Stdio};
+    let dir = tempfile::tempdir().unwrap();
+    let events = dir.path().join("events.jsonl");
+    let json = dir.path().join("r.json");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_irbeacon"))
+        .args(["decode", "-", "--size", "64x48", "--fps", "100", "--events"])
+        .arg(&events)
+        .arg("--json")
+        .arg(&json)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let frame = |i: u64, visible| synthetic_frame(i * 10 * MS, visible);
+    // Three seconds of the beacon: the decoder, still waiting for frames, has announced it.
+    for i in 0..300 {
+        stdin.write_all(&frame(i, true)).unwrap();
+    }
+    stdin.flush().unwrap();
+    let first = wait_for_events(&events, &mut child, |ev| {
+        ev.iter().any(|e| e["type"] == "recognition")
+    });
+    let r = first.iter().find(|e| e["type"] == "recognition").unwrap();
+    assert_eq!(r["beacon"], "000100110010");
+    for key in ["t_ns", "track", "confidence", "x", "y"] {
+        assert!(r[key].is_number(), "{key}: {r}");
+    }
+    // Three seconds without it: past the re-link horizon the track ends, also announced
+    // while the decode runs.
+    for i in 300..600 {
+        stdin.write_all(&frame(i, false)).unwrap();
+    }
+    stdin.flush().unwrap();
+    let second = wait_for_events(&events, &mut child, |ev| {
+        ev.iter().any(|e| e["type"] == "track_end")
+    });
+    assert!(second.len() > first.len());
+    assert_eq!(second[..first.len()], first[..], "the file only grows");
+    let end = second.iter().find(|e| e["type"] == "track_end").unwrap();
+    assert_eq!((&end["track"], &end["beacon"]), (&r["track"], &r["beacon"]));
+    drop(stdin);
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rep: Report = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(rep.frames, 600);
+    assert_eq!(rep.tracks_of("000100110010").count(), 1);
+    // A short last frame from the stream is a skipped frame, not an error; events can go to
+    // standard output (the summary then goes to standard error).
+    let mut child = Command::new(env!("CARGO_BIN_EXE_irbeacon"))
+        .args([
+            "decode", "-", "--size", "64x48", "--fps", "100", "--events", "-",
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    for i in 0..300 {
+        stdin.write_all(&frame(i, true)).unwrap();
+    }
+    stdin.write_all(&[1; 100]).unwrap();
+    drop(stdin);
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert!(out.lines().count() >= 2, "{out}");
+    for l in out.lines() {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap();
+        assert!(
+            v["type"] == "recognition" || v["type"] == "track_end",
+            "{l}"
+        );
+    }
+    assert!(stderr(&o).contains("skipped frame 300"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("000100110010"), "{}", stderr(&o));
 }
