@@ -24,6 +24,8 @@ use host_decoder::pipeline::{Decoder, DecoderConfig, Mode};
 use host_decoder::reference::Reference;
 use rayon::prelude::*;
 
+pub mod soak;
+
 /// Bands per worker thread in the band-split stage (evens out uneven blob density).
 const BANDS_PER_THREAD: usize = 4;
 
@@ -75,6 +77,16 @@ pub struct Args {
     /// `target/peer-venv` in the repository).
     #[arg(long, value_name = "DIR")]
     peer_venv: Option<PathBuf>,
+    /// Instead of timing stages: decode SECONDS of 100 Hz frames (the rendered ones cycled
+    /// with advancing timestamps) and print the memory and tracks (see [`soak`]).
+    #[arg(long, value_name = "SECONDS")]
+    soak: Option<f64>,
+    /// Frames between two lines of the soak.
+    #[arg(long, default_value_t = 10_000)]
+    soak_every: u64,
+    /// Soak: keep every track in the report (memory then grows, as in `decode --all-tracks`).
+    #[arg(long)]
+    all_tracks: bool,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -213,6 +225,9 @@ fn load_average() -> Option<f64> {
 
 /// Runs `irbeacon bench`.
 pub fn run(a: Args) -> Result<ExitCode> {
+    if let Some(seconds) = a.soak {
+        return soak::run(&a, seconds);
+    }
     let load_before = load_average();
     let t0 = Instant::now();
     let frames = render(&a)?;
