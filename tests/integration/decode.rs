@@ -685,3 +685,53 @@ fn events_are_streamed_while_the_decode_runs() {
     assert!(stderr(&o).contains("skipped frame 300"), "{}", stderr(&o));
     assert!(stderr(&o).contains("000100110010"), "{}", stderr(&o));
 }
+
+/// The soak at a small scale (issue 13): 40 s of 100 Hz 320x240 day frames through one
+/// decoder; its memory and its live tracks stay bounded and flat.
+#[test]
+fn soak_memory_and_live_tracks_stay_bounded() {
+    let o = irbeacon_bounded(&[
+        "bench",
+        "--soak",
+        "40",
+        "--size",
+        "320x240",
+        "--frames",
+        "100",
+        "--soak-every",
+        "500",
+    ]);
+    let out = stdout(&o);
+    assert!(o.status.success(), "{out}\n{}", stderr(&o));
+    assert!(out.contains("soak: PASS"), "{out}");
+    // frames t_s rss_MB decoder_MB live lost kept kept_MB omitted allocated longest wall_s
+    let rows: Vec<Vec<f64>> = out
+        .lines()
+        .filter_map(|l| {
+            let v: Vec<f64> = l
+                .split_whitespace()
+                .map(|w| w.parse::<f64>())
+                .collect::<Result<_, _>>()
+                .ok()?;
+            (v.len() == 12).then_some(v)
+        })
+        .collect();
+    assert_eq!(rows.len(), 8, "{out}");
+    let at_10s = &rows[1];
+    let last = rows.last().unwrap();
+    assert_eq!(last[0], 4000.0);
+    for r in &rows {
+        assert!(r[3] < 300.0, "decoder memory {} MB: {out}", r[3]);
+        assert!(
+            r[4] + r[5] < 400.0,
+            "{} live and lost tracks: {out}",
+            r[4] + r[5]
+        );
+    }
+    assert!(
+        last[3] - at_10s[3] < 16.0,
+        "decoder memory grew from {} to {} MB: {out}",
+        at_10s[3],
+        last[3]
+    );
+}

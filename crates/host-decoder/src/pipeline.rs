@@ -276,6 +276,8 @@ pub struct Track {
     relinks: u32,
     /// Whether a recognition event was emitted for this track (its end is then an event too).
     announced: bool,
+    /// Detections dropped from the front of `path` (see [`bound_history`]).
+    path_dropped: u64,
 }
 
 impl std::fmt::Debug for Track {
@@ -736,6 +738,7 @@ impl Decoder {
         self.confirmed_now.clear();
         self.matched.clear();
         let ids = self.signal.ids();
+        let all_tracks = self.cfg.all_tracks;
         for (ti, tr) in self.active.iter_mut().enumerate() {
             let Some(di) = self.assoc.detection_of(ti) else {
                 self.matched.push(false);
@@ -753,6 +756,9 @@ impl Decoder {
                 ids,
                 &mut self.events,
             );
+            if !all_tracks {
+                bound_history(tr);
+            }
         }
 
         // Unmatched tracks age: closed (paper), lost or discarded (predictive).
@@ -906,6 +912,7 @@ impl Decoder {
                 tr.settled = !predictive;
                 tr.relinks = 0;
                 tr.announced = false;
+                tr.path_dropped = 0;
                 tr
             }
             None => {
@@ -922,6 +929,7 @@ impl Decoder {
                     settled: !predictive,
                     relinks: 0,
                     announced: false,
+                    path_dropped: 0,
                 }
             }
         }
@@ -1112,6 +1120,23 @@ fn take_detection(
     }
 }
 
+/// Bounds the per-frame history of a track that has not named an identifier (and so is not
+/// in the report unless `all_tracks`): once its path fills its reserve, the older half of the
+/// path and of the signal's per-frame buffers is forgotten (counted in `detections`), so that
+/// a glint in view for an hour holds no more than [`PATH_RESERVE`] detections. A track that
+/// names an identifier keeps its history from then on (the report's path and bits); one that
+/// does so after more than [`PATH_RESERVE`] detections reports the path from the last
+/// forgetting on.
+fn bound_history(tr: &mut Track) {
+    if tr.path.len() < PATH_RESERVE || !tr.signal.recognitions().is_empty() {
+        return;
+    }
+    let drop = PATH_RESERVE / 2;
+    tr.path.drain(..drop);
+    tr.path_dropped += drop as u64;
+    tr.signal.forget_history(PATH_RESERVE - drop);
+}
+
 /// Settles a track as its own: the pending estimates go to its signal.
 fn flush_pending(tr: &mut Track, ids: &[Id], events: &mut Vec<DecodeEvent>) {
     tr.settled = true;
@@ -1157,7 +1182,7 @@ fn track_report(tr: &Track) -> TrackReport {
         track: tr.number,
         first_t_ns: tr.first_t_ns,
         last_t_ns: tr.last_t_ns,
-        detections: tr.path.len() as u64,
+        detections: tr.path.len() as u64 + tr.path_dropped,
         path: tr
             .path
             .iter()

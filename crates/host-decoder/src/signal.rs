@@ -220,6 +220,19 @@ impl TrackSignal {
         }
     }
 
+    /// Forgets the per-frame history but the last `keep` detections (the estimates and the
+    /// clock path's samples), keeping bits, recognitions, the clock and the identification
+    /// state: for a long track whose report is not kept, so that its memory stays bounded. A
+    /// later clock switch recuts only the samples kept.
+    pub fn forget_history(&mut self, keep: usize) {
+        let excess = self.estimates.len().saturating_sub(keep);
+        self.estimates.drain(..excess);
+        if let BitDecoder::Clock { samples, .. } = &mut self.decoder {
+            let excess = samples.len().saturating_sub(keep);
+            samples.drain(..excess);
+        }
+    }
+
     /// Forgets everything, keeping every buffer.
     pub fn reset(&mut self) {
         self.estimates.clear();

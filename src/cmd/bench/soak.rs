@@ -4,8 +4,11 @@
 //! `--night`) are fed to one decoder over and over, stamped at 100 Hz with advancing
 //! timestamps, until SECONDS of recording have been decoded. Every `--soak-every` frames a
 //! line gives the resident memory (`VmRSS` of `/proc/self/status`), the same less the frame
-//! store (rendered once, held for the whole run), and the decoder's live, lost and kept
-//! tracks. The summary judges the decoder's memory against the targets of issue 13: flat
+//! store (rendered once, held for the whole run), the decoder's live and lost tracks, the
+//! report entries it keeps (identified tracks; every track with `--all-tracks`) with their
+//! heap bytes, the tracks it only counted (omitted), and the tracks whose buffers had to
+//! be allocated (not taken from the pool of ended ones), and the detections of the longest
+//! live track. The summary judges the decoder's memory against the targets of issue 13: flat
 //! within 64 MB after the first minute, under 300 MB.
 
 use std::io::Write;
@@ -34,6 +37,31 @@ pub fn rss_bytes() -> Option<u64> {
     let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024)
+}
+
+/// Heap bytes of the report entries the decoder keeps (what the report will hold).
+fn report_bytes(dec: &Decoder) -> u64 {
+    let entries = dec.closed_reports();
+    let heap: usize = entries
+        .iter()
+        .map(|r| {
+            r.path.capacity() * std::mem::size_of::<(u64, f64, f64)>()
+                + r.bits.capacity()
+                + (r.bit_t_ns.capacity() + r.recognitions_t_ns.capacity()) * 8
+                + r.beacon.as_ref().map_or(0, String::capacity)
+        })
+        .sum();
+    (heap + std::mem::size_of_val(entries)) as u64
+}
+
+/// Detections of the longest live (active or lost) track.
+fn longest(dec: &Decoder) -> usize {
+    dec.active_tracks()
+        .iter()
+        .chain(dec.lost_tracks())
+        .map(|t| t.path.len())
+        .max()
+        .unwrap_or(0)
 }
 
 fn mb(b: u64) -> f64 {
@@ -75,8 +103,19 @@ pub fn run(a: &Args, seconds: f64) -> Result<ExitCode> {
     let mut out = std::io::stdout().lock();
     writeln!(
         out,
-        "{:>10} {:>8} {:>9} {:>12} {:>6} {:>5} {:>6} {:>8} {:>7}",
-        "frames", "t_s", "rss_MB", "decoder_MB", "live", "lost", "kept", "omitted", "wall_s"
+        "{:>10} {:>8} {:>9} {:>12} {:>6} {:>5} {:>6} {:>9} {:>8} {:>9} {:>8} {:>7}",
+        "frames",
+        "t_s",
+        "rss_MB",
+        "decoder_MB",
+        "live",
+        "lost",
+        "kept",
+        "kept_MB",
+        "omitted",
+        "allocated",
+        "longest",
+        "wall_s"
     )?;
     let start = Instant::now();
     let mut warm: Option<u64> = None;
@@ -105,7 +144,7 @@ pub fn run(a: &Args, seconds: f64) -> Result<ExitCode> {
             }
             writeln!(
                 out,
-                "{:>10} {:>8.0} {:>9.1} {:>12.1} {:>6} {:>5} {:>6} {:>8} {:>7.1}",
+                "{:>10} {:>8.0} {:>9.1} {:>12.1} {:>6} {:>5} {:>6} {:>9.2} {:>8} {:>9} {:>8} {:>7.1}",
                 i + 1,
                 t as f64 * 1e-9,
                 mb(rss),
@@ -113,7 +152,10 @@ pub fn run(a: &Args, seconds: f64) -> Result<ExitCode> {
                 dec.active_tracks().len(),
                 dec.lost_tracks().len(),
                 dec.closed_reports().len(),
+                mb(report_bytes(&dec)),
                 dec.tracks_closed() - dec.closed_reports().len() as u64,
+                dec.allocated_tracks(),
+                longest(&dec),
                 start.elapsed().as_secs_f64()
             )?;
             out.flush()?;
