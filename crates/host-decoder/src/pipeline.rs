@@ -1514,4 +1514,43 @@ mod tests {
             assert!(dec.allocated_tracks() <= 2, "{}", dec.allocated_tracks());
         }
     }
+
+    #[test]
+    fn a_long_unnamed_track_holds_a_bounded_history_unless_all_tracks() {
+        let ids = paper_ids();
+        let mut px = vec![10u8; (W * H) as usize];
+        for y in 10..16 {
+            for x in 10..16 {
+                px[y * W as usize + x] = 200;
+            }
+        }
+        let n = 2 * PATH_RESERVE as u64 + 100;
+        for all in [false, true] {
+            let mut cfg = DecoderConfig::robust();
+            cfg.all_tracks = all;
+            let mut dec = Decoder::new(cfg, &ids).unwrap();
+            for i in 0..n {
+                let f = Frame::new_checked(i as usize, i * 10 * MS, W, H, W, &px).unwrap();
+                dec.process(&f);
+            }
+            let tr = &dec.active_tracks()[0];
+            assert!(tr.signal.recognitions().is_empty());
+            if all {
+                assert_eq!(tr.path.len() as u64, n);
+                assert_eq!(tr.signal.estimates().len() as u64, n);
+            } else {
+                assert!(tr.path.len() <= PATH_RESERVE, "{}", tr.path.len());
+                assert!(tr.signal.estimates().len() <= PATH_RESERVE);
+                assert!(tr.path.capacity() <= PATH_RESERVE);
+            }
+            dec.finish();
+            let rep = dec.report("glint");
+            if all {
+                // Kept, with every detection counted.
+                assert_eq!(rep.tracks[0].detections, n);
+            } else {
+                assert_eq!((rep.tracks.len(), rep.tracks_omitted), (0, 1));
+            }
+        }
+    }
 }
