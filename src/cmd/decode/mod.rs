@@ -423,7 +423,7 @@ fn decode_frames<S: FrameSource + Send>(
         }
         if let Some(w) = writer.as_mut() {
             let ann = host_decoder::annotate::frame_annotations(&dec, frame.t_ns);
-            w.write_annotations(frame.t_ns, &ann.to_string())?;
+            w.write_annotations(frame.t_ns, &ann)?;
         }
         Ok(true)
     });
