@@ -1,6 +1,7 @@
 //! Decoder stages per frame, single-threaded: threshold + labelling (day, night, many small
-//! blobs; one thread and band-split), moments and Hu invariants per blob, the tracking step
-//! with 10 and 100 tracks, Schmitt decoding, and the whole pipeline in both modes.
+//! blobs), moments and Hu invariants per blob, detection per frame
+//! (label, tests and orientation) in both modes, the tracking step with 10 and 100 tracks,
+//! Schmitt decoding, and the whole pipeline in both modes.
 //!
 //! `cargo bench --bench pipeline` (throughput in bytes = pixels, or elements = blobs / frames).
 //! Frames are 1600x1200 consecutive frames of the simulated paper drive, six seconds in.
@@ -11,7 +12,7 @@ use beacon_capture::Frame;
 use beacon_core::{Id, SchmittDecoder, SchmittParams, PAPER_IDS};
 use beacon_sim::{Lighting, Scenario, Simulator};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use host_decoder::bands::BandLabeller;
+use host_decoder::detect::Detector;
 use host_decoder::label::Labeller;
 use host_decoder::moments::{match_shapes_i1, Moments};
 use host_decoder::pipeline::{Decoder, DecoderConfig};
@@ -44,7 +45,7 @@ fn speckle() -> Vec<u8> {
             state ^= state << 13;
             state ^= state >> 17;
             state ^= state << 5;
-            if state % 8 == 0 {
+            if state.is_multiple_of(8) {
                 64 + (state >> 24) as u8 % 128
             } else {
                 (state >> 28) as u8 % 4
@@ -62,7 +63,7 @@ fn beacons(n: usize, phase: usize) -> Vec<u8> {
     for k in 0..n {
         let (gx, gy) = (k % cols, k / cols);
         let (x0, y0) = (40 + gx * 75, 40 + gy * 110);
-        let one = (k + phase / 7) % 2 == 0;
+        let one = (k + phase / 7).is_multiple_of(2);
         for y in 0..r.height {
             for x in 0..r.width {
                 let sx = if one { x } else { r.width - 1 - x };
@@ -95,10 +96,6 @@ fn bench_label(c: &mut Criterion) {
         ("night", drive(Lighting::Night)),
         ("speckle", vec![speckle()]),
     ];
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(2)
-        .build()
-        .expect("two threads");
     for (name, frames) in &cases {
         let mut lab = Labeller::new();
         let mut i = 0usize;
@@ -106,15 +103,6 @@ fn bench_label(c: &mut Criterion) {
             b.iter(|| {
                 i = (i + 1) % frames.len();
                 black_box(lab.label(&frame(i, &frames[i]), 5).len())
-            })
-        });
-        let mut bands = BandLabeller::new(8);
-        g.bench_function(BenchmarkId::new("bands_2_threads", name), |b| {
-            pool.install(|| {
-                b.iter(|| {
-                    i = (i + 1) % frames.len();
-                    black_box(bands.label(&frame(i, &frames[i]), 5).len())
-                })
             })
         });
     }
@@ -154,6 +142,32 @@ fn bench_moments(c: &mut Criterion) {
     g.finish();
 }
 
+fn bench_detect(c: &mut Criterion) {
+    let mut g = c.benchmark_group("detect");
+    g.throughput(Throughput::Bytes(u64::from(W * H)));
+    g.sample_size(20);
+    for (light, frames) in [
+        ("day", drive(Lighting::Day)),
+        ("night", drive(Lighting::Night)),
+    ] {
+        for (mode, cfg) in [
+            ("paper", DecoderConfig::paper()),
+            ("robust", DecoderConfig::robust()),
+        ] {
+            let mut det = Detector::new(cfg.detect_params(), Reference::default());
+            det.set_keep_rejected(false);
+            let mut i = 0usize;
+            g.bench_function(BenchmarkId::new(mode, light), |b| {
+                b.iter(|| {
+                    i += 1;
+                    black_box(det.detect(&frame(i, &frames[i % frames.len()])).len())
+                })
+            });
+        }
+    }
+    g.finish();
+}
+
 fn bench_tracking(c: &mut Criterion) {
     let mut g = c.benchmark_group("tracking");
     g.throughput(Throughput::Elements(1));
@@ -186,7 +200,7 @@ fn bench_schmitt(c: &mut Criterion) {
         b.iter(|| {
             t += PERIOD_NS;
             // 70 ms bits at 10 ms frames: the estimate flips every seven frames.
-            let est = (t / 70_000_000) % 3 != 0;
+            let est = !(t / 70_000_000).is_multiple_of(3);
             dec.push(t, black_box(est), |_| bits += 1);
         })
     });
@@ -224,6 +238,7 @@ criterion_group!(
     benches,
     bench_label,
     bench_moments,
+    bench_detect,
     bench_tracking,
     bench_schmitt,
     bench_pipeline

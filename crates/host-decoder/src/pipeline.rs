@@ -1433,6 +1433,7 @@ mod tests {
         let empty = Frame {
             index: 0,
             t_ns: 0,
+            log_time_ns: 0,
             width: 0,
             height: u32::MAX,
             step: 0,
@@ -1443,6 +1444,7 @@ mod tests {
         let short = Frame {
             index: 1,
             t_ns: 10 * MS,
+            log_time_ns: 10 * MS,
             width: 8,
             height: 8,
             step: 8,

@@ -11,16 +11,9 @@ use beacon_capture::{Error as CaptureError, Frame, FrameSource};
 /// The frame (index, time) a reader error is about, when it concerns that frame only, so that
 /// decoding may skip it and go on.
 ///
-/// Once the capture crate's skippable-frame reader lands (`beacon_capture::Error::frame`),
-/// this is that function.
+/// The capture crate's [`CaptureError::frame`].
 pub fn frame_error(e: &CaptureError) -> Option<(usize, u64)> {
-    match e {
-        CaptureError::DamagedChunk { index, t_ns, .. }
-        | CaptureError::NotMono8 { index, t_ns, .. }
-        | CaptureError::ShortData { index, t_ns, .. }
-        | CaptureError::BadCdr { index, t_ns, .. } => Some((*index, *t_ns)),
-        _ => None,
-    }
+    e.frame()
 }
 
 /// Raw 8-bit grey frames of a known size read back to back from a byte stream (what
@@ -105,7 +98,8 @@ impl<R: Read> FrameSource for RawFrames<R> {
     }
 }
 
-type Packed = (usize, u64, u32, u32, Vec<u8>);
+/// Index, time, log time, width, height and the packed rows of a frame.
+type Packed = (usize, u64, u64, u32, u32, Vec<u8>);
 
 /// Calls `f` on every frame of `frames` (or the reader's error for it) while a second thread
 /// reads (and decompresses) the frames ahead, so reading and decoding overlap. The reader
@@ -137,7 +131,7 @@ pub fn for_each_frame_overlapped<S: FrameSource + Send>(
                                 buf.extend_from_slice(fr.row(y));
                             }
                         }
-                        Ok((fr.index, fr.t_ns, fr.width, fr.height, buf))
+                        Ok((fr.index, fr.t_ns, fr.log_time_ns, fr.width, fr.height, buf))
                     }
                     Err(e) => Err(e),
                 };
@@ -159,12 +153,13 @@ fn consume(
 ) -> Result<()> {
     for msg in full_rx {
         let go = match msg {
-            Ok((index, t_ns, width, height, buf)) => {
+            Ok((index, t_ns, log_time_ns, width, height, buf)) => {
                 // Packed rows are `width` apart. The decoder checks the geometry itself, so a
                 // frame it cannot take is skipped and counted there, not here.
                 let frame = Frame {
                     index,
                     t_ns,
+                    log_time_ns,
                     width,
                     height,
                     step: width,
