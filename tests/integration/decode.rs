@@ -521,7 +521,12 @@ fn bad_frames_and_bad_times_are_skipped_counted_and_reported() {
         strict.to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("frame 1"), "{}", stderr(&o));
+    // The reader names the frame as its message ("image message 1 (t 10000000 ns)").
+    let e = stderr(&o);
+    assert!(
+        e.contains("--strict") && (e.contains("frame 1") || e.contains("message 1 (t 10000000")),
+        "{e}"
+    );
     assert!(!strict.exists());
     assert_eq!(std::fs::read(&path).unwrap(), before, "input unchanged");
 }
