@@ -899,14 +899,15 @@ mod tests {
     }
 
     #[test]
-    fn frames_without_pixels_are_not_scanned() {
+    fn frames_without_pixels_never_reach_the_detector() {
+        // The frame of issue 13 (width 0, height 2^32 - 1, no data) and an empty one are refused
+        // where frames are made, so the detector only ever sees frames with pixels.
+        assert!(Frame::new_checked(0, 0, 0, u32::MAX, 0, &[]).is_err());
+        assert!(Frame::new_checked(1, 0, 9, 0, 9, &[]).is_err());
         for params in [DetectParams::paper(), DetectParams::robust()] {
             let mut d = Detector::new(params, Reference::default());
-            // The frame of issue 13: width 0, height 2^32 - 1, no data.
-            let f = Frame::new_checked(0, 0, 0, u32::MAX, 0, &[]).unwrap();
-            assert!(d.detect(&f).is_empty());
             assert!(d
-                .detect(&Frame::new_checked(1, 0, 9, 0, 9, &[]).unwrap())
+                .detect(&Frame::new_checked(2, 0, 1, 1, 1, &[0]).unwrap())
                 .is_empty());
         }
     }

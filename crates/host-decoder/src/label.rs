@@ -501,23 +501,29 @@ mod tests {
     }
 
     #[test]
-    fn a_frame_without_pixels_is_not_scanned_and_reserves_nothing() {
-        // Width 0 and a height of 2^32 - 1: a valid frame of no bytes (step * height = 0).
-        let f = Frame::new_checked(0, 0, 0, u32::MAX, 0, &[]).unwrap();
+    fn a_frame_without_pixels_cannot_be_labelled() {
+        // Width 0 and a height of 2^32 - 1 (step * height = 0) is refused where frames are made;
+        // the smallest frame there is labels without reserving for rows it does not have.
+        assert!(Frame::new_checked(0, 0, 0, u32::MAX, 0, &[]).is_err());
+        assert!(Frame::new_checked(0, 0, 7, 0, 7, &[]).is_err());
         let mut l = Labeller::new();
-        assert!(l.label(&f, 5).is_empty());
-        assert_eq!(l.runs.capacity(), 0);
+        assert!(l
+            .label(&Frame::new_checked(0, 0, 1, 1, 1, &[0]).unwrap(), 5)
+            .is_empty());
         assert_eq!(l.truncated_at(), None);
-        let f = Frame::new_checked(0, 0, 7, 0, 7, &[]).unwrap();
-        assert!(l.label(&f, 5).is_empty());
+        assert!(
+            l.runs.capacity() <= RESERVE_RUNS + 256,
+            "{}",
+            l.runs.capacity()
+        );
     }
 
     #[test]
     fn buffers_follow_the_pixels_present() {
-        // A column one pixel wide and a million rows tall holds at most one run a row: the
-        // reserve stays at the stated maximum, not two runs a row.
-        let px = vec![0u8; 1_000_000];
-        let f = Frame::new_checked(0, 0, 1, 1_000_000, 1, &px).unwrap();
+        // A column one pixel wide and as tall as a frame may be holds at most one run a row:
+        // the reserve stays at the stated maximum, not two runs a row.
+        let px = vec![0u8; 65_535];
+        let f = Frame::new_checked(0, 0, 1, 65_535, 1, &px).unwrap();
         let mut l = Labeller::new();
         assert!(l.label(&f, 5).is_empty());
         assert!(

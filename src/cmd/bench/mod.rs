@@ -3,6 +3,7 @@
 //! timing itself is `beacon_eval::bench`.
 
 mod peer;
+pub mod soak;
 mod stages;
 
 use std::path::PathBuf;
@@ -72,6 +73,16 @@ pub struct Args {
     /// `target/peer-venv` in the repository).
     #[arg(long, value_name = "DIR")]
     peer_venv: Option<PathBuf>,
+    /// Instead of timing stages: decode SECONDS of 100 Hz frames (the rendered ones cycled
+    /// with advancing timestamps) and print the memory and tracks (see [`soak`]).
+    #[arg(long, value_name = "SECONDS")]
+    soak: Option<f64>,
+    /// Frames between two lines of the soak.
+    #[arg(long, default_value_t = 10_000)]
+    soak_every: u64,
+    /// Soak: keep every track in the report (memory then grows, as in `decode --all-tracks`).
+    #[arg(long)]
+    all_tracks: bool,
 }
 
 fn parse_size(s: &str) -> Result<(u32, u32), String> {
@@ -92,8 +103,8 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
     Ok((w, h))
 }
 
-/// Runs `irbeacon bench`.
-pub fn run(a: Args) -> Result<ExitCode> {
+/// Renders the frames of the drive that `a` asks for, and says so.
+fn render(a: &Args) -> Result<Frames> {
     let lighting = if a.night {
         Lighting::Night
     } else {
@@ -116,6 +127,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
         a.seed,
         t0.elapsed().as_secs_f64()
     );
+    Ok(frames)
+}
+
+/// Runs `irbeacon bench`.
+pub fn run(a: Args) -> Result<ExitCode> {
+    if let Some(seconds) = a.soak {
+        return soak::run(&a, seconds);
+    }
+    let frames = render(&a)?;
     let ids = beacon_eval::paper::ids();
     let times = stages::run(&a, &frames, &ids)?;
     if a.peer {

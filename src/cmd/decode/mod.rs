@@ -1,0 +1,356 @@
+//! `irbeacon decode`: captures to identified beacons, a summary table and the JSON report.
+//!
+//! - [`input`]: frames read ahead on a second thread; raw frames from standard input; which
+//!   reader errors concern one frame only.
+//! - [`output`]: the events stream (`--events`), warnings, the summary table.
+//!
+//! A frame that cannot be read or decoded is skipped, counted in the report
+//! (`frames_skipped`, `skipped_frames`) and warned about on stderr; `--strict` stops at the
+//! first one instead. Outputs are checked against the inputs and each other before anything
+//! is written ([`super::output::check_outputs`]); the report is written whole or not at all.
+
+pub mod input;
+pub mod output;
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use beacon_capture::{open_capture, CaptureWriter, FrameSource, OpenOptions, WriterOptions};
+use beacon_core::Id;
+use host_decoder::pipeline::{Decoder, DecoderConfig};
+use host_decoder::Report;
+use rayon::prelude::*;
+
+pub use self::input::for_each_frame_overlapped;
+use self::input::{frame_error, RawFrames};
+pub use self::output::print_summary;
+use self::output::{EventSink, Warnings};
+pub use super::args::DecoderArgs;
+pub use super::output::write_json_atomic;
+
+/// Arguments of `irbeacon decode`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// MCAP captures or folders of PNG/PGM frames; `-` reads raw 8-bit grey frames from
+    /// standard input (with `--size` and `--fps`).
+    #[arg(required = true)]
+    captures: Vec<PathBuf>,
+    #[command(flatten)]
+    pub decoder: DecoderArgs,
+    /// Image topic (default per contracts: /camera/image_raw or the only image channel).
+    #[arg(long)]
+    topic: Option<String>,
+    /// Frame rate of a folder capture (otherwise timestamps come from file names) or of raw
+    /// frames from standard input.
+    #[arg(long)]
+    fps: Option<f64>,
+    /// Size `WxH` of the raw frames read from standard input (`-`).
+    #[arg(long, value_name = "WxH", value_parser = parse_size)]
+    size: Option<(u32, u32)>,
+    /// Decode the frames before the cut of a truncated file instead of failing.
+    #[arg(long)]
+    allow_truncated: bool,
+    /// Write the report JSON here (a folder when several captures are given).
+    #[arg(long, value_name = "PATH")]
+    json: Option<PathBuf>,
+    /// Write foxglove.ImageAnnotations overlays to this MCAP (one capture only).
+    #[arg(long, value_name = "MCAP")]
+    annotate: Option<PathBuf>,
+    /// Stream recognitions and track ends as JSON Lines to this file as they happen (`-`:
+    /// standard output, the summary then goes to standard error; one capture only).
+    #[arg(long, value_name = "FILE")]
+    events: Option<PathBuf>,
+    /// List every track in the report, also those that never named an identifier (memory
+    /// then grows with the recording; by default they are only counted, `tracks_omitted`).
+    #[arg(long)]
+    all_tracks: bool,
+    /// Stop at the first frame that cannot be read or decoded instead of skipping it.
+    #[arg(long)]
+    strict: bool,
+    /// Start at this many seconds after the first frame.
+    #[arg(long, value_name = "SECONDS")]
+    from: Option<f64>,
+    /// Stop at this many seconds after the first frame.
+    #[arg(long, value_name = "SECONDS")]
+    to: Option<f64>,
+    /// No progress bar.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("size '{s}' is not WxH"))?;
+    let num = |v: &str| {
+        v.trim()
+            .parse::<u32>()
+            .ok()
+            .filter(|&v| (1..=65_535).contains(&v))
+            .ok_or_else(|| format!("'{v}' in size '{s}' is not a side of 1 to 65535 pixels"))
+    };
+    Ok((num(w)?, num(h)?))
+}
+
+/// Runs the command.
+pub fn run(a: Args) -> Result<ExitCode> {
+    let mut cfg = a.decoder.config()?;
+    cfg.all_tracks = a.all_tracks;
+    let ids = a.decoder.ids_for(&cfg)?;
+    if a.annotate.is_some() && a.captures.len() > 1 {
+        bail!("--annotate takes one capture");
+    }
+    if a.events.is_some() && a.captures.len() > 1 {
+        bail!("--events takes one capture");
+    }
+    let stdin = a.captures.iter().any(|c| c.as_os_str() == "-");
+    if stdin && a.captures.len() > 1 {
+        bail!("standard input (-) is decoded alone");
+    }
+    if stdin && (a.size.is_none() || a.fps.is_none()) {
+        bail!("decoding standard input (-) needs --size WxH and --fps F");
+    }
+    let several = a.captures.len() > 1;
+    let json_outs = json_outputs(&a, several)?;
+    check_outputs(&a, &json_outs)?;
+    let show_progress = !a.quiet && std::io::stderr().is_terminal();
+    let multi = indicatif::MultiProgress::new();
+    if !show_progress {
+        multi.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let mut events = match &a.events {
+        Some(p) => Some(EventSink::open(p)?),
+        None => None,
+    };
+    let results: Vec<Result<Report>> = if let Some(sink) = events.as_mut() {
+        vec![decode_one(
+            &a.captures[0],
+            &a,
+            &cfg,
+            &ids,
+            &multi,
+            Some(sink),
+        )]
+    } else {
+        a.captures
+            .par_iter()
+            .map(|path| decode_one(path, &a, &cfg, &ids, &multi, None))
+            .collect()
+    };
+    if let (Some(dir), true) = (&a.json, several) {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create report folder {}", dir.display()))?;
+    }
+    let mut failed = None;
+    for ((path, r), out) in a.captures.iter().zip(results).zip(&json_outs) {
+        match r {
+            Ok(rep) => {
+                let summary = if a.events.as_deref() == Some(Path::new("-")) {
+                    print_summary(&rep, &mut std::io::stderr())
+                } else {
+                    print_summary(&rep, &mut std::io::stdout())
+                };
+                summary.context("cannot print the summary")?;
+                if let Some(out) = out {
+                    write_json_atomic(out, &rep)?;
+                    eprintln!("report written to {}", out.display());
+                }
+            }
+            Err(e) => {
+                eprintln!("error: {}: {e:#}", path.display());
+                failed = Some(e);
+            }
+        }
+    }
+    match failed {
+        Some(_) => Ok(ExitCode::from(2)),
+        None => Ok(ExitCode::SUCCESS),
+    }
+}
+
+/// The report file of each capture: `--json` itself, or for several captures one file per
+/// capture in the `--json` folder (two captures of the same name are an error, not a lost
+/// report).
+fn json_outputs(a: &Args, several: bool) -> Result<Vec<Option<PathBuf>>> {
+    let Some(j) = &a.json else {
+        return Ok(vec![None; a.captures.len()]);
+    };
+    if !several {
+        return Ok(vec![Some(j.clone())]);
+    }
+    let mut outs: Vec<Option<PathBuf>> = Vec::with_capacity(a.captures.len());
+    for (i, path) in a.captures.iter().enumerate() {
+        let stem = path
+            .file_stem()
+            .map_or("capture".into(), |s| s.to_string_lossy().into_owned());
+        let out = j.join(format!("{stem}.json"));
+        if let Some(k) = outs.iter().position(|o| o.as_ref() == Some(&out)) {
+            bail!(
+                "captures {} and {} would both write the report {}",
+                a.captures[k].display(),
+                a.captures[i].display(),
+                out.display()
+            );
+        }
+        outs.push(Some(out));
+    }
+    Ok(outs)
+}
+
+/// Refuses outputs that resolve to an input (captures, identifier file, reference patch) or
+/// to each other.
+fn check_outputs(a: &Args, json_outs: &[Option<PathBuf>]) -> Result<()> {
+    let mut inputs: Vec<(&str, &Path)> = a
+        .captures
+        .iter()
+        .map(|c| ("capture", c.as_path()))
+        .collect();
+    if let Some(f) = &a.decoder.ids_file {
+        inputs.push(("identifier file", f));
+    }
+    if let Some(f) = &a.decoder.reference {
+        inputs.push(("reference patch", f));
+    }
+    let mut outputs: Vec<(&str, &Path)> = json_outs
+        .iter()
+        .flatten()
+        .map(|p| ("--json", p.as_path()))
+        .collect();
+    if let Some(p) = &a.annotate {
+        outputs.push(("--annotate", p));
+    }
+    if let Some(p) = &a.events {
+        outputs.push(("--events", p));
+    }
+    if json_outs.len() > 1 {
+        // The report folder may exist; when it does it must not be an input (or in one).
+        if let Some(dir) = &a.json {
+            if dir.exists() {
+                let probe = dir.join(".irbeacon-report-folder");
+                super::output::check_outputs(&inputs, &[("--json", &probe)])?;
+            }
+        }
+    }
+    super::output::check_outputs(&inputs, &outputs)
+}
+
+fn decode_one(
+    path: &Path,
+    a: &Args,
+    cfg: &DecoderConfig,
+    ids: &[Id],
+    multi: &indicatif::MultiProgress,
+    events: Option<&mut EventSink>,
+) -> Result<Report> {
+    let name = path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    if path.as_os_str() == "-" {
+        let (w, h) = a.size.context("--size is needed for standard input")?;
+        let fps = a.fps.context("--fps is needed for standard input")?;
+        if !(fps.is_finite() && fps > 0.0) {
+            bail!("--fps {fps} is not a positive frame rate");
+        }
+        let mut frames = RawFrames::new(std::io::stdin(), path, w, h, fps);
+        return decode_frames(&mut frames, "standard input", a, cfg, ids, multi, events);
+    }
+    let opts = OpenOptions {
+        topic: a.topic.clone(),
+        allow_truncated: a.allow_truncated,
+        fps: a.fps,
+        ..OpenOptions::default()
+    };
+    let cap =
+        open_capture(path, &opts).with_context(|| format!("cannot open {}", path.display()))?;
+    let mut frames = cap.frames();
+    decode_frames(&mut frames, &name, a, cfg, ids, multi, events)
+        .with_context(|| format!("while decoding {}", path.display()))
+}
+
+/// Decodes every frame of `frames`: skipped frames counted and warned about (or, with
+/// `--strict`, the end), events streamed, overlays written.
+fn decode_frames<S: FrameSource + Send>(
+    frames: &mut S,
+    name: &str,
+    a: &Args,
+    cfg: &DecoderConfig,
+    ids: &[Id],
+    multi: &indicatif::MultiProgress,
+    mut events: Option<&mut EventSink>,
+) -> Result<Report> {
+    let mut dec = Decoder::new(cfg.clone(), ids)?;
+    let bar = multi.add(super::progress_bar(frames.len_hint(), name));
+    let mut writer = match &a.annotate {
+        Some(p) => Some(CaptureWriter::create(p, &WriterOptions::default())?),
+        None => None,
+    };
+    let mut warnings = Warnings::new(name);
+    let mut t0 = None;
+    let decoded = for_each_frame_overlapped(frames, |frame| {
+        bar.inc(1);
+        let frame = match frame {
+            Ok(f) => f,
+            Err(e) => {
+                let Some((index, t_ns)) = frame_error(&e) else {
+                    return Err(e.into());
+                };
+                if a.strict {
+                    return Err(anyhow::Error::new(e).context("stopped at a bad frame (--strict)"));
+                }
+                warnings.skipped(index, t_ns, &e);
+                dec.skip_frame(index, t_ns, &e);
+                return Ok(true);
+            }
+        };
+        let start = *t0.get_or_insert(frame.t_ns);
+        let rel = (frame.t_ns.saturating_sub(start)) as f64 * 1e-9;
+        if a.from.is_some_and(|f| rel < f) {
+            return Ok(true);
+        }
+        if a.to.is_some_and(|t| rel > t) {
+            return Ok(false);
+        }
+        let stats = dec.process(frame);
+        if let Some(problem) = stats.skipped {
+            if a.strict {
+                bail!(
+                    "frame {} (t {} ns): {problem}; stopped at a bad frame (--strict)",
+                    frame.index,
+                    frame.t_ns
+                );
+            }
+            warnings.skipped(frame.index, frame.t_ns, &problem);
+            return Ok(true);
+        }
+        if let Some(sink) = events.as_deref_mut() {
+            sink.write(dec.events())?;
+        }
+        if let Some(w) = writer.as_mut() {
+            let ann = host_decoder::annotate::frame_annotations(&dec, frame.t_ns);
+            w.write_annotations(frame.t_ns, &ann)?;
+        }
+        Ok(true)
+    });
+    bar.finish_and_clear();
+    // The overlays of the frames decoded so far are kept even when decoding stopped early.
+    if let Some(w) = writer {
+        w.finish()?;
+    }
+    decoded?;
+    if dec.frames() == 0 && dec.frames_skipped() > 0 {
+        let rep = dec.report(name);
+        let first = rep.skipped_frames.first().map_or("", |s| s.reason.as_str());
+        bail!(
+            "none of the {} frames could be decoded (the first: {first})",
+            rep.frames_skipped
+        );
+    }
+    dec.finish();
+    if let Some(sink) = events {
+        sink.write(dec.events())?;
+    }
+    Ok(dec.into_report(name))
+}
