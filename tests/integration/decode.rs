@@ -378,7 +378,7 @@ fn outputs_never_overwrite_inputs_or_each_other() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let cap = d.join("a.mcap");
-    let frames: Vec<(u64, bool)> = (0..150).map(|i| (i * 10 * MS, true)).collect();
+    let frames: Vec<(u64, bool)> = (0..300).map(|i| (i * 10 * MS, true)).collect();
     write_synthetic(&cap, &frames);
     let before = std::fs::read(&cap).unwrap();
     std::os::unix::fs::symlink(&cap, d.join("link.mcap")).unwrap();
@@ -651,7 +651,12 @@ fn events_are_streamed_while_the_decode_runs() {
         ev.iter().any(|e| e["type"] == "recognition")
     });
     let r = first.iter().find(|e| e["type"] == "recognition").unwrap();
-    assert_eq!(r["beacon"], "000100110010");
+    // No list given: the beacon is named by its least rotation.
+    let named = Id::parse(r["beacon"].as_str().unwrap()).unwrap();
+    assert!(
+        named.same_beacon(&Id::parse("000100110010").unwrap()),
+        "{r}"
+    );
     for key in ["t_ns", "track", "confidence", "x", "y"] {
         assert!(r[key].is_number(), "{key}: {r}");
     }
@@ -678,7 +683,16 @@ fn events_are_streamed_while_the_decode_runs() {
     // standard output (the summary then goes to standard error).
     let mut child = Command::new(env!("CARGO_BIN_EXE_irbeacon"))
         .args([
-            "decode", "-", "--size", "64x48", "--fps", "100", "--events", "-",
+            "decode",
+            "-",
+            "--size",
+            "64x48",
+            "--fps",
+            "100",
+            "--events",
+            "-",
+            "--ids",
+            "000100110010",
         ])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())

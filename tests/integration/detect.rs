@@ -146,7 +146,7 @@ fn a_saturated_close_beacon_keeps_its_orientation() {
     // 15 m with a 5 ms exposure (50 times the default): a plateau at 255 of about 16x16
     // pixels. (Boxes beyond the paper's area limit, from charge blooming along the columns,
     // are the unit test `detect::tests::a_saturated_blob_keeps_its_orientation`.)
-    let sim = standstill(15.0, 2.0, Some(5000.0));
+    let sim = standstill(15.0, 3.0, Some(5000.0));
     let r = run(&sim, 0, |_, _| {});
     assert_eq!(r.found, sim.frame_count());
     assert!(

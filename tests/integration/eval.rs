@@ -12,7 +12,7 @@ fn standstill_table_and_json() {
         "--distances",
         "60",
         "--seconds",
-        "2",
+        "3",
         "--night",
         "--json",
         json.to_str().unwrap(),

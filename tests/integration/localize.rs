@@ -85,8 +85,9 @@ fn localizes_a_simulated_street_capture() {
     let poses = report["poses"].as_array().unwrap();
     let rows = poses;
     let fixes = report["fixes"].as_u64().unwrap();
-    // The decoder needs a full identifier loop (0.84 s) per beacon before the first fix.
-    assert!(fixes >= 100, "only {fixes} fixes");
+    // The open-set decoder needs about two and a half identifier loops (about 2.1 s) before
+    // it names a beacon and the first fix comes; from then on every frame has one.
+    assert!(fixes >= 60, "only {fixes} fixes");
     assert_eq!(
         poses.iter().filter(|p| p["mode"] != "lost").count() as u64,
         fixes
