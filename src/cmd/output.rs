@@ -151,7 +151,7 @@ pub fn check_outputs(inputs: &[(&str, &Path)], outputs: &[(&str, &Path)]) -> Res
 
 /// "is" for the same spelling, "resolves to" when links or another spelling lead there.
 fn how(a: &Path, b: &Path) -> &'static str {
-    if a == b {
+    if a.as_os_str() == b.as_os_str() {
         "is"
     } else {
         "resolves to"
