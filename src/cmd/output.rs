@@ -260,7 +260,7 @@ mod tests {
         std::fs::hard_link(&input, d.join("hard.mcap")).unwrap();
         std::os::unix::fs::symlink(d.join("later.json"), d.join("dangling.json")).unwrap();
         let ins = [("capture", input.as_path())];
-        let err = |outs: &[(&str, &Path)]| check_outputs(&ins, outs).unwrap_err().to_string();
+        let err = |outs: &[(&str, &Path)]| format!("{:#}", check_outputs(&ins, outs).unwrap_err());
         assert!(err(&[("--annotate", &input)]).contains("is the capture"));
         let dotted = d.join(".").join("a.mcap");
         assert!(err(&[("--json", &dotted)]).contains("resolves to the capture"));
