@@ -1148,7 +1148,12 @@ impl Loaded {
                     painter.text(
                         br.right_top() + Vec2::new(3.0, 0.0),
                         Align2::LEFT_TOP,
-                        format!("bit {bit} theta {:+.2} snr {:.0}", d.theta, d.snr),
+                        // The paper's detector has no noise estimate: no SNR to show.
+                        if d.snr.is_finite() {
+                            format!("bit {bit} theta {:+.2} snr {:.0}", d.theta, d.snr)
+                        } else {
+                            format!("bit {bit} theta {:+.2}", d.theta)
+                        },
                         font.clone(),
                         DETECTION_COLOUR,
                     );
