@@ -11,6 +11,7 @@
 
 pub mod input;
 pub mod output;
+mod paths;
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -113,8 +114,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         bail!("decoding standard input (-) needs --size WxH and --fps F");
     }
     let several = a.captures.len() > 1;
-    let json_outs = json_outputs(&a, several)?;
-    check_outputs(&a, &json_outs)?;
+    let json_outs = paths::json_outputs(&a, several)?;
+    paths::check_outputs(&a, &json_outs)?;
     let show_progress = !a.quiet && std::io::stderr().is_terminal();
     let multi = indicatif::MultiProgress::new();
     if !show_progress {
@@ -168,72 +169,6 @@ pub fn run(a: Args) -> Result<ExitCode> {
         Some(_) => Ok(ExitCode::from(2)),
         None => Ok(ExitCode::SUCCESS),
     }
-}
-
-/// The report file of each capture: `--json` itself, or for several captures one file per
-/// capture in the `--json` folder (two captures of the same name are an error, not a lost
-/// report).
-fn json_outputs(a: &Args, several: bool) -> Result<Vec<Option<PathBuf>>> {
-    let Some(j) = &a.json else {
-        return Ok(vec![None; a.captures.len()]);
-    };
-    if !several {
-        return Ok(vec![Some(j.clone())]);
-    }
-    let mut outs: Vec<Option<PathBuf>> = Vec::with_capacity(a.captures.len());
-    for (i, path) in a.captures.iter().enumerate() {
-        let stem = path
-            .file_stem()
-            .map_or("capture".into(), |s| s.to_string_lossy().into_owned());
-        let out = j.join(format!("{stem}.json"));
-        if let Some(k) = outs.iter().position(|o| o.as_ref() == Some(&out)) {
-            bail!(
-                "captures {} and {} would both write the report {}",
-                a.captures[k].display(),
-                a.captures[i].display(),
-                out.display()
-            );
-        }
-        outs.push(Some(out));
-    }
-    Ok(outs)
-}
-
-/// Refuses outputs that resolve to an input (captures, identifier file, reference patch) or
-/// to each other.
-fn check_outputs(a: &Args, json_outs: &[Option<PathBuf>]) -> Result<()> {
-    let mut inputs: Vec<(&str, &Path)> = a
-        .captures
-        .iter()
-        .map(|c| ("capture", c.as_path()))
-        .collect();
-    if let Some(f) = &a.decoder.ids_file {
-        inputs.push(("identifier file", f));
-    }
-    if let Some(f) = &a.decoder.reference {
-        inputs.push(("reference patch", f));
-    }
-    let mut outputs: Vec<(&str, &Path)> = json_outs
-        .iter()
-        .flatten()
-        .map(|p| ("--json", p.as_path()))
-        .collect();
-    if let Some(p) = &a.annotate {
-        outputs.push(("--annotate", p));
-    }
-    if let Some(p) = &a.events {
-        outputs.push(("--events", p));
-    }
-    if json_outs.len() > 1 {
-        // The report folder may exist; when it does it must not be an input (or in one).
-        if let Some(dir) = &a.json {
-            if dir.exists() {
-                let probe = dir.join(".irbeacon-report-folder");
-                super::output::check_outputs(&inputs, &[("--json", &probe)])?;
-            }
-        }
-    }
-    super::output::check_outputs(&inputs, &outputs)
 }
 
 fn decode_one(
