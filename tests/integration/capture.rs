@@ -11,7 +11,7 @@ use beacon_capture::{
 };
 use serde_json::Value;
 
-use crate::util::{irbeacon, shared_fixture, stderr, stdout};
+use crate::util::{irbeacon, irbeacon_bounded, shared_fixture, stderr, stdout};
 
 const T0: u64 = 1_700_000_000_000_000_000;
 
@@ -741,30 +741,6 @@ fn truncated_and_mutated_files_never_panic() {
 // ---------------------------------------------------------------------------------------------
 // Hostile and damaged files (issue 13): a clean error or a correct result, in seconds, under
 // 1 GB, with the input unchanged.
-
-/// Runs `irbeacon args` with its address space limited to 1 GiB and 60 s of wall time, so a
-/// reader that trusted a size in the file would fail to allocate (or time out) here.
-fn irbeacon_bounded(args: &[&str]) -> std::process::Output {
-    let mut script = String::from("ulimit -v 1048576; exec timeout 60 \"$0\"");
-    for i in 0..args.len() {
-        script.push_str(&format!(" \"${}\"", i + 1));
-    }
-    let o = std::process::Command::new("sh")
-        .arg("-c")
-        .arg(&script)
-        .arg(env!("CARGO_BIN_EXE_irbeacon"))
-        .args(args)
-        .output()
-        .expect("run irbeacon under ulimit");
-    let e = stderr(&o);
-    assert!(
-        !e.contains("panicked") && !e.contains("memory allocation"),
-        "{args:?}: {e}"
-    );
-    assert_ne!(o.status.code(), Some(124), "{args:?} timed out");
-    assert!(o.status.code().is_some(), "{args:?} was killed by a signal");
-    o
-}
 
 /// The bytes of every file under `path`, to check that reading left them as they were.
 fn snapshot(path: &Path) -> Vec<(PathBuf, Vec<u8>)> {

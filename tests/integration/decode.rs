@@ -7,7 +7,7 @@ use beacon_eval::{error_bits, evaluate, TruthFrame};
 use beacon_sim::{Lighting, Scenario, Simulator};
 use host_decoder::{Decoder, DecoderConfig, Report};
 
-use crate::util::{irbeacon, shared_fixture, stderr, stdout};
+use crate::util::{irbeacon, irbeacon_bounded, shared_fixture, stderr, stdout};
 
 fn paper_ids() -> Vec<Id> {
     beacon_core::PAPER_IDS
@@ -345,30 +345,6 @@ fn image_msg(t_ns: u64, w: u32, h: u32, step: u32, data: &[u8]) -> Vec<u8> {
     let mut m = Vec::new();
     beacon_capture::encode_image(&mut m, t_ns, "cam", h, w, "mono8", step, data);
     m
-}
-
-/// Runs `irbeacon` with at most 1 GB of address space and 60 s, checking that it exited by
-/// itself, without a panic or an allocation failure.
-fn irbeacon_bounded(args: &[&str]) -> std::process::Output {
-    let mut script = String::from("ulimit -v 1048576; exec timeout 60 \"$0\"");
-    for i in 0..args.len() {
-        script.push_str(&format!(" \"${}\"", i + 1));
-    }
-    let o = std::process::Command::new("sh")
-        .arg("-c")
-        .arg(&script)
-        .arg(env!("CARGO_BIN_EXE_irbeacon"))
-        .args(args)
-        .output()
-        .expect("run irbeacon under ulimit");
-    let e = stderr(&o);
-    assert!(
-        !e.contains("panicked") && !e.contains("memory allocation"),
-        "{args:?}: {e}"
-    );
-    assert_ne!(o.status.code(), Some(124), "{args:?} timed out");
-    assert!(o.status.code().is_some(), "{args:?} was killed by a signal");
-    o
 }
 
 const MS: u64 = 1_000_000;

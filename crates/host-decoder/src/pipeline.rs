@@ -822,7 +822,7 @@ impl Decoder {
             }
             if self.keeps(tr) {
                 let mut r = track_report(tr);
-                tr.signal.fill_report_live(&mut r);
+                tr.signal.fill_report(&mut r);
                 tracks.push(r);
             } else {
                 omitted += 1;

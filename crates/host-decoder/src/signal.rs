@@ -783,13 +783,9 @@ impl TrackSignal {
         self.offline = Some((bits, times));
     }
 
-    /// Writes the report fields of a track that is still alive: its causal bits as decided so
-    /// far (the whole-track re-cut, `bits_offline`, comes when the track ends).
-    pub fn fill_report_live(&self, report: &mut TrackReport) {
-        self.fill_report(report);
-    }
-
-    /// Writes the signal's fields of `report`: bits, identification, recognitions, clock.
+    /// Writes the signal's fields of `report`: bits, identification, recognitions, clock. For a
+    /// track that is still alive these are its causal bits as decided so far; `bits_offline`
+    /// comes only once [`TrackSignal::finish`] has re-cut the whole track.
     pub fn fill_report(&self, report: &mut TrackReport) {
         let ident = self.identification();
         report.bits = String::from_utf8_lossy(&self.bits).into_owned();

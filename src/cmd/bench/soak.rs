@@ -17,7 +17,6 @@ use std::time::Instant;
 
 use anyhow::{bail, Result};
 use beacon_capture::Frame;
-use beacon_core::{Id, PAPER_IDS};
 use host_decoder::pipeline::{Decoder, DecoderConfig, Mode};
 
 use super::{render, Args, ModeArg};
@@ -80,21 +79,11 @@ pub fn run(a: &Args, seconds: f64) -> Result<ExitCode> {
         ModeArg::Paper => Mode::Paper,
         ModeArg::Robust | ModeArg::Both => Mode::Robust,
     };
-    let t0 = Instant::now();
+    // `render` reports the frames and the time it took; the soak adds what they weigh.
     let frames = render(a)?;
     let store = frames.pixels.len() as u64;
-    eprintln!(
-        "rendered {} frames of {}x{} in {:.1} s (frame store {:.0} MB)",
-        frames.count,
-        frames.width,
-        frames.height,
-        t0.elapsed().as_secs_f64(),
-        mb(store)
-    );
-    let ids: Vec<Id> = PAPER_IDS
-        .iter()
-        .map(|s| Id::parse(s))
-        .collect::<Result<_, _>>()?;
+    eprintln!("frame store {:.0} MB", mb(store));
+    let ids = beacon_eval::paper::ids();
     let mut cfg = DecoderConfig::for_mode(mode);
     cfg.all_tracks = a.all_tracks;
     let mut dec = Decoder::new(cfg, &ids)?;
