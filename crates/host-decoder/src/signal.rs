@@ -128,29 +128,37 @@ impl From<&Detection> for BitEstimate {
 
 /// Running mean magnitude of a track's estimates: the scale that maps a faint far blob's
 /// estimates and a bright near one's to the same range. An exponential average over about the
-/// last `1 / gain` values.
+/// last `1 / gain` values; until that many have come, the plain mean of all of them (so that a
+/// young track's scale does not rest on its first value alone).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct MeanMagnitude {
     /// Weight of each new value.
     gain: f64,
     value: f64,
+    count: u32,
 }
 
 impl MeanMagnitude {
     fn new(gain: f64) -> MeanMagnitude {
-        MeanMagnitude { gain, value: 0.0 }
+        MeanMagnitude {
+            gain,
+            value: 0.0,
+            count: 0,
+        }
     }
 
     fn update(&mut self, a: f64) {
-        self.value = if self.value == 0.0 {
-            a
-        } else {
-            (1.0 - self.gain) * self.value + self.gain * a
-        };
+        if !a.is_finite() {
+            return;
+        }
+        self.count = self.count.saturating_add(1);
+        let g = self.gain.max(1.0 / f64::from(self.count));
+        self.value += g * (a - self.value);
     }
 
     fn reset(&mut self) {
         self.value = 0.0;
+        self.count = 0;
     }
 }
 
@@ -289,7 +297,14 @@ impl TrackSignal {
             since_recog: usize::MAX / 2,
             last_t_ns: None,
             decoder,
-            evidence: setup.model.as_ref().map(IdModel::evidence),
+            // Clock slots carry soft values (mean anisotropy); the Schmitt path gives hard bits.
+            evidence: setup.model.as_ref().map(|m| {
+                if p.clock_recovery && p.soft_bits {
+                    m.soft_evidence()
+                } else {
+                    m.evidence()
+                }
+            }),
             decision: None,
             unconfigured_since: None,
             scale,
@@ -655,14 +670,12 @@ impl TrackSignal {
         let Some(ev) = self.evidence.as_mut() else {
             return;
         };
-        // An erased slot carries no evidence; a weak one (small against the track's typical
-        // magnitude) counts for less.
-        let w = if sl.samples == 0 || scale <= 0.0 {
-            0.0
-        } else {
-            (sl.soft.abs() / scale).min(1.0)
-        };
-        ev.push(sl.index, sl.bit(), w);
+        // An erased slot carries no evidence. Soft evidence takes the slot's value against the
+        // track's typical magnitude; hard evidence the bit, a weak slot counting for less.
+        if sl.samples == 0 || scale <= 0.0 {
+            return;
+        }
+        ev.push_soft(sl.index, sl.soft / scale);
     }
 
     /// Updates the posterior and records a recognition when it names an identifier, at most

@@ -19,7 +19,17 @@
 //! integrated out, `E[p^e (1 - p)^(n - e)]`, under a prior that is uniform on the scale of `p`
 //! (log-uniform from 1e-6 to 1/2: nothing is assumed about its order of magnitude), so that
 //! the confidence accounts for what the data say about the channel rather than for a guessed
-//! error rate. The prior over hypotheses is uniform:
+//! error rate.
+//!
+//! Soft evidence ([`Evidence::soft`], what the decoder's clock path gives) keeps, besides
+//! those counts, each slot's *value*: its mean anisotropy over the track's typical magnitude.
+//! Its likelihood under a bit is that of a Student-t scatter around `±1` whose scale and tails
+//! are not known and are integrated out (module `soft`), so a bit shown clearly by a track
+//! whose values cluster tightly is very unlikely to be wrong, a marginal one may well be, and
+//! a track that shows confident outliers is treated as one that makes confident errors. The
+//! hypotheses, the prior and the decision are the same for both kinds of evidence.
+//!
+//! The prior over hypotheses is uniform:
 //! half the mass on "random bits", half spread evenly over the phase-aligned words, so each
 //! beacon class gets the same prior whether it is listed or not. A listed identifier is named
 //! only when its class's posterior reaches `min_confidence`, which means it beats every
@@ -46,16 +56,30 @@
 //! weighting (a slot's magnitude against the track's running mean, `signal.rs`) and its
 //! averaging gains are heuristics of the same kind: a weak slot counts as a fraction of a bit.
 //!
+//! The soft channel's grid (`TAU_MIN` 0.02 to `TAU_MAX` 2 of the typical magnitude; tails of
+//! 1, 3 and 30 degrees of freedom) is stated, not fitted: it spans from a steady bright blob to
+//! values that carry almost no information, and the Cauchy tails let the data declare
+//! confident errors.
+//!
 //! Measured: on synthetic streams with known error rates (0 to 20 %, listed, unlisted and
 //! one-bit neighbours, random bits; `confidence_is_calibrated_on_streams_with_known_error_rates`)
-//! the namings at confidence >= 0.5 / 0.9 / 0.99 / 0.999 were 0.68 % / 0.18 % / 0 / 0 wrong.
-//! The price of the open set is time: against the one-bit neighbours of a listed identifier
-//! a clean beacon needs about two and a half loops (about 30 bits, 2.1 s at 70 ms a bit) to
-//! reach 0.999.
+//! the namings at confidence >= 0.5 / 0.9 / 0.99 / 0.999 were 0.68 % / 0.18 % / 0 / 0 wrong;
+//! on soft streams with Gaussian or heavy-tailed scatter of 5 % to 100 % of the magnitude,
+//! fluctuating magnitude and 0 to 10 % confident sign errors
+//! (`soft_confidence_is_calibrated_on_noisy_streams`) 1.1 % / 0.21 % / 0 / 0.
+//! The price of the open set is time. With hard bits, against the one-bit neighbours of a
+//! listed identifier a clean beacon needs about two and a half loops (about 30 bits, 2.1 s at
+//! 70 ms a bit) to reach 0.999. With soft values the neighbours fall behind within a loop and
+//! a clean beacon needs about 22 bits: the first loop reads the word, and only the bits after
+//! it show that the track repeats a word at all, each halving the odds of random bits (half
+//! the prior), so that 0.999 takes about ten of them.
 
 use beacon_core::Id;
 
 use crate::Error;
+
+mod soft;
+use soft::{Channel, SoftEvidence};
 
 /// The paper's recognition: the first of `ids` that the most recent bits end with, in any
 /// rotation. `recent` holds the bits as `0`/`1` bytes, oldest first; an identifier of length
@@ -261,10 +285,15 @@ pub struct Evidence {
     alt: [[f64; beacon_core::UNCONFIGURED_LOOP_BITS as usize]; 2],
     weight: f64,
     seen: f64,
+    /// The soft-value likelihoods ([`Evidence::soft`]), boxed: they are large and a track
+    /// allocates them once.
+    soft: Option<Box<SoftEvidence>>,
 }
 
 impl Evidence {
-    /// Empty evidence for identifiers of `len` bits, fading by `memory` each bit slot.
+    /// Empty evidence for identifiers of `len` bits, fading by `memory` each bit slot, for
+    /// hard bits: a bit's likelihood is that of a binary symmetric channel whose error rate is
+    /// not known (see the module documentation).
     pub fn new(len: u8, memory: f64) -> Evidence {
         Evidence {
             len: len.clamp(2, 16),
@@ -273,21 +302,62 @@ impl Evidence {
             alt: [[0.0; beacon_core::UNCONFIGURED_LOOP_BITS as usize]; 2],
             weight: 0.0,
             seen: 0.0,
+            soft: None,
         }
     }
 
-    /// Forgets every bit.
+    /// Empty evidence for soft values ([`Evidence::push_soft`]): a slot's likelihood under
+    /// each bit comes from its value, under a noise model whose scale and tails are not known
+    /// (module `soft`), so that clearly shown bits count for more than marginal ones.
+    pub fn soft(len: u8, memory: f64) -> Evidence {
+        Evidence {
+            soft: Some(Box::new(SoftEvidence::new())),
+            ..Evidence::new(len, memory)
+        }
+    }
+
+    /// Whether this evidence takes soft values.
+    pub fn is_soft(&self) -> bool {
+        self.soft.is_some()
+    }
+
+    /// Forgets every bit (keeping its buffers).
     pub fn reset(&mut self) {
-        *self = Evidence::new(self.len, self.memory);
+        let soft = self.soft.take().map(|mut s| {
+            *s = SoftEvidence::new();
+            s
+        });
+        *self = Evidence {
+            soft,
+            ..Evidence::new(self.len, self.memory)
+        };
     }
 
     /// Adds the bit of slot `index` (slot indices count bit periods from any fixed origin)
-    /// with weight `w` in `[0, 1]`; a weight of 0 (an erased slot) adds nothing.
+    /// with weight `w` in `[0, 1]`; a weight of 0 (an erased slot) adds nothing. Soft evidence
+    /// takes it as the soft value `±w`.
     pub fn push(&mut self, index: i64, bit: bool, w: f64) {
         if w.is_nan() || w <= 0.0 {
             return;
         }
         let w = w.min(1.0);
+        self.push_slot(index, bit, w, if bit { w } else { -w });
+    }
+
+    /// Adds the soft value `x` of slot `index`: positive for bit 1, scaled so that a typical
+    /// clean slot of the track is near `±1` (its mean magnitude). Zero or NaN (an erased slot)
+    /// adds nothing. Hard evidence takes it as the bit `x > 0` with weight `min(|x|, 1)`.
+    pub fn push_soft(&mut self, index: i64, x: f64) {
+        if x.is_nan() || x == 0.0 {
+            return;
+        }
+        // Beyond a few typical magnitudes a value says nothing more about its bit, and a huge
+        // one (a glint merging with the blob) should not dominate the scale estimate.
+        let x = x.clamp(-4.0, 4.0);
+        self.push_slot(index, x > 0.0, x.abs().min(1.0), x);
+    }
+
+    fn push_slot(&mut self, index: i64, bit: bool, w: f64, x: f64) {
         // Fading keeps about the last 1 / (1 - memory) bits; until that much evidence has
         // come in, nothing fades (a young track's first bits are all it has).
         let window = 1.0 / (1.0 - self.memory).max(1e-9);
@@ -304,11 +374,16 @@ impl Evidence {
         }
         self.weight *= m;
         let b = usize::from(bit);
-        self.acc[b][index.rem_euclid(i64::from(self.len)) as usize] += w;
-        let alt = i64::from(beacon_core::UNCONFIGURED_LOOP_BITS);
-        self.alt[b][index.rem_euclid(alt) as usize] += w;
+        let phase = index.rem_euclid(i64::from(self.len)) as usize;
+        let alt_phase = index.rem_euclid(i64::from(beacon_core::UNCONFIGURED_LOOP_BITS)) as usize;
+        self.acc[b][phase] += w;
+        self.alt[b][alt_phase] += w;
         self.weight += w;
         self.seen += w;
+        if let Some(soft) = self.soft.as_mut() {
+            soft.fade(m);
+            soft.push(phase, alt_phase, x);
+        }
     }
 
     /// Weighted bits after fading.
@@ -347,12 +422,16 @@ pub struct IdModel {
 
 /// Posterior masses of one evaluation, before they become a [`Decision`].
 struct Scan {
+    /// Ranking costs of the low and high halves of a word: hard disagreements, or (soft) the
+    /// log-likelihood shortfall at the dominant channel node.
     lo: [f64; 256],
     hi: [f64; 256],
     top: [(f64, u16); TOP_CLASSES],
     unlisted: Option<(f64, u16)>,
     ln_z: f64,
     ln_unconf: f64,
+    /// `ln` likelihood of random bits (no prior).
+    ln_noise: f64,
     n: f64,
 }
 
@@ -474,9 +553,14 @@ impl IdModel {
             .count()
     }
 
-    /// Empty evidence for this model.
+    /// Empty evidence for this model, for hard bits.
     pub fn evidence(&self) -> Evidence {
         Evidence::new(self.len, self.params.memory)
+    }
+
+    /// Empty evidence for this model, for soft values ([`Evidence::push_soft`]).
+    pub fn soft_evidence(&self) -> Evidence {
+        Evidence::soft(self.len, self.params.memory)
     }
 
     fn errors(&self, s: &Scan, w: u16) -> f64 {
@@ -490,43 +574,60 @@ impl IdModel {
         &self.class_words[self.class_start[c] as usize..self.class_start[c + 1] as usize]
     }
 
+    /// Weighted hard disagreements of word `w` with the evidence.
+    fn hard_errors(&self, ev: &Evidence, w: u16) -> f64 {
+        (0..self.len)
+            .map(|i| ev.acc[usize::from((w >> i) & 1 == 0)][usize::from(self.len - 1 - i)])
+            .sum()
+    }
+
     /// `ln` of the posterior mass (unnormalised) of class `c`, and its best word's errors.
-    fn class_mass(&self, s: &Scan, c: u16) -> (f64, f64) {
+    fn class_mass(&self, s: &Scan, ev: &Evidence, c: u16) -> (f64, f64) {
         let mut mass = f64::NEG_INFINITY;
         let mut emin = f64::INFINITY;
-        for &w in self.words_of(c) {
-            let e = self.errors(s, w);
-            emin = emin.min(e);
-            mass = ln_add(mass, self.quad.ln_likelihood(e, s.n));
+        match ev.soft.as_deref() {
+            None => {
+                for &w in self.words_of(c) {
+                    let e = self.errors(s, w);
+                    emin = emin.min(e);
+                    mass = ln_add(mass, self.quad.ln_likelihood(e, s.n));
+                }
+            }
+            Some(soft) => {
+                let ch = Channel::get();
+                for &w in self.words_of(c) {
+                    emin = emin.min(self.hard_errors(ev, w));
+                    for node in &soft.ll {
+                        let ll: f64 = (0..self.len)
+                            .map(|i| node[usize::from((w >> i) & 1)][usize::from(self.len - 1 - i)])
+                            .sum();
+                        mass = ln_add(mass, ch.ln_prior + ll);
+                    }
+                }
+            }
         }
         (self.ln_word_prior + mass, emin)
     }
 
-    fn scan(&self, ev: &Evidence) -> Scan {
+    /// Fills the ranking tables from per-phase costs `cost(bit, phase)`.
+    fn fill_tables(&self, s: &mut Scan, cost: impl Fn(u16, usize) -> f64) {
         let len = self.len;
         let (h, rest) = (self.lo_bits, len - self.lo_bits);
-        let mut s = Scan {
-            lo: [0.0; 256],
-            hi: [0.0; 256],
-            top: [(f64::INFINITY, u16::MAX); TOP_CLASSES],
-            unlisted: None,
-            ln_z: 0.0,
-            ln_unconf: 0.0,
-            n: ev.weight,
-        };
-        // Word bit i (least significant first) is shown at phase len - 1 - i: a word with bit
-        // b there disagrees with the slots that showed !b.
-        let err = |bit: u16, phase: usize| ev.acc[usize::from(bit == 0)][phase];
+        // Word bit i (least significant first) is shown at phase len - 1 - i.
         for x in 0..1u16 << h {
             s.lo[x as usize] = (0..h)
-                .map(|i| err((x >> i) & 1, (len - 1 - i) as usize))
+                .map(|i| cost((x >> i) & 1, (len - 1 - i) as usize))
                 .sum();
         }
         for y in 0..1u16 << rest {
             s.hi[y as usize] = (0..rest)
-                .map(|i| err((y >> i) & 1, (len - 1 - h - i) as usize))
+                .map(|i| cost((y >> i) & 1, (len - 1 - h - i) as usize))
                 .sum();
         }
+    }
+
+    /// Ranks the classes by their best word's cost: the kept top ones and the best unlisted.
+    fn rank(&self, s: &mut Scan) {
         let listed = !self.listed.is_empty();
         for (c, cl) in self.classes.iter().enumerate() {
             if cl.kind == PatternKind::Unconfigured {
@@ -535,7 +636,7 @@ impl IdModel {
             let c = c as u16;
             let mut e = f64::INFINITY;
             for &w in self.words_of(c) {
-                let x = self.errors(&s, w);
+                let x = self.errors(s, w);
                 if x < e {
                     e = x;
                 }
@@ -552,6 +653,80 @@ impl IdModel {
                 s.unlisted = Some((e, c));
             }
         }
+    }
+
+    /// The normaliser from the words' total, the unconfigured pattern and random bits.
+    fn finish(&self, s: &mut Scan, ln_words: f64) {
+        let words = self.ln_word_prior + ln_words;
+        let pattern = if self.len % 2 == 1 {
+            ln_add(words, s.ln_unconf)
+        } else {
+            words
+        };
+        s.ln_z = ln_add(pattern, self.ln_noise_prior + s.ln_noise);
+    }
+
+    fn empty_scan(ev: &Evidence) -> Scan {
+        Scan {
+            lo: [0.0; 256],
+            hi: [0.0; 256],
+            top: [(f64::INFINITY, u16::MAX); TOP_CLASSES],
+            unlisted: None,
+            ln_z: 0.0,
+            ln_unconf: 0.0,
+            ln_noise: 0.0,
+            n: ev.weight,
+        }
+    }
+
+    fn scan(&self, ev: &Evidence) -> Scan {
+        match ev.soft.as_deref() {
+            None => self.scan_hard(ev),
+            Some(soft) => self.scan_soft(ev, soft),
+        }
+    }
+
+    fn scan_soft(&self, ev: &Evidence, soft: &SoftEvidence) -> Scan {
+        let ch = Channel::get();
+        let len = usize::from(self.len);
+        let mut s = Self::empty_scan(ev);
+        // All 2^L words at once at each node (the sum over words of a product over phases is
+        // the product over phases of a sum over that phase's bit), and the dominant node, at
+        // which the classes are ranked.
+        let mut total = f64::NEG_INFINITY;
+        let (mut dominant, mut dominant_ll) = (0, f64::NEG_INFINITY);
+        let (mut unconf, mut noise) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+        for (n, node) in soft.ll.iter().enumerate() {
+            let ll: f64 = (0..len).map(|j| ln_add(node[0][j], node[1][j])).sum();
+            total = ln_add(total, ch.ln_prior + ll);
+            if ll > dominant_ll {
+                (dominant, dominant_ll) = (n, ll);
+            }
+            // The unconfigured pattern: bit 1 at even slots (or, other phase, at odd ones).
+            let alt = &soft.alt[n];
+            let even = alt[1][0] + alt[0][1];
+            let odd = alt[0][0] + alt[1][1];
+            unconf = ln_add(unconf, ch.ln_prior + ln_add(even, odd));
+            noise = ln_add(noise, ch.ln_prior + soft.noise[n]);
+        }
+        let node = &soft.ll[dominant];
+        self.fill_tables(&mut s, |bit, j| {
+            let (l0, l1) = (node[0][j], node[1][j]);
+            l0.max(l1) - if bit == 1 { l1 } else { l0 }
+        });
+        self.rank(&mut s);
+        s.ln_unconf = self.ln_word_prior + unconf;
+        s.ln_noise = noise;
+        self.finish(&mut s, total);
+        s
+    }
+
+    fn scan_hard(&self, ev: &Evidence) -> Scan {
+        let len = self.len;
+        let mut s = Self::empty_scan(ev);
+        // A word with bit b at a phase disagrees with the slots that showed !b.
+        self.fill_tables(&mut s, |bit, phase| ev.acc[usize::from(bit == 0)][phase]);
+        self.rank(&mut s);
         // All 2^L words at once: the sum over words of a product over phases is the product
         // over phases of the sum over that phase's bit, for each error rate on the grid.
         let q = &self.quad;
@@ -575,23 +750,17 @@ impl IdModel {
         let e_odd = ev.alt[1][0] + ev.alt[0][1];
         s.ln_unconf =
             self.ln_word_prior + ln_add(q.ln_likelihood(e_even, s.n), q.ln_likelihood(e_odd, s.n));
-        let words = self.ln_word_prior + total;
-        let pattern = if len % 2 == 1 {
-            ln_add(words, s.ln_unconf)
-        } else {
-            words
-        };
-        let noise = self.ln_noise_prior + s.n * 0.5f64.ln();
-        s.ln_z = ln_add(pattern, noise);
+        s.ln_noise = s.n * 0.5f64.ln();
+        self.finish(&mut s, total);
         s
     }
 
-    fn candidate(&self, s: &Scan, c: u16) -> Option<Candidate> {
+    fn candidate(&self, s: &Scan, ev: &Evidence, c: u16) -> Option<Candidate> {
         let cl = self.classes[c as usize];
         if cl.kind != PatternKind::Beacon {
             return None;
         }
-        let (mass, emin) = self.class_mass(s, c);
+        let (mass, emin) = self.class_mass(s, ev, c);
         let listed = cl.listed.map(usize::from);
         let id = match listed {
             Some(i) => self.listed[i],
@@ -617,14 +786,14 @@ impl IdModel {
             if c == u16::MAX || !e.is_finite() {
                 continue;
             }
-            let Some(cand) = self.candidate(&s, c) else {
+            let Some(cand) = self.candidate(&s, ev, c) else {
                 continue;
             };
             if best.is_none_or(|b| cand.confidence > b.confidence) {
                 best = Some(cand);
             }
         }
-        let best_unlisted = s.unlisted.and_then(|(_, c)| self.candidate(&s, c));
+        let best_unlisted = s.unlisted.and_then(|(_, c)| self.candidate(&s, ev, c));
         let p = &self.params;
         let named = best.filter(|b| {
             (self.listed.is_empty() || b.listed.is_some())
@@ -657,11 +826,11 @@ impl IdModel {
         let s = self.scan(ev);
         let target = self.class_of[id.word() as usize];
         let ln_lik = |c: u16| {
-            let (mass, _) = self.class_mass(&s, c);
+            let (mass, _) = self.class_mass(&s, ev, c);
             mass - self.ln_word_prior - f64::from(self.classes[c as usize].words).ln()
         };
         let mine = ln_lik(target);
-        let mut alt = s.n * 0.5f64.ln();
+        let mut alt = s.ln_noise;
         alt = alt.max(s.ln_unconf - self.ln_word_prior - 2f64.ln());
         for &(e, c) in &s.top {
             if c != u16::MAX && c != target && e.is_finite() {
@@ -941,6 +1110,221 @@ mod tests {
             let rate = wrong[i] as f64 / named[i].max(1) as f64;
             eprintln!(
                 "confidence >= {c}: {} named, {} wrong ({rate:.5})",
+                named[i], wrong[i]
+            );
+            assert!(named[i] > 1000, "too few namings at {c}: {}", named[i]);
+            assert!(
+                rate <= 1.0 - c,
+                "confidence >= {c}: {} of {} wrong",
+                wrong[i],
+                named[i]
+            );
+        }
+    }
+
+    fn gauss(rng: &mut SplitMix) -> f64 {
+        let u = rng.unit().max(1e-300);
+        let v = rng.unit();
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    }
+
+    /// Running mean magnitude, as the decoder normalises a track's slot values.
+    struct Scale(f64, u32);
+    impl Scale {
+        fn norm(&mut self, raw: f64) -> f64 {
+            self.1 += 1;
+            self.0 += (1.0f64 / 20.0).max(1.0 / f64::from(self.1)) * (raw.abs() - self.0);
+            raw / self.0
+        }
+    }
+
+    /// Soft values: a clean beacon is named after about 22 bits instead of about 28, because
+    /// its values show that none of its bits is marginal, so its one-bit neighbours fall
+    /// behind within a loop. What remains is random bits: only bits beyond the first loop show
+    /// that the track repeats a word at all, each halving the odds of random bits (half the
+    /// prior), so 0.999 needs about 10 of them.
+    #[test]
+    fn soft_values_name_a_clean_beacon_sooner() {
+        let ids = paper_ids();
+        let m = IdModel::new(&ids, IdParams::default()).unwrap();
+        let mut rng = SplitMix::new(3, 9);
+        let mut clean = 0;
+        for sigma in [0.05, 0.15] {
+            let mut ev = m.soft_evidence();
+            let mut sc = Scale(0.0, 0);
+            let mut first = None;
+            for k in 0..48usize {
+                let s = if ids[0].bit(5 + k) { 1.0 } else { -1.0 };
+                ev.push_soft(k as i64, sc.norm(0.3 * (s + sigma * gauss(&mut rng))));
+                let d = m.decide(&ev);
+                if let Some(n) = d.and_then(|d| d.named) {
+                    assert_eq!(n.id, ids[0]);
+                    first.get_or_insert(k + 1);
+                }
+            }
+            let first = first.unwrap();
+            assert!(
+                (18..=24).contains(&first),
+                "sigma {sigma}: named after {first} bits"
+            );
+            clean = clean.max(first);
+        }
+        // Noisy values (half the magnitude as scatter: 2 % of the bits wrong by sign) are named
+        // too, not sooner than clean ones.
+        let mut ev = m.soft_evidence();
+        let mut sc = Scale(0.0, 0);
+        let mut first = None;
+        for k in 0..96usize {
+            let s = if ids[1].bit(k) { 1.0 } else { -1.0 };
+            ev.push_soft(k as i64, sc.norm(s + 0.5 * gauss(&mut rng)));
+            if m.decide(&ev).and_then(|d| d.named).is_some() {
+                first.get_or_insert(k + 1);
+            }
+        }
+        assert!(
+            first.is_some_and(|f| f >= clean),
+            "{first:?} against {clean}"
+        );
+    }
+
+    /// With soft values too, an unlisted one-bit neighbour of a listed beacon, shown cleanly,
+    /// is never named as the listed one, and one confident wrong value delays a naming rather
+    /// than making it wrong.
+    #[test]
+    fn soft_values_keep_the_open_set_guard() {
+        let ids = paper_ids();
+        let m = IdModel::new(&ids, IdParams::default()).unwrap();
+        let unlisted = id("000100110011");
+        let mut rng = SplitMix::new(5, 2);
+        let mut ev = m.soft_evidence();
+        for k in 0..120usize {
+            let s = if unlisted.bit(k) { 1.0 } else { -1.0 };
+            ev.push_soft(k as i64, s + 0.05 * gauss(&mut rng));
+            if let Some(d) = m.decide(&ev) {
+                assert!(d.named.is_none(), "{k}: {d:?}");
+            }
+        }
+        let d = m.decide(&ev).unwrap();
+        assert!(d.best_unlisted.unwrap().id.same_beacon(&unlisted));
+        assert!(m.evidence_for(&ev, &ids[0]).unwrap() < -10.0);
+        assert!(m.evidence_for(&ev, &unlisted).unwrap() > 10.0);
+        // The listed beacon with one confidently wrong value in its first loop and a half.
+        let mut ev = m.soft_evidence();
+        let mut named = None;
+        for k in 0..60usize {
+            let mut s = if ids[0].bit(k) { 1.0 } else { -1.0 };
+            if k == 4 {
+                s = -s;
+            }
+            ev.push_soft(k as i64, s + 0.05 * gauss(&mut rng));
+            if let Some(n) = m.decide(&ev).and_then(|d| d.named) {
+                assert_eq!(n.id, ids[0], "{k}");
+                named.get_or_insert(k + 1);
+            }
+        }
+        assert!(named.is_some_and(|n| n > 18), "{named:?}");
+    }
+
+    #[test]
+    fn soft_evidence_of_erased_slots_and_reset() {
+        let m = IdModel::new(&paper_ids(), IdParams::default()).unwrap();
+        let mut ev = m.soft_evidence();
+        assert!(ev.is_soft() && !m.evidence().is_soft());
+        ev.push_soft(0, 0.0);
+        ev.push_soft(1, f64::NAN);
+        assert_eq!(ev.weight(), 0.0);
+        ev.push_soft(2, -0.25);
+        assert!((ev.weight() - 0.25).abs() < 1e-12);
+        ev.reset();
+        assert!(ev.is_soft());
+        assert_eq!(ev, m.soft_evidence());
+    }
+
+    /// The confidence means what it says on soft values: Monte-Carlo streams with Gaussian or
+    /// heavy-tailed scatter of unknown size, fluctuating magnitude and confident wrong values
+    /// (a bit shown as the other one) at known rates; listed and unlisted beacons, one-bit
+    /// neighbours of listed ones, random values. Among namings with confidence >= c at most
+    /// 1 - c are wrong.
+    #[test]
+    fn soft_confidence_is_calibrated_on_noisy_streams() {
+        let mut rng = SplitMix::new(21, 0x5f);
+        let all = IdModel::new(&[], IdParams::default()).unwrap();
+        let classes: Vec<Id> = all
+            .classes
+            .iter()
+            .filter(|c| c.kind == PatternKind::Beacon)
+            .filter_map(|c| Id::new(c.canonical, 12).ok())
+            .collect();
+        let thresholds = [0.5, 0.9, 0.99, 0.999];
+        let mut named = [0usize; 4];
+        let mut wrong = [0usize; 4];
+        let params = IdParams {
+            min_confidence: 0.5,
+            tolerance: 0.5,
+            ..IdParams::default()
+        };
+        for run in 0..1500 {
+            let listed: Vec<Id> = (0..3)
+                .map(|_| classes[rng.below(classes.len() as u64) as usize])
+                .collect();
+            let mut uniq = listed.clone();
+            uniq.dedup_by(|a, b| a.same_beacon(b));
+            let m = IdModel::new(&uniq, params).unwrap();
+            let truth: Option<Id> = match run % 4 {
+                0 => Some(uniq[0]),
+                1 => Id::new(uniq[0].word() ^ (1 << rng.below(12)), 12).ok(),
+                2 => Some(classes[rng.below(classes.len() as u64) as usize]),
+                _ => None,
+            };
+            let sigma = [0.05, 0.15, 0.3, 0.6, 1.0][rng.below(5) as usize];
+            let heavy = rng.below(2) == 1;
+            let flips = [0.0, 0.01, 0.03, 0.1][rng.below(4) as usize];
+            let start = rng.below(12) as usize;
+            let mut ev = m.soft_evidence();
+            let mut sc = Scale(0.0, 0);
+            for k in 0..72usize {
+                let mut s = match truth {
+                    Some(t) if t.bit(start + k) => 1.0,
+                    Some(_) => -1.0,
+                    None => {
+                        if rng.below(2) == 1 {
+                            1.0
+                        } else {
+                            -1.0
+                        }
+                    }
+                };
+                if rng.unit() < flips {
+                    s = -s;
+                }
+                // Heavy tails: Student-t with 2 degrees of freedom.
+                let noise = if heavy {
+                    let z = gauss(&mut rng);
+                    let chi = gauss(&mut rng).powi(2) + gauss(&mut rng).powi(2);
+                    z / (chi / 2.0).sqrt().max(1e-3)
+                } else {
+                    gauss(&mut rng)
+                };
+                let magnitude = 0.5 + rng.unit();
+                ev.push_soft(k as i64, sc.norm(magnitude * s + sigma * noise));
+                if (k + 1) % 6 != 0 {
+                    continue;
+                }
+                let Some(d) = m.decide(&ev) else { continue };
+                let Some(n) = d.named else { continue };
+                let right = truth.is_some_and(|t| t.same_beacon(&n.id));
+                for (i, &c) in thresholds.iter().enumerate() {
+                    if n.confidence >= c {
+                        named[i] += 1;
+                        wrong[i] += usize::from(!right);
+                    }
+                }
+            }
+        }
+        for (i, &c) in thresholds.iter().enumerate() {
+            let rate = wrong[i] as f64 / named[i].max(1) as f64;
+            eprintln!(
+                "soft, confidence >= {c}: {} named, {} wrong ({rate:.5})",
                 named[i], wrong[i]
             );
             assert!(named[i] > 1000, "too few namings at {c}: {}", named[i]);
