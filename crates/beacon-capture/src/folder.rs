@@ -178,9 +178,14 @@ impl FolderCapture {
 
     /// The frames in time order, decoded one at a time into a reused buffer.
     pub fn frames(&self) -> FolderFrames<'_> {
+        self.frames_from(0)
+    }
+
+    /// The frames from frame `start` on (indices as in [`FolderCapture::frames`]).
+    pub fn frames_from(&self, start: usize) -> FolderFrames<'_> {
         FolderFrames {
             cap: self,
-            next: 0,
+            next: start,
             buf: Vec::new(),
             raw: Vec::new(),
             scale: Mono16Scale::default(),

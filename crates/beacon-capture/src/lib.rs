@@ -378,9 +378,15 @@ pub fn open_capture(path: &Path, opts: &OpenOptions) -> Result<Capture, Error> {
 impl Capture {
     /// The frames in time order.
     pub fn frames(&self) -> CaptureFrames<'_> {
+        self.frames_from(0)
+    }
+
+    /// The frames from frame `start` on, reading only what those frames need
+    /// ([`McapCapture::frames_from`], [`FolderCapture::frames_from`]).
+    pub fn frames_from(&self, start: usize) -> CaptureFrames<'_> {
         match self {
-            Capture::Mcap(c) => CaptureFrames::Mcap(c.frames()),
-            Capture::Folder(c) => CaptureFrames::Folder(c.frames()),
+            Capture::Mcap(c) => CaptureFrames::Mcap(c.frames_from(start)),
+            Capture::Folder(c) => CaptureFrames::Folder(c.frames_from(start)),
         }
     }
 

@@ -171,8 +171,18 @@ impl McapCapture {
 
     /// The frames of the image topic in `log_time` order.
     pub fn frames(&self) -> McapFrames<'_> {
+        self.frames_from(0)
+    }
+
+    /// The frames from frame `start` on (frame indices as in [`McapCapture::frames`]), found
+    /// through the message index: only the chunks of those frames are read, so a viewer can
+    /// jump anywhere in a long recording. The 16-bit scaling ([`Mono16Scale`]) and the time
+    /// order counts start afresh at `start`.
+    pub fn frames_from(&self, start: usize) -> McapFrames<'_> {
+        let mut cursor = Cursor::new(self, &self.plan);
+        cursor.next = start;
         McapFrames {
-            cursor: Cursor::new(self, &self.plan),
+            cursor,
             done: false,
             scale: Mono16Scale::default(),
             conv: Vec::new(),
@@ -846,6 +856,11 @@ pub struct McapFrames<'a> {
 }
 
 impl McapFrames<'_> {
+    /// Chunks read (and decompressed) so far.
+    pub fn chunk_loads(&self) -> usize {
+        self.cursor.loads
+    }
+
     /// Backwards and repeated frame times among the frames yielded so far.
     pub fn time_order(&self) -> TimeOrder {
         self.order
@@ -1354,6 +1369,42 @@ mod tests {
                 assert_eq!(c.peak_held, total, "every chunk held at once");
             }
         }
+    }
+
+    /// Random access: frames from any index, through the message index, reading only the
+    /// chunk that holds the asked frame.
+    #[test]
+    fn frames_from_an_index_read_only_their_chunks() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("seek.mcap");
+        let (chunks, per) = (16u64, 4u64);
+        write_interleaved(&path, chunks, per);
+        let cap = McapCapture::open(&path, &OpenOptions::default()).unwrap();
+        let all: Vec<(usize, u64)> = {
+            let mut f = cap.frames();
+            let mut v = Vec::new();
+            while let Some(x) = f.next_frame() {
+                let x = x.unwrap();
+                v.push((x.index, x.t_ns));
+            }
+            v
+        };
+        for start in [0usize, 1, 37, 63] {
+            let mut f = cap.frames_from(start);
+            let first = f.next_frame().unwrap().unwrap();
+            assert_eq!((first.index, first.t_ns), all[start]);
+            assert_eq!(first.data, pixels(first.t_ns as usize, 5, 4, 8));
+            assert_eq!(f.chunk_loads(), 1, "start {start}");
+            let mut n = 1;
+            while let Some(x) = f.next_frame() {
+                let x = x.unwrap();
+                assert_eq!((x.index, x.t_ns), all[start + n]);
+                n += 1;
+            }
+            assert_eq!(start + n, all.len());
+        }
+        assert!(cap.frames_from(all.len()).next_frame().is_none());
+        assert!(cap.frames_from(usize::MAX).next_frame().is_none());
     }
 
     #[test]

@@ -420,8 +420,6 @@ pub struct Timeline {
     pub error: Option<String>,
     /// The decoder's report once decoding is done.
     pub report: Option<Report>,
-    /// Frame time of the last interim report (clock-recovery bits, see [`Timeline::observe`]).
-    last_interim_t: Option<u64>,
 }
 
 impl Timeline {
@@ -465,8 +463,6 @@ impl Timeline {
         let ids = &self.ids;
         let name =
             |d: Option<(usize, f64)>| d.and_then(|(i, c)| ids.get(i).map(|s| (s.clone(), c)));
-        let sw = dec.config().switches;
-        let interim = sw.clock_recovery && sw.likelihood_id;
         let mut states = Vec::with_capacity(dec.active_tracks().len());
         // Tentative tracks (predictive tracker) are recorded too; the views hide short tracks.
         for tr in dec.active_tracks() {
@@ -482,16 +478,15 @@ impl Timeline {
                 number: tr.number,
                 ..TrackModel::default()
             });
-            copy_track(model, tr, t_ns, name(leader_of(tr)), !interim);
+            copy_track(model, tr, t_ns, name(leader_of(tr)));
         }
         // Tracks closed in this frame: their final state (clock mode recuts the bits).
         for tr in dec.ended_tracks() {
             if let Some(m) = self.tracks.get_mut(&tr.number) {
-                copy_track(m, tr, t_ns, name(leader_of(tr)), true);
+                copy_track(m, tr, t_ns, name(leader_of(tr)));
                 m.closed = true;
             }
         }
-        self.interim_bits(t_ns, dec);
         self.frames.push(FrameResult {
             index,
             t_ns,
@@ -511,29 +506,6 @@ impl Timeline {
     }
 }
 
-impl Timeline {
-    /// With clock recovery and likelihood identification the decoder cuts a live track's bits
-    /// only when it reports (with the clock estimated so far): ask for a report once a bit
-    /// period, so the live tracks show bits as they would be reported now.
-    fn interim_bits(&mut self, t_ns: u64, dec: &Decoder) {
-        let cfg = dec.config();
-        if !(cfg.switches.clock_recovery && cfg.switches.likelihood_id) {
-            return;
-        }
-        let period = cfg.schmitt.bit_period_ns.max(1);
-        if self.last_interim_t.is_some_and(|t| t_ns < t + period) {
-            return;
-        }
-        self.last_interim_t = Some(t_ns);
-        for rt in dec.report("").tracks {
-            if let Some(m) = self.tracks.get_mut(&rt.track).filter(|m| !m.closed) {
-                m.bits = rt.bits.into_bytes();
-                m.bit_t_ns = rt.bit_t_ns;
-            }
-        }
-    }
-}
-
 /// The leading listed identifier of a track and its confidence (shown as the track's name).
 fn leader_of(tr: &host_decoder::pipeline::Track) -> Option<(usize, f64)> {
     tr.signal
@@ -546,7 +518,6 @@ fn copy_track(
     tr: &host_decoder::pipeline::Track,
     t_ns: u64,
     beacon: Option<(String, f64)>,
-    copy_bits: bool,
 ) {
     // Paths only grow: copy the new tail.
     let sig = &tr.signal;
@@ -569,11 +540,16 @@ fn copy_track(
         m.path = tr.path.clone();
         m.estimates = sig.estimates().to_vec();
     }
-    // Bits may be recut (clock recovery): copy them whole; they are short.
-    if copy_bits && m.bits != sig.bits() {
-        m.bits = sig.bits().to_vec();
-        m.bit_t_ns = sig.bit_t_ns().to_vec();
+    // The decoder's bits are causal (decided once, never recut while the track lives): copy
+    // the new tail, so that a frame costs what it adds, not the length of the track.
+    let (bits, times) = (sig.bits(), sig.bit_t_ns());
+    if bits.len() < m.bits.len() {
+        m.bits.clear();
+        m.bit_t_ns.clear();
     }
+    m.bits.extend_from_slice(&bits[m.bits.len()..]);
+    m.bit_t_ns
+        .extend_from_slice(&times[m.bit_t_ns.len().min(times.len())..]);
     if m.recognitions.len() != sig.recognition_times().len() {
         m.recognitions = sig.recognition_times().to_vec();
     }

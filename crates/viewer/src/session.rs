@@ -232,6 +232,8 @@ struct LoaderState {
     cache: VecDeque<Arc<OwnedFrame>>,
     error: Option<(usize, String)>,
     quit: bool,
+    /// Frames read from the capture so far.
+    reads: usize,
 }
 
 impl LoaderState {
@@ -241,7 +243,9 @@ impl LoaderState {
 }
 
 /// Fetches frame pixels in a worker thread, keeping the frames just before the asked one so that
-/// stepping back is quick.
+/// stepping back is quick. A jump (back, or ahead by more than those) starts reading at the
+/// asked frame through the capture's index ([`beacon_capture::Capture::frames_from`]), so it
+/// costs the same anywhere in a long recording.
 pub struct FrameLoader {
     shared: Shared<LoaderState>,
     handle: Option<JoinHandle<()>>,
@@ -267,6 +271,7 @@ impl FrameLoader {
                 cache: VecDeque::new(),
                 error: None,
                 quit: false,
+                reads: 0,
             }),
             Condvar::new(),
         ));
@@ -292,6 +297,12 @@ impl FrameLoader {
             self.shared.1.notify_all();
         }
         None
+    }
+
+    /// Frames read from the capture so far (a seek reads the asked frame and at most the 24
+    /// before it).
+    pub fn frames_read(&self) -> usize {
+        lock(&self.shared.0).reads
     }
 
     /// The error met while reading frame `index`, if any.
@@ -390,9 +401,11 @@ fn loader_worker(info: &CaptureInfo, shared: &Shared<LoaderState>, wake: Option<
             cv.notify_all();
             continue;
         }
-        if frames.is_none() || next > want {
-            frames = Some(cap.frames());
-            next = 0;
+        // Backwards, or further ahead than the frames kept behind: jump there through the
+        // capture's index rather than reading every frame in between.
+        if frames.is_none() || next > want || want > next + KEEP_BEHIND {
+            next = want.saturating_sub(KEEP_BEHIND);
+            frames = Some(cap.frames_from(next));
         }
         let Some(src) = frames.as_mut() else { continue };
         let mut reset = false;
@@ -400,6 +413,7 @@ fn loader_worker(info: &CaptureInfo, shared: &Shared<LoaderState>, wake: Option<
             match src.next_frame() {
                 Some(Ok(f)) => {
                     next = f.index + 1;
+                    lock(m).reads += 1;
                     if f.index + KEEP_BEHIND >= want {
                         let owned = Arc::new(OwnedFrame::from_frame(&f));
                         let mut st = lock(m);

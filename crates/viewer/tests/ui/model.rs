@@ -2,8 +2,10 @@
 
 use std::time::Duration;
 
+use beacon_capture::{CaptureWriter, WriterOptions};
 use host_decoder::DecoderConfig;
 use viewer::model::{decode_capture, read_frame, CaptureInfo};
+use viewer::session::FrameLoader;
 
 use crate::fixture;
 
@@ -44,15 +46,7 @@ fn timeline_tracks_match_the_decoder_report() {
             assert_eq!(m.path.len() as u64, rt.detections, "track {}", rt.track);
             assert_eq!(m.estimates.len(), m.path.len());
             assert_eq!(m.recognitions, rt.recognitions_t_ns);
-            if cfg.switches.clock_recovery && !m.closed {
-                // The report recuts open tracks at the end; the model holds the last interim cut.
-                assert!(
-                    !m.bits.is_empty() || m.path.len() < 20,
-                    "track {} has no bits",
-                    rt.track
-                );
-                continue;
-            }
+            // Bits are causal, so the model's copy of a live track is already the report's.
             assert_eq!(
                 String::from_utf8_lossy(&m.bits),
                 rt.bits,
@@ -96,4 +90,45 @@ fn the_beacon_is_recognised_and_true_id_matches() {
     assert_eq!(info.true_id_of(best, 6.0).as_deref(), Some("000100110010"));
     // Paper mode keeps the Schmitt trigger's window for every detection.
     assert_eq!(best.schmitt.len(), best.path.len());
+}
+
+/// Issue 14: seeking in a long recording reads the asked frame and at most the 24 before it,
+/// wherever it is, through the capture's index (not every frame from the start).
+#[test]
+fn seeking_reads_a_bounded_number_of_frames_anywhere() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("long.mcap");
+    let (w, h, n) = (32u32, 24u32, 6000usize);
+    let opts = WriterOptions {
+        chunk_size: Some(16 << 10),
+        ..WriterOptions::default()
+    };
+    let mut wr = CaptureWriter::create(&path, &opts).unwrap();
+    let mut buf = vec![0u8; (w * h) as usize];
+    for i in 0..n {
+        buf.fill((i % 251) as u8);
+        buf[0] = (i / 251) as u8;
+        wr.write_frame(i as u64 * 10_000_000, w, h, w, &buf)
+            .unwrap();
+    }
+    wr.finish().unwrap();
+    let info = CaptureInfo::open(&path, &Default::default()).unwrap();
+    assert_eq!(info.frame_count, n);
+    let loader = FrameLoader::new(&info, None);
+    let mut reads = 0;
+    for want in [5900usize, 100, 5990, 5991, 3000, 2990, 0] {
+        let f = loader.get_blocking(want, Duration::from_secs(20)).unwrap();
+        assert_eq!(f.index, want);
+        assert_eq!(
+            (f.pixels[1], f.pixels[0]),
+            ((want % 251) as u8, (want / 251) as u8)
+        );
+        let now = loader.frames_read();
+        assert!(
+            now - reads <= 25,
+            "frame {want}: {} frames read",
+            now - reads
+        );
+        reads = now;
+    }
 }

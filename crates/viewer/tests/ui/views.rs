@@ -3,6 +3,7 @@
 use std::time::Duration;
 
 use egui_kittest::kittest::Queryable;
+use egui_kittest::SnapshotOptions;
 use viewer::screenshot::harness;
 use viewer::{ViewerApp, ViewerOptions};
 
@@ -58,11 +59,16 @@ fn synthetic_capture_decodes_and_renders_as_its_snapshots() {
     }
     let mut h = harness(app, SIZE);
     h.run_steps(4);
-    h.snapshot("main_view");
+    // Mesa releases (llvmpipe, or lavapipe where Vulkan drivers are installed) sample the
+    // scaled frame texture a little differently: one row of the frame (about 120 pixels)
+    // moved between 22.3.6 deb12u1 and deb12u2. A label, an overlay or a panel that changes
+    // fails by far more than this.
+    let opts = SnapshotOptions::new().max_failed_pixels(400);
+    h.snapshot_options("main_view", &opts);
     h.get_by_label_contains("000100110010 100%").click();
     h.run_steps(4);
     h.get_by_label_contains("true id 000100110010: 0 error bits");
-    h.snapshot("track_selected");
+    h.snapshot_options("track_selected", &opts);
 }
 
 #[test]
