@@ -1,7 +1,9 @@
 //! `irbeacon bench`: speed of the decoder on simulated frames, one file per kind of bench
 //! ([`stages`]: every stage against the memory-read bound; [`peer`]: the OpenCV peer). The
-//! timing itself is `beacon_eval::bench`.
+//! timing itself is `beacon_eval::bench`; [`latency`]: frame in to events out of a live
+//! decode; [`soak`]: memory of a long decode.
 
+pub mod latency;
 mod peer;
 pub mod soak;
 mod stages;
@@ -80,6 +82,13 @@ pub struct Args {
     /// Frames between two lines of the soak.
     #[arg(long, default_value_t = 10_000)]
     soak_every: u64,
+    /// Instead of timing stages: time each frame of a live decode from the frame coming in
+    /// to its events going out, on one thread (see [`latency`]).
+    #[arg(long, conflicts_with = "soak")]
+    latency: bool,
+    /// Frames the latency bench decodes (the rendered ones cycled at 100 Hz).
+    #[arg(long, default_value_t = 3000)]
+    latency_frames: usize,
     /// Soak: keep every track in the report (memory then grows, as in `decode --all-tracks`).
     #[arg(long)]
     all_tracks: bool,
@@ -134,6 +143,9 @@ fn render(a: &Args) -> Result<Frames> {
 pub fn run(a: Args) -> Result<ExitCode> {
     if let Some(seconds) = a.soak {
         return soak::run(&a, seconds);
+    }
+    if a.latency {
+        return latency::run(&a);
     }
     let frames = render(&a)?;
     let ids = beacon_eval::paper::ids();

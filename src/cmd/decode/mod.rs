@@ -3,6 +3,8 @@
 //! - [`input`]: frames read ahead on a second thread; raw frames from standard input; which
 //!   reader errors concern one frame only.
 //! - [`output`]: the events stream (`--events`), warnings, the summary table.
+//! - [`live_view`]: frames, overlays and events on the Foxglove SDK's WebSocket server
+//!   (`--live-view`).
 //!
 //! A frame that cannot be read or decoded is skipped, counted in the report
 //! (`frames_skipped`, `skipped_frames`) and warned about on stderr; `--strict` stops at the
@@ -10,6 +12,7 @@
 //! is written ([`super::output::check_outputs`]); the report is written whole or not at all.
 
 pub mod input;
+pub mod live_view;
 pub mod output;
 mod paths;
 
@@ -26,6 +29,7 @@ use rayon::prelude::*;
 
 pub use self::input::for_each_frame_overlapped;
 use self::input::{frame_error, RawFrames};
+use self::live_view::LiveView;
 pub use self::output::print_summary;
 use self::output::{EventSink, Warnings};
 pub use super::args::DecoderArgs;
@@ -63,6 +67,14 @@ pub struct Args {
     /// standard output, the summary then goes to standard error; one capture only).
     #[arg(long, value_name = "FILE")]
     events: Option<PathBuf>,
+    /// Publish frames, overlays and events on a Foxglove WebSocket server at this address
+    /// (default 127.0.0.1:8765; port 0: any free port, printed) while decoding; one capture.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, require_equals = true,
+          default_missing_value = live_view::DEFAULT_ADDR, value_parser = live_view::parse_addr)]
+    live_view: Option<std::net::SocketAddr>,
+    /// Frames per second the live view publishes at most (full size, `mono8`).
+    #[arg(long, value_name = "FPS", default_value_t = 10.0)]
+    live_view_fps: f64,
     /// List every track in the report, also those that never named an identifier (memory
     /// then grows with the recording; by default they are only counted, `tracks_omitted`).
     #[arg(long)]
@@ -105,6 +117,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
     if a.events.is_some() && a.captures.len() > 1 {
         bail!("--events takes one capture");
+    }
+    if a.live_view.is_some() && a.captures.len() > 1 {
+        bail!("--live-view takes one capture");
     }
     let stdin = a.captures.iter().any(|c| c.as_os_str() == "-");
     if stdin && a.captures.len() > 1 {
@@ -222,6 +237,10 @@ fn decode_frames<S: FrameSource + Send>(
         Some(p) => Some(CaptureWriter::create(p, &WriterOptions::default())?),
         None => None,
     };
+    let mut live = match a.live_view {
+        Some(addr) => Some(LiveView::start(addr, a.live_view_fps)?),
+        None => None,
+    };
     let mut warnings = Warnings::new(name);
     let mut t0 = None;
     let decoded = for_each_frame_overlapped(frames, |frame| {
@@ -263,6 +282,9 @@ fn decode_frames<S: FrameSource + Send>(
         if let Some(sink) = events.as_deref_mut() {
             sink.write(dec.events())?;
         }
+        if let Some(lv) = live.as_mut() {
+            lv.publish(frame, &dec);
+        }
         if let Some(w) = writer.as_mut() {
             let ann = host_decoder::annotate::frame_annotations(&dec, frame.t_ns);
             w.write_annotations(frame.t_ns, &ann)?;
@@ -286,6 +308,10 @@ fn decode_frames<S: FrameSource + Send>(
     dec.finish();
     if let Some(sink) = events {
         sink.write(dec.events())?;
+    }
+    if let Some(mut lv) = live {
+        lv.publish_events(&dec);
+        lv.stop();
     }
     Ok(dec.into_report(name))
 }
