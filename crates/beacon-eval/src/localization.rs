@@ -21,9 +21,14 @@ use crate::truth::{TruthFrame, ASSOC_RADIUS_PX};
 ///
 /// A track counts while the decoder names a beacon of the map on it now (its posterior passes
 /// the identification criterion); a best guess does not count. Wrong identifications are left
-/// to the localizer's gate.
+/// to the localizer's gate. A detection cut by the image border is left out: its centroid is
+/// that of the part inside the image, not of the beacon (tens of pixels off for a close
+/// beacon leaving the image). Each observation carries the scatter of its track's recent
+/// centroids ([`centroid_scatter`]) as its pixel noise.
 pub fn observations_of(dec: &Decoder, out: &mut Vec<Observation>) {
     out.clear();
+    let detections = dec.detector().detections();
+    let owners = dec.detection_tracks();
     for tr in dec.active_tracks() {
         if tr.missed() != 0 {
             continue;
@@ -31,9 +36,65 @@ pub fn observations_of(dec: &Decoder, out: &mut Vec<Observation>) {
         let Some(id) = tr.signal.identification().id else {
             continue;
         };
+        let detection = owners
+            .iter()
+            .position(|o| *o == Some(tr.number))
+            .and_then(|k| detections.get(k));
+        if detection.is_some_and(|d| !d.oriented) {
+            continue;
+        }
         let (x, y) = tr.position();
-        out.push(Observation { id, pixel: [x, y] });
+        out.push(Observation {
+            id,
+            pixel: [x, y],
+            sigma_px: centroid_scatter(&tr.path),
+        });
     }
+}
+
+/// Most recent detections of a track that [`centroid_scatter`] looks at.
+pub const SCATTER_WINDOW: usize = 40;
+/// Fewest third differences (per axis) for a scatter estimate.
+pub const MIN_SCATTER_SAMPLES: usize = 10;
+
+/// The white scatter of a track's centroids, pixels (standard deviation per axis), from its
+/// last [`SCATTER_WINDOW`] detections: the third differences of evenly spaced centroids
+/// cancel the image motion up to a constant pixel acceleration and leave 20 times the
+/// centroid variance; a median (as 1.4826 times the median absolute value) keeps a frame with
+/// a glint on the blob from inflating it. `None` with fewer than [`MIN_SCATTER_SAMPLES`]
+/// differences. The estimate comes from the data of the track itself, so it follows the
+/// blob's brightness, size and the camera's noise without a constant for them.
+pub fn centroid_scatter(path: &[(u64, f64, f64)]) -> Option<f64> {
+    let recent = &path[path.len().saturating_sub(SCATTER_WINDOW)..];
+    let mut d = [0.0f64; 2 * SCATTER_WINDOW];
+    let mut n = 0;
+    for w in recent.windows(4) {
+        let Some(dt) = w[1].0.checked_sub(w[0].0).filter(|&d| d > 0) else {
+            continue;
+        };
+        let even = w.windows(2).all(|p| {
+            p[1].0
+                .checked_sub(p[0].0)
+                .is_some_and(|g| g.abs_diff(dt) * 10 <= dt)
+        });
+        if !even {
+            continue;
+        }
+        d[n] = (w[3].1 - 3.0 * w[2].1 + 3.0 * w[1].1 - w[0].1).abs();
+        d[n + 1] = (w[3].2 - 3.0 * w[2].2 + 3.0 * w[1].2 - w[0].2).abs();
+        n += 2;
+    }
+    if n < 2 * MIN_SCATTER_SAMPLES {
+        return None;
+    }
+    let d = &mut d[..n];
+    d.sort_by(f64::total_cmp);
+    let median = if n % 2 == 0 {
+        0.5 * (d[n / 2 - 1] + d[n / 2])
+    } else {
+        d[n / 2]
+    };
+    Some(1.4826 * median / 20f64.sqrt())
 }
 
 /// The beacon map of a simulated scenario (local coordinates, its x/y/z).
@@ -270,24 +331,49 @@ mod tests {
     }
 
     #[test]
+    fn centroid_scatter_is_the_white_noise_of_the_centroids_not_their_motion() {
+        // A beacon accelerating across the image (as one does when the vehicle nears it):
+        // without noise the third differences vanish.
+        let moving = |k: u64| 400.0 + 3.0 * k as f64 + 0.02 * (k * k) as f64;
+        let clean: Vec<(u64, f64, f64)> = (0..60u64)
+            .map(|k| (k * 10_000_000, moving(k), 300.0 - 0.5 * moving(k)))
+            .collect();
+        assert!(centroid_scatter(&clean).unwrap() < 1e-9);
+        // With 0.2 px of white noise on each axis the estimate is 0.2 px.
+        let mut rng = SplitMix::new(3, 1);
+        let noisy: Vec<(u64, f64, f64)> = (0..4000u64)
+            .map(|k| {
+                let (x, y) = (moving(k), 300.0 - 0.5 * moving(k));
+                (k * 10_000_000, x + 0.2 * rng.normal(), y + 0.2 * rng.normal())
+            })
+            .collect();
+        let estimates: Vec<f64> = noisy
+            .chunks(SCATTER_WINDOW)
+            .filter_map(centroid_scatter)
+            .collect();
+        let mean = estimates.iter().sum::<f64>() / estimates.len() as f64;
+        assert!((mean - 0.2).abs() < 0.02, "{mean}");
+        // Too short a track, or detections with gaps between them: no estimate.
+        assert_eq!(centroid_scatter(&clean[..10]), None);
+        let gappy: Vec<(u64, f64, f64)> = clean
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| k % 3 != 0)
+            .map(|(_, p)| *p)
+            .collect();
+        assert_eq!(centroid_scatter(&gappy), None);
+    }
+
+    #[test]
     fn observation_stats_judge_each_observation_by_the_nearest_true_beacon() {
         let truth = at(0, 0.0, 0.0);
         let b1 = Id::parse("000100110010").unwrap();
         let rotated = Id::parse("001001100100").unwrap();
         let b2 = Id::parse("010100100110").unwrap();
         let obs = [
-            Observation {
-                id: rotated,
-                pixel: [101.0, 100.0],
-            },
-            Observation {
-                id: b2,
-                pixel: [99.0, 100.0],
-            },
-            Observation {
-                id: b1,
-                pixel: [300.0, 100.0],
-            },
+            Observation::new(rotated, [101.0, 100.0]),
+            Observation::new(b2, [99.0, 100.0]),
+            Observation::new(b1, [300.0, 100.0]),
         ];
         let outcomes = [
             Outcome::Used,

@@ -211,7 +211,7 @@ impl Observer {
                         px[0] + *noise_px * rng.normal(),
                         px[1] + *noise_px * rng.normal(),
                     ];
-                    out.push(Observation { id, pixel });
+                    out.push(Observation::new(id, pixel));
                 }
             }
         }

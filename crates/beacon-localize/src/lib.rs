@@ -30,7 +30,7 @@
 //! ];
 //! let observations: Vec<Observation> = seen
 //!     .iter()
-//!     .map(|(id, pixel)| Observation { id: Id::parse(id).unwrap(), pixel: *pixel })
+//!     .map(|(id, pixel)| Observation::new(Id::parse(id).unwrap(), *pixel))
 //!     .collect();
 //! let pose = localizer.update(0, &observations).expect("three beacons give a fix");
 //! assert!(pose.x.abs() < 0.01 && pose.y.abs() < 0.01 && pose.heading.abs() < 1e-3);

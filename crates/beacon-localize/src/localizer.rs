@@ -47,6 +47,21 @@ pub struct Observation {
     pub id: Id,
     /// The beacon's centroid in the (distorted) image, pixels.
     pub pixel: [f64; 2],
+    /// Standard deviation of the centroid, pixels, when the source knows it (for example from
+    /// the scatter of the track's centroids); `None` takes
+    /// [`LocalizerConfig::pixel_sigma`].
+    pub sigma_px: Option<f64>,
+}
+
+impl Observation {
+    /// An observation with the configured pixel noise.
+    pub fn new(id: Id, pixel: [f64; 2]) -> Observation {
+        Observation {
+            id,
+            pixel,
+            sigma_px: None,
+        }
+    }
 }
 
 /// What the localizer is doing.
@@ -456,9 +471,12 @@ impl Localizer {
 
     fn collect_candidates(&mut self, observations: &[Observation]) {
         self.candidates.clear();
-        let sigma = self.config.pixel_sigma;
-        let pixel_cov = Matrix2::identity() * (sigma * sigma);
         for (k, o) in observations.iter().enumerate() {
+            let sigma = o
+                .sigma_px
+                .filter(|s| s.is_finite() && *s > 0.0)
+                .unwrap_or(self.config.pixel_sigma);
+            let pixel_cov = Matrix2::identity() * (sigma * sigma);
             let Some((beacon, b)) = self.map.get(&o.id) else {
                 self.outcomes[k] = Outcome::UnknownId;
                 continue;

@@ -203,13 +203,13 @@ fn drive(corruption: Corruption, seed: u64) -> Vec<Frame> {
             } else {
                 b.id
             };
-            observations.push(Observation { id, pixel: noisy });
+            observations.push(Observation::new(id, noisy));
             corrupt.push(wrong || shifted);
             if rng.random::<f64>() < corruption.reflection {
                 // A reflection on a wet road: the mirror image below the ground plane.
                 let mirrored = Vector3::new(b.position.x, b.position.y, -b.position.z);
                 if let Some(r) = pixel_of(&cam, truth, &mirrored) {
-                    observations.push(Observation { id: b.id, pixel: r });
+                    observations.push(Observation::new(b.id, r));
                     corrupt.push(true);
                 }
             }
@@ -521,10 +521,7 @@ fn out_of_order_frames_are_ignored_and_unknown_ids_reported() {
     assert!(loc
         .update(frames[4].t_ns, &frames[4].observations)
         .is_none());
-    let stranger = Observation {
-        id: Id::parse("111111111110").unwrap(),
-        pixel: [600.0, 500.0],
-    };
+    let stranger = Observation::new(Id::parse("111111111110").unwrap(), [600.0, 500.0]);
     let mut obs = frames[6].observations.clone();
     obs.push(stranger);
     let e = loc.update(frames[6].t_ns, &obs).unwrap();
