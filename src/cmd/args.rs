@@ -131,9 +131,16 @@ impl DecoderArgs {
 /// Localizer options shared by `localize` and `eval localize`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct FilterArgs {
-    /// Standard deviation of a beacon centroid, pixels.
+    /// Standard deviation of a beacon centroid, pixels, where the track's own centroid scatter
+    /// is not known yet (young tracks, gaps).
     #[arg(long, default_value_t = LocalizerConfig::default().pixel_sigma)]
     pixel_sigma: f64,
+    /// White-noise longitudinal acceleration of the vehicle model, m/s^2.
+    #[arg(long, default_value_t = LocalizerConfig::default().accel_sigma)]
+    accel_sigma: f64,
+    /// Stationary standard deviation of the body pitch and roll, radians.
+    #[arg(long, default_value_t = LocalizerConfig::default().attitude_sigma)]
+    attitude_sigma: f64,
     /// Chi-square gate on a bearing innovation (2 degrees of freedom).
     #[arg(long, default_value_t = LocalizerConfig::default().gate_chi2)]
     gate: f64,
@@ -150,6 +157,8 @@ impl FilterArgs {
     pub fn config(&self) -> LocalizerConfig {
         LocalizerConfig {
             pixel_sigma: self.pixel_sigma,
+            accel_sigma: self.accel_sigma,
+            attitude_sigma: self.attitude_sigma,
             gate_chi2: self.gate,
             min_resection_beacons: self.min_resection_beacons,
             max_coast_s: self.max_coast_s,
