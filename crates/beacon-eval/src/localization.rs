@@ -344,7 +344,11 @@ mod tests {
         let noisy: Vec<(u64, f64, f64)> = (0..4000u64)
             .map(|k| {
                 let (x, y) = (moving(k), 300.0 - 0.5 * moving(k));
-                (k * 10_000_000, x + 0.2 * rng.normal(), y + 0.2 * rng.normal())
+                (
+                    k * 10_000_000,
+                    x + 0.2 * rng.normal(),
+                    y + 0.2 * rng.normal(),
+                )
             })
             .collect();
         let estimates: Vec<f64> = noisy
