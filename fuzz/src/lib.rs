@@ -1,0 +1,71 @@
+//! Fuzz targets for every irbeacon parser, and the stable bounded harness that runs them in CI.
+//!
+//! Each function of [`targets`] takes arbitrary bytes and drives one parser the way the
+//! command-line tools do; it panics only on a bug (a panic, an overflow, a broken invariant
+//! such as an encode/decode round trip that changes the bytes). The same functions are the
+//! libFuzzer targets (`fuzz_targets/`, built with `fuzz/run-libfuzzer`) and the bodies the
+//! stable harness (`fuzz-smoke`, [`smoke`]) replays the committed corpus through and mutates.
+#![deny(missing_docs)]
+
+pub mod mutate;
+pub mod seeds;
+pub mod smoke;
+pub mod targets;
+
+use std::path::PathBuf;
+
+/// The folder of the committed seed corpora: one sub-folder per target.
+pub fn corpus_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("corpus")
+}
+
+/// The folder of the committed crash inputs: one sub-folder per target. Every file there
+/// once made its target fail and must now pass.
+pub fn regressions_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("regressions")
+}
+
+/// One fuzz target: its name and its body.
+#[derive(Debug, Clone, Copy)]
+pub struct Target {
+    /// Name, as in `fuzz_targets/NAME.rs`, `corpus/NAME/` and `fuzz-smoke --target NAME`.
+    pub name: &'static str,
+    /// The body.
+    pub run: fn(&[u8]),
+    /// Longest input the mutating harness makes.
+    pub max_len: usize,
+}
+
+/// Every target.
+pub const TARGETS: [Target; 5] = [
+    Target {
+        name: "mcap",
+        run: targets::mcap,
+        max_len: 64 * 1024,
+    },
+    Target {
+        name: "cdr",
+        run: targets::cdr,
+        max_len: 8 * 1024,
+    },
+    Target {
+        name: "folder",
+        run: targets::folder,
+        max_len: 16 * 1024,
+    },
+    Target {
+        name: "decoder",
+        run: targets::decoder,
+        max_len: 32 * 1024,
+    },
+    Target {
+        name: "proto",
+        run: targets::proto,
+        max_len: 512,
+    },
+];
+
+/// The target called `name`.
+pub fn target(name: &str) -> Option<Target> {
+    TARGETS.iter().copied().find(|t| t.name == name)
+}
