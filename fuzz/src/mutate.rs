@@ -58,15 +58,23 @@ fn mutate_once(data: &mut Vec<u8>, other: &[u8], rng: &mut SplitMix) {
             let i = pos(rng, len);
             data[i] = [0u8, 1, 0x7F, 0x80, 0xFF][rng.below(5) as usize];
         }
-        // A size field: an interesting or nearby u32/u64 at a 4-aligned offset (CDR lengths,
-        // MCAP record and chunk lengths), little-endian.
+        // A size field: an interesting or nearby u32/u64, little-endian (CDR lengths, MCAP record
+        // and chunk lengths).
         3 | 4 if len >= 4 => {
-            let i = pos(rng, len / 4) * 4;
+            // Half at any offset: MCAP record lengths follow a 1-byte opcode.
+            let i = if rng.below(2) == 0 {
+                pos(rng, len / 4) * 4
+            } else {
+                pos(rng, len - 3)
+            };
             let old = u32::from_le_bytes(data[i..i + 4].try_into().expect("4 bytes"));
             let v = match rng.below(3) {
                 0 => INTERESTING_U32[rng.below(INTERESTING_U32.len() as u64) as usize],
                 1 => old.wrapping_add(rng.below(33) as u32).wrapping_sub(16),
-                _ => len as u32 - i as u32 + rng.below(9) as u32 - 4,
+                _ => (len as u32)
+                    .wrapping_sub(i as u32)
+                    .wrapping_add(rng.below(9) as u32)
+                    .wrapping_sub(4),
             };
             if rng.below(4) == 0 && i + 8 <= len {
                 let wide = if v >= 0x8000_0000 {

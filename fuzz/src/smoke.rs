@@ -39,7 +39,10 @@ pub fn seeds_of(target: &Target) -> Vec<(String, Vec<u8>)> {
         }
     }
     for (i, d) in seeds::for_target(target.name).into_iter().enumerate() {
-        out.push((format!("writer seed {i}"), d));
+        // The committed corpus holds copies of most (`writer-N`).
+        if !out.iter().any(|(_, o)| *o == d) {
+            out.push((format!("writer seed {i}"), d));
+        }
     }
     out
 }
@@ -170,6 +173,14 @@ impl Harness {
         run.seconds = start.elapsed().as_secs_f64();
         run
     }
+}
+
+/// The process's peak resident memory in MiB (`VmHWM` of `/proc/self/status`; Linux only).
+pub fn peak_rss_mib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024)
 }
 
 /// FNV-1a, to name failure files by content and to tag each target's generator.

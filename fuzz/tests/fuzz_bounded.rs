@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use irbeacon_fuzz::smoke::{seeds_of, Harness};
+use irbeacon_fuzz::smoke::{peak_rss_mib, seeds_of, Harness};
 use irbeacon_fuzz::TARGETS;
 
 fn harness() -> Harness {
@@ -24,7 +24,13 @@ fn every_seed_and_regression_passes_its_target() {
     }
 }
 
+/// Most resident memory the whole run may reach: no input may make a parser reserve what a
+/// header claims (issue 13 asks for under 1 GB per hostile case).
+const MAX_PEAK_RSS_MIB: u64 = 1024;
+
 /// `IRBEACON_FUZZ_SECONDS` per target (default 30), seed `IRBEACON_FUZZ_SEED` (default 1).
+/// Fails on a panic, on one input running over 20 s (the process ends), and on a peak
+/// resident memory over [`MAX_PEAK_RSS_MIB`].
 #[test]
 #[ignore = "a timed mutation run: .ci/run runs it with --ignored"]
 fn bounded_mutation_run() {
@@ -49,6 +55,31 @@ fn bounded_mutation_run() {
             run.failures.len()
         );
         failures.extend(run.failures);
+        if let Some(peak) = peak_rss_mib() {
+            println!("fuzz {:<8} peak RSS so far {peak} MiB", t.name);
+            assert!(
+                peak <= MAX_PEAK_RSS_MIB,
+                "target {}: peak RSS {peak} MiB over {MAX_PEAK_RSS_MIB} MiB",
+                t.name
+            );
+        }
     }
     assert!(failures.is_empty(), "failing inputs: {failures:?}");
+}
+
+/// Writes the writer-made seeds into `IRBEACON_FUZZ_WRITE_SEEDS/TARGET/writer-N` (to refresh
+/// the committed corpus for libFuzzer, which reads seeds from files).
+#[test]
+#[ignore = "writes files: run by hand with IRBEACON_FUZZ_WRITE_SEEDS=fuzz/corpus"]
+fn write_writer_seeds() {
+    let Some(dir) = std::env::var_os("IRBEACON_FUZZ_WRITE_SEEDS") else {
+        return;
+    };
+    for t in &TARGETS {
+        let d = std::path::Path::new(&dir).join(t.name);
+        std::fs::create_dir_all(&d).unwrap();
+        for (i, seed) in irbeacon_fuzz::seeds::for_target(t.name).iter().enumerate() {
+            std::fs::write(d.join(format!("writer-{i}")), seed).unwrap();
+        }
+    }
 }
