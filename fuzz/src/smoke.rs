@@ -198,3 +198,24 @@ fn save(dir: &Path, prefix: &str, data: &[u8]) -> PathBuf {
     }
     path
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_panicking_input_is_caught_and_written_out() {
+        let dir = tempfile::tempdir().unwrap();
+        let h = Harness::new(dir.path().to_path_buf(), Duration::from_secs(20));
+        let t = Target {
+            name: "selftest",
+            run: |d| assert_ne!(d.first(), Some(&b'X'), "planted bug"),
+            max_len: 16,
+        };
+        assert_eq!(h.run_one(&t, b"ok"), None);
+        let path = h.run_one(&t, b"X marks it").expect("the panic is reported");
+        assert_eq!(std::fs::read(&path).unwrap(), b"X marks it");
+        // The harness goes on after a failure.
+        assert_eq!(h.run_one(&t, b"fine"), None);
+    }
+}

@@ -7,14 +7,12 @@
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 
+use beacon_capture::foxglove::messages as fox;
 use beacon_capture::messages::{
     CameraInfo, Imu, NavSatFix, Odometry, PoseWithCovarianceStamped, StringMsg,
 };
-use beacon_capture::foxglove::messages as fox;
 use beacon_capture::ros::{self, RosMessage};
-use beacon_capture::{
-    FolderCapture, Frame, FrameSource, McapCapture, OpenOptions, TimeSource,
-};
+use beacon_capture::{FolderCapture, Frame, FrameSource, McapCapture, OpenOptions, TimeSource};
 use beacon_core::Id;
 use beacon_proto::{Deframer, Request, Response};
 use host_decoder::{Decoder, DecoderConfig, Mode};
@@ -322,7 +320,11 @@ pub fn decoder(data: &[u8]) {
             data: &buf,
         };
         let stats = dec.process(&frame);
-        assert!(stats.active_tracks <= 4096, "{} tracks", stats.active_tracks);
+        assert!(
+            stats.active_tracks <= 4096,
+            "{} tracks",
+            stats.active_tracks
+        );
         let _ = dec.events().len();
     }
     dec.finish();
@@ -343,11 +345,7 @@ pub fn proto(data: &[u8]) {
         let Some(Ok(frame)) = de.push(byte) else {
             continue;
         };
-        let (seq, req, resp) = (
-            frame.seq(),
-            Request::parse(&frame),
-            Response::parse(&frame),
-        );
+        let (seq, req, resp) = (frame.seq(), Request::parse(&frame), Response::parse(&frame));
         let mut wire = [0u8; beacon_proto::MAX_WIRE];
         if let Ok(req) = req {
             let n = req.encode(seq, &mut wire).expect("encode a parsed request");

@@ -17,7 +17,12 @@ fn every_seed_and_regression_passes_its_target() {
     let h = harness();
     for t in &TARGETS {
         let seeds = seeds_of(t);
-        assert!(seeds.len() >= 2, "target {} has {} seeds", t.name, seeds.len());
+        assert!(
+            seeds.len() >= 2,
+            "target {} has {} seeds",
+            t.name,
+            seeds.len()
+        );
         for (name, data) in &seeds {
             assert!(h.run_one(t, data).is_none(), "{}: {name} fails", t.name);
         }

@@ -44,7 +44,9 @@ fn parse() -> Result<Args, String> {
             "--hang-limit" => a.hang_limit = number("--hang-limit", value("--hang-limit")?)?,
             "--seed" => {
                 let v = value("--seed")?;
-                a.seed = v.parse().map_err(|_| format!("--seed: `{v}` is not a u64"))?;
+                a.seed = v
+                    .parse()
+                    .map_err(|_| format!("--seed: `{v}` is not a u64"))?;
             }
             "--failures" => a.failures = PathBuf::from(value("--failures")?),
             "--target" => {
@@ -57,12 +59,15 @@ fn parse() -> Result<Args, String> {
             }
             "--replay" => {
                 a.replay.push(PathBuf::from(value("--replay")?));
-                a.replay.extend(std::iter::from_fn(|| it.next()).map(PathBuf::from));
+                a.replay
+                    .extend(std::iter::from_fn(|| it.next()).map(PathBuf::from));
             }
             "-h" | "--help" => {
-                return Err("usage: fuzz-smoke [--seconds S] [--target NAME]... [--seed N] \
+                return Err(
+                    "usage: fuzz-smoke [--seconds S] [--target NAME]... [--seed N] \
                             [--hang-limit S] [--failures DIR] | --target NAME --replay FILE..."
-                    .into())
+                        .into(),
+                )
             }
             other => return Err(format!("unknown argument `{other}` (see --help)")),
         }
