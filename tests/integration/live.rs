@@ -378,7 +378,10 @@ fn live_view_serves_frames_overlays_and_events_to_a_websocket_client() {
     assert_eq!(ev["type"], "recognition", "{ev}");
     let stdin = feeder.join().unwrap();
     drop(stdin);
+    // The decode ends at the end of its input even while this client stays connected and
+    // does not answer the server's close (it waits 2 s for that, then cuts the client off).
     let status = decode.wait().unwrap();
+    drop(ws);
     let err = err_reader.join().unwrap();
     assert!(status.success(), "{err}");
 }

@@ -159,13 +159,27 @@ impl LiveView {
         }
     }
 
-    /// Stops the server (clients are disconnected).
+    /// Stops the server: clients get a close message and [`SHUTDOWN_WAIT`] to answer it;
+    /// a client that does not (a stuck viewer) is cut off, so the decode still ends.
     pub fn stop(mut self) {
         if let Some(s) = self.server.take() {
-            s.stop().wait_blocking();
+            let graceful = s.stop();
+            let (done_tx, done_rx) = std::sync::mpsc::channel();
+            let waiter = std::thread::Builder::new()
+                .name("live-view-stop".into())
+                .spawn(move || {
+                    graceful.wait_blocking();
+                    let _ = done_tx.send(());
+                });
+            if waiter.is_ok() {
+                let _ = done_rx.recv_timeout(SHUTDOWN_WAIT);
+            }
         }
     }
 }
+
+/// How long a stopping server waits for its clients to close.
+const SHUTDOWN_WAIT: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// The address of `--live-view[=ADDR]`.
 pub fn parse_addr(s: &str) -> Result<SocketAddr, String> {

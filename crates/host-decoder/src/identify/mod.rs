@@ -63,7 +63,7 @@
 //!
 //! Measured: on synthetic streams with known error rates (0 to 20 %, listed, unlisted and
 //! one-bit neighbours, random bits; `confidence_is_calibrated_on_streams_with_known_error_rates`)
-//! the namings at confidence >= 0.5 / 0.9 / 0.99 / 0.999 were 0.68 % / 0.18 % / 0 / 0 wrong;
+//! the namings at confidence >= 0.5 / 0.9 / 0.99 / 0.999 were 0.25 % / 0.24 % / 0 / 0 wrong;
 //! on soft streams with Gaussian or heavy-tailed scatter of 5 % to 100 % of the magnitude,
 //! fluctuating magnitude and 0 to 10 % confident sign errors
 //! (`soft_confidence_is_calibrated_on_noisy_streams`) 1.1 % / 0.21 % / 0 / 0.
@@ -1043,12 +1043,20 @@ mod tests {
         assert!(!ev.complete());
     }
 
-    /// The confidence means what it says: over Monte-Carlo bit streams with known error rates
-    /// (listed and unlisted beacons, one-bit neighbours of listed ones, random bits), among
-    /// decisions naming an identifier with confidence >= c, at most 1 - c are wrong.
-    #[test]
-    fn confidence_is_calibrated_on_streams_with_known_error_rates() {
-        let mut rng = SplitMix::new(12, 0x1d);
+    /// What a calibration run's track shows for each bit: its slot value.
+    type Channel = Box<dyn FnMut(&mut SplitMix, bool) -> f64>;
+
+    /// Monte-Carlo calibration: 1500 runs of 72 slots, each with three listed identifiers (a
+    /// fresh choice each run) and a track that shows a listed beacon, a one-bit neighbour of
+    /// one, any beacon or random bits, through the channel that `channel` draws for the run,
+    /// into hard or soft evidence. Among decisions naming an identifier with confidence >= c,
+    /// at most 1 - c may be wrong.
+    fn assert_calibrated(
+        seed: (u64, u64),
+        soft: bool,
+        mut channel: impl FnMut(&mut SplitMix) -> Channel,
+    ) {
+        let mut rng = SplitMix::new(seed.0, seed.1);
         let all = IdModel::new(&[], IdParams::default()).unwrap();
         let classes: Vec<Id> = all
             .classes
@@ -1065,33 +1073,31 @@ mod tests {
             ..IdParams::default()
         };
         for run in 0..1500 {
-            // Three listed identifiers, a fresh choice each run.
             let listed: Vec<Id> = (0..3)
                 .map(|_| classes[rng.below(classes.len() as u64) as usize])
                 .collect();
             let mut uniq = listed.clone();
             uniq.dedup_by(|a, b| a.same_beacon(b));
             let m = IdModel::new(&uniq, params).unwrap();
-            // What the track shows: a listed beacon, a one-bit neighbour of one, any beacon,
-            // or random bits.
             let truth: Option<Id> = match run % 4 {
                 0 => Some(uniq[0]),
-                1 => {
-                    let w = uniq[0].word() ^ (1 << rng.below(12));
-                    Id::new(w, 12).ok()
-                }
+                1 => Id::new(uniq[0].word() ^ (1 << rng.below(12)), 12).ok(),
                 2 => Some(classes[rng.below(classes.len() as u64) as usize]),
                 _ => None,
             };
-            let p = [0.0, 0.02, 0.05, 0.1, 0.2][rng.below(5) as usize];
+            let mut shows = channel(&mut rng);
             let start = rng.below(12) as usize;
-            let mut ev = m.evidence();
+            let mut ev = if soft {
+                m.soft_evidence()
+            } else {
+                m.evidence()
+            };
             for k in 0..72usize {
                 let bit = match truth {
-                    Some(t) => t.bit(start + k) ^ (rng.unit() < p),
+                    Some(t) => t.bit(start + k),
                     None => rng.below(2) == 1,
                 };
-                ev.push(k as i64, bit, 1.0);
+                ev.push_soft(k as i64, shows(&mut rng, bit));
                 if (k + 1) % 6 != 0 {
                     continue;
                 }
@@ -1109,7 +1115,7 @@ mod tests {
         for (i, &c) in thresholds.iter().enumerate() {
             let rate = wrong[i] as f64 / named[i].max(1) as f64;
             eprintln!(
-                "confidence >= {c}: {} named, {} wrong ({rate:.5})",
+                "soft {soft}, confidence >= {c}: {} named, {} wrong ({rate:.5})",
                 named[i], wrong[i]
             );
             assert!(named[i] > 1000, "too few namings at {c}: {}", named[i]);
@@ -1120,6 +1126,25 @@ mod tests {
                 named[i]
             );
         }
+    }
+
+    /// The confidence means what it says: over Monte-Carlo bit streams with known error rates
+    /// (0 to 20 %; listed and unlisted beacons, one-bit neighbours of listed ones, random
+    /// bits), into hard evidence.
+    #[test]
+    fn confidence_is_calibrated_on_streams_with_known_error_rates() {
+        assert_calibrated((12, 0x1d), false, |rng| {
+            let p = [0.0, 0.02, 0.05, 0.1, 0.2][rng.below(5) as usize];
+            Box::new(
+                move |rng, bit| {
+                    if bit ^ (rng.unit() < p) {
+                        1.0
+                    } else {
+                        -1.0
+                    }
+                },
+            )
+        });
     }
 
     fn gauss(rng: &mut SplitMix) -> f64 {
@@ -1241,99 +1266,32 @@ mod tests {
     }
 
     /// The confidence means what it says on soft values: Monte-Carlo streams with Gaussian or
-    /// heavy-tailed scatter of unknown size, fluctuating magnitude and confident wrong values
-    /// (a bit shown as the other one) at known rates; listed and unlisted beacons, one-bit
-    /// neighbours of listed ones, random values. Among namings with confidence >= c at most
-    /// 1 - c are wrong.
+    /// heavy-tailed scatter of unknown size (5 % to 100 % of the magnitude), fluctuating
+    /// magnitude and confident wrong values (a bit shown as the other one, 0 to 10 %).
     #[test]
     fn soft_confidence_is_calibrated_on_noisy_streams() {
-        let mut rng = SplitMix::new(21, 0x5f);
-        let all = IdModel::new(&[], IdParams::default()).unwrap();
-        let classes: Vec<Id> = all
-            .classes
-            .iter()
-            .filter(|c| c.kind == PatternKind::Beacon)
-            .filter_map(|c| Id::new(c.canonical, 12).ok())
-            .collect();
-        let thresholds = [0.5, 0.9, 0.99, 0.999];
-        let mut named = [0usize; 4];
-        let mut wrong = [0usize; 4];
-        let params = IdParams {
-            min_confidence: 0.5,
-            tolerance: 0.5,
-            ..IdParams::default()
-        };
-        for run in 0..1500 {
-            let listed: Vec<Id> = (0..3)
-                .map(|_| classes[rng.below(classes.len() as u64) as usize])
-                .collect();
-            let mut uniq = listed.clone();
-            uniq.dedup_by(|a, b| a.same_beacon(b));
-            let m = IdModel::new(&uniq, params).unwrap();
-            let truth: Option<Id> = match run % 4 {
-                0 => Some(uniq[0]),
-                1 => Id::new(uniq[0].word() ^ (1 << rng.below(12)), 12).ok(),
-                2 => Some(classes[rng.below(classes.len() as u64) as usize]),
-                _ => None,
-            };
+        assert_calibrated((21, 0x5f), true, |rng| {
             let sigma = [0.05, 0.15, 0.3, 0.6, 1.0][rng.below(5) as usize];
             let heavy = rng.below(2) == 1;
             let flips = [0.0, 0.01, 0.03, 0.1][rng.below(4) as usize];
-            let start = rng.below(12) as usize;
-            let mut ev = m.soft_evidence();
             let mut sc = Scale(0.0, 0);
-            for k in 0..72usize {
-                let mut s = match truth {
-                    Some(t) if t.bit(start + k) => 1.0,
-                    Some(_) => -1.0,
-                    None => {
-                        if rng.below(2) == 1 {
-                            1.0
-                        } else {
-                            -1.0
-                        }
-                    }
+            Box::new(move |rng, bit| {
+                let s = if bit ^ (rng.unit() < flips) {
+                    1.0
+                } else {
+                    -1.0
                 };
-                if rng.unit() < flips {
-                    s = -s;
-                }
                 // Heavy tails: Student-t with 2 degrees of freedom.
                 let noise = if heavy {
-                    let z = gauss(&mut rng);
-                    let chi = gauss(&mut rng).powi(2) + gauss(&mut rng).powi(2);
+                    let z = gauss(rng);
+                    let chi = gauss(rng).powi(2) + gauss(rng).powi(2);
                     z / (chi / 2.0).sqrt().max(1e-3)
                 } else {
-                    gauss(&mut rng)
+                    gauss(rng)
                 };
                 let magnitude = 0.5 + rng.unit();
-                ev.push_soft(k as i64, sc.norm(magnitude * s + sigma * noise));
-                if (k + 1) % 6 != 0 {
-                    continue;
-                }
-                let Some(d) = m.decide(&ev) else { continue };
-                let Some(n) = d.named else { continue };
-                let right = truth.is_some_and(|t| t.same_beacon(&n.id));
-                for (i, &c) in thresholds.iter().enumerate() {
-                    if n.confidence >= c {
-                        named[i] += 1;
-                        wrong[i] += usize::from(!right);
-                    }
-                }
-            }
-        }
-        for (i, &c) in thresholds.iter().enumerate() {
-            let rate = wrong[i] as f64 / named[i].max(1) as f64;
-            eprintln!(
-                "soft, confidence >= {c}: {} named, {} wrong ({rate:.5})",
-                named[i], wrong[i]
-            );
-            assert!(named[i] > 1000, "too few namings at {c}: {}", named[i]);
-            assert!(
-                rate <= 1.0 - c,
-                "confidence >= {c}: {} of {} wrong",
-                wrong[i],
-                named[i]
-            );
-        }
+                sc.norm(magnitude * s + sigma * noise)
+            })
+        });
     }
 }
