@@ -480,7 +480,7 @@ impl Timeline {
             });
             copy_track(model, tr, t_ns, name(leader_of(tr)));
         }
-        // Tracks closed in this frame: their final state (clock mode recuts the bits).
+        // Tracks closed in this frame: their final state.
         for tr in dec.ended_tracks() {
             if let Some(m) = self.tracks.get_mut(&tr.number) {
                 copy_track(m, tr, t_ns, name(leader_of(tr)));
@@ -542,14 +542,15 @@ fn copy_track(
     }
     // The decoder's bits are causal (decided once, never recut while the track lives): copy
     // the new tail, so that a frame costs what it adds, not the length of the track.
+    // Bits and their times are copied together, so both copies have the same length.
     let (bits, times) = (sig.bits(), sig.bit_t_ns());
     if bits.len() < m.bits.len() {
         m.bits.clear();
         m.bit_t_ns.clear();
     }
-    m.bits.extend_from_slice(&bits[m.bits.len()..]);
-    m.bit_t_ns
-        .extend_from_slice(&times[m.bit_t_ns.len().min(times.len())..]);
+    let n = m.bits.len();
+    m.bits.extend_from_slice(&bits[n..]);
+    m.bit_t_ns.extend_from_slice(&times[n..]);
     if m.recognitions.len() != sig.recognition_times().len() {
         m.recognitions = sig.recognition_times().to_vec();
     }

@@ -574,11 +574,17 @@ impl IdModel {
         &self.class_words[self.class_start[c] as usize..self.class_start[c + 1] as usize]
     }
 
+    /// The sum over word `w`'s bits of `value(bit, phase)`: word bit `i` (least significant
+    /// first) is shown at phase `len - 1 - i`.
+    fn word_sum(&self, w: u16, value: impl Fn(usize, usize) -> f64) -> f64 {
+        (0..self.len)
+            .map(|i| value(usize::from((w >> i) & 1), usize::from(self.len - 1 - i)))
+            .sum()
+    }
+
     /// Weighted hard disagreements of word `w` with the evidence.
     fn hard_errors(&self, ev: &Evidence, w: u16) -> f64 {
-        (0..self.len)
-            .map(|i| ev.acc[usize::from((w >> i) & 1 == 0)][usize::from(self.len - 1 - i)])
-            .sum()
+        self.word_sum(w, |bit, phase| ev.acc[1 - bit][phase])
     }
 
     /// `ln` of the posterior mass (unnormalised) of class `c`, and its best word's errors.
@@ -598,9 +604,7 @@ impl IdModel {
                 for &w in self.words_of(c) {
                     emin = emin.min(self.hard_errors(ev, w));
                     for node in &soft.ll {
-                        let ll: f64 = (0..self.len)
-                            .map(|i| node[usize::from((w >> i) & 1)][usize::from(self.len - 1 - i)])
-                            .sum();
+                        let ll = self.word_sum(w, |bit, phase| node[bit][phase]);
                         mass = ln_add(mass, ch.ln_prior + ll);
                     }
                 }
