@@ -7,6 +7,8 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use beacon_capture::{CaptureWriter, Compression, WriterOptions};
+use beacon_eval::sensors::SimSensorMessages;
+use beacon_sim::sensors::SensorTruth;
 use beacon_sim::scenario::{DefectConfig, DefectKind, DistortionConfig};
 use beacon_sim::{stress, FrameTruth, Lighting, Scenario, Simulator};
 use rayon::prelude::*;
@@ -98,6 +100,12 @@ pub struct Args {
     /// Write the camera calibration (ROS/OpenCV camera YAML: intrinsics and distortion) here.
     #[arg(long, value_name = "FILE")]
     calibration: Option<PathBuf>,
+    /// Leave out the vehicle's other sensors: without it the capture also holds wheel
+    /// odometry (`/odom`, nav_msgs/msg/Odometry), IMU (`/imu/data`, sensor_msgs/msg/Imu), GNSS
+    /// fixes (`/fix`, sensor_msgs/msg/NavSatFix) and the camera calibration with every image
+    /// (`/camera/camera_info`, sensor_msgs/msg/CameraInfo), stamped with their sample times.
+    #[arg(long)]
+    no_sensors: bool,
 }
 
 fn hot_pixel(arg: &str) -> Result<DefectConfig> {
@@ -285,22 +293,36 @@ pub fn run(a: Args) -> Result<ExitCode> {
     // Two sets of buffers: one batch renders on the pool while the previous one is written in
     // order; buffers are reused.
     let batch = (2 * rayon::current_num_threads()).max(2);
-    let new_set = || -> Vec<(Vec<u8>, FrameTruth)> {
+    type Slot = (Vec<u8>, FrameTruth, SensorTruth);
+    let new_set = || -> Vec<Slot> {
         (0..batch)
-            .map(|_| (vec![0u8; w as usize * h as usize], FrameTruth::default()))
+            .map(|_| {
+                (
+                    vec![0u8; w as usize * h as usize],
+                    FrameTruth::default(),
+                    SensorTruth::default(),
+                )
+            })
             .collect()
     };
     let (mut ready, mut spare) = (new_set(), new_set());
-    let render = |start: usize, set: &mut Vec<(Vec<u8>, FrameTruth)>| -> usize {
+    let with_sensors = !a.no_sensors;
+    let render = |start: usize, set: &mut Vec<Slot>| -> usize {
         let count = batch.min(n.saturating_sub(start));
         set[..count]
             .par_iter_mut()
             .enumerate()
-            .for_each(|(j, (buf, truth))| {
+            .for_each(|(j, (buf, truth, sensors))| {
                 *truth = sim.render(start + j, buf);
+                if with_sensors {
+                    sim.sensors_into(start + j, sensors);
+                }
             });
         count
     };
+    let calibration = sim.calibration();
+    let mut messages = SimSensorMessages::new();
+    let mut sensor_messages = 0usize;
     let mut json = String::new();
     let mut written = 0usize;
     let mut count = render(0, &mut ready);
@@ -308,12 +330,16 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let next_start = written + count;
         let (next_count, result) = rayon::join(
             || render(next_start, &mut spare),
-            || -> Result<(), beacon_capture::Error> {
-                for (buf, truth) in &ready[..count] {
+            || -> Result<(), beacon_eval::Error> {
+                for (buf, truth, sensors) in &ready[..count] {
                     writer.write_frame(truth.t_ns, w, h, w, buf)?;
                     json.clear();
                     json.push_str(&serde_json::to_string(truth).expect("ground truth serialises"));
                     writer.write_ground_truth(truth.t_ns, &json)?;
+                    if with_sensors {
+                        sensor_messages +=
+                            messages.write_frame(&mut writer, truth.t_ns, &calibration, sensors)?;
+                    }
                 }
                 Ok(())
             },
@@ -340,8 +366,13 @@ pub fn run(a: Args) -> Result<ExitCode> {
     bar.finish_and_clear();
     let secs = started.elapsed().as_secs_f64();
     let size = std::fs::metadata(output).map(|m| m.len()).unwrap_or(0);
+    let sensors = if with_sensors {
+        format!(" and {sensor_messages} odometry, IMU, GNSS and camera-info messages")
+    } else {
+        String::new()
+    };
     eprintln!(
-        "{name}: {written} frames {w}x{h} ({:.2} s simulated) written to {} ({:.1} MB) in {secs:.1} s ({:.0} frames/s)",
+        "{name}: {written} frames {w}x{h} ({:.2} s simulated){sensors} written to {} ({:.1} MB) in {secs:.1} s ({:.0} frames/s)",
         written as f64 / sim.scenario().camera.fps,
         output.display(),
         size as f64 / 1e6,

@@ -80,6 +80,100 @@ fn scenario_file_round_trips_through_the_project_reader() {
 }
 
 #[test]
+fn the_capture_holds_the_vehicle_sensors_stamped_with_their_sample_times() {
+    use beacon_capture::messages::{CameraInfo, Imu, NavSatFix, Odometry};
+    use beacon_capture::ros::read_messages;
+    use beacon_capture::McapCapture;
+    let dir = tempfile::tempdir().unwrap();
+    let toml = dir.path().join("small.toml");
+    let mut sc = small_scenario();
+    sc.duration_s = 0.5;
+    std::fs::write(&toml, sc.to_toml_string()).unwrap();
+    let out = dir.path().join("run.mcap");
+    simulate(&[
+        "simulate",
+        "--scenario",
+        toml.to_str().unwrap(),
+        "--seed",
+        "4",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    let cap = McapCapture::open(&out, &OpenOptions::default()).unwrap();
+    let sim = Simulator::new(sc.clone(), 4).unwrap();
+    let (mut odo, mut imu, mut gnss) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..sim.frame_count() {
+        let s = sim.sensors(i);
+        odo.extend(s.odometry);
+        imu.extend(s.imu);
+        gnss.extend(s.gnss);
+    }
+    // 0.5 s at 50, 200 and 5 Hz.
+    assert_eq!((odo.len(), imu.len(), gnss.len()), (25, 100, 3));
+    let o = read_messages::<Odometry>(&cap, "/odom").unwrap();
+    assert_eq!(o.len(), odo.len());
+    for (m, s) in o.iter().zip(&odo) {
+        assert_eq!((m.t_ns, m.log_time_ns, m.msg.header.stamp_ns), (s.t_ns, s.t_ns, s.t_ns));
+        assert_eq!(m.msg.header.frame_id, "odom");
+        assert_eq!(m.msg.child_frame_id, "base_link");
+        assert_eq!(m.msg.twist.twist.linear.x, s.speed_mps);
+        assert_eq!(m.msg.twist.twist.angular.z, s.yaw_rate_rad_s);
+        let cov = &m.msg.twist.covariance;
+        assert_eq!(cov[0], s.speed_sigma_mps * s.speed_sigma_mps);
+        assert_eq!(cov[35], s.yaw_rate_sigma_rad_s * s.yaw_rate_sigma_rad_s);
+        assert_eq!(m.msg.pose.covariance[0], -1.0, "dead-reckoned pose, not estimated");
+    }
+    // The dead-reckoned pose advances by the measured speeds.
+    let last = &o.last().unwrap().msg.pose.pose.position;
+    let travelled: f64 = odo[1..].iter().map(|s| s.speed_mps * 0.02).sum();
+    assert!(travelled > 0.1 && (last.x - travelled).abs() < 1e-3, "{last:?} {travelled}");
+    let m = read_messages::<Imu>(&cap, "/imu/data").unwrap();
+    assert_eq!(m.len(), imu.len());
+    for (m, s) in m.iter().zip(&imu) {
+        assert_eq!(m.t_ns, s.t_ns);
+        let w = &m.msg.angular_velocity;
+        assert_eq!([w.x, w.y, w.z], s.angular_velocity);
+        assert_eq!(m.msg.linear_acceleration.z, s.linear_acceleration[2]);
+        assert_eq!(m.msg.orientation_covariance[0], -1.0);
+        assert_eq!(m.msg.angular_velocity_covariance[8], s.gyro_sigma_rad_s.powi(2));
+    }
+    let f = read_messages::<NavSatFix>(&cap, "/fix").unwrap();
+    assert_eq!(f.len(), gnss.len());
+    for (m, s) in f.iter().zip(&gnss) {
+        assert_eq!(m.t_ns, s.t_ns);
+        assert_eq!((m.msg.latitude, m.msg.longitude), (s.latitude_deg, s.longitude_deg));
+        assert_eq!(m.msg.position_covariance[0], s.variance_enu_m2[0]);
+        assert_eq!(m.msg.position_covariance_type, NavSatFix::COVARIANCE_TYPE_DIAGONAL_KNOWN);
+    }
+    let info = read_messages::<CameraInfo>(&cap, "/camera/camera_info").unwrap();
+    assert_eq!(info.len(), sim.frame_count(), "one calibration per image");
+    let c = sim.calibration();
+    for (k, m) in info.iter().enumerate() {
+        assert_eq!(m.t_ns, sim.frame_time_ns(k));
+        assert_eq!(m.msg.header.frame_id, "camera");
+        assert_eq!((m.msg.width, m.msg.height), (320, 240));
+        assert_eq!((m.msg.k, m.msg.p), (c.k(), c.p()));
+        assert_eq!(m.msg.distortion_model, "plumb_bob");
+        assert_eq!(m.msg.d, c.distortion.to_vec());
+    }
+
+    // --no-sensors leaves them out.
+    let bare = dir.path().join("bare.mcap");
+    simulate(&[
+        "simulate",
+        "--scenario",
+        toml.to_str().unwrap(),
+        "--no-sensors",
+        "-o",
+        bare.to_str().unwrap(),
+    ]);
+    let cap = McapCapture::open(&bare, &OpenOptions::default()).unwrap();
+    let mut topics: Vec<&str> = cap.channels().iter().map(|c| c.topic.as_str()).collect();
+    topics.sort_unstable();
+    assert_eq!(topics, ["/camera/image_raw", "/irbeacon/ground_truth"]);
+}
+
+#[test]
 fn print_scenario_is_a_loadable_preset() {
     let o = irbeacon(&["simulate", "drive", "--night", "--print-scenario"]);
     assert!(o.status.success(), "{}", stderr(&o));

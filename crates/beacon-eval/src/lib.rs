@@ -11,7 +11,8 @@
 //!   reference deployment and the paper's figures.
 //! - [`localization`]: decoder-to-localizer adapter, scenario map and camera, wheel odometry,
 //!   observation statistics; [`street`]: the street evaluation; [`poses`]: poses from a
-//!   capture and their CSV and MCAP output.
+//!   capture and their CSV and MCAP output; [`sensors`]: odometry, IMU, GNSS and camera
+//!   calibration as ROS 2 messages, written by the simulator and read from a recording.
 //! - [`demo`]: the main job; [`bench`]: per-stage speed and the OpenCV peer.
 //! - [`tables`] and [`plot`]: the text tables and SVG plots.
 //!
@@ -30,6 +31,7 @@ pub mod paper;
 pub mod plot;
 pub mod poses;
 pub mod runner;
+pub mod sensors;
 pub mod street;
 pub mod stress;
 pub mod tables;
