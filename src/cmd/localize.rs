@@ -7,11 +7,16 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
-use beacon_capture::{open_capture, Capture, FrameSource, OpenOptions};
+use beacon_capture::messages::CameraInfo;
+use beacon_capture::ros::read_messages;
+use beacon_capture::{
+    open_capture, Capture, FrameSource, McapCapture, OpenOptions, DEFAULT_CAMERA_INFO_TOPIC,
+};
 use beacon_eval::poses::{CaptureLocalizer, PoseCsv, PoseMcap, PoseReport};
+use beacon_eval::sensors::{RecordedSensors, SensorStats, SensorTopics, TopicChoice};
 use beacon_eval::street::{Source, Street, StreetOptions, TARGETS};
 use beacon_eval::{plot, tables, truth};
-use beacon_localize::{BeaconMap, Camera, MapOptions};
+use beacon_localize::{BeaconMap, Calibrated, Camera, MapOptions, Mount};
 use beacon_sim::Lighting;
 use host_decoder::pipeline::{DecoderConfig, Mode, Switches};
 
@@ -26,9 +31,36 @@ pub struct Args {
     /// Beacon map: .geojson/.json (WGS84), .toml or .csv (local coordinates).
     #[arg(long, value_name = "FILE")]
     map: PathBuf,
-    /// Camera file (TOML): intrinsics, distortion, mount on the vehicle.
+    /// Camera: our TOML (intrinsics, distortion, mount) or a ROS/OpenCV camera YAML
+    /// (.yaml/.yml: image_width, camera_matrix, distortion_model, distortion_coefficients,
+    /// projection_matrix; needs --mount or --mount-pose). Without it, the capture's
+    /// sensor_msgs/msg/CameraInfo channel (see --camera-info-topic) and --mount/--mount-pose.
     #[arg(long, value_name = "FILE")]
-    camera: PathBuf,
+    camera: Option<PathBuf>,
+    /// Camera-to-vehicle mounting (TOML: translation = [forward, left, up] metres, roll_deg,
+    /// pitch_deg, yaw_deg; top level or a [mount] table); replaces a camera TOML's own.
+    #[arg(long, value_name = "FILE", conflicts_with = "mount_pose")]
+    mount: Option<PathBuf>,
+    /// Camera-to-vehicle mounting as forward, left, up (metres), roll, pitch (positive
+    /// down), yaw (positive left) (degrees).
+    #[arg(long, value_name = "X,Y,Z,ROLL,PITCH,YAW", allow_hyphen_values = true)]
+    mount_pose: Option<String>,
+    /// sensor_msgs/msg/CameraInfo topic used without --camera (default /camera/camera_info
+    /// or the only CameraInfo channel).
+    #[arg(long, value_name = "TOPIC")]
+    camera_info_topic: Option<String>,
+    /// nav_msgs/msg/Odometry topic: twist speed and yaw rate fed to the filter (default /odom
+    /// or the only Odometry channel; `none`: not read).
+    #[arg(long, value_name = "TOPIC")]
+    odom_topic: Option<String>,
+    /// sensor_msgs/msg/Imu topic: gyro z as the yaw rate when the odometry has none (default
+    /// /imu/data or the only Imu channel; `none`: not read).
+    #[arg(long, value_name = "TOPIC")]
+    imu_topic: Option<String>,
+    /// sensor_msgs/msg/NavSatFix topic: position updates once the beacons gave a fix, for a
+    /// map tied to WGS84 (default /fix or the only NavSatFix channel; `none`: not read).
+    #[arg(long, value_name = "TOPIC")]
+    fix_topic: Option<String>,
     /// Write the poses as JSON here.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -66,8 +98,13 @@ fn check_outputs(a: &Args) -> Result<()> {
     let mut inputs = vec![
         ("capture", a.capture.as_path()),
         ("beacon map", a.map.as_path()),
-        ("camera file", a.camera.as_path()),
     ];
+    if let Some(c) = &a.camera {
+        inputs.push(("camera file", c));
+    }
+    if let Some(m) = &a.mount {
+        inputs.push(("mount file", m));
+    }
     if let Some(f) = &a.decoder.ids_file {
         inputs.push(("identifier file", f));
     }
@@ -82,6 +119,109 @@ fn check_outputs(a: &Args) -> Result<()> {
     super::output::check_outputs(&inputs, &outputs)
 }
 
+/// The mounting given by --mount or --mount-pose, if any.
+fn mount_of(a: &Args) -> Result<Option<Mount>> {
+    if let Some(p) = &a.mount {
+        return Mount::load(p)
+            .map(Some)
+            .with_context(|| format!("in mount file {}", p.display()));
+    }
+    let Some(arg) = &a.mount_pose else {
+        return Ok(None);
+    };
+    let v: Vec<f64> = arg
+        .split(',')
+        .map(|v| v.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .ok()
+        .filter(|v: &Vec<f64>| v.len() == 6)
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "--mount-pose {arg}: expected six numbers X,Y,Z,ROLL,PITCH,YAW (metres, degrees)"
+            )
+        })?;
+    Ok(Some(
+        Mount::from_values([v[0], v[1], v[2], v[3], v[4], v[5]])
+            .with_context(|| format!("--mount-pose {arg}"))?,
+    ))
+}
+
+/// The camera of --camera FILE (and the file's name), if given.
+fn camera_file(a: &Args, mount: Option<Mount>) -> Result<Option<(Calibrated, String)>> {
+    let Some(path) = &a.camera else {
+        return Ok(None);
+    };
+    if a.camera_info_topic.is_some() {
+        bail!("--camera-info-topic applies only without --camera");
+    }
+    let c = Camera::load_any(path, mount)
+        .with_context(|| format!("in camera file {}", path.display()))?;
+    Ok(Some((c, path.display().to_string())))
+}
+
+/// The camera of the capture's CameraInfo channel (and where it came from, in words).
+fn camera_info(
+    a: &Args,
+    cap: Option<&McapCapture>,
+    mount: Option<Mount>,
+) -> Result<(Calibrated, String)> {
+    let Some(cap) = cap else {
+        bail!("a frame folder has no camera-info channel: give --camera FILE");
+    };
+    let topic = TopicChoice::from_option(a.camera_info_topic.as_deref())
+        .resolve::<CameraInfo>(cap, DEFAULT_CAMERA_INFO_TOPIC)?
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "{} has no sensor_msgs/msg/CameraInfo channel: give --camera FILE",
+                a.capture.display()
+            )
+        })?;
+    let Some(mount) = mount else {
+        bail!(
+            "the camera info on {topic} has no mounting on the vehicle: give --mount FILE \
+             or --mount-pose X,Y,Z,ROLL,PITCH,YAW"
+        );
+    };
+    let info = read_messages::<CameraInfo>(cap, &topic)?;
+    let first = info
+        .first()
+        .ok_or_else(|| anyhow::anyhow!("{topic} holds no camera info message"))?;
+    let m = &first.msg;
+    let same = |i: &CameraInfo| {
+        (i.width, i.height, i.k, &i.distortion_model, &i.d)
+            == (m.width, m.height, m.k, &m.distortion_model, &m.d)
+    };
+    if !info.iter().all(|i| same(&i.msg)) {
+        eprintln!("note: the camera info on {topic} changes during the capture; the first is used");
+    }
+    let c = Camera::from_calibration(m.width, m.height, &m.k, &m.distortion_model, &m.d, mount)
+        .with_context(|| format!("in the camera info on {topic} at {} ns", first.t_ns))?;
+    Ok((c, format!("{topic} ({})", a.capture.display())))
+}
+
+/// One line on what became of the sensor messages.
+fn sensor_line(s: &SensorStats) -> String {
+    let topic = |t: &Option<String>| t.as_deref().unwrap_or("none").to_string();
+    format!(
+        "sensors: odometry {} ({} messages), IMU {} ({}), fixes {} ({}); yaw rate from {}; \
+         applied {} speeds, {} yaw rates, {} fixes; {} before the first fix, {} rejected, {} \
+         fixes left out",
+        topic(&s.odometry_topic),
+        s.odometry_messages,
+        topic(&s.imu_topic),
+        s.imu_messages,
+        topic(&s.fix_topic),
+        s.fix_messages,
+        s.yaw_rate_source.unwrap_or("nothing"),
+        s.speed_used,
+        s.yaw_rate_used,
+        s.fixes_used,
+        s.before_first_fix,
+        s.rejected,
+        s.fixes_skipped
+    )
+}
+
 /// Runs `irbeacon localize`.
 pub fn run(a: Args) -> Result<ExitCode> {
     check_outputs(&a)?;
@@ -92,8 +232,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         },
     )
     .with_context(|| format!("in beacon map {}", a.map.display()))?;
-    let camera = Camera::load(&a.camera)
-        .with_context(|| format!("in camera file {}", a.camera.display()))?;
+    let mount = mount_of(&a)?;
+    let file_camera = camera_file(&a, mount)?;
     if a.decoder.ids.is_some() || a.decoder.ids_file.is_some() {
         bail!("--ids / --ids-file do not apply: the identifiers are those of the map");
     }
@@ -109,8 +249,36 @@ pub fn run(a: Args) -> Result<ExitCode> {
         Capture::Mcap(m) => truth::read_capture_truth(m)?,
         Capture::Folder(_) => Vec::new(),
     };
+    let mcap = match &cap {
+        Capture::Mcap(m) => Some(m),
+        Capture::Folder(_) => None,
+    };
+    let (camera, camera_source) = match file_camera {
+        Some(c) => c,
+        None => camera_info(&a, mcap, mount)?,
+    };
+    for n in &camera.notes {
+        eprintln!("note: {camera_source}: {n}");
+    }
+    let camera = camera.camera;
+    let geo = map.frame().copied();
     let mut session =
         CaptureLocalizer::new(map, camera, a.decoder.config()?, a.filter.config(), truth)?;
+    if let Some(m) = mcap {
+        let topics = SensorTopics {
+            odometry: TopicChoice::from_option(a.odom_topic.as_deref()),
+            imu: TopicChoice::from_option(a.imu_topic.as_deref()),
+            fix: TopicChoice::from_option(a.fix_topic.as_deref()),
+        };
+        let sensors = RecordedSensors::from_capture(m, &topics, geo.as_ref())
+            .with_context(|| format!("reading the sensor channels of {}", a.capture.display()))?;
+        for n in &sensors.stats().notes {
+            eprintln!("note: {n}");
+        }
+        session = session.with_sensors(sensors);
+    } else if a.odom_topic.is_some() || a.imu_topic.is_some() || a.fix_topic.is_some() {
+        bail!("--odom-topic / --imu-topic / --fix-topic need an MCAP capture, not a frame folder");
+    }
     let mut csv = a.csv.as_deref().map(PoseCsv::create).transpose()?;
     let mut mcap = match &a.annotate {
         Some(p) => Some(PoseMcap::create(p, session.has_geo())?),
@@ -161,7 +329,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let report = PoseReport {
             capture: a.capture.display().to_string(),
             map: a.map.display().to_string(),
-            camera: a.camera.display().to_string(),
+            camera: camera_source.clone(),
+            sensors: session.sensor_stats(),
             frames: count,
             fixes,
             error: failure.as_ref().map(|e| format!("{e:#}")),
@@ -175,6 +344,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
         a.capture.display(),
         100.0 * fixes as f64 / count.max(1) as f64
     );
+    if let Some(s) = session.sensor_stats() {
+        println!("{}", sensor_line(s));
+    }
     if let Some(m) = &metrics {
         println!("against the capture's ground truth:");
         print!("{}", tables::localization(m));

@@ -8,8 +8,8 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use beacon_capture::{CaptureWriter, Compression, WriterOptions};
 use beacon_eval::sensors::SimSensorMessages;
-use beacon_sim::sensors::SensorTruth;
 use beacon_sim::scenario::{DefectConfig, DefectKind, DistortionConfig};
+use beacon_sim::sensors::SensorTruth;
 use beacon_sim::{stress, FrameTruth, Lighting, Scenario, Simulator};
 use rayon::prelude::*;
 

@@ -143,6 +143,187 @@ fn localizes_a_simulated_street_capture() {
         .all(|f| (f.latitude - 48.137).abs() < 0.01 && f.position_covariance.len() == 9));
 }
 
+/// The street crop simulated by the real binary (with its sensor channels), a map tied to
+/// the simulator's GNSS origin, a mount file and the calibration as a ROS camera YAML.
+fn simulated_street(dir: &Path, seconds: f64) -> Scenario {
+    let mut sc = Scenario::street(Lighting::Day);
+    sc.duration_s = seconds;
+    sc.camera.width = 640;
+    sc.camera.height = 360;
+    let toml = dir.join("street.toml");
+    std::fs::write(&toml, sc.to_toml_string()).unwrap();
+    let p = |n: &str| dir.join(n).to_string_lossy().into_owned();
+    let o = irbeacon(&[
+        "simulate",
+        "--scenario",
+        &p("street.toml"),
+        "--seed",
+        "7",
+        "--calibration",
+        &p("camera.yaml"),
+        "-o",
+        &p("street.mcap"),
+    ]);
+    assert!(o.status.success(), "simulate: {}", stderr(&o));
+    let g = &sc.sensors.gnss;
+    let mut map = format!(
+        "[origin]\nlat_deg = {:?}\nlon_deg = {:?}\nheight_m = {:?}\n",
+        g.origin_lat_deg, g.origin_lon_deg, g.origin_alt_m
+    );
+    for b in &sc.beacons {
+        let [x, y, z] = b.position;
+        map += &format!(
+            "\n[[beacon]]\nid = \"{}\"\nx = {x:?}\ny = {y:?}\nz = {z:?}\n",
+            b.id
+        );
+    }
+    std::fs::write(dir.join("map.toml"), map).unwrap();
+    let m = &sc.camera.mount;
+    std::fs::write(
+        dir.join("mount.toml"),
+        format!(
+            "translation = [{:?}, {:?}, {:?}]\nroll_deg = {:?}\npitch_deg = {:?}\nyaw_deg = {:?}\n",
+            m.forward_m, m.left_m, m.height_m, m.roll_deg, m.pitch_deg, m.yaw_deg
+        ),
+    )
+    .unwrap();
+    sc
+}
+
+#[test]
+fn localize_reads_odometry_imu_fixes_and_camera_info_from_the_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let sc = simulated_street(dir.path(), 3.0);
+    let p = |n: &str| dir.path().join(n).to_string_lossy().into_owned();
+    let m = &sc.camera.mount;
+    let pose = format!(
+        "{},{},{},{},{},{}",
+        m.forward_m, m.left_m, m.height_m, m.roll_deg, m.pitch_deg, m.yaw_deg
+    );
+    // No --camera: the camera info channel and the mount from the command line.
+    let out = irbeacon(&[
+        "localize",
+        &p("street.mcap"),
+        "--map",
+        &p("map.toml"),
+        "--mount-pose",
+        &pose,
+        "--json",
+        &p("poses.json"),
+        "--quiet",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = stdout(&out);
+    assert!(
+        text.contains("sensors: odometry /odom (150 messages)"),
+        "{text}"
+    );
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p("poses.json")).unwrap()).unwrap();
+    assert_eq!(
+        r["camera"],
+        format!("/camera/camera_info ({})", p("street.mcap"))
+    );
+    let s = &r["sensors"];
+    assert_eq!(
+        (&s["odometry_topic"], &s["imu_topic"], &s["fix_topic"]),
+        (&"/odom".into(), &"/imu/data".into(), &"/fix".into())
+    );
+    assert_eq!(
+        (
+            s["odometry_messages"].as_u64(),
+            s["imu_messages"].as_u64(),
+            s["fix_messages"].as_u64()
+        ),
+        (Some(150), Some(600), Some(15))
+    );
+    assert_eq!(s["yaw_rate_source"], "odometry");
+    // Sensor data count from the first fix on (about 2 s in): every speed and yaw rate after
+    // it, and the fixes (1 m of wander against centimetres of beacon fix: all within the gate).
+    let (speeds, yaws, fixes) = (
+        s["speed_used"].as_u64().unwrap(),
+        s["yaw_rate_used"].as_u64().unwrap(),
+        s["fixes_used"].as_u64().unwrap(),
+    );
+    assert!(speeds >= 20 && yaws >= 20 && fixes >= 2, "{s}");
+    let before = s["before_first_fix"].as_u64().unwrap();
+    assert_eq!(
+        speeds + yaws + fixes + before + s["rejected"].as_u64().unwrap(),
+        2 * 150 + 15,
+        "{s}"
+    );
+    assert!(r["fixes"].as_u64().unwrap() >= 60, "{}", r["fixes"]);
+    let rmse = r["evaluation"]["position"]["rmse"].as_f64().unwrap();
+    assert!(rmse < 0.5, "position rmse {rmse} m");
+
+    // The same with the ROS camera YAML and the mount file, odometry and fixes turned off:
+    // the IMU's gyro gives the yaw rate.
+    let out = irbeacon(&[
+        "localize",
+        &p("street.mcap"),
+        "--map",
+        &p("map.toml"),
+        "--camera",
+        &p("camera.yaml"),
+        "--mount",
+        &p("mount.toml"),
+        "--odom-topic",
+        "none",
+        "--fix-topic",
+        "none",
+        "--json",
+        &p("imu.json"),
+        "--quiet",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p("imu.json")).unwrap()).unwrap();
+    let s = &r["sensors"];
+    assert_eq!(r["camera"], p("camera.yaml"));
+    assert_eq!(
+        (&s["odometry_topic"], &s["fix_topic"]),
+        (&serde_json::Value::Null, &serde_json::Value::Null)
+    );
+    assert_eq!(s["yaw_rate_source"], "imu");
+    assert_eq!(
+        (s["speed_used"].as_u64(), s["fixes_used"].as_u64()),
+        (Some(0), Some(0))
+    );
+    assert!(s["yaw_rate_used"].as_u64().unwrap() >= 20, "{s}");
+
+    // A camera info without a mounting, a topic of the wrong type.
+    let out = irbeacon(&[
+        "localize",
+        &p("street.mcap"),
+        "--map",
+        &p("map.toml"),
+        "--quiet",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("has no mounting on the vehicle"),
+        "{}",
+        stderr(&out)
+    );
+    let out = irbeacon(&[
+        "localize",
+        &p("street.mcap"),
+        "--map",
+        &p("map.toml"),
+        "--mount",
+        &p("mount.toml"),
+        "--odom-topic",
+        "/fix",
+        "--quiet",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let e = stderr(&out);
+    assert!(
+        e.contains("/fix") && e.contains("nav_msgs/msg/Odometry"),
+        "{e}"
+    );
+}
+
 #[test]
 fn bad_inputs_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();

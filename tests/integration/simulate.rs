@@ -113,7 +113,10 @@ fn the_capture_holds_the_vehicle_sensors_stamped_with_their_sample_times() {
     let o = read_messages::<Odometry>(&cap, "/odom").unwrap();
     assert_eq!(o.len(), odo.len());
     for (m, s) in o.iter().zip(&odo) {
-        assert_eq!((m.t_ns, m.log_time_ns, m.msg.header.stamp_ns), (s.t_ns, s.t_ns, s.t_ns));
+        assert_eq!(
+            (m.t_ns, m.log_time_ns, m.msg.header.stamp_ns),
+            (s.t_ns, s.t_ns, s.t_ns)
+        );
         assert_eq!(m.msg.header.frame_id, "odom");
         assert_eq!(m.msg.child_frame_id, "base_link");
         assert_eq!(m.msg.twist.twist.linear.x, s.speed_mps);
@@ -121,12 +124,18 @@ fn the_capture_holds_the_vehicle_sensors_stamped_with_their_sample_times() {
         let cov = &m.msg.twist.covariance;
         assert_eq!(cov[0], s.speed_sigma_mps * s.speed_sigma_mps);
         assert_eq!(cov[35], s.yaw_rate_sigma_rad_s * s.yaw_rate_sigma_rad_s);
-        assert_eq!(m.msg.pose.covariance[0], -1.0, "dead-reckoned pose, not estimated");
+        assert_eq!(
+            m.msg.pose.covariance[0], -1.0,
+            "dead-reckoned pose, not estimated"
+        );
     }
     // The dead-reckoned pose advances by the measured speeds.
     let last = &o.last().unwrap().msg.pose.pose.position;
     let travelled: f64 = odo[1..].iter().map(|s| s.speed_mps * 0.02).sum();
-    assert!(travelled > 0.1 && (last.x - travelled).abs() < 1e-3, "{last:?} {travelled}");
+    assert!(
+        travelled > 0.1 && (last.x - travelled).abs() < 1e-3,
+        "{last:?} {travelled}"
+    );
     let m = read_messages::<Imu>(&cap, "/imu/data").unwrap();
     assert_eq!(m.len(), imu.len());
     for (m, s) in m.iter().zip(&imu) {
@@ -135,15 +144,24 @@ fn the_capture_holds_the_vehicle_sensors_stamped_with_their_sample_times() {
         assert_eq!([w.x, w.y, w.z], s.angular_velocity);
         assert_eq!(m.msg.linear_acceleration.z, s.linear_acceleration[2]);
         assert_eq!(m.msg.orientation_covariance[0], -1.0);
-        assert_eq!(m.msg.angular_velocity_covariance[8], s.gyro_sigma_rad_s.powi(2));
+        assert_eq!(
+            m.msg.angular_velocity_covariance[8],
+            s.gyro_sigma_rad_s.powi(2)
+        );
     }
     let f = read_messages::<NavSatFix>(&cap, "/fix").unwrap();
     assert_eq!(f.len(), gnss.len());
     for (m, s) in f.iter().zip(&gnss) {
         assert_eq!(m.t_ns, s.t_ns);
-        assert_eq!((m.msg.latitude, m.msg.longitude), (s.latitude_deg, s.longitude_deg));
+        assert_eq!(
+            (m.msg.latitude, m.msg.longitude),
+            (s.latitude_deg, s.longitude_deg)
+        );
         assert_eq!(m.msg.position_covariance[0], s.variance_enu_m2[0]);
-        assert_eq!(m.msg.position_covariance_type, NavSatFix::COVARIANCE_TYPE_DIAGONAL_KNOWN);
+        assert_eq!(
+            m.msg.position_covariance_type,
+            NavSatFix::COVARIANCE_TYPE_DIAGONAL_KNOWN
+        );
     }
     let info = read_messages::<CameraInfo>(&cap, "/camera/camera_info").unwrap();
     assert_eq!(info.len(), sim.frame_count(), "one calibration per image");

@@ -21,6 +21,7 @@ use serde::Serialize;
 use crate::accuracy::{Evaluator, Metrics};
 use crate::error::{Error, Result};
 use crate::localization::observations_of;
+use crate::sensors::{RecordedSensors, SensorStats};
 use crate::truth::TruthFrame;
 
 /// One line of the pose output.
@@ -49,8 +50,11 @@ pub struct PoseReport<'a> {
     pub capture: String,
     /// The beacon map file.
     pub map: String,
-    /// The camera file.
+    /// Where the camera came from (a file, or the capture's camera-info channel).
     pub camera: String,
+    /// What became of the odometry, IMU and GNSS messages of the capture.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensors: Option<&'a SensorStats>,
     /// Frames read.
     pub frames: usize,
     /// Frames with a fix.
@@ -75,6 +79,8 @@ pub struct CaptureLocalizer {
     next_truth: usize,
     evaluator: Evaluator,
     observations: Vec<Observation>,
+    sensors: Option<RecordedSensors>,
+    has_fix: bool,
 }
 
 impl CaptureLocalizer {
@@ -97,7 +103,26 @@ impl CaptureLocalizer {
             next_truth: 0,
             evaluator: Evaluator::new(),
             observations: Vec::new(),
+            sensors: None,
+            has_fix: false,
         })
+    }
+
+    /// The map's geodetic frame, if it is tied to WGS84 (GNSS fixes need it).
+    pub fn geo(&self) -> Option<&EnuFrame> {
+        self.geo.as_ref()
+    }
+
+    /// Also feeds these sensor measurements to the localizer, each before the first frame
+    /// that is not older than it.
+    pub fn with_sensors(mut self, sensors: RecordedSensors) -> CaptureLocalizer {
+        self.sensors = Some(sensors);
+        self
+    }
+
+    /// What became of the sensor messages so far (`None` without [`Self::with_sensors`]).
+    pub fn sensor_stats(&self) -> Option<&SensorStats> {
+        self.sensors.as_ref().map(RecordedSensors::stats)
     }
 
     /// Whether the map is tied to WGS84 (poses carry latitude and longitude).
@@ -109,7 +134,11 @@ impl CaptureLocalizer {
     pub fn process(&mut self, frame: &Frame<'_>) -> Option<PoseRow> {
         self.decoder.process(frame);
         observations_of(&self.decoder, &mut self.observations);
+        if let Some(s) = self.sensors.as_mut() {
+            s.feed_until(&mut self.localizer, frame.t_ns, self.has_fix);
+        }
         let estimate = self.localizer.update(frame.t_ns, &self.observations);
+        self.has_fix |= estimate.is_some();
         while self
             .truth
             .get(self.next_truth)

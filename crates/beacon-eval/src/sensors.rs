@@ -422,7 +422,7 @@ impl RecordedSensors {
             let mut any = false;
             for m in imu {
                 let cov = &m.msg.angular_velocity_covariance;
-                if !(cov[0] >= 0.0) {
+                if cov[0].is_nan() || cov[0] < 0.0 {
                     stats.absent += 1;
                     continue;
                 }

@@ -36,11 +36,22 @@
 //! pitch_deg = 1.5                 # positive tilts the camera down
 //! yaw_deg = 0.0                   # positive turns it left
 //! ```
+//!
+//! A calibration as ROS and OpenCV write it (a `camera_info` YAML of
+//! `camera_calibration_parsers`, or OpenCV's calibration output: `image_width`,
+//! `image_height`, `camera_matrix`, `distortion_model`, `distortion_coefficients`,
+//! `projection_matrix`) is read by [`Camera::from_ros_yaml_str`], and a
+//! `sensor_msgs/msg/CameraInfo` by [`Camera::from_calibration`]; neither holds the mounting,
+//! which comes from a mount file ([`Mount::from_toml_str`]: the `[mount]` table above, alone or
+//! in a camera file). The model is radial: tangential terms (`p1`, `p2` of `plumb_bob`) are
+//! left out when they move no image point by more than [`MAX_IGNORED_TANGENTIAL_PX`], and
+//! refused otherwise.
 
 use std::path::Path;
 
 use nalgebra::{Matrix2, Matrix3, Vector3};
 use serde::Deserialize;
+use yaml_rust2::{Yaml, YamlLoader};
 
 use crate::error::{LocalizeError, Location};
 
@@ -100,6 +111,103 @@ pub struct Mount {
     pub pitch: f64,
     /// Yaw, radians; positive turns the camera left.
     pub yaw: f64,
+}
+
+/// Largest displacement (pixels, anywhere in the image) of the tangential distortion terms
+/// that a calibration may have for them to be left out of this radial model.
+pub const MAX_IGNORED_TANGENTIAL_PX: f64 = 0.5;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MountFile {
+    translation: [f64; 3],
+    #[serde(default)]
+    roll_deg: f64,
+    #[serde(default)]
+    pitch_deg: f64,
+    #[serde(default)]
+    yaw_deg: f64,
+}
+
+impl From<MountFile> for Mount {
+    fn from(m: MountFile) -> Mount {
+        Mount {
+            translation: Vector3::from(m.translation),
+            roll: m.roll_deg.to_radians(),
+            pitch: m.pitch_deg.to_radians(),
+            yaw: m.yaw_deg.to_radians(),
+        }
+    }
+}
+
+impl Mount {
+    /// Parses a mount file: `translation = [forward, left, up]` (metres) and `roll_deg`,
+    /// `pitch_deg`, `yaw_deg`, at the top level or in a `[mount]` table (so a camera file
+    /// serves as a mount file too; its other tables are then ignored).
+    pub fn from_toml_str(text: &str) -> Result<Mount, LocalizeError> {
+        let toml_err = |source| LocalizeError::Toml {
+            what: "mount",
+            source,
+        };
+        let value: toml::Table = toml::from_str(text).map_err(toml_err)?;
+        let m: MountFile = match value.get("mount") {
+            Some(table) => table.clone().try_into().map_err(toml_err)?,
+            None => toml::from_str(text).map_err(toml_err)?,
+        };
+        let mount = Mount::from(m);
+        mount.validate()?;
+        Ok(mount)
+    }
+
+    /// Reads and parses a mount file.
+    pub fn load(path: &Path) -> Result<Mount, LocalizeError> {
+        let text = std::fs::read_to_string(path).map_err(|source| LocalizeError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Mount::from_toml_str(&text)
+    }
+
+    /// A mount from six numbers: forward, left, up (metres), roll, pitch, yaw (degrees).
+    pub fn from_values(v: [f64; 6]) -> Result<Mount, LocalizeError> {
+        let mount = Mount {
+            translation: Vector3::new(v[0], v[1], v[2]),
+            roll: v[3].to_radians(),
+            pitch: v[4].to_radians(),
+            yaw: v[5].to_radians(),
+        };
+        mount.validate()?;
+        Ok(mount)
+    }
+
+    fn validate(&self) -> Result<(), LocalizeError> {
+        let finite = [
+            ("translation", self.translation.x),
+            ("translation", self.translation.y),
+            ("translation", self.translation.z),
+            ("roll_deg", self.roll),
+            ("pitch_deg", self.pitch),
+            ("yaw_deg", self.yaw),
+        ];
+        for (key, v) in finite {
+            if !v.is_finite() {
+                return Err(LocalizeError::invalid(
+                    Location::Key(key),
+                    format!("{v} is not a finite number"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A camera read from a calibration, with what was left out of it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Calibrated {
+    /// The camera.
+    pub camera: Camera,
+    /// What the model left out (e.g. small tangential terms), in words.
+    pub notes: Vec<String>,
 }
 
 /// A calibrated camera mounted on the vehicle.
@@ -240,27 +348,11 @@ impl Camera {
             width: u32,
             height: u32,
         }
-        #[derive(Deserialize)]
-        #[serde(deny_unknown_fields)]
-        struct MountFile {
-            translation: [f64; 3],
-            #[serde(default)]
-            roll_deg: f64,
-            #[serde(default)]
-            pitch_deg: f64,
-            #[serde(default)]
-            yaw_deg: f64,
-        }
         let f: File = toml::from_str(text).map_err(|source| LocalizeError::Toml {
             what: "camera",
             source,
         })?;
-        let mount = Mount {
-            translation: Vector3::from(f.mount.translation),
-            roll: f.mount.roll_deg.to_radians(),
-            pitch: f.mount.pitch_deg.to_radians(),
-            yaw: f.mount.yaw_deg.to_radians(),
-        };
+        let mount = Mount::from(f.mount);
         Camera::new(
             f.image.width,
             f.image.height,
@@ -277,6 +369,262 @@ impl Camera {
             source,
         })?;
         Camera::from_toml_str(&text)
+    }
+
+    /// A camera from a calibration as `sensor_msgs/msg/CameraInfo` and the ROS/OpenCV YAML
+    /// hold it: image size, the row-major intrinsic matrix `k`, the distortion model and its
+    /// coefficients (`plumb_bob` `[k1, k2, p1, p2, k3]`, 4 or 5 of them, or none; or
+    /// `rational_polynomial` whose `k4..k6` are 0), and the mounting.
+    pub fn from_calibration(
+        width: u32,
+        height: u32,
+        k: &[f64; 9],
+        model: &str,
+        d: &[f64],
+        mount: Mount,
+    ) -> Result<Calibrated, LocalizeError> {
+        let bad =
+            |key: &'static str, reason: String| LocalizeError::invalid(Location::Key(key), reason);
+        if k[1] != 0.0 || k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0 {
+            return Err(bad(
+                "camera_matrix",
+                format!(
+                    "{k:?} is not an intrinsic matrix [fx, 0, cx, 0, fy, cy, 0, 0, 1] \
+                     (skew is not supported)"
+                ),
+            ));
+        }
+        let intrinsics = Intrinsics {
+            fx: k[0],
+            fy: k[4],
+            cx: k[2],
+            cy: k[5],
+        };
+        let coeff = |i: usize| d.get(i).copied().unwrap_or(0.0);
+        match (model, d.len()) {
+            (_, 0) | ("plumb_bob", 4 | 5) => {}
+            ("rational_polynomial", 8..=14) if d[5..].iter().all(|&c| c == 0.0) => {}
+            ("rational_polynomial", _) => {
+                return Err(bad(
+                    "distortion_coefficients",
+                    format!(
+                        "rational_polynomial with k4..k6 = {:?}: only the polynomial part \
+                         (k1, k2, p1, p2, k3) is supported",
+                        &d[5.min(d.len())..]
+                    ),
+                ))
+            }
+            ("plumb_bob", n) => {
+                return Err(bad(
+                    "distortion_coefficients",
+                    format!("plumb_bob takes 4 or 5 coefficients (k1, k2, p1, p2[, k3]), got {n}"),
+                ))
+            }
+            (other, _) => {
+                return Err(bad(
+                    "distortion_model",
+                    format!(
+                        "'{other}' is not supported (plumb_bob or rational_polynomial; the \
+                         equidistant fisheye model is not)"
+                    ),
+                ))
+            }
+        }
+        if let Some(v) = d.iter().find(|v| !v.is_finite()) {
+            return Err(bad(
+                "distortion_coefficients",
+                format!("{v} is not a finite number"),
+            ));
+        }
+        let distortion = Distortion {
+            k1: coeff(0),
+            k2: coeff(1),
+            k3: coeff(4),
+        };
+        let camera = Camera::new(width, height, intrinsics, distortion, mount)?;
+        let (p1, p2) = (coeff(2), coeff(3));
+        let mut notes = Vec::new();
+        if p1 != 0.0 || p2 != 0.0 {
+            // Where the tangential terms move points most: at the image corners.
+            let shift = [
+                (0.0, 0.0),
+                (width as f64, 0.0),
+                (0.0, height as f64),
+                (width as f64, height as f64),
+            ]
+            .iter()
+            .map(|&(u, v)| {
+                let x = (u - 0.5 - intrinsics.cx) / intrinsics.fx;
+                let y = (v - 0.5 - intrinsics.cy) / intrinsics.fy;
+                let r2 = x * x + y * y;
+                let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+                let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+                (intrinsics.fx * dx).hypot(intrinsics.fy * dy)
+            })
+            .fold(0.0, f64::max);
+            if shift > MAX_IGNORED_TANGENTIAL_PX {
+                return Err(bad(
+                    "distortion_coefficients",
+                    format!(
+                        "tangential terms p1 = {p1}, p2 = {p2} move the image corners by \
+                         {shift:.2} px; the camera model is radial only (at most \
+                         {MAX_IGNORED_TANGENTIAL_PX} px can be left out)"
+                    ),
+                ));
+            }
+            notes.push(format!(
+                "tangential distortion p1 = {p1}, p2 = {p2} left out (at most {shift:.2} px at the \
+                 image corners)"
+            ));
+        }
+        Ok(Calibrated { camera, notes })
+    }
+
+    /// Parses a ROS/OpenCV camera YAML (see the module docs) and mounts the camera with
+    /// `mount`. OpenCV's `%YAML:1.0` directive and `!!opencv-matrix` tags are accepted.
+    pub fn from_ros_yaml_str(text: &str, mount: Mount) -> Result<Calibrated, LocalizeError> {
+        let bad =
+            |key: &'static str, reason: String| LocalizeError::invalid(Location::Key(key), reason);
+        // OpenCV writes a YAML 1.0 directive that YAML 1.2 parsers refuse.
+        let body: String = text
+            .lines()
+            .filter(|l| !l.trim_start().starts_with("%YAML"))
+            .map(|l| l.replace("!!opencv-matrix", ""))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let docs = YamlLoader::load_from_str(&body)
+            .map_err(|e| LocalizeError::invalid(Location::File, format!("not valid YAML: {e}")))?;
+        let doc = docs
+            .first()
+            .filter(|d| d.as_hash().is_some())
+            .ok_or_else(|| {
+                LocalizeError::invalid(Location::File, "not a camera calibration YAML (no mapping)")
+            })?;
+        let size = |key: &'static str| -> Result<u32, LocalizeError> {
+            match &doc[key] {
+                Yaml::Integer(v) => u32::try_from(*v)
+                    .map_err(|_| bad(key, format!("{v} is not an image size in pixels"))),
+                Yaml::BadValue => Err(bad(key, "missing".into())),
+                other => Err(bad(
+                    key,
+                    format!("{other:?} is not an image size in pixels"),
+                )),
+            }
+        };
+        let matrix =
+            |key: &'static str, required: bool| -> Result<Option<Vec<f64>>, LocalizeError> {
+                let m = &doc[key];
+                if m.is_badvalue() {
+                    return if required {
+                        Err(bad(key, "missing".into()))
+                    } else {
+                        Ok(None)
+                    };
+                }
+                let data = m["data"]
+                    .as_vec()
+                    .ok_or_else(|| bad(key, "has no `data` list".into()))?;
+                let values = data
+                    .iter()
+                    .map(|v| match v {
+                        Yaml::Real(_) => v.as_f64(),
+                        Yaml::Integer(i) => Some(*i as f64),
+                        _ => None,
+                    })
+                    .collect::<Option<Vec<f64>>>()
+                    .ok_or_else(|| {
+                        bad(
+                            key,
+                            format!("`data` holds a value that is not a number: {data:?}"),
+                        )
+                    })?;
+                for (dim, want) in [("rows", m["rows"].as_i64()), ("cols", m["cols"].as_i64())] {
+                    if want.is_none() && !m[dim].is_badvalue() {
+                        return Err(bad(key, format!("`{dim}` is not an integer")));
+                    }
+                }
+                if let (Some(r), Some(c)) = (m["rows"].as_i64(), m["cols"].as_i64()) {
+                    if (r * c) as usize != values.len() {
+                        return Err(bad(
+                            key,
+                            format!("{r} x {c} matrix with {} values in `data`", values.len()),
+                        ));
+                    }
+                }
+                Ok(Some(values))
+            };
+        let (width, height) = (size("image_width")?, size("image_height")?);
+        let k = matrix("camera_matrix", true)?.unwrap_or_default();
+        let k: [f64; 9] = k
+            .as_slice()
+            .try_into()
+            .map_err(|_| bad("camera_matrix", format!("needs 9 values, has {}", k.len())))?;
+        let d = matrix("distortion_coefficients", false)?.unwrap_or_default();
+        let model = match &doc["distortion_model"] {
+            Yaml::String(s) => s.clone(),
+            // OpenCV's own calibration output has no model name: its 4, 5 or 8 coefficients are
+            // plumb_bob or rational_polynomial by their count.
+            Yaml::BadValue if d.len() >= 8 => "rational_polynomial".into(),
+            Yaml::BadValue => "plumb_bob".into(),
+            other => {
+                return Err(bad(
+                    "distortion_model",
+                    format!("{other:?} is not a model name"),
+                ))
+            }
+        };
+        if let Some(p) = matrix("projection_matrix", false)? {
+            if p.len() != 12 {
+                return Err(bad(
+                    "projection_matrix",
+                    format!("needs 12 values, has {}", p.len()),
+                ));
+            }
+        }
+        Camera::from_calibration(width, height, &k, &model, &d, mount)
+    }
+
+    /// Reads a camera file: a ROS/OpenCV YAML (`.yaml`, `.yml`; mounted with `mount`, which it
+    /// then needs) or our TOML (with its own `[mount]`, which `mount` replaces if given).
+    pub fn load_any(path: &Path, mount: Option<Mount>) -> Result<Calibrated, LocalizeError> {
+        let text = std::fs::read_to_string(path).map_err(|source| LocalizeError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let yaml = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| e.eq_ignore_ascii_case("yaml") || e.eq_ignore_ascii_case("yml"));
+        if yaml {
+            let mount = mount.ok_or_else(|| {
+                LocalizeError::invalid(
+                    Location::Key("mount"),
+                    "a camera YAML has no mounting on the vehicle: give --mount FILE or \
+                     --mount-pose X,Y,Z,ROLL,PITCH,YAW",
+                )
+            })?;
+            return Camera::from_ros_yaml_str(&text, mount);
+        }
+        let camera = Camera::from_toml_str(&text)?;
+        let camera = match mount {
+            Some(m) => camera.with_mount(m)?,
+            None => camera,
+        };
+        Ok(Calibrated {
+            camera,
+            notes: Vec::new(),
+        })
+    }
+
+    /// The same camera mounted differently.
+    pub fn with_mount(&self, mount: Mount) -> Result<Camera, LocalizeError> {
+        Camera::new(
+            self.width,
+            self.height,
+            self.intrinsics,
+            self.distortion,
+            mount,
+        )
     }
 
     /// The camera as a TOML file that [`Camera::from_toml_str`] reads back.

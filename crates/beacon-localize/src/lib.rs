@@ -46,7 +46,7 @@ pub mod map;
 mod model;
 mod resection;
 
-pub use camera::{Camera, Distortion, Intrinsics, Mount};
+pub use camera::{Calibrated, Camera, Distortion, Intrinsics, Mount};
 pub use error::{LocalizeError, Location};
 pub use geo::{EnuFrame, Geodetic};
 pub use localizer::{Localizer, LocalizerConfig, Mode, Observation, Outcome, PoseEstimate};

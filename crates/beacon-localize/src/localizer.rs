@@ -1,6 +1,6 @@
 //! The localizer: an extended Kalman filter over bearings to identified beacons, with a
 //! constant velocity and yaw rate vehicle model, chi-square gating, resection to start and to
-//! recover, and optional wheel-speed and yaw-rate inputs.
+//! recover, and optional wheel-speed, yaw-rate and position (GNSS) inputs.
 //!
 //! State: `x, y` (m, map frame), `heading` (rad, counter-clockwise from the map's x axis),
 //! `speed` (m/s along the heading), `yaw_rate` (rad/s), and the body's `pitch` and `roll`
@@ -37,6 +37,8 @@ const ODO_SCALE: usize = 7;
 const ODO_SCALE_DRIFT: f64 = 1e-4;
 /// Chi-square 99.9 % quantile for one degree of freedom (scalar odometry gate).
 const GATE_1DOF: f64 = 10.83;
+/// Chi-square 99.9 % quantile for two degrees of freedom (position updates).
+const GATE_2DOF: f64 = 13.82;
 /// Chi-square 99.9 % quantile for three degrees of freedom (filter vs. resection).
 const CONSISTENT_3DOF: f64 = 16.27;
 
@@ -420,6 +422,54 @@ impl Localizer {
             h[YAW_RATE] = 1.0;
             (s[YAW_RATE], h)
         })
+    }
+
+    /// A position measurement of the vehicle reference point in the map frame (metres, e.g. a
+    /// GNSS fix converted into the map's East-North-Up frame) with its 2x2 covariance (m^2).
+    /// Applied under the same conditions as [`Localizer::update_speed`] (gated at the
+    /// chi-square 99.9 % quantile of two degrees of freedom). It does not start the filter:
+    /// only beacons do.
+    pub fn update_position(
+        &mut self,
+        t_ns: u64,
+        position: [f64; 2],
+        covariance: [[f64; 2]; 2],
+    ) -> bool {
+        let Some(t) = self.t_ns else { return false };
+        let r = Matrix2::new(
+            covariance[0][0],
+            covariance[0][1],
+            covariance[1][0],
+            covariance[1][1],
+        );
+        let r = (r + r.transpose()) * 0.5;
+        if t_ns < t
+            || !position.iter().all(|v| v.is_finite())
+            || !r.iter().all(|v| v.is_finite())
+            || r.cholesky().is_none()
+        {
+            return false;
+        }
+        self.predict_to(t_ns);
+        let mut h = SMatrix::<f64, 2, N>::zeros();
+        h[(0, X)] = 1.0;
+        h[(1, Y)] = 1.0;
+        let innovation = Vector2::new(position[0] - self.state[X], position[1] - self.state[Y]);
+        let ph = self.cov * h.transpose();
+        let s = h * ph + r;
+        let Some(s_inv) = s.try_inverse() else {
+            return false;
+        };
+        if innovation.dot(&(s_inv * innovation)) > GATE_2DOF {
+            return false;
+        }
+        let k = ph * s_inv;
+        self.state += k * innovation;
+        self.state[HEADING] = wrap_angle(self.state[HEADING]);
+        let i_kh = Cov::identity() - k * h;
+        self.cov = i_kh * self.cov * i_kh.transpose() + k * r * k.transpose();
+        self.symmetrize();
+        true
     }
 
     /// A gated scalar EKF update; `model` gives the predicted value and its Jacobian.
