@@ -864,4 +864,156 @@ mod tests {
         let e = Camera::from_toml_str(&FILE.replace("yaw_deg", "yaw")).unwrap_err();
         assert!(e.to_string().contains("yaw"), "{e}");
     }
+
+    /// What `camera_calibration_parsers` writes (and `irbeacon simulate --calibration`).
+    const ROS_YAML: &str = "image_width: 1600
+image_height: 1200
+camera_name: irbeacon
+camera_matrix:
+  rows: 3
+  cols: 3
+  data: [2000.0, 0.0, 799.5, 0.0, 2010.0, 599.5, 0.0, 0.0, 1.0]
+distortion_model: plumb_bob
+distortion_coefficients:
+  rows: 1
+  cols: 5
+  data: [-0.08, 0.01, 0.0002, -0.0001, 0]
+rectification_matrix:
+  rows: 3
+  cols: 3
+  data: [1, 0, 0, 0, 1, 0, 0, 0, 1]
+projection_matrix:
+  rows: 3
+  cols: 4
+  data: [2000.0, 0.0, 799.5, 0.0, 0.0, 2010.0, 599.5, 0.0, 0.0, 0.0, 1.0, 0.0]
+";
+
+    /// OpenCV's `FileStorage` output of its calibration sample.
+    const OPENCV_YAML: &str = "%YAML:1.0
+---
+image_width: 1280
+image_height: 1024
+camera_matrix: !!opencv-matrix
+   rows: 3
+   cols: 3
+   dt: d
+   data: [ 1400., 0., 639.5, 0., 1390., 511.5, 0., 0., 1. ]
+distortion_coefficients: !!opencv-matrix
+   rows: 5
+   cols: 1
+   dt: d
+   data: [ -0.25, 0.08, 0., 0., 0. ]
+";
+
+    fn mount() -> Mount {
+        Mount::from_values([1.8, 0.1, 1.3, 0.0, 2.0, -1.0]).unwrap()
+    }
+
+    #[test]
+    fn reads_ros_and_opencv_camera_yaml() {
+        let c = Camera::from_ros_yaml_str(ROS_YAML, mount()).unwrap();
+        assert_eq!((c.camera.width(), c.camera.height()), (1600, 1200));
+        assert_eq!(
+            *c.camera.intrinsics(),
+            Intrinsics {
+                fx: 2000.0,
+                fy: 2010.0,
+                cx: 799.5,
+                cy: 599.5
+            }
+        );
+        assert_eq!(
+            *c.camera.distortion(),
+            Distortion {
+                k1: -0.08,
+                k2: 0.01,
+                k3: 0.0
+            }
+        );
+        assert_eq!(*c.camera.mount(), mount());
+        // The small tangential terms are left out, and said so.
+        assert_eq!(c.notes.len(), 1, "{:?}", c.notes);
+        assert!(c.notes[0].contains("p1 = 0.0002"), "{:?}", c.notes);
+        // OpenCV's own file is the same camera as the TOML one.
+        let c = Camera::from_ros_yaml_str(OPENCV_YAML, mount()).unwrap();
+        let toml = Camera::from_toml_str(FILE).unwrap();
+        assert_eq!(c.camera.intrinsics().fx, toml.intrinsics().fx);
+        assert_eq!(c.camera.distortion(), toml.distortion());
+        assert!(c.notes.is_empty());
+    }
+
+    #[test]
+    fn yaml_errors_name_the_field() {
+        let err = |text: &str| {
+            Camera::from_ros_yaml_str(text, mount())
+                .unwrap_err()
+                .to_string()
+        };
+        let e = err(&ROS_YAML.replace("camera_matrix:", "camera_matrx:"));
+        assert_eq!(e, "key `camera_matrix`: missing");
+        let e = err(&ROS_YAML.replace("image_width: 1600", "image_width: -3"));
+        assert!(
+            e.starts_with("key `image_width`: -3 is not an image size"),
+            "{e}"
+        );
+        let e = err(&ROS_YAML.replace("2010.0, 599.5, 0.0, 0.0, 1.0]", "2010.0, 599.5]"));
+        assert!(
+            e.starts_with("key `camera_matrix`: 3 x 3 matrix with 6 values"),
+            "{e}"
+        );
+        let e = err(&ROS_YAML.replace("plumb_bob", "equidistant"));
+        assert!(
+            e.starts_with("key `distortion_model`: 'equidistant' is not supported"),
+            "{e}"
+        );
+        let e = err(&ROS_YAML.replace("0.0002, -0.0001", "0.01, -0.0001"));
+        assert!(
+            e.starts_with("key `distortion_coefficients`: tangential terms p1 = 0.01"),
+            "{e}"
+        );
+        let e = err(&ROS_YAML.replace("[-0.08, 0.01,", "[-0.08, x,"));
+        assert!(e.contains("not a number"), "{e}");
+        let e = err(&ROS_YAML.replace("0.0, 0.0, 799.5", "0.0, 3.0, 799.5"));
+        assert!(e.contains("skew is not supported"), "{e}");
+        let e = err("image_width: [1, 2");
+        assert!(e.starts_with("file: not valid YAML"), "{e}");
+        let e = err("- 1\n- 2\n");
+        assert!(e.contains("not a camera calibration YAML"), "{e}");
+    }
+
+    #[test]
+    fn mount_files_and_values() {
+        let m = Mount::from_toml_str(
+            "translation = [1.8, 0.1, 1.3]\npitch_deg = 2.0\nyaw_deg = -1.0\n",
+        )
+        .unwrap();
+        assert_eq!(m, mount());
+        // A camera file serves as a mount file.
+        assert_eq!(Mount::from_toml_str(FILE).unwrap(), mount());
+        let e = Mount::from_toml_str("translation = [1.8, 0.1]\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("not a valid mount TOML file"), "{e}");
+        let e = Mount::from_toml_str("translation = [1, 2, 3]\npitch = 1.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("pitch"), "{e}");
+        let e = Mount::from_values([0.0, 0.0, f64::NAN, 0.0, 0.0, 0.0])
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("key `translation`"), "{e}");
+        // load_any: a YAML needs a mount, a TOML takes the one given instead of its own.
+        let dir = std::env::temp_dir().join(format!("irbeacon-cam-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (yaml, toml) = (dir.join("cam.yaml"), dir.join("cam.toml"));
+        std::fs::write(&yaml, ROS_YAML).unwrap();
+        std::fs::write(&toml, FILE).unwrap();
+        let e = Camera::load_any(&yaml, None).unwrap_err().to_string();
+        assert!(e.contains("--mount"), "{e}");
+        assert!(Camera::load_any(&yaml, Some(mount())).is_ok());
+        let other = Mount::from_values([0.0, 0.0, 2.0, 0.0, 0.0, 0.0]).unwrap();
+        let c = Camera::load_any(&toml, Some(other)).unwrap();
+        assert_eq!(*c.camera.mount(), other);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
