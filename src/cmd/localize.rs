@@ -14,7 +14,7 @@ use beacon_capture::{
 };
 use beacon_eval::poses::{CaptureLocalizer, PoseCsv, PoseMcap, PoseReport};
 use beacon_eval::sensors::{RecordedSensors, SensorStats, SensorTopics, TopicChoice};
-use beacon_eval::street::{Source, Street, StreetOptions, TARGETS};
+use beacon_eval::street::{Calibration, CalibrationRun, Source, Street, StreetOptions, TARGETS};
 use beacon_eval::{plot, tables, truth};
 use beacon_localize::{BeaconMap, Calibrated, Camera, MapOptions, Mount};
 use beacon_sim::Lighting;
@@ -197,6 +197,27 @@ fn camera_info(
     let c = Camera::from_calibration(m.width, m.height, &m.k, &m.distortion_model, &m.d, mount)
         .with_context(|| format!("in the camera info on {topic} at {} ns", first.t_ns))?;
     Ok((c, format!("{topic} ({})", a.capture.display())))
+}
+
+/// One row per calibration: accuracy, availability over all frames, NEES, wrong ids used.
+fn calibration_rows(runs: &[CalibrationRun]) -> String {
+    let mut s = format!(
+        "{:<12} {:>12} {:>12} {:>12} {:>9} {:>14}\n",
+        "calibration", "lateral rmse", "long. rmse", "availability", "mean NEES", "wrong ids used"
+    );
+    for r in runs {
+        let m = &r.metrics;
+        s += &format!(
+            "{:<12} {:>10.4} m {:>10.4} m {:>10.2} % {:>9.2} {:>14}\n",
+            r.calibration.name(),
+            m.lateral.rmse,
+            m.longitudinal.rmse,
+            100.0 * m.availability,
+            m.mean_nees,
+            r.observations.wrong_id_used
+        );
+    }
+    s
 }
 
 /// One line on what became of the sensor messages.
@@ -383,10 +404,14 @@ pub struct EvalArgs {
     /// Farthest beacon observed with `--truth-pixels`, metres (the decoder's reach).
     #[arg(long, default_value_t = 150.0, requires = "truth_pixels")]
     truth_range_m: f64,
-    /// Also feed a simulated wheel-speed sensor: the true speed with a 0.5 % scale error and
-    /// 0.05 m/s white noise, every frame.
-    #[arg(long)]
-    odometry: bool,
+    /// The simulator's sensor streams the localizer gets, as the messages it writes into a
+    /// capture (`odometry`, `imu`, `fix`, comma-separated; `none`).
+    #[arg(long, value_name = "LIST", default_value = "odometry,imu,fix")]
+    sensors: String,
+    /// The calibration the localizer is given: the simulator's (`perfect`), one off by 1 %
+    /// focal length, 0.3 deg pitch and 5 cm height (`off`), or one row each (`both`).
+    #[arg(long, value_enum, default_value = "both")]
+    calibration: CalibrationArg,
     /// Decoder pipeline.
     #[arg(long, default_value = "robust", value_parser = ["paper", "robust"])]
     mode: String,
@@ -405,6 +430,40 @@ pub struct EvalArgs {
     /// Write the street's beacon map (TOML) and camera file here, for `irbeacon localize`.
     #[arg(long, value_name = "DIR")]
     write_setup: Option<PathBuf>,
+}
+
+/// `--calibration` of `eval localize`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CalibrationArg {
+    /// The simulator's camera and mounting.
+    Perfect,
+    /// 1 % focal length, 0.3 deg pitch and 5 cm height off.
+    Off,
+    /// Both, one row each (one decoder run feeds both localizers).
+    Both,
+}
+
+/// The sensor streams of `--sensors LIST`.
+fn sensor_list(arg: &str) -> Result<SensorTopics> {
+    let mut t = SensorTopics {
+        odometry: TopicChoice::Off,
+        imu: TopicChoice::Off,
+        fix: TopicChoice::Off,
+    };
+    if arg.trim() == "none" {
+        return Ok(t);
+    }
+    for name in arg.split(',').map(str::trim) {
+        match name {
+            "odometry" => t.odometry = TopicChoice::Auto,
+            "imu" => t.imu = TopicChoice::Auto,
+            "fix" => t.fix = TopicChoice::Auto,
+            other => {
+                bail!("--sensors {arg}: unknown stream '{other}' (odometry, imu, fix or none)")
+            }
+        }
+    }
+    Ok(t)
 }
 
 /// Runs `irbeacon eval localize`.
@@ -434,7 +493,12 @@ pub fn run_eval(a: EvalArgs) -> Result<ExitCode> {
         seed: a.seed,
         seconds: a.seconds,
         source,
-        odometry: a.odometry,
+        sensors: sensor_list(&a.sensors)?,
+        calibrations: match a.calibration {
+            CalibrationArg::Perfect => vec![Calibration::Perfect],
+            CalibrationArg::Off => vec![Calibration::Off],
+            CalibrationArg::Both => vec![Calibration::Perfect, Calibration::Off],
+        },
         filter: a.filter.config(),
         trace: a.trace.clone(),
     })?;
@@ -448,14 +512,30 @@ pub fn run_eval(a: EvalArgs) -> Result<ExitCode> {
     }
     let run = street.run(&|| bar.inc(1))?;
     bar.finish_and_clear();
-    let m = &run.metrics;
     let name = if a.night { "night" } else { "day" };
-    println!("street ({name}, seed {}), {}:", a.seed, run.source);
-    print!("{}", tables::localization(m));
-    print!("{}", tables::observations(&run.observations));
-    print!("{}", tables::street_targets(m, &TARGETS));
+    println!(
+        "street ({name}, seed {}), {}, sensors {}:",
+        a.seed, run.source, a.sensors
+    );
+    for r in &run.runs {
+        println!("calibration {}:", r.calibration.name());
+        print!("{}", tables::localization(&r.metrics));
+        print!("{}", tables::observations(&r.observations));
+        println!("  {}", sensor_line(&r.sensors));
+        print!("{}", tables::street_targets(&r.metrics, &TARGETS));
+    }
+    print!("{}", calibration_rows(&run.runs));
     if let Some(p) = &a.plot {
-        plot::track_plot(p, &run.track, &format!("street, {name}: {}", run.source))?;
+        let first = &run.runs[0];
+        plot::track_plot(
+            p,
+            &first.track,
+            &format!(
+                "street, {name}: {}, {} calibration",
+                run.source,
+                first.calibration.name()
+            ),
+        )?;
         eprintln!("plot written to {}", p.display());
     }
     if let Some(p) = &a.json {

@@ -455,10 +455,27 @@ fn eval_localize_on_true_pixels_writes_metrics_plot_and_setup() {
         text.contains("decoder bypassed") && text.contains("lateral (m)"),
         "{text}"
     );
+    // One row per calibration (perfect and off), the sensors read from their messages.
+    let row = |name: &str| {
+        text.lines()
+            .find(|l| l.starts_with(name) && l.ends_with(" 0"))
+            .unwrap_or_else(|| panic!("no {name} row in {text}"))
+            .to_string()
+    };
+    assert!(row("perfect").contains(" %"), "{text}");
+    assert!(row("off").contains(" %"), "{text}");
+    assert!(
+        text.contains("sensors: odometry /odom (50 messages)"),
+        "{text}"
+    );
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(p("eval.json")).unwrap()).unwrap();
     let m = &report["metrics"];
     assert_eq!(m["frames"], 100);
+    let off = &report["calibrations"][1];
+    assert_eq!(off["calibration"], "off");
+    assert_eq!(off["metrics"]["frames"], 100);
+    assert!(off["metrics"]["mean_nees"].as_f64().unwrap() > 0.0, "{off}");
     // Several beacons are in view from the first frame: a fix at once, and centimetres.
     assert_eq!(m["fixes"], 100);
     assert!(m["position"]["rmse"].as_f64().unwrap() < 0.2, "{m}");

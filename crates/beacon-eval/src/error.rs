@@ -73,6 +73,10 @@ pub enum Error {
         range: &'static str,
     },
 
+    /// A simulated sensor message could not be encoded or decoded.
+    #[error("simulated sensor message: {0}")]
+    SensorMessage(String),
+
     /// A bench or a peer comparison could not run.
     #[error("{0}")]
     Bench(String),

@@ -151,6 +151,14 @@ pub fn map_toml(map: &BeaconMap) -> String {
     let mut s = String::from(
         "# Beacon map of the simulated street (local metres: x east, y north, z up).\n",
     );
+    if let Some(f) = map.frame() {
+        let o = f.origin();
+        let _ = write!(
+            s,
+            "\n[origin]\nlat_deg = {:?}\nlon_deg = {:?}\nheight_m = {:?}\n",
+            o.lat_deg, o.lon_deg, o.height_m
+        );
+    }
     for b in map.beacons() {
         let _ = write!(
             s,

@@ -535,6 +535,19 @@ impl RecordedSensors {
         }
     }
 
+    /// Names the topics the messages came from (for [`Self::from_messages`]).
+    pub fn with_topics(
+        mut self,
+        odometry: Option<&str>,
+        imu: Option<&str>,
+        fix: Option<&str>,
+    ) -> RecordedSensors {
+        self.stats.odometry_topic = odometry.map(str::to_string);
+        self.stats.imu_topic = imu.map(str::to_string);
+        self.stats.fix_topic = fix.map(str::to_string);
+        self
+    }
+
     /// What became of the messages so far.
     pub fn stats(&self) -> &SensorStats {
         &self.stats

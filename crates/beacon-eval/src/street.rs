@@ -1,14 +1,24 @@
 //! Localization on the simulated street (`irbeacon eval localize`): every frame decoded (or
 //! the true beacon pixels with noise), localized, and compared with the true vehicle poses.
+//!
+//! The localizer gets what `irbeacon localize` gets from a recording: the camera from the
+//! simulator's `sensor_msgs/msg/CameraInfo` with its mounting ([`Camera::from_calibration`]),
+//! and the odometry, IMU and GNSS as the ROS 2 messages the simulator writes, CDR-encoded and
+//! decoded again in memory and fed by [`RecordedSensors`] in stamp order between frames. It
+//! runs once per calibration ([`Calibration`]) on the same observations: the perfect one, and
+//! one that is off by realistic amounts.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use beacon_capture::Frame;
+use beacon_capture::messages::{Imu, NavSatFix, Odometry};
+use beacon_capture::ros::{decode_message, encode_message, RosMessage, Timed};
+use beacon_capture::{Frame, DEFAULT_FIX_TOPIC, DEFAULT_IMU_TOPIC, DEFAULT_ODOMETRY_TOPIC};
 use beacon_core::Id;
 use beacon_localize::{
-    BeaconMap, Camera, Localizer, LocalizerConfig, Observation, Outcome, PoseEstimate,
+    BeaconMap, Camera, EnuFrame, Geodetic, Intrinsics, Localizer, LocalizerConfig, Mount,
+    Observation, Outcome, PoseEstimate,
 };
 use beacon_sim::rng::SplitMix;
 use beacon_sim::{Lighting, Scenario, Simulator};
@@ -17,12 +27,131 @@ use serde::Serialize;
 
 use crate::accuracy::{Evaluator, Metrics};
 use crate::error::{Error, Result};
-use crate::localization::{
-    map_toml, observations_of, scenario_camera, scenario_map, ObservationStats, WheelOdometry,
-};
+use crate::localization::{map_toml, observations_of, scenario_map, ObservationStats};
 use crate::paper::lighting_name;
 use crate::runner::stream;
+use crate::sensors::{RecordedSensors, SensorStats, SensorTopics, SimSensorMessages, TopicChoice};
 use crate::truth::TruthFrame;
+
+/// The calibration the localizer is given.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Calibration {
+    /// The simulator's camera and mounting.
+    Perfect,
+    /// Off by realistic amounts ([`OFF_FOCAL`], [`OFF_PITCH_DEG`], [`OFF_HEIGHT_M`]).
+    Off,
+}
+
+/// Relative focal-length error of [`Calibration::Off`] (+1 %).
+pub const OFF_FOCAL: f64 = 0.01;
+/// Mounting pitch error of [`Calibration::Off`], degrees (the camera believed 0.3 deg further
+/// down than it is).
+pub const OFF_PITCH_DEG: f64 = 0.3;
+/// Mounting height error of [`Calibration::Off`], metres (believed 5 cm higher).
+pub const OFF_HEIGHT_M: f64 = 0.05;
+
+impl Calibration {
+    /// Its name in tables and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Calibration::Perfect => "perfect",
+            Calibration::Off => "off",
+        }
+    }
+
+    /// The camera the localizer is given: the calibration message's camera (mounted as the
+    /// simulator mounts it), with this calibration's errors.
+    pub fn camera(self, sim: &Simulator) -> Result<Camera> {
+        let c = sim.calibration();
+        let info = SimSensorMessages::camera_info(&c, 0);
+        let m = &c.mount;
+        let mut mount = Mount::from_values([
+            m.forward_m,
+            m.left_m,
+            m.height_m,
+            m.roll_deg,
+            m.pitch_deg,
+            m.yaw_deg,
+        ])?;
+        let camera = Camera::from_calibration(
+            info.width,
+            info.height,
+            &info.k,
+            &info.distortion_model,
+            &info.d,
+            mount,
+        )?
+        .camera;
+        if self == Calibration::Perfect {
+            return Ok(camera);
+        }
+        let i = camera.intrinsics();
+        let intrinsics = Intrinsics {
+            fx: i.fx * (1.0 + OFF_FOCAL),
+            fy: i.fy * (1.0 + OFF_FOCAL),
+            ..*i
+        };
+        mount.pitch += OFF_PITCH_DEG.to_radians();
+        mount.translation.z += OFF_HEIGHT_M;
+        Ok(Camera::new(
+            camera.width(),
+            camera.height(),
+            intrinsics,
+            *camera.distortion(),
+            mount,
+        )?)
+    }
+}
+
+/// The sensor messages the simulator writes for the whole run, CDR-encoded and decoded
+/// again as a reader of the capture gets them.
+#[derive(Debug, Default)]
+struct RecordedMessages {
+    odometry: Vec<Timed<Odometry>>,
+    imu: Vec<Timed<Imu>>,
+    fixes: Vec<Timed<NavSatFix>>,
+}
+
+fn through_cdr<M: RosMessage>(t_ns: u64, msg: &M, bytes: &mut Vec<u8>) -> Result<Timed<M>> {
+    let codec = |e: beacon_capture::ros::CdrError| Error::SensorMessage(e.to_string());
+    encode_message(msg, bytes).map_err(codec)?;
+    Ok(Timed {
+        t_ns,
+        log_time_ns: t_ns,
+        msg: decode_message(bytes).map_err(codec)?,
+    })
+}
+
+impl RecordedMessages {
+    fn of(sim: &Simulator, topics: &SensorTopics) -> Result<RecordedMessages> {
+        let mut out = RecordedMessages::default();
+        let mut conv = SimSensorMessages::new();
+        let mut bytes = Vec::new();
+        for i in 0..sim.frame_count() {
+            let s = sim.sensors(i);
+            for o in &s.odometry {
+                let m = conv.odometry(o);
+                if topics.odometry != TopicChoice::Off {
+                    out.odometry.push(through_cdr(o.t_ns, &m, &mut bytes)?);
+                }
+            }
+            if topics.imu != TopicChoice::Off {
+                for x in &s.imu {
+                    let m = SimSensorMessages::imu(x);
+                    out.imu.push(through_cdr(x.t_ns, &m, &mut bytes)?);
+                }
+            }
+            if topics.fix != TopicChoice::Off {
+                for x in &s.gnss {
+                    let m = SimSensorMessages::fix(x);
+                    out.fixes.push(through_cdr(x.t_ns, &m, &mut bytes)?);
+                }
+            }
+        }
+        Ok(out)
+    }
+}
 
 /// Where the localizer's observations come from.
 #[derive(Debug, Clone)]
@@ -50,8 +179,11 @@ pub struct StreetOptions {
     pub seconds: Option<f64>,
     /// Where the observations come from.
     pub source: Source,
-    /// Also feed a simulated wheel-speed sensor ([`WheelOdometry`]).
-    pub odometry: bool,
+    /// Which of the simulator's sensor streams the localizer gets (`Auto`: the stream is used,
+    /// `Off`: left out).
+    pub sensors: SensorTopics,
+    /// The calibrations to run, each a row of the results.
+    pub calibrations: Vec<Calibration>,
     /// The localizer's tuning.
     pub filter: LocalizerConfig,
     /// Write a per-frame trace here (CSV).
@@ -93,6 +225,21 @@ pub struct TrackPoint {
     pub est_y: Option<f64>,
 }
 
+/// The outcome of a street run with one calibration.
+#[derive(Debug, Clone)]
+pub struct CalibrationRun {
+    /// The calibration the localizer was given.
+    pub calibration: Calibration,
+    /// Accuracy and availability.
+    pub metrics: Metrics,
+    /// What became of the observations.
+    pub observations: ObservationStats,
+    /// What became of the sensor messages.
+    pub sensors: SensorStats,
+    /// Per frame: truth and fix.
+    pub track: Vec<TrackPoint>,
+}
+
 /// The outcome of a street run.
 #[derive(Debug, Clone)]
 pub struct StreetRun {
@@ -102,12 +249,21 @@ pub struct StreetRun {
     pub seed: u64,
     /// What fed the localizer, in words.
     pub source: &'static str,
-    /// Accuracy and availability.
-    pub metrics: Metrics,
-    /// What became of the observations.
-    pub observations: ObservationStats,
-    /// Per frame: truth and fix.
-    pub track: Vec<TrackPoint>,
+    /// One per calibration, in the order asked.
+    pub runs: Vec<CalibrationRun>,
+}
+
+/// One calibration's results in the JSON report.
+#[derive(Debug, Serialize)]
+pub struct CalibrationReport<'a> {
+    /// `perfect` or `off`.
+    pub calibration: Calibration,
+    /// Accuracy, availability, NEES.
+    pub metrics: &'a Metrics,
+    /// Observations used, rejected, with wrong identifiers.
+    pub observations: &'a ObservationStats,
+    /// Sensor messages read and applied.
+    pub sensors: &'a SensorStats,
 }
 
 /// The JSON report of `eval localize`.
@@ -121,25 +277,39 @@ pub struct StreetReport<'a> {
     pub seed: u64,
     /// What fed the localizer.
     pub source: &'a str,
-    /// Accuracy and availability.
+    /// Accuracy and availability of the first calibration run.
     pub metrics: &'a Metrics,
     /// The targets.
     pub targets: Targets,
-    /// Per frame: the truth and the estimate (null without a fix).
+    /// Every calibration run.
+    pub calibrations: Vec<CalibrationReport<'a>>,
+    /// Per frame of the first calibration run: the truth and the estimate (null without a
+    /// fix).
     pub track: &'a [TrackPoint],
 }
 
 impl StreetRun {
     /// The JSON report of this run.
     pub fn report(&self) -> StreetReport<'_> {
+        let first = &self.runs[0];
         StreetReport {
             scenario: "street",
             lighting: lighting_name(self.lighting),
             seed: self.seed,
             source: self.source,
-            metrics: &self.metrics,
+            metrics: &first.metrics,
             targets: TARGETS,
-            track: &self.track,
+            calibrations: self
+                .runs
+                .iter()
+                .map(|r| CalibrationReport {
+                    calibration: r.calibration,
+                    metrics: &r.metrics,
+                    observations: &r.observations,
+                    sensors: &r.sensors,
+                })
+                .collect(),
+            track: &first.track,
         }
     }
 }
@@ -160,16 +330,12 @@ pub fn street_scenario(lighting: Lighting, seconds: Option<f64>) -> Result<Scena
     Ok(sc)
 }
 
-fn source_name(source: &Source, odometry: bool) -> &'static str {
-    match (source, odometry) {
-        (Source::TruthPixels { .. }, false) => {
+fn source_name(source: &Source) -> &'static str {
+    match source {
+        Source::TruthPixels { .. } => {
             "simulator ground-truth pixels with Gaussian noise (decoder bypassed)"
         }
-        (Source::TruthPixels { .. }, true) => {
-            "simulator ground-truth pixels with Gaussian noise (decoder bypassed) and wheel speed"
-        }
-        (Source::Decoder(_), false) => "decoder tracks on rendered frames",
-        (Source::Decoder(_), true) => "decoder tracks on rendered frames and wheel speed",
+        Source::Decoder(_) => "decoder tracks on rendered frames",
     }
 }
 
@@ -293,13 +459,31 @@ pub struct Street {
     camera: Camera,
 }
 
+/// One localizer of a run, with what it is given and what it made of it.
+struct Lane {
+    calibration: Calibration,
+    loc: Localizer,
+    sensors: RecordedSensors,
+    has_fix: bool,
+    eval: Evaluator,
+    stats: ObservationStats,
+    track: Vec<TrackPoint>,
+}
+
 impl Street {
     /// The street scenario (cut to `opts.seconds`), its map and camera.
     pub fn new(opts: StreetOptions) -> Result<Street> {
         let sc = street_scenario(opts.lighting, opts.seconds)?;
-        let map = scenario_map(&sc)?;
-        let camera = scenario_camera(&sc)?;
+        let g = &sc.sensors.gnss;
+        let geo = EnuFrame::new(Geodetic {
+            lat_deg: g.origin_lat_deg,
+            lon_deg: g.origin_lon_deg,
+            height_m: g.origin_alt_m,
+        });
+        let local = scenario_map(&sc)?;
+        let map = BeaconMap::new(local.beacons().to_vec(), Some(geo), &Default::default())?;
         let sim = Simulator::new(sc, opts.seed)?;
+        let camera = Calibration::Perfect.camera(&sim)?;
         Ok(Street {
             opts,
             sim,
@@ -323,15 +507,10 @@ impl Street {
         Ok((m, c))
     }
 
-    /// Runs the street: simulation, observations, localizer, scores. `done` is called after
-    /// each frame (for a progress bar).
+    /// Runs the street: simulation, observations, one localizer per calibration, scores.
+    /// `done` is called after each frame (for a progress bar).
     pub fn run(self, done: &dyn Fn()) -> Result<StreetRun> {
-        let Street {
-            opts,
-            sim,
-            map,
-            camera,
-        } = self;
+        let Street { opts, sim, map, .. } = self;
         let opts = &opts;
         let ids: Vec<Id> = map.ids().collect();
         let mut observer = match &opts.source {
@@ -344,41 +523,81 @@ impl Street {
                 rng: SplitMix::new(opts.seed, PIXEL_NOISE_TAG),
             },
         };
-        let mut loc = Localizer::new(map, camera, opts.filter)?;
+        let messages = RecordedMessages::of(&sim, &opts.sensors)?;
+        let geo = map.frame().copied();
+        // The simulator writes each stream on its usual topic.
+        let topic =
+            |c: &TopicChoice, usual: &'static str| (*c != TopicChoice::Off).then_some(usual);
+        let calibrations = if opts.calibrations.is_empty() {
+            vec![Calibration::Perfect]
+        } else {
+            opts.calibrations.clone()
+        };
+        let mut lanes = calibrations
+            .iter()
+            .map(|&calibration| {
+                Ok(Lane {
+                    calibration,
+                    loc: Localizer::new(map.clone(), calibration.camera(&sim)?, opts.filter)?,
+                    sensors: RecordedSensors::from_messages(
+                        &messages.odometry,
+                        &messages.imu,
+                        &messages.fixes,
+                        geo.as_ref(),
+                    )
+                    .with_topics(
+                        topic(&opts.sensors.odometry, DEFAULT_ODOMETRY_TOPIC),
+                        topic(&opts.sensors.imu, DEFAULT_IMU_TOPIC),
+                        topic(&opts.sensors.fix, DEFAULT_FIX_TOPIC),
+                    ),
+                    has_fix: false,
+                    eval: Evaluator::new(),
+                    stats: ObservationStats::default(),
+                    track: Vec::with_capacity(sim.frame_count()),
+                })
+            })
+            .collect::<Result<Vec<Lane>>>()?;
+        drop(messages);
         let mut trace = opts.trace.as_deref().map(Trace::create).transpose()?;
-        let mut eval = Evaluator::new();
         let mut observations = Vec::new();
-        let mut odometry = opts.odometry.then(|| WheelOdometry::new(opts.seed));
-        let mut track = Vec::with_capacity(sim.frame_count());
-        let mut stats = ObservationStats::default();
         let mut failure = None;
         stream(&sim, |frame, sim_truth| {
             done();
             let truth = TruthFrame::from_sim(sim_truth);
             observer.observe(frame, &truth, &mut observations);
-            if let Some(r) = odometry.as_mut().and_then(|o| o.measure(&truth)) {
-                loc.update_speed(r.t_ns, r.speed, r.sigma);
-            }
-            let estimate = loc.update(truth.t_ns, &observations);
-            stats.add(&observations, loc.outcomes(), &truth);
-            if let Some(t) = trace.as_mut() {
-                if let Err(e) = t.write(&truth, estimate.as_ref(), &observations, loc.outcomes()) {
-                    failure = Some(e);
-                    return false;
+            for (k, lane) in lanes.iter_mut().enumerate() {
+                lane.sensors
+                    .feed_until(&mut lane.loc, truth.t_ns, lane.has_fix);
+                let estimate = lane.loc.update(truth.t_ns, &observations);
+                lane.has_fix |= estimate.is_some();
+                lane.stats.add(&observations, lane.loc.outcomes(), &truth);
+                if k == 0 {
+                    if let Some(t) = trace.as_mut() {
+                        if let Err(e) = t.write(
+                            &truth,
+                            estimate.as_ref(),
+                            &observations,
+                            lane.loc.outcomes(),
+                        ) {
+                            failure = Some(e);
+                            return false;
+                        }
+                    }
                 }
+                let t = truth.pose();
+                let fix = lane
+                    .eval
+                    .add(&t, truth.any_in_view(), estimate.as_ref())
+                    .and(estimate);
+                lane.track.push(TrackPoint {
+                    t_ns: t.t_ns,
+                    x: t.x,
+                    y: t.y,
+                    heading: t.heading,
+                    est_x: fix.map(|e| e.x),
+                    est_y: fix.map(|e| e.y),
+                });
             }
-            let t = truth.pose();
-            let fix = eval
-                .add(&t, truth.any_in_view(), estimate.as_ref())
-                .and(estimate);
-            track.push(TrackPoint {
-                t_ns: t.t_ns,
-                x: t.x,
-                y: t.y,
-                heading: t.heading,
-                est_x: fix.map(|e| e.x),
-                est_y: fix.map(|e| e.y),
-            });
             true
         });
         if let Some(e) = failure {
@@ -390,10 +609,17 @@ impl Street {
         Ok(StreetRun {
             lighting: opts.lighting,
             seed: opts.seed,
-            source: source_name(&opts.source, opts.odometry),
-            metrics: eval.metrics(),
-            observations: stats,
-            track,
+            source: source_name(&opts.source),
+            runs: lanes
+                .into_iter()
+                .map(|l| CalibrationRun {
+                    calibration: l.calibration,
+                    metrics: l.eval.metrics(),
+                    observations: l.stats,
+                    sensors: l.sensors.stats().clone(),
+                    track: l.track,
+                })
+                .collect(),
         })
     }
 }
@@ -414,7 +640,8 @@ mod tests {
                 noise_px: 0.3,
                 range_m: 150.0,
             },
-            odometry: true,
+            sensors: SensorTopics::default(),
+            calibrations: vec![Calibration::Perfect, Calibration::Off],
             filter: LocalizerConfig::default(),
             trace: Some(trace.clone()),
         };
@@ -427,18 +654,45 @@ mod tests {
             })
             .unwrap();
         assert_eq!(frames.into_inner(), 50);
-        assert_eq!((run.metrics.frames, run.metrics.fixes), (50, 50));
+        assert_eq!(run.runs.len(), 2);
+        for r in &run.runs {
+            let m = &r.metrics;
+            assert_eq!((m.frames, m.fixes), (50, 50), "{:?}", r.calibration);
+            // Perfect: centimetres; off: about half a metre on these first metres (measured
+            // 0.52 m: the pitch and height errors bias the range to the beacons).
+            let limit = match r.calibration {
+                Calibration::Perfect => 0.2,
+                Calibration::Off => 1.5,
+            };
+            assert!(
+                m.position.rmse < limit,
+                "{:?} {:?}",
+                r.calibration,
+                m.position
+            );
+            assert_eq!(r.observations.wrong_id + r.observations.spurious, 0);
+            // 0.5 s of odometry (25), IMU (100, not used: the odometry has a yaw rate) and
+            // GNSS (3), read as the messages the simulator writes; a fix from the first frame.
+            let s = &r.sensors;
+            assert_eq!(
+                (s.odometry_messages, s.imu_messages, s.fix_messages),
+                (25, 100, 3)
+            );
+            assert_eq!(s.yaw_rate_source, Some("odometry"));
+            assert!(s.speed_used >= 20 && s.yaw_rate_used >= 20, "{s:?}");
+            assert!(s.fixes_used >= 2, "{s:?}");
+        }
+        // The off calibration costs accuracy.
+        let (perfect, off) = (&run.runs[0].metrics, &run.runs[1].metrics);
         assert!(
-            run.metrics.position.rmse < 0.2,
-            "{:?}",
-            run.metrics.position
+            off.position.rmse > perfect.position.rmse,
+            "{perfect:?} {off:?}"
         );
-        assert_eq!(run.observations.wrong_id + run.observations.spurious, 0);
-        assert!(run.source.contains("wheel speed"));
         let text = std::fs::read_to_string(&trace).unwrap();
         assert_eq!(text.lines().count(), 51);
         let report = serde_json::to_value(run.report()).unwrap();
         assert_eq!(report["lighting"], "night");
+        assert_eq!(report["calibrations"][1]["calibration"], "off");
         assert_eq!(report["track"].as_array().unwrap().len(), 50);
     }
 
@@ -459,7 +713,8 @@ mod tests {
                 noise_px: 0.0,
                 range_m: 100.0,
             },
-            odometry: false,
+            sensors: SensorTopics::default(),
+            calibrations: Vec::new(),
             filter: LocalizerConfig::default(),
             trace: None,
         })
