@@ -14,7 +14,9 @@ use beacon_capture::{
 };
 use beacon_eval::poses::{CaptureLocalizer, PoseCsv, PoseMcap, PoseReport};
 use beacon_eval::sensors::{RecordedSensors, SensorStats, SensorTopics, TopicChoice};
-use beacon_eval::street::{Calibration, CalibrationRun, Source, Street, StreetOptions, TARGETS};
+use beacon_eval::street::{
+    Calibration, CalibrationError, CalibrationRun, Source, Street, StreetOptions, TARGETS,
+};
 use beacon_eval::{plot, tables, truth};
 use beacon_localize::{BeaconMap, Calibrated, Camera, MapOptions, Mount};
 use beacon_sim::Lighting;
@@ -412,6 +414,15 @@ pub struct EvalArgs {
     /// focal length, 0.3 deg pitch and 5 cm height (`off`), or one row each (`both`).
     #[arg(long, value_enum, default_value = "both")]
     calibration: CalibrationArg,
+    /// Relative focal-length error of the off calibration.
+    #[arg(long, default_value_t = beacon_eval::street::OFF_FOCAL, allow_hyphen_values = true)]
+    off_focal: f64,
+    /// Mounting pitch error of the off calibration, degrees (positive: believed further down).
+    #[arg(long, default_value_t = beacon_eval::street::OFF_PITCH_DEG, allow_hyphen_values = true)]
+    off_pitch_deg: f64,
+    /// Mounting height error of the off calibration, metres (positive: believed higher).
+    #[arg(long, default_value_t = beacon_eval::street::OFF_HEIGHT_M, allow_hyphen_values = true)]
+    off_height_m: f64,
     /// Decoder pipeline.
     #[arg(long, default_value = "robust", value_parser = ["paper", "robust"])]
     mode: String,
@@ -488,6 +499,15 @@ pub fn run_eval(a: EvalArgs) -> Result<ExitCode> {
             Mode::Robust => Switches::ALL,
         })))
     };
+    for (name, v) in [
+        ("--off-focal", a.off_focal),
+        ("--off-pitch-deg", a.off_pitch_deg),
+        ("--off-height-m", a.off_height_m),
+    ] {
+        if !v.is_finite() || (name == "--off-focal" && v <= -1.0) {
+            bail!("{name} {v}: must be a finite number (a focal error above -1)");
+        }
+    }
     let street = Street::new(StreetOptions {
         lighting,
         seed: a.seed,
@@ -498,6 +518,11 @@ pub fn run_eval(a: EvalArgs) -> Result<ExitCode> {
             CalibrationArg::Perfect => vec![Calibration::Perfect],
             CalibrationArg::Off => vec![Calibration::Off],
             CalibrationArg::Both => vec![Calibration::Perfect, Calibration::Off],
+        },
+        off: CalibrationError {
+            focal: a.off_focal,
+            pitch_deg: a.off_pitch_deg,
+            height_m: a.off_height_m,
         },
         filter: a.filter.config(),
         trace: a.trace.clone(),
@@ -514,8 +539,14 @@ pub fn run_eval(a: EvalArgs) -> Result<ExitCode> {
     bar.finish_and_clear();
     let name = if a.night { "night" } else { "day" };
     println!(
-        "street ({name}, seed {}), {}, sensors {}:",
-        a.seed, run.source, a.sensors
+        "street ({name}, seed {}), {}, sensors {}; the off calibration: focal {:+.2} %, pitch \
+         {:+.2} deg, height {:+.3} m:",
+        a.seed,
+        run.source,
+        a.sensors,
+        100.0 * a.off_focal,
+        a.off_pitch_deg,
+        a.off_height_m
     );
     for r in &run.runs {
         println!("calibration {}:", r.calibration.name());

@@ -39,7 +39,8 @@ use crate::truth::TruthFrame;
 pub enum Calibration {
     /// The simulator's camera and mounting.
     Perfect,
-    /// Off by realistic amounts ([`OFF_FOCAL`], [`OFF_PITCH_DEG`], [`OFF_HEIGHT_M`]).
+    /// Off by [`StreetOptions::off`] (by default the realistic amounts [`OFF_FOCAL`],
+    /// [`OFF_PITCH_DEG`], [`OFF_HEIGHT_M`]).
     Off,
 }
 
@@ -51,6 +52,29 @@ pub const OFF_PITCH_DEG: f64 = 0.3;
 /// Mounting height error of [`Calibration::Off`], metres (believed 5 cm higher).
 pub const OFF_HEIGHT_M: f64 = 0.05;
 
+/// How far [`Calibration::Off`] is off.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CalibrationError {
+    /// Relative error of both focal lengths.
+    pub focal: f64,
+    /// Error of the mounting pitch, degrees (positive: believed further down).
+    pub pitch_deg: f64,
+    /// Error of the mounting height, metres (positive: believed higher).
+    pub height_m: f64,
+}
+
+impl Default for CalibrationError {
+    /// The realistic amounts of the localization issue: 1 % focal length, 0.3 deg pitch, 5 cm
+    /// height.
+    fn default() -> Self {
+        CalibrationError {
+            focal: OFF_FOCAL,
+            pitch_deg: OFF_PITCH_DEG,
+            height_m: OFF_HEIGHT_M,
+        }
+    }
+}
+
 impl Calibration {
     /// Its name in tables and JSON.
     pub fn name(self) -> &'static str {
@@ -61,8 +85,8 @@ impl Calibration {
     }
 
     /// The camera the localizer is given: the calibration message's camera (mounted as the
-    /// simulator mounts it), with this calibration's errors.
-    pub fn camera(self, sim: &Simulator) -> Result<Camera> {
+    /// simulator mounts it), with this calibration's errors (`off` for [`Calibration::Off`]).
+    pub fn camera(self, sim: &Simulator, off: &CalibrationError) -> Result<Camera> {
         let c = sim.calibration();
         let info = SimSensorMessages::camera_info(&c, 0);
         let m = &c.mount;
@@ -88,12 +112,12 @@ impl Calibration {
         }
         let i = camera.intrinsics();
         let intrinsics = Intrinsics {
-            fx: i.fx * (1.0 + OFF_FOCAL),
-            fy: i.fy * (1.0 + OFF_FOCAL),
+            fx: i.fx * (1.0 + off.focal),
+            fy: i.fy * (1.0 + off.focal),
             ..*i
         };
-        mount.pitch += OFF_PITCH_DEG.to_radians();
-        mount.translation.z += OFF_HEIGHT_M;
+        mount.pitch += off.pitch_deg.to_radians();
+        mount.translation.z += off.height_m;
         Ok(Camera::new(
             camera.width(),
             camera.height(),
@@ -184,6 +208,8 @@ pub struct StreetOptions {
     pub sensors: SensorTopics,
     /// The calibrations to run, each a row of the results.
     pub calibrations: Vec<Calibration>,
+    /// How far [`Calibration::Off`] is off.
+    pub off: CalibrationError,
     /// The localizer's tuning.
     pub filter: LocalizerConfig,
     /// Write a per-frame trace here (CSV).
@@ -483,7 +509,7 @@ impl Street {
         let local = scenario_map(&sc)?;
         let map = BeaconMap::new(local.beacons().to_vec(), Some(geo), &Default::default())?;
         let sim = Simulator::new(sc, opts.seed)?;
-        let camera = Calibration::Perfect.camera(&sim)?;
+        let camera = Calibration::Perfect.camera(&sim, &opts.off)?;
         Ok(Street {
             opts,
             sim,
@@ -538,7 +564,11 @@ impl Street {
             .map(|&calibration| {
                 Ok(Lane {
                     calibration,
-                    loc: Localizer::new(map.clone(), calibration.camera(&sim)?, opts.filter)?,
+                    loc: Localizer::new(
+                        map.clone(),
+                        calibration.camera(&sim, &opts.off)?,
+                        opts.filter,
+                    )?,
                     sensors: RecordedSensors::from_messages(
                         &messages.odometry,
                         &messages.imu,
@@ -642,6 +672,7 @@ mod tests {
             },
             sensors: SensorTopics::default(),
             calibrations: vec![Calibration::Perfect, Calibration::Off],
+            off: CalibrationError::default(),
             filter: LocalizerConfig::default(),
             trace: Some(trace.clone()),
         };
@@ -715,6 +746,7 @@ mod tests {
             },
             sensors: SensorTopics::default(),
             calibrations: Vec::new(),
+            off: CalibrationError::default(),
             filter: LocalizerConfig::default(),
             trace: None,
         })
