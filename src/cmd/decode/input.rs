@@ -72,7 +72,9 @@ impl<R: Read> FrameSource for RawFrames<R> {
         }
         let (index, t_ns) = (self.index, self.t_ns());
         self.index += 1;
-        if got == 0 {
+        // A stop asked for by a signal ends the frames as the end of the input does; the part
+        // of a frame read before it is no bad frame.
+        if got == 0 || (got < self.buf.len() && super::interrupt::requested()) {
             self.done = true;
             return None;
         }

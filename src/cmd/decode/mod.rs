@@ -2,6 +2,9 @@
 //!
 //! - [`input`]: frames read ahead on a second thread; raw frames from standard input; which
 //!   reader errors concern one frame only.
+//! - `device` (Linux): frames from a V4L2 camera (`--device /dev/videoN`).
+//! - [`interrupt`]: Ctrl-C and SIGTERM end a live run (`-`, `--device`) like the end of its
+//!   input, so the outputs are still written.
 //! - [`output`]: the events stream (`--events`), warnings, the summary table.
 //! - [`live_view`]: frames, overlays and events on the Foxglove SDK's WebSocket server
 //!   (`--live-view`).
@@ -11,7 +14,10 @@
 //! first one instead. Outputs are checked against the inputs and each other before anything
 //! is written ([`super::output::check_outputs`]); the report is written whole or not at all.
 
+#[cfg(target_os = "linux")]
+pub mod device;
 pub mod input;
+pub mod interrupt;
 pub mod live_view;
 pub mod output;
 mod paths;
@@ -40,18 +46,25 @@ pub use super::output::write_json_atomic;
 pub struct Args {
     /// MCAP captures or folders of PNG/PGM frames; `-` reads raw 8-bit grey frames from
     /// standard input (with `--size` and `--fps`).
-    #[arg(required = true)]
+    #[arg(required_unless_present = "device")]
     captures: Vec<PathBuf>,
+    /// Decode a V4L2 camera live (Linux), e.g. /dev/video0: 8-bit grey (GREY) preferred, else
+    /// 16-bit (Y16, Y12, Y10) scaled to 8 bit, else the luma of YUYV/UYVY; `--size` and `--fps`
+    /// ask for a size and rate (what the driver granted is printed). Ctrl-C ends the run and
+    /// writes the outputs.
+    #[arg(long, value_name = "DEVICE", conflicts_with = "captures")]
+    device: Option<PathBuf>,
     #[command(flatten)]
     pub decoder: DecoderArgs,
     /// Image topic (default per contracts: /camera/image_raw or the only image channel).
     #[arg(long)]
     topic: Option<String>,
-    /// Frame rate of a folder capture (otherwise timestamps come from file names) or of raw
-    /// frames from standard input.
+    /// Frame rate of a folder capture (otherwise timestamps come from file names), of raw
+    /// frames from standard input, or the rate to ask of a `--device`.
     #[arg(long)]
     fps: Option<f64>,
-    /// Size `WxH` of the raw frames read from standard input (`-`).
+    /// Size `WxH` of the raw frames read from standard input (`-`), or the size to ask of a
+    /// `--device` (default: its current one).
     #[arg(long, value_name = "WxH", value_parser = parse_size)]
     size: Option<(u32, u32)>,
     /// Decode the frames before the cut of a truncated file instead of failing.
@@ -108,7 +121,11 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
 }
 
 /// Runs the command.
-pub fn run(a: Args) -> Result<ExitCode> {
+pub fn run(mut a: Args) -> Result<ExitCode> {
+    if let Some(dev) = &a.device {
+        // The device is the one input from here on (outputs are checked against it too).
+        a.captures = vec![dev.clone()];
+    }
     let mut cfg = a.decoder.config()?;
     cfg.all_tracks = a.all_tracks;
     let ids = a.decoder.ids_for(&cfg)?;
@@ -128,6 +145,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if stdin && (a.size.is_none() || a.fps.is_none()) {
         bail!("decoding standard input (-) needs --size WxH and --fps F");
     }
+    if stdin || a.device.is_some() {
+        interrupt::install()?;
+    }
     let several = a.captures.len() > 1;
     let json_outs = paths::json_outputs(&a, several)?;
     paths::check_outputs(&a, &json_outs)?;
@@ -140,7 +160,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         Some(p) => Some(EventSink::open(p)?),
         None => None,
     };
-    let results: Vec<Result<Report>> = if let Some(sink) = events.as_mut() {
+    let results: Vec<Result<Decoded>> = if let Some(sink) = events.as_mut() {
         vec![decode_one(
             &a.captures[0],
             &a,
@@ -162,7 +182,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut failed = None;
     for ((path, r), out) in a.captures.iter().zip(results).zip(&json_outs) {
         match r {
-            Ok(rep) => {
+            Ok((rep, ended_by)) => {
                 let summary = if a.events.as_deref() == Some(Path::new("-")) {
                     print_summary(&rep, &mut std::io::stderr())
                 } else {
@@ -172,6 +192,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 if let Some(out) = out {
                     write_json_atomic(out, &rep)?;
                     eprintln!("report written to {}", out.display());
+                }
+                // A live input that failed after frames were decoded: the outputs are
+                // written above, then the run fails.
+                if let Some(e) = ended_by {
+                    eprintln!("error: {}: {e:#}", path.display());
+                    failed = Some(e);
                 }
             }
             Err(e) => {
@@ -186,6 +212,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
 }
 
+/// A decoded input's report, and for a live input the error that ended it early, if one did.
+type Decoded = (Report, Option<anyhow::Error>);
+
 fn decode_one(
     path: &Path,
     a: &Args,
@@ -193,7 +222,10 @@ fn decode_one(
     ids: &[Id],
     multi: &indicatif::MultiProgress,
     events: Option<&mut EventSink>,
-) -> Result<Report> {
+) -> Result<Decoded> {
+    if a.device.is_some() {
+        return decode_device(path, a, cfg, ids, multi, events);
+    }
     let name = path.file_name().map_or_else(
         || path.display().to_string(),
         |n| n.to_string_lossy().into_owned(),
@@ -204,8 +236,10 @@ fn decode_one(
         if !(fps.is_finite() && fps > 0.0) {
             bail!("--fps {fps} is not a positive frame rate");
         }
-        let mut frames = RawFrames::new(std::io::stdin(), path, w, h, fps);
-        return decode_frames(&mut frames, "standard input", a, cfg, ids, multi, events);
+        let stdin = interrupt::StoppableStdin::new().context("cannot read standard input")?;
+        let mut frames = RawFrames::new(stdin, path, w, h, fps);
+        let rep = decode_frames(&mut frames, "standard input", a, cfg, ids, multi, events)?;
+        return Ok((rep, None));
     }
     let opts = OpenOptions {
         topic: a.topic.clone(),
@@ -216,8 +250,66 @@ fn decode_one(
     let cap =
         open_capture(path, &opts).with_context(|| format!("cannot open {}", path.display()))?;
     let mut frames = cap.frames();
-    decode_frames(&mut frames, &name, a, cfg, ids, multi, events)
-        .with_context(|| format!("while decoding {}", path.display()))
+    let rep = decode_frames(&mut frames, &name, a, cfg, ids, multi, events)
+        .with_context(|| format!("while decoding {}", path.display()))?;
+    Ok((rep, None))
+}
+
+/// Decodes a V4L2 camera until Ctrl-C (or the device fails), then says what it delivered.
+#[cfg(target_os = "linux")]
+fn decode_device(
+    path: &Path,
+    a: &Args,
+    cfg: &DecoderConfig,
+    ids: &[Id],
+    multi: &indicatif::MultiProgress,
+    events: Option<&mut EventSink>,
+) -> Result<Decoded> {
+    let req = device::Request {
+        size: a.size,
+        fps: a.fps,
+    };
+    let mut frames = device::DeviceFrames::open(path, &req)?;
+    let name = path.display().to_string();
+    let decoded = decode_frames(&mut frames, &name, a, cfg, ids, multi, events);
+    let st = frames.stats();
+    let seconds = st
+        .first_t_ns
+        .map_or(0.0, |f| st.last_t_ns.saturating_sub(f) as f64 * 1e-9);
+    let measured = if seconds > 0.0 && st.received > 1 {
+        format!(" ({:.2} fps)", (st.received - 1) as f64 / seconds)
+    } else {
+        String::new()
+    };
+    eprintln!(
+        "{name}: {} buffers received in {seconds:.2} s{measured}, {} frames dropped by the \
+         driver, {} timed by the driver's timestamp (the rest by the receive time)",
+        st.received, st.dropped, st.stamped
+    );
+    let failure = frames.take_failure().map(|e| {
+        anyhow::Error::new(e).context(format!("the device {name} failed; the run ended there"))
+    });
+    // A device that failed before it gave a single frame fails the run with nothing written.
+    match (decoded?, failure) {
+        (rep, Some(e)) if rep.frames == 0 => Err(e),
+        (rep, failure) => Ok((rep, failure)),
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn decode_device(
+    path: &Path,
+    _: &Args,
+    _: &DecoderConfig,
+    _: &[Id],
+    _: &indicatif::MultiProgress,
+    _: Option<&mut EventSink>,
+) -> Result<Decoded> {
+    bail!(
+        "--device {} reads V4L2 cameras, which only Linux has; elsewhere pipe the camera \
+         through ffmpeg into `decode -` (see the README)",
+        path.display()
+    )
 }
 
 /// Decodes every frame of `frames`: skipped frames counted and warned about (or, with
@@ -292,6 +384,12 @@ fn decode_frames<S: FrameSource + Send>(
         Ok(true)
     });
     bar.finish_and_clear();
+    if interrupt::requested() {
+        eprintln!(
+            "{name}: stopped by a signal after {} frames; writing the outputs",
+            dec.frames() + dec.frames_skipped()
+        );
+    }
     // The overlays of the frames decoded so far are kept even when decoding stopped early.
     if let Some(w) = writer {
         w.finish()?;
