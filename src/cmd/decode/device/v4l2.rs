@@ -167,6 +167,8 @@ impl<F: AsFd> MmapStream<F> {
             // SAFETY: for an mmap buffer the driver has set `m.offset`.
             let offset = unsafe { b.m.offset };
             let len = b.length as usize;
+            // `off_t` is 32 bits on some targets, where an offset may not fit.
+            #[allow(clippy::unnecessary_fallible_conversions)]
             let off = libc::off_t::try_from(offset).map_err(|_| {
                 io::Error::other(format!("capture buffer offset {offset} does not fit off_t"))
             })?;
