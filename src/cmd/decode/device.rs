@@ -162,11 +162,54 @@ pub struct Request {
     pub fps: Option<f64>,
 }
 
+/// A stream of filled capture buffers: the V4L2 mmap stream, or a scripted one in tests.
+pub trait BufferStream {
+    /// Waits up to `timeout_ms` for a filled buffer; `false` after the timeout or a signal.
+    fn wait(&self, timeout_ms: i32) -> io::Result<bool>;
+    /// Takes the oldest filled buffer.
+    fn dequeue(&mut self) -> io::Result<v4l2::Dequeued>;
+    /// Hands a dequeued buffer back to be filled.
+    fn queue(&mut self, index: u32) -> io::Result<()>;
+    /// The memory of a dequeued buffer.
+    fn data(&self, index: u32) -> &[u8];
+}
+
+impl<F: std::os::fd::AsFd> BufferStream for v4l2::MmapStream<F> {
+    fn wait(&self, timeout_ms: i32) -> io::Result<bool> {
+        interrupt::wait_readable(self.device(), timeout_ms)
+    }
+
+    fn dequeue(&mut self) -> io::Result<v4l2::Dequeued> {
+        v4l2::MmapStream::dequeue(self)
+    }
+
+    fn queue(&mut self, index: u32) -> io::Result<()> {
+        v4l2::MmapStream::queue(self, index)
+    }
+
+    fn data(&self, index: u32) -> &[u8] {
+        v4l2::MmapStream::data(self, index)
+    }
+}
+
+/// The frame geometry a device granted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Geometry {
+    /// The pixel format.
+    pub pixels: Pixels,
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// Bytes from one row to the next (`>= width * bytes_per_pixel`).
+    pub bytes_per_line: u32,
+}
+
 /// Frames of a streaming V4L2 capture device, as a [`FrameSource`] that ends when a stop is
-/// asked for ([`interrupt`]) or the device fails ([`DeviceFrames::failure`]).
-pub struct DeviceFrames {
+/// asked for ([`interrupt`]) or the device fails ([`DeviceFrames::take_failure`]).
+pub struct DeviceFrames<S = v4l2::MmapStream<VideoCaptureDevice>> {
     path: PathBuf,
-    stream: v4l2::MmapStream<VideoCaptureDevice>,
+    stream: S,
     pixels: Pixels,
     width: u32,
     height: u32,
@@ -307,7 +350,26 @@ impl DeviceFrames {
             fourcc_text(pixels.fourcc()),
             stream.buffers()
         );
-        Ok(DeviceFrames {
+        let geometry = Geometry {
+            pixels,
+            width,
+            height,
+            bytes_per_line,
+        };
+        Ok(DeviceFrames::new(path, stream, geometry))
+    }
+}
+
+impl<S: BufferStream> DeviceFrames<S> {
+    /// Frames of `stream` (already streaming) in `geometry`; `path` names them in messages.
+    pub fn new(path: &Path, stream: S, geometry: Geometry) -> DeviceFrames<S> {
+        let Geometry {
+            pixels,
+            width,
+            height,
+            bytes_per_line,
+        } = geometry;
+        DeviceFrames {
             path: path.to_path_buf(),
             stream,
             pixels,
@@ -325,7 +387,7 @@ impl DeviceFrames {
             stall_warned: false,
             failure: None,
             done: false,
-        })
+        }
     }
 
     /// What the device delivered so far.
@@ -390,7 +452,7 @@ impl DeviceFrames {
     }
 }
 
-impl FrameSource for DeviceFrames {
+impl<S: BufferStream> FrameSource for DeviceFrames<S> {
     fn next_frame(&mut self) -> Option<Result<Frame<'_>, CaptureError>> {
         if let Some(i) = self.held.take() {
             if let Err(e) = self.stream.queue(i) {
@@ -402,7 +464,7 @@ impl FrameSource for DeviceFrames {
                 self.done = true;
                 return None;
             }
-            match interrupt::wait_readable(self.stream.device(), interrupt::POLL_MS) {
+            match self.stream.wait(interrupt::POLL_MS) {
                 Ok(true) => {}
                 Ok(false) => {
                     self.check_stall();
@@ -686,6 +748,203 @@ mod tests {
             assert_eq!(s.shift(), shift, "{bits} bits");
             assert_eq!(&out[..4], &[255, 64, 0, 1], "{bits} bits");
         }
+    }
+
+    /// A scripted buffer stream: each step is what one dequeue returns, on buffers of fixed
+    /// contents; it checks that no buffer is dequeued while the source still holds it.
+    struct Script {
+        buffers: Vec<Vec<u8>>,
+        steps: std::collections::VecDeque<io::Result<v4l2::Dequeued>>,
+        queued: Vec<bool>,
+        queue_log: Vec<u32>,
+    }
+
+    impl Script {
+        fn new(buffers: Vec<Vec<u8>>, steps: Vec<io::Result<v4l2::Dequeued>>) -> Script {
+            let n = buffers.len();
+            Script {
+                buffers,
+                steps: steps.into(),
+                queued: vec![true; n],
+                queue_log: Vec::new(),
+            }
+        }
+    }
+
+    impl BufferStream for Script {
+        fn wait(&self, _: i32) -> io::Result<bool> {
+            Ok(true)
+        }
+
+        fn dequeue(&mut self) -> io::Result<v4l2::Dequeued> {
+            let step = self
+                .steps
+                .pop_front()
+                .unwrap_or_else(|| Err(io::Error::from_raw_os_error(libc::ENODEV)));
+            if let Ok(d) = &step {
+                assert!(
+                    self.queued[d.index as usize],
+                    "buffer {} dequeued twice",
+                    d.index
+                );
+                self.queued[d.index as usize] = false;
+            }
+            step
+        }
+
+        fn queue(&mut self, index: u32) -> io::Result<()> {
+            assert!(!self.queued[index as usize], "buffer {index} queued twice");
+            self.queued[index as usize] = true;
+            self.queue_log.push(index);
+            Ok(())
+        }
+
+        fn data(&self, index: u32) -> &[u8] {
+            &self.buffers[index as usize]
+        }
+    }
+
+    fn buf(
+        index: u32,
+        sequence: u32,
+        timestamp_ns: Option<u64>,
+        bytes_used: usize,
+    ) -> v4l2::Dequeued {
+        v4l2::Dequeued {
+            index,
+            bytes_used,
+            sequence,
+            timestamp_ns,
+            error: false,
+        }
+    }
+
+    type Got = Result<(usize, u64, Vec<u8>), Option<(usize, u64)>>;
+
+    fn drain<S: BufferStream>(src: &mut DeviceFrames<S>) -> Vec<Got> {
+        let mut got = Vec::new();
+        while let Some(f) = src.next_frame() {
+            got.push(match f {
+                Ok(f) => Ok((f.index, f.t_ns, f.rows().flatten().copied().collect())),
+                Err(e) => Err(e.frame()),
+            });
+        }
+        got
+    }
+
+    #[test]
+    fn grey_buffers_give_frames_timed_by_the_driver_with_drops_and_bad_buffers_counted() {
+        // 2x2 GREY, rows padded to 3 bytes; two buffers.
+        let geometry = Geometry {
+            pixels: Pixels::Grey,
+            width: 2,
+            height: 2,
+            bytes_per_line: 3,
+        };
+        let buffers = vec![
+            vec![1, 2, 0xee, 3, 4, 0xee, 0, 0],
+            vec![5, 6, 0xee, 7, 8, 0xee],
+        ];
+        let mut corrupt = buf(0, 4, Some(4_000), 6);
+        corrupt.error = true;
+        let steps = vec![
+            Ok(buf(0, 0, Some(1_000), 6)),
+            Ok(buf(1, 1, Some(2_000), 6)),
+            // Sequence 2 and 3 dropped by the driver.
+            Ok(corrupt),
+            Ok(buf(1, 5, Some(5_000), 5)), // one byte short of 3 * 2
+            Err(io::Error::from_raw_os_error(libc::EAGAIN)), // nothing yet: wait again
+            Ok(buf(0, 6, None, 8)),        // no driver timestamp
+        ];
+        let before = v4l2::monotonic_now_ns();
+        let mut src = DeviceFrames::new(
+            Path::new("/dev/video0"),
+            Script::new(buffers, steps),
+            geometry,
+        );
+        let got = drain(&mut src);
+        assert_eq!(got.len(), 5, "{got:?}");
+        assert_eq!(got[0], Ok((0, 1_000, vec![1, 2, 3, 4])));
+        assert_eq!(got[1], Ok((1, 2_000, vec![5, 6, 7, 8])));
+        // Bad buffers are recoverable errors of their own frame index (skipped and counted).
+        assert_eq!(got[2], Err(Some((2, 4_000))));
+        assert_eq!(got[3], Err(Some((3, 5_000))));
+        let Ok((4, t, px)) = &got[4] else {
+            panic!("{:?}", got[4])
+        };
+        assert!(*t >= before, "an unstamped frame is timed when it arrived");
+        assert_eq!(px, &[1, 2, 3, 4]);
+        let st = src.stats();
+        assert_eq!((st.received, st.dropped, st.stamped), (5, 2, 2));
+        assert_eq!(st.first_t_ns, Some(1_000));
+        // The scripted stream ends with ENODEV: the device failed, which ends the frames.
+        let e = src.take_failure().expect("a failure");
+        assert!(e.to_string().contains("VIDIOC_DQBUF"), "{e}");
+        // Every buffer went back to the driver, the held ones before the next dequeue.
+        assert_eq!(src.stream.queue_log, vec![0, 1, 0, 1, 0]);
+    }
+
+    #[test]
+    fn sixteen_bit_and_yuv_buffers_are_converted_through_the_source() {
+        let mut y12 = le16(&[16, 4095], 2);
+        y12.extend(le16(&[2048, 0], 2));
+        let cases = [
+            (Pixels::Y12, 6, y12.clone(), vec![1, 255, 128, 0]),
+            (Pixels::Y10, 6, y12.clone(), vec![4, 255, 255, 0]),
+            (Pixels::Y16, 6, y12, vec![1, 255, 128, 0]),
+            (
+                Pixels::Yuyv,
+                4,
+                vec![10, 0x80, 11, 0x80, 12, 0x80, 13, 0x80],
+                vec![10, 11, 12, 13],
+            ),
+            (
+                Pixels::Uyvy,
+                5,
+                vec![0x80, 20, 0x80, 21, 0xee, 0x80, 22, 0x80, 23, 0xee],
+                vec![20, 21, 22, 23],
+            ),
+        ];
+        for (pixels, bpl, data, want) in cases {
+            let n = data.len();
+            let geometry = Geometry {
+                pixels,
+                width: 2,
+                height: 2,
+                bytes_per_line: bpl,
+            };
+            let steps = vec![Ok(buf(0, 0, Some(7), n))];
+            let mut src = DeviceFrames::new(
+                Path::new("/dev/v"),
+                Script::new(vec![data], steps),
+                geometry,
+            );
+            let got = drain(&mut src);
+            assert_eq!(got, vec![Ok((0, 7, want))], "{pixels:?}");
+        }
+    }
+
+    #[test]
+    fn a_device_that_only_fails_is_given_up_after_a_bounded_run_of_bad_buffers() {
+        let geometry = Geometry {
+            pixels: Pixels::Grey,
+            width: 1,
+            height: 1,
+            bytes_per_line: 1,
+        };
+        let steps = (0..MAX_BAD_IN_A_ROW + 50)
+            .map(|_| Err(io::Error::from_raw_os_error(libc::EIO)))
+            .collect();
+        let mut src = DeviceFrames::new(
+            Path::new("/dev/v"),
+            Script::new(vec![vec![0]], steps),
+            geometry,
+        );
+        let got = drain(&mut src);
+        assert_eq!(got.len(), MAX_BAD_IN_A_ROW as usize);
+        assert!(got.iter().all(|g| matches!(g, Err(Some(_)))));
+        let e = src.take_failure().expect("given up");
+        assert!(e.to_string().contains("bad buffers in a row"), "{e}");
     }
 
     #[test]
