@@ -233,6 +233,8 @@ pub struct DeviceFrames<S = v4l2::MmapStream<VideoCaptureDevice>> {
 pub struct DeviceStats {
     /// Buffers received (good and bad).
     pub received: u64,
+    /// Good frames handed on.
+    pub frames: u64,
     /// Frames the driver dropped (gaps in its sequence numbers).
     pub dropped: u64,
     /// Frames timed by the driver's timestamp (the rest by the receive time).
@@ -342,10 +344,15 @@ impl DeviceFrames {
             },
             None => "the driver's current rate".into(),
         };
+        let card = match v4l2::names(std::os::fd::AsFd::as_fd(&cap)) {
+            Ok((driver, card)) => format!(" ({card}, driver {driver})"),
+            Err(_) => String::new(),
+        };
         let stream = v4l2::MmapStream::start(cap, BUFFERS)
             .map_err(|e| busy_or(e, "cannot start streaming"))?;
         eprintln!(
-            "{}: {width}x{height} {} (row stride {bytes_per_line}) at {rate}, {} mmap buffers",
+            "{}{card}: {width}x{height} {} (row stride {bytes_per_line}) at {rate}, {} mmap \
+             buffers",
             path.display(),
             fourcc_text(pixels.fourcc()),
             stream.buffers()
@@ -518,6 +525,7 @@ impl<S: BufferStream> FrameSource for DeviceFrames<S> {
             return Some(Err(self.bad_frame(t_ns, detail)));
         }
         self.bad_in_a_row = 0;
+        self.stats.frames += 1;
         if d.timestamp_ns.is_some() {
             self.stats.stamped += 1;
         }
@@ -875,7 +883,10 @@ mod tests {
         assert!(*t >= before, "an unstamped frame is timed when it arrived");
         assert_eq!(px, &[1, 2, 3, 4]);
         let st = src.stats();
-        assert_eq!((st.received, st.dropped, st.stamped), (5, 2, 2));
+        assert_eq!(
+            (st.received, st.frames, st.dropped, st.stamped),
+            (5, 3, 2, 2)
+        );
         assert_eq!(st.first_t_ns, Some(1_000));
         // The scripted stream ends with ENODEV: the device failed, which ends the frames.
         let e = src.take_failure().expect("a failure");

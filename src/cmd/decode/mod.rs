@@ -276,15 +276,16 @@ fn decode_device(
     let seconds = st
         .first_t_ns
         .map_or(0.0, |f| st.last_t_ns.saturating_sub(f) as f64 * 1e-9);
-    let measured = if seconds > 0.0 && st.received > 1 {
-        format!(" ({:.2} fps)", (st.received - 1) as f64 / seconds)
+    let measured = if seconds > 0.0 && st.frames > 1 {
+        format!(" ({:.2} fps)", (st.frames - 1) as f64 / seconds)
     } else {
         String::new()
     };
     eprintln!(
-        "{name}: {} buffers received in {seconds:.2} s{measured}, {} frames dropped by the \
-         driver, {} timed by the driver's timestamp (the rest by the receive time)",
-        st.received, st.dropped, st.stamped
+        "{name}: {} good frames of {} buffers received in {seconds:.2} s{measured}, {} frames \
+         dropped by the driver, {} timed by the driver's timestamp (the rest by the receive \
+         time)",
+        st.frames, st.received, st.dropped, st.stamped
     );
     let failure = frames.take_failure().map(|e| {
         anyhow::Error::new(e).context(format!("the device {name} failed; the run ended there"))

@@ -93,6 +93,20 @@ impl Buffer {
     }
 }
 
+/// `struct v4l2_capability`.
+#[repr(C)]
+#[allow(dead_code)] // Fields the kernel writes but this module does not use.
+struct Capability {
+    driver: [u8; 16],
+    card: [u8; 32],
+    bus_info: [u8; 32],
+    version: u32,
+    capabilities: u32,
+    device_caps: u32,
+    reserved: [u32; 3],
+}
+
+const VIDIOC_QUERYCAP: Ioctl<*mut Capability> = uoctl::_IOR(b'V', 0);
 const VIDIOC_REQBUFS: Ioctl<*mut RequestBuffers> = _IOWR(b'V', 8);
 const VIDIOC_QUERYBUF: Ioctl<*mut Buffer> = _IOWR(b'V', 9);
 const VIDIOC_QBUF: Ioctl<*mut Buffer> = _IOWR(b'V', 15);
@@ -283,6 +297,21 @@ impl<F: AsFd> Drop for MmapStream<F> {
     }
 }
 
+/// The driver's and the card's names of a V4L2 device (`VIDIOC_QUERYCAP`), decoded leniently
+/// (a name cut inside a UTF-8 sequence is no error).
+pub fn names(device: BorrowedFd<'_>) -> io::Result<(String, String)> {
+    // SAFETY: all-zero bytes are a valid `Capability` (integers and integer arrays).
+    let mut cap: Capability = unsafe { std::mem::zeroed() };
+    let fd = device.as_raw_fd();
+    // SAFETY: VIDIOC_QUERYCAP writes a `struct v4l2_capability`, mirrored by `Capability`.
+    unsafe { VIDIOC_QUERYCAP.ioctl(&fd, &mut cap) }?;
+    let text = |b: &[u8]| {
+        let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
+        String::from_utf8_lossy(&b[..end]).into_owned()
+    };
+    Ok((text(&cap.driver), text(&cap.card)))
+}
+
 fn context(e: io::Error, what: &str) -> io::Error {
     io::Error::new(e.kind(), format!("{what}: {e}"))
 }
@@ -321,6 +350,8 @@ mod tests {
     #[cfg(target_pointer_width = "64")]
     fn structures_and_ioctl_numbers_match_the_kernel_abi() {
         assert_eq!(size_of::<RequestBuffers>(), 20);
+        assert_eq!(size_of::<Capability>(), 104);
+        assert_eq!(VIDIOC_QUERYCAP.request(), 0x8068_5600);
         assert_eq!(size_of::<Timecode>(), 16);
         assert_eq!(size_of::<Buffer>(), 88);
         assert_eq!(offset_of!(Buffer, timestamp), 24);
