@@ -83,19 +83,24 @@ impl Clock {
     }
 }
 
-#[derive(Debug, Clone, Copy)]
-struct Hyp {
-    clock: Clock,
-    slot: i64,
-    acc: f64,
-    score: f64,
-}
-
-/// The hypothesis bank of one track.
+/// The hypothesis bank of one track, kept as columns (one entry per hypothesis; hypothesis
+/// `i` has period `periods[i / phases]` and phase number `i % phases`) so that the per-sample
+/// update, which touches every hypothesis of every track in every frame, is a branch-free
+/// loop over as few bytes as it can be.
 #[derive(Debug, Clone)]
 pub struct ClockBank {
-    hyps: Vec<Hyp>,
+    periods: Vec<f64>,
+    /// The shortest period: a step shorter than it crosses at most one slot boundary.
+    shortest: f64,
+    phases: usize,
+    /// End of each hypothesis's open slot, relative to the origin.
+    end: Vec<f64>,
+    /// Sum of the soft estimates in the open slot.
+    acc: Vec<f64>,
+    /// Sum over closed slots of `|acc|`.
+    score: Vec<f64>,
     origin: Option<u64>,
+    last_dt: f64,
 }
 
 impl ClockBank {
@@ -104,38 +109,40 @@ impl ClockBank {
         let nominal = p.nominal_period_ns.max(1) as f64;
         let ps = p.period_steps.max(1);
         let qs = p.phase_steps.max(1);
-        let mut hyps = Vec::with_capacity(ps * qs);
-        for i in 0..ps {
-            let rel = if ps == 1 {
-                0.0
-            } else {
-                -p.max_error + 2.0 * p.max_error * i as f64 / (ps - 1) as f64
-            };
-            let period = nominal * (1.0 + rel);
-            for j in 0..qs {
-                let phase = -period * j as f64 / qs as f64;
-                hyps.push(Hyp {
-                    clock: Clock {
-                        period_ns: period,
-                        phase_ns: phase,
-                    },
-                    slot: 0,
-                    acc: 0.0,
-                    score: 0.0,
-                });
-            }
-        }
-        ClockBank { hyps, origin: None }
+        let periods = (0..ps)
+            .map(|i| {
+                let rel = if ps == 1 {
+                    0.0
+                } else {
+                    -p.max_error + 2.0 * p.max_error * i as f64 / (ps - 1) as f64
+                };
+                nominal * (1.0 + rel)
+            })
+            .collect();
+        let periods: Vec<f64> = periods;
+        let mut bank = ClockBank {
+            shortest: periods.iter().copied().fold(f64::INFINITY, f64::min),
+            periods,
+            phases: qs,
+            end: vec![0.0; ps * qs],
+            acc: vec![0.0; ps * qs],
+            score: vec![0.0; ps * qs],
+            origin: None,
+            last_dt: 0.0,
+        };
+        bank.reset();
+        bank
     }
 
     /// Forgets every sample (keeps the hypotheses, allocates nothing).
     pub fn reset(&mut self) {
-        for h in &mut self.hyps {
-            h.slot = 0;
-            h.acc = 0.0;
-            h.score = 0.0;
+        for i in 0..self.end.len() {
+            self.end[i] = self.clock(i).slot_end(0);
         }
+        self.acc.fill(0.0);
+        self.score.fill(0.0);
         self.origin = None;
+        self.last_dt = 0.0;
     }
 
     /// Time of the first sample (the origin of all slot indices).
@@ -147,46 +154,99 @@ impl ClockBank {
     pub fn push(&mut self, t_ns: u64, s: f64) {
         let origin = *self.origin.get_or_insert(t_ns);
         let dt = t_ns.saturating_sub(origin) as f64;
-        for h in &mut self.hyps {
-            let k = h.clock.slot_of(dt);
-            if k != h.slot {
-                h.score += h.acc.abs();
-                h.acc = 0.0;
-                h.slot = k;
+        let step = dt - self.last_dt;
+        self.last_dt = dt;
+        let qs = self.phases;
+        let shortest = self.shortest;
+        let rows = self
+            .end
+            .chunks_exact_mut(qs)
+            .zip(self.acc.chunks_exact_mut(qs))
+            .zip(self.score.chunks_exact_mut(qs))
+            .zip(&self.periods);
+        if (0.0..shortest).contains(&step) {
+            // The sample is in the open slot or the next one, for every hypothesis.
+            // Arithmetic with `c` in {0, 1} instead of branches, so the loop vectorises;
+            // the results are those of the branches (adding 0, or `0 * acc + s`).
+            for (((end, acc), score), &p) in rows {
+                for ((e, a), sc) in end.iter_mut().zip(acc.iter_mut()).zip(score.iter_mut()) {
+                    let c = f64::from(u8::from(dt >= *e));
+                    *sc += c * a.abs();
+                    *a = *a - c * *a + s;
+                    *e += c * p;
+                }
             }
-            h.acc += s;
+        } else {
+            // A gap (erased slots carry nothing) or a step back in time.
+            for (((end, acc), score), &p) in rows {
+                for (j, ((e, a), sc)) in end
+                    .iter_mut()
+                    .zip(acc.iter_mut())
+                    .zip(score.iter_mut())
+                    .enumerate()
+                {
+                    if dt < *e - p || dt >= *e {
+                        let clock = Clock {
+                            period_ns: p,
+                            phase_ns: -p * j as f64 / qs as f64,
+                        };
+                        *sc += a.abs();
+                        *a = 0.0;
+                        *e = clock.slot_end(clock.slot_of(dt));
+                    }
+                    *a += s;
+                }
+            }
         }
     }
 
-    /// Score of the hypothesis closest to `clock` (closed slots plus the open one).
-    pub fn score_of(&self, clock: &Clock) -> f64 {
-        self.hyps
-            .iter()
-            .min_by(|a, b| {
-                let da = (a.clock.period_ns - clock.period_ns).abs()
-                    + (a.clock.phase_ns - clock.phase_ns).abs();
-                let db = (b.clock.period_ns - clock.period_ns).abs()
-                    + (b.clock.phase_ns - clock.phase_ns).abs();
-                da.total_cmp(&db)
-            })
-            .map_or(0.0, |h| h.score + h.acc.abs())
+    /// Number of hypotheses.
+    pub fn len(&self) -> usize {
+        self.end.len()
     }
 
-    /// The best clock so far (ties go to the hypothesis nearest the nominal period).
-    pub fn best(&self) -> Clock {
-        let mut best = self.hyps[0];
+    /// Whether the bank has no hypothesis (never: [`ClockBank::new`] makes at least one).
+    pub fn is_empty(&self) -> bool {
+        self.end.is_empty()
+    }
+
+    /// The clock of hypothesis `i` (`i < len()`).
+    pub fn clock(&self, i: usize) -> Clock {
+        let period = self.periods[i / self.phases];
+        Clock {
+            period_ns: period,
+            phase_ns: -period * (i % self.phases) as f64 / self.phases as f64,
+        }
+    }
+
+    /// Score of hypothesis `i` (closed slots plus the open one).
+    pub fn score(&self, i: usize) -> f64 {
+        self.score[i] + self.acc[i].abs()
+    }
+
+    /// The hypothesis with the best score so far (ties go to the one nearest the nominal
+    /// period).
+    pub fn best_index(&self) -> usize {
+        let qs = self.phases;
+        let nominal = self.periods[self.periods.len() / 2];
+        let (mut best, mut best_off) = (0, (self.periods[0] - nominal).abs());
         let mut best_score = f64::NEG_INFINITY;
-        let nominal = self.hyps[self.hyps.len() / 2].clock.period_ns;
-        for h in &self.hyps {
-            let s = h.score + h.acc.abs();
-            let closer =
-                (h.clock.period_ns - nominal).abs() < (best.clock.period_ns - nominal).abs();
-            if s > best_score + 1e-9 || ((s - best_score).abs() <= 1e-9 && closer) {
-                best = *h;
-                best_score = s;
+        let rows = self.score.chunks_exact(qs).zip(self.acc.chunks_exact(qs));
+        for (r, ((score, acc), &p)) in rows.zip(&self.periods).enumerate() {
+            let off = (p - nominal).abs();
+            for (j, (sc, a)) in score.iter().zip(acc).enumerate() {
+                let s = sc + a.abs();
+                if s > best_score + 1e-9 || ((s - best_score).abs() <= 1e-9 && off < best_off) {
+                    (best, best_off, best_score) = (r * qs + j, off, s);
+                }
             }
         }
-        best.clock
+        best
+    }
+
+    /// The best clock so far ([`ClockBank::best_index`]).
+    pub fn best(&self) -> Clock {
+        self.clock(self.best_index())
     }
 }
 

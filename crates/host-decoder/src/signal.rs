@@ -181,6 +181,8 @@ enum BitDecoder {
         bank: ClockBank,
         samples: Vec<(u64, f64)>,
         cutter: Option<SlotCutter>,
+        /// The bank hypothesis whose clock the cutter uses.
+        cutter_hyp: usize,
         /// Completed slots under the current clock (the evidence is re-mapped from them).
         slots: Vec<BitSlot>,
         /// End of the last slot that gave a bit, relative to the origin (ns).
@@ -273,6 +275,7 @@ impl TrackSignal {
                     bank: ClockBank::new(&p.clock),
                     samples: Vec::with_capacity(BUF_RESERVE),
                     cutter: None,
+                    cutter_hyp: 0,
                     slots: Vec::with_capacity(BUF_RESERVE / 4),
                     emitted_until: f64::NEG_INFINITY,
                 },
@@ -346,12 +349,14 @@ impl TrackSignal {
                 bank,
                 samples,
                 cutter,
+                cutter_hyp,
                 slots,
                 emitted_until,
             } => {
                 bank.reset();
                 samples.clear();
                 *cutter = None;
+                *cutter_hyp = 0;
                 slots.clear();
                 *emitted_until = f64::NEG_INFINITY;
             }
@@ -575,6 +580,7 @@ impl TrackSignal {
             bank,
             samples,
             cutter,
+            cutter_hyp,
             slots,
             emitted_until,
         } = &mut self.decoder
@@ -591,8 +597,8 @@ impl TrackSignal {
         let mut best = None;
         let switch = match cutter {
             Some(c) if c.open().is_some_and(|(k, _, _)| c.clock().slot_of(dt) != k) => {
-                let b = bank.best();
-                let better = bank.score_of(&b) > bank.score_of(c.clock()) + margin;
+                let b = bank.best_index();
+                let better = bank.score(b) > bank.score(*cutter_hyp) + margin;
                 best = Some(b);
                 better
             }
@@ -602,8 +608,9 @@ impl TrackSignal {
         let first_new;
         if switch {
             // Re-cut the history under the new clock; the evidence is re-mapped from it below.
-            let best = best.unwrap_or_else(|| bank.best());
-            let mut c = SlotCutter::new(best, origin);
+            let best = best.unwrap_or_else(|| bank.best_index());
+            *cutter_hyp = best;
+            let mut c = SlotCutter::new(bank.clock(best), origin);
             slots.clear();
             for &(st, s) in samples.iter() {
                 c.push(st, s, |sl| slots.push(sl));

@@ -233,31 +233,40 @@ impl Quadrature {
     fn ln_likelihood(&self, e: f64, n: f64) -> f64 {
         let c = n - e;
         let mut terms = [0.0; QUAD_NODES];
-        let mut top = f64::NEG_INFINITY;
         for (i, t) in terms.iter_mut().enumerate() {
             *t = self.ln_w[i] + e * self.ln_p[i] + c * self.ln_q[i];
-            top = top.max(*t);
         }
-        // Terms more than e^-40 below the largest change nothing.
-        let floor = top - 40.0;
-        let sum: f64 = terms
-            .iter()
-            .filter(|&&t| t > floor)
-            .map(|t| (t - top).exp())
-            .sum();
-        top + sum.ln()
+        ln_sum_exp(&terms)
     }
 }
 
+/// A term more than `e^-LN_NEGLIGIBLE` below the largest of a sum changes it by less than
+/// `4e-18` relative: such terms are skipped (no `exp` computed for them).
+const LN_NEGLIGIBLE: f64 = 40.0;
+
+/// `ln(e^a + e^b)`.
 fn ln_add(a: f64, b: f64) -> f64 {
-    if a == f64::NEG_INFINITY {
-        return b;
-    }
-    if b == f64::NEG_INFINITY {
-        return a;
-    }
     let (hi, lo) = if a > b { (a, b) } else { (b, a) };
+    if lo < hi - LN_NEGLIGIBLE {
+        // Also the case of `lo` (or both) at minus infinity.
+        return hi;
+    }
     hi + (lo - hi).exp().ln_1p()
+}
+
+/// `ln Σ e^t` over `terms` (minus infinity for none).
+fn ln_sum_exp(terms: &[f64]) -> f64 {
+    let top = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if top == f64::NEG_INFINITY || top.is_nan() {
+        return top;
+    }
+    let floor = top - LN_NEGLIGIBLE;
+    let sum: f64 = terms
+        .iter()
+        .filter(|&&t| t > floor)
+        .map(|t| (t - top).exp())
+        .sum();
+    top + sum.ln()
 }
 
 fn rotl(word: u16, len: u8, k: u8) -> u16 {
@@ -601,13 +610,25 @@ impl IdModel {
             }
             Some(soft) => {
                 let ch = Channel::get();
+                // Every (word, node) term first, then one log-sum-exp: most terms are far
+                // below the largest and need no `exp` at all.
+                let mut terms = [f64::NEG_INFINITY; 16 * soft::NODES];
+                let mut k = 0;
                 for &w in self.words_of(c) {
                     emin = emin.min(self.hard_errors(ev, w));
-                    for node in &soft.ll {
-                        let ll = self.word_sum(w, |bit, phase| node[bit][phase]);
-                        mass = ln_add(mass, ch.ln_prior + ll);
+                    // The word's log-likelihood at every node at once, bit by bit.
+                    let mut ll = [0.0; soft::NODES];
+                    for i in 0..self.len {
+                        let bit = usize::from((w >> i) & 1);
+                        let row = &soft.ll[bit][usize::from(self.len - 1 - i)];
+                        ll.iter_mut().zip(row).for_each(|(a, r)| *a += r);
                     }
+                    for (t, l) in terms[k..k + soft::NODES].iter_mut().zip(&ll) {
+                        *t = ch.ln_prior + l;
+                    }
+                    k += soft::NODES;
                 }
+                mass = ln_sum_exp(&terms[..k]);
             }
         }
         (self.ln_word_prior + mass, emin)
@@ -700,8 +721,10 @@ impl IdModel {
         let mut total = f64::NEG_INFINITY;
         let (mut dominant, mut dominant_ll) = (0, f64::NEG_INFINITY);
         let (mut unconf, mut noise) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
-        for (n, node) in soft.ll.iter().enumerate() {
-            let ll: f64 = (0..len).map(|j| ln_add(node[0][j], node[1][j])).sum();
+        for n in 0..soft::NODES {
+            let ll: f64 = (0..len)
+                .map(|j| ln_add(soft.ll[0][j][n], soft.ll[1][j][n]))
+                .sum();
             total = ln_add(total, ch.ln_prior + ll);
             if ll > dominant_ll {
                 (dominant, dominant_ll) = (n, ll);
@@ -713,9 +736,8 @@ impl IdModel {
             unconf = ln_add(unconf, ch.ln_prior + ln_add(even, odd));
             noise = ln_add(noise, ch.ln_prior + soft.noise[n]);
         }
-        let node = &soft.ll[dominant];
         self.fill_tables(&mut s, |bit, j| {
-            let (l0, l1) = (node[0][j], node[1][j]);
+            let (l0, l1) = (soft.ll[0][j][dominant], soft.ll[1][j][dominant]);
             l0.max(l1) - if bit == 1 { l1 } else { l0 }
         });
         self.rank(&mut s);

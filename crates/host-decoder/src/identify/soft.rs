@@ -86,8 +86,9 @@ impl Channel {
 /// Soft-value log-likelihoods of one track, per channel node.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct SoftEvidence {
-    /// `ll[n][b][j]`: sum over the slots at phase `j` of `ln f(x | b)` at node `n`.
-    pub(crate) ll: [[[f64; PHASES]; 2]; NODES],
+    /// `ll[b][j][n]`: sum over the slots at phase `j` of `ln f(x | b)` at node `n` (nodes
+    /// innermost: a word's log-likelihood at every node is a sum of contiguous rows).
+    pub(crate) ll: [[[f64; NODES]; PHASES]; 2],
     /// The same per phase `index mod 2` (the unconfigured pattern).
     pub(crate) alt: [[[f64; 2]; 2]; NODES],
     /// Sum over all slots of `ln((f(x | 0) + f(x | 1)) / 2)`: random bits.
@@ -97,7 +98,7 @@ pub(crate) struct SoftEvidence {
 impl SoftEvidence {
     pub(crate) fn new() -> SoftEvidence {
         SoftEvidence {
-            ll: [[[0.0; PHASES]; 2]; NODES],
+            ll: [[[0.0; NODES]; PHASES]; 2],
             alt: [[[0.0; 2]; 2]; NODES],
             noise: [0.0; NODES],
         }
@@ -108,8 +109,8 @@ impl SoftEvidence {
         if m == 1.0 {
             return;
         }
+        self.ll.iter_mut().flatten().flatten().for_each(|a| *a *= m);
         for n in 0..NODES {
-            self.ll[n].iter_mut().flatten().for_each(|a| *a *= m);
             self.alt[n].iter_mut().flatten().for_each(|a| *a *= m);
             self.noise[n] *= m;
         }
@@ -121,8 +122,8 @@ impl SoftEvidence {
         for n in 0..NODES {
             let l0 = ch.ln_density(n, x, false);
             let l1 = ch.ln_density(n, x, true);
-            self.ll[n][0][phase] += l0;
-            self.ll[n][1][phase] += l1;
+            self.ll[0][phase][n] += l0;
+            self.ll[1][phase][n] += l1;
             self.alt[n][0][alt] += l0;
             self.alt[n][1][alt] += l1;
             self.noise[n] += super::ln_add(l0, l1) - std::f64::consts::LN_2;
