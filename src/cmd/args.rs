@@ -150,6 +150,10 @@ pub struct FilterArgs {
     /// Seconds without a used beacon before the estimate is no longer a fix.
     #[arg(long, default_value_t = LocalizerConfig::default().max_coast_s)]
     max_coast_s: f64,
+    /// Use the stated pixel and motion noise as they are, instead of learning their scale
+    /// from the innovations.
+    #[arg(long)]
+    fixed_noise: bool,
 }
 
 impl FilterArgs {
@@ -162,6 +166,7 @@ impl FilterArgs {
             gate_chi2: self.gate,
             min_resection_beacons: self.min_resection_beacons,
             max_coast_s: self.max_coast_s,
+            adapt_noise: !self.fixed_noise,
             ..LocalizerConfig::default()
         }
     }

@@ -39,6 +39,19 @@ const ODO_SCALE_DRIFT: f64 = 1e-4;
 const GATE_1DOF: f64 = 10.83;
 /// Chi-square 99.9 % quantile for three degrees of freedom (filter vs. resection).
 const CONSISTENT_3DOF: f64 = 16.27;
+/// Used bearings per step of the noise-scale adaptation: the mean of 100 normalised
+/// innovations (chi-square, 2 degrees of freedom) scatters by 10 %, and 100 bearings are a
+/// third of a second with 3 beacons at 100 Hz.
+const NOISE_WINDOW: u32 = 100;
+/// Each step moves the scale by the square root of what the window's innovations say (the
+/// covariance follows a new scale only over several frames: a full step would overshoot),
+/// and by at most a factor 4 either way.
+const NOISE_STEP: (f64, f64) = (0.5, 4.0);
+/// Range of the noise scale: a factor 50 either way of the stated noise variance.
+const NOISE_SCALE_RANGE: (f64, f64) = (0.02, 50.0);
+/// The adaptation starts this long after a resection, once the start's wide covariance has
+/// given way to the filter's own.
+const NOISE_SCALE_SETTLE_NS: u64 = 1_000_000_000;
 
 /// One identified beacon in one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -176,6 +189,11 @@ pub struct LocalizerConfig {
     pub initial_yaw_rate_sigma: f64,
     /// Prior standard deviation of the wheel-speed sensor's relative scale error.
     pub odometry_scale_sigma: f64,
+    /// Learn one scale of the bearing noise and the motion noise from the innovations, so
+    /// that the covariance matches the errors (mean normalised innovation of 2 per bearing)
+    /// whatever the true centroid accuracy and driving: stated noise levels are guesses, the
+    /// innovations are data. Off: the noise is used as stated.
+    pub adapt_noise: bool,
 }
 
 impl Default for LocalizerConfig {
@@ -197,6 +215,7 @@ impl Default for LocalizerConfig {
             initial_speed_sigma: 20.0,
             initial_yaw_rate_sigma: 0.5,
             odometry_scale_sigma: 0.02,
+            adapt_noise: true,
         }
     }
 }
@@ -287,6 +306,12 @@ pub struct Localizer {
     bearings: Vec<Bearing>,
     inliers: Vec<bool>,
     used_ids: Vec<Id>,
+    /// The learnt scale of the bearing and motion noise ([`LocalizerConfig::adapt_noise`]).
+    noise_scale: f64,
+    /// The noise scale adapts from this time on.
+    adapt_from_ns: u64,
+    /// Sum and count of the normalised innovations of the current adaptation window.
+    nis_window: (f64, u32),
 }
 
 impl Localizer {
@@ -313,6 +338,9 @@ impl Localizer {
             bearings: Vec::new(),
             inliers: Vec::new(),
             used_ids: Vec::new(),
+            noise_scale: 1.0,
+            adapt_from_ns: u64::MAX,
+            nis_window: (0.0, 0),
         })
     }
 
@@ -476,7 +504,7 @@ impl Localizer {
                 .sigma_px
                 .filter(|s| s.is_finite() && *s > 0.0)
                 .unwrap_or(self.config.pixel_sigma);
-            let pixel_cov = Matrix2::identity() * (sigma * sigma);
+            let pixel_cov = Matrix2::identity() * (self.noise_scale * sigma * sigma);
             let Some((beacon, b)) = self.map.get(&o.id) else {
                 self.outcomes[k] = Outcome::UnknownId;
                 continue;
@@ -505,6 +533,12 @@ impl Localizer {
                 nis: f64::INFINITY,
             });
         }
+    }
+
+    /// The learnt scale of the stated bearing and motion noise (1 until the innovations say
+    /// otherwise; see [`LocalizerConfig::adapt_noise`]).
+    pub fn noise_scale(&self) -> f64 {
+        self.noise_scale
     }
 
     /// The camera.
@@ -569,14 +603,15 @@ impl Localizer {
         let th = s[HEADING];
         let along = Vector2::new(th.cos(), th.sin());
         let across = Vector2::new(-along.y, along.x);
+        let k = self.noise_scale;
         let (qa, qy) = (
-            c.accel_sigma * c.accel_sigma,
-            c.yaw_accel_sigma * c.yaw_accel_sigma,
+            k * c.accel_sigma * c.accel_sigma,
+            k * c.yaw_accel_sigma * c.yaw_accel_sigma,
         );
         let (dt2, dt3) = (dt * dt, dt * dt * dt);
         let mut q = Cov::zeros();
         let pos = along * along.transpose() * (qa * dt3 / 3.0)
-            + across * across.transpose() * (c.lateral_sigma * c.lateral_sigma * dt);
+            + across * across.transpose() * (k * c.lateral_sigma * c.lateral_sigma * dt);
         q.fixed_view_mut::<2, 2>(X, X).copy_from(&pos);
         let pv = along * (qa * dt2 / 2.0);
         q.fixed_view_mut::<2, 1>(X, SPEED).copy_from(&pv);
@@ -682,9 +717,30 @@ impl Localizer {
             self.outcomes[c.observation] = Outcome::Used;
             self.used_ids.push(self.map.beacons()[c.beacon].id);
             used += 1;
+            if self.config.adapt_noise && self.t_ns.is_some_and(|t| t >= self.adapt_from_ns) {
+                self.adapt_noise(nis);
+            }
         }
         self.candidates = candidates;
         (used, rejected)
+    }
+
+    /// Covariance matching: a consistent filter's bearings have a mean normalised innovation
+    /// of 2 (their degrees of freedom). If the stated noise is `s` times the true one, the
+    /// innovations come out about `1 / s` times that, so the window's mean says by how much
+    /// to rescale the bearing and motion noise together.
+    fn adapt_noise(&mut self, nis: f64) {
+        let (sum, n) = &mut self.nis_window;
+        *sum += nis;
+        *n += 1;
+        if *n < NOISE_WINDOW {
+            return;
+        }
+        let (power, most) = NOISE_STEP;
+        let ratio = (*sum / f64::from(*n) / 2.0).clamp(1.0 / most, most);
+        let (lo, hi) = NOISE_SCALE_RANGE;
+        self.noise_scale = (self.noise_scale * ratio.powf(power)).clamp(lo, hi);
+        self.nis_window = (0.0, 0);
     }
 
     /// Starts (or restarts) the estimate from a resection of this frame's candidates.
@@ -797,6 +853,8 @@ impl Localizer {
         self.cov[(ROLL, ROLL)] = att;
         self.cov[(ODO_SCALE, ODO_SCALE)] = scale_var;
         self.t_ns = Some(t_ns);
+        self.adapt_from_ns = t_ns.saturating_add(NOISE_SCALE_SETTLE_NS);
+        self.nis_window = (0.0, 0);
         self.last_used_ns = t_ns;
         self.rejected_streak = 0;
         self.used_ids.clear();

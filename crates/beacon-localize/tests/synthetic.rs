@@ -337,6 +337,19 @@ fn converges_and_tracks_a_curved_drive() {
     );
 }
 
+/// Mean position NEES of a run over the settled frames (from frame 200 on).
+fn mean_nees(frames: &[Frame], r: &Run) -> f64 {
+    let mut nees = Vec::new();
+    for (i, e) in r.estimates.iter().filter(|(i, _)| *i >= 200) {
+        let f = &frames[*i];
+        let d = nalgebra::Vector2::new(e.x - f.truth.0, e.y - f.truth.1);
+        let c = &e.covariance;
+        let p = nalgebra::Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]);
+        nees.push((d.transpose() * p.try_inverse().unwrap() * d)[(0, 0)]);
+    }
+    nees.iter().sum::<f64>() / nees.len() as f64
+}
+
 #[test]
 fn the_covariance_describes_the_error() {
     let frames = drive(
@@ -346,26 +359,35 @@ fn the_covariance_describes_the_error() {
         },
         2,
     );
-    let r = run(
-        &frames,
-        LocalizerConfig {
-            pixel_sigma: 0.3,
+    let with = |pixel_sigma: f64, adapt_noise: bool| {
+        let config = LocalizerConfig {
+            pixel_sigma,
+            adapt_noise,
             ..Default::default()
-        },
-        false,
+        };
+        mean_nees(&frames, &run(&frames, config, false))
+    };
+    let right = with(0.3, true);
+    // Stated noise five times the true one: as stated, the covariance is far too wide; the
+    // scale learnt from the innovations brings it back.
+    let wide_fixed = with(1.5, false);
+    let wide_learnt = with(1.5, true);
+    // And a third of the true one: as stated, far too narrow.
+    let narrow_fixed = with(0.1, false);
+    let narrow_learnt = with(0.1, true);
+    eprintln!(
+        "mean position NEES (2 for a consistent filter): stated noise right {right:.2}; \
+         5x: fixed {wide_fixed:.2}, learnt {wide_learnt:.2}; 1/3: fixed {narrow_fixed:.2}, \
+         learnt {narrow_learnt:.2}"
     );
-    let mut nees = Vec::new();
-    for (i, e) in r.estimates.iter().filter(|(i, _)| *i >= 200) {
-        let f = &frames[*i];
-        let d = nalgebra::Vector2::new(e.x - f.truth.0, e.y - f.truth.1);
-        let c = &e.covariance;
-        let p = nalgebra::Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]);
-        nees.push((d.transpose() * p.try_inverse().unwrap() * d)[(0, 0)]);
+    for nees in [right, wide_learnt, narrow_learnt] {
+        assert!((0.7..4.0).contains(&nees), "mean NEES {nees}");
     }
-    let mean = nees.iter().sum::<f64>() / nees.len() as f64;
-    eprintln!("mean position NEES {mean:.2} (2 for a consistent filter)");
-    // Consistent to within a factor of a few (time-correlated errors make it noisy).
-    assert!(mean > 0.2 && mean < 10.0, "mean NEES {mean}");
+    assert!(wide_fixed < 0.5 * wide_learnt, "{wide_fixed} {wide_learnt}");
+    assert!(
+        narrow_fixed > 2.0 * narrow_learnt,
+        "{narrow_fixed} {narrow_learnt}"
+    );
 }
 
 #[test]
