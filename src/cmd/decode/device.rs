@@ -958,6 +958,87 @@ mod tests {
         assert!(e.to_string().contains("bad buffers in a row"), "{e}");
     }
 
+    /// Device frames go through the same decode as every other source: a rendered beacon seen
+    /// through a YUYV camera with padded rows gives the report of the same frames read as raw
+    /// grey from standard input.
+    #[test]
+    fn a_rendered_beacon_through_a_yuyv_device_decodes_like_raw_grey_frames() {
+        use super::super::input::RawFrames;
+        use beacon_sim::{Lighting, Scenario};
+        use clap::Parser;
+
+        #[derive(Debug, Parser)]
+        struct Cli {
+            #[command(flatten)]
+            a: super::super::Args,
+        }
+        let mut sc = Scenario::standstill(50.0, 2.0, Lighting::Night);
+        sc.camera.width = 320;
+        sc.camera.height = 240;
+        let sim = beacon_sim::Simulator::new(sc, 1).unwrap();
+        let (w, h) = (sim.width(), sim.height());
+        let n = (w * h) as usize;
+        let mut grey = vec![0u8; n * sim.frame_count()];
+        for (i, f) in grey.chunks_exact_mut(n).enumerate() {
+            let _ = sim.render(i, f);
+        }
+        // Each frame in a buffer of its own, as YUYV rows padded by 8 bytes, 10 ms apart.
+        let bpl = 2 * w + 8;
+        let buffers: Vec<Vec<u8>> = grey
+            .chunks_exact(n)
+            .map(|f| {
+                f.chunks_exact(w as usize)
+                    .flat_map(|row| {
+                        let px = row.iter().flat_map(|&y| [y, 0x80]);
+                        px.chain(std::iter::repeat_n(0xee, 8))
+                    })
+                    .collect()
+            })
+            .collect();
+        let steps = (0..buffers.len() as u32)
+            .map(|i| {
+                Ok(buf(
+                    i,
+                    i,
+                    Some(u64::from(i) * 10_000_000),
+                    bpl as usize * h as usize,
+                ))
+            })
+            .collect();
+
+        let cli = Cli::try_parse_from(["decode", "-", "--quiet"]).unwrap();
+        let a = &cli.a;
+        let cfg = a.decoder.config().unwrap();
+        let ids = a.decoder.ids_for(&cfg).unwrap();
+        let multi =
+            indicatif::MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden());
+        let mut raw = RawFrames::new(&grey[..], Path::new("-"), w, h, 100.0);
+        let want =
+            super::super::decode_frames(&mut raw, "cam", a, &cfg, &ids, &multi, None).unwrap();
+        let geometry = Geometry {
+            pixels: Pixels::Yuyv,
+            width: w,
+            height: h,
+            bytes_per_line: bpl,
+        };
+        let mut dev = DeviceFrames::new(
+            Path::new("/dev/video0"),
+            Script::new(buffers, steps),
+            geometry,
+        );
+        let got =
+            super::super::decode_frames(&mut dev, "cam", a, &cfg, &ids, &multi, None).unwrap();
+        assert_eq!(got.frames, sim.frame_count() as u64);
+        assert!(
+            want.tracks.iter().any(|t| !t.recognitions.is_empty()),
+            "the rendered beacon is not recognised: {want:?}"
+        );
+        assert_eq!(
+            serde_json::to_value(&got).unwrap(),
+            serde_json::to_value(&want).unwrap()
+        );
+    }
+
     #[test]
     fn frame_rates_become_reduced_intervals() {
         let i = frame_interval(100.0).unwrap();
