@@ -426,91 +426,93 @@ fn latency_bench_prints_percentiles_per_mode() {
     );
 }
 
-/// Ctrl-C ends a live decode as the end of its input does: a producer that keeps standard input
-/// open (a camera pipeline that never ends) is stopped with SIGINT, and the report, the events
-/// and the overlays of the frames decoded until then are all written.
+/// Ctrl-C (SIGINT) or SIGTERM ends a live decode as the end of its input does: a producer that
+/// keeps standard input open (a camera pipeline that never ends) is stopped by the signal, and
+/// the report, the events and the overlays of the frames decoded until then are all written.
 #[test]
 #[cfg(unix)]
-fn sigint_ends_a_live_decode_and_writes_its_outputs() {
+fn a_signal_ends_a_live_decode_and_writes_its_outputs() {
     let raw = render_raw(3.0);
-    let dir = tempfile::tempdir().unwrap();
-    let events = dir.path().join("events.jsonl");
-    let json = dir.path().join("report.json");
-    let ann = dir.path().join("overlay.mcap");
-    let mut decode = Command::new(env!("CARGO_BIN_EXE_irbeacon"))
-        .args([
-            "decode", "-", "--size", "320x240", "--fps", "100", "--events",
-        ])
-        .arg(&events)
-        .arg("--json")
-        .arg(&json)
-        .arg("--annotate")
-        .arg(&ann)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut input = decode.stdin.take().unwrap();
-    input.write_all(&raw).unwrap();
-    input.flush().unwrap();
-    let during = wait_for_recognition(&events, &mut decode);
-    // Standard input stays open: only the signal can end this run.
-    let kill = Command::new("kill")
-        .args(["-INT", &decode.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
-    let start = Instant::now();
-    let status = loop {
-        if let Some(s) = decode.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "the decode did not end on SIGINT"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    drop(input);
-    let mut err = String::new();
-    decode
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut err)
-        .unwrap();
-    assert!(status.success(), "{status:?}: {err}");
-    assert!(err.contains("stopped by a signal"), "{err}");
-    assert!(!err.contains("panicked"), "{err}");
+    for signal in ["-INT", "-TERM"] {
+        let dir = tempfile::tempdir().unwrap();
+        let events = dir.path().join("events.jsonl");
+        let json = dir.path().join("report.json");
+        let ann = dir.path().join("overlay.mcap");
+        let mut decode = Command::new(env!("CARGO_BIN_EXE_irbeacon"))
+            .args([
+                "decode", "-", "--size", "320x240", "--fps", "100", "--events",
+            ])
+            .arg(&events)
+            .arg("--json")
+            .arg(&json)
+            .arg("--annotate")
+            .arg(&ann)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut input = decode.stdin.take().unwrap();
+        input.write_all(&raw).unwrap();
+        input.flush().unwrap();
+        let during = wait_for_recognition(&events, &mut decode);
+        // Standard input stays open: only the signal can end this run.
+        let kill = Command::new("kill")
+            .args([signal, &decode.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(kill.success());
+        let start = Instant::now();
+        let status = loop {
+            if let Some(s) = decode.try_wait().unwrap() {
+                break s;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(20),
+                "the decode did not end on SIGINT"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        drop(input);
+        let mut err = String::new();
+        decode
+            .stderr
+            .take()
+            .unwrap()
+            .read_to_string(&mut err)
+            .unwrap();
+        assert!(status.success(), "{signal}: {status:?}: {err}");
+        assert!(err.contains("stopped by a signal"), "{err}");
+        assert!(!err.contains("panicked"), "{err}");
 
-    let rep: Report = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
-    let sent = raw.len() as u64 / (320 * 240);
-    assert!(
-        rep.frames > 0 && rep.frames <= sent,
-        "{} of {sent}",
-        rep.frames
-    );
-    assert_eq!(
-        rep.frames_skipped, 0,
-        "a frame cut by the stop is no bad frame"
-    );
-    let mut reported: Vec<u64> = rep
-        .tracks
-        .iter()
-        .flat_map(|t| t.recognitions.iter().map(|r| r.t_ns))
-        .collect();
-    let streamed: Vec<u64> = events_so_far(&events)
-        .iter()
-        .filter(|e| e["type"] == "recognition")
-        .map(|e| e["t_ns"].as_u64().unwrap())
-        .collect();
-    reported.sort_unstable();
-    assert!(streamed.len() >= during.iter().filter(|e| e["type"] == "recognition").count());
-    assert_eq!(reported, streamed, "the report holds what was streamed");
-    // The overlay file was finished (an MCAP ends with its magic bytes).
-    let mcap = std::fs::read(&ann).unwrap();
-    assert!(mcap.ends_with(b"\x89MCAP0\r\n"), "{} bytes", mcap.len());
+        let rep: Report = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+        let sent = raw.len() as u64 / (320 * 240);
+        assert!(
+            rep.frames > 0 && rep.frames <= sent,
+            "{} of {sent}",
+            rep.frames
+        );
+        assert_eq!(
+            rep.frames_skipped, 0,
+            "a frame cut by the stop is no bad frame"
+        );
+        let mut reported: Vec<u64> = rep
+            .tracks
+            .iter()
+            .flat_map(|t| t.recognitions.iter().map(|r| r.t_ns))
+            .collect();
+        let streamed: Vec<u64> = events_so_far(&events)
+            .iter()
+            .filter(|e| e["type"] == "recognition")
+            .map(|e| e["t_ns"].as_u64().unwrap())
+            .collect();
+        reported.sort_unstable();
+        assert!(streamed.len() >= during.iter().filter(|e| e["type"] == "recognition").count());
+        assert_eq!(reported, streamed, "the report holds what was streamed");
+        // The overlay file was finished (an MCAP ends with its magic bytes).
+        let mcap = std::fs::read(&ann).unwrap();
+        assert!(mcap.ends_with(b"\x89MCAP0\r\n"), "{} bytes", mcap.len());
+    }
 }
 
 /// `--device` errors that need no camera (none exists where the tests run): each is one clear
