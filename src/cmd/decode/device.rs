@@ -300,9 +300,13 @@ impl DeviceFrames {
         let (width, height) = (got.width(), got.height());
         // Frame views check this per frame too; a size no frame can have is refused here.
         let pixels_of = u64::from(width) * u64::from(height);
-        if pixels_of == 0 || pixels_of > beacon_capture::limits::MAX_PIXELS {
+        let side = beacon_capture::limits::MAX_SIDE;
+        if pixels_of == 0
+            || pixels_of > beacon_capture::limits::MAX_PIXELS
+            || width.max(height) > side
+        {
             bail!(
-                "the driver granted {width}x{height}, outside 1 to {} pixels",
+                "the driver granted {width}x{height}, outside 1 to {} pixels and {side} a side",
                 beacon_capture::limits::MAX_PIXELS
             );
         }
