@@ -138,7 +138,7 @@ pub fn run(mut a: Args) -> Result<ExitCode> {
     if a.live_view.is_some() && a.captures.len() > 1 {
         bail!("--live-view takes one capture");
     }
-    let stdin = a.captures.iter().any(|c| c.as_os_str() == "-");
+    let stdin = a.device.is_none() && a.captures.iter().any(|c| c.as_os_str() == "-");
     if stdin && a.captures.len() > 1 {
         bail!("standard input (-) is decoded alone");
     }
