@@ -105,6 +105,18 @@ pub fn fourcc_text(code: [u8; 4]) -> String {
     s.trim_end().to_string()
 }
 
+/// The first `2 * width` bytes of each of `height` rows `bytes_per_line` apart: the two-byte
+/// pixels of a frame without its row padding.
+fn two_byte_rows(
+    src: &[u8],
+    width: u32,
+    height: u32,
+    bytes_per_line: u32,
+) -> impl Iterator<Item = &[u8]> {
+    let (w, bpl) = (width as usize, bytes_per_line as usize);
+    (0..height as usize).map(move |y| &src[y * bpl..y * bpl + 2 * w])
+}
+
 /// Copies the luma of packed YUV 4:2:2 rows (`YUYV`: `luma` = 0, `UYVY`: 1) of a `width` x
 /// `height` frame whose rows are `bytes_per_line` apart into `out` (packed, `width * height`
 /// bytes). `src` holds the rows (checked by the caller).
@@ -121,10 +133,8 @@ pub fn luma_of_yuv422(
     luma: usize,
     out: &mut Vec<u8>,
 ) {
-    let (w, bpl) = (width as usize, bytes_per_line as usize);
     out.clear();
-    for y in 0..height as usize {
-        let row = &src[y * bpl..y * bpl + 2 * w];
+    for row in two_byte_rows(src, width, height, bytes_per_line) {
         out.extend(row.iter().skip(luma).step_by(2));
     }
 }
@@ -141,11 +151,9 @@ pub fn grey16_to_8(
     bits: u32,
     out: &mut Vec<u8>,
 ) {
-    let (w, bpl) = (width as usize, bytes_per_line as usize);
     let shift = bits.clamp(8, 16) - 8;
     out.clear();
-    for y in 0..height as usize {
-        let row = &src[y * bpl..y * bpl + 2 * w];
+    for row in two_byte_rows(src, width, height, bytes_per_line) {
         out.extend(
             row.chunks_exact(2)
                 .map(|p| (u16::from_le_bytes([p[0], p[1]]) >> shift).min(255) as u8),
