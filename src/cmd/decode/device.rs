@@ -5,8 +5,10 @@
 //! YUV 4:2:2), `--size` and `--fps` are asked for and what the driver granted is said on
 //! standard error. Frames stream through memory-mapped buffers ([`v4l2`]); a frame's time is
 //! the driver's capture timestamp (monotonic clock) when it stamps one, else the time the
-//! buffer was received (same clock), and gaps in the driver's sequence numbers count the
-//! frames it dropped. Grey frames are decoded in place in the mapped buffer; the other formats
+//! buffer was received (same clock), moved to the wall clock (ns since the Unix epoch, like a
+//! ROS `header.stamp`) by the offset between the two clocks when streaming started: a wall
+//! clock stepped later (NTP) does not make frame times jump. Gaps in the driver's sequence
+//! numbers count the frames it dropped. Grey frames are decoded in place in the mapped buffer; the other formats
 //! are converted by the free functions here into one reused buffer.
 //!
 //! A buffer the driver flags as corrupt is a bad frame (skipped, counted, warned about, as in
@@ -231,6 +233,8 @@ pub struct DeviceFrames<S = v4l2::MmapStream<VideoCaptureDevice>> {
     stats: DeviceStats,
     bad_in_a_row: u32,
     last_frame_ns: u64,
+    /// Wall clock minus monotonic clock at the start, ns (added to every frame time).
+    wall_offset_ns: u64,
     stall_warned: bool,
     failure: Option<io::Error>,
     done: bool,
@@ -403,6 +407,7 @@ impl<S: BufferStream> DeviceFrames<S> {
             stats: DeviceStats::default(),
             bad_in_a_row: 0,
             last_frame_ns: v4l2::monotonic_now_ns(),
+            wall_offset_ns: wall_clock_offset_ns(),
             stall_warned: false,
             failure: None,
             done: false,
@@ -503,7 +508,7 @@ impl<S: BufferStream> FrameSource for DeviceFrames<S> {
                     ) => {}
                 // EIO: a buffer lost to a transient error (signal loss); the stream goes on.
                 Err(e) if e.raw_os_error() == Some(libc::EIO) => {
-                    let now = v4l2::monotonic_now_ns();
+                    let now = v4l2::monotonic_now_ns().saturating_add(self.wall_offset_ns);
                     self.stats.received += 1;
                     return Some(Err(self.bad_frame(now, format!("VIDIOC_DQBUF: {e}"))));
                 }
@@ -515,7 +520,11 @@ impl<S: BufferStream> FrameSource for DeviceFrames<S> {
         self.stall_warned = false;
         self.stats.received += 1;
         self.count_sequence(d.sequence);
-        let t_ns = d.timestamp_ns.unwrap_or(received);
+        let t_ns = d
+            .timestamp_ns
+            .unwrap_or(received)
+            .saturating_add(self.wall_offset_ns);
+        let received_wall = received.saturating_add(self.wall_offset_ns);
         let need = self.bytes_per_line as usize * self.height as usize;
         let problem = if d.error {
             Some("the driver flagged the buffer as corrupt".to_string())
@@ -571,8 +580,16 @@ impl<S: BufferStream> FrameSource for DeviceFrames<S> {
             }
         };
         self.held = Some(d.index);
-        Some(Frame::checked(index, t_ns, received, w, h, step, data))
+        Some(Frame::checked(index, t_ns, received_wall, w, h, step, data))
     }
+}
+
+/// Wall clock (ns since the Unix epoch) minus the monotonic clock, now.
+fn wall_clock_offset_ns() -> u64 {
+    let wall = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX));
+    wall.saturating_sub(v4l2::monotonic_now_ns())
 }
 
 /// Opens `path` as a V4L2 device, with an error that says what `path` is when it is none.
@@ -882,6 +899,15 @@ mod tests {
             Script::new(buffers, steps),
             geometry,
         );
+        // Frame times are moved to the wall clock (ns since the epoch) ...
+        let wall = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as u64;
+        let moved = v4l2::monotonic_now_ns() + src.wall_offset_ns;
+        assert!(moved.abs_diff(wall) < 1_000_000_000, "{moved} vs {wall}");
+        // ... by a constant offset; without it the script's times are the frame times.
+        src.wall_offset_ns = 0;
         let got = drain(&mut src);
         assert_eq!(got.len(), 5, "{got:?}");
         assert_eq!(got[0], Ok((0, 1_000, vec![1, 2, 3, 4])));
@@ -942,6 +968,7 @@ mod tests {
                 Script::new(vec![data], steps),
                 geometry,
             );
+            src.wall_offset_ns = 0;
             let got = drain(&mut src);
             assert_eq!(got, vec![Ok((0, 7, want))], "{pixels:?}");
         }
@@ -1038,6 +1065,8 @@ mod tests {
             Script::new(buffers, steps),
             geometry,
         );
+        // The raw frames are timed from 0: so are these, without the wall-clock offset.
+        dev.wall_offset_ns = 0;
         let got =
             super::super::decode_frames(&mut dev, "cam", a, &cfg, &ids, &multi, None).unwrap();
         assert_eq!(got.frames, sim.frame_count() as u64);
