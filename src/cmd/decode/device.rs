@@ -1072,7 +1072,8 @@ mod tests {
         assert_eq!(got.frames, sim.frame_count() as u64);
         assert!(
             want.tracks.iter().any(|t| !t.recognitions.is_empty()),
-            "the rendered beacon is not recognised: {want:?}"
+            "the rendered beacon is not recognised in {} tracks",
+            want.tracks.len()
         );
         assert_eq!(
             serde_json::to_value(&got).unwrap(),
