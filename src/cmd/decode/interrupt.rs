@@ -3,46 +3,40 @@
 //! it is set, and the outputs are written as after any other run. A second Ctrl-C exits at
 //! once (status 130), for a run that does not come to an end.
 
-#![cfg_attr(unix, allow(unsafe_code))] // sigaction, poll, _exit: each use says why it is sound.
+#![cfg_attr(unix, allow(unsafe_code))] // poll: its use says why it is sound.
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 
-static STOP: AtomicBool = AtomicBool::new(false);
+/// Set once a stop is asked for (by signal-hook's handlers, which only store to it).
+fn stop_flag() -> &'static Arc<AtomicBool> {
+    static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    STOP.get_or_init(|| Arc::new(AtomicBool::new(false)))
+}
 
 /// How long a live source waits for input before it looks at the flag again, ms.
 pub const POLL_MS: i32 = 100;
 
 /// Whether a stop was asked for (a signal arrived).
 pub fn requested() -> bool {
-    STOP.load(Ordering::Relaxed)
+    stop_flag().load(Ordering::Relaxed)
 }
 
-/// Installs the handlers of SIGINT and SIGTERM.
+/// Installs the handlers of SIGINT and SIGTERM: each sets the stop flag; a SIGINT that finds
+/// it set already exits at once with status 130.
 #[cfg(unix)]
 pub fn install() -> anyhow::Result<()> {
-    extern "C" fn on_signal(sig: libc::c_int) {
-        if STOP.swap(true, Ordering::SeqCst) && sig == libc::SIGINT {
-            // SAFETY: `_exit` is async-signal-safe (no destructors, no locks).
-            unsafe { libc::_exit(130) };
-        }
-    }
-    for sig in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: all-zero bytes are a valid `sigaction` (no flags, empty mask), then filled
-        // in; the handler only touches an atomic and calls `_exit`, both async-signal-safe.
-        // SA_RESTART keeps other threads' system calls from failing with EINTR.
-        let r = unsafe {
-            let mut sa: libc::sigaction = std::mem::zeroed();
-            sa.sa_sigaction = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
-            sa.sa_flags = libc::SA_RESTART;
-            libc::sigemptyset(&mut sa.sa_mask);
-            libc::sigaction(sig, &sa, std::ptr::null_mut())
-        };
-        if r != 0 {
-            anyhow::bail!(
-                "cannot install the handler of signal {sig}: {}",
-                std::io::Error::last_os_error()
-            );
-        }
+    use anyhow::Context;
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    use signal_hook::flag;
+    let stop = stop_flag();
+    // The conditional exit first: it looks at the flag before the second registration of the
+    // same signal sets it.
+    flag::register_conditional_shutdown(SIGINT, 130, Arc::clone(stop))
+        .context("cannot install the handler of SIGINT")?;
+    for (sig, name) in [(SIGINT, "SIGINT"), (SIGTERM, "SIGTERM")] {
+        flag::register(sig, Arc::clone(stop))
+            .with_context(|| format!("cannot install the handler of {name}"))?;
     }
     Ok(())
 }
