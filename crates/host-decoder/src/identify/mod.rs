@@ -808,6 +808,8 @@ impl IdModel {
         }
         let s = self.scan(ev);
         let mut best: Option<Candidate> = None;
+        // The best unlisted class is often one of the top ones: its candidate is kept.
+        let mut unlisted = None;
         for &(e, c) in &s.top {
             if c == u16::MAX || !e.is_finite() {
                 continue;
@@ -815,11 +817,18 @@ impl IdModel {
             let Some(cand) = self.candidate(&s, ev, c) else {
                 continue;
             };
+            if s.unlisted.is_some_and(|(_, u)| u == c) {
+                unlisted = Some(cand);
+            }
             if best.is_none_or(|b| cand.confidence > b.confidence) {
                 best = Some(cand);
             }
         }
-        let best_unlisted = s.unlisted.and_then(|(_, c)| self.candidate(&s, ev, c));
+        let best_unlisted = unlisted.or_else(|| {
+            s.unlisted
+                .filter(|&(_, u)| !s.top.iter().any(|&(_, c)| c == u))
+                .and_then(|(_, c)| self.candidate(&s, ev, c))
+        });
         let p = &self.params;
         let named = best.filter(|b| {
             (self.listed.is_empty() || b.listed.is_some())
