@@ -9,14 +9,14 @@
 //! - [`runner`]: simulated frames streamed into decoders, experiments in parallel.
 //! - [`experiments`]: the paper's Table I and II, range curves, ablation; [`paper`]: the
 //!   reference deployment and the paper's figures.
-//! - [`localization`]: decoder-to-localizer adapter, scenario map and camera, wheel odometry,
+//! - [`localization`]: decoder-to-localizer adapter, scenario map and camera,
 //!   observation statistics; [`street`]: the street evaluation; [`poses`]: poses from a
 //!   capture and their CSV and MCAP output; [`sensors`]: odometry, IMU, GNSS and camera
 //!   calibration as ROS 2 messages, written by the simulator and read from a recording.
 //! - [`demo`]: the main job; [`bench`]: per-stage speed and the OpenCV peer.
 //! - [`tables`] and [`plot`]: the text tables and SVG plots.
 //!
-//! Randomness (pixel and odometry noise) comes from the simulator's generator
+//! Randomness (pixel noise; the sensor noise is the simulator's own) comes from the simulator's generator
 //! (`beacon_sim::rng`), so every run is reproducible from its seed.
 #![deny(missing_docs)]
 

@@ -1,5 +1,5 @@
 //! From decoder to localizer: the observations of a frame ([`observations_of`]), a simulated
-//! scenario as a beacon map and a camera, a simulated wheel-speed sensor, and what became of
+//! scenario as a beacon map and a camera, and what became of
 //! the observations against the ground truth.
 
 use std::fmt::Write as _;
@@ -8,7 +8,6 @@ use beacon_core::Id;
 use beacon_localize::{
     BeaconMap, Camera, Distortion, Intrinsics, MapBeacon, MapOptions, Mount, Observation, Outcome,
 };
-use beacon_sim::rng::SplitMix;
 use beacon_sim::Scenario;
 use host_decoder::pipeline::Decoder;
 use nalgebra::Vector3;
@@ -169,64 +168,6 @@ pub fn map_toml(map: &BeaconMap) -> String {
     s
 }
 
-/// One reading of the simulated wheel-speed sensor.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SpeedReading {
-    /// Time of the reading (the frame's).
-    pub t_ns: u64,
-    /// Measured ground speed, m/s.
-    pub speed: f64,
-    /// Standard deviation of the reading's own noise, m/s.
-    pub sigma: f64,
-}
-
-/// A simulated wheel-speed sensor: the reference point's true ground speed between two
-/// frames (in a curve the outer lane is faster than the centreline, so it comes from the
-/// true path), with a scale error (tyre radius) and white noise.
-#[derive(Debug, Clone)]
-pub struct WheelOdometry {
-    /// Relative scale error of the readings (0.005: 0.5 % too fast).
-    pub scale_error: f64,
-    /// Standard deviation of the white noise, m/s.
-    pub noise: f64,
-    rng: SplitMix,
-    last: Option<(u64, f64, f64)>,
-}
-
-/// Purpose tag of the wheel-speed noise in the project's generator.
-const ODOMETRY_TAG: u64 = 0x6f64_6f6d;
-
-impl WheelOdometry {
-    /// Scale error of the default sensor (0.5 %).
-    pub const SCALE_ERROR: f64 = 0.005;
-    /// White noise of the default sensor, m/s.
-    pub const NOISE: f64 = 0.05;
-
-    /// The default sensor, its noise drawn from `seed`.
-    pub fn new(seed: u64) -> WheelOdometry {
-        WheelOdometry {
-            scale_error: Self::SCALE_ERROR,
-            noise: Self::NOISE,
-            rng: SplitMix::new(seed, ODOMETRY_TAG),
-            last: None,
-        }
-    }
-
-    /// The reading at this frame of truth (none at the first frame, or when no time passed).
-    /// The stated sigma is the reading's own noise: the filter learns the scale error.
-    pub fn measure(&mut self, truth: &TruthFrame) -> Option<SpeedReading> {
-        let v = &truth.vehicle;
-        let (t0, x0, y0) = self.last.replace((truth.t_ns, v.x, v.y))?;
-        let dt = truth.t_ns.checked_sub(t0).filter(|&d| d > 0)? as f64 * 1e-9;
-        let ground = (v.x - x0).hypot(v.y - y0) / dt;
-        Some(SpeedReading {
-            t_ns: truth.t_ns,
-            speed: ground * (1.0 + self.scale_error) + self.noise * self.rng.normal(),
-            sigma: self.noise,
-        })
-    }
-}
-
 /// What became of the observations of a run.
 #[derive(Debug, Default, Clone, Serialize, PartialEq)]
 pub struct ObservationStats {
@@ -287,6 +228,7 @@ impl ObservationStats {
 mod tests {
     use super::*;
     use crate::truth::{TruthBeacon, TruthVehicle};
+    use beacon_sim::rng::SplitMix;
     use beacon_sim::Lighting;
 
     fn at(t_ns: u64, x: f64, y: f64) -> TruthFrame {
@@ -295,47 +237,6 @@ mod tests {
             vehicle: TruthVehicle { x, y, yaw: 0.0 },
             beacons: vec![TruthBeacon::at("000100110010", [100.0, 100.0], 50.0)],
         }
-    }
-
-    #[test]
-    fn wheel_odometry_reads_the_true_ground_speed_with_its_errors() {
-        let mut perfect = WheelOdometry::new(1);
-        perfect.noise = 0.0;
-        assert_eq!(perfect.measure(&at(0, 0.0, 0.0)), None);
-        // 3-4-5 m in 0.5 s: 10 m/s, read 0.5 % fast.
-        let r = perfect.measure(&at(500_000_000, 3.0, 4.0)).unwrap();
-        assert!((r.speed - 10.05).abs() < 1e-12 && r.sigma == 0.0, "{r:?}");
-        assert_eq!(
-            perfect.measure(&at(500_000_000, 3.0, 4.0)),
-            None,
-            "no time passed"
-        );
-
-        let mut noisy = WheelOdometry::new(7);
-        let mut x = 0.0;
-        let readings: Vec<f64> = (0..4000u64)
-            .filter_map(|i| {
-                x += 0.1;
-                noisy.measure(&at(i * 10_000_000, x, 0.0))
-            })
-            .map(|r| r.speed - 10.0 * 1.005)
-            .collect();
-        let n = readings.len() as f64;
-        let mean = readings.iter().sum::<f64>() / n;
-        let sd = (readings.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n).sqrt();
-        assert!(
-            mean.abs() < 0.005 && (sd - 0.05).abs() < 0.005,
-            "{mean} {sd}"
-        );
-        // The same seed gives the same readings.
-        let mut again = WheelOdometry::new(7);
-        again.measure(&at(0, 0.0, 0.0));
-        let mut first = WheelOdometry::new(7);
-        first.measure(&at(0, 0.0, 0.0));
-        assert_eq!(
-            again.measure(&at(10_000_000, 0.1, 0.0)),
-            first.measure(&at(10_000_000, 0.1, 0.0))
-        );
     }
 
     #[test]
