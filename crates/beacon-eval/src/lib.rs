@@ -16,8 +16,8 @@
 //! - [`demo`]: the main job; [`bench`]: per-stage speed and the OpenCV peer.
 //! - [`tables`] and [`plot`]: the text tables and SVG plots.
 //!
-//! Randomness (pixel noise; the sensor noise is the simulator's own) comes from the simulator's generator
-//! (`beacon_sim::rng`), so every run is reproducible from its seed.
+//! Randomness (pixel noise; the sensor noise is the simulator's own) comes from the
+//! simulator's generator (`beacon_sim::rng`), so every run is reproducible from its seed.
 #![deny(missing_docs)]
 
 pub mod accuracy;

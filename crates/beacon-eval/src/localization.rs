@@ -1,6 +1,6 @@
 //! From decoder to localizer: the observations of a frame ([`observations_of`]), a simulated
-//! scenario as a beacon map and a camera, and what became of
-//! the observations against the ground truth.
+//! scenario as a beacon map and a camera, and what became of the observations against the
+//! ground truth.
 
 use std::fmt::Write as _;
 
