@@ -558,3 +558,142 @@ impl RecordedSensors {
         self.measurements.is_empty()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn timed<M>(t_ns: u64, msg: M) -> Timed<M> {
+        Timed {
+            t_ns,
+            log_time_ns: t_ns + 1_000_000,
+            msg,
+        }
+    }
+
+    fn odometry(t_ns: u64, speed_var: f64, yaw_var: f64) -> Timed<Odometry> {
+        let mut m = Odometry::default();
+        m.header.stamp_ns = t_ns;
+        m.twist.twist.linear.x = 10.0;
+        m.twist.twist.angular.z = 0.01;
+        m.twist.covariance[0] = speed_var;
+        m.twist.covariance[35] = yaw_var;
+        timed(t_ns, m)
+    }
+
+    fn imu(t_ns: u64, var: f64) -> Timed<Imu> {
+        let mut m = Imu::default();
+        m.angular_velocity.z = 0.02;
+        m.angular_velocity_covariance = diagonal3([var; 3]);
+        timed(t_ns, m)
+    }
+
+    #[test]
+    fn covariances_say_what_is_absent_unknown_or_known() {
+        // Speed absent (-1) in one message, unknown (0) in another; yaw rate known.
+        let odo = [
+            odometry(20, -1.0, 1e-4),
+            odometry(40, 0.0, 1e-4),
+            odometry(60, 0.0025, 1e-4),
+        ];
+        let s = RecordedSensors::from_messages(&odo, &[imu(10, 4e-6)], &[], None);
+        assert_eq!(s.stats.absent, 1);
+        assert_eq!(s.stats.yaw_rate_source, Some("odometry"));
+        assert!(
+            s.stats.notes.iter().any(|n| n.contains("0.1 m/s")),
+            "{:?}",
+            s.stats.notes
+        );
+        assert!(s.stats.notes.iter().any(|n| n.contains("IMU not used")));
+        // Two speeds (the unknown one with the assumed sigma) and three yaw rates, by stamp.
+        let speeds: Vec<(u64, f64)> = s
+            .measurements
+            .iter()
+            .filter_map(|(t, m)| match m {
+                Measurement::Speed { sigma, .. } => Some((*t, *sigma)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(speeds, [(40, UNKNOWN_SPEED_SIGMA), (60, 0.05)]);
+        assert_eq!(s.measurements.len(), 5);
+        assert!(s.measurements.windows(2).all(|w| w[0].0 <= w[1].0));
+
+        // Without an odometry yaw rate, the gyro gives it; an IMU with no angular velocity
+        // (-1) says nothing.
+        let odo = [odometry(20, 0.0025, -1.0)];
+        let s = RecordedSensors::from_messages(&odo, &[imu(10, 4e-6), imu(15, -1.0)], &[], None);
+        assert_eq!(s.stats.yaw_rate_source, Some("imu"));
+        assert_eq!(s.stats.absent, 1);
+        assert_eq!(
+            s.measurements,
+            [
+                (
+                    10,
+                    Measurement::YawRate {
+                        w: 0.02,
+                        sigma: 0.002
+                    }
+                ),
+                (
+                    20,
+                    Measurement::Speed {
+                        v: 10.0,
+                        sigma: 0.05
+                    }
+                )
+            ]
+        );
+    }
+
+    #[test]
+    fn fixes_need_a_map_tied_to_wgs84_a_fix_and_a_covariance() {
+        let frame = EnuFrame::new(Geodetic {
+            lat_deg: 50.0,
+            lon_deg: 6.0,
+            height_m: 200.0,
+        });
+        let g = frame.to_geodetic(&nalgebra::Vector3::new(30.0, -4.0, 0.0));
+        let fix = |status: i8, cov_type: u8| {
+            timed(
+                5,
+                NavSatFix {
+                    status: NavSatStatus {
+                        status,
+                        service: NavSatStatus::SERVICE_GPS,
+                    },
+                    latitude: g.lat_deg,
+                    longitude: g.lon_deg,
+                    altitude: g.height_m,
+                    position_covariance: diagonal3([1.0, 2.0, 4.0]),
+                    position_covariance_type: cov_type,
+                    ..NavSatFix::default()
+                },
+            )
+        };
+        let fixes = [
+            fix(
+                NavSatStatus::STATUS_FIX,
+                NavSatFix::COVARIANCE_TYPE_DIAGONAL_KNOWN,
+            ),
+            fix(
+                NavSatStatus::STATUS_NO_FIX,
+                NavSatFix::COVARIANCE_TYPE_DIAGONAL_KNOWN,
+            ),
+            fix(NavSatStatus::STATUS_FIX, NavSatFix::COVARIANCE_TYPE_UNKNOWN),
+        ];
+        let s = RecordedSensors::from_messages(&[], &[], &fixes, Some(&frame));
+        assert_eq!(s.stats.fixes_skipped, 2);
+        let [(5, Measurement::Position { xy, cov })] = s.measurements[..] else {
+            panic!("{:?}", s.measurements);
+        };
+        assert!(
+            (xy[0] - 30.0).abs() < 1e-6 && (xy[1] + 4.0).abs() < 1e-6,
+            "{xy:?}"
+        );
+        assert_eq!(cov, [[1.0, 0.0], [0.0, 2.0]]);
+        let s = RecordedSensors::from_messages(&[], &[], &fixes, None);
+        assert!(s.is_empty());
+        assert_eq!(s.stats.fixes_skipped, 3);
+        assert!(s.stats.notes[0].contains("no geodetic origin"));
+    }
+}
