@@ -73,7 +73,7 @@ pub struct Args {
         short,
         long,
         value_name = "FILE",
-        required_unless_present_any = ["print_scenario", "list_stress", "calibration"]
+        required_unless_present_any = ["print_scenario", "list_stress", "calibration", "mount_file"]
     )]
     output: Option<PathBuf>,
     /// Print the scenario as TOML and exit (a starting point for `--scenario`).
@@ -100,6 +100,9 @@ pub struct Args {
     /// Write the camera calibration (ROS/OpenCV camera YAML: intrinsics and distortion) here.
     #[arg(long, value_name = "FILE")]
     calibration: Option<PathBuf>,
+    /// Write the camera's mounting on the vehicle (TOML for `irbeacon localize --mount`) here.
+    #[arg(long, value_name = "FILE")]
+    mount_file: Option<PathBuf>,
     /// Leave out the vehicle's other sensors: without it the capture also holds wheel
     /// odometry (`/odom`, nav_msgs/msg/Odometry), IMU (`/imu/data`, sensor_msgs/msg/Imu), GNSS
     /// fixes (`/fix`, sensor_msgs/msg/NavSatFix) and the camera calibration with every image
@@ -261,8 +264,19 @@ pub fn run(a: Args) -> Result<ExitCode> {
         std::fs::write(path, sim.calibration().to_ros_yaml("irbeacon"))
             .with_context(|| format!("cannot write the calibration {}", path.display()))?;
     }
+    if let Some(path) = &a.mount_file {
+        let m = &sim.calibration().mount;
+        let text = format!(
+            "# Camera mounting on the vehicle (x forward, y left, z up; pitch positive down, yaw \
+             positive left).\ntranslation = [{:?}, {:?}, {:?}]\nroll_deg = {:?}\npitch_deg = {:?}\n\
+             yaw_deg = {:?}\n",
+            m.forward_m, m.left_m, m.height_m, m.roll_deg, m.pitch_deg, m.yaw_deg
+        );
+        std::fs::write(path, text)
+            .with_context(|| format!("cannot write the mount file {}", path.display()))?;
+    }
     let Some(output) = a.output.as_ref() else {
-        if a.calibration.is_some() {
+        if a.calibration.is_some() || a.mount_file.is_some() {
             return Ok(ExitCode::SUCCESS);
         }
         bail!("give the output capture with -o FILE");

@@ -161,6 +161,8 @@ fn simulated_street(dir: &Path, seconds: f64) -> Scenario {
         "7",
         "--calibration",
         &p("camera.yaml"),
+        "--mount-file",
+        &p("mount.toml"),
         "-o",
         &p("street.mcap"),
     ]);
@@ -178,15 +180,13 @@ fn simulated_street(dir: &Path, seconds: f64) -> Scenario {
         );
     }
     std::fs::write(dir.join("map.toml"), map).unwrap();
+    let mount = beacon_localize::Mount::load(&dir.join("mount.toml")).unwrap();
     let m = &sc.camera.mount;
-    std::fs::write(
-        dir.join("mount.toml"),
-        format!(
-            "translation = [{:?}, {:?}, {:?}]\nroll_deg = {:?}\npitch_deg = {:?}\nyaw_deg = {:?}\n",
-            m.forward_m, m.left_m, m.height_m, m.roll_deg, m.pitch_deg, m.yaw_deg
-        ),
-    )
-    .unwrap();
+    assert_eq!(
+        mount.translation,
+        nalgebra::Vector3::new(m.forward_m, m.left_m, m.height_m)
+    );
+    assert!((mount.pitch - m.pitch_deg.to_radians()).abs() < 1e-15);
     sc
 }
 
