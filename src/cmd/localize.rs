@@ -395,6 +395,10 @@ pub struct EvalArgs {
     /// Only the first this many seconds of the street.
     #[arg(long)]
     seconds: Option<f64>,
+    /// The hard street: occluding vehicles, rolling shutter, lens distortion, defect pixels,
+    /// clock errors, unlisted and unconfigured beacons (`simulate street-hard`).
+    #[arg(long)]
+    hard: bool,
     /// Bypass the decoder: observe every in-view beacon at its true pixel plus Gaussian noise
     /// of `--truth-noise` pixels, correctly identified (an upper bound on what the decoder
     /// can give).
@@ -512,6 +516,7 @@ pub fn run_eval(a: EvalArgs) -> Result<ExitCode> {
         lighting,
         seed: a.seed,
         seconds: a.seconds,
+        hard: a.hard,
         source,
         sensors: sensor_list(&a.sensors)?,
         calibrations: match a.calibration {
@@ -539,8 +544,9 @@ pub fn run_eval(a: EvalArgs) -> Result<ExitCode> {
     bar.finish_and_clear();
     let name = if a.night { "night" } else { "day" };
     println!(
-        "street ({name}, seed {}), {}, sensors {}; the off calibration: focal {:+.2} %, pitch \
+        "{} ({name}, seed {}), {}, sensors {}; the off calibration: focal {:+.2} %, pitch \
          {:+.2} deg, height {:+.3} m:",
+        run.scenario,
         a.seed,
         run.source,
         a.sensors,

@@ -201,6 +201,9 @@ pub struct StreetOptions {
     pub seed: u64,
     /// Only the first this many seconds of the street.
     pub seconds: Option<f64>,
+    /// The hard street ([`Scenario::street_hard`]: occluding vehicles, rolling shutter, lens
+    /// distortion, defect pixels, clock errors, unlisted and unconfigured beacons).
+    pub hard: bool,
     /// Where the observations come from.
     pub source: Source,
     /// Which of the simulator's sensor streams the localizer gets (`Auto`: the stream is used,
@@ -231,7 +234,7 @@ pub struct Targets {
 pub const TARGETS: Targets = Targets {
     lateral_rmse_m: 0.10,
     longitudinal_rmse_m: 0.30,
-    availability: 0.99,
+    availability: 0.995,
 };
 
 /// One frame of an evaluated run.
@@ -269,6 +272,8 @@ pub struct CalibrationRun {
 /// The outcome of a street run.
 #[derive(Debug, Clone)]
 pub struct StreetRun {
+    /// `street` or `street-hard`.
+    pub scenario: &'static str,
     /// Day or night.
     pub lighting: Lighting,
     /// Simulator seed.
@@ -295,7 +300,7 @@ pub struct CalibrationReport<'a> {
 /// The JSON report of `eval localize`.
 #[derive(Debug, Serialize)]
 pub struct StreetReport<'a> {
-    /// Always `street`.
+    /// `street` or `street-hard`.
     pub scenario: &'a str,
     /// `day` or `night`.
     pub lighting: &'a str,
@@ -319,7 +324,7 @@ impl StreetRun {
     pub fn report(&self) -> StreetReport<'_> {
         let first = &self.runs[0];
         StreetReport {
-            scenario: "street",
+            scenario: self.scenario,
             lighting: lighting_name(self.lighting),
             seed: self.seed,
             source: self.source,
@@ -341,8 +346,12 @@ impl StreetRun {
 }
 
 /// The street scenario, cut to `seconds` if given.
-pub fn street_scenario(lighting: Lighting, seconds: Option<f64>) -> Result<Scenario> {
-    let mut sc = Scenario::street(lighting);
+pub fn street_scenario(lighting: Lighting, seconds: Option<f64>, hard: bool) -> Result<Scenario> {
+    let mut sc = if hard {
+        Scenario::street_hard(lighting)
+    } else {
+        Scenario::street(lighting)
+    };
     if let Some(s) = seconds {
         if s.is_nan() || s <= 0.0 {
             return Err(Error::OutOfRange {
@@ -499,7 +508,7 @@ struct Lane {
 impl Street {
     /// The street scenario (cut to `opts.seconds`), its map and camera.
     pub fn new(opts: StreetOptions) -> Result<Street> {
-        let sc = street_scenario(opts.lighting, opts.seconds)?;
+        let sc = street_scenario(opts.lighting, opts.seconds, opts.hard)?;
         let g = &sc.sensors.gnss;
         let geo = EnuFrame::new(Geodetic {
             lat_deg: g.origin_lat_deg,
@@ -637,6 +646,7 @@ impl Street {
             t.finish()?;
         }
         Ok(StreetRun {
+            scenario: if opts.hard { "street-hard" } else { "street" },
             lighting: opts.lighting,
             seed: opts.seed,
             source: source_name(&opts.source),
@@ -666,6 +676,7 @@ mod tests {
             lighting: Lighting::Night,
             seed: 2,
             seconds: Some(0.5),
+            hard: false,
             source: Source::TruthPixels {
                 noise_px: 0.3,
                 range_m: 150.0,
@@ -729,17 +740,18 @@ mod tests {
 
     #[test]
     fn bad_seconds_and_the_setup_files() {
-        let e = street_scenario(Lighting::Day, Some(0.0))
+        let e = street_scenario(Lighting::Day, Some(0.0), false)
             .unwrap_err()
             .to_string();
         assert!(e.contains("seconds 0 is outside (0, inf)"), "{e}");
         let dir = tempfile::tempdir().unwrap();
-        let sc = street_scenario(Lighting::Day, Some(1.0)).unwrap();
+        let sc = street_scenario(Lighting::Day, Some(1.0), false).unwrap();
         assert_eq!(sc.duration_s, 1.0);
         let street = Street::new(StreetOptions {
             lighting: Lighting::Day,
             seed: 1,
             seconds: Some(1.0),
+            hard: false,
             source: Source::TruthPixels {
                 noise_px: 0.0,
                 range_m: 100.0,

@@ -299,7 +299,7 @@ pub fn localization(m: &Metrics) -> String {
 pub fn street_targets(m: &Metrics, t: &Targets) -> String {
     let pass = |ok: bool| if ok { "met" } else { "NOT met" };
     format!(
-        "  targets: lateral rmse <= {:.2} m {}, longitudinal rmse <= {:.2} m {}, availability >= {:.0} %: \
+        "  targets: lateral rmse <= {:.2} m {}, longitudinal rmse <= {:.2} m {}, availability >= {:.1} %: \
          over all frames {}, after the first fix {}, with a beacon in view {}\n",
         t.lateral_rmse_m,
         pass(m.lateral.rmse <= t.lateral_rmse_m),

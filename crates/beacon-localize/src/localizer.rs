@@ -20,7 +20,7 @@ use crate::map::BeaconMap;
 use crate::model::{wrap_angle, BodyPose, Geometry};
 use crate::resection::{resect, Bearing};
 
-const N: usize = 8;
+const N: usize = 10;
 type State = SVector<f64, N>;
 type Cov = SMatrix<f64, N, N>;
 const X: usize = 0;
@@ -32,6 +32,15 @@ const PITCH: usize = 5;
 const ROLL: usize = 6;
 /// Relative scale error of the wheel-speed sensor: it reads `speed * (1 + scale)`.
 const ODO_SCALE: usize = 7;
+/// Relative error of the focal length the localizer was given: the camera's true focal length
+/// is `(1 + focal) f`, so undistorted normalized points come out `1 + focal` times too far
+/// from the centre.
+const FOCAL: usize = 8;
+/// Error of the camera's mounting height as given, metres (positive: the camera is higher).
+const CAM_HEIGHT: usize = 9;
+/// Random walk of the calibration states (they are constants; a little drift keeps them
+/// from freezing), relative focal per sqrt(s) and metres per sqrt(s).
+const CALIBRATION_DRIFT: (f64, f64) = (1e-5, 1e-4);
 
 /// Random walk of the odometer scale error, 1/sqrt(s).
 const ODO_SCALE_DRIFT: f64 = 1e-4;
@@ -191,6 +200,11 @@ pub struct LocalizerConfig {
     pub initial_yaw_rate_sigma: f64,
     /// Prior standard deviation of the wheel-speed sensor's relative scale error.
     pub odometry_scale_sigma: f64,
+    /// Prior standard deviation of the given focal length's relative error (learnt from the
+    /// bearings, as the camera height below; 0 takes the calibration as exact).
+    pub focal_sigma: f64,
+    /// Prior standard deviation of the given camera mounting height's error, metres.
+    pub camera_height_sigma: f64,
     /// Learn one scale of the bearing noise and the motion noise from the innovations, so
     /// that the covariance matches the errors (mean normalised innovation of 2 per bearing)
     /// whatever the true centroid accuracy and driving: stated noise levels are guesses, the
@@ -217,6 +231,8 @@ impl Default for LocalizerConfig {
             initial_speed_sigma: 20.0,
             initial_yaw_rate_sigma: 0.5,
             odometry_scale_sigma: 0.02,
+            focal_sigma: 0.02,
+            camera_height_sigma: 0.1,
             adapt_noise: true,
         }
     }
@@ -236,6 +252,8 @@ impl LocalizerConfig {
             ("initial_speed_sigma", self.initial_speed_sigma),
             ("initial_yaw_rate_sigma", self.initial_yaw_rate_sigma),
             ("odometry_scale_sigma", self.odometry_scale_sigma),
+            ("focal_sigma", self.focal_sigma),
+            ("camera_height_sigma", self.camera_height_sigma),
         ];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -678,22 +696,42 @@ impl Localizer {
         q[(ROLL, ROLL)] = qatt;
         // The scale drifts only slowly (tyre temperature and pressure).
         q[(ODO_SCALE, ODO_SCALE)] = ODO_SCALE_DRIFT * ODO_SCALE_DRIFT * dt;
+        // Drift only where the calibration is not taken as exact.
+        let (df, dh) = CALIBRATION_DRIFT;
+        if c.focal_sigma > 0.0 {
+            q[(FOCAL, FOCAL)] = df * df * dt;
+        }
+        if c.camera_height_sigma > 0.0 {
+            q[(CAM_HEIGHT, CAM_HEIGHT)] = dh * dh * dt;
+        }
         self.cov = f * self.cov * f.transpose() + q;
         self.symmetrize();
     }
 
+    /// The undistorted normalized point at which `world` is seen from `state`, with the
+    /// calibration errors of the state applied.
+    fn predict_point(&self, state: &State, world: &nalgebra::Vector3<f64>) -> Option<Vector2<f64>> {
+        // A camera higher by `h` sees every point `h` lower.
+        let p = world - nalgebra::Vector3::new(0.0, 0.0, state[CAM_HEIGHT]);
+        let n = self.geometry.project(&Self::body_pose(state), &p)?;
+        Some(n * (1.0 + state[FOCAL]))
+    }
+
     /// Innovation and measurement Jacobian of one bearing at the current state.
     fn innovation(&self, b: &Bearing) -> Option<(Vector2<f64>, SMatrix<f64, 2, N>)> {
-        let pose = Self::body_pose(&self.state);
-        let predicted = self.geometry.project(&pose, &b.world)?;
+        let predicted = self.predict_point(&self.state, &b.world)?;
         let mut h = SMatrix::<f64, 2, N>::zeros();
-        for k in [X, Y, HEADING, PITCH, ROLL] {
-            let step = if k == X || k == Y { 1e-5 } else { 1e-7 };
+        for k in [X, Y, HEADING, PITCH, ROLL, FOCAL, CAM_HEIGHT] {
+            let step = if matches!(k, X | Y | CAM_HEIGHT) {
+                1e-5
+            } else {
+                1e-7
+            };
             let (mut a, mut c) = (self.state, self.state);
             a[k] += step;
             c[k] -= step;
-            let pa = self.geometry.project(&Self::body_pose(&a), &b.world)?;
-            let pc = self.geometry.project(&Self::body_pose(&c), &b.world)?;
+            let pa = self.predict_point(&a, &b.world)?;
+            let pc = self.predict_point(&c, &b.world)?;
             h.set_column(k, &((pa - pc) / (2.0 * step)));
         }
         Some((b.seen - predicted, h))
@@ -872,8 +910,8 @@ impl Localizer {
         if distinct(&agreeing) < c.min_resection_beacons {
             return false;
         }
-        // Speed and yaw rate survive a restart as a guess; the odometer's scale is a property
-        // of the vehicle and keeps its estimate.
+        // Speed and yaw rate survive a restart as a guess; the odometer's scale and the
+        // camera's calibration are properties of the vehicle and keep their estimates.
         let (speed, yaw_rate, scale, scale_var) = match self.t_ns {
             Some(_) => (
                 self.state[SPEED],
@@ -882,6 +920,13 @@ impl Localizer {
                 self.cov[(ODO_SCALE, ODO_SCALE)],
             ),
             None => (0.0, 0.0, 0.0, c.odometry_scale_sigma.powi(2)),
+        };
+        let calibration = match self.t_ns {
+            Some(_) => [FOCAL, CAM_HEIGHT].map(|k| (self.state[k], self.cov[(k, k)])),
+            None => [
+                (0.0, c.focal_sigma.powi(2)),
+                (0.0, c.camera_height_sigma.powi(2)),
+            ],
         };
         self.state = State::from_column_slice(&[
             fix.x,
@@ -892,6 +937,8 @@ impl Localizer {
             0.0,
             0.0,
             scale,
+            calibration[0].0,
+            calibration[1].0,
         ]);
         self.cov = Cov::zeros();
         self.cov
@@ -902,6 +949,8 @@ impl Localizer {
         self.cov[(PITCH, PITCH)] = att;
         self.cov[(ROLL, ROLL)] = att;
         self.cov[(ODO_SCALE, ODO_SCALE)] = scale_var;
+        self.cov[(FOCAL, FOCAL)] = calibration[0].1;
+        self.cov[(CAM_HEIGHT, CAM_HEIGHT)] = calibration[1].1;
         self.t_ns = Some(t_ns);
         self.adapt_from_ns = t_ns.saturating_add(NOISE_SCALE_SETTLE_NS);
         self.nis_window = (0.0, 0);
