@@ -96,12 +96,15 @@ pub fn centroid_scatter(path: &[(u64, f64, f64)]) -> Option<f64> {
     Some(1.4826 * median / 20f64.sqrt())
 }
 
-/// The beacon map of a simulated scenario (local coordinates, its x/y/z).
+/// The beacon map of a simulated scenario: its listed beacons (local coordinates, its x/y/z).
 pub fn scenario_map(sc: &Scenario) -> Result<BeaconMap> {
+    // The map is the deployment list: unlisted and unconfigured beacons are in the scene,
+    // not in the map (nor in the decoder's `--ids`).
     let beacons = sc
         .beacons
         .iter()
         .enumerate()
+        .filter(|(_, b)| b.listed && !b.unconfigured)
         .map(|(k, b)| {
             let id = Id::parse(&b.id).map_err(|source| Error::Id {
                 what: format!("scenario beacon {k}"),
