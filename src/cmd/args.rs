@@ -154,9 +154,18 @@ pub struct FilterArgs {
     /// from the innovations.
     #[arg(long)]
     fixed_noise: bool,
+    /// Rolling shutter of the camera: delay between the exposure starts of consecutive rows,
+    /// microseconds (0: global shutter; `eval localize` takes the simulated camera's).
+    #[arg(long, value_name = "US")]
+    line_time_us: Option<f64>,
 }
 
 impl FilterArgs {
+    /// Whether `--line-time-us` was given.
+    pub fn line_time_given(&self) -> bool {
+        self.line_time_us.is_some()
+    }
+
     /// The localizer configuration.
     pub fn config(&self) -> LocalizerConfig {
         LocalizerConfig {
@@ -167,6 +176,7 @@ impl FilterArgs {
             min_resection_beacons: self.min_resection_beacons,
             max_coast_s: self.max_coast_s,
             adapt_noise: !self.fixed_noise,
+            line_time_s: self.line_time_us.unwrap_or(0.0) * 1e-6,
             ..LocalizerConfig::default()
         }
     }

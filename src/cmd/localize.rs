@@ -529,6 +529,7 @@ pub fn run_eval(a: EvalArgs) -> Result<ExitCode> {
             pitch_deg: a.off_pitch_deg,
             height_m: a.off_height_m,
         },
+        camera_line_time: !a.filter.line_time_given(),
         filter: a.filter.config(),
         trace: a.trace.clone(),
     })?;

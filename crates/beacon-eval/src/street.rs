@@ -213,6 +213,9 @@ pub struct StreetOptions {
     pub calibrations: Vec<Calibration>,
     /// How far [`Calibration::Off`] is off.
     pub off: CalibrationError,
+    /// Give the localizer the simulated camera's rolling-shutter line time (what a user
+    /// reads off the sensor's data sheet), replacing `filter.line_time_s`.
+    pub camera_line_time: bool,
     /// The localizer's tuning.
     pub filter: LocalizerConfig,
     /// Write a per-frame trace here (CSV).
@@ -509,6 +512,10 @@ impl Street {
     /// The street scenario (cut to `opts.seconds`), its map and camera.
     pub fn new(opts: StreetOptions) -> Result<Street> {
         let sc = street_scenario(opts.lighting, opts.seconds, opts.hard)?;
+        let mut opts = opts;
+        if opts.camera_line_time {
+            opts.filter.line_time_s = sc.camera.line_time_us * 1e-6;
+        }
         let g = &sc.sensors.gnss;
         let geo = EnuFrame::new(Geodetic {
             lat_deg: g.origin_lat_deg,
@@ -684,6 +691,7 @@ mod tests {
             sensors: SensorTopics::default(),
             calibrations: vec![Calibration::Perfect, Calibration::Off],
             off: CalibrationError::default(),
+            camera_line_time: true,
             filter: LocalizerConfig::default(),
             trace: Some(trace.clone()),
         };
@@ -759,6 +767,7 @@ mod tests {
             sensors: SensorTopics::default(),
             calibrations: Vec::new(),
             off: CalibrationError::default(),
+            camera_line_time: true,
             filter: LocalizerConfig::default(),
             trace: None,
         })

@@ -205,6 +205,10 @@ pub struct LocalizerConfig {
     pub focal_sigma: f64,
     /// Prior standard deviation of the given camera mounting height's error, metres.
     pub camera_height_sigma: f64,
+    /// Rolling shutter: the delay between the exposure starts of consecutive image rows,
+    /// seconds (0 for a global shutter). Row `y` of a frame stamped `t` is seen at
+    /// `t + y line_time`: a beacon low in the image is seen later, from farther along.
+    pub line_time_s: f64,
     /// Learn one scale of the bearing noise and the motion noise from the innovations, so
     /// that the covariance matches the errors (mean normalised innovation of 2 per bearing)
     /// whatever the true centroid accuracy and driving: stated noise levels are guesses, the
@@ -233,6 +237,7 @@ impl Default for LocalizerConfig {
             odometry_scale_sigma: 0.02,
             focal_sigma: 0.02,
             camera_height_sigma: 0.1,
+            line_time_s: 0.0,
             adapt_noise: true,
         }
     }
@@ -252,8 +257,6 @@ impl LocalizerConfig {
             ("initial_speed_sigma", self.initial_speed_sigma),
             ("initial_yaw_rate_sigma", self.initial_yaw_rate_sigma),
             ("odometry_scale_sigma", self.odometry_scale_sigma),
-            ("focal_sigma", self.focal_sigma),
-            ("camera_height_sigma", self.camera_height_sigma),
         ];
         for (field, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -265,6 +268,9 @@ impl LocalizerConfig {
         }
         let non_negative = [
             ("lateral_sigma", self.lateral_sigma),
+            ("focal_sigma", self.focal_sigma),
+            ("camera_height_sigma", self.camera_height_sigma),
+            ("line_time_s", self.line_time_s),
             ("attitude_sigma", self.attitude_sigma),
             ("min_depth_m", self.min_depth_m),
         ];
@@ -304,6 +310,8 @@ struct Candidate {
     observation: usize,
     beacon: usize,
     bearing: Bearing,
+    /// When the beacon's row was exposed, after the frame time (rolling shutter), seconds.
+    dt_s: f64,
     nis: f64,
 }
 
@@ -598,6 +606,7 @@ impl Localizer {
                     seen: Vector2::new(n[0], n[1]),
                     information,
                 },
+                dt_s: o.pixel[1].max(0.0) * self.config.line_time_s,
                 nis: f64::INFINITY,
             });
         }
@@ -708,20 +717,37 @@ impl Localizer {
         self.symmetrize();
     }
 
-    /// The undistorted normalized point at which `world` is seen from `state`, with the
-    /// calibration errors of the state applied.
-    fn predict_point(&self, state: &State, world: &nalgebra::Vector3<f64>) -> Option<Vector2<f64>> {
+    /// The undistorted normalized point at which `world` is seen from `state` moved on by
+    /// `dt_s` (rolling shutter), with the calibration errors of the state applied.
+    fn predict_point(
+        &self,
+        state: &State,
+        world: &nalgebra::Vector3<f64>,
+        dt_s: f64,
+    ) -> Option<Vector2<f64>> {
+        let mut moved = *state;
+        if dt_s != 0.0 {
+            // A few milliseconds: the straight-line step of the motion model is enough.
+            let th = state[HEADING];
+            moved[X] += state[SPEED] * dt_s * th.cos();
+            moved[Y] += state[SPEED] * dt_s * th.sin();
+            moved[HEADING] = th + state[YAW_RATE] * dt_s;
+        }
         // A camera higher by `h` sees every point `h` lower.
         let p = world - nalgebra::Vector3::new(0.0, 0.0, state[CAM_HEIGHT]);
-        let n = self.geometry.project(&Self::body_pose(state), &p)?;
+        let n = self.geometry.project(&Self::body_pose(&moved), &p)?;
         Some(n * (1.0 + state[FOCAL]))
     }
 
-    /// Innovation and measurement Jacobian of one bearing at the current state.
-    fn innovation(&self, b: &Bearing) -> Option<(Vector2<f64>, SMatrix<f64, 2, N>)> {
-        let predicted = self.predict_point(&self.state, &b.world)?;
+    /// Innovation and measurement Jacobian of one bearing seen `dt_s` after the state's time.
+    fn innovation(&self, b: &Bearing, dt_s: f64) -> Option<(Vector2<f64>, SMatrix<f64, 2, N>)> {
+        let predicted = self.predict_point(&self.state, &b.world, dt_s)?;
         let mut h = SMatrix::<f64, 2, N>::zeros();
-        for k in [X, Y, HEADING, PITCH, ROLL, FOCAL, CAM_HEIGHT] {
+        let moving: &[usize] = if dt_s != 0.0 { &[SPEED, YAW_RATE] } else { &[] };
+        for &k in [X, Y, HEADING, PITCH, ROLL, FOCAL, CAM_HEIGHT]
+            .iter()
+            .chain(moving)
+        {
             let step = if matches!(k, X | Y | CAM_HEIGHT) {
                 1e-5
             } else {
@@ -730,15 +756,15 @@ impl Localizer {
             let (mut a, mut c) = (self.state, self.state);
             a[k] += step;
             c[k] -= step;
-            let pa = self.predict_point(&a, &b.world)?;
-            let pc = self.predict_point(&c, &b.world)?;
+            let pa = self.predict_point(&a, &b.world, dt_s)?;
+            let pc = self.predict_point(&c, &b.world, dt_s)?;
             h.set_column(k, &((pa - pc) / (2.0 * step)));
         }
         Some((b.seen - predicted, h))
     }
 
-    fn nis(&self, b: &Bearing, covariance: &Matrix2<f64>) -> Option<f64> {
-        let (y, h) = self.innovation(b)?;
+    fn nis(&self, b: &Bearing, dt_s: f64, covariance: &Matrix2<f64>) -> Option<f64> {
+        let (y, h) = self.innovation(b, dt_s)?;
         let s = h * self.cov * h.transpose() + covariance;
         let inv = s.try_inverse()?;
         Some((y.transpose() * inv * y)[(0, 0)])
@@ -754,7 +780,7 @@ impl Localizer {
                 .information
                 .try_inverse()
                 .unwrap_or_else(Matrix2::zeros);
-            match self.nis(&c.bearing, &covariance) {
+            match self.nis(&c.bearing, c.dt_s, &covariance) {
                 Some(nis) => c.nis = nis,
                 None => {
                     c.nis = f64::NAN;
@@ -782,7 +808,7 @@ impl Localizer {
             let Some(covariance) = c.bearing.information.try_inverse() else {
                 continue;
             };
-            let Some((y, h)) = self.innovation(&c.bearing) else {
+            let Some((y, h)) = self.innovation(&c.bearing, c.dt_s) else {
                 self.outcomes[c.observation] = Outcome::Unusable;
                 continue;
             };

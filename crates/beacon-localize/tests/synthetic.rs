@@ -150,6 +150,8 @@ struct Corruption {
     /// In this time span every beacon is reported with the identifier of the next one along
     /// the road: a consistent misidentification that a resection alone cannot detect.
     shifted_ids: Option<(f64, f64)>,
+    /// Rolling shutter: row `y` is seen `y * line_time_s` after the frame time.
+    line_time_s: f64,
 }
 
 struct Frame {
@@ -185,9 +187,19 @@ fn drive(corruption: Corruption, seed: u64) -> Vec<Frame> {
             if dark {
                 break;
             }
-            let Some(px) = pixel_of(&cam, truth, &b.position) else {
+            let Some(mut px) = pixel_of(&cam, truth, &b.position) else {
                 continue;
             };
+            if corruption.line_time_s > 0.0 {
+                // The row decides when the beacon is seen; twice is enough to settle it.
+                for _ in 0..2 {
+                    let later = road.at(SPEED * (t + px[1].max(0.0) * corruption.line_time_s));
+                    let Some(p) = pixel_of(&cam, later, &b.position) else {
+                        break;
+                    };
+                    px = p;
+                }
+            }
             let noisy = [
                 px[0] + corruption.pixel_sigma * gauss(&mut rng),
                 px[1] + corruption.pixel_sigma * gauss(&mut rng),
@@ -382,6 +394,44 @@ fn the_covariance_describes_the_error() {
         assert!((0.7..4.0).contains(&nees), "mean NEES {nees}");
     }
     assert!(wide_fixed < 0.5 * wide_learnt, "{wide_fixed} {wide_learnt}");
+}
+
+#[test]
+fn a_rolling_shutter_is_modelled_by_the_line_time() {
+    // 20 us a line: the bottom of the image is seen about 20 ms after the top, 0.24 m on.
+    let line_time_s = 20e-6;
+    let frames = drive(
+        Corruption {
+            pixel_sigma: 0.3,
+            line_time_s,
+            ..Default::default()
+        },
+        5,
+    );
+    let with = |line_time_s: f64| {
+        let config = LocalizerConfig {
+            pixel_sigma: 0.3,
+            line_time_s,
+            ..Default::default()
+        };
+        let r = run(&frames, config, false);
+        let errs: Vec<(f64, f64, f64)> = r
+            .estimates
+            .iter()
+            .filter(|(i, _)| *i >= 200)
+            .map(|(i, e)| errors(&frames[*i], e))
+            .collect();
+        let pos = rms(errs.iter().map(|e| e.0.hypot(e.1)));
+        (pos, mean_nees(&frames, &r))
+    };
+    let (global_pos, global_nees) = with(0.0);
+    let (rolling_pos, rolling_nees) = with(line_time_s);
+    eprintln!(
+        "rolling shutter: taken as global {global_pos:.4} m RMS, NEES {global_nees:.2}; \
+         modelled {rolling_pos:.4} m, NEES {rolling_nees:.2}"
+    );
+    assert!(rolling_pos < 0.7 * global_pos, "{rolling_pos} {global_pos}");
+    assert!((0.7..4.0).contains(&rolling_nees), "{rolling_nees}");
 }
 
 #[test]
