@@ -38,6 +38,9 @@ const ODO_SCALE: usize = 7;
 const FOCAL: usize = 8;
 /// Error of the camera's mounting height as given, metres (positive: the camera is higher).
 const CAM_HEIGHT: usize = 9;
+/// The states that are properties of the vehicle, not of its motion (in state order): a
+/// restart from a resection keeps their estimates.
+const VEHICLE_STATES: [usize; 3] = [ODO_SCALE, FOCAL, CAM_HEIGHT];
 /// Random walk of the calibration states (they are constants; a little drift keeps them
 /// from freezing), relative focal per sqrt(s) and metres per sqrt(s).
 const CALIBRATION_DRIFT: (f64, f64) = (1e-5, 1e-4);
@@ -937,22 +940,16 @@ impl Localizer {
             return false;
         }
         // Speed and yaw rate survive a restart as a guess; the odometer's scale and the
-        // camera's calibration are properties of the vehicle and keep their estimates.
-        let (speed, yaw_rate, scale, scale_var) = match self.t_ns {
-            Some(_) => (
-                self.state[SPEED],
-                self.state[YAW_RATE],
-                self.state[ODO_SCALE],
-                self.cov[(ODO_SCALE, ODO_SCALE)],
-            ),
-            None => (0.0, 0.0, 0.0, c.odometry_scale_sigma.powi(2)),
+        // camera's calibration are properties of the vehicle and keep their estimates (from
+        // their priors at the first start).
+        let (speed, yaw_rate) = match self.t_ns {
+            Some(_) => (self.state[SPEED], self.state[YAW_RATE]),
+            None => (0.0, 0.0),
         };
-        let calibration = match self.t_ns {
-            Some(_) => [FOCAL, CAM_HEIGHT].map(|k| (self.state[k], self.cov[(k, k)])),
-            None => [
-                (0.0, c.focal_sigma.powi(2)),
-                (0.0, c.camera_height_sigma.powi(2)),
-            ],
+        let priors = [c.odometry_scale_sigma, c.focal_sigma, c.camera_height_sigma];
+        let kept = match self.t_ns {
+            Some(_) => VEHICLE_STATES.map(|k| (self.state[k], self.cov[(k, k)])),
+            None => priors.map(|sigma| (0.0, sigma * sigma)),
         };
         self.state = State::from_column_slice(&[
             fix.x,
@@ -962,9 +959,9 @@ impl Localizer {
             yaw_rate,
             0.0,
             0.0,
-            scale,
-            calibration[0].0,
-            calibration[1].0,
+            kept[0].0,
+            kept[1].0,
+            kept[2].0,
         ]);
         self.cov = Cov::zeros();
         self.cov
@@ -974,9 +971,9 @@ impl Localizer {
         self.cov[(YAW_RATE, YAW_RATE)] = c.initial_yaw_rate_sigma.powi(2);
         self.cov[(PITCH, PITCH)] = att;
         self.cov[(ROLL, ROLL)] = att;
-        self.cov[(ODO_SCALE, ODO_SCALE)] = scale_var;
-        self.cov[(FOCAL, FOCAL)] = calibration[0].1;
-        self.cov[(CAM_HEIGHT, CAM_HEIGHT)] = calibration[1].1;
+        for (&k, &(_, var)) in VEHICLE_STATES.iter().zip(&kept) {
+            self.cov[(k, k)] = var;
+        }
         self.t_ns = Some(t_ns);
         self.adapt_from_ns = t_ns.saturating_add(NOISE_SCALE_SETTLE_NS);
         self.nis_window = (0.0, 0);

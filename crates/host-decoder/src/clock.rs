@@ -200,16 +200,6 @@ impl ClockBank {
         }
     }
 
-    /// Number of hypotheses.
-    pub fn len(&self) -> usize {
-        self.end.len()
-    }
-
-    /// Whether the bank has no hypothesis (never: [`ClockBank::new`] makes at least one).
-    pub fn is_empty(&self) -> bool {
-        self.end.is_empty()
-    }
-
     /// The clock of hypothesis `i` (`i < len()`).
     pub fn clock(&self, i: usize) -> Clock {
         let period = self.periods[i / self.phases];

@@ -247,8 +247,8 @@ const LN_NEGLIGIBLE: f64 = 40.0;
 /// `ln(e^a + e^b)`.
 fn ln_add(a: f64, b: f64) -> f64 {
     let (hi, lo) = if a > b { (a, b) } else { (b, a) };
-    if lo < hi - LN_NEGLIGIBLE {
-        // Also the case of `lo` (or both) at minus infinity.
+    if hi == f64::NEG_INFINITY || lo < hi - LN_NEGLIGIBLE {
+        // Also the case of `lo` at minus infinity; both there is `ln 0` again, not NaN.
         return hi;
     }
     hi + (lo - hi).exp().ln_1p()
