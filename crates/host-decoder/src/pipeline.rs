@@ -463,6 +463,7 @@ pub struct Decoder {
     /// Report entries of closed tracks.
     closed: Vec<TrackReport>,
     tracks_closed: u64,
+    merges: u64,
     tracks_omitted: u64,
     allocated_tracks: u64,
     next_number: u64,
@@ -492,6 +493,7 @@ impl std::fmt::Debug for Decoder {
             .field("active", &self.active.len())
             .field("lost", &self.lost.len())
             .field("closed", &self.tracks_closed)
+            .field("merges", &self.merges)
             .finish()
     }
 }
@@ -538,6 +540,7 @@ impl Decoder {
             spare: Vec::with_capacity(MAX_SPARE),
             closed: Vec::with_capacity(256),
             tracks_closed: 0,
+            merges: 0,
             tracks_omitted: 0,
             allocated_tracks: 0,
             next_number: 0,
@@ -599,6 +602,12 @@ impl Decoder {
     /// Tracks closed so far (kept or omitted).
     pub fn tracks_closed(&self) -> u64 {
         self.tracks_closed
+    }
+
+    /// Tracks ended so far because their blob merged with another confirmed track's
+    /// ([`tracking::Associator::associate`]).
+    pub fn merges(&self) -> u64 {
+        self.merges
     }
 
     /// The events of the last [`Decoder::process`] (followed by those of [`Decoder::finish`]
@@ -754,11 +763,18 @@ impl Decoder {
             }
         }
 
-        // Unmatched tracks age: closed (paper), lost or discarded (predictive).
+        // Unmatched tracks age: closed (paper), lost or discarded (predictive); tracks whose
+        // blobs merged end here, neither identity going on with the merged blob.
         let mut i = 0;
         for k in 0..self.matched.len() {
             if !self.matched[k] {
-                match tracking::miss(&mut self.active[i].motion, t, &tp, predictive) {
+                let fate = if self.assoc.merged(k) {
+                    self.merges += 1;
+                    Fate::Close
+                } else {
+                    tracking::miss(&mut self.active[i].motion, t, &tp, predictive)
+                };
+                match fate {
                     Fate::Keep => {}
                     fate => {
                         let tr = self.active.remove(i);

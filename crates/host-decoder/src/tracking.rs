@@ -285,6 +285,10 @@ pub struct Associator {
     pairs: Vec<(f64, usize, usize)>,
     track_det: Vec<Option<usize>>,
     det_track: Vec<Option<usize>>,
+    /// Per track: confirmed and matched in the previous frame (may take part in a merge).
+    steady: Vec<bool>,
+    /// Per track: its blob merged with another confirmed track's in this frame.
+    merged: Vec<bool>,
 }
 
 impl Associator {
@@ -294,12 +298,22 @@ impl Associator {
             pairs: Vec::with_capacity(detections.max(tracks)),
             track_det: Vec::with_capacity(tracks),
             det_track: Vec::with_capacity(detections),
+            steady: Vec::with_capacity(tracks),
+            merged: Vec::with_capacity(tracks),
         }
     }
 
     /// Associates `dets` (the frame at `t_ns`, `frame_s` seconds after the previous frame) with
     /// `tracks`: the paper's nearest neighbour within `max_distance` of the last position, or
     /// (`predictive`) the nearest within the gate around the prediction whose size matches.
+    ///
+    /// The predictive tracker also finds *merges*: a confirmed track, matched in the previous
+    /// frame, that finds no detection of its own now while the detection another confirmed
+    /// track took lies in its gate. Two sources have become one blob (two beacons whose images
+    /// converge, a beacon passing a lamp), and which of them the blob continues cannot be told
+    /// from where it is. Neither track takes it: both are [`merged`](Associator::merged) (the
+    /// decoder ends them, so that neither identity is carried onto the other source) and the
+    /// detection is left for a new track.
     pub fn associate<'a>(
         &mut self,
         tracks: impl IntoIterator<Item = &'a Motion>,
@@ -310,9 +324,11 @@ impl Associator {
         predictive: bool,
     ) {
         self.pairs.clear();
+        self.steady.clear();
         let mut n = 0;
         for (ti, m) in tracks.into_iter().enumerate() {
             n += 1;
+            self.steady.push(predictive && m.confirmed && m.missed == 0);
             let (px, py, gate) = if predictive {
                 let (px, py) = m.predict(t_ns);
                 (px, py, m.gate(t_ns, frame_s, p))
@@ -342,6 +358,29 @@ impl Associator {
             self.track_det[ti] = Some(di);
             self.det_track[di] = Some(ti);
         }
+        self.merged.clear();
+        self.merged.resize(n, false);
+        for &(_, ti, di) in &self.pairs {
+            if !self.steady[ti] || self.track_det[ti].is_some() {
+                continue;
+            }
+            // The pair's detection may already have been taken away from a merge.
+            let Some(other) = self.det_track[di] else {
+                continue;
+            };
+            if other != ti && self.steady[other] {
+                self.merged[ti] = true;
+                self.merged[other] = true;
+                self.track_det[other] = None;
+                self.det_track[di] = None;
+            }
+        }
+    }
+
+    /// Whether track `i`'s blob merged with another track's in the last association (it took
+    /// no detection then; see [`Associator::associate`]).
+    pub fn merged(&self, track: usize) -> bool {
+        self.merged.get(track).copied().unwrap_or(false)
     }
 
     /// The detection matched to track `i` of the last association.
@@ -632,6 +671,38 @@ mod tests {
             relink_decision(&lost, &at(400 * MS, 200.0, 100.0), &[], &p),
             Relink::New
         );
+    }
+
+    #[test]
+    fn two_blobs_becoming_one_end_both_tracks_never_a_swap() {
+        let p = TrackParams::default();
+        let mut a = Associator::default();
+        // Two confirmed tracks 5 px apart, both seen in the previous frame (10 ms ago).
+        let tracks = [moving(0, 200.0, 0.0), moving(0, 205.0, 0.0)];
+        // Now one blob between them: whichever took it could be the wrong source.
+        a.associate(&tracks, &[m(203.0, 100.0)], 10 * MS, 0.01, &p, true);
+        assert!(a.merged(0) && a.merged(1));
+        assert_eq!((a.detection_of(0), a.detection_of(1), a.track_of(0)), (None, None, None));
+        // Still two blobs: each keeps its own.
+        a.associate(&tracks, &[m(200.5, 100.0), m(205.5, 100.0)], 10 * MS, 0.01, &p, true);
+        assert!(!a.merged(0) && !a.merged(1));
+        assert_eq!((a.detection_of(0), a.detection_of(1)), (Some(0), Some(1)));
+        // A track already unseen (occluded before) does not claim its neighbour's blob.
+        let mut hidden = moving(0, 207.0, 0.0);
+        hidden.missed = 3;
+        let tracks = [moving(0, 200.0, 0.0), hidden];
+        a.associate(&tracks, &[m(203.0, 100.0)], 10 * MS, 0.01, &p, true);
+        assert!(!a.merged(0) && !a.merged(1));
+        assert_eq!(a.detection_of(0), Some(0));
+        // Nor does a tentative track, and the paper's tracker knows no merges.
+        let mut young = moving(0, 205.0, 0.0);
+        young.confirmed = false;
+        a.associate(&[tracks[0], young], &[m(203.0, 100.0)], 10 * MS, 0.01, &p, true);
+        assert!(!a.merged(0));
+        let tracks = [moving(0, 200.0, 0.0), moving(0, 205.0, 0.0)];
+        a.associate(&tracks, &[m(203.0, 100.0)], 10 * MS, 0.01, &p, false);
+        assert!(!a.merged(0) && !a.merged(1));
+        assert_eq!(a.detection_of(1), Some(0));
     }
 
     #[test]
