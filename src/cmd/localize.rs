@@ -227,7 +227,7 @@ fn sensor_line(s: &SensorStats) -> String {
     let topic = |t: &Option<String>| t.as_deref().unwrap_or("none").to_string();
     format!(
         "sensors: odometry {} ({} messages), IMU {} ({}), fixes {} ({}); yaw rate from {}; \
-         applied {} speeds, {} yaw rates, {} fixes; {} before the first fix, {} rejected, {} \
+         applied {} speeds, {} yaw rates, {} fixes; {} before the first fix ({} to the GNSS start), {} rejected, {} \
          fixes left out",
         topic(&s.odometry_topic),
         s.odometry_messages,
@@ -240,6 +240,7 @@ fn sensor_line(s: &SensorStats) -> String {
         s.yaw_rate_used,
         s.fixes_used,
         s.before_first_fix,
+        s.start_used,
         s.rejected,
         s.fixes_skipped
     )

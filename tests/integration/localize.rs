@@ -252,9 +252,17 @@ fn localize_reads_odometry_imu_fixes_and_camera_info_from_the_recording() {
         2 * 150 + 15,
         "{s}"
     );
-    assert!(r["fixes"].as_u64().unwrap() >= 60, "{}", r["fixes"]);
-    let rmse = r["evaluation"]["position"]["rmse"].as_f64().unwrap();
-    assert!(rmse < 0.5, "position rmse {rmse} m");
+    // Before the beacons are named (about 2 s), the GNSS start gives metre-level poses.
+    let e = &r["evaluation"];
+    assert_eq!(r["poses"][0]["mode"], "gnss", "{}", r["poses"][0]);
+    assert!(s["start_used"].as_u64().unwrap() >= 5, "{s}");
+    assert!(e["beacon_fixes"].as_u64().unwrap() >= 60, "{e}");
+    assert!(r["fixes"].as_u64().unwrap() >= 250, "{}", r["fixes"]);
+    let first = e["first_beacon_fix_s"].as_f64().unwrap();
+    assert!(first > 1.0 && first < 2.8, "{e}");
+    // 1 m of GNSS wander per axis for 2 s of the 3, then centimetres.
+    let rmse = e["position"]["rmse"].as_f64().unwrap();
+    assert!(rmse < 2.0, "position rmse {rmse} m");
 
     // The same with the ROS camera YAML and the mount file, odometry and fixes turned off:
     // the IMU's gyro gives the yaw rate.

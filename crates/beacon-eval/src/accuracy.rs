@@ -4,7 +4,7 @@
 
 use serde::Serialize;
 
-use beacon_localize::{wrap_angle, PoseEstimate};
+use beacon_localize::{wrap_angle, Mode, PoseEstimate};
 
 /// The true vehicle pose at a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -106,6 +106,12 @@ pub struct Metrics {
     pub first_fix_s: Option<f64>,
     /// Share of the frames from the first fix on that have a fix.
     pub availability_after_first_fix: f64,
+    /// Frames with a fix from beacons (not the GNSS start, [`beacon_localize::Mode::Gnss`]).
+    pub beacon_fixes: usize,
+    /// `beacon_fixes / frames`.
+    pub availability_beacons: f64,
+    /// Time of the first fix from beacons after the first frame, seconds.
+    pub first_beacon_fix_s: Option<f64>,
     /// Frames in which the map covers the road: at least one mapped beacon is in view.
     pub covered_frames: usize,
     /// Share of the covered frames that have a fix.
@@ -132,6 +138,8 @@ pub struct Evaluator {
     frames: usize,
     first_t_ns: Option<u64>,
     first_fix: Option<(usize, u64)>,
+    first_beacon_fix_ns: Option<u64>,
+    beacon_fixes: usize,
     covered: usize,
     covered_fixes: usize,
     errors: Vec<PoseError>,
@@ -158,6 +166,10 @@ impl Evaluator {
         let e = estimate.filter(|e| e.has_fix())?;
         self.covered_fixes += usize::from(covered);
         self.first_fix.get_or_insert((self.frames - 1, truth.t_ns));
+        if e.mode != Mode::Gnss {
+            self.beacon_fixes += 1;
+            self.first_beacon_fix_ns.get_or_insert(truth.t_ns);
+        }
         let err = PoseError::of(e, truth);
         self.errors.push(err);
         self.beacons_used += e.beacons_used;
@@ -186,6 +198,11 @@ impl Evaluator {
                 .first_fix
                 .map(|(_, t)| t.saturating_sub(self.first_t_ns.unwrap_or(t)) as f64 * 1e-9),
             availability_after_first_fix: ratio(fixes, after),
+            beacon_fixes: self.beacon_fixes,
+            availability_beacons: ratio(self.beacon_fixes, self.frames),
+            first_beacon_fix_s: self
+                .first_beacon_fix_ns
+                .map(|t| t.saturating_sub(self.first_t_ns.unwrap_or(t)) as f64 * 1e-9),
             covered_frames: self.covered,
             availability_covered: ratio(self.covered_fixes, self.covered),
             position,
@@ -206,7 +223,6 @@ impl Evaluator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use beacon_localize::Mode;
 
     fn estimate(x: f64, y: f64, heading: f64, mode: Mode) -> PoseEstimate {
         PoseEstimate {

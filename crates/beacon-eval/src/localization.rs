@@ -9,6 +9,7 @@ use beacon_localize::{
     BeaconMap, Camera, Distortion, Intrinsics, MapBeacon, MapOptions, Mount, Observation, Outcome,
 };
 use beacon_sim::Scenario;
+use host_decoder::identify::Decision;
 use host_decoder::pipeline::Decoder;
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -16,10 +17,11 @@ use serde::Serialize;
 use crate::error::{Error, Result};
 use crate::truth::{TruthFrame, ASSOC_RADIUS_PX};
 
-/// The observations of one frame: tracks seen in it that the decoder identified.
+/// The observations of one frame: tracks seen in it that the decoder identified, and
+/// provisional ones ([`provisional_id`]).
 ///
 /// A track counts while the decoder names a beacon of the map on it now (its posterior passes
-/// the identification criterion); a best guess does not count. Wrong identifications are left
+/// the identification criterion); a best guess counts only as a provisional observation. Wrong identifications are left
 /// to the localizer's gate. A detection cut by the image border is left out: its centroid is
 /// that of the part inside the image, not of the beacon (tens of pixels off for a close
 /// beacon leaving the image). Each observation carries the scatter of its track's recent
@@ -32,8 +34,12 @@ pub fn observations_of(dec: &Decoder, out: &mut Vec<Observation>) {
         if tr.missed() != 0 {
             continue;
         }
-        let Some(id) = tr.signal.identification().id else {
-            continue;
+        let (id, provisional) = match tr.signal.identification().id {
+            Some(id) => (id, false),
+            None => match provisional_id(tr.signal.decision()) {
+                Some(id) => (id, true),
+                None => continue,
+            },
         };
         let detection = owners
             .iter()
@@ -47,8 +53,28 @@ pub fn observations_of(dec: &Decoder, out: &mut Vec<Observation>) {
             id,
             pixel: [x, y],
             sigma_px: centroid_scatter(&tr.path),
+            provisional,
         });
     }
+}
+
+/// Smallest posterior among beacons ([`host_decoder::identify::Candidate::among_beacons`]) of a provisional
+/// observation.
+pub const PROVISIONAL_MIN_AMONG_BEACONS: f64 = 0.999;
+
+/// The listed identifier a track not yet named points at among beacons: its most probable
+/// identifier, listed, within the decoder's error tolerance, with a posterior of at least
+/// [`PROVISIONAL_MIN_AMONG_BEACONS`] against every other identifier (listed or not) and
+/// pattern. Only the hypothesis that the track is no beacon at all is left open: the
+/// localizer closes it with the map ([`Observation::provisional`]).
+pub fn provisional_id(decision: Option<&Decision>) -> Option<Id> {
+    let d = decision?;
+    let best = d.best?;
+    (best.listed.is_some()
+        && !d.is_unconfigured
+        && best.among_beacons >= PROVISIONAL_MIN_AMONG_BEACONS
+        && best.error_rate <= d.tolerance)
+        .then_some(best.id)
 }
 
 /// Most recent detections of a track that [`centroid_scatter`] looks at.

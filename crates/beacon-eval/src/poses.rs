@@ -80,7 +80,6 @@ pub struct CaptureLocalizer {
     evaluator: Evaluator,
     observations: Vec<Observation>,
     sensors: Option<RecordedSensors>,
-    has_fix: bool,
 }
 
 impl CaptureLocalizer {
@@ -104,7 +103,6 @@ impl CaptureLocalizer {
             evaluator: Evaluator::new(),
             observations: Vec::new(),
             sensors: None,
-            has_fix: false,
         })
     }
 
@@ -135,10 +133,9 @@ impl CaptureLocalizer {
         self.decoder.process(frame);
         observations_of(&self.decoder, &mut self.observations);
         if let Some(s) = self.sensors.as_mut() {
-            s.feed_until(&mut self.localizer, frame.t_ns, self.has_fix);
+            s.feed_until(&mut self.localizer, frame.t_ns);
         }
         let estimate = self.localizer.update(frame.t_ns, &self.observations);
-        self.has_fix |= estimate.is_some();
         while self
             .truth
             .get(self.next_truth)

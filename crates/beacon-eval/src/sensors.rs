@@ -291,8 +291,11 @@ pub struct SensorStats {
     /// Fixes applied as position updates.
     pub fixes_used: usize,
     /// Measurements that came before the first fix of the beacons (the filter has no state
-    /// to update yet).
+    /// to update yet): fixes and speeds go to the GNSS start (`start_used`), yaw rates are
+    /// dropped.
     pub before_first_fix: usize,
+    /// Of those, the fixes and speeds the GNSS start took.
+    pub start_used: usize,
     /// Measurements the filter's gate rejected (or out of time order).
     pub rejected: usize,
     /// Fixes left out: no fix status, unknown covariance, or a map without a geodetic origin.
@@ -502,16 +505,21 @@ impl RecordedSensors {
     }
 
     /// Feeds every measurement stamped at or before `t_ns` not fed yet, in stamp order;
-    /// `has_fix` says whether the localizer has an estimate (before it, measurements are
-    /// counted and dropped: the filter has nothing to update).
-    pub fn feed_until(&mut self, loc: &mut Localizer, t_ns: u64, has_fix: bool) {
+    /// Before the localizer's first fix from beacons, fixes and speeds go to its GNSS start
+    /// and are counted apart.
+    pub fn feed_until(&mut self, loc: &mut Localizer, t_ns: u64) {
         while let Some(&(t, m)) = self.measurements.get(self.next) {
             if t > t_ns {
                 break;
             }
             self.next += 1;
-            if !has_fix {
+            if !loc.has_beacon_fix() {
                 self.stats.before_first_fix += 1;
+                self.stats.start_used += usize::from(match m {
+                    Measurement::Speed { v, sigma } => loc.update_speed(t, v, sigma),
+                    Measurement::YawRate { .. } => false,
+                    Measurement::Position { xy, cov } => loc.update_position(t, xy, cov),
+                });
                 continue;
             }
             let applied = match m {

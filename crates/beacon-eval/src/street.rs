@@ -502,7 +502,6 @@ struct Lane {
     calibration: Calibration,
     loc: Localizer,
     sensors: RecordedSensors,
-    has_fix: bool,
     eval: Evaluator,
     stats: ObservationStats,
     track: Vec<TrackPoint>,
@@ -596,7 +595,6 @@ impl Street {
                         topic(&opts.sensors.imu, DEFAULT_IMU_TOPIC),
                         topic(&opts.sensors.fix, DEFAULT_FIX_TOPIC),
                     ),
-                    has_fix: false,
                     eval: Evaluator::new(),
                     stats: ObservationStats::default(),
                     track: Vec::with_capacity(sim.frame_count()),
@@ -612,10 +610,8 @@ impl Street {
             let truth = TruthFrame::from_sim(sim_truth);
             observer.observe(frame, &truth, &mut observations);
             for (k, lane) in lanes.iter_mut().enumerate() {
-                lane.sensors
-                    .feed_until(&mut lane.loc, truth.t_ns, lane.has_fix);
+                lane.sensors.feed_until(&mut lane.loc, truth.t_ns);
                 let estimate = lane.loc.update(truth.t_ns, &observations);
-                lane.has_fix |= estimate.is_some();
                 lane.stats.add(&observations, lane.loc.outcomes(), &truth);
                 if k == 0 {
                     if let Some(t) = trace.as_mut() {

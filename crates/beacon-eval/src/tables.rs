@@ -260,6 +260,14 @@ pub fn localization(m: &Metrics) -> String {
     );
     let _ = writeln!(
         s,
+        "  fixes from beacons {} ({:.2} %, the first at {}; the others from GNSS before it)",
+        m.beacon_fixes,
+        100.0 * m.availability_beacons,
+        m.first_beacon_fix_s
+            .map_or("none".to_string(), |s| format!("{s:.2} s"))
+    );
+    let _ = writeln!(
+        s,
         "  frames with a beacon in view {}: availability there {:.2} %",
         m.covered_frames,
         100.0 * m.availability_covered

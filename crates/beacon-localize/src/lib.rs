@@ -45,6 +45,7 @@ pub mod localizer;
 pub mod map;
 mod model;
 mod resection;
+mod start;
 
 pub use camera::{Calibrated, Camera, Distortion, Intrinsics, Mount};
 pub use error::{LocalizeError, Location};

@@ -1,6 +1,8 @@
 //! The localizer: an extended Kalman filter over bearings to identified beacons, with a
 //! constant velocity and yaw rate vehicle model, chi-square gating, resection to start and to
-//! recover, and optional wheel-speed, yaw-rate and position (GNSS) inputs.
+//! recover, and optional wheel-speed, yaw-rate and position (GNSS) inputs. Before the first
+//! beacon fix, GNSS fixes (and wheel speed) give a metre-level pose of their own
+//! ([`Mode::Gnss`]).
 //!
 //! State: `x, y` (m, map frame), `heading` (rad, counter-clockwise from the map's x axis),
 //! `speed` (m/s along the heading), `yaw_rate` (rad/s), and the body's `pitch` and `roll`
@@ -19,6 +21,7 @@ use crate::error::LocalizeError;
 use crate::map::BeaconMap;
 use crate::model::{wrap_angle, BodyPose, Geometry};
 use crate::resection::{resect, Bearing};
+use crate::start::GnssStart;
 
 const N: usize = 10;
 type State = SVector<f64, N>;
@@ -53,6 +56,16 @@ const GATE_1DOF: f64 = 10.83;
 const GATE_2DOF: f64 = 13.82;
 /// Chi-square 99.9 % quantile for three degrees of freedom (filter vs. resection).
 const CONSISTENT_3DOF: f64 = 16.27;
+/// A provisional observation ([`Observation::provisional`]) updates a tracking filter only
+/// inside this gate on its normalised innovation (chi-square 99 % of two degrees of freedom,
+/// tighter than the gate for named beacons)...
+pub const PROVISIONAL_GATE_CHI2: f64 = 9.21;
+/// ... and only where that gate is small in the image: at most this area, square pixels
+/// (about a 10 px radius), so that the prediction, not the bits, says that a beacon is there.
+pub const PROVISIONAL_MAX_GATE_PX2: f64 = 300.0;
+/// A resection that takes a provisional observation as an inlier needs this many distinct
+/// beacons agreeing (one more than two beacons' worth of bearings determine).
+pub const PROVISIONAL_MIN_RESECTION: usize = 3;
 /// Used bearings per step of the noise-scale adaptation: the mean of 100 normalised
 /// innovations (chi-square, 2 degrees of freedom) scatters by 10 %, and 100 bearings are a
 /// third of a second with 3 beacons at 100 Hz.
@@ -78,6 +91,13 @@ pub struct Observation {
     /// the scatter of the track's centroids); `None` takes
     /// [`LocalizerConfig::pixel_sigma`].
     pub sigma_px: Option<f64>,
+    /// The decoder has not named the beacon: its bits point at this identifier among beacons
+    /// (against every other identifier, listed or not), but they do not yet rule out a source
+    /// that is no beacon at all. The localizer uses such an observation only where the map
+    /// says a beacon must be: inside a tight gate around the predicted pixel of a tracking
+    /// filter (see [`PROVISIONAL_GATE_CHI2`]), or as one of at least
+    /// [`PROVISIONAL_MIN_RESECTION`] beacons whose bearings agree in a resection.
+    pub provisional: bool,
 }
 
 impl Observation {
@@ -87,6 +107,7 @@ impl Observation {
             id,
             pixel,
             sigma_px: None,
+            provisional: false,
         }
     }
 }
@@ -102,6 +123,10 @@ pub enum Mode {
     /// No beacon was used for longer than `max_coast_s` (the estimate is dead reckoning), or
     /// the position standard deviation exceeds `max_position_sigma_m`: not a fix.
     Lost,
+    /// Before the first beacon fix: the pose from GNSS fixes (and wheel speed) alone, with the
+    /// receiver's metre-level covariance; the heading comes from the motion between fixes
+    /// and its variance is that of a uniform angle until the vehicle has moved.
+    Gnss,
 }
 
 /// The pose estimate after a frame.
@@ -316,6 +341,7 @@ struct Candidate {
     /// When the beacon's row was exposed, after the frame time (rolling shutter), seconds.
     dt_s: f64,
     nis: f64,
+    provisional: bool,
 }
 
 /// Absolute localization from identified beacons (see the module docs).
@@ -343,6 +369,8 @@ pub struct Localizer {
     adapt_from_ns: u64,
     /// Sum and count of the normalised innovations of the current adaptation window.
     nis_window: (f64, u32),
+    /// GNSS before the first beacon fix.
+    start: GnssStart,
 }
 
 impl Localizer {
@@ -372,6 +400,7 @@ impl Localizer {
             noise_scale: 1.0,
             adapt_from_ns: u64::MAX,
             nis_window: (0.0, 0),
+            start: GnssStart::default(),
         })
     }
 
@@ -391,15 +420,22 @@ impl Localizer {
         &self.used_ids
     }
 
+    /// Whether the filter has a state from beacons (from the first resection on, until a
+    /// [`Localizer::reset`]); before it, estimates come from the GNSS start.
+    pub fn has_beacon_fix(&self) -> bool {
+        self.t_ns.is_some()
+    }
+
     /// Forgets the estimate; the next frame with enough beacons starts from a resection.
     pub fn reset(&mut self) {
         self.t_ns = None;
         self.rejected_streak = 0;
+        self.start.reset();
     }
 
     /// Processes one frame: predicts to `t_ns`, updates with the observations, and returns
-    /// the estimate; `None` before the first fix, or when `t_ns` is older than the estimate
-    /// (such a frame is ignored).
+    /// the estimate; before the first beacon fix the GNSS start's ([`Mode::Gnss`]); `None`
+    /// before any fix, or when `t_ns` is older than the estimate (such a frame is ignored).
     pub fn update(&mut self, t_ns: u64, observations: &[Observation]) -> Option<PoseEstimate> {
         self.outcomes.clear();
         self.outcomes.resize(observations.len(), Outcome::Unused);
@@ -436,7 +472,9 @@ impl Localizer {
                 self.rejected_streak = 0;
             }
         }
-        self.t_ns?;
+        if self.t_ns.is_none() {
+            return self.gnss_estimate(t_ns);
+        }
         if coasted && self.position_sigma() > self.config.max_update_sigma_m {
             // After dead reckoning this far, linearizing around the prediction lets a single
             // bearing pull the estimate into a wrong but confident state: only a resection
@@ -456,12 +494,20 @@ impl Localizer {
     }
 
     /// A wheel-speed measurement (m/s along the heading, with its standard deviation).
-    /// Returns whether it was applied: not before the first fix, not out of time order, and
-    /// not when the gate rejects it.
+    /// Returns whether it was applied: not out of time order, not when the gate rejects it,
+    /// and before the first fix only as said below.
     ///
     /// The filter estimates the sensor's scale error (tyre radius) from the beacons, so
     /// `sigma` should describe the reading's noise, not its calibration.
+    ///
+    /// Before the first fix it goes to the GNSS start ([`Mode::Gnss`]), once GNSS fixes have
+    /// given the direction of motion.
     pub fn update_speed(&mut self, t_ns: u64, speed: f64, sigma: f64) -> bool {
+        if self.t_ns.is_none() {
+            return self
+                .start
+                .update_speed(t_ns, speed, sigma, self.config.accel_sigma);
+        }
         self.scalar_update(t_ns, sigma, speed, |s| {
             let mut h = SVector::<f64, N>::zeros();
             h[SPEED] = 1.0 + s[ODO_SCALE];
@@ -485,14 +531,14 @@ impl Localizer {
     /// GNSS fix converted into the map's East-North-Up frame) with its 2x2 covariance (m^2).
     /// Applied under the same conditions as [`Localizer::update_speed`] (gated at the
     /// chi-square 99.9 % quantile of two degrees of freedom). It does not start the filter:
-    /// only beacons do.
+    /// only beacons do. Before the first beacon fix it goes to the GNSS start, whose pose
+    /// [`Localizer::update`] reports as [`Mode::Gnss`].
     pub fn update_position(
         &mut self,
         t_ns: u64,
         position: [f64; 2],
         covariance: [[f64; 2]; 2],
     ) -> bool {
-        let Some(t) = self.t_ns else { return false };
         let r = Matrix2::new(
             covariance[0][0],
             covariance[0][1],
@@ -500,6 +546,11 @@ impl Localizer {
             covariance[1][1],
         );
         let r = (r + r.transpose()) * 0.5;
+        let Some(t) = self.t_ns else {
+            return self
+                .start
+                .update_position(t_ns, position, r, self.config.accel_sigma);
+        };
         if t_ns < t
             || !position.iter().all(|v| v.is_finite())
             || !r.iter().all(|v| v.is_finite())
@@ -611,6 +662,7 @@ impl Localizer {
                 },
                 dt_s: o.pixel[1].max(0.0) * self.config.line_time_s,
                 nis: f64::INFINITY,
+                provisional: o.provisional,
             });
         }
     }
@@ -773,6 +825,18 @@ impl Localizer {
         Some((y.transpose() * inv * y)[(0, 0)])
     }
 
+    /// Whether the gate of innovation covariance `s` (normalised image coordinates) is small
+    /// enough in the image for a provisional observation ([`PROVISIONAL_MAX_GATE_PX2`]).
+    fn small_gate(&self, s: &Matrix2<f64>) -> bool {
+        let k = self.camera.intrinsics();
+        let area = std::f64::consts::PI
+            * PROVISIONAL_GATE_CHI2
+            * s.determinant().max(0.0).sqrt()
+            * k.fx
+            * k.fy;
+        area <= PROVISIONAL_MAX_GATE_PX2
+    }
+
     /// Gated sequential EKF update with the frame's candidates; returns (used, rejected).
     fn kalman_update(&mut self) -> (usize, usize) {
         let gate = self.config.gate_chi2;
@@ -793,16 +857,29 @@ impl Localizer {
         }
         candidates.retain(|c| !c.nis.is_nan());
         // Best-fitting observations first, so that a reflection or a wrong identification of
-        // an already seen beacon is judged against a state the good ones have corrected.
-        candidates.sort_by(|a, b| a.nis.total_cmp(&b.nis));
+        // an already seen beacon is judged against a state the good ones have corrected; the
+        // provisional ones after every named one.
+        candidates.sort_by(|a, b| {
+            a.provisional
+                .cmp(&b.provisional)
+                .then(a.nis.total_cmp(&b.nis))
+        });
         let (mut used, mut rejected) = (0, 0);
         for i in 0..candidates.len() {
             let c = candidates[i];
-            if candidates[..i].iter().any(|o| o.beacon == c.beacon) {
+            if candidates[..i].iter().any(|o| o.beacon == c.beacon)
+                || (c.provisional && candidates[i + 1..].iter().any(|o| o.beacon == c.beacon))
+            {
+                // Two provisional tracks where one beacon is expected: neither is taken.
                 self.outcomes[c.observation] = Outcome::Superseded;
                 rejected += 1;
                 continue;
             }
+            let gate = if c.provisional {
+                PROVISIONAL_GATE_CHI2
+            } else {
+                gate
+            };
             if c.nis >= gate {
                 self.outcomes[c.observation] = Outcome::Rejected { nis: c.nis };
                 rejected += 1;
@@ -820,7 +897,7 @@ impl Localizer {
                 continue;
             };
             let nis = (y.transpose() * s_inv * y)[(0, 0)];
-            if nis >= gate {
+            if nis >= gate || (c.provisional && !self.small_gate(&s)) {
                 self.outcomes[c.observation] = Outcome::Rejected { nis };
                 rejected += 1;
                 continue;
@@ -860,8 +937,25 @@ impl Localizer {
         self.nis_window = (0.0, 0);
     }
 
-    /// Starts (or restarts) the estimate from a resection of this frame's candidates.
+    /// Starts (or restarts) the estimate from a resection of this frame's candidates; if that
+    /// fails with provisional ones among them, from the named ones alone.
     fn try_resection(&mut self, t_ns: u64, policy: Policy) -> bool {
+        if self.resect_candidates(t_ns, policy) {
+            return true;
+        }
+        if !self.candidates.iter().any(|c| c.provisional) {
+            return false;
+        }
+        let all = self.candidates.clone();
+        self.candidates.retain(|c| !c.provisional);
+        let ok = self.resect_candidates(t_ns, policy);
+        if !ok {
+            self.candidates = all;
+        }
+        ok
+    }
+
+    fn resect_candidates(&mut self, t_ns: u64, policy: Policy) -> bool {
         let c = self.config;
         let distinct = |cands: &[Candidate]| {
             let mut n = 0;
@@ -927,6 +1021,20 @@ impl Localizer {
                 }
                 _ => {}
             }
+        } else if let Some(g) = self.start.pose(t_ns, c.accel_sigma) {
+            // The first start, with GNSS: the same guard, on the position (the GNSS heading
+            // may still be unknown).
+            let d = Vector2::new(fix.x - g.x, fix.y - g.y);
+            let s = fix.covariance.fixed_view::<2, 2>(0, 0) + g.position_cov;
+            let consistent = s
+                .try_inverse()
+                .is_some_and(|inv| (d.transpose() * inv * d)[(0, 0)] < GATE_2DOF);
+            if !consistent {
+                self.prior_rejections = self.prior_rejections.saturating_add(1);
+                if self.prior_rejections < c.reinit_after_frames {
+                    return false;
+                }
+            }
         }
         self.prior_rejections = 0;
         let agreeing: Vec<Candidate> = self
@@ -936,7 +1044,10 @@ impl Localizer {
             .filter(|(_, &ok)| ok)
             .map(|(c, _)| *c)
             .collect();
-        if distinct(&agreeing) < c.min_resection_beacons {
+        let provisional = agreeing.iter().any(|a| a.provisional);
+        if distinct(&agreeing) < c.min_resection_beacons
+            || (provisional && distinct(&agreeing) < PROVISIONAL_MIN_RESECTION)
+        {
             return false;
         }
         // Speed and yaw rate survive a restart as a guess; the odometer's scale and the
@@ -996,6 +1107,35 @@ impl Localizer {
             }
         }
         true
+    }
+
+    /// The GNSS start's pose at `t_ns` ([`Mode::Gnss`], or [`Mode::Lost`] when its position
+    /// is too uncertain), `None` without GNSS.
+    fn gnss_estimate(&self, t_ns: u64) -> Option<PoseEstimate> {
+        let p = self.start.pose(t_ns, self.config.accel_sigma)?;
+        let c = &p.position_cov;
+        let covariance = [
+            [c[(0, 0)], c[(0, 1)], 0.0],
+            [c[(1, 0)], c[(1, 1)], 0.0],
+            [0.0, 0.0, p.heading_var],
+        ];
+        let sigma = p.position_cov.symmetric_eigenvalues().max().max(0.0).sqrt();
+        Some(PoseEstimate {
+            t_ns,
+            x: p.x,
+            y: p.y,
+            heading: p.heading,
+            speed: p.speed,
+            yaw_rate: 0.0,
+            covariance,
+            beacons_used: 0,
+            beacons_rejected: 0,
+            mode: if sigma > self.config.max_position_sigma_m {
+                Mode::Lost
+            } else {
+                Mode::Gnss
+            },
+        })
     }
 
     fn estimate(&self, t_ns: u64, mode: Mode) -> PoseEstimate {

@@ -721,3 +721,162 @@ fn the_odometer_scale_error_is_learnt() {
         frames[*i].speed
     );
 }
+
+/// Runs the localizer with GNSS fixes at 5 Hz (the truth moved by `offset` plus 0.3 m of
+/// noise, stated as 1 m) and odometry.
+fn run_with_gnss(frames: &[Frame], offset: (f64, f64)) -> Vec<(usize, PoseEstimate)> {
+    let mut loc = Localizer::new(beacon_map(), camera(), LocalizerConfig::default()).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut out = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        if i % 20 == 0 {
+            let xy = [
+                f.truth.0 + offset.0 + 0.3 * gauss(&mut rng),
+                f.truth.1 + offset.1 + 0.3 * gauss(&mut rng),
+            ];
+            loc.update_position(f.t_ns, xy, [[1.0, 0.0], [0.0, 1.0]]);
+        }
+        loc.update_speed(f.t_ns, f.speed, 0.05);
+        loc.update_yaw_rate(f.t_ns, f.yaw_rate, 0.005);
+        if let Some(e) = loc.update(f.t_ns, &f.observations) {
+            out.push((i, e));
+        }
+    }
+    out
+}
+
+#[test]
+fn gnss_gives_a_pose_before_the_beacons_and_guards_the_first_start() {
+    let corruption = Corruption {
+        pixel_sigma: 0.3,
+        outage: Some((0.0, 2.0)),
+        ..Default::default()
+    };
+    let frames = drive(corruption, 9);
+    let est = run_with_gnss(&frames, (0.0, 0.0));
+    // A pose from the first frame on: GNSS until the beacons come at 2 s.
+    assert_eq!(est[0].0, 0);
+    let gnss: Vec<_> = est.iter().filter(|(_, e)| e.mode == Mode::Gnss).collect();
+    assert!(gnss.len() >= 195 && gnss.len() <= 200, "{}", gnss.len());
+    for (i, e) in &gnss {
+        let (lat, lon, _) = errors(&frames[*i], e);
+        // Within 4 sigma of the stated (at least 1 m) position covariance.
+        assert!(
+            lat.hypot(lon) < 4.0 * e.position_sigma(),
+            "{lat} {lon} {e:?}"
+        );
+        assert!(e.position_sigma() >= 1.0);
+    }
+    // The heading is unknown at first, then learnt from the motion between fixes.
+    let first = gnss[0].1;
+    assert!(first.covariance[2][2] > 3.0, "{first:?}");
+    let (i, last) = gnss[gnss.len() - 1];
+    let (_, _, dh) = errors(&frames[*i], last);
+    assert!(last.covariance[2][2].sqrt() < 0.3, "{last:?}");
+    assert!(
+        dh.abs() < 3.0 * last.covariance[2][2].sqrt() + 0.01,
+        "{dh} {last:?}"
+    );
+    // Then the beacons start the filter.
+    let init = est.iter().position(|(_, e)| e.mode == Mode::Init).unwrap();
+    assert!(frames[est[init].0].t_ns >= 2_000_000_000);
+
+    // GNSS 40 m off: the resection contradicts it, and the first start waits until the
+    // beacons have contradicted the GNSS for a while (a wrong identification is the likelier
+    // cause of a jump than the receiver), then the beacons win.
+    let off = run_with_gnss(&frames, (40.0, 0.0));
+    let init_off = off.iter().position(|(_, e)| e.mode == Mode::Init).unwrap();
+    let delay = off[init_off].0 - est[init].0;
+    assert_eq!(
+        delay as u32,
+        LocalizerConfig::default().reinit_after_frames - 1,
+        "start delayed by {delay} frames"
+    );
+    let (i, e) = off[init_off + 50];
+    let (lat, lon, _) = errors(&frames[i], &e);
+    assert!(lat.hypot(lon) < 0.3, "{lat} {lon}");
+}
+
+#[test]
+fn provisional_observations_count_only_where_the_map_expects_a_beacon() {
+    let frames = drive(
+        Corruption {
+            pixel_sigma: 0.3,
+            ..Default::default()
+        },
+        13,
+    );
+    let provisional = |o: &Observation| Observation {
+        provisional: true,
+        ..*o
+    };
+    // Before any fix: two provisional beacons do not start the filter, three that agree do.
+    let f = frames.iter().find(|f| f.observations.len() >= 3).unwrap();
+    let mut loc = Localizer::new(beacon_map(), camera(), LocalizerConfig::default()).unwrap();
+    let two: Vec<Observation> = f.observations[..2].iter().map(provisional).collect();
+    assert!(loc.update(f.t_ns, &two).is_none());
+    let three: Vec<Observation> = f.observations[..3].iter().map(provisional).collect();
+    assert_eq!(loc.update(f.t_ns + 1, &three).unwrap().mode, Mode::Init);
+
+    // A tracking filter, then each frame's last observation made provisional, in four ways.
+    let mut loc = Localizer::new(beacon_map(), camera(), LocalizerConfig::default()).unwrap();
+    let map = beacon_map();
+    let (mut right, mut wrong_id, mut beside, mut twice) = (vec![], vec![], vec![], vec![]);
+    for (i, f) in frames.iter().enumerate() {
+        loc.update_speed(f.t_ns, f.speed, 0.05);
+        loc.update_yaw_rate(f.t_ns, f.yaw_rate, 0.005);
+        let mut obs = f.observations.clone();
+        let tracking = i > 300 && obs.len() >= 2;
+        let case = i % 4;
+        if tracking {
+            let last = provisional(obs.last().unwrap());
+            obs.pop();
+            match case {
+                0 => obs.push(last),
+                1 => {
+                    // Its bits point at another mapped beacon.
+                    let k = map.beacons().iter().position(|b| b.id == last.id).unwrap();
+                    let other = map.beacons()[(k + 1) % map.beacons().len()].id;
+                    obs.push(Observation { id: other, ..last })
+                }
+                2 => obs.push(Observation {
+                    // A source 15 px beside the predicted beacon.
+                    pixel: [last.pixel[0] + 15.0, last.pixel[1]],
+                    ..last
+                }),
+                _ => {
+                    obs.push(last);
+                    obs.push(Observation {
+                        pixel: [last.pixel[0] + 2.0, last.pixel[1]],
+                        ..last
+                    });
+                }
+            }
+        }
+        let Some(e) = loc.update(f.t_ns, &obs) else {
+            continue;
+        };
+        if !tracking || e.mode != Mode::Tracking {
+            continue;
+        }
+        let n = f.observations.len() - 1;
+        let out = loc.outcomes();
+        match case {
+            0 => right.push(out[n]),
+            1 => wrong_id.push(out[n]),
+            2 => beside.push(out[n]),
+            _ => twice.extend([out[n], out[n + 1]]),
+        }
+    }
+    let used = |v: &[Outcome]| v.iter().filter(|o| **o == Outcome::Used).count();
+    assert!(right.len() > 100, "{}", right.len());
+    assert!(
+        used(&right) * 10 >= right.len() * 9,
+        "{} of {}",
+        used(&right),
+        right.len()
+    );
+    assert_eq!(used(&wrong_id), 0, "{wrong_id:?}");
+    assert_eq!(used(&beside), 0, "{beside:?}");
+    assert_eq!(used(&twice), 0);
+}

@@ -682,9 +682,19 @@ mod tests {
         // Now one blob between them: whichever took it could be the wrong source.
         a.associate(&tracks, &[m(203.0, 100.0)], 10 * MS, 0.01, &p, true);
         assert!(a.merged(0) && a.merged(1));
-        assert_eq!((a.detection_of(0), a.detection_of(1), a.track_of(0)), (None, None, None));
+        assert_eq!(
+            (a.detection_of(0), a.detection_of(1), a.track_of(0)),
+            (None, None, None)
+        );
         // Still two blobs: each keeps its own.
-        a.associate(&tracks, &[m(200.5, 100.0), m(205.5, 100.0)], 10 * MS, 0.01, &p, true);
+        a.associate(
+            &tracks,
+            &[m(200.5, 100.0), m(205.5, 100.0)],
+            10 * MS,
+            0.01,
+            &p,
+            true,
+        );
         assert!(!a.merged(0) && !a.merged(1));
         assert_eq!((a.detection_of(0), a.detection_of(1)), (Some(0), Some(1)));
         // A track already unseen (occluded before) does not claim its neighbour's blob.
@@ -697,7 +707,14 @@ mod tests {
         // Nor does a tentative track, and the paper's tracker knows no merges.
         let mut young = moving(0, 205.0, 0.0);
         young.confirmed = false;
-        a.associate(&[tracks[0], young], &[m(203.0, 100.0)], 10 * MS, 0.01, &p, true);
+        a.associate(
+            &[tracks[0], young],
+            &[m(203.0, 100.0)],
+            10 * MS,
+            0.01,
+            &p,
+            true,
+        );
         assert!(!a.merged(0));
         let tracks = [moving(0, 200.0, 0.0), moving(0, 205.0, 0.0)];
         a.associate(&tracks, &[m(203.0, 100.0)], 10 * MS, 0.01, &p, false);

@@ -174,6 +174,11 @@ pub struct Candidate {
     pub confidence: f64,
     /// Weighted bit disagreements with its best rotation, per weighted bit.
     pub error_rate: f64,
+    /// Posterior probability of its class given that the track shows some word at all: against
+    /// every other identifier and pattern, listed or not, but not against random bits or the
+    /// unconfigured pattern. What a caller that knows from elsewhere that the track is a
+    /// beacon (a localizer that predicted one there) may use; never a naming by itself.
+    pub among_beacons: f64,
 }
 
 /// The posterior of one track's evidence.
@@ -192,6 +197,8 @@ pub struct Decision {
     pub is_unconfigured: bool,
     /// Weighted bits the decision rests on (after fading).
     pub bits: f64,
+    /// Largest error rate a named identifier may have ([`IdParams::tolerance`]).
+    pub tolerance: f64,
 }
 
 /// Quadrature over the channel error rate `p` under its prior, log-uniform on
@@ -438,6 +445,9 @@ struct Scan {
     top: [(f64, u16); TOP_CLASSES],
     unlisted: Option<(f64, u16)>,
     ln_z: f64,
+    /// `ln` of the words' total (prior included): the normaliser without the unconfigured
+    /// pattern and random bits.
+    ln_words: f64,
     ln_unconf: f64,
     /// `ln` likelihood of random bits (no prior).
     ln_noise: f64,
@@ -683,6 +693,7 @@ impl IdModel {
     /// The normaliser from the words' total, the unconfigured pattern and random bits.
     fn finish(&self, s: &mut Scan, ln_words: f64) {
         let words = self.ln_word_prior + ln_words;
+        s.ln_words = words;
         let pattern = if self.len % 2 == 1 {
             ln_add(words, s.ln_unconf)
         } else {
@@ -698,6 +709,7 @@ impl IdModel {
             top: [(f64::INFINITY, u16::MAX); TOP_CLASSES],
             unlisted: None,
             ln_z: 0.0,
+            ln_words: 0.0,
             ln_unconf: 0.0,
             ln_noise: 0.0,
             n: ev.weight,
@@ -797,6 +809,7 @@ impl IdModel {
             listed,
             confidence: (mass - s.ln_z).exp().min(1.0),
             error_rate: if s.n > 0.0 { emin / s.n } else { 0.0 },
+            among_beacons: (mass - s.ln_words).exp().min(1.0),
         })
     }
 
@@ -843,6 +856,7 @@ impl IdModel {
             unconfigured,
             is_unconfigured: unconfigured >= p.min_confidence,
             bits: s.n,
+            tolerance: p.tolerance,
         })
     }
 
@@ -1283,6 +1297,40 @@ mod tests {
             }
         }
         assert!(named.is_some_and(|n| n > 18), "{named:?}");
+    }
+
+    /// One clean loop is not enough to tell a beacon from random bits, but among beacons it
+    /// already points at one identifier; a one-bit neighbour that is not listed is never taken
+    /// for the listed one, whatever is known about the track being a beacon.
+    #[test]
+    fn one_loop_names_among_beacons_only() {
+        let ids = paper_ids();
+        let m = IdModel::new(&ids, IdParams::default()).unwrap();
+        let mut rng = SplitMix::new(9, 1);
+        let show = |word: &Id, n: usize, rng: &mut SplitMix| {
+            let mut ev = m.soft_evidence();
+            for k in 0..n {
+                let s = if word.bit(k + 3) { 1.0 } else { -1.0 };
+                ev.push_soft(k as i64, s + 0.05 * gauss(rng));
+            }
+            m.decide(&ev).unwrap()
+        };
+        let d = show(&ids[1], 12, &mut rng);
+        let best = d.best.unwrap();
+        assert_eq!(best.id, ids[1]);
+        assert!(d.named.is_none() && best.confidence < 0.999, "{d:?}");
+        assert!(best.among_beacons > 0.999, "{d:?}");
+        // The unlisted neighbour of a listed identifier: the best is the unlisted one.
+        let unlisted = id("000100110011");
+        for n in [12, 14, 20] {
+            let d = show(&unlisted, n, &mut rng);
+            let best = d.best.unwrap();
+            assert!(
+                best.listed.is_none() && best.id.same_beacon(&unlisted),
+                "{n}: {d:?}"
+            );
+            assert!(best.among_beacons > 0.99, "{n}: {d:?}");
+        }
     }
 
     #[test]
