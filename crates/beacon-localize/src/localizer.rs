@@ -120,9 +120,16 @@ pub enum Mode {
     Init,
     /// The filter is tracking: a beacon was used within `max_coast_s`.
     Tracking,
-    /// No beacon was used for longer than `max_coast_s` (the estimate is dead reckoning), or
-    /// the position standard deviation exceeds `max_position_sigma_m`: not a fix.
+    /// No beacon was used for longer than `max_coast_s` and no wheel speed or GNSS fix either
+    /// (the estimate is a constant-velocity guess), or the position standard deviation
+    /// exceeds `max_position_sigma_m`: not a fix.
     Lost,
+    /// No beacon was used for longer than `max_coast_s`, but wheel speed or GNSS fixes keep
+    /// coming (within `max_coast_s`) and the position standard deviation is within
+    /// `max_position_sigma_m`: dead reckoning whose covariance says how far it may have
+    /// drifted. A fix.
+    #[serde(rename = "dead_reckoning")]
+    DeadReckoning,
     /// Before the first beacon fix: the pose from GNSS fixes (and wheel speed) alone, with the
     /// receiver's metre-level covariance; the heading comes from the motion between fixes
     /// and its variance is that of a uniform angle until the vehicle has moved.
@@ -356,6 +363,8 @@ pub struct Localizer {
     /// Time of the state; `None` before the first fix.
     t_ns: Option<u64>,
     last_used_ns: u64,
+    /// Time of the last wheel speed or GNSS fix the filter took.
+    last_aided_ns: u64,
     rejected_streak: u32,
     prior_rejections: u32,
     outcomes: Vec<Outcome>,
@@ -390,6 +399,7 @@ impl Localizer {
             cov: Cov::identity(),
             t_ns: None,
             last_used_ns: 0,
+            last_aided_ns: 0,
             rejected_streak: 0,
             prior_rejections: 0,
             outcomes: Vec::new(),
@@ -508,12 +518,16 @@ impl Localizer {
                 .start
                 .update_speed(t_ns, speed, sigma, self.config.accel_sigma);
         }
-        self.scalar_update(t_ns, sigma, speed, |s| {
+        let applied = self.scalar_update(t_ns, sigma, speed, |s| {
             let mut h = SVector::<f64, N>::zeros();
             h[SPEED] = 1.0 + s[ODO_SCALE];
             h[ODO_SCALE] = s[SPEED];
             (s[SPEED] * (1.0 + s[ODO_SCALE]), h)
-        })
+        });
+        if applied {
+            self.last_aided_ns = t_ns;
+        }
+        applied
     }
 
     /// A yaw-rate measurement (rad/s, counter-clockwise positive, e.g. from an IMU's z gyro),
@@ -577,6 +591,7 @@ impl Localizer {
         let i_kh = Cov::identity() - k * h;
         self.cov = i_kh * self.cov * i_kh.transpose() + k * r * k.transpose();
         self.symmetrize();
+        self.last_aided_ns = t_ns;
         true
     }
 
@@ -615,10 +630,16 @@ impl Localizer {
     }
 
     fn mode(&self, t_ns: u64) -> Mode {
-        if self.coasted(t_ns) || self.position_sigma() > self.config.max_position_sigma_m {
+        let aided =
+            t_ns.saturating_sub(self.last_aided_ns) as f64 * 1e-9 <= self.config.max_coast_s;
+        if self.position_sigma() > self.config.max_position_sigma_m {
             Mode::Lost
-        } else {
+        } else if !self.coasted(t_ns) {
             Mode::Tracking
+        } else if aided {
+            Mode::DeadReckoning
+        } else {
+            Mode::Lost
         }
     }
 

@@ -880,3 +880,37 @@ fn provisional_observations_count_only_where_the_map_expects_a_beacon() {
     assert_eq!(used(&beside), 0, "{beside:?}");
     assert_eq!(used(&twice), 0);
 }
+
+#[test]
+fn wheel_speed_keeps_a_fix_through_an_outage_that_a_guess_would_lose() {
+    let corruption = Corruption {
+        pixel_sigma: 0.3,
+        outage: Some((4.0, 6.5)),
+        ..Default::default()
+    };
+    let frames = drive(corruption, 5);
+    let at = |r: &Run, t: f64| {
+        *r.estimates
+            .iter()
+            .find(|(i, _)| frames[*i].t_ns as f64 * 1e-9 >= t)
+            .unwrap()
+    };
+    // Without wheel speed, 1 s into the outage the estimate is a guess: no fix.
+    let guess = run(&frames, LocalizerConfig::default(), false);
+    assert_eq!(at(&guess, 5.5).1.mode, Mode::Lost);
+    // With it, dead reckoning whose covariance covers the drift.
+    let odo = run(&frames, LocalizerConfig::default(), true);
+    assert_eq!(at(&odo, 4.5).1.mode, Mode::Tracking);
+    for t in [5.5, 6.4] {
+        let (i, e) = at(&odo, t);
+        assert_eq!(e.mode, Mode::DeadReckoning, "{t}");
+        assert!(e.has_fix());
+        let (a, b, _) = errors(&frames[i], &e);
+        assert!(
+            a.hypot(b) < 3.0 * e.position_sigma(),
+            "{t}: {} {e:?}",
+            a.hypot(b)
+        );
+    }
+    assert_eq!(at(&odo, 7.0).1.mode, Mode::Tracking);
+}
