@@ -589,7 +589,8 @@ impl Decoder {
     }
 
     /// The tracks that the last [`Decoder::process`] (or [`Decoder::finish`]) closed, in
-    /// their final state; their buffers are reused from the next call on.
+    /// their final state (the whole-track re-cut only for those the report keeps); their
+    /// buffers are reused from the next call on.
     pub fn ended_tracks(&self) -> &[Track] {
         &self.ended
     }
@@ -735,6 +736,9 @@ impl Decoder {
             self.expire(t);
         }
 
+        for tr in self.active.iter_mut() {
+            tr.motion.named = !tr.signal.recognitions().is_empty();
+        }
         self.assoc.associate(
             self.active.iter().map(|tr| &tr.motion),
             &self.points,
@@ -1001,7 +1005,12 @@ impl Decoder {
         if !tr.settled {
             flush_pending(&mut tr, &mut self.events);
         }
-        tr.signal.finish();
+        let keep = self.keeps(&tr);
+        if keep {
+            // The whole-track re-cut is for the report; a track it leaves out (junk ending,
+            // often, where clutter blobs merge) needs none, and allocates nothing.
+            tr.signal.finish();
+        }
         if tr.announced {
             let ident = tr.signal.identification();
             self.events.push(DecodeEvent::TrackEnd {
@@ -1011,7 +1020,7 @@ impl Decoder {
             });
         }
         self.tracks_closed += 1;
-        if self.keeps(&tr) {
+        if keep {
             let mut r = track_report(&tr);
             tr.signal.fill_report(&mut r);
             self.closed.push(r);

@@ -134,6 +134,9 @@ pub struct Motion {
     pub missed: u32,
     /// Confirmed (always, for the paper tracker).
     pub confirmed: bool,
+    /// Whether the track has named an identifier (set by the decoder): only then can a merge
+    /// carry an identity onto another source ([`Associator::associate`]).
+    pub named: bool,
 }
 
 impl Motion {
@@ -149,6 +152,7 @@ impl Motion {
             hits: 1,
             missed: 0,
             confirmed,
+            named: false,
         }
     }
 
@@ -289,6 +293,8 @@ pub struct Associator {
     steady: Vec<bool>,
     /// Per track: its blob merged with another confirmed track's in this frame.
     merged: Vec<bool>,
+    /// Per track: it has named an identifier.
+    named: Vec<bool>,
 }
 
 impl Associator {
@@ -300,6 +306,7 @@ impl Associator {
             det_track: Vec::with_capacity(detections),
             steady: Vec::with_capacity(tracks),
             merged: Vec::with_capacity(tracks),
+            named: Vec::with_capacity(tracks),
         }
     }
 
@@ -309,11 +316,13 @@ impl Associator {
     ///
     /// The predictive tracker also finds *merges*: a confirmed track, matched in the previous
     /// frame, that finds no detection of its own now while the detection another confirmed
-    /// track took lies in its gate. Two sources have become one blob (two beacons whose images
+    /// track took lies in its gate, one of the two having named an identifier
+    /// ([`Motion::named`]). Two sources have become one blob (two beacons whose images
     /// converge, a beacon passing a lamp), and which of them the blob continues cannot be told
     /// from where it is. Neither track takes it: both are [`merged`](Associator::merged) (the
     /// decoder ends them, so that neither identity is carried onto the other source) and the
-    /// detection is left for a new track.
+    /// detection is left for a new track. Clutter blobs that merge and split all the time with
+    /// no name between them go on as before (ending them would only multiply tracks).
     pub fn associate<'a>(
         &mut self,
         tracks: impl IntoIterator<Item = &'a Motion>,
@@ -325,10 +334,12 @@ impl Associator {
     ) {
         self.pairs.clear();
         self.steady.clear();
+        self.named.clear();
         let mut n = 0;
         for (ti, m) in tracks.into_iter().enumerate() {
             n += 1;
             self.steady.push(predictive && m.confirmed && m.missed == 0);
+            self.named.push(m.named);
             let (px, py, gate) = if predictive {
                 let (px, py) = m.predict(t_ns);
                 (px, py, m.gate(t_ns, frame_s, p))
@@ -368,7 +379,7 @@ impl Associator {
             let Some(other) = self.det_track[di] else {
                 continue;
             };
-            if other != ti && self.steady[other] {
+            if other != ti && self.steady[other] && (self.named[ti] || self.named[other]) {
                 self.merged[ti] = true;
                 self.merged[other] = true;
                 self.track_det[other] = None;
@@ -677,47 +688,56 @@ mod tests {
     fn two_blobs_becoming_one_end_both_tracks_never_a_swap() {
         let p = TrackParams::default();
         let mut a = Associator::default();
-        // Two confirmed tracks 5 px apart, both seen in the previous frame (10 ms ago).
-        let tracks = [moving(0, 200.0, 0.0), moving(0, 205.0, 0.0)];
-        // Now one blob between them: whichever took it could be the wrong source.
-        a.associate(&tracks, &[m(203.0, 100.0)], 10 * MS, 0.01, &p, true);
+        let named = |x: f64| Motion {
+            named: true,
+            ..moving(0, x, 0.0)
+        };
+        let one_blob = [m(203.0, 100.0)];
+        // Two confirmed tracks 5 px apart, both seen in the previous frame (10 ms ago), the
+        // second one named; now one blob between them: whichever took it could be the wrong
+        // source.
+        let tracks = [moving(0, 200.0, 0.0), named(205.0)];
+        a.associate(&tracks, &one_blob, 10 * MS, 0.01, &p, true);
         assert!(a.merged(0) && a.merged(1));
-        assert_eq!(
-            (a.detection_of(0), a.detection_of(1), a.track_of(0)),
-            (None, None, None)
-        );
+        let taken = (a.detection_of(0), a.detection_of(1), a.track_of(0));
+        assert_eq!(taken, (None, None, None));
         // Still two blobs: each keeps its own.
+        let two = [m(200.5, 100.0), m(205.5, 100.0)];
+        a.associate(&tracks, &two, 10 * MS, 0.01, &p, true);
+        assert!(!a.merged(0) && !a.merged(1));
+        assert_eq!((a.detection_of(0), a.detection_of(1)), (Some(0), Some(1)));
+        // A track already unseen (occluded before) does not claim its neighbour's blob.
+        let mut hidden = named(207.0);
+        hidden.missed = 3;
         a.associate(
-            &tracks,
-            &[m(200.5, 100.0), m(205.5, 100.0)],
+            &[moving(0, 200.0, 0.0), hidden],
+            &one_blob,
             10 * MS,
             0.01,
             &p,
             true,
         );
         assert!(!a.merged(0) && !a.merged(1));
-        assert_eq!((a.detection_of(0), a.detection_of(1)), (Some(0), Some(1)));
-        // A track already unseen (occluded before) does not claim its neighbour's blob.
-        let mut hidden = moving(0, 207.0, 0.0);
-        hidden.missed = 3;
-        let tracks = [moving(0, 200.0, 0.0), hidden];
-        a.associate(&tracks, &[m(203.0, 100.0)], 10 * MS, 0.01, &p, true);
-        assert!(!a.merged(0) && !a.merged(1));
         assert_eq!(a.detection_of(0), Some(0));
-        // Nor does a tentative track, and the paper's tracker knows no merges.
-        let mut young = moving(0, 205.0, 0.0);
+        // Nor does a tentative track.
+        let mut young = named(205.0);
         young.confirmed = false;
         a.associate(
-            &[tracks[0], young],
-            &[m(203.0, 100.0)],
+            &[moving(0, 200.0, 0.0), young],
+            &one_blob,
             10 * MS,
             0.01,
             &p,
             true,
         );
         assert!(!a.merged(0));
-        let tracks = [moving(0, 200.0, 0.0), moving(0, 205.0, 0.0)];
-        a.associate(&tracks, &[m(203.0, 100.0)], 10 * MS, 0.01, &p, false);
+        // The paper's tracker knows no merges.
+        a.associate(&tracks, &one_blob, 10 * MS, 0.01, &p, false);
+        assert!(!a.merged(0) && !a.merged(1));
+        assert_eq!(a.detection_of(1), Some(0));
+        // Two unnamed tracks (clutter) merging: the nearer takes the blob, as always.
+        let clutter = [moving(0, 200.0, 0.0), moving(0, 205.0, 0.0)];
+        a.associate(&clutter, &one_blob, 10 * MS, 0.01, &p, true);
         assert!(!a.merged(0) && !a.merged(1));
         assert_eq!(a.detection_of(1), Some(0));
     }
