@@ -104,7 +104,7 @@ struct Local {
 }
 
 /// The learned defect pixels of one camera and the candidates being followed.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct DefectMap {
     width: u32,
     height: u32,

@@ -191,7 +191,7 @@ pub struct Rejected {
 }
 
 /// Reusable detector state.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct Detector {
     params: DetectParams,
     reference: Reference,

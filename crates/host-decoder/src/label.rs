@@ -171,7 +171,7 @@ pub const RESERVE_RUNS: usize = 1 << 16;
 pub const MAX_RUNS: usize = 1 << 19;
 
 /// Reusable labelling state (one per decoder).
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 pub struct Labeller {
     runs: Vec<Run>,
     parent: Vec<u32>,

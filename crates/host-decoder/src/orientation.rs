@@ -114,7 +114,7 @@ const OTHER: u8 = 2;
 const DEFECT: u8 = 3;
 
 /// The robust window estimate, with its buffers (kept between blobs and frames).
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 pub struct WindowEstimator {
     kind: Vec<u8>,
     value: Vec<f64>,

@@ -446,7 +446,9 @@ const MAX_SPARE: usize = 64;
 /// whose buffers grew beyond twice this is not kept for reuse.
 const PATH_RESERVE: usize = 2048;
 
-/// The frame-by-frame decoder.
+/// The frame-by-frame decoder. A clone is a checkpoint: it decodes on exactly as the
+/// original would (the viewer restores one to seek).
+#[derive(Clone)]
 pub struct Decoder {
     cfg: DecoderConfig,
     signal: Arc<SignalSetup>,
