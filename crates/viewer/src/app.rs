@@ -301,6 +301,14 @@ impl ViewerApp {
                 l.frame
             ));
         }
+        let kept = {
+            let mut tl = l.session.timeline();
+            tl.focus = l.frame;
+            tl.frame(l.frame).is_some()
+        };
+        if !kept {
+            l.session.seek_blocking(l.frame, timeout)?;
+        }
         let f = l.loader.get_blocking(l.frame, timeout)?;
         l.shown = Some(f);
         Ok(())
@@ -336,6 +344,25 @@ fn id_text(t: &TrackModel, now: u64) -> String {
     }
 }
 
+/// The identifiers to decode with when none are given: the report's, else the ground truth's,
+/// else the paper's.
+pub fn default_ids(info: &CaptureInfo, report_ids: Vec<String>) -> Vec<Id> {
+    let truth = info.truth_ids();
+    let from: Vec<String> = if !report_ids.is_empty() {
+        report_ids
+    } else if !truth.is_empty() {
+        truth
+    } else {
+        beacon_core::PAPER_IDS
+            .iter()
+            .map(|s| s.to_string())
+            .collect()
+    };
+    from.iter()
+        .filter_map(|s| Id::parse_len(s, beacon_core::DEFAULT_BITS).ok())
+        .collect()
+}
+
 fn open_loaded(opts: &ViewerOptions, wake: Option<Waker>) -> Result<Loaded, String> {
     let info = CaptureInfo::open(&opts.capture, &opts.open).map_err(|e| error_chain(&e))?;
     let (report_tracks, report_error, report_ids) = match &opts.report {
@@ -354,22 +381,7 @@ fn open_loaded(opts: &ViewerOptions, wake: Option<Waker>) -> Result<Loaded, Stri
     };
     let ids = match &opts.ids {
         Some(ids) => ids.clone(),
-        None => {
-            let truth = info.truth_ids();
-            let from: Vec<String> = if !report_ids.is_empty() {
-                report_ids
-            } else if !truth.is_empty() {
-                truth
-            } else {
-                beacon_core::PAPER_IDS
-                    .iter()
-                    .map(|s| s.to_string())
-                    .collect()
-            };
-            from.iter()
-                .filter_map(|s| Id::parse_len(s, beacon_core::DEFAULT_BITS).ok())
-                .collect()
-        }
+        None => default_ids(&info, report_ids),
     };
     let cfg = DecoderConfig::for_mode(opts.mode);
     let session = DecodeSession::start(&info, cfg.clone(), ids.clone(), wake.clone());
@@ -423,21 +435,25 @@ impl Loaded {
         }
         // The guard is held while drawing: the tracks are drawn from the timeline in place.
         let handle = self.session.handle();
-        let tl_guard = handle.lock();
+        let mut tl_guard = handle.lock();
+        tl_guard.focus = self.frame;
         let tl: &Timeline = &tl_guard;
-        let frame_result = tl.frames.get(self.frame).cloned();
+        let frame_result = tl.frame(self.frame).cloned();
+        // A decoded frame whose full result is no longer kept: decode it again from the
+        // nearest checkpoint (the seeker puts it into the timeline and wakes us).
+        let seeking = frame_result.is_none() && self.frame < tl.decoded();
+        if seeking {
+            self.session.seek(self.frame);
+        }
         let report_tracks = self.report_tracks.take();
         let tracks: BTreeMap<u64, &TrackModel> = match (&report_tracks, self.show_report) {
             (Some(r), true) => r.iter().map(|(&n, t)| (n, t)).collect(),
-            _ => tl
-                .visible_tracks(MIN_TRACK_DETECTIONS)
-                .map(|t| (t.number, t))
-                .collect(),
+            _ => tl.tracks_at(self.frame, MIN_TRACK_DETECTIONS),
         };
         if let Some(f) = tl.frames.first() {
             self.t0_ns = f.t_ns;
         }
-        let decoded = tl.frames.len();
+        let decoded = tl.decoded();
         let done = tl.done;
         let decode_error = tl.error.clone();
         let next_recognition = self.next_recognition(tl, &tracks);
@@ -471,7 +487,7 @@ impl Loaded {
                     .show(ui, |ui| self.track_panel(ui, &tracks, now_t));
             });
         egui::CentralPanel::default().show(ui, |ui| {
-            self.frame_view(ui, frame_result.as_ref(), &tracks, now_t);
+            self.frame_view(ui, frame_result.as_ref(), seeking, &tracks, now_t);
         });
         drop(tracks);
         drop(tl_guard);
@@ -934,6 +950,7 @@ impl Loaded {
         &mut self,
         ui: &mut Ui,
         result: Option<&FrameResult>,
+        seeking: bool,
         tracks: &BTreeMap<u64, &TrackModel>,
         now_t: Option<u64>,
     ) {
@@ -954,6 +971,7 @@ impl Loaded {
                 r.detections.len(),
                 r.rejected.len()
             ),
+            None if seeking => "decoding the frame again from a checkpoint…".to_string(),
             None => "frame not decoded yet".to_string(),
         };
         ui.horizontal(|ui| {

@@ -1,7 +1,9 @@
 //! Inspection viewer of irbeacon: captures, detections, tracks and decoder state in egui.
 //!
 //! - [`model`]: plain structs built from the capture and the decoder's output (no drawing).
-//! - [`session`]: the decoder running incrementally in a worker thread, and the frame loader.
+//! - [`session`]: the decoder running incrementally in a worker thread, the seeker, and the
+//!   frame loader.
+//! - [`seek`]: checkpoints of the decoder state and the seek engine that restores them.
 //! - [`app`]: the egui drawing code (frame view, timeline, track panel, parameters).
 //! - [`screenshot`]: rendering the viewer offscreen to a PNG.
 #![deny(missing_docs)]
@@ -9,6 +11,7 @@
 pub mod app;
 pub mod model;
 pub mod screenshot;
+pub mod seek;
 pub mod session;
 
 use std::path::PathBuf;

@@ -56,6 +56,14 @@ struct Cli {
     /// Size of the screenshot, WIDTHxHEIGHT.
     #[arg(long, default_value = "1600x1000", value_parser = parse_size)]
     size: [f32; 2],
+    /// Measure seeking instead of opening a window: decode the capture forward as the viewer
+    /// does (timeline and checkpoints), then time random seeks over it and print the times and
+    /// the memory.
+    #[arg(long, conflicts_with = "screenshot")]
+    bench_seek: bool,
+    /// Seeks the seek bench times.
+    #[arg(long, default_value_t = 200, requires = "bench_seek")]
+    seeks: usize,
 }
 
 fn parse_size(s: &str) -> Result<[f32; 2], String> {
@@ -127,6 +135,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
             "--zoom {zoom}: must be a positive number"
         );
     }
+    if cli.bench_seek {
+        return bench_seek(&opts, cli.seeks);
+    }
     if let Some(out) = cli.screenshot {
         let app = ViewerApp::open(&opts, None);
         if let Some(e) = app.error() {
@@ -161,6 +172,64 @@ fn run(cli: Cli) -> Result<ExitCode> {
     )
     .map_err(|e| anyhow::anyhow!("{e}"))
     .context("cannot open the viewer window")?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `--bench-seek`: prints what [`viewer::seek::bench`] measured.
+fn bench_seek(opts: &ViewerOptions, seeks: usize) -> Result<ExitCode> {
+    let info = viewer::model::CaptureInfo::open(&opts.capture, &opts.open)?;
+    let ids = opts
+        .ids
+        .clone()
+        .unwrap_or_else(|| viewer::app::default_ids(&info, Vec::new()));
+    let cfg = host_decoder::DecoderConfig::for_mode(opts.mode);
+    eprintln!(
+        "decoding {} frames of {} forward ({} mode), then {seeks} seeks",
+        info.frame_count,
+        opts.capture.display(),
+        cfg.mode_name()
+    );
+    let b = viewer::seek::bench(&info, &cfg, &ids, seeks)?;
+    let mib = |b: f64| b / (1u64 << 20) as f64;
+    println!(
+        "forward decode: {} frames in {:.1} s ({:.2} ms a frame, timeline and checkpoints included)",
+        b.frames,
+        b.decode_s,
+        b.decode_s * 1e3 / b.frames.max(1) as f64
+    );
+    println!(
+        "checkpoints: {} kept, every {} frames, {:.1} KiB each (resident growth of {} copies)",
+        b.checkpoints,
+        b.every,
+        b.checkpoint_bytes / 1024.0,
+        viewer::seek::CLONES
+    );
+    println!(
+        "timeline: {} frame summaries ({} B each), {} full frame results, {} tracks ({} samples), {:.1} MiB",
+        b.held.summaries,
+        b.summary_bytes,
+        b.held.details,
+        b.held.tracks,
+        b.held.track_samples,
+        mib(b.held.heap_bytes as f64)
+    );
+    for (name, t) in [("forward", &b.forward), ("backward", &b.backward)] {
+        println!(
+            "seek {name}: {} seeks, p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
+            t.seconds.len(),
+            t.quantile(0.5) * 1e3,
+            t.quantile(0.99) * 1e3,
+            t.quantile(1.0) * 1e3
+        );
+    }
+    println!("frames decoded per seek: at most {}", b.max_decoded);
+    if let Some((rss, peak)) = b.rss {
+        println!(
+            "process memory: resident {:.1} MiB, peak {:.1} MiB",
+            mib(rss as f64),
+            mib(peak as f64)
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -403,37 +403,27 @@ fn parse_truth(msgs: &[(u64, String)]) -> (BTreeMap<u64, TruthFrame>, Option<Str
     (out, None)
 }
 
-/// The decoded frames and tracks of a capture, as far as decoding has got.
-#[derive(Debug, Clone, Default)]
-pub struct Timeline {
-    /// One result per decoded frame, in capture order.
-    pub frames: Vec<FrameResult>,
-    /// Every track seen so far, by number.
-    pub tracks: BTreeMap<u64, TrackModel>,
-    /// The known identifiers.
-    pub ids: Vec<String>,
-    /// Frames in the capture.
-    pub total: usize,
-    /// Whether decoding has reached the end (or stopped at an error).
-    pub done: bool,
-    /// The error decoding stopped at.
-    pub error: Option<String>,
-    /// The decoder's report once decoding is done.
-    pub report: Option<Report>,
+/// What the timeline bar needs of every decoded frame: a few bytes, so that an hour at 100 Hz
+/// (360 000 frames) holds about 10 MB.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameSummary {
+    /// Position in the capture.
+    pub index: usize,
+    /// Frame time.
+    pub t_ns: u64,
+    /// Accepted detections.
+    pub detections: u32,
+    /// Rejected proposals.
+    pub rejected: u32,
+    /// Tracks alive after the frame.
+    pub tracks: u32,
+    /// Binarisation threshold used.
+    pub threshold: u8,
 }
 
-impl Timeline {
-    /// An empty timeline for a capture of `total` frames and the known `ids`.
-    pub fn new(total: usize, ids: &[Id]) -> Timeline {
-        Timeline {
-            total,
-            ids: ids.iter().map(|i| i.to_string()).collect(),
-            ..Timeline::default()
-        }
-    }
-
-    /// Records what `dec` did in the frame it just processed (`index`, `t_ns`).
-    pub fn observe(&mut self, index: usize, t_ns: u64, dec: &Decoder) {
+impl FrameResult {
+    /// What `dec` saw and did in the frame it just processed (`index`, `t_ns`).
+    pub fn of(index: usize, t_ns: u64, dec: &Decoder) -> FrameResult {
         let det = dec.detector();
         let assigned = dec.detection_tracks();
         let detections = det
@@ -460,42 +450,304 @@ impl Timeline {
                 reason: r.reason,
             })
             .collect();
-        let ids = &self.ids;
-        let name =
-            |d: Option<(usize, f64)>| d.and_then(|(i, c)| ids.get(i).map(|s| (s.clone(), c)));
-        let mut states = Vec::with_capacity(dec.active_tracks().len());
         // Tentative tracks (predictive tracker) are recorded too; the views hide short tracks.
-        for tr in dec.active_tracks() {
-            let (x, y) = tr.position();
-            states.push(TrackState {
-                number: tr.number,
-                x,
-                y,
-                missed: tr.missed(),
-                decision: leader_of(tr),
-            });
-            let model = self.tracks.entry(tr.number).or_insert_with(|| TrackModel {
-                number: tr.number,
-                ..TrackModel::default()
-            });
-            copy_track(model, tr, t_ns, name(leader_of(tr)));
-        }
-        // Tracks closed in this frame: their final state.
-        for tr in dec.ended_tracks() {
-            if let Some(m) = self.tracks.get_mut(&tr.number) {
-                copy_track(m, tr, t_ns, name(leader_of(tr)));
-                m.closed = true;
-            }
-        }
-        self.frames.push(FrameResult {
+        let tracks = dec
+            .active_tracks()
+            .iter()
+            .map(|tr| {
+                let (x, y) = tr.position();
+                TrackState {
+                    number: tr.number,
+                    x,
+                    y,
+                    missed: tr.missed(),
+                    decision: leader_of(tr),
+                }
+            })
+            .collect();
+        FrameResult {
             index,
             t_ns,
             threshold: det.threshold_used(),
             background: det.background(),
             detections,
             rejected,
-            tracks: states,
-        });
+            tracks,
+        }
+    }
+
+    /// The frame's summary for the timeline bar.
+    pub fn summary(&self) -> FrameSummary {
+        let n = |l: usize| u32::try_from(l).unwrap_or(u32::MAX);
+        FrameSummary {
+            index: self.index,
+            t_ns: self.t_ns,
+            detections: n(self.detections.len()),
+            rejected: n(self.rejected.len()),
+            tracks: n(self.tracks.len()),
+            threshold: self.threshold,
+        }
+    }
+
+    /// Heap bytes the result holds.
+    pub fn heap_bytes(&self) -> usize {
+        self.detections.capacity() * std::mem::size_of::<DetectionView>()
+            + self.rejected.capacity() * std::mem::size_of::<RejectedView>()
+            + self.tracks.capacity() * std::mem::size_of::<TrackState>()
+    }
+}
+
+impl TrackModel {
+    /// Heap bytes the model holds.
+    pub fn heap_bytes(&self) -> usize {
+        use std::mem::size_of;
+        self.path.capacity() * size_of::<(u64, f64, f64)>()
+            + self.estimates.capacity() * size_of::<f64>()
+            + self.schmitt.capacity() * size_of::<SchmittSample>()
+            + self.bits.capacity()
+            + self.bit_t_ns.capacity() * size_of::<u64>()
+            + self.recognitions.capacity() * size_of::<u64>()
+            + self.decisions.capacity() * size_of::<(u64, Option<(String, f64)>)>()
+            + self
+                .decisions
+                .iter()
+                .filter_map(|d| d.1.as_ref().map(|b| b.0.capacity()))
+                .sum::<usize>()
+    }
+
+    /// Keeps what the report keeps of a closed track (path, bits, recognitions, decisions) and
+    /// drops the per-detection plots' data.
+    fn thin(&mut self) {
+        self.estimates = Vec::new();
+        self.schmitt = Vec::new();
+        self.path.shrink_to_fit();
+        self.bits.shrink_to_fit();
+        self.bit_t_ns.shrink_to_fit();
+    }
+}
+
+/// Full frame results the timeline keeps at most (around the frame in view; the others are
+/// summaries, and a seek decodes them again from a checkpoint).
+pub const DETAIL_FRAMES: usize = 512;
+
+/// Schmitt samples a live track keeps at most (the older half is dropped beyond this, as the
+/// decoder bounds an unrecognised track's history).
+const MAX_SCHMITT: usize = 4096;
+
+/// What a timeline holds, counted (for the memory bound and the bench).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Held {
+    /// Frame summaries (one per decoded frame).
+    pub summaries: usize,
+    /// Full frame results.
+    pub details: usize,
+    /// Tracks (live, and closed ones that were recognised).
+    pub tracks: usize,
+    /// Per-detection samples of all tracks (path points, estimates, Schmitt samples).
+    pub track_samples: usize,
+    /// Heap bytes of all of it.
+    pub heap_bytes: usize,
+}
+
+/// The decoded frames and tracks of a capture, as far as decoding has got, in bounded memory:
+/// a [`FrameSummary`] per frame, the full [`FrameResult`] of at most [`DETAIL_FRAMES`] frames
+/// around the [`Timeline::focus`], every live track, and of the closed tracks only those that
+/// were recognised, thinned to what the report keeps.
+#[derive(Debug, Clone)]
+pub struct Timeline {
+    /// One summary per decoded frame, in capture order.
+    pub frames: Vec<FrameSummary>,
+    /// Full results of some frames, by index.
+    detail: BTreeMap<usize, FrameResult>,
+    /// Full results kept at most.
+    pub detail_limit: usize,
+    /// The frame in view: the full results farthest from it are dropped first.
+    pub focus: usize,
+    /// Live tracks, and the closed ones that were recognised, by number.
+    pub tracks: BTreeMap<u64, TrackModel>,
+    /// Tracks dropped from [`Timeline::tracks`]: closed ones that were never recognised (as
+    /// the report omits them), and tentative ones the decoder let go.
+    pub tracks_dropped: u64,
+    /// Tracks in [`Timeline::tracks`] that are not closed.
+    open: usize,
+    /// The tracks alive at [`Timeline::seek_frame`] as a seek rebuilt them from a checkpoint
+    /// (with their estimates, which closed tracks no longer hold).
+    pub seek_tracks: BTreeMap<u64, TrackModel>,
+    /// The frame the last seek decoded to.
+    pub seek_frame: Option<usize>,
+    /// The known identifiers.
+    pub ids: Vec<String>,
+    /// Frames in the capture.
+    pub total: usize,
+    /// Whether decoding has reached the end (or stopped at an error).
+    pub done: bool,
+    /// The error decoding stopped at.
+    pub error: Option<String>,
+    /// The decoder's report once decoding is done.
+    pub report: Option<Report>,
+}
+
+impl Default for Timeline {
+    fn default() -> Self {
+        Timeline {
+            frames: Vec::new(),
+            detail: BTreeMap::new(),
+            detail_limit: DETAIL_FRAMES,
+            focus: 0,
+            tracks: BTreeMap::new(),
+            tracks_dropped: 0,
+            open: 0,
+            seek_tracks: BTreeMap::new(),
+            seek_frame: None,
+            ids: Vec::new(),
+            total: 0,
+            done: false,
+            error: None,
+            report: None,
+        }
+    }
+}
+
+impl Timeline {
+    /// An empty timeline for a capture of `total` frames and the known `ids`.
+    pub fn new(total: usize, ids: &[Id]) -> Timeline {
+        Timeline {
+            total,
+            ids: ids.iter().map(|i| i.to_string()).collect(),
+            ..Timeline::default()
+        }
+    }
+
+    /// Records what `dec` did in the frame it just processed (`index`, `t_ns`).
+    pub fn observe(&mut self, index: usize, t_ns: u64, dec: &Decoder) {
+        let result = FrameResult::of(index, t_ns, dec);
+        self.frames.push(result.summary());
+        self.insert_detail(result);
+        self.observe_tracks(t_ns, dec);
+    }
+
+    /// Copies the tracks of the frame `dec` just processed (at `t_ns`).
+    pub(crate) fn observe_tracks(&mut self, t_ns: u64, dec: &Decoder) {
+        let ids = &self.ids;
+        let name =
+            |d: Option<(usize, f64)>| d.and_then(|(i, c)| ids.get(i).map(|s| (s.clone(), c)));
+        for tr in dec.active_tracks() {
+            let open = &mut self.open;
+            let model = self.tracks.entry(tr.number).or_insert_with(|| {
+                *open += 1;
+                TrackModel {
+                    number: tr.number,
+                    ..TrackModel::default()
+                }
+            });
+            copy_track(model, tr, t_ns, name(leader_of(tr)));
+        }
+        // Tracks awaiting re-linking are alive too (a timeline started from a checkpoint meets
+        // them here first).
+        for tr in dec.lost_tracks() {
+            if !self.tracks.contains_key(&tr.number) {
+                let mut model = TrackModel {
+                    number: tr.number,
+                    ..TrackModel::default()
+                };
+                copy_track(&mut model, tr, t_ns, name(leader_of(tr)));
+                self.tracks.insert(tr.number, model);
+                self.open += 1;
+            }
+        }
+        // Tracks closed in this frame: their final state, thinned; unrecognised ones go (as
+        // the decoder's report omits them, unless it keeps all tracks).
+        let all = dec.config().all_tracks;
+        for tr in dec.ended_tracks() {
+            let beacon = name(leader_of(tr));
+            let keep = match self.tracks.get_mut(&tr.number) {
+                Some(m) if !m.closed => {
+                    copy_track(m, tr, t_ns, beacon);
+                    m.closed = true;
+                    m.thin();
+                    self.open -= 1;
+                    all || !m.recognitions.is_empty()
+                }
+                _ => continue,
+            };
+            if !keep {
+                self.tracks.remove(&tr.number);
+                self.tracks_dropped += 1;
+            }
+        }
+        // Tracks the decoder let go without closing them (tentative ones that died, young ones
+        // merged into the track they continue): their models go.
+        let alive = dec.active_tracks().len() + dec.lost_tracks().len();
+        if self.open > alive {
+            let mut numbers: Vec<u64> = dec
+                .active_tracks()
+                .iter()
+                .chain(dec.lost_tracks())
+                .map(|t| t.number)
+                .collect();
+            numbers.sort_unstable();
+            let before = self.tracks.len();
+            self.tracks
+                .retain(|n, t| t.closed || numbers.binary_search(n).is_ok());
+            let gone = before - self.tracks.len();
+            self.open -= gone;
+            self.tracks_dropped += gone as u64;
+        }
+    }
+
+    /// Keeps the full result of a frame (dropping the one farthest from the focus when over
+    /// [`Timeline::detail_limit`]).
+    pub fn insert_detail(&mut self, result: FrameResult) {
+        self.detail.insert(result.index, result);
+        while self.detail.len() > self.detail_limit.max(1) {
+            let (lo, hi) = match (self.detail.keys().next(), self.detail.keys().next_back()) {
+                (Some(&lo), Some(&hi)) => (lo, hi),
+                _ => break,
+            };
+            let far = if self.focus.abs_diff(lo) >= self.focus.abs_diff(hi) {
+                lo
+            } else {
+                hi
+            };
+            self.detail.remove(&far);
+        }
+    }
+
+    /// The full result of frame `index`, if it is kept.
+    pub fn frame(&self, index: usize) -> Option<&FrameResult> {
+        self.detail.get(&index)
+    }
+
+    /// The frames whose full results are kept, in order.
+    pub fn details(&self) -> impl Iterator<Item = &FrameResult> + '_ {
+        self.detail.values()
+    }
+
+    /// Frames decoded so far.
+    pub fn decoded(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// What the timeline holds, counted.
+    pub fn held(&self) -> Held {
+        let all_tracks = || self.tracks.values().chain(self.seek_tracks.values());
+        Held {
+            summaries: self.frames.len(),
+            details: self.detail.len(),
+            tracks: self.tracks.len(),
+            track_samples: all_tracks()
+                .map(|t| t.path.len() + t.estimates.len() + t.schmitt.len())
+                .sum(),
+            heap_bytes: self.frames.capacity() * std::mem::size_of::<FrameSummary>()
+                + self
+                    .detail
+                    .values()
+                    .map(|d| d.heap_bytes() + std::mem::size_of::<FrameResult>() + 16)
+                    .sum::<usize>()
+                + all_tracks()
+                    .map(|t| t.heap_bytes() + std::mem::size_of::<TrackModel>() + 16)
+                    .sum::<usize>(),
+        }
     }
 
     /// Tracks that have at least `min_detections` detections (tentative one-frame tracks hidden).
@@ -503,6 +755,25 @@ impl Timeline {
         self.tracks
             .values()
             .filter(move |t| t.path.len() >= min_detections)
+    }
+
+    /// The tracks to show at frame `index`: those of the timeline, and where a seek decoded to
+    /// that frame, the tracks alive then as the seek rebuilt them (in place of the timeline's).
+    pub fn tracks_at(&self, index: usize, min_detections: usize) -> BTreeMap<u64, &TrackModel> {
+        let mut out: BTreeMap<u64, &TrackModel> = self
+            .visible_tracks(min_detections)
+            .map(|t| (t.number, t))
+            .collect();
+        if self.seek_frame == Some(index) {
+            for t in self
+                .seek_tracks
+                .values()
+                .filter(|t| t.path.len() >= min_detections)
+            {
+                out.insert(t.number, t);
+            }
+        }
+        out
     }
 }
 
@@ -529,6 +800,9 @@ fn copy_track(
         m.estimates.extend_from_slice(&est[ne.min(est.len())..]);
         if tr.path.len() > n {
             if let Some((sum, state)) = sig.schmitt_state() {
+                if m.schmitt.len() >= MAX_SCHMITT {
+                    m.schmitt.drain(..MAX_SCHMITT / 2);
+                }
                 m.schmitt.push(SchmittSample {
                     t_ns,
                     window_sum: sum,
@@ -570,6 +844,8 @@ pub fn decode_capture(
     until: Option<usize>,
 ) -> Result<Timeline, ViewerError> {
     let mut tl = Timeline::new(info.frame_count, ids);
+    // The full results kept are those of the last frames decoded.
+    tl.focus = until.unwrap_or(usize::MAX);
     let mut dec =
         Decoder::new(cfg.clone(), ids).map_err(|source| ViewerError::Config { source })?;
     let cap = open_capture(&info.path, &info.options).map_err(|source| ViewerError::Open {

@@ -1,5 +1,7 @@
 //! Background work of the viewer: the decoder running forward through the capture in a worker
-//! thread (filling a shared [`Timeline`]), and a frame loader that fetches pixels for display.
+//! thread (filling a shared [`Timeline`] and keeping [`Checkpoints`] of its state), the seeker
+//! that decodes the frame in view again from the nearest checkpoint when its full result is no
+//! longer kept, and a frame loader that fetches pixels for display.
 //!
 //! Both threads open the capture themselves, so the borrowed frame iterators of
 //! `host-decoder` live entirely inside one thread.
@@ -17,6 +19,7 @@ use host_decoder::DecoderConfig;
 
 use crate::error_chain;
 use crate::model::{file_name, CaptureInfo, OwnedFrame, Timeline};
+use crate::seek::{Checkpoints, SeekEngine, SeekOutcome, CHECKPOINT_EVERY, MAX_CHECKPOINTS};
 
 /// Called from worker threads when there is something new to show (a repaint request).
 pub type Waker = Arc<dyn Fn() + Send + Sync>;
@@ -34,6 +37,8 @@ pub struct DecodeSession {
     cancel: Arc<AtomicBool>,
     handle: Option<JoinHandle<()>>,
     cfg: DecoderConfig,
+    checkpoints: Arc<Mutex<Checkpoints>>,
+    seeker: Option<Seeker>,
 }
 
 impl std::fmt::Debug for DecodeSession {
@@ -58,12 +63,30 @@ impl DecodeSession {
             Condvar::new(),
         ));
         let cancel = Arc::new(AtomicBool::new(false));
+        let checkpoints = Arc::new(Mutex::new(Checkpoints::new(
+            CHECKPOINT_EVERY,
+            MAX_CHECKPOINTS,
+        )));
+        let seeker = Seeker::new(
+            info,
+            &ids,
+            checkpoints.clone(),
+            shared.clone(),
+            wake.clone(),
+        );
         let handle = {
-            let (shared, cancel, cfg, info) =
-                (shared.clone(), cancel.clone(), cfg.clone(), info.clone());
+            let (shared, cancel, cfg, info, ckpts) = (
+                shared.clone(),
+                cancel.clone(),
+                cfg.clone(),
+                info.clone(),
+                checkpoints.clone(),
+            );
             std::thread::Builder::new()
                 .name("viewer-decode".into())
-                .spawn(move || decode_worker(&info, cfg, &ids, &shared, &cancel, wake.as_ref()))
+                .spawn(move || {
+                    decode_worker(&info, cfg, &ids, &shared, &ckpts, &cancel, wake.as_ref())
+                })
                 .ok()
         };
         if handle.is_none() {
@@ -76,6 +99,8 @@ impl DecodeSession {
             cancel,
             handle,
             cfg,
+            checkpoints,
+            seeker,
         }
     }
 
@@ -86,6 +111,33 @@ impl DecodeSession {
             cancel: Arc::new(AtomicBool::new(false)),
             handle: None,
             cfg,
+            checkpoints: Arc::new(Mutex::new(Checkpoints::new(
+                CHECKPOINT_EVERY,
+                MAX_CHECKPOINTS,
+            ))),
+            seeker: None,
+        }
+    }
+
+    /// The checkpoints kept so far (locked: keep the guard briefly).
+    pub fn checkpoints(&self) -> MutexGuard<'_, Checkpoints> {
+        lock(&self.checkpoints)
+    }
+
+    /// Asks for frame `index`'s full result to be decoded again from the nearest checkpoint
+    /// (when the timeline no longer keeps it); it appears in the timeline, with the tracks alive
+    /// then in [`Timeline::seek_tracks`].
+    pub fn seek(&self, index: usize) {
+        if let Some(s) = &self.seeker {
+            s.request(index);
+        }
+    }
+
+    /// Seeks to frame `index` and waits for it at most `timeout`.
+    pub fn seek_blocking(&self, index: usize, timeout: Duration) -> Result<SeekOutcome, String> {
+        match &self.seeker {
+            Some(s) => s.get_blocking(index, timeout),
+            None => Err("nothing is decoded in this session".into()),
         }
     }
 
@@ -148,6 +200,7 @@ impl TimelineHandle {
 
 impl Drop for DecodeSession {
     fn drop(&mut self) {
+        self.seeker = None;
         self.cancel.store(true, Ordering::Relaxed);
         if let Some(h) = self.handle.take() {
             let _ = h.join();
@@ -163,6 +216,7 @@ fn decode_worker(
     cfg: DecoderConfig,
     ids: &[Id],
     shared: &Shared<Timeline>,
+    ckpts: &Mutex<Checkpoints>,
     cancel: &AtomicBool,
     wake: Option<&Waker>,
 ) {
@@ -177,6 +231,10 @@ fn decode_worker(
             w();
         }
     };
+    // Closed tracks that never named an identifier are counted, not kept (as `irbeacon decode`
+    // does): the decoder's memory, and so each checkpoint's, stays bounded on long recordings.
+    let mut cfg = cfg;
+    cfg.all_tracks = false;
     let mut dec = match Decoder::new(cfg, ids) {
         Ok(d) => d,
         Err(e) => {
@@ -214,6 +272,7 @@ fn decode_worker(
                 )
             }
         };
+        lock(ckpts).offer(f.index, &dec);
         dec.process(&f);
         lock(&shared.0).observe(f.index, f.t_ns, &dec);
         shared.1.notify_all();
@@ -225,6 +284,175 @@ fn decode_worker(
         }
     }
     finish(None, Some(dec.report(&file_name(&info.path))));
+}
+
+struct SeekState {
+    want: Option<usize>,
+    /// The last seek done, or its error.
+    served: Option<(usize, Result<SeekOutcome, String>)>,
+    quit: bool,
+}
+
+/// Full results a seek hands to the timeline: the asked frame and those just before it (so that
+/// stepping back a few frames needs no seek).
+const SEEK_DETAIL: usize = 32;
+
+/// Decodes the frame in view again, in a worker thread, from the nearest checkpoint (see
+/// [`crate::seek`]); the results go into the session's timeline.
+struct Seeker {
+    shared: Shared<SeekState>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl Seeker {
+    fn new(
+        info: &CaptureInfo,
+        ids: &[Id],
+        ckpts: Arc<Mutex<Checkpoints>>,
+        timeline: Shared<Timeline>,
+        wake: Option<Waker>,
+    ) -> Option<Seeker> {
+        let shared: Shared<SeekState> = Arc::new((
+            Mutex::new(SeekState {
+                want: None,
+                served: None,
+                quit: false,
+            }),
+            Condvar::new(),
+        ));
+        let (info, ids, st) = (info.clone(), ids.to_vec(), shared.clone());
+        let handle = std::thread::Builder::new()
+            .name("viewer-seek".into())
+            .spawn(move || seek_worker(&info, &ids, &st, &ckpts, &timeline, wake.as_ref()))
+            .ok()?;
+        Some(Seeker {
+            shared,
+            handle: Some(handle),
+        })
+    }
+
+    fn request(&self, index: usize) {
+        let mut st = lock(&self.shared.0);
+        // A frame served before is asked again when its result has been dropped since (the
+        // caller asks only for frames it lacks); one that failed is not tried again.
+        let again = st
+            .served
+            .as_ref()
+            .is_some_and(|s| s.0 == index && s.1.is_ok());
+        if st.want != Some(index) || again {
+            st.want = Some(index);
+            st.served = None;
+            self.shared.1.notify_all();
+        }
+    }
+
+    fn get_blocking(&self, index: usize, timeout: Duration) -> Result<SeekOutcome, String> {
+        let deadline = Instant::now() + timeout;
+        let mut st = lock(&self.shared.0);
+        st.served = None;
+        st.want = Some(index);
+        self.shared.1.notify_all();
+        loop {
+            if let Some((i, r)) = &st.served {
+                if *i == index {
+                    return r.clone();
+                }
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Err(format!("frame {index} was not decoded within {timeout:?}"));
+            }
+            st = self
+                .shared
+                .1
+                .wait_timeout(st, left)
+                .map_or_else(|p| p.into_inner().0, |r| r.0);
+        }
+    }
+}
+
+impl Drop for Seeker {
+    fn drop(&mut self) {
+        lock(&self.shared.0).quit = true;
+        self.shared.1.notify_all();
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+fn seek_worker(
+    info: &CaptureInfo,
+    ids: &[Id],
+    shared: &Shared<SeekState>,
+    ckpts: &Mutex<Checkpoints>,
+    timeline: &Shared<Timeline>,
+    wake: Option<&Waker>,
+) {
+    let (m, cv) = (&shared.0, &shared.1);
+    let cap = open_capture(&info.path, &info.options);
+    let mut engine = cap.as_ref().ok().map(|c| SeekEngine::new(c, info, ids));
+    loop {
+        let want = {
+            let mut st = lock(m);
+            loop {
+                if st.quit {
+                    return;
+                }
+                match st.want {
+                    Some(w) if st.served.as_ref().is_none_or(|s| s.0 != w) => break w,
+                    _ => st = cv.wait(st).unwrap_or_else(|p| p.into_inner()),
+                }
+            }
+        };
+        // Only frames the forward decoder has passed have a checkpoint at or before them that
+        // gets there quickly: wait for it (a seek further ahead would decode as far).
+        let (decoded, done) = {
+            let tl = lock(&timeline.0);
+            (tl.decoded(), tl.done)
+        };
+        if want >= decoded && !done {
+            let st = lock(m);
+            if !st.quit {
+                let _ = cv.wait_timeout(st, Duration::from_millis(50));
+            }
+            continue;
+        }
+        let result = match (&mut engine, &cap) {
+            (Some(e), _) => {
+                let mut pending = VecDeque::with_capacity(SEEK_DETAIL);
+                let r = e.seek(want, ckpts, &mut |fr| {
+                    if pending.len() == SEEK_DETAIL {
+                        pending.pop_front();
+                    }
+                    pending.push_back(fr);
+                });
+                let mut tl = lock(&timeline.0);
+                for fr in pending {
+                    tl.insert_detail(fr);
+                }
+                if r.is_ok() {
+                    tl.seek_tracks = e.live_tracks().map(|t| (t.number, t.clone())).collect();
+                    tl.seek_frame = Some(want);
+                }
+                r
+            }
+            (None, Err(err)) => Err(format!(
+                "cannot open {}: {}",
+                info.path.display(),
+                error_chain(err)
+            )),
+            (None, Ok(_)) => Err("the seek engine did not start".into()),
+        };
+        let mut st = lock(m);
+        st.served = Some((want, result));
+        drop(st);
+        cv.notify_all();
+        timeline.1.notify_all();
+        if let Some(w) = wake {
+            w();
+        }
+    }
 }
 
 struct LoaderState {

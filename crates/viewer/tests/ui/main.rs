@@ -4,4 +4,5 @@
 mod cli;
 mod fixture;
 mod model;
+mod seek;
 mod views;

@@ -44,7 +44,10 @@ fn timeline_tracks_match_the_decoder_report() {
         for rt in &report.tracks {
             let m = &tl.tracks[&rt.track];
             assert_eq!(m.path.len() as u64, rt.detections, "track {}", rt.track);
-            assert_eq!(m.estimates.len(), m.path.len());
+            // Closed tracks keep what the report keeps; live ones their estimates too.
+            if !m.closed {
+                assert_eq!(m.estimates.len(), m.path.len());
+            }
             assert_eq!(m.recognitions, rt.recognitions_t_ns);
             // Bits are causal, so the model's copy of a live track is already the report's.
             assert_eq!(
@@ -55,12 +58,18 @@ fn timeline_tracks_match_the_decoder_report() {
             );
             assert_eq!(m.bit_t_ns, rt.bit_t_ns);
         }
-        // Every detection is in the frame results, and those with a track point at it.
-        let dets: usize = tl.frames.iter().map(|f| f.detections.len()).sum();
+        // Every detection is in the frame results (all kept: fewer than the limit), and those
+        // with a kept track point at it.
+        assert_eq!(tl.details().count(), info.frame_count);
+        let dets: usize = tl.details().map(|f| f.detections.len()).sum();
         assert_eq!(dets as u64, report.detections);
-        for f in &tl.frames {
+        let summed: u64 = tl.frames.iter().map(|f| u64::from(f.detections)).sum();
+        assert_eq!(summed, report.detections);
+        for f in tl.details() {
             for d in f.detections.iter().filter_map(|d| d.track.map(|t| (t, d))) {
-                let m = &tl.tracks[&d.0];
+                let Some(m) = tl.tracks.get(&d.0) else {
+                    continue;
+                };
                 assert!(
                     m.path.iter().any(|p| p.0 == f.t_ns && p.1 == d.1.x),
                     "frame {}",

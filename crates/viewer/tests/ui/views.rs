@@ -21,7 +21,13 @@ fn main_view_shows_the_frame_the_detections_and_the_tracks() {
     h.get_by_label("Play");
     h.get_by_label("Next recognition");
     h.get_by_label_contains(&format!("frame {FRAME} / 300"));
-    let n = h.state().session().unwrap().timeline().frames[FRAME]
+    let n = h
+        .state()
+        .session()
+        .unwrap()
+        .timeline()
+        .frame(FRAME)
+        .unwrap()
         .detections
         .len();
     assert!(n >= 1);
@@ -40,7 +46,7 @@ fn synthetic_capture_decodes_and_renders_as_its_snapshots() {
     let app = fixture::synthetic_app(FRAME);
     {
         let tl = app.session().unwrap().timeline();
-        let f = &tl.frames[FRAME];
+        let f = tl.frame(FRAME).unwrap();
         assert_eq!(f.detections.len(), 1, "{:?}", f.rejected);
         let d = f.detections[0];
         assert!((d.x - fixture::SYN_BEACON.0 as f64).abs() < 0.5);
@@ -137,15 +143,16 @@ fn changing_the_threshold_redecodes_at_once() {
     let mut app = fixture::app(FRAME);
     {
         let tl = app.session().unwrap().timeline();
-        assert!(!tl.frames[FRAME].detections.is_empty());
+        assert!(!tl.frame(FRAME).unwrap().detections.is_empty());
     }
     app.params_mut().unwrap().threshold = 254;
     app.wait_ready(Duration::from_secs(60)).unwrap();
     assert_eq!(app.session().unwrap().config().threshold, 254);
     let tl = app.session().unwrap().timeline();
-    assert!(tl.frames[FRAME].detections.is_empty());
-    assert!(tl.frames[FRAME].rejected.is_empty());
-    assert_eq!(tl.frames[FRAME].threshold, 254);
+    let f = tl.frame(FRAME).unwrap();
+    assert!(f.detections.is_empty());
+    assert!(f.rejected.is_empty());
+    assert_eq!(f.threshold, 254);
 }
 
 #[test]

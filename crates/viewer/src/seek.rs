@@ -1,0 +1,398 @@
+//! Seeking in long recordings: checkpoints of the decoder state kept while the decoder runs
+//! forward, and the seek engine that restores the nearest checkpoint at or before the asked frame
+//! and decodes on to it, reading the frames through the capture's index
+//! ([`beacon_capture::Capture::frames_from`]).
+//!
+//! A seek costs the restore (a clone of the checkpoint) plus at most [`Checkpoints::every`]
+//! frames decoded; the store holds at most [`Checkpoints::max`] checkpoints and, when a long
+//! recording would need more, drops every other one (doubling the spacing), so that memory stays
+//! bounded and a seek's cost grows with the recording's length only past that point.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use beacon_capture::{Capture, CaptureFrames, FrameSource};
+use beacon_core::Id;
+use host_decoder::pipeline::Decoder;
+
+use crate::error_chain;
+use crate::model::{CaptureInfo, FrameResult, Timeline, TrackModel};
+
+/// Frames between two checkpoints at the start (the spacing doubles when the store is full).
+pub const CHECKPOINT_EVERY: usize = 100;
+
+/// Checkpoints kept at most. With [`CHECKPOINT_EVERY`] = 100 an hour at 100 Hz (360 000
+/// frames) thins the store twice, to a checkpoint every 400 frames: a seek then decodes at most
+/// 400 frames (about 0.6 s at 1.5 ms a 1600x1200 frame in release). See the README for the
+/// measured size of a checkpoint.
+pub const MAX_CHECKPOINTS: usize = 1024;
+
+/// The decoder states kept while decoding forward: the state before frame `i` for every `i`
+/// that is a multiple of [`Checkpoints::every`].
+#[derive(Debug)]
+pub struct Checkpoints {
+    every: usize,
+    max: usize,
+    states: BTreeMap<usize, Arc<Decoder>>,
+    thinned: u32,
+}
+
+impl Checkpoints {
+    /// An empty store: a checkpoint every `every` frames (at least 1), at most `max` (at least 2).
+    pub fn new(every: usize, max: usize) -> Checkpoints {
+        Checkpoints {
+            every: every.max(1),
+            max: max.max(2),
+            states: BTreeMap::new(),
+            thinned: 0,
+        }
+    }
+
+    /// Frames between two checkpoints now.
+    pub fn every(&self) -> usize {
+        self.every
+    }
+
+    /// Checkpoints kept at most.
+    pub fn max(&self) -> usize {
+        self.max
+    }
+
+    /// Checkpoints kept.
+    pub fn len(&self) -> usize {
+        self.states.len()
+    }
+
+    /// Whether none is kept.
+    pub fn is_empty(&self) -> bool {
+        self.states.is_empty()
+    }
+
+    /// How often the store was thinned (each time the spacing doubled).
+    pub fn thinned(&self) -> u32 {
+        self.thinned
+    }
+
+    /// The frames the checkpoints are taken before, in order.
+    pub fn frames(&self) -> impl Iterator<Item = usize> + '_ {
+        self.states.keys().copied()
+    }
+
+    /// Called with the decoder about to process frame `next`: keeps a copy of its state when
+    /// `next` is a multiple of the spacing; returns whether it did.
+    pub fn offer(&mut self, next: usize, dec: &Decoder) -> bool {
+        if next % self.every != 0 || self.states.contains_key(&next) {
+            return false;
+        }
+        self.states.insert(next, Arc::new(dec.clone()));
+        if self.states.len() > self.max {
+            self.every = self.every.saturating_mul(2);
+            let every = self.every;
+            self.states.retain(|&k, _| k % every == 0);
+            self.thinned += 1;
+        }
+        true
+    }
+
+    /// The checkpoint nearest at or before frame `frame`: the frame it was taken before, and
+    /// the state.
+    pub fn at_or_before(&self, frame: usize) -> Option<(usize, Arc<Decoder>)> {
+        self.states
+            .range(..=frame)
+            .next_back()
+            .map(|(&k, d)| (k, d.clone()))
+    }
+}
+
+/// What one seek did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SeekOutcome {
+    /// The frame decoded to.
+    pub frame: usize,
+    /// The checkpoint restored (the frame it was taken before), or `None` when the engine went
+    /// on from where it was (a step forward).
+    pub restored: Option<usize>,
+    /// Frames decoded to get there.
+    pub decoded: usize,
+}
+
+/// Restores checkpoints and decodes forward to the asked frame, keeping its position so that
+/// stepping forward decodes one frame. Borrows the capture (one engine per thread).
+pub struct SeekEngine<'c> {
+    cap: &'c Capture,
+    frames: Option<CaptureFrames<'c>>,
+    dec: Option<Decoder>,
+    /// The next frame the decoder would process.
+    next: usize,
+    scratch: Timeline,
+    total: usize,
+    ids: Vec<Id>,
+}
+
+impl std::fmt::Debug for SeekEngine<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SeekEngine")
+            .field("next", &self.next)
+            .finish()
+    }
+}
+
+impl<'c> SeekEngine<'c> {
+    /// An engine reading `cap` (opened from `info`), naming tracks with `ids`.
+    pub fn new(cap: &'c Capture, info: &CaptureInfo, ids: &[Id]) -> SeekEngine<'c> {
+        SeekEngine {
+            cap,
+            frames: None,
+            dec: None,
+            next: 0,
+            scratch: Timeline::new(info.frame_count, ids),
+            total: info.frame_count,
+            ids: ids.to_vec(),
+        }
+    }
+
+    /// Decodes to frame `frame`: on from the current position when that is at or before it and
+    /// no farther than a checkpoint spacing, else from the nearest checkpoint at or before it.
+    /// `out` gets each frame's full result, in order (the last one is `frame`'s).
+    pub fn seek(
+        &mut self,
+        frame: usize,
+        ckpts: &std::sync::Mutex<Checkpoints>,
+        out: &mut dyn FnMut(FrameResult),
+    ) -> Result<SeekOutcome, String> {
+        if frame >= self.total {
+            return Err(format!(
+                "frame {frame} is past the end ({} frames)",
+                self.total
+            ));
+        }
+        let (best, every) = {
+            let c = ckpts.lock().unwrap_or_else(|p| p.into_inner());
+            (c.at_or_before(frame), c.every())
+        };
+        let go_on = self.dec.is_some()
+            && self.next <= frame
+            && (frame - self.next < every || best.as_ref().is_some_and(|b| b.0 <= self.next));
+        let mut restored = None;
+        if !go_on {
+            let (at, state) = best.ok_or_else(|| {
+                format!("frame {frame}: no checkpoint yet (the decoder has not got there)")
+            })?;
+            self.dec = Some((*state).clone());
+            self.next = at;
+            self.frames = Some(self.cap.frames_from(at));
+            self.scratch = Timeline::new(self.total, &self.ids);
+            restored = Some(at);
+        }
+        let (Some(dec), Some(frames)) = (self.dec.as_mut(), self.frames.as_mut()) else {
+            return Err("the seek engine lost its state".into());
+        };
+        let mut decoded = 0;
+        while self.next <= frame {
+            match frames.next_frame() {
+                Some(Ok(f)) => {
+                    dec.process(&f);
+                    self.next = f.index + 1;
+                    decoded += 1;
+                    self.scratch.observe_tracks(f.t_ns, dec);
+                    out(FrameResult::of(f.index, f.t_ns, dec));
+                }
+                Some(Err(e)) => {
+                    self.dec = None;
+                    return Err(error_chain(&e));
+                }
+                None => {
+                    self.dec = None;
+                    return Err(format!("the capture ended before frame {frame}"));
+                }
+            }
+        }
+        Ok(SeekOutcome {
+            frame,
+            restored,
+            decoded,
+        })
+    }
+
+    /// The tracks alive at the position reached, as the views show them.
+    pub fn live_tracks(&self) -> impl Iterator<Item = &TrackModel> + '_ {
+        self.scratch.tracks.values().filter(|t| !t.closed)
+    }
+
+    /// The decoder at the position reached.
+    pub fn decoder(&self) -> Option<&Decoder> {
+        self.dec.as_ref()
+    }
+}
+
+/// Seek times of one direction, in seconds.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Times {
+    /// Each seek's time.
+    pub seconds: Vec<f64>,
+}
+
+impl Times {
+    /// The `q` quantile (0..=1, nearest rank), or NaN when empty.
+    pub fn quantile(&self, q: f64) -> f64 {
+        let mut v = self.seconds.clone();
+        v.sort_by(f64::total_cmp);
+        if v.is_empty() {
+            return f64::NAN;
+        }
+        let rank = (q.clamp(0.0, 1.0) * v.len() as f64).ceil() as usize;
+        v[rank.clamp(1, v.len()) - 1]
+    }
+}
+
+/// What [`bench`] measured.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SeekBench {
+    /// Frames decoded forward.
+    pub frames: usize,
+    /// Seconds the forward decode took (checkpoints and timeline included).
+    pub decode_s: f64,
+    /// Checkpoints kept at the end, and their spacing then.
+    pub checkpoints: usize,
+    /// Frames between checkpoints at the end.
+    pub every: usize,
+    /// Resident memory one checkpoint adds (bytes; the growth of resident memory while
+    /// `CLONES` copies of the last checkpoint are held, divided by their number).
+    pub checkpoint_bytes: f64,
+    /// What the timeline holds after the forward decode.
+    pub held: crate::model::Held,
+    /// Bytes of a frame summary.
+    pub summary_bytes: usize,
+    /// Seeks to a later frame than the previous one: decoder restore and decode (with reading
+    /// the frames by the index) plus reading the asked frame's pixels.
+    pub forward: Times,
+    /// Seeks to an earlier frame.
+    pub backward: Times,
+    /// Frames decoded per seek, at most.
+    pub max_decoded: usize,
+    /// Resident memory at the end (bytes, `VmRSS`), and its peak (`VmHWM`).
+    pub rss: Option<(u64, u64)>,
+}
+
+/// Copies of a checkpoint held to measure its size.
+pub const CLONES: usize = 16;
+
+/// Resident memory now and at its peak, in bytes (`VmRSS`, `VmHWM` of `/proc/self/status`).
+pub fn resident_memory() -> Option<(u64, u64)> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let field = |name: &str| -> Option<u64> {
+        let line = status.lines().find(|l| l.starts_with(name))?;
+        let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+        Some(kb * 1024)
+    };
+    Some((field("VmRSS:")?, field("VmHWM:")?))
+}
+
+/// Opens `info`'s capture, decodes it forward as the viewer's decoder thread does (timeline and
+/// checkpoints), then times `seeks` seeks spread over the whole capture (a golden-ratio
+/// sequence: every part of the recording is hit, in no order), each as the viewer does it: the
+/// decoder state restored and decoded to the frame, and the frame's pixels read by the index.
+pub fn bench(
+    info: &CaptureInfo,
+    cfg: &host_decoder::DecoderConfig,
+    ids: &[Id],
+    seeks: usize,
+) -> Result<SeekBench, crate::ViewerError> {
+    use crate::ViewerError;
+    use std::time::Instant;
+    let cap = beacon_capture::open_capture(&info.path, &info.options).map_err(|source| {
+        ViewerError::Open {
+            path: info.path.clone(),
+            source,
+        }
+    })?;
+    // As the viewer's decoder thread runs it.
+    let mut cfg = cfg.clone();
+    cfg.all_tracks = false;
+    let mut dec = Decoder::new(cfg, ids).map_err(|source| ViewerError::Config { source })?;
+    let mut tl = Timeline::new(info.frame_count, ids);
+    let ckpts = std::sync::Mutex::new(Checkpoints::new(CHECKPOINT_EVERY, MAX_CHECKPOINTS));
+    let start = Instant::now();
+    let mut frames = cap.frames();
+    while let Some(f) = frames.next_frame() {
+        let f = f.map_err(|source| ViewerError::Read {
+            path: info.path.clone(),
+            source,
+        })?;
+        ckpts
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .offer(f.index, &dec);
+        dec.process(&f);
+        tl.observe(f.index, f.t_ns, &dec);
+    }
+    let decode_s = start.elapsed().as_secs_f64();
+    drop(frames);
+    let n = tl.decoded();
+    let (checkpoints, every, last) = {
+        let c = ckpts.lock().unwrap_or_else(|p| p.into_inner());
+        (c.len(), c.every(), c.at_or_before(usize::MAX))
+    };
+    let checkpoint_bytes = match (last, resident_memory()) {
+        (Some((_, state)), Some((before, _))) => {
+            let copies: Vec<Decoder> = (0..CLONES).map(|_| (*state).clone()).collect();
+            let after = resident_memory().map_or(before, |m| m.0);
+            drop(copies);
+            after.saturating_sub(before) as f64 / CLONES as f64
+        }
+        _ => f64::NAN,
+    };
+    let mut engine = SeekEngine::new(&cap, info, ids);
+    let (mut forward, mut backward) = (Times::default(), Times::default());
+    let mut max_decoded = 0;
+    let mut at = 0usize;
+    for i in 0..seeks {
+        let frac = (0.5 + i as f64 * 0.618_033_988_749_895).fract();
+        let want = ((frac * n as f64) as usize).min(n.saturating_sub(1));
+        let t = Instant::now();
+        let out = engine
+            .seek(want, &ckpts, &mut |_| {})
+            .map_err(|reason| ViewerError::Render { reason })?;
+        let pixels = cap
+            .frames_from(want)
+            .next_frame()
+            .map(|r| r.map(|f| crate::model::OwnedFrame::from_frame(&f).pixels.len()));
+        let s = t.elapsed().as_secs_f64();
+        match pixels {
+            Some(Ok(_)) => {}
+            Some(Err(source)) => {
+                return Err(ViewerError::Read {
+                    path: info.path.clone(),
+                    source,
+                })
+            }
+            None => {
+                return Err(ViewerError::NoFrame {
+                    path: info.path.clone(),
+                    index: want,
+                    count: n,
+                })
+            }
+        }
+        max_decoded = max_decoded.max(out.decoded);
+        if want >= at {
+            forward.seconds.push(s);
+        } else {
+            backward.seconds.push(s);
+        }
+        at = want;
+    }
+    Ok(SeekBench {
+        frames: n,
+        decode_s,
+        checkpoints,
+        every,
+        checkpoint_bytes,
+        held: tl.held(),
+        summary_bytes: std::mem::size_of::<crate::model::FrameSummary>(),
+        forward,
+        backward,
+        max_decoded,
+        rss: resident_memory(),
+    })
+}

@@ -1,0 +1,223 @@
+//! Issue 14, long recordings: a seek restores the nearest checkpoint and decodes on, giving what
+//! a straight decode to that frame gives; the timeline holds bounded memory however long the
+//! capture.
+
+use std::path::Path;
+use std::sync::Mutex;
+use std::time::Duration;
+
+use beacon_capture::{open_capture, CaptureWriter, FrameSource, WriterOptions};
+use beacon_core::Id;
+use host_decoder::pipeline::Decoder;
+use host_decoder::DecoderConfig;
+use viewer::model::{decode_capture, CaptureInfo, FrameResult, Timeline, DETAIL_FRAMES};
+use viewer::seek::{Checkpoints, SeekEngine};
+use viewer::session::DecodeSession;
+
+use crate::fixture;
+
+fn ids() -> Vec<Id> {
+    vec![Id::parse_len("000100110010", 12).unwrap()]
+}
+
+/// Decodes `info` forward as the viewer's decoder thread does, keeping checkpoints.
+fn forward(info: &CaptureInfo, cfg: &DecoderConfig, every: usize, max: usize) -> Checkpoints {
+    let mut ck = Checkpoints::new(every, max);
+    let mut dec = Decoder::new(cfg.clone(), &ids()).unwrap();
+    let cap = open_capture(&info.path, &info.options).unwrap();
+    let mut frames = cap.frames();
+    while let Some(f) = frames.next_frame() {
+        let f = f.unwrap();
+        ck.offer(f.index, &dec);
+        dec.process(&f);
+    }
+    ck
+}
+
+/// A straight decode from the first frame to `frame`: the decoder and the viewer's timeline.
+fn straight(info: &CaptureInfo, cfg: &DecoderConfig, frame: usize) -> (Decoder, Timeline) {
+    let mut dec = Decoder::new(cfg.clone(), &ids()).unwrap();
+    let mut tl = Timeline::new(info.frame_count, &ids());
+    let cap = open_capture(&info.path, &info.options).unwrap();
+    let mut frames = cap.frames();
+    while let Some(f) = frames.next_frame() {
+        let f = f.unwrap();
+        dec.process(&f);
+        tl.observe(f.index, f.t_ns, &dec);
+        if f.index == frame {
+            break;
+        }
+    }
+    (dec, tl)
+}
+
+#[test]
+fn seeks_back_and_forth_give_what_a_straight_decode_gives() {
+    let info = CaptureInfo::open(fixture::capture(), &Default::default()).unwrap();
+    let cap = open_capture(&info.path, &info.options).unwrap();
+    for cfg in [DecoderConfig::paper(), DecoderConfig::robust()] {
+        let ck = Mutex::new(forward(&info, &cfg, 20, 64));
+        assert_eq!(ck.lock().unwrap().len(), 15);
+        let mut engine = SeekEngine::new(&cap, &info, &ids());
+        // Back, forward, one step on (no restore), far back, to the very start and end.
+        for (want, restore) in [
+            (250, Some(240)),
+            (37, Some(20)),
+            (38, None),
+            (131, Some(120)),
+            (0, Some(0)),
+            (299, Some(280)),
+            (298, Some(280)),
+        ] {
+            let mut last: Option<FrameResult> = None;
+            let out = engine
+                .seek(want, &ck, &mut |r| last = Some(r))
+                .unwrap_or_else(|e| panic!("seek to {want}: {e}"));
+            assert_eq!(out.restored, restore, "frame {want}");
+            let (dec, tl) = straight(&info, &cfg, want);
+            let mode = cfg.mode_name();
+            // The decoder's whole state: the report it would write now.
+            assert_eq!(
+                engine.decoder().unwrap().report("c"),
+                dec.report("c"),
+                "{mode} frame {want}"
+            );
+            // What the views show at that frame: its detections, rejections and live tracks.
+            let last = last.expect("a frame result");
+            // (Debug text: the paper detector's SNR is NaN, which equals nothing.)
+            assert_eq!(
+                format!("{:?}", Some(&last)),
+                format!("{:?}", tl.frame(want)),
+                "{mode} frame {want}"
+            );
+            let straight_live: Vec<_> = tl.tracks.values().filter(|t| !t.closed).collect();
+            let seek_live: Vec<_> = engine.live_tracks().collect();
+            assert_eq!(seek_live.len(), straight_live.len(), "{mode} frame {want}");
+            for (a, b) in seek_live.iter().zip(&straight_live) {
+                assert_eq!(a.number, b.number);
+                assert_eq!(a.path, b.path, "{mode} frame {want} track {}", a.number);
+                assert_eq!(a.estimates, b.estimates);
+                assert_eq!(a.bits, b.bits, "{mode} frame {want} track {}", a.number);
+                assert_eq!(a.bit_t_ns, b.bit_t_ns);
+                assert_eq!(a.recognitions, b.recognitions);
+                assert_eq!(a.beacon, b.beacon);
+            }
+        }
+    }
+}
+
+#[test]
+fn checkpoints_thin_to_stay_under_their_cap() {
+    let info = CaptureInfo::open(fixture::capture(), &Default::default()).unwrap();
+    let cfg = DecoderConfig::paper();
+    // 300 frames, one every 10, at most 8: 10 -> 20 -> 40 (8 kept: 0, 40, ..., 280).
+    let ck = forward(&info, &cfg, 10, 8);
+    assert_eq!(ck.every(), 40);
+    assert_eq!(ck.thinned(), 2);
+    assert_eq!(
+        ck.frames().collect::<Vec<_>>(),
+        [0, 40, 80, 120, 160, 200, 240, 280]
+    );
+    let cap = open_capture(&info.path, &info.options).unwrap();
+    let ck = Mutex::new(ck);
+    let mut engine = SeekEngine::new(&cap, &info, &ids());
+    let out = engine.seek(279, &ck, &mut |_| {}).unwrap();
+    assert_eq!((out.restored, out.decoded), (Some(240), 40));
+    assert!(engine.seek(300, &ck, &mut |_| {}).is_err());
+}
+
+/// A capture of `n` frames 160x120 in which a beacon-shaped blob jumps to a new place every
+/// 25 frames: each place starts a track that is never recognised (its bits never change) and
+/// ends when the blob jumps.
+fn write_jumping(path: &Path, n: usize) {
+    use host_decoder::reference::{Reference, ReferenceParams};
+    let one = Reference::render(&ReferenceParams {
+        peak: 60.0,
+        ..ReferenceParams::default()
+    });
+    let k = one.width;
+    let (w, h) = (160usize, 120usize);
+    let mut wr = CaptureWriter::create(
+        path,
+        &WriterOptions {
+            chunk_size: Some(64 << 10),
+            ..WriterOptions::default()
+        },
+    )
+    .unwrap();
+    let mut buf = vec![0u8; w * h];
+    // Places on a 4 x 3 grid, 40 px apart, visited in an order that never repeats a place or
+    // its neighbours back to back.
+    let grid = |p: usize| {
+        let c = (p * 5) % 12;
+        (4 + (c % 4) * 38, 4 + (c / 4) * 38)
+    };
+    for i in 0..n {
+        buf.fill(1);
+        let (x0, y0) = grid(i / 25);
+        for y in 0..k {
+            for x in 0..k {
+                buf[(y0 + y) * w + x0 + x] = one.pixels[y * k + x].max(1);
+            }
+        }
+        wr.write_frame(i as u64 * 10_000_000, w as u32, h as u32, w as u32, &buf)
+            .unwrap();
+    }
+    wr.finish().unwrap();
+}
+
+#[test]
+fn the_timeline_holds_bounded_memory_over_a_long_capture_and_seeks_anywhere() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("jumping.mcap");
+    let n = 3000;
+    write_jumping(&path, n);
+    let info = CaptureInfo::open(&path, &Default::default()).unwrap();
+    let cfg = DecoderConfig::robust();
+    let session = DecodeSession::start(&info, cfg.clone(), ids(), None);
+    assert!(session.wait_done(Duration::from_secs(120)));
+    {
+        let tl = session.timeline();
+        assert_eq!(tl.error, None);
+        let held = tl.held();
+        assert_eq!(held.summaries, n);
+        assert_eq!(held.details, DETAIL_FRAMES);
+        // One track a place (120 places): the closed ones, never recognised, are dropped.
+        assert!(tl.tracks_dropped >= 100, "{} dropped", tl.tracks_dropped);
+        assert!(held.tracks <= 3, "{} tracks kept", held.tracks);
+        assert!(
+            held.track_samples <= 3 * 2 * 25,
+            "{} samples",
+            held.track_samples
+        );
+        // The frames kept in full are those around the focus (the first frame: nothing has
+        // moved it).
+        assert_eq!(tl.focus, 0);
+        assert!(tl.frame(0).is_some() && tl.frame(DETAIL_FRAMES).is_none());
+    }
+    assert_eq!(session.checkpoints().len(), n / 100);
+    // A frame no longer kept is decoded again from a checkpoint, as a straight decode has it.
+    for want in [100usize, 2950, 1234, 7] {
+        session.timeline().focus = want;
+        let out = session
+            .seek_blocking(want, Duration::from_secs(60))
+            .unwrap();
+        assert_eq!(out.restored, Some(want / 100 * 100), "frame {want}");
+        let tl = session.timeline();
+        let direct = decode_capture(&info, &cfg, &ids(), Some(want)).unwrap();
+        assert_eq!(
+            format!("{:?}", tl.frame(want)),
+            format!("{:?}", direct.frame(want)),
+            "frame {want}"
+        );
+        assert_eq!(tl.seek_frame, Some(want));
+        let live: Vec<u64> = direct
+            .tracks
+            .values()
+            .filter(|t| !t.closed)
+            .map(|t| t.number)
+            .collect();
+        assert_eq!(tl.seek_tracks.keys().copied().collect::<Vec<_>>(), live);
+        assert!(tl.held().details <= DETAIL_FRAMES);
+    }
+}
