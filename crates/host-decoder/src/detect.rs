@@ -239,6 +239,27 @@ impl Detector {
         &self.params
     }
 
+    /// A copy of the state the next frames depend on (parameters, reference, learned defect
+    /// map, brightness ceiling, the last frame's detections and rejections), without the
+    /// labeller's and window estimator's scratch buffers, which every frame refills: it detects
+    /// on exactly as this one would (the viewer keeps such checkpoints to seek). Only the last
+    /// frame's [`Detector::truncated_at`] is not kept.
+    pub fn checkpoint(&self) -> Detector {
+        Detector {
+            params: self.params,
+            reference: self.reference.clone(),
+            labeller: Labeller::new(),
+            window: WindowEstimator::new(),
+            defects: self.defects.clone(),
+            detections: self.detections.clone(),
+            rejected: self.rejected.clone(),
+            background: self.background,
+            threshold_used: self.threshold_used,
+            ceiling: self.ceiling,
+            keep_rejected: self.keep_rejected,
+        }
+    }
+
     /// Whether rejected proposals are kept for inspection (default true).
     pub fn set_keep_rejected(&mut self, keep: bool) {
         self.keep_rejected = keep;

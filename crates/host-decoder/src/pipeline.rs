@@ -567,6 +567,19 @@ impl Decoder {
         &self.cfg
     }
 
+    /// A checkpoint to resume from: a clone without the buffers that only save allocations
+    /// (the spare track pool, the last call's ended tracks, the detector's scratch, see
+    /// [`Detector::checkpoint`]), so that it is small; it decodes on exactly as this decoder
+    /// would. The viewer keeps these to seek in long recordings.
+    pub fn checkpoint(&self) -> Decoder {
+        Decoder {
+            detector: self.detector.checkpoint(),
+            spare: Vec::new(),
+            ended: Vec::new(),
+            ..self.clone()
+        }
+    }
+
     /// The known identifiers.
     pub fn ids(&self) -> &[Id] {
         self.signal.ids()

@@ -189,7 +189,7 @@ fn bench_seek(opts: &ViewerOptions, seeks: usize) -> Result<ExitCode> {
         opts.capture.display(),
         cfg.mode_name()
     );
-    let b = viewer::seek::bench(&info, &cfg, &ids, seeks)?;
+    let b = viewer::seek::bench(&info, &cfg, &ids, seeks, Some(heap::allocated))?;
     let mib = |b: f64| b / (1u64 << 20) as f64;
     println!(
         "forward decode: {} frames in {:.1} s ({:.2} ms a frame, timeline and checkpoints included)",
@@ -198,11 +198,13 @@ fn bench_seek(opts: &ViewerOptions, seeks: usize) -> Result<ExitCode> {
         b.decode_s * 1e3 / b.frames.max(1) as f64
     );
     println!(
-        "checkpoints: {} kept, every {} frames, {:.1} KiB each (resident growth of {} copies)",
+        "checkpoints: {} kept, every {} frames; the last: {:.1} KiB of heap (measured over {} checkpoints), {:.1} KiB estimated, {} live tracks",
         b.checkpoints,
         b.every,
         b.checkpoint_bytes / 1024.0,
-        viewer::seek::CLONES
+        viewer::seek::CLONES,
+        b.estimated_bytes as f64 / 1024.0,
+        b.live_tracks
     );
     println!(
         "timeline: {} frame summaries ({} B each), {} full frame results, {} tracks ({} samples), {:.1} MiB",
@@ -223,14 +225,60 @@ fn bench_seek(opts: &ViewerOptions, seeks: usize) -> Result<ExitCode> {
         );
     }
     println!("frames decoded per seek: at most {}", b.max_decoded);
-    if let Some((rss, peak)) = b.rss {
+    if let Some(m) = b.memory {
         println!(
-            "process memory: resident {:.1} MiB, peak {:.1} MiB",
-            mib(rss as f64),
-            mib(peak as f64)
+            "process memory: heap {:.1} MiB allocated, resident anonymous {:.1} MiB, resident file pages (the mapped capture) {:.1} MiB, peak resident {:.1} MiB",
+            mib(b.heap.unwrap_or(0) as f64),
+            mib(m.anon as f64),
+            mib(m.file as f64),
+            mib(m.peak as f64)
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Counts the heap bytes allocated (for `--bench-seek`'s checkpoint size): the system
+/// allocator with one relaxed atomic addition per call.
+mod heap {
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    static ALLOCATED: AtomicUsize = AtomicUsize::new(0);
+
+    struct Counting;
+
+    // SAFETY: every call is passed on to the system allocator unchanged.
+    #[allow(unsafe_code)]
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+            ALLOCATED.fetch_add(l.size(), Ordering::Relaxed);
+            // SAFETY: the caller's contract is passed on.
+            unsafe { System.alloc(l) }
+        }
+        unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
+            ALLOCATED.fetch_add(l.size(), Ordering::Relaxed);
+            // SAFETY: the caller's contract is passed on.
+            unsafe { System.alloc_zeroed(l) }
+        }
+        unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+            ALLOCATED.fetch_sub(l.size(), Ordering::Relaxed);
+            // SAFETY: the caller's contract is passed on.
+            unsafe { System.dealloc(p, l) }
+        }
+        unsafe fn realloc(&self, p: *mut u8, l: Layout, new: usize) -> *mut u8 {
+            ALLOCATED.fetch_add(new.wrapping_sub(l.size()), Ordering::Relaxed);
+            // SAFETY: the caller's contract is passed on.
+            unsafe { System.realloc(p, l, new) }
+        }
+    }
+
+    #[global_allocator]
+    static GLOBAL: Counting = Counting;
+
+    /// Heap bytes allocated now.
+    pub fn allocated() -> usize {
+        ALLOCATED.load(Ordering::Relaxed)
+    }
 }
 
 fn main() -> ExitCode {

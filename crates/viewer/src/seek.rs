@@ -21,11 +21,46 @@ use crate::model::{CaptureInfo, FrameResult, Timeline, TrackModel};
 /// Frames between two checkpoints at the start (the spacing doubles when the store is full).
 pub const CHECKPOINT_EVERY: usize = 100;
 
-/// Checkpoints kept at most. With [`CHECKPOINT_EVERY`] = 100 an hour at 100 Hz (360 000
-/// frames) thins the store twice, to a checkpoint every 400 frames: a seek then decodes at most
-/// 400 frames (about 0.6 s at 1.5 ms a 1600x1200 frame in release). See the README for the
-/// measured size of a checkpoint.
-pub const MAX_CHECKPOINTS: usize = 1024;
+/// Checkpoints kept at most (whatever their size).
+pub const MAX_CHECKPOINTS: usize = 4096;
+
+/// Estimated bytes the checkpoints may hold together. A decoder's state is mostly its live
+/// tracks: on a 1600x1200 day capture with its hundreds of junk tracks a checkpoint is about
+/// 16 MB (measured, see the README), so 1 GiB holds about 64 of them: a checkpoint every 100
+/// frames for the first 6400 frames, the spacing doubling beyond; by night, with a few tracks,
+/// checkpoints are a few hundred kB and the count limit applies first.
+pub const MAX_CHECKPOINT_BYTES: usize = 1 << 30;
+
+/// Bytes of a live track's state besides its path, estimates and bits (clock hypotheses,
+/// evidence, motion): 64 KiB in robust mode, from the day capture's checkpoints (16 020 KiB of
+/// resident memory each for 236 live tracks whose paths, estimates and bits are 836 KiB; see
+/// the README). Paper mode's tracks hold less: the estimate errs on the safe side there.
+const TRACK_STATE_BYTES: usize = 64 << 10;
+
+/// The heap bytes a checkpoint of `dec` holds, estimated from what the decoder shows: each
+/// live track's path, estimates and bits plus [`TRACK_STATE_BYTES`], and the kept report
+/// entries.
+pub fn estimated_bytes(dec: &Decoder) -> usize {
+    use std::mem::size_of;
+    let track = |t: &host_decoder::pipeline::Track| {
+        t.path.len() * size_of::<(u64, f64, f64)>()
+            + t.signal.estimates().len() * size_of::<f64>()
+            + t.signal.bits().len() * (1 + size_of::<u64>())
+            + TRACK_STATE_BYTES
+    };
+    let report = |r: &host_decoder::TrackReport| {
+        r.path.len() * size_of::<(u64, f64, f64)>()
+            + r.bits.len() * (1 + size_of::<u64>())
+            + size_of::<host_decoder::TrackReport>()
+    };
+    dec.active_tracks()
+        .iter()
+        .chain(dec.lost_tracks())
+        .map(track)
+        .sum::<usize>()
+        + dec.closed_reports().iter().map(report).sum::<usize>()
+        + size_of::<Decoder>()
+}
 
 /// The decoder states kept while decoding forward: the state before frame `i` for every `i`
 /// that is a multiple of [`Checkpoints::every`].
@@ -33,19 +68,29 @@ pub const MAX_CHECKPOINTS: usize = 1024;
 pub struct Checkpoints {
     every: usize,
     max: usize,
-    states: BTreeMap<usize, Arc<Decoder>>,
+    max_bytes: usize,
+    bytes: usize,
+    states: BTreeMap<usize, (Arc<Decoder>, usize)>,
     thinned: u32,
 }
 
 impl Checkpoints {
-    /// An empty store: a checkpoint every `every` frames (at least 1), at most `max` (at least 2).
-    pub fn new(every: usize, max: usize) -> Checkpoints {
+    /// An empty store: a checkpoint every `every` frames (at least 1), at most `max` (at least
+    /// 2) and at most `max_bytes` estimated bytes ([`estimated_bytes`]) together.
+    pub fn new(every: usize, max: usize, max_bytes: usize) -> Checkpoints {
         Checkpoints {
             every: every.max(1),
             max: max.max(2),
+            max_bytes,
+            bytes: 0,
             states: BTreeMap::new(),
             thinned: 0,
         }
+    }
+
+    /// The viewer's store: [`CHECKPOINT_EVERY`], [`MAX_CHECKPOINTS`], [`MAX_CHECKPOINT_BYTES`].
+    pub fn viewer() -> Checkpoints {
+        Checkpoints::new(CHECKPOINT_EVERY, MAX_CHECKPOINTS, MAX_CHECKPOINT_BYTES)
     }
 
     /// Frames between two checkpoints now.
@@ -68,6 +113,11 @@ impl Checkpoints {
         self.states.is_empty()
     }
 
+    /// Estimated bytes of the checkpoints kept ([`estimated_bytes`]).
+    pub fn bytes(&self) -> usize {
+        self.bytes
+    }
+
     /// How often the store was thinned (each time the spacing doubled).
     pub fn thinned(&self) -> u32 {
         self.thinned
@@ -78,17 +128,22 @@ impl Checkpoints {
         self.states.keys().copied()
     }
 
-    /// Called with the decoder about to process frame `next`: keeps a copy of its state when
-    /// `next` is a multiple of the spacing; returns whether it did.
+    /// Called with the decoder about to process frame `next`: keeps a checkpoint of its state
+    /// ([`Decoder::checkpoint`]) when `next` is a multiple of the spacing; returns whether it
+    /// did. Over the count or byte limit, every other checkpoint goes (the spacing doubles).
     pub fn offer(&mut self, next: usize, dec: &Decoder) -> bool {
         if next % self.every != 0 || self.states.contains_key(&next) {
             return false;
         }
-        self.states.insert(next, Arc::new(dec.clone()));
-        if self.states.len() > self.max {
+        let size = estimated_bytes(dec);
+        self.states.insert(next, (Arc::new(dec.checkpoint()), size));
+        self.bytes += size;
+        while (self.states.len() > self.max || self.bytes > self.max_bytes) && self.states.len() > 1
+        {
             self.every = self.every.saturating_mul(2);
             let every = self.every;
             self.states.retain(|&k, _| k % every == 0);
+            self.bytes = self.states.values().map(|s| s.1).sum();
             self.thinned += 1;
         }
         true
@@ -100,7 +155,7 @@ impl Checkpoints {
         self.states
             .range(..=frame)
             .next_back()
-            .map(|(&k, d)| (k, d.clone()))
+            .map(|(&k, d)| (k, d.0.clone()))
     }
 }
 
@@ -256,9 +311,13 @@ pub struct SeekBench {
     pub checkpoints: usize,
     /// Frames between checkpoints at the end.
     pub every: usize,
-    /// Resident memory one checkpoint adds (bytes; the growth of resident memory while
-    /// `CLONES` copies of the last checkpoint are held, divided by their number).
+    /// Heap bytes of the last checkpoint: what [`CLONES`] checkpoints of the same state
+    /// allocate, divided by their number (NaN without a heap counter).
     pub checkpoint_bytes: f64,
+    /// The last checkpoint's size as the store estimates it ([`estimated_bytes`]).
+    pub estimated_bytes: usize,
+    /// Live tracks (active and lost) in the last checkpoint.
+    pub live_tracks: usize,
     /// What the timeline holds after the forward decode.
     pub held: crate::model::Held,
     /// Bytes of a frame summary.
@@ -270,22 +329,40 @@ pub struct SeekBench {
     pub backward: Times,
     /// Frames decoded per seek, at most.
     pub max_decoded: usize,
-    /// Resident memory at the end (bytes, `VmRSS`), and its peak (`VmHWM`).
-    pub rss: Option<(u64, u64)>,
+    /// The process's memory at the end.
+    pub memory: Option<ProcessMemory>,
+    /// Heap bytes allocated at the end (with a heap counter).
+    pub heap: Option<usize>,
 }
 
-/// Copies of a checkpoint held to measure its size.
+/// Checkpoints of one state made to measure its size.
 pub const CLONES: usize = 16;
 
-/// Resident memory now and at its peak, in bytes (`VmRSS`, `VmHWM` of `/proc/self/status`).
-pub fn resident_memory() -> Option<(u64, u64)> {
+/// The process's memory, in bytes, from `/proc/self/status` (Linux).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ProcessMemory {
+    /// Resident anonymous memory (`RssAnon`): what the process allocated and touched.
+    pub anon: u64,
+    /// Resident file pages (`RssFile`): mostly the memory-mapped capture, which the kernel
+    /// drops and reads again as it needs.
+    pub file: u64,
+    /// Peak resident memory (`VmHWM`), both kinds.
+    pub peak: u64,
+}
+
+/// The process's memory now ([`ProcessMemory`]), where `/proc/self/status` has it.
+pub fn process_memory() -> Option<ProcessMemory> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let field = |name: &str| -> Option<u64> {
         let line = status.lines().find(|l| l.starts_with(name))?;
         let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
         Some(kb * 1024)
     };
-    Some((field("VmRSS:")?, field("VmHWM:")?))
+    Some(ProcessMemory {
+        anon: field("RssAnon:")?,
+        file: field("RssFile:")?,
+        peak: field("VmHWM:")?,
+    })
 }
 
 /// Opens `info`'s capture, decodes it forward as the viewer's decoder thread does (timeline and
@@ -297,6 +374,7 @@ pub fn bench(
     cfg: &host_decoder::DecoderConfig,
     ids: &[Id],
     seeks: usize,
+    heap: Option<fn() -> usize>,
 ) -> Result<SeekBench, crate::ViewerError> {
     use crate::ViewerError;
     use std::time::Instant;
@@ -311,7 +389,7 @@ pub fn bench(
     cfg.all_tracks = false;
     let mut dec = Decoder::new(cfg, ids).map_err(|source| ViewerError::Config { source })?;
     let mut tl = Timeline::new(info.frame_count, ids);
-    let ckpts = std::sync::Mutex::new(Checkpoints::new(CHECKPOINT_EVERY, MAX_CHECKPOINTS));
+    let ckpts = std::sync::Mutex::new(Checkpoints::viewer());
     let start = Instant::now();
     let mut frames = cap.frames();
     while let Some(f) = frames.next_frame() {
@@ -329,14 +407,20 @@ pub fn bench(
     let decode_s = start.elapsed().as_secs_f64();
     drop(frames);
     let n = tl.decoded();
-    let (checkpoints, every, last) = {
+    let (checkpoints, every, estimated, last) = {
         let c = ckpts.lock().unwrap_or_else(|p| p.into_inner());
-        (c.len(), c.every(), c.at_or_before(usize::MAX))
+        let last = c.at_or_before(usize::MAX);
+        let est = last.as_ref().map_or(0, |l| estimated_bytes(&l.1));
+        (c.len(), c.every(), est, last)
     };
-    let checkpoint_bytes = match (last, resident_memory()) {
-        (Some((_, state)), Some((before, _))) => {
-            let copies: Vec<Decoder> = (0..CLONES).map(|_| (*state).clone()).collect();
-            let after = resident_memory().map_or(before, |m| m.0);
+    let live_tracks = last
+        .as_ref()
+        .map_or(0, |l| l.1.active_tracks().len() + l.1.lost_tracks().len());
+    let checkpoint_bytes = match (last, heap) {
+        (Some((_, state)), Some(heap)) => {
+            let before = heap();
+            let copies: Vec<Decoder> = (0..CLONES).map(|_| state.checkpoint()).collect();
+            let after = heap();
             drop(copies);
             after.saturating_sub(before) as f64 / CLONES as f64
         }
@@ -388,11 +472,14 @@ pub fn bench(
         checkpoints,
         every,
         checkpoint_bytes,
+        estimated_bytes: estimated,
+        live_tracks,
         held: tl.held(),
         summary_bytes: std::mem::size_of::<crate::model::FrameSummary>(),
         forward,
         backward,
         max_decoded,
-        rss: resident_memory(),
+        memory: process_memory(),
+        heap: heap.map(|h| h()),
     })
 }

@@ -19,7 +19,7 @@ use host_decoder::DecoderConfig;
 
 use crate::error_chain;
 use crate::model::{file_name, CaptureInfo, OwnedFrame, Timeline};
-use crate::seek::{Checkpoints, SeekEngine, SeekOutcome, CHECKPOINT_EVERY, MAX_CHECKPOINTS};
+use crate::seek::{Checkpoints, SeekEngine, SeekOutcome};
 
 /// Called from worker threads when there is something new to show (a repaint request).
 pub type Waker = Arc<dyn Fn() + Send + Sync>;
@@ -63,10 +63,7 @@ impl DecodeSession {
             Condvar::new(),
         ));
         let cancel = Arc::new(AtomicBool::new(false));
-        let checkpoints = Arc::new(Mutex::new(Checkpoints::new(
-            CHECKPOINT_EVERY,
-            MAX_CHECKPOINTS,
-        )));
+        let checkpoints = Arc::new(Mutex::new(Checkpoints::viewer()));
         let seeker = Seeker::new(
             info,
             &ids,
@@ -111,10 +108,7 @@ impl DecodeSession {
             cancel: Arc::new(AtomicBool::new(false)),
             handle: None,
             cfg,
-            checkpoints: Arc::new(Mutex::new(Checkpoints::new(
-                CHECKPOINT_EVERY,
-                MAX_CHECKPOINTS,
-            ))),
+            checkpoints: Arc::new(Mutex::new(Checkpoints::viewer())),
             seeker: None,
         }
     }

@@ -22,7 +22,7 @@ fn ids() -> Vec<Id> {
 
 /// Decodes `info` forward as the viewer's decoder thread does, keeping checkpoints.
 fn forward(info: &CaptureInfo, cfg: &DecoderConfig, every: usize, max: usize) -> Checkpoints {
-    let mut ck = Checkpoints::new(every, max);
+    let mut ck = Checkpoints::new(every, max, usize::MAX);
     let mut dec = Decoder::new(cfg.clone(), &ids()).unwrap();
     let cap = open_capture(&info.path, &info.options).unwrap();
     let mut frames = cap.frames();
