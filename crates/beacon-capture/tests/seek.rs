@@ -60,9 +60,9 @@ fn frames_from_any_index_are_the_sequential_frames() {
         // Every start, read alone, and a few frames on from it.
         for start in 0..N {
             let mut f = cap.frames_from(start);
-            for k in start..(start + 3).min(N) {
+            for want in all.iter().skip(start).take(3) {
                 let x = f.next_frame().unwrap().unwrap();
-                assert_eq!(owned(&x), all[k], "{compression:?} from {start}");
+                assert_eq!(&owned(&x), want, "{compression:?} from {start}");
             }
         }
         assert!(cap.frames_from(N).next_frame().is_none());

@@ -645,13 +645,13 @@ impl Timeline {
         // Tracks awaiting re-linking are alive too (a timeline started from a checkpoint meets
         // them here first).
         for tr in dec.lost_tracks() {
-            if !self.tracks.contains_key(&tr.number) {
+            if let std::collections::btree_map::Entry::Vacant(v) = self.tracks.entry(tr.number) {
                 let mut model = TrackModel {
                     number: tr.number,
                     ..TrackModel::default()
                 };
                 copy_track(&mut model, tr, t_ns, name(leader_of(tr)));
-                self.tracks.insert(tr.number, model);
+                v.insert(model);
                 self.open += 1;
             }
         }

@@ -41,15 +41,16 @@ const TRACK_STATE_BYTES: usize = 64 << 10;
 /// live track's path, estimates and bits plus [`TRACK_STATE_BYTES`], and the kept report
 /// entries.
 pub fn estimated_bytes(dec: &Decoder) -> usize {
-    use std::mem::size_of;
+    use std::mem::{size_of, size_of_val};
+    // A bit is a byte and its time.
     let track = |t: &host_decoder::pipeline::Track| {
-        t.path.len() * size_of::<(u64, f64, f64)>()
-            + t.signal.estimates().len() * size_of::<f64>()
+        size_of_val(t.path.as_slice())
+            + size_of_val(t.signal.estimates())
             + t.signal.bits().len() * (1 + size_of::<u64>())
             + TRACK_STATE_BYTES
     };
     let report = |r: &host_decoder::TrackReport| {
-        r.path.len() * size_of::<(u64, f64, f64)>()
+        size_of_val(r.path.as_slice())
             + r.bits.len() * (1 + size_of::<u64>())
             + size_of::<host_decoder::TrackReport>()
     };
@@ -132,7 +133,7 @@ impl Checkpoints {
     /// ([`Decoder::checkpoint`]) when `next` is a multiple of the spacing; returns whether it
     /// did. Over the count or byte limit, every other checkpoint goes (the spacing doubles).
     pub fn offer(&mut self, next: usize, dec: &Decoder) -> bool {
-        if next % self.every != 0 || self.states.contains_key(&next) {
+        if !next.is_multiple_of(self.every) || self.states.contains_key(&next) {
             return false;
         }
         let size = estimated_bytes(dec);
@@ -142,7 +143,7 @@ impl Checkpoints {
         {
             self.every = self.every.saturating_mul(2);
             let every = self.every;
-            self.states.retain(|&k, _| k % every == 0);
+            self.states.retain(|&k, _| k.is_multiple_of(every));
             self.bytes = self.states.values().map(|s| s.1).sum();
             self.thinned += 1;
         }
