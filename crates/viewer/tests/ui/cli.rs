@@ -1,4 +1,4 @@
-//! The `viewer` binary: `--screenshot` and its errors.
+//! The `viewer` binary: `--screenshot` and its errors, `--bench-seek`.
 
 use std::process::Command;
 
@@ -71,4 +71,32 @@ fn screenshot_errors_exit_2_and_name_the_problem() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("'0101'"));
+}
+
+/// `--bench-seek` decodes forward, seeks and prints times and memory (what is timed is not
+/// asserted: only that every line is there with the counts of this capture).
+#[test]
+fn bench_seek_prints_seek_times_and_memory() {
+    let o = viewer()
+        .arg(fixture::capture())
+        .args(["--mode", "paper", "--bench-seek", "--seeks", "6"])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.contains("forward decode: 300 frames"), "{out}");
+    // A checkpoint every 100 frames: before frames 0, 100 and 200.
+    assert!(
+        out.contains("checkpoints: 3 kept, every 100 frames"),
+        "{out}"
+    );
+    assert!(out.contains("timeline: 300 frame summaries"), "{out}");
+    // Six seeks from frame 0: the first goes forward; all are counted once.
+    let count = |dir: &str| -> usize {
+        let line = out.lines().find(|l| l.starts_with(dir)).unwrap();
+        line.split_whitespace().nth(2).unwrap().parse().unwrap()
+    };
+    assert_eq!(count("seek forward:") + count("seek backward:"), 6, "{out}");
+    assert!(out.contains("frames decoded per seek: at most"), "{out}");
+    assert!(out.contains("process memory: heap"), "{out}");
 }
