@@ -14,6 +14,8 @@ use viewer::model::{decode_capture, CaptureInfo, FrameResult, Timeline, DETAIL_F
 use viewer::seek::{Checkpoints, SeekEngine};
 use viewer::session::DecodeSession;
 
+use egui_kittest::kittest::Queryable;
+
 use crate::fixture;
 
 fn ids() -> Vec<Id> {
@@ -220,4 +222,38 @@ fn the_timeline_holds_bounded_memory_over_a_long_capture_and_seeks_anywhere() {
         assert_eq!(tl.seek_tracks.keys().copied().collect::<Vec<_>>(), live);
         assert!(tl.held().details <= DETAIL_FRAMES);
     }
+}
+
+/// The window: a frame whose full result was dropped is decoded again when it is shown.
+#[test]
+fn the_viewer_shows_a_dropped_frame_after_decoding_it_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("jumping.mcap");
+    write_jumping(&path, 3000);
+    let opts = viewer::ViewerOptions {
+        capture: path,
+        mode: host_decoder::Mode::Robust,
+        frame: 2900,
+        ..viewer::ViewerOptions::default()
+    };
+    let mut app = viewer::ViewerApp::open(&opts, None);
+    app.wait_ready(Duration::from_secs(60)).unwrap();
+    assert!(app.session().unwrap().wait_done(Duration::from_secs(60)));
+    // Frame 600 was decoded while the first 512 frames were kept, and never again since.
+    app.set_frame(600);
+    assert!(app.session().unwrap().timeline().frame(600).is_none());
+    let mut h = viewer::screenshot::harness(app, [1200.0, 800.0]);
+    h.run_steps(1);
+    h.get_by_label_contains("decoding the frame again from a checkpoint");
+    for _ in 0..200 {
+        if h.state().session().unwrap().timeline().seek_frame == Some(600) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    h.run_steps(2);
+    h.get_by_label_contains("1 detections · 0 rejected");
+    let tl = h.state().session().unwrap().timeline();
+    assert_eq!(tl.seek_frame, Some(600));
+    assert_eq!(tl.frame(600).map(|f| f.detections.len()), Some(1));
 }
