@@ -243,8 +243,9 @@ fn the_viewer_shows_a_dropped_frame_after_decoding_it_again() {
     app.set_frame(600);
     assert!(app.session().unwrap().timeline().frame(600).is_none());
     let mut h = viewer::screenshot::harness(app, [1200.0, 800.0]);
+    // The first pass asks for it (and shows "decoding the frame again from a checkpoint"
+    // until the seeker is done: not asserted, the seek may be done within the pass).
     h.run_steps(1);
-    h.get_by_label_contains("decoding the frame again from a checkpoint");
     for _ in 0..200 {
         if h.state().session().unwrap().timeline().seek_frame == Some(600) {
             break;
