@@ -25,16 +25,17 @@ pub const CHECKPOINT_EVERY: usize = 100;
 pub const MAX_CHECKPOINTS: usize = 4096;
 
 /// Estimated bytes the checkpoints may hold together. A decoder's state is mostly its live
-/// tracks: on a 1600x1200 day capture with its hundreds of junk tracks a checkpoint is about
-/// 16 MB (measured, see the README), so 1 GiB holds about 64 of them: a checkpoint every 100
-/// frames for the first 6400 frames, the spacing doubling beyond; by night, with a few tracks,
-/// checkpoints are a few hundred kB and the count limit applies first.
+/// tracks: on the 1600x1200 day drive with its junk tracks a checkpoint is about 8 MB
+/// (measured, see the README), so 1 GiB holds about 128 of them: a checkpoint every 100
+/// frames for the first 12 800 frames, the spacing doubling beyond; with a few small tracks
+/// checkpoints are far smaller and the count limit applies first.
 pub const MAX_CHECKPOINT_BYTES: usize = 1 << 30;
 
 /// Bytes of a live track's state besides its path, estimates and bits (clock hypotheses,
-/// evidence, motion): 64 KiB in robust mode, from the day capture's checkpoints (16 020 KiB of
-/// resident memory each for 236 live tracks whose paths, estimates and bits are 836 KiB; see
-/// the README). Paper mode's tracks hold less: the estimate errs on the safe side there.
+/// evidence, motion): 64 KiB in robust mode, from the day drive's checkpoints (16 476 KiB of
+/// heap for 236 live tracks whose paths, estimates and bits are 836 KiB; with main's later
+/// tracker, 8 393 KiB for 121 tracks, estimated 8 161 KiB; see the README). Paper mode's
+/// tracks hold less: the estimate errs on the safe side there.
 const TRACK_STATE_BYTES: usize = 64 << 10;
 
 /// The heap bytes a checkpoint of `dec` holds, estimated from what the decoder shows: each
@@ -209,10 +210,12 @@ impl<'c> SeekEngine<'c> {
 
     /// Decodes to frame `frame`: on from the current position when that is at or before it and
     /// no farther than a checkpoint spacing, else from the nearest checkpoint at or before it.
-    /// `out` gets each frame's full result, in order (the last one is `frame`'s).
+    /// `out` gets the full results of the last `keep` frames decoded (at least `frame`'s), in
+    /// order; the tracks are copied at `frame` only.
     pub fn seek(
         &mut self,
         frame: usize,
+        keep: usize,
         ckpts: &std::sync::Mutex<Checkpoints>,
         out: &mut dyn FnMut(FrameResult),
     ) -> Result<SeekOutcome, String> {
@@ -250,8 +253,14 @@ impl<'c> SeekEngine<'c> {
                     dec.process(&f);
                     self.next = f.index + 1;
                     decoded += 1;
-                    self.scratch.observe_tracks(f.t_ns, dec);
-                    out(FrameResult::of(f.index, f.t_ns, dec));
+                    // The tracks as they stand at the asked frame: the decoder holds their
+                    // history (models of tracks that ended on the way are swept then).
+                    if f.index >= frame {
+                        self.scratch.observe_tracks(f.t_ns, dec);
+                    }
+                    if frame - f.index.min(frame) < keep.max(1) {
+                        out(FrameResult::of(f.index, f.t_ns, dec));
+                    }
                 }
                 Some(Err(e)) => {
                     self.dec = None;
@@ -436,7 +445,7 @@ pub fn bench(
         let want = ((frac * n as f64) as usize).min(n.saturating_sub(1));
         let t = Instant::now();
         let out = engine
-            .seek(want, &ckpts, &mut |_| {})
+            .seek(want, 1, &ckpts, &mut |_| {})
             .map_err(|reason| ViewerError::Render { reason })?;
         let pixels = cap
             .frames_from(want)

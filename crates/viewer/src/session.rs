@@ -415,7 +415,7 @@ fn seek_worker(
         let result = match (&mut engine, &cap) {
             (Some(e), _) => {
                 let mut pending = VecDeque::with_capacity(SEEK_DETAIL);
-                let r = e.seek(want, ckpts, &mut |fr| {
+                let r = e.seek(want, SEEK_DETAIL, ckpts, &mut |fr| {
                     if pending.len() == SEEK_DETAIL {
                         pending.pop_front();
                     }

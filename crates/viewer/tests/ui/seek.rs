@@ -73,7 +73,7 @@ fn seeks_back_and_forth_give_what_a_straight_decode_gives() {
         ] {
             let mut last: Option<FrameResult> = None;
             let out = engine
-                .seek(want, &ck, &mut |r| last = Some(r))
+                .seek(want, 1, &ck, &mut |r| last = Some(r))
                 .unwrap_or_else(|e| panic!("seek to {want}: {e}"));
             assert_eq!(out.restored, restore, "frame {want}");
             let (dec, tl) = straight(&info, &cfg, want);
@@ -123,9 +123,9 @@ fn checkpoints_thin_to_stay_under_their_cap() {
     let cap = open_capture(&info.path, &info.options).unwrap();
     let ck = Mutex::new(ck);
     let mut engine = SeekEngine::new(&cap, &info, &ids());
-    let out = engine.seek(279, &ck, &mut |_| {}).unwrap();
+    let out = engine.seek(279, 1, &ck, &mut |_| {}).unwrap();
     assert_eq!((out.restored, out.decoded), (Some(240), 40));
-    assert!(engine.seek(300, &ck, &mut |_| {}).is_err());
+    assert!(engine.seek(300, 1, &ck, &mut |_| {}).is_err());
 }
 
 /// A capture of `n` frames 160x120 in which a beacon-shaped blob jumps to a new place every
