@@ -446,7 +446,9 @@ const MAX_SPARE: usize = 64;
 /// whose buffers grew beyond twice this is not kept for reuse.
 const PATH_RESERVE: usize = 2048;
 
-/// The frame-by-frame decoder.
+/// The frame-by-frame decoder. A clone is a checkpoint: it decodes on exactly as the
+/// original would (the viewer restores one to seek).
+#[derive(Clone)]
 pub struct Decoder {
     cfg: DecoderConfig,
     signal: Arc<SignalSetup>,
@@ -566,6 +568,19 @@ impl Decoder {
     /// The configuration.
     pub fn config(&self) -> &DecoderConfig {
         &self.cfg
+    }
+
+    /// A checkpoint to resume from: a clone without the buffers that only save allocations
+    /// (the spare track pool, the last call's ended tracks, the detector's scratch, see
+    /// [`Detector::checkpoint`]), so that it is small; it decodes on exactly as this decoder
+    /// would. The viewer keeps these to seek in long recordings.
+    pub fn checkpoint(&self) -> Decoder {
+        Decoder {
+            detector: self.detector.checkpoint(),
+            spare: Vec::new(),
+            ended: Vec::new(),
+            ..self.clone()
+        }
     }
 
     /// The known identifiers.
