@@ -346,32 +346,55 @@ impl Seeker {
         st.served = None;
         st.want = Some(index);
         self.shared.1.notify_all();
-        loop {
-            if let Some((i, r)) = &st.served {
-                if *i == index {
-                    return r.clone();
-                }
-            }
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                return Err(format!("frame {index} was not decoded within {timeout:?}"));
-            }
-            st = self
-                .shared
-                .1
-                .wait_timeout(st, left)
-                .map_or_else(|p| p.into_inner().0, |r| r.0);
-        }
+        wait_until(&self.shared, st, deadline, |st| {
+            st.served
+                .as_ref()
+                .filter(|(i, _)| *i == index)
+                .map(|(_, r)| r.clone())
+        })
+        .unwrap_or_else(|| Err(format!("frame {index} was not decoded within {timeout:?}")))
     }
 }
 
 impl Drop for Seeker {
     fn drop(&mut self) {
-        lock(&self.shared.0).quit = true;
-        self.shared.1.notify_all();
-        if let Some(h) = self.handle.take() {
-            let _ = h.join();
+        stop_worker(&self.shared, &mut self.handle, |st| st.quit = true);
+    }
+}
+
+/// Waits on `shared` (its guard `st` held) until `ready` gives a result, or `None` once
+/// `deadline` has passed.
+fn wait_until<T, R>(
+    shared: &Shared<T>,
+    mut st: MutexGuard<'_, T>,
+    deadline: Instant,
+    mut ready: impl FnMut(&mut T) -> Option<R>,
+) -> Option<R> {
+    loop {
+        if let Some(r) = ready(&mut st) {
+            return Some(r);
         }
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return None;
+        }
+        st = shared
+            .1
+            .wait_timeout(st, left)
+            .map_or_else(|p| p.into_inner().0, |r| r.0);
+    }
+}
+
+/// Tells a worker thread to quit (`quit` sets its flag), wakes it and waits for it.
+fn stop_worker<T>(
+    shared: &Shared<T>,
+    handle: &mut Option<JoinHandle<()>>,
+    quit: impl FnOnce(&mut T),
+) {
+    quit(&mut lock(&shared.0));
+    shared.1.notify_all();
+    if let Some(h) = handle.take() {
+        let _ = h.join();
     }
 }
 
@@ -542,36 +565,23 @@ impl FrameLoader {
             return Ok(f);
         }
         let deadline = Instant::now() + timeout;
-        let mut st = lock(&self.shared.0);
-        loop {
+        let st = lock(&self.shared.0);
+        wait_until(&self.shared, st, deadline, |st| {
             if let Some(f) = st.cached(index) {
-                return Ok(f);
+                return Some(Ok(f));
             }
-            if let Some((i, e)) = &st.error {
-                if *i == index {
-                    return Err(e.clone());
-                }
-            }
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                return Err(format!("frame {index} did not load in {timeout:?}"));
-            }
-            st = self
-                .shared
-                .1
-                .wait_timeout(st, left)
-                .map_or_else(|p| p.into_inner().0, |r| r.0);
-        }
+            st.error
+                .as_ref()
+                .filter(|(i, _)| *i == index)
+                .map(|(_, e)| Err(e.clone()))
+        })
+        .unwrap_or_else(|| Err(format!("frame {index} did not load in {timeout:?}")))
     }
 }
 
 impl Drop for FrameLoader {
     fn drop(&mut self) {
-        lock(&self.shared.0).quit = true;
-        self.shared.1.notify_all();
-        if let Some(h) = self.handle.take() {
-            let _ = h.join();
-        }
+        stop_worker(&self.shared, &mut self.handle, |st| st.quit = true);
     }
 }
 
