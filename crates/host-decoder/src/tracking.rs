@@ -13,7 +13,9 @@
 //!   [`TrackParams::relink_ns`] (the decoder keeps only lost tracks that named an identifier or
 //!   were tracked for at least `coast_ns`), and a new track that appears where the lost one is predicted
 //!   continues it ([`relink_decision`]), but only when the match is unambiguous; otherwise
-//!   the new track stays new, never a swap.
+//!   the new track stays new, never a swap. Two confirmed tracks whose blobs merge into one
+//!   detection, one of them named, both end ([`Associator::merged`]): the merged blob gets a
+//!   new track, and neither name goes on with it.
 //!
 //! Durations are time, not frames: prediction, gate growth, coasting and the re-link horizon
 //! are in nanoseconds, so the tracker behaves the same at 30, 60, 100 or 120 Hz. What counts
