@@ -13,7 +13,7 @@
 //!   observation statistics; [`street`]: the street evaluation; [`poses`]: poses from a
 //!   capture and their CSV and MCAP output; [`sensors`]: odometry, IMU, GNSS and camera
 //!   calibration as ROS 2 messages, written by the simulator and read from a recording.
-//! - [`demo`]: the main job; [`bench`]: per-stage speed and the OpenCV peer.
+//! - [`demo`]: the main job; [`bench`](mod@bench): per-stage speed and the OpenCV peer.
 //! - [`tables`] and [`plot`]: the text tables and SVG plots.
 //!
 //! Randomness (pixel noise; the sensor noise is the simulator's own) comes from the

@@ -4,7 +4,7 @@
 //!
 //! - [`label`]: thresholding and 8-connected components in one pass over the frame.
 //! - [`moments`]: image moments, Hu invariants, the Hu shape distance, orientation formulas.
-//! - [`reference`]: the reference patch of the paper's shape test.
+//! - [`reference`](mod@reference): the reference patch of the paper's shape test.
 //! - [`defects`]: hot and stuck pixels learned online.
 //! - [`orientation`]: which diagonal a blob shows (box moments, or the robust masked window).
 //! - [`detect`]: per-frame beacon detection: threshold, size and shape tests (paper and robust).

@@ -39,7 +39,7 @@ pub const MAX_CHECKPOINT_BYTES: usize = 1 << 30;
 const TRACK_STATE_BYTES: usize = 64 << 10;
 
 /// The heap bytes a checkpoint of `dec` holds, estimated from what the decoder shows: each
-/// live track's path, estimates and bits plus [`TRACK_STATE_BYTES`], and the kept report
+/// live track's path, estimates and bits plus `TRACK_STATE_BYTES`, and the kept report
 /// entries.
 pub fn estimated_bytes(dec: &Decoder) -> usize {
     use std::mem::{size_of, size_of_val};
@@ -310,7 +310,7 @@ impl Times {
     }
 }
 
-/// What [`bench`] measured.
+/// What [`bench`](fn@bench) measured.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct SeekBench {
     /// Frames decoded forward.
