@@ -36,7 +36,7 @@ pub fn observations_of(dec: &Decoder, out: &mut Vec<Observation>) {
         }
         let (id, provisional) = match tr.signal.identification().id {
             Some(id) => (id, false),
-            None => match provisional_id(tr.signal.decision()) {
+            None => match provisional_id(tr.signal.decision(), dec.config().id.tolerance) {
                 Some(id) => (id, true),
                 None => continue,
             },
@@ -63,17 +63,18 @@ pub fn observations_of(dec: &Decoder, out: &mut Vec<Observation>) {
 pub const PROVISIONAL_MIN_AMONG_BEACONS: f64 = 0.999;
 
 /// The listed identifier a track not yet named points at among beacons: its most probable
-/// identifier, listed, within the decoder's error tolerance, with a posterior of at least
+/// identifier, listed, within the decoder's error `tolerance` (`IdParams::tolerance`, as for a
+/// naming), with a posterior of at least
 /// [`PROVISIONAL_MIN_AMONG_BEACONS`] against every other identifier (listed or not) and
 /// pattern. Only the hypothesis that the track is no beacon at all is left open: the
 /// localizer closes it with the map ([`Observation::provisional`]).
-pub fn provisional_id(decision: Option<&Decision>) -> Option<Id> {
+pub fn provisional_id(decision: Option<&Decision>, tolerance: f64) -> Option<Id> {
     let d = decision?;
     let best = d.best?;
     (best.listed.is_some()
         && !d.is_unconfigured
         && best.among_beacons >= PROVISIONAL_MIN_AMONG_BEACONS
-        && best.error_rate <= d.tolerance)
+        && best.error_rate <= tolerance)
         .then_some(best.id)
 }
 

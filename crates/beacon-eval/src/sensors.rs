@@ -513,33 +513,26 @@ impl RecordedSensors {
                 break;
             }
             self.next += 1;
-            if !loc.has_beacon_fix() {
-                self.stats.before_first_fix += 1;
-                self.stats.start_used += usize::from(match m {
-                    Measurement::Speed { v, sigma } => loc.update_speed(t, v, sigma),
-                    Measurement::YawRate { .. } => false,
-                    Measurement::Position { xy, cov } => loc.update_position(t, xy, cov),
-                });
+            // Before the first beacon fix the localizer gives fixes and speeds to its GNSS
+            // start and drops yaw rates.
+            let start = !loc.has_beacon_fix();
+            let applied = match m {
+                Measurement::Speed { v, sigma } => loc.update_speed(t, v, sigma),
+                Measurement::YawRate { w, sigma } => loc.update_yaw_rate(t, w, sigma),
+                Measurement::Position { xy, cov } => loc.update_position(t, xy, cov),
+            };
+            let s = &mut self.stats;
+            if start {
+                s.before_first_fix += 1;
+                s.start_used += usize::from(applied);
                 continue;
             }
-            let applied = match m {
-                Measurement::Speed { v, sigma } => {
-                    let ok = loc.update_speed(t, v, sigma);
-                    self.stats.speed_used += usize::from(ok);
-                    ok
-                }
-                Measurement::YawRate { w, sigma } => {
-                    let ok = loc.update_yaw_rate(t, w, sigma);
-                    self.stats.yaw_rate_used += usize::from(ok);
-                    ok
-                }
-                Measurement::Position { xy, cov } => {
-                    let ok = loc.update_position(t, xy, cov);
-                    self.stats.fixes_used += usize::from(ok);
-                    ok
-                }
-            };
-            self.stats.rejected += usize::from(!applied);
+            *match m {
+                Measurement::Speed { .. } => &mut s.speed_used,
+                Measurement::YawRate { .. } => &mut s.yaw_rate_used,
+                Measurement::Position { .. } => &mut s.fixes_used,
+            } += usize::from(applied);
+            s.rejected += usize::from(!applied);
         }
     }
 

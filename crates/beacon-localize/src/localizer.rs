@@ -1031,14 +1031,8 @@ impl Localizer {
                 .is_some_and(|inv| (d.transpose() * inv * d)[(0, 0)] < CONSISTENT_3DOF);
             match policy {
                 Policy::ContradictFilter if consistent => return false,
-                Policy::AgreeWithPrediction if !consistent => {
-                    // A jump the motion model cannot explain is more likely a wrong
-                    // identification than a teleported vehicle; only a persistent
-                    // contradiction overrides the prediction.
-                    self.prior_rejections = self.prior_rejections.saturating_add(1);
-                    if self.prior_rejections < c.reinit_after_frames {
-                        return false;
-                    }
+                Policy::AgreeWithPrediction if !consistent && !self.contradiction_persists() => {
+                    return false;
                 }
                 _ => {}
             }
@@ -1050,11 +1044,8 @@ impl Localizer {
             let consistent = s
                 .try_inverse()
                 .is_some_and(|inv| (d.transpose() * inv * d)[(0, 0)] < GATE_2DOF);
-            if !consistent {
-                self.prior_rejections = self.prior_rejections.saturating_add(1);
-                if self.prior_rejections < c.reinit_after_frames {
-                    return false;
-                }
+            if !consistent && !self.contradiction_persists() {
+                return false;
             }
         }
         self.prior_rejections = 0;
@@ -1130,6 +1121,15 @@ impl Localizer {
         true
     }
 
+    /// Counts one more resection contradicting the prior (the prediction, or the GNSS start)
+    /// and says whether the contradiction has now persisted for `reinit_after_frames`: a jump
+    /// the prior cannot explain is more likely a wrong identification than a teleported
+    /// vehicle, so only a persistent one overrides it.
+    fn contradiction_persists(&mut self) -> bool {
+        self.prior_rejections = self.prior_rejections.saturating_add(1);
+        self.prior_rejections >= self.config.reinit_after_frames
+    }
+
     /// The GNSS start's pose at `t_ns` ([`Mode::Gnss`], or [`Mode::Lost`] when its position
     /// is too uncertain), `None` without GNSS.
     fn gnss_estimate(&self, t_ns: u64) -> Option<PoseEstimate> {
@@ -1140,8 +1140,7 @@ impl Localizer {
             [c[(1, 0)], c[(1, 1)], 0.0],
             [0.0, 0.0, p.heading_var],
         ];
-        let sigma = p.position_cov.symmetric_eigenvalues().max().max(0.0).sqrt();
-        Some(PoseEstimate {
+        let mut e = PoseEstimate {
             t_ns,
             x: p.x,
             y: p.y,
@@ -1151,12 +1150,12 @@ impl Localizer {
             covariance,
             beacons_used: 0,
             beacons_rejected: 0,
-            mode: if sigma > self.config.max_position_sigma_m {
-                Mode::Lost
-            } else {
-                Mode::Gnss
-            },
-        })
+            mode: Mode::Gnss,
+        };
+        if e.position_sigma() > self.config.max_position_sigma_m {
+            e.mode = Mode::Lost;
+        }
+        Some(e)
     }
 
     fn estimate(&self, t_ns: u64, mode: Mode) -> PoseEstimate {

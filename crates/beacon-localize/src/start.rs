@@ -58,14 +58,14 @@ impl GnssStart {
         *self = GnssStart::default();
     }
 
-    fn predict(&mut self, t_ns: u64, accel_sigma: f64) -> bool {
-        let Some((t, x, p)) = self.filter.as_mut() else {
-            return false;
-        };
-        if t_ns < *t {
-            return false;
+    /// The filter's state and covariance predicted to `t_ns` (`None` before the first fix or
+    /// for an earlier time).
+    fn predicted(&self, t_ns: u64, accel_sigma: f64) -> Option<(Vector4<f64>, Matrix4<f64>)> {
+        let (t, x, p) = self.filter?;
+        if t_ns < t {
+            return None;
         }
-        let dt = (t_ns - *t) as f64 * 1e-9;
+        let dt = (t_ns - t) as f64 * 1e-9;
         let mut f = Matrix4::identity();
         f[(0, 2)] = dt;
         f[(1, 3)] = dt;
@@ -78,9 +78,14 @@ impl GnssStart {
             qm[(k + 2, k)] = b;
             qm[(k + 2, k + 2)] = c;
         }
-        *x = f * *x;
-        *p = f * *p * f.transpose() + qm;
-        *t = t_ns;
+        Some((f * x, f * p * f.transpose() + qm))
+    }
+
+    fn predict(&mut self, t_ns: u64, accel_sigma: f64) -> bool {
+        let Some((x, p)) = self.predicted(t_ns, accel_sigma) else {
+            return false;
+        };
+        self.filter = Some((t_ns, x, p));
         true
     }
 
@@ -163,14 +168,10 @@ impl GnssStart {
     /// The pose at `t_ns` (predicted from the last update), `None` before the first fix or
     /// when the last fix is more than [`MAX_FIX_AGE_S`] old.
     pub fn pose(&self, t_ns: u64, accel_sigma: f64) -> Option<StartPose> {
-        let mut me = self.clone();
-        if !me.predict(t_ns, accel_sigma) {
-            return None;
-        }
+        let (x, p) = self.predicted(t_ns, accel_sigma)?;
         if (t_ns - self.last_fix_ns) as f64 * 1e-9 > MAX_FIX_AGE_S {
             return None;
         }
-        let (_, x, p) = me.filter?;
         // The latest fix's own covariance, carried forward with the velocity's uncertainty,
         // is a floor: what successive fixes share does not average out.
         let dt = (t_ns - self.last_fix_ns) as f64 * 1e-9;

@@ -197,8 +197,6 @@ pub struct Decision {
     pub is_unconfigured: bool,
     /// Weighted bits the decision rests on (after fading).
     pub bits: f64,
-    /// Largest error rate a named identifier may have ([`IdParams::tolerance`]).
-    pub tolerance: f64,
 }
 
 /// Quadrature over the channel error rate `p` under its prior, log-uniform on
@@ -856,7 +854,6 @@ impl IdModel {
             unconfigured,
             is_unconfigured: unconfigured >= p.min_confidence,
             bits: s.n,
-            tolerance: p.tolerance,
         })
     }
 
