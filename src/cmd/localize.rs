@@ -439,7 +439,7 @@ pub struct EvalArgs {
     /// Also write the metrics and the per-frame track as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
-    /// Write a per-frame trace here (CSV: time, truth, estimate, and each observation with
+    /// Write a per-frame trace here, of the last calibration run (CSV: time, truth, estimate, NEES, and each observation with
     /// the identifier of the true beacon nearest to it and what the filter made of it).
     #[arg(long, value_name = "CSV")]
     trace: Option<PathBuf>,

@@ -25,7 +25,7 @@ use beacon_sim::{Lighting, Scenario, Simulator};
 use host_decoder::pipeline::{Decoder, DecoderConfig};
 use serde::Serialize;
 
-use crate::accuracy::{Evaluator, Metrics};
+use crate::accuracy::{Evaluator, Metrics, PoseError, TruthPose};
 use crate::error::{Error, Result};
 use crate::localization::{map_toml, observations_of, scenario_map, ObservationStats};
 use crate::paper::lighting_name;
@@ -218,7 +218,7 @@ pub struct StreetOptions {
     pub camera_line_time: bool,
     /// The localizer's tuning.
     pub filter: LocalizerConfig,
-    /// Write a per-frame trace here (CSV).
+    /// Write a per-frame trace of the last calibration here (CSV).
     pub trace: Option<PathBuf>,
 }
 
@@ -438,7 +438,7 @@ impl Trace {
         };
         writeln!(
             t.out,
-            "t_s,x,y,heading_deg,est_x,est_y,est_heading_deg,mode,sigma_m,observations"
+            "t_s,x,y,heading_deg,est_x,est_y,est_heading_deg,mode,sigma_m,nees,observations"
         )
         .map_err(|e| Error::io(path, e))?;
         Ok(t)
@@ -468,7 +468,7 @@ impl Trace {
         let v = &truth.vehicle;
         writeln!(
             self.out,
-            "{:.2},{:.3},{:.3},{:.3},{},{},{},{},{},{}",
+            "{:.2},{:.3},{:.3},{:.3},{},{},{},{},{},{},{}",
             truth.t_ns as f64 * 1e-9,
             v.x,
             v.y,
@@ -478,6 +478,16 @@ impl Trace {
             e.map_or(String::new(), |e| format!("{:.3}", e.heading.to_degrees())),
             e.map_or("none".to_string(), |e| format!("{:?}", e.mode)),
             e.map_or(String::new(), |e| format!("{:.3}", e.position_sigma())),
+            e.and_then(|e| {
+                let truth = TruthPose {
+                    t_ns: truth.t_ns,
+                    x: v.x,
+                    y: v.y,
+                    heading: v.yaw,
+                };
+                PoseError::of(e, &truth).nees
+            })
+            .map_or(String::new(), |n| format!("{n:.3}")),
             obs.join(" ")
         )
         .map_err(|e| Error::io(&self.path, e))
@@ -605,6 +615,7 @@ impl Street {
         let mut trace = opts.trace.as_deref().map(Trace::create).transpose()?;
         let mut observations = Vec::new();
         let mut failure = None;
+        let traced = lanes.len().saturating_sub(1);
         stream(&sim, |frame, sim_truth| {
             done();
             let truth = TruthFrame::from_sim(sim_truth);
@@ -613,7 +624,7 @@ impl Street {
                 lane.sensors.feed_until(&mut lane.loc, truth.t_ns);
                 let estimate = lane.loc.update(truth.t_ns, &observations);
                 lane.stats.add(&observations, lane.loc.outcomes(), &truth);
-                if k == 0 {
+                if k == traced {
                     if let Some(t) = trace.as_mut() {
                         if let Err(e) = t.write(
                             &truth,
@@ -736,6 +747,18 @@ mod tests {
         );
         let text = std::fs::read_to_string(&trace).unwrap();
         assert_eq!(text.lines().count(), 51);
+        // The off calibration's run, with each fix's NEES.
+        let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+        let col = header.iter().position(|c| *c == "nees").unwrap();
+        let nees: Vec<f64> = text
+            .lines()
+            .skip(1)
+            .filter_map(|l| l.split(',').nth(col)?.parse().ok())
+            .collect();
+        assert!(
+            !nees.is_empty() && nees.iter().all(|n| *n >= 0.0),
+            "{nees:?}"
+        );
         let report = serde_json::to_value(run.report()).unwrap();
         assert_eq!(report["lighting"], "night");
         assert_eq!(report["calibrations"][1]["calibration"], "off");
