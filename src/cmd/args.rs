@@ -150,10 +150,11 @@ pub struct FilterArgs {
     /// Seconds without a used beacon before the estimate is no longer a fix.
     #[arg(long, default_value_t = LocalizerConfig::default().max_coast_s)]
     max_coast_s: f64,
-    /// Use the stated pixel and motion noise as they are, instead of learning their scale
-    /// from the innovations.
+    /// Learn the scale of the pixel and motion noise from the innovations, instead of using
+    /// them as stated (each observation's pixel noise is its track's centroid scatter where
+    /// that is known; this is for sources whose noise is a guess).
     #[arg(long)]
-    fixed_noise: bool,
+    adapt_noise: bool,
     /// Rolling shutter of the camera: delay between the exposure starts of consecutive rows,
     /// microseconds (0: global shutter; `eval localize` takes the simulated camera's).
     #[arg(long, value_name = "US")]
@@ -175,7 +176,7 @@ impl FilterArgs {
             gate_chi2: self.gate,
             min_resection_beacons: self.min_resection_beacons,
             max_coast_s: self.max_coast_s,
-            adapt_noise: !self.fixed_noise,
+            adapt_noise: self.adapt_noise,
             line_time_s: self.line_time_us.unwrap_or(0.0) * 1e-6,
             ..LocalizerConfig::default()
         }

@@ -6,7 +6,10 @@
 //!
 //! State: `x, y` (m, map frame), `heading` (rad, counter-clockwise from the map's x axis),
 //! `speed` (m/s along the heading), `yaw_rate` (rad/s), and the body's `pitch` and `roll`
-//! (rad, small deviations from level such as suspension travel; first-order Gauss-Markov),
+//! (rad, small deviations from level such as suspension travel; first-order Gauss-Markov; the
+//! pitch turns the camera about its own centre, so that it takes a constant mounting-pitch
+//! error as well without moving the camera, at the price of neglecting the millimetres a
+//! body pitch moves it),
 //! and the wheel-speed sensor's relative scale error (learnt while beacons constrain the
 //! speed, so that odometry bridges stretches with few beacons without a bias).
 //! Measurements: the undistorted normalized image point of each identified beacon, with the
@@ -245,9 +248,13 @@ pub struct LocalizerConfig {
     /// `t + y line_time`: a beacon low in the image is seen later, from farther along.
     pub line_time_s: f64,
     /// Learn one scale of the bearing noise and the motion noise from the innovations, so
-    /// that the covariance matches the errors (mean normalised innovation of 2 per bearing)
-    /// whatever the true centroid accuracy and driving: stated noise levels are guesses, the
-    /// innovations are data. Off: the noise is used as stated.
+    /// that the covariance matches the errors (mean normalised innovation of 2 per bearing).
+    /// Off by default: an observation that carries its own centroid scatter
+    /// ([`Observation::sigma_px`]) already states its noise from data, and the innovations
+    /// judge the bearing noise only where the state's own uncertainty does not dominate them:
+    /// while the calibration is still being learnt, or with one beacon in view, they come out
+    /// small and the learnt scale makes the filter overconfident (a scale of 0.15 and a mean
+    /// NEES of 15 on the hard street). For sources whose stated noise is a guess.
     pub adapt_noise: bool,
 }
 
@@ -273,7 +280,7 @@ impl Default for LocalizerConfig {
             focal_sigma: 0.02,
             camera_height_sigma: 0.1,
             line_time_s: 0.0,
-            adapt_noise: true,
+            adapt_noise: false,
         }
     }
 }
@@ -811,7 +818,13 @@ impl Localizer {
         }
         // A camera higher by `h` sees every point `h` lower.
         let p = world - nalgebra::Vector3::new(0.0, 0.0, state[CAM_HEIGHT]);
-        let n = self.geometry.project(&Self::body_pose(&moved), &p)?;
+        // The body's pitch turns the camera about its own centre: it moves the camera by
+        // millimetres too (its height times the angle), but a constant mounting-pitch error,
+        // which this state also absorbs, does not, and a filter that moved the camera with
+        // it would carry that error as a position bias (7 mm for 0.3 deg at 1.4 m).
+        let mut pose = Self::body_pose(&moved);
+        let tilt = std::mem::take(&mut pose.pitch);
+        let n = self.geometry.project_tilted(&pose, &p, tilt)?;
         Some(n * (1.0 + state[FOCAL]))
     }
 
@@ -1074,6 +1087,10 @@ impl Localizer {
             Some(_) => VEHICLE_STATES.map(|k| (self.state[k], self.cov[(k, k)])),
             None => priors.map(|sigma| (0.0, sigma * sigma)),
         };
+        let kept_cov = match self.t_ns {
+            Some(_) => VEHICLE_STATES.map(|r| VEHICLE_STATES.map(|k| self.cov[(r, k)])),
+            None => [[0.0; 3]; 3],
+        };
         self.state = State::from_column_slice(&[
             fix.x,
             fix.y,
@@ -1097,7 +1114,21 @@ impl Localizer {
         for (&k, &(_, var)) in VEHICLE_STATES.iter().zip(&kept) {
             self.cov[(k, k)] = var;
         }
+        if self.t_ns.is_some() {
+            for (i, &r) in VEHICLE_STATES.iter().enumerate() {
+                for (j, &k) in VEHICLE_STATES.iter().enumerate() {
+                    self.cov[(r, k)] = kept_cov[i][j];
+                }
+            }
+        }
         self.t_ns = Some(t_ns);
+        let mut distinct: Vec<Candidate> = Vec::with_capacity(agreeing.len());
+        for a in agreeing {
+            if !distinct.iter().any(|d| d.beacon == a.beacon) {
+                distinct.push(a);
+            }
+        }
+        self.settle_start(&distinct);
         self.adapt_from_ns = t_ns.saturating_add(NOISE_SCALE_SETTLE_NS);
         self.nis_window = (0.0, 0);
         self.last_used_ns = t_ns;
@@ -1119,6 +1150,94 @@ impl Localizer {
             }
         }
         true
+    }
+
+    /// Re-solves a resection's pose, with the body attitude, under the filter's own
+    /// measurement model (the calibration as estimated so far, the rolling shutter), and gives
+    /// the covariance the calibration's share: the resection takes the focal length and the
+    /// camera height as given, so its pose is off by their errors, and the filter must know
+    /// how the two are correlated to learn either (a start that ignores this is confident
+    /// about a pose that a 1 % focal-length error moves by a metre at 100 m).
+    fn settle_start(&mut self, agreeing: &[Candidate]) {
+        const SOLVED: [usize; 5] = [X, Y, HEADING, PITCH, ROLL];
+        const GIVEN: [usize; 2] = [FOCAL, CAM_HEIGHT];
+        // The attitude's prior (mean zero at a start) as a pseudo-measurement.
+        let prior: [f64; 2] = [PITCH, ROLL].map(|k| {
+            let v = self.cov[(k, k)];
+            if v > 0.0 {
+                1.0 / v
+            } else {
+                0.0
+            }
+        });
+        // Normal equations: information `a`, gradient `g`, cross terms to the given `b`, cost.
+        type Normal = (SMatrix<f64, 5, 5>, SVector<f64, 5>, SMatrix<f64, 5, 2>, f64);
+        let normal = |this: &Self| -> Option<Normal> {
+            let mut a = SMatrix::<f64, 5, 5>::zeros();
+            let mut g = SVector::<f64, 5>::zeros();
+            let mut b = SMatrix::<f64, 5, 2>::zeros();
+            let mut cost = 0.0;
+            for c in agreeing {
+                let (y, h) = this.innovation(&c.bearing, c.dt_s)?;
+                let w = c.bearing.information;
+                let hs = SMatrix::<f64, 2, 5>::from_fn(|r, k| h[(r, SOLVED[k])]);
+                let hg = SMatrix::<f64, 2, 2>::from_fn(|r, k| h[(r, GIVEN[k])]);
+                a += hs.transpose() * w * hs;
+                g += hs.transpose() * w * y;
+                b += hs.transpose() * w * hg;
+                cost += (y.transpose() * w * y)[(0, 0)];
+            }
+            for (k, &info) in prior.iter().enumerate() {
+                let v = this.state[SOLVED[3 + k]];
+                a[(3 + k, 3 + k)] += info;
+                g[3 + k] -= info * v;
+                cost += info * v * v;
+            }
+            Some((a, g, b, cost))
+        };
+        let Some((mut a, mut g, mut b, mut cost)) = normal(self) else {
+            return;
+        };
+        for _ in 0..5 {
+            let Some(step) = a.try_inverse().map(|inv| inv * g) else {
+                return;
+            };
+            let before = self.state;
+            for (k, &i) in SOLVED.iter().enumerate() {
+                self.state[i] += step[k];
+            }
+            self.state[HEADING] = wrap_angle(self.state[HEADING]);
+            match normal(self) {
+                Some(n) if n.3 <= cost => (a, g, b, cost) = n,
+                _ => {
+                    self.state = before;
+                    break;
+                }
+            }
+            if step.norm() < 1e-9 {
+                break;
+            }
+        }
+        let Some(inv) = a.try_inverse() else { return };
+        // The solved states' error is `s` times the given ones' plus the bearings' noise, so
+        // their covariance with any other state `z` is `s` times the given ones' with `z`.
+        let s = -inv * b;
+        let given = SMatrix::<f64, 2, N>::from_fn(|r, z| self.cov[(GIVEN[r], z)]);
+        let cross = s * given;
+        let pgg = SMatrix::<f64, 2, 2>::from_fn(|r, k| self.cov[(GIVEN[r], GIVEN[k])]);
+        let solved = inv + s * pgg * s.transpose();
+        for (r, &i) in SOLVED.iter().enumerate() {
+            for z in 0..N {
+                self.cov[(i, z)] = cross[(r, z)];
+                self.cov[(z, i)] = cross[(r, z)];
+            }
+        }
+        for (r, &i) in SOLVED.iter().enumerate() {
+            for (k, &j) in SOLVED.iter().enumerate() {
+                self.cov[(i, j)] = solved[(r, k)];
+            }
+        }
+        self.symmetrize();
     }
 
     /// Counts one more resection contradicting the prior (the prediction, or the GNSS start)

@@ -62,17 +62,35 @@ impl Geometry {
         &self.camera_in_vehicle
     }
 
-    /// The beacon at world position `p` in the optical frame.
-    pub fn optical(&self, pose: &BodyPose, p: &Vector3<f64>) -> Vector3<f64> {
+    /// The beacon at world position `p` in the optical frame, the camera pitched by a
+    /// further `tilt` radians about its own optical centre (in the sense of a body pitch).
+    fn optical(&self, pose: &BodyPose, p: &Vector3<f64>, tilt: f64) -> Vector3<f64> {
         let r = rotation_zyx(pose.heading, pose.pitch, pose.roll);
         let in_vehicle = r.transpose() * (p - Vector3::new(pose.x, pose.y, 0.0));
-        self.vehicle_to_optical * (in_vehicle - self.camera_in_vehicle)
+        let from_camera = in_vehicle - self.camera_in_vehicle;
+        if tilt == 0.0 {
+            self.vehicle_to_optical * from_camera
+        } else {
+            self.vehicle_to_optical * rotation_zyx(0.0, tilt, 0.0).transpose() * from_camera
+        }
     }
 
     /// Undistorted normalized image coordinates of the world point `p`, or `None` if it is
     /// not in front of the camera.
     pub fn project(&self, pose: &BodyPose, p: &Vector3<f64>) -> Option<Vector2<f64>> {
-        let o = self.optical(pose, p);
+        self.project_tilted(pose, p, 0.0)
+    }
+
+    /// As [`Geometry::project`], with the camera pitched by a further `tilt` radians about its
+    /// own optical centre: a body pitch about the vehicle's reference point also moves the
+    /// camera (by its height times the angle), a mounting error does not.
+    pub fn project_tilted(
+        &self,
+        pose: &BodyPose,
+        p: &Vector3<f64>,
+        tilt: f64,
+    ) -> Option<Vector2<f64>> {
+        let o = self.optical(pose, p, tilt);
         if o.z < self.min_depth {
             return None;
         }
@@ -153,6 +171,33 @@ mod tests {
         };
         let b = level.project(&pitched, &p).unwrap();
         assert!((a.y - b.y).abs() < 2e-3, "{a} {b}");
+    }
+
+    #[test]
+    fn a_tilt_turns_the_camera_in_place_a_body_pitch_also_moves_it() {
+        let g = Geometry::new(&camera(0.0, 0.0), 0.5);
+        let p = Vector3::new(60.0, 4.0, 6.0);
+        let angle = 0.3f64.to_radians();
+        let pitched = BodyPose {
+            pitch: angle,
+            ..BodyPose::level(0.0, 0.0, 0.0)
+        };
+        // The body pitch carries the camera (2 m ahead, 1.5 m up) around the reference point.
+        let t = *g.camera_in_vehicle();
+        let moved = rotation_zyx(0.0, angle, 0.0) * t - t;
+        assert!((moved.x - 1.5 * angle).abs() < 1e-4, "{moved}");
+        let body = g.project(&pitched, &p).unwrap();
+        // The same view: the camera turned in place, from where the body pitch put it.
+        let there = BodyPose::level(moved.x, moved.y, 0.0);
+        let tilted = g
+            .project_tilted(&there, &(p - Vector3::new(0.0, 0.0, moved.z)), angle)
+            .unwrap();
+        assert!((body - tilted).norm() < 1e-12, "{body} {tilted}");
+        // From where the camera was (8 mm behind), the tilt alone sees the beacon elsewhere.
+        let in_place = g
+            .project_tilted(&BodyPose::level(0.0, 0.0, 0.0), &p, angle)
+            .unwrap();
+        assert!((body - in_place).norm() > 1e-6, "{body} {in_place}");
     }
 
     #[test]

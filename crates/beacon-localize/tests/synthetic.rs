@@ -253,7 +253,12 @@ fn run(frames: &[Frame], config: LocalizerConfig, odometry: bool) -> Run {
 
 /// Runs the localizer; `odometer` is the wheel-speed sensor's scale (reading / true speed).
 fn run_with_odometer(frames: &[Frame], config: LocalizerConfig, odometer: Option<f64>) -> Run {
-    let mut loc = Localizer::new(beacon_map(), camera(), config).unwrap();
+    run_on(frames, camera(), config, odometer)
+}
+
+/// Runs the localizer with the camera it is given (the frames come from [`camera`]).
+fn run_on(frames: &[Frame], given: Camera, config: LocalizerConfig, odometer: Option<f64>) -> Run {
+    let mut loc = Localizer::new(beacon_map(), given, config).unwrap();
     let mut run = Run {
         estimates: Vec::new(),
         corrupt_outcomes: Vec::new(),
@@ -394,6 +399,58 @@ fn the_covariance_describes_the_error() {
         assert!((0.7..4.0).contains(&nees), "mean NEES {nees}");
     }
     assert!(wide_fixed < 0.5 * wide_learnt, "{wide_fixed} {wide_learnt}");
+}
+
+#[test]
+fn an_off_calibration_is_learnt_with_an_honest_covariance() {
+    // The calibration as users have it: 1 % focal length, 0.3 deg pitch and 5 cm height off.
+    let frames = drive(
+        Corruption {
+            pixel_sigma: 0.3,
+            ..Default::default()
+        },
+        4,
+    );
+    let true_camera = camera();
+    let k = *true_camera.intrinsics();
+    let m = *true_camera.mount();
+    let off = Camera::new(
+        1280,
+        1024,
+        Intrinsics {
+            fx: k.fx * 1.01,
+            fy: k.fy * 1.01,
+            ..k
+        },
+        *true_camera.distortion(),
+        Mount {
+            translation: m.translation + Vector3::new(0.0, 0.0, 0.05),
+            pitch: m.pitch + 0.3f64.to_radians(),
+            ..m
+        },
+    )
+    .unwrap();
+    let config = LocalizerConfig {
+        pixel_sigma: 0.3,
+        ..Default::default()
+    };
+    let right = run_on(&frames, camera(), config, Some(1.0));
+    let r = run_on(&frames, off, config, Some(1.0));
+    let (nees_right, nees_off) = (mean_nees(&frames, &right), mean_nees(&frames, &r));
+    let longitudinal = rms(r
+        .estimates
+        .iter()
+        .filter(|(i, _)| *i >= 200)
+        .map(|(i, e)| errors(&frames[*i], e).1));
+    eprintln!(
+        "mean NEES right {nees_right:.2}, off {nees_off:.2}; off longitudinal RMSE {longitudinal:.4} m"
+    );
+    // The body pitch that takes the mounting pitch error turns the camera in place: turning
+    // it about the vehicle's reference point moved the camera 7 mm and gave a mean NEES of
+    // 5.4 here. (The start's calibration share matters where few beacons are in view, as on
+    // the hard street; here many are, and the NEES is the same without it.)
+    assert!((0.5..3.5).contains(&nees_off), "mean NEES {nees_off}");
+    assert!(longitudinal < 0.1, "{longitudinal}");
 }
 
 #[test]
