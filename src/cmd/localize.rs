@@ -18,7 +18,7 @@ use beacon_eval::street::{
     Calibration, CalibrationError, CalibrationRun, Source, Street, StreetOptions, TARGETS,
 };
 use beacon_eval::{plot, tables, truth};
-use beacon_localize::{BeaconMap, Calibrated, Camera, MapOptions, Mount};
+use beacon_localize::{BeaconMap, Camera, MapOptions, Mount};
 use beacon_sim::Lighting;
 use host_decoder::pipeline::{DecoderConfig, Mode, Switches};
 
@@ -149,7 +149,7 @@ fn mount_of(a: &Args) -> Result<Option<Mount>> {
 }
 
 /// The camera of --camera FILE (and the file's name), if given.
-fn camera_file(a: &Args, mount: Option<Mount>) -> Result<Option<(Calibrated, String)>> {
+fn camera_file(a: &Args, mount: Option<Mount>) -> Result<Option<(Camera, String)>> {
     let Some(path) = &a.camera else {
         return Ok(None);
     };
@@ -166,7 +166,7 @@ fn camera_info(
     a: &Args,
     cap: Option<&McapCapture>,
     mount: Option<Mount>,
-) -> Result<(Calibrated, String)> {
+) -> Result<(Camera, String)> {
     let Some(cap) = cap else {
         bail!("a frame folder has no camera-info channel: give --camera FILE");
     };
@@ -281,10 +281,6 @@ pub fn run(a: Args) -> Result<ExitCode> {
         Some(c) => c,
         None => camera_info(&a, mcap, mount)?,
     };
-    for n in &camera.notes {
-        eprintln!("note: {camera_source}: {n}");
-    }
-    let camera = camera.camera;
     let geo = map.frame().copied();
     let mut session =
         CaptureLocalizer::new(map, camera, a.decoder.config()?, a.filter.config(), truth)?;

@@ -105,8 +105,7 @@ impl Calibration {
             &info.distortion_model,
             &info.d,
             mount,
-        )?
-        .camera;
+        )?;
         if self == Calibration::Perfect {
             return Ok(camera);
         }

@@ -1,4 +1,5 @@
-//! The camera: pinhole intrinsics with radial (Brown) distortion, the image size, and the
+//! The camera: pinhole intrinsics with Brown-Conrady distortion (radial and tangential, as
+//! OpenCV's `plumb_bob`), the image size, and the
 //! camera's pose on the vehicle; projection and iterative undistortion of pixel coordinates.
 //!
 //! # Frames
@@ -25,10 +26,12 @@
 //! cx = 639.5
 //! cy = 511.5
 //!
-//! [distortion]       # optional; x_d = x (1 + k1 r^2 + k2 r^4 + k3 r^6)
-//! k1 = -0.12
-//! k2 = 0.03
-//! k3 = 0.0           # optional
+//! [distortion]       # optional; OpenCV's model on normalized coordinates:
+//! k1 = -0.12         # x_d = x (1 + k1 r^2 + k2 r^4 + k3 r^6) + 2 p1 x y + p2 (r^2 + 2 x^2)
+//! k2 = 0.03          # y_d = y (1 + k1 r^2 + k2 r^4 + k3 r^6) + p1 (r^2 + 2 y^2) + 2 p2 x y
+//! k3 = 0.0           # optional, as p1 and p2 (tangential, lens decentring)
+//! p1 = 0.0002
+//! p2 = -0.0001
 //!
 //! [mount]
 //! translation = [1.8, 0.0, 1.3]   # metres in the vehicle frame (forward, left, up)
@@ -43,13 +46,11 @@
 //! `projection_matrix`) is read by [`Camera::from_ros_yaml_str`], and a
 //! `sensor_msgs/msg/CameraInfo` by [`Camera::from_calibration`]; neither holds the mounting,
 //! which comes from a mount file ([`Mount::from_toml_str`]: the `[mount]` table above, alone or
-//! in a camera file). The model is radial: tangential terms (`p1`, `p2` of `plumb_bob`) are
-//! left out when they move no image point by more than [`MAX_IGNORED_TANGENTIAL_PX`], and
-//! refused otherwise.
+//! in a camera file).
 
 use std::path::Path;
 
-use nalgebra::{Matrix2, Matrix3, Vector3};
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 use serde::Deserialize;
 use yaml_rust2::{Yaml, YamlLoader};
 
@@ -69,20 +70,58 @@ pub struct Intrinsics {
     pub cy: f64,
 }
 
-/// Radial distortion coefficients of the Brown model on normalized coordinates.
+/// Distortion coefficients of the Brown-Conrady model on normalized coordinates (OpenCV's
+/// `plumb_bob`; see the module docs for the formula).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Distortion {
-    /// Coefficient of r^2.
+    /// Radial coefficient of r^2.
     pub k1: f64,
-    /// Coefficient of r^4.
+    /// Radial coefficient of r^4.
     pub k2: f64,
-    /// Coefficient of r^6.
+    /// Radial coefficient of r^6.
     #[serde(default)]
     pub k3: f64,
+    /// Tangential (decentring) coefficient `p1`.
+    #[serde(default)]
+    pub p1: f64,
+    /// Tangential (decentring) coefficient `p2`.
+    #[serde(default)]
+    pub p2: f64,
 }
 
 impl Distortion {
+    /// Whether the tangential terms are present.
+    fn tangential(&self) -> bool {
+        self.p1 != 0.0 || self.p2 != 0.0
+    }
+
+    /// The distorted normalized point of an undistorted one.
+    pub fn apply(&self, x: f64, y: f64) -> [f64; 2] {
+        let r2 = x * x + y * y;
+        let f = self.factor(r2);
+        [
+            x * f + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x),
+            y * f + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y,
+        ]
+    }
+
+    /// The Jacobian of [`Distortion::apply`].
+    fn jacobian(&self, x: f64, y: f64) -> Matrix2<f64> {
+        let r2 = x * x + y * y;
+        let f = self.factor(r2);
+        // d factor / d r^2
+        let g = self.k1 + r2 * (2.0 * self.k2 + 3.0 * r2 * self.k3);
+        let (p1, p2) = (self.p1, self.p2);
+        let cross = 2.0 * x * y * g + 2.0 * p1 * x + 2.0 * p2 * y;
+        Matrix2::new(
+            f + 2.0 * x * x * g + 2.0 * p1 * y + 6.0 * p2 * x,
+            cross,
+            cross,
+            f + 2.0 * y * y * g + 6.0 * p1 * y + 2.0 * p2 * x,
+        )
+    }
+
     /// The distortion factor `1 + k1 r^2 + k2 r^4 + k3 r^6` at squared radius `r2`.
     fn factor(&self, r2: f64) -> f64 {
         1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3))
@@ -112,10 +151,6 @@ pub struct Mount {
     /// Yaw, radians; positive turns the camera left.
     pub yaw: f64,
 }
-
-/// Largest displacement (pixels, anywhere in the image) of the tangential distortion terms
-/// that a calibration may have for them to be left out of this radial model.
-pub const MAX_IGNORED_TANGENTIAL_PX: f64 = 0.5;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -201,15 +236,6 @@ impl Mount {
     }
 }
 
-/// A camera read from a calibration, with what was left out of it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Calibrated {
-    /// The camera.
-    pub camera: Camera,
-    /// What the model left out (e.g. small tangential terms), in words.
-    pub notes: Vec<String>,
-}
-
 /// A calibrated camera mounted on the vehicle.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Camera {
@@ -273,6 +299,8 @@ impl Camera {
             ("k1", distortion.k1),
             ("k2", distortion.k2),
             ("k3", distortion.k3),
+            ("p1", distortion.p1),
+            ("p2", distortion.p2),
             ("translation", mount.translation.x),
             ("translation", mount.translation.y),
             ("translation", mount.translation.z),
@@ -320,7 +348,7 @@ impl Camera {
             ));
         }
         let mount_rotation = rotation_zyx(mount.yaw, mount.pitch, mount.roll);
-        Ok(Camera {
+        let camera = Camera {
             width,
             height,
             intrinsics,
@@ -328,7 +356,43 @@ impl Camera {
             mount,
             mount_rotation,
             max_radius,
-        })
+        };
+        if distortion.tangential() {
+            // The tangential terms must not fold the image either: on a grid over the image,
+            // its border included, every pixel undistorts, distorts back to itself, and the
+            // distortion keeps its orientation there (a positive Jacobian determinant).
+            let steps = 32;
+            for i in 0..=steps {
+                for j in 0..=steps {
+                    let px = [
+                        -0.5 + width as f64 * i as f64 / steps as f64,
+                        -0.5 + height as f64 * j as f64 / steps as f64,
+                    ];
+                    let ok = camera.undistort(px).is_some_and(|n| {
+                        let back = camera.normalized_to_pixel(n);
+                        (back[0] - px[0]).hypot(back[1] - px[1]) < 1e-6
+                            && distortion.jacobian(n[0], n[1]).determinant() > 0.0
+                    });
+                    if !ok {
+                        return Err(bad(
+                            "distortion",
+                            format!(
+                                "k1 = {}, k2 = {}, k3 = {}, p1 = {}, p2 = {} fold over inside the \
+                                 image (at pixel ({:.1}, {:.1})), so pixels cannot be undistorted",
+                                distortion.k1,
+                                distortion.k2,
+                                distortion.k3,
+                                distortion.p1,
+                                distortion.p2,
+                                px[0],
+                                px[1]
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
+        Ok(camera)
     }
 
     /// Parses the TOML camera file (see the module docs).
@@ -382,7 +446,7 @@ impl Camera {
         model: &str,
         d: &[f64],
         mount: Mount,
-    ) -> Result<Calibrated, LocalizeError> {
+    ) -> Result<Camera, LocalizeError> {
         let bad =
             |key: &'static str, reason: String| LocalizeError::invalid(Location::Key(key), reason);
         if k[1] != 0.0 || k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0 {
@@ -439,50 +503,16 @@ impl Camera {
         let distortion = Distortion {
             k1: coeff(0),
             k2: coeff(1),
+            p1: coeff(2),
+            p2: coeff(3),
             k3: coeff(4),
         };
-        let camera = Camera::new(width, height, intrinsics, distortion, mount)?;
-        let (p1, p2) = (coeff(2), coeff(3));
-        let mut notes = Vec::new();
-        if p1 != 0.0 || p2 != 0.0 {
-            // Where the tangential terms move points most: at the image corners.
-            let shift = [
-                (0.0, 0.0),
-                (width as f64, 0.0),
-                (0.0, height as f64),
-                (width as f64, height as f64),
-            ]
-            .iter()
-            .map(|&(u, v)| {
-                let x = (u - 0.5 - intrinsics.cx) / intrinsics.fx;
-                let y = (v - 0.5 - intrinsics.cy) / intrinsics.fy;
-                let r2 = x * x + y * y;
-                let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
-                let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
-                (intrinsics.fx * dx).hypot(intrinsics.fy * dy)
-            })
-            .fold(0.0, f64::max);
-            if shift > MAX_IGNORED_TANGENTIAL_PX {
-                return Err(bad(
-                    "distortion_coefficients",
-                    format!(
-                        "tangential terms p1 = {p1}, p2 = {p2} move the image corners by \
-                         {shift:.2} px; the camera model is radial only (at most \
-                         {MAX_IGNORED_TANGENTIAL_PX} px can be left out)"
-                    ),
-                ));
-            }
-            notes.push(format!(
-                "tangential distortion p1 = {p1}, p2 = {p2} left out (at most {shift:.2} px at the \
-                 image corners)"
-            ));
-        }
-        Ok(Calibrated { camera, notes })
+        Camera::new(width, height, intrinsics, distortion, mount)
     }
 
     /// Parses a ROS/OpenCV camera YAML (see the module docs) and mounts the camera with
     /// `mount`. OpenCV's `%YAML:1.0` directive and `!!opencv-matrix` tags are accepted.
-    pub fn from_ros_yaml_str(text: &str, mount: Mount) -> Result<Calibrated, LocalizeError> {
+    pub fn from_ros_yaml_str(text: &str, mount: Mount) -> Result<Camera, LocalizeError> {
         let bad =
             |key: &'static str, reason: String| LocalizeError::invalid(Location::Key(key), reason);
         // OpenCV writes a YAML 1.0 directive that YAML 1.2 parsers refuse.
@@ -586,7 +616,7 @@ impl Camera {
 
     /// Reads a camera file: a ROS/OpenCV YAML (`.yaml`, `.yml`; mounted with `mount`, which it
     /// then needs) or our TOML (with its own `[mount]`, which `mount` replaces if given).
-    pub fn load_any(path: &Path, mount: Option<Mount>) -> Result<Calibrated, LocalizeError> {
+    pub fn load_any(path: &Path, mount: Option<Mount>) -> Result<Camera, LocalizeError> {
         let text = std::fs::read_to_string(path).map_err(|source| LocalizeError::Io {
             path: path.to_path_buf(),
             source,
@@ -606,14 +636,10 @@ impl Camera {
             return Camera::from_ros_yaml_str(&text, mount);
         }
         let camera = Camera::from_toml_str(&text)?;
-        let camera = match mount {
-            Some(m) => camera.with_mount(m)?,
-            None => camera,
-        };
-        Ok(Calibrated {
-            camera,
-            notes: Vec::new(),
-        })
+        match mount {
+            Some(m) => camera.with_mount(m),
+            None => Ok(camera),
+        }
     }
 
     /// The same camera mounted differently.
@@ -632,7 +658,7 @@ impl Camera {
         let (i, d, m) = (&self.intrinsics, &self.distortion, &self.mount);
         format!(
             "[image]\nwidth = {}\nheight = {}\n\n[intrinsics]\nfx = {:?}\nfy = {:?}\ncx = {:?}\ncy = {:?}\n\n\
-             [distortion]\nk1 = {:?}\nk2 = {:?}\nk3 = {:?}\n\n[mount]\ntranslation = [{:?}, {:?}, {:?}]\n\
+             [distortion]\nk1 = {:?}\nk2 = {:?}\nk3 = {:?}\np1 = {:?}\np2 = {:?}\n\n[mount]\ntranslation = [{:?}, {:?}, {:?}]\n\
              roll_deg = {:?}\npitch_deg = {:?}\nyaw_deg = {:?}\n",
             self.width,
             self.height,
@@ -643,6 +669,8 @@ impl Camera {
             d.k1,
             d.k2,
             d.k3,
+            d.p1,
+            d.p2,
             m.translation.x,
             m.translation.y,
             m.translation.z,
@@ -690,9 +718,9 @@ impl Camera {
 
     /// The pixel of an undistorted normalized image point `(x / z, y / z)`.
     pub fn normalized_to_pixel(&self, n: [f64; 2]) -> [f64; 2] {
-        let f = self.distortion.factor(n[0] * n[0] + n[1] * n[1]);
+        let [x, y] = self.distortion.apply(n[0], n[1]);
         let i = &self.intrinsics;
-        [i.fx * n[0] * f + i.cx, i.fy * n[1] * f + i.cy]
+        [i.fx * x + i.cx, i.fy * y + i.cy]
     }
 
     /// The pixel of a point in the optical frame, if it is in front of the camera and within
@@ -709,8 +737,37 @@ impl Camera {
     }
 
     /// The undistorted normalized image point of a pixel (safeguarded Newton iteration on the
-    /// radius), or `None` where the distortion model cannot be inverted.
+    /// radius, then Newton's method on both coordinates for the tangential terms), or `None`
+    /// where the distortion model cannot be inverted.
     pub fn undistort(&self, pixel: [f64; 2]) -> Option<[f64; 2]> {
+        let radial = self.undistort_radial(pixel)?;
+        if !self.distortion.tangential() {
+            return Some(radial);
+        }
+        let i = &self.intrinsics;
+        let seen = Vector2::new((pixel[0] - i.cx) / i.fx, (pixel[1] - i.cy) / i.fy);
+        let tolerance = 1e-15 * seen.norm().max(1.0);
+        let mut n = Vector2::new(radial[0], radial[1]);
+        for _ in 0..50 {
+            let d = self.distortion.apply(n.x, n.y);
+            let residual = Vector2::new(d[0], d[1]) - seen;
+            if residual.norm() <= tolerance {
+                return Some([n.x, n.y]);
+            }
+            let step = self.distortion.jacobian(n.x, n.y).try_inverse()? * residual;
+            n -= step;
+            if !(n.norm() <= self.max_radius) {
+                return None;
+            }
+        }
+        // Converged to rounding (the residual stalls a few ulps above the tolerance).
+        let d = self.distortion.apply(n.x, n.y);
+        ((Vector2::new(d[0], d[1]) - seen).norm() <= 1e-12 * seen.norm().max(1.0))
+            .then_some([n.x, n.y])
+    }
+
+    /// [`Camera::undistort`] of the radial terms alone.
+    fn undistort_radial(&self, pixel: [f64; 2]) -> Option<[f64; 2]> {
         let i = &self.intrinsics;
         let xd = (pixel[0] - i.cx) / i.fx;
         let yd = (pixel[1] - i.cy) / i.fy;
@@ -912,9 +969,9 @@ distortion_coefficients: !!opencv-matrix
     #[test]
     fn reads_ros_and_opencv_camera_yaml() {
         let c = Camera::from_ros_yaml_str(ROS_YAML, mount()).unwrap();
-        assert_eq!((c.camera.width(), c.camera.height()), (1600, 1200));
+        assert_eq!((c.width(), c.height()), (1600, 1200));
         assert_eq!(
-            *c.camera.intrinsics(),
+            *c.intrinsics(),
             Intrinsics {
                 fx: 2000.0,
                 fy: 2010.0,
@@ -922,24 +979,70 @@ distortion_coefficients: !!opencv-matrix
                 cy: 599.5
             }
         );
+        // plumb_bob's order is k1, k2, p1, p2, k3.
         assert_eq!(
-            *c.camera.distortion(),
+            *c.distortion(),
             Distortion {
                 k1: -0.08,
                 k2: 0.01,
-                k3: 0.0
+                k3: 0.0,
+                p1: 0.0002,
+                p2: -0.0001,
             }
         );
-        assert_eq!(*c.camera.mount(), mount());
-        // The small tangential terms are left out, and said so.
-        assert_eq!(c.notes.len(), 1, "{:?}", c.notes);
-        assert!(c.notes[0].contains("p1 = 0.0002"), "{:?}", c.notes);
+        assert_eq!(*c.mount(), mount());
         // OpenCV's own file is the same camera as the TOML one.
         let c = Camera::from_ros_yaml_str(OPENCV_YAML, mount()).unwrap();
         let toml = Camera::from_toml_str(FILE).unwrap();
-        assert_eq!(c.camera.intrinsics().fx, toml.intrinsics().fx);
-        assert_eq!(c.camera.distortion(), toml.distortion());
-        assert!(c.notes.is_empty());
+        assert_eq!(c.intrinsics().fx, toml.intrinsics().fx);
+        assert_eq!(c.distortion(), toml.distortion());
+    }
+
+    #[test]
+    fn tangential_distortion_is_modelled_and_inverted() {
+        let d = Distortion {
+            k1: -0.25,
+            k2: 0.08,
+            k3: 0.0,
+            p1: 0.004,
+            p2: -0.003,
+        };
+        let toml = Camera::from_toml_str(FILE).unwrap();
+        let c = Camera::new(1280, 1024, *toml.intrinsics(), d, mount()).unwrap();
+        // OpenCV's formula, written out for one point.
+        let (x, y) = (0.3, -0.2);
+        let r2: f64 = x * x + y * y;
+        let radial = 1.0 - 0.25 * r2 + 0.08 * r2 * r2;
+        let want = [
+            x * radial + 2.0 * 0.004 * x * y - 0.003 * (r2 + 2.0 * x * x),
+            y * radial + 0.004 * (r2 + 2.0 * y * y) - 2.0 * 0.003 * x * y,
+        ];
+        let got = d.apply(x, y);
+        assert!((got[0] - want[0]).abs() < 1e-15 && (got[1] - want[1]).abs() < 1e-15);
+        // The analytic Jacobian agrees with differences.
+        let j = d.jacobian(x, y);
+        let h = 1e-7;
+        for (k, (dx, dy)) in [(h, 0.0), (0.0, h)].into_iter().enumerate() {
+            let (a, b) = (d.apply(x + dx, y + dy), d.apply(x - dx, y - dy));
+            for r in 0..2 {
+                assert!((j[(r, k)] - (a[r] - b[r]) / (2.0 * h)).abs() < 1e-7, "{j}");
+            }
+        }
+        // Undistortion inverts it everywhere on the image, corners included.
+        for &(u, v) in &[(0.0, 0.0), (1279.0, 0.0), (0.0, 1023.0), (1279.0, 1023.0), (640.0, 100.0)] {
+            let n = c.undistort([u, v]).unwrap();
+            let back = c.normalized_to_pixel(n);
+            assert!((back[0] - u).hypot(back[1] - v) < 1e-9, "{u},{v}: {back:?}");
+        }
+        // The TOML file carries the terms, and writing it back keeps them.
+        let again = Camera::from_toml_str(&c.to_toml_string()).unwrap();
+        assert_eq!(again.distortion(), c.distortion());
+        // Tangential terms that fold the image are refused.
+        let fold = Distortion { p1: 0.5, ..d };
+        let e = Camera::new(1280, 1024, *toml.intrinsics(), fold, mount())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("p1 = 0.5") && e.contains("fold over"), "{e}");
     }
 
     #[test]
@@ -964,11 +1067,6 @@ distortion_coefficients: !!opencv-matrix
         let e = err(&ROS_YAML.replace("plumb_bob", "equidistant"));
         assert!(
             e.starts_with("key `distortion_model`: 'equidistant' is not supported"),
-            "{e}"
-        );
-        let e = err(&ROS_YAML.replace("0.0002, -0.0001", "0.01, -0.0001"));
-        assert!(
-            e.starts_with("key `distortion_coefficients`: tangential terms p1 = 0.01"),
             "{e}"
         );
         let e = err(&ROS_YAML.replace("[-0.08, 0.01,", "[-0.08, x,"));

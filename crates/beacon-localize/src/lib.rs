@@ -47,7 +47,7 @@ mod model;
 mod resection;
 mod start;
 
-pub use camera::{Calibrated, Camera, Distortion, Intrinsics, Mount};
+pub use camera::{Camera, Distortion, Intrinsics, Mount};
 pub use error::{LocalizeError, Location};
 pub use geo::{EnuFrame, Geodetic};
 pub use localizer::{Localizer, LocalizerConfig, Mode, Observation, Outcome, PoseEstimate};

@@ -96,6 +96,7 @@ fn camera() -> Camera {
             k1: -0.2,
             k2: 0.05,
             k3: 0.0,
+            ..Distortion::default()
         },
         Mount {
             translation: Vector3::new(1.6, 0.1, 1.4),
