@@ -91,6 +91,11 @@ pub struct Distortion {
 }
 
 impl Distortion {
+    /// Whether every coefficient is zero (a pinhole camera).
+    pub fn is_pinhole(&self) -> bool {
+        *self == Distortion::default()
+    }
+
     /// Whether the tangential terms are present.
     fn tangential(&self) -> bool {
         self.p1 != 0.0 || self.p2 != 0.0
@@ -756,7 +761,7 @@ impl Camera {
             }
             let step = self.distortion.jacobian(n.x, n.y).try_inverse()? * residual;
             n -= step;
-            if !(n.norm() <= self.max_radius) {
+            if n.norm().is_nan() || n.norm() > self.max_radius {
                 return None;
             }
         }
@@ -1029,7 +1034,13 @@ distortion_coefficients: !!opencv-matrix
             }
         }
         // Undistortion inverts it everywhere on the image, corners included.
-        for &(u, v) in &[(0.0, 0.0), (1279.0, 0.0), (0.0, 1023.0), (1279.0, 1023.0), (640.0, 100.0)] {
+        for &(u, v) in &[
+            (0.0, 0.0),
+            (1279.0, 0.0),
+            (0.0, 1023.0),
+            (1279.0, 1023.0),
+            (640.0, 100.0),
+        ] {
             let n = c.undistort([u, v]).unwrap();
             let back = c.normalized_to_pixel(n);
             assert!((back[0] - u).hypot(back[1] - v) < 1e-9, "{u},{v}: {back:?}");
@@ -1111,7 +1122,7 @@ distortion_coefficients: !!opencv-matrix
         assert!(Camera::load_any(&yaml, Some(mount())).is_ok());
         let other = Mount::from_values([0.0, 0.0, 2.0, 0.0, 0.0, 0.0]).unwrap();
         let c = Camera::load_any(&toml, Some(other)).unwrap();
-        assert_eq!(*c.camera.mount(), other);
+        assert_eq!(*c.mount(), other);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -39,8 +39,8 @@ const ROLL: usize = 6;
 /// Relative scale error of the wheel-speed sensor: it reads `speed * (1 + scale)`.
 const ODO_SCALE: usize = 7;
 /// Relative error of the focal length the localizer was given: the camera's true focal length
-/// is `(1 + focal) f`, so undistorted normalized points come out `1 + focal` times too far
-/// from the centre.
+/// is `(1 + focal) f`, so points come out `1 + focal` times too far from the centre (before
+/// the given camera undoes the lens distortion, which it then undoes at the wrong radius).
 const FOCAL: usize = 8;
 /// Error of the camera's mounting height as given, metres (positive: the camera is higher).
 const CAM_HEIGHT: usize = 9;
@@ -825,7 +825,18 @@ impl Localizer {
         let mut pose = Self::body_pose(&moved);
         let tilt = std::mem::take(&mut pose.pitch);
         let n = self.geometry.project_tilted(&pose, &p, tilt)?;
-        Some(n * (1.0 + state[FOCAL]))
+        let scale = 1.0 + state[FOCAL];
+        if self.camera.distortion().is_pinhole() {
+            return Some(n * scale);
+        }
+        // The lens distorts before the focal length scales: the pixel is where the true
+        // focal length puts the distorted point, and the given camera undoes the distortion
+        // at a radius off by the focal length's error.
+        let d = self.camera.distortion().apply(n.x, n.y);
+        let k = self.camera.intrinsics();
+        let pixel = [k.fx * scale * d[0] + k.cx, k.fy * scale * d[1] + k.cy];
+        let seen = self.camera.undistort(pixel)?;
+        Some(Vector2::new(seen[0], seen[1]))
     }
 
     /// Innovation and measurement Jacobian of one bearing seen `dt_s` after the state's time.

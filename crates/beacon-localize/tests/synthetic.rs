@@ -446,12 +446,15 @@ fn an_off_calibration_is_learnt_with_an_honest_covariance() {
     eprintln!(
         "mean NEES right {nees_right:.2}, off {nees_off:.2}; off longitudinal RMSE {longitudinal:.4} m"
     );
-    // The body pitch that takes the mounting pitch error turns the camera in place: turning
-    // it about the vehicle's reference point moved the camera 7 mm and gave a mean NEES of
-    // 5.4 here. (The start's calibration share matters where few beacons are in view, as on
-    // the hard street; here many are, and the NEES is the same without it.)
-    assert!((0.5..3.5).contains(&nees_off), "mean NEES {nees_off}");
-    assert!(longitudinal < 0.1, "{longitudinal}");
+    // As honest as with the right camera. Two things make it so here: the body pitch that
+    // takes the mounting pitch error turns the camera in place (turning it about the
+    // vehicle's reference point moved the camera 7 mm: mean NEES 5.4), and the focal length's
+    // error applies before the given camera undoes the lens distortion (taken as a scale of
+    // the undistorted point: mean NEES 3.0, longitudinal RMSE 0.014 m). The start's
+    // calibration share matters where few beacons are in view, as on the hard street; here
+    // many are.
+    assert!((0.5..2.0).contains(&nees_off), "mean NEES {nees_off}");
+    assert!(longitudinal < 0.01, "{longitudinal}");
 }
 
 #[test]
