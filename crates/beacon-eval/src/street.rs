@@ -25,7 +25,7 @@ use beacon_sim::{Lighting, Scenario, Simulator};
 use host_decoder::pipeline::{Decoder, DecoderConfig};
 use serde::Serialize;
 
-use crate::accuracy::{Evaluator, Metrics, PoseError, TruthPose};
+use crate::accuracy::{Evaluator, Metrics, PoseError};
 use crate::error::{Error, Result};
 use crate::localization::{map_toml, observations_of, scenario_map, ObservationStats};
 use crate::paper::lighting_name;
@@ -477,16 +477,8 @@ impl Trace {
             e.map_or(String::new(), |e| format!("{:.3}", e.heading.to_degrees())),
             e.map_or("none".to_string(), |e| format!("{:?}", e.mode)),
             e.map_or(String::new(), |e| format!("{:.3}", e.position_sigma())),
-            e.and_then(|e| {
-                let truth = TruthPose {
-                    t_ns: truth.t_ns,
-                    x: v.x,
-                    y: v.y,
-                    heading: v.yaw,
-                };
-                PoseError::of(e, &truth).nees
-            })
-            .map_or(String::new(), |n| format!("{n:.3}")),
+            e.and_then(|e| PoseError::of(e, &truth.pose()).nees)
+                .map_or(String::new(), |n| format!("{n:.3}")),
             obs.join(" ")
         )
         .map_err(|e| Error::io(&self.path, e))

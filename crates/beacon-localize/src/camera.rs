@@ -752,23 +752,20 @@ impl Camera {
         let i = &self.intrinsics;
         let seen = Vector2::new((pixel[0] - i.cx) / i.fx, (pixel[1] - i.cy) / i.fy);
         let tolerance = 1e-15 * seen.norm().max(1.0);
-        let mut n = Vector2::new(radial[0], radial[1]);
+        let residual = |n: &Vector2<f64>| Vector2::from(self.distortion.apply(n.x, n.y)) - seen;
+        let mut n = Vector2::from(radial);
         for _ in 0..50 {
-            let d = self.distortion.apply(n.x, n.y);
-            let residual = Vector2::new(d[0], d[1]) - seen;
-            if residual.norm() <= tolerance {
+            let r = residual(&n);
+            if r.norm() <= tolerance {
                 return Some([n.x, n.y]);
             }
-            let step = self.distortion.jacobian(n.x, n.y).try_inverse()? * residual;
-            n -= step;
+            n -= self.distortion.jacobian(n.x, n.y).try_inverse()? * r;
             if n.norm().is_nan() || n.norm() > self.max_radius {
                 return None;
             }
         }
         // Converged to rounding (the residual stalls a few ulps above the tolerance).
-        let d = self.distortion.apply(n.x, n.y);
-        ((Vector2::new(d[0], d[1]) - seen).norm() <= 1e-12 * seen.norm().max(1.0))
-            .then_some([n.x, n.y])
+        (residual(&n).norm() <= 1e-12 * seen.norm().max(1.0)).then_some([n.x, n.y])
     }
 
     /// [`Camera::undistort`] of the radial terms alone.

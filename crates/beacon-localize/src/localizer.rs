@@ -1094,13 +1094,15 @@ impl Localizer {
             None => (0.0, 0.0),
         };
         let priors = [c.odometry_scale_sigma, c.focal_sigma, c.camera_height_sigma];
-        let kept = match self.t_ns {
-            Some(_) => VEHICLE_STATES.map(|k| (self.state[k], self.cov[(k, k)])),
-            None => priors.map(|sigma| (0.0, sigma * sigma)),
-        };
-        let kept_cov = match self.t_ns {
-            Some(_) => VEHICLE_STATES.map(|r| VEHICLE_STATES.map(|k| self.cov[(r, k)])),
-            None => [[0.0; 3]; 3],
+        let (kept, kept_cov) = match self.t_ns {
+            Some(_) => (
+                VEHICLE_STATES.map(|k| self.state[k]),
+                VEHICLE_STATES.map(|r| VEHICLE_STATES.map(|k| self.cov[(r, k)])),
+            ),
+            None => (
+                [0.0; 3],
+                [0, 1, 2].map(|r| [0, 1, 2].map(|k| if r == k { priors[r].powi(2) } else { 0.0 })),
+            ),
         };
         self.state = State::from_column_slice(&[
             fix.x,
@@ -1110,9 +1112,9 @@ impl Localizer {
             yaw_rate,
             0.0,
             0.0,
-            kept[0].0,
-            kept[1].0,
-            kept[2].0,
+            kept[0],
+            kept[1],
+            kept[2],
         ]);
         self.cov = Cov::zeros();
         self.cov
@@ -1122,17 +1124,13 @@ impl Localizer {
         self.cov[(YAW_RATE, YAW_RATE)] = c.initial_yaw_rate_sigma.powi(2);
         self.cov[(PITCH, PITCH)] = att;
         self.cov[(ROLL, ROLL)] = att;
-        for (&k, &(_, var)) in VEHICLE_STATES.iter().zip(&kept) {
-            self.cov[(k, k)] = var;
-        }
-        if self.t_ns.is_some() {
-            for (i, &r) in VEHICLE_STATES.iter().enumerate() {
-                for (j, &k) in VEHICLE_STATES.iter().enumerate() {
-                    self.cov[(r, k)] = kept_cov[i][j];
-                }
+        for (i, &r) in VEHICLE_STATES.iter().enumerate() {
+            for (j, &k) in VEHICLE_STATES.iter().enumerate() {
+                self.cov[(r, k)] = kept_cov[i][j];
             }
         }
         self.t_ns = Some(t_ns);
+        // One bearing per beacon (the first, as the outcomes below count it).
         let mut distinct: Vec<Candidate> = Vec::with_capacity(agreeing.len());
         for a in agreeing {
             if !distinct.iter().any(|d| d.beacon == a.beacon) {

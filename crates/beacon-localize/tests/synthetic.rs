@@ -286,6 +286,14 @@ fn run_on(frames: &[Frame], given: Camera, config: LocalizerConfig, odometer: Op
     run
 }
 
+/// The first estimate at or after `t` seconds, with its frame index.
+fn estimate_at(frames: &[Frame], r: &Run, t: f64) -> (usize, PoseEstimate) {
+    *r.estimates
+        .iter()
+        .find(|(i, _)| frames[*i].t_ns as f64 * 1e-9 >= t)
+        .unwrap()
+}
+
 /// Lateral and longitudinal error (m) and heading error (rad) of an estimate.
 fn errors(f: &Frame, e: &PoseEstimate) -> (f64, f64, f64) {
     let (dx, dy) = (e.x - f.truth.0, e.y - f.truth.1);
@@ -589,13 +597,7 @@ fn an_outage_goes_lost_then_recovers_by_resection() {
     };
     let frames = drive(corruption, 5);
     let r = run(&frames, LocalizerConfig::default(), false);
-    let mode_at = |t: f64| {
-        r.estimates
-            .iter()
-            .find(|(i, _)| frames[*i].t_ns as f64 * 1e-9 >= t)
-            .unwrap()
-            .1
-    };
+    let mode_at = |t: f64| estimate_at(&frames, &r, t).1;
     assert_eq!(
         mode_at(4.5).mode,
         Mode::Tracking,
@@ -603,13 +605,9 @@ fn an_outage_goes_lost_then_recovers_by_resection() {
     );
     assert_eq!(mode_at(6.0).mode, Mode::Lost);
     assert_eq!(mode_at(8.0).mode, Mode::Init);
-    let (i, e) = r
-        .estimates
-        .iter()
-        .find(|(i, _)| frames[*i].t_ns as f64 * 1e-9 >= 9.0)
-        .unwrap();
+    let (i, e) = estimate_at(&frames, &r, 9.0);
     assert_eq!(e.mode, Mode::Tracking);
-    let (a, b, _) = errors(&frames[*i], e);
+    let (a, b, _) = errors(&frames[i], &e);
     assert!(a.hypot(b) < 0.3, "error after recovery {}", a.hypot(b));
 }
 
@@ -950,12 +948,7 @@ fn wheel_speed_keeps_a_fix_through_an_outage_that_a_guess_would_lose() {
         ..Default::default()
     };
     let frames = drive(corruption, 5);
-    let at = |r: &Run, t: f64| {
-        *r.estimates
-            .iter()
-            .find(|(i, _)| frames[*i].t_ns as f64 * 1e-9 >= t)
-            .unwrap()
-    };
+    let at = |r: &Run, t: f64| estimate_at(&frames, r, t);
     // Without wheel speed, 1 s into the outage the estimate is a guess: no fix.
     let guess = run(&frames, LocalizerConfig::default(), false);
     assert_eq!(at(&guess, 5.5).1.mode, Mode::Lost);
