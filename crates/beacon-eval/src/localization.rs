@@ -52,7 +52,16 @@ pub fn observations_of(dec: &Decoder, out: &mut Vec<Observation>) {
         out.push(Observation {
             id,
             pixel: [x, y],
-            sigma_px: centroid_scatter(&tr.path),
+            sigma_px: {
+                // The last detections, copied out of the track's segmented path.
+                let mut recent = [(0u64, 0.0f64, 0.0f64); SCATTER_WINDOW];
+                let mut n = 0;
+                for (slot, &p) in recent.iter_mut().zip(tr.path.last_n(SCATTER_WINDOW)) {
+                    *slot = p;
+                    n += 1;
+                }
+                centroid_scatter(&recent[..n])
+            },
             provisional,
         });
     }

@@ -89,7 +89,9 @@ impl Clock {
 /// loop over as few bytes as it can be.
 #[derive(Debug, Clone)]
 pub struct ClockBank {
-    periods: Vec<f64>,
+    /// The period of each row of hypotheses (shared by the clones of a bank: every track's
+    /// bank has the same).
+    periods: std::sync::Arc<[f64]>,
     /// The shortest period: a step shorter than it crosses at most one slot boundary.
     shortest: f64,
     phases: usize,
@@ -119,7 +121,7 @@ impl ClockBank {
                 nominal * (1.0 + rel)
             })
             .collect();
-        let periods: Vec<f64> = periods;
+        let periods: std::sync::Arc<[f64]> = periods;
         let mut bank = ClockBank {
             shortest: periods.iter().copied().fold(f64::INFINITY, f64::min),
             periods,
@@ -145,6 +147,33 @@ impl ClockBank {
         self.last_dt = 0.0;
     }
 
+    /// Heap bytes of the hypotheses (the shared periods in equal shares).
+    pub fn heap_bytes(&self) -> usize {
+        let periods = self.periods.len() / std::sync::Arc::strong_count(&self.periods);
+        (periods + self.end.len() + self.acc.len() + self.score.len()) * std::mem::size_of::<f64>()
+    }
+
+    /// Writes the per-hypothesis state to `out` and frees it here ([`crate::checkpoint`]).
+    pub(crate) fn pack(&mut self, out: &mut Vec<u8>) {
+        for v in [&mut self.end, &mut self.acc, &mut self.score] {
+            crate::checkpoint::put_f64s(out, v);
+            *v = Vec::new();
+        }
+    }
+
+    /// Reads back what [`ClockBank::pack`] wrote.
+    pub(crate) fn unpack(
+        &mut self,
+        r: &mut crate::checkpoint::Reader<'_>,
+    ) -> Result<(), crate::Error> {
+        let n = self.periods.len() * self.phases;
+        for v in [&mut self.end, &mut self.acc, &mut self.score] {
+            v.resize(n, 0.0);
+            r.f64s(v)?;
+        }
+        Ok(())
+    }
+
     /// Time of the first sample (the origin of all slot indices).
     pub fn origin(&self) -> Option<u64> {
         self.origin
@@ -163,7 +192,7 @@ impl ClockBank {
             .chunks_exact_mut(qs)
             .zip(self.acc.chunks_exact_mut(qs))
             .zip(self.score.chunks_exact_mut(qs))
-            .zip(&self.periods);
+            .zip(self.periods.iter());
         if (0.0..shortest).contains(&step) {
             // The sample is in the open slot or the next one, for every hypothesis.
             // Arithmetic with `c` in {0, 1} instead of branches, so the loop vectorises;
@@ -222,7 +251,7 @@ impl ClockBank {
         let (mut best, mut best_off) = (0, (self.periods[0] - nominal).abs());
         let mut best_score = f64::NEG_INFINITY;
         let rows = self.score.chunks_exact(qs).zip(self.acc.chunks_exact(qs));
-        for (r, ((score, acc), &p)) in rows.zip(&self.periods).enumerate() {
+        for (r, ((score, acc), &p)) in rows.zip(self.periods.iter()).enumerate() {
             let off = (p - nominal).abs();
             for (j, (sc, a)) in score.iter().zip(acc).enumerate() {
                 let s = sc + a.abs();
@@ -338,12 +367,16 @@ impl SlotCutter {
 /// Cuts time-ordered samples `(t_ns, soft)` into complete slots under `clock`. A slot is
 /// complete once a later sample exists; slots without samples between two others are erased
 /// (`samples == 0`, `soft == 0`; at most [`MAX_ERASED_SLOTS`] for one gap), and slot indices
-/// stay aligned with the beacon's bits.
-pub fn slots(samples: &[(u64, f64)], origin: u64, clock: &Clock, out: &mut Vec<BitSlot>) {
-    out.clear();
+/// stay aligned with the beacon's bits. Each slot goes to `emit`, in order.
+pub fn slots<'a>(
+    samples: impl IntoIterator<Item = &'a (u64, f64)>,
+    origin: u64,
+    clock: &Clock,
+    mut emit: impl FnMut(BitSlot),
+) {
     let mut cut = SlotCutter::new(*clock, origin);
     for &(t, s) in samples {
-        cut.push(t, s, |slot| out.push(slot));
+        cut.push(t, s, &mut emit);
     }
 }
 
@@ -394,7 +427,7 @@ mod tests {
                 "{rel}: {clock:?}"
             );
             let mut out = Vec::new();
-            slots(&s, 0, &clock, &mut out);
+            slots(&s, 0, &clock, |sl| out.push(sl));
             let bits = bits_of(&out);
             // Every full loop after the first partial slot is the id, rotated: no bit added or lost.
             let expect: String = (0..bits.len())
@@ -436,7 +469,7 @@ mod tests {
             (420_000_000, 1.0),
         ];
         let mut out = Vec::new();
-        slots(&s, 0, &clock, &mut out);
+        slots(&s, 0, &clock, |sl| out.push(sl));
         let idx: Vec<i64> = out.iter().map(|s| s.index).collect();
         assert_eq!(idx, vec![0, 1, 2, 3, 4, 5]);
         assert_eq!(out[1].samples, 0);

@@ -17,6 +17,15 @@ pub enum Error {
         reason: String,
     },
 
+    /// Bulk state given back to a packed checkpoint that is not what it wrote.
+    #[error("checkpoint bulk state, byte {at}: {reason}")]
+    Checkpoint {
+        /// Offset in the bulk state.
+        at: usize,
+        /// What is wrong.
+        reason: String,
+    },
+
     /// A reference patch that cannot be used.
     #[error("reference patch {path}: {reason}")]
     Reference {

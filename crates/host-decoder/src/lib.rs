@@ -16,10 +16,14 @@
 //! - [`pipeline`]: the frame-by-frame [`pipeline::Decoder`]: detection, tracking, each
 //!   track's signal, events, and the report, orchestrated.
 //! - [`annotate`]: Foxglove image annotations of decoded frames.
+//! - [`checkpoint`]: checkpoints whose bulk numeric state is kept apart as bytes (on disk).
 //! - [`report`]: the decode report of `contracts.md` section 3.
+//! - [`shared`]: append-mostly buffers whose clones share their filled segments (cheap
+//!   checkpoints of long tracks).
 #![deny(missing_docs)]
 
 pub mod annotate;
+pub mod checkpoint;
 pub mod clock;
 pub mod defects;
 pub mod detect;
@@ -31,6 +35,7 @@ pub mod orientation;
 pub mod pipeline;
 pub mod reference;
 pub mod report;
+pub mod shared;
 pub mod signal;
 pub mod tracking;
 

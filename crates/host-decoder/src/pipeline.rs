@@ -38,6 +38,7 @@ use crate::detect::{DetectParams, Detection, Detector, MomentWindow, Threshold};
 use crate::identify::IdParams;
 use crate::reference::{Reference, ReferenceParams};
 use crate::report::{Report, SkippedFrame, TrackReport, MAX_LISTED_SKIPS};
+use crate::shared::SharedVec;
 use crate::signal::{BitEstimate, SignalParams, SignalSetup, TrackSignal};
 use crate::tracking::{self, Appearance, Associator, Fate, Measurement, Motion, Relink};
 use crate::Error;
@@ -260,8 +261,8 @@ pub struct Track {
     pub first_t_ns: u64,
     /// Last detection time.
     pub last_t_ns: u64,
-    /// `(t_ns, x, y)` per detection.
-    pub path: Vec<(u64, f64, f64)>,
+    /// `(t_ns, x, y)` per detection (its clones share the filled segments).
+    pub path: SharedVec<(u64, f64, f64)>,
     /// Bits, recognitions and identification of the track.
     pub signal: TrackSignal,
     motion: Motion,
@@ -286,7 +287,10 @@ impl std::fmt::Debug for Track {
             .field("number", &self.number)
             .field("detections", &self.path.len())
             .field("relinks", &self.relinks)
-            .field("bits", &String::from_utf8_lossy(self.signal.bits()))
+            .field(
+                "bits",
+                &String::from_utf8_lossy(&self.signal.bits().to_vec()),
+            )
             .finish()
     }
 }
@@ -462,8 +466,8 @@ pub struct Decoder {
     /// Buffers of ended tracks for reuse, so that the noise blobs that start tracks every
     /// frame allocate nothing in steady state.
     spare: Vec<Track>,
-    /// Report entries of closed tracks.
-    closed: Vec<TrackReport>,
+    /// Report entries of closed tracks (a checkpoint shares the filled segments).
+    closed: SharedVec<TrackReport>,
     tracks_closed: u64,
     merges: u64,
     tracks_omitted: u64,
@@ -540,7 +544,7 @@ impl Decoder {
             lost: Vec::with_capacity(MAX_LOST + 1),
             ended: Vec::with_capacity(64),
             spare: Vec::with_capacity(MAX_SPARE),
-            closed: Vec::with_capacity(256),
+            closed: SharedVec::reserved(),
             tracks_closed: 0,
             merges: 0,
             tracks_omitted: 0,
@@ -583,6 +587,41 @@ impl Decoder {
         }
     }
 
+    /// Writes the bulk state of every live and lost track to `bulk` and frees it here
+    /// ([`crate::checkpoint`]).
+    pub(crate) fn pack_tracks(&mut self, bulk: &mut Vec<u8>) {
+        use crate::checkpoint::{put_f64, put_u64};
+        for tr in self.active.iter_mut().chain(self.lost.iter_mut()) {
+            put_u64(bulk, tr.number);
+            tr.path.pack_open(bulk, |&(t, x, y), o| {
+                put_u64(o, t);
+                put_f64(o, x);
+                put_f64(o, y);
+            });
+            tr.signal.pack(bulk);
+        }
+    }
+
+    /// Reads back what [`Decoder::pack_tracks`] wrote.
+    pub(crate) fn unpack_tracks(
+        &mut self,
+        r: &mut crate::checkpoint::Reader<'_>,
+    ) -> Result<(), Error> {
+        for tr in self.active.iter_mut().chain(self.lost.iter_mut()) {
+            let number = r.u64()?;
+            if number != tr.number {
+                return Err(r.error(format!(
+                    "state of track {number} where track {} was packed",
+                    tr.number
+                )));
+            }
+            tr.path
+                .unpack_open(r, 24, |r| Ok((r.u64()?, r.f64()?, r.f64()?)))?;
+            tr.signal.unpack(r)?;
+        }
+        Ok(())
+    }
+
     /// The known identifiers.
     pub fn ids(&self) -> &[Id] {
         self.signal.ids()
@@ -611,7 +650,7 @@ impl Decoder {
     }
 
     /// Report entries of the closed tracks kept so far (in closing order).
-    pub fn closed_reports(&self) -> &[TrackReport] {
+    pub fn closed_reports(&self) -> &SharedVec<TrackReport> {
         &self.closed
     }
 
@@ -870,7 +909,7 @@ impl Decoder {
     /// out rather than copied.
     pub fn into_report(mut self, capture: &str) -> Report {
         self.finish();
-        let tracks = std::mem::take(&mut self.closed);
+        let tracks = std::mem::take(&mut self.closed).into_vec();
         let omitted = self.tracks_omitted;
         self.report_with(capture, tracks, omitted)
     }
@@ -916,7 +955,7 @@ impl Decoder {
     }
 
     fn discard(&mut self, tr: Track) {
-        if self.spare.len() < MAX_SPARE && tr.path.capacity() <= 2 * PATH_RESERVE {
+        if self.spare.len() < MAX_SPARE {
             self.spare.push(tr);
         }
     }
@@ -950,7 +989,7 @@ impl Decoder {
                     number,
                     first_t_ns: t,
                     last_t_ns: t,
-                    path: Vec::with_capacity(PATH_RESERVE),
+                    path: SharedVec::reserved(),
                     signal: TrackSignal::new(&self.signal),
                     motion,
                     first: *m,
@@ -1102,7 +1141,9 @@ impl Decoder {
                     ..young.motion
                 };
                 tr.last_t_ns = young.last_t_ns;
-                tr.path.extend_from_slice(&young.path);
+                for &p in young.path.iter() {
+                    tr.path.push(p);
+                }
                 tr.relinks += 1;
                 for &(pt, est, x, y) in &young.pending {
                     feed(tr, pt, est, x, y, &mut self.events);
@@ -1160,7 +1201,7 @@ fn bound_history(tr: &mut Track) {
         return;
     }
     let drop = PATH_RESERVE / 2;
-    tr.path.drain(..drop);
+    tr.path.drain_front(drop);
     tr.path_dropped += drop as u64;
     tr.signal.forget_history(PATH_RESERVE - drop);
 }
@@ -1538,6 +1579,122 @@ mod tests {
     }
 
     #[test]
+    fn checkpoints_of_a_long_named_track_share_its_history() {
+        use crate::shared::SEGMENT;
+        let ids = paper_ids();
+        let mut dec = Decoder::new(DecoderConfig::robust(), &ids).unwrap();
+        let mut px = Vec::new();
+        let mut checkpoints = Vec::new();
+        let n = 6 * SEGMENT;
+        for i in 0..n {
+            let t = i as u64 * 10 * MS;
+            if i % 500 == 0 {
+                checkpoints.push(dec.checkpoint());
+            }
+            render(t, &[(ids[0], 20, 16)], &mut px);
+            dec.process(&Frame::new_checked(i, t, W, H, W, &px).unwrap());
+        }
+        let named = |d: &Decoder| {
+            let tr = d
+                .active_tracks()
+                .iter()
+                .find(|t| !t.signal.recognitions().is_empty())
+                .cloned();
+            tr.expect("the beacon is named")
+        };
+        let tr = named(&dec);
+        assert!(tr.path.len() > n - 20, "{}", tr.path.len());
+        // What the path and the estimates would cost a checkpoint as plain copies.
+        let history = |t: &Track| (t.path.fair_bytes(), t.signal.estimates().fair_bytes());
+        let plain = tr.path.len() * (size_of::<(u64, f64, f64)>() + size_of::<f64>());
+        let ck = dec.checkpoint();
+        let (path, est) = history(&named(&ck));
+        assert!(
+            path + est < plain / 3,
+            "a checkpoint pays {path} + {est} bytes of a {plain}-byte history"
+        );
+        // The checkpoints taken along the way kept what they saw.
+        for (k, c) in checkpoints.iter().enumerate().skip(1) {
+            let t = named(c);
+            assert_eq!(
+                t.path.len(),
+                tr.path.len() - (n - 500 * k),
+                "checkpoint {k}"
+            );
+            assert!(t.path.iter().eq(tr.path.iter().take(t.path.len())));
+        }
+        // And the clone decodes on as the original does.
+        let mut again = ck.clone();
+        let mut orig = dec;
+        for i in n..n + 300 {
+            let t = i as u64 * 10 * MS;
+            render(t, &[(ids[0], 20, 16)], &mut px);
+            let f = Frame::new_checked(i, t, W, H, W, &px).unwrap();
+            orig.process(&f);
+            again.process(&f);
+        }
+        assert_eq!(orig.report("a"), again.report("a"));
+    }
+
+    #[test]
+    fn a_packed_checkpoint_decodes_on_as_the_original_and_refuses_other_bytes() {
+        let ids = paper_ids();
+        let scene = |t: u64| {
+            let mut b = vec![(ids[0], 4, 4)];
+            if t > 500 * MS {
+                b.push((ids[1], 36, 24));
+            }
+            b
+        };
+        let mut dec = Decoder::new(DecoderConfig::robust(), &ids).unwrap();
+        let mut px = Vec::new();
+        let frame = |i: usize, px: &mut Vec<u8>| {
+            let t = i as u64 * 10 * MS;
+            render(t, &scene(t), px);
+            t
+        };
+        for i in 0..200 {
+            let t = frame(i, &mut px);
+            dec.process(&Frame::new_checked(i, t, W, H, W, &px).unwrap());
+        }
+        let mut bulk = Vec::new();
+        let packed = dec.pack(&mut bulk);
+        let tracks = dec.active_tracks().len() + dec.lost_tracks().len();
+        assert!(tracks >= 2, "{tracks}");
+        // The clock hypotheses and the soft evidence of each track.
+        assert!(bulk.len() > tracks * 40_000, "{} bytes", bulk.len());
+        let mut back = packed.unpack(&bulk).unwrap();
+        for i in 200..400 {
+            let t = frame(i, &mut px);
+            let f = Frame::new_checked(i, t, W, H, W, &px).unwrap();
+            dec.process(&f);
+            back.process(&f);
+        }
+        let (a, b) = (dec.report("a"), back.report("a"));
+        assert_eq!(a, b);
+        assert!(a.tracks.iter().filter(|t| t.beacon.is_some()).count() >= 2);
+        // Bytes that are not this checkpoint's are an error naming where, never a decoder.
+        let err = |b: &[u8]| match packed.unpack(b) {
+            Err(Error::Checkpoint { at, reason }) => format!("{at}: {reason}"),
+            other => panic!("{:?}", other.map(|_| ())),
+        };
+        assert!(err(&bulk[..bulk.len() - 1]).contains("bytes of bulk state"));
+        let mut tag = bulk.clone();
+        tag[0] ^= 1;
+        assert!(err(&tag).contains("wrong tag"), "{}", err(&tag));
+        let mut number = bulk.clone();
+        number[8] ^= 0x40;
+        assert!(err(&number).contains("where track"), "{}", err(&number));
+        let mut length = bulk.clone();
+        length[16 + 7] = 0x10;
+        assert!(
+            err(&length).starts_with("24: a length of"),
+            "{}",
+            err(&length)
+        );
+    }
+
+    #[test]
     fn a_long_unnamed_track_holds_a_bounded_history_unless_all_tracks() {
         let ids = paper_ids();
         let mut px = vec![10u8; (W * H) as usize];
@@ -1563,7 +1720,9 @@ mod tests {
             } else {
                 assert!(tr.path.len() <= PATH_RESERVE, "{}", tr.path.len());
                 assert!(tr.signal.estimates().len() <= PATH_RESERVE);
-                assert!(tr.path.capacity() <= PATH_RESERVE);
+                let bytes = (PATH_RESERVE + crate::shared::SEGMENT)
+                    * std::mem::size_of::<(u64, f64, f64)>();
+                assert!(tr.path.fair_bytes() <= bytes, "{}", tr.path.fair_bytes());
             }
             dec.finish();
             let rep = dec.report("glint");

@@ -24,6 +24,7 @@ use crate::clock::{BitSlot, Clock, ClockBank, ClockParams, SlotCutter};
 use crate::detect::Detection;
 use crate::identify::{exact_match, Decision, Evidence, IdModel, IdParams};
 use crate::report::{Candidate as ReportCandidate, Recognition as ReportRecognition, TrackReport};
+use crate::shared::SharedVec;
 use crate::Error;
 
 /// Signal-reconstruction and identification parameters of a decoder.
@@ -55,6 +56,8 @@ pub struct SignalSetup {
     params: SignalParams,
     ids: Vec<Id>,
     schmitt: SchmittDecoder,
+    /// A fresh clock bank to copy (its clones share the hypotheses' periods).
+    bank: ClockBank,
     model: Option<IdModel>,
 }
 
@@ -81,6 +84,7 @@ impl SignalSetup {
             params,
             ids: ids.to_vec(),
             schmitt,
+            bank: ClockBank::new(&params.clock),
             model,
         }))
     }
@@ -179,12 +183,12 @@ enum BitDecoder {
     },
     Clock {
         bank: ClockBank,
-        samples: Vec<(u64, f64)>,
+        samples: SharedVec<(u64, f64)>,
         cutter: Option<SlotCutter>,
         /// The bank hypothesis whose clock the cutter uses.
         cutter_hyp: usize,
         /// Completed slots under the current clock (the evidence is re-mapped from them).
-        slots: Vec<BitSlot>,
+        slots: SharedVec<BitSlot>,
         /// End of the last slot that gave a bit, relative to the origin (ns).
         emitted_until: f64,
     },
@@ -240,18 +244,19 @@ pub enum SignalEvent {
     },
 }
 
-const BUF_RESERVE: usize = 2048;
+/// Most recent bits the paper's exact match looks at (longer than any identifier).
+const EXACT_MATCH_BITS: usize = 64;
 
 /// The signal of one track: its bit decoder, bits, recognitions and identification.
 #[derive(Debug, Clone)]
 pub struct TrackSignal {
     setup: Arc<SignalSetup>,
-    estimates: Vec<f64>,
-    bits: Vec<u8>,
-    bit_t_ns: Vec<u64>,
+    estimates: SharedVec<f64>,
+    bits: SharedVec<u8>,
+    bit_t_ns: SharedVec<u64>,
     offline: Option<(Vec<u8>, Vec<u64>)>,
-    recognitions: Vec<Recognition>,
-    recog_times: Vec<u64>,
+    recognitions: SharedVec<Recognition>,
+    recog_times: SharedVec<u64>,
     since_recog: usize,
     last_t_ns: Option<u64>,
     decoder: BitDecoder,
@@ -272,11 +277,11 @@ impl TrackSignal {
         let (decoder, scale) = if p.clock_recovery {
             (
                 BitDecoder::Clock {
-                    bank: ClockBank::new(&p.clock),
-                    samples: Vec::with_capacity(BUF_RESERVE),
+                    bank: setup.bank.clone(),
+                    samples: SharedVec::reserved(),
                     cutter: None,
                     cutter_hyp: 0,
-                    slots: Vec::with_capacity(BUF_RESERVE / 4),
+                    slots: SharedVec::reserved(),
                     emitted_until: f64::NEG_INFINITY,
                 },
                 MeanMagnitude::new(SLOT_SCALE_GAIN),
@@ -291,12 +296,12 @@ impl TrackSignal {
         };
         TrackSignal {
             setup: Arc::clone(setup),
-            estimates: Vec::with_capacity(BUF_RESERVE),
-            bits: Vec::with_capacity(BUF_RESERVE / 4),
-            bit_t_ns: Vec::with_capacity(BUF_RESERVE / 4),
+            estimates: SharedVec::reserved(),
+            bits: SharedVec::reserved(),
+            bit_t_ns: SharedVec::reserved(),
             offline: None,
-            recognitions: Vec::with_capacity(32),
-            recog_times: Vec::with_capacity(32),
+            recognitions: SharedVec::with_capacity(32),
+            recog_times: SharedVec::with_capacity(32),
             since_recog: usize::MAX / 2,
             last_t_ns: None,
             decoder,
@@ -323,10 +328,10 @@ impl TrackSignal {
     /// later clock switch recuts only the samples kept.
     pub fn forget_history(&mut self, keep: usize) {
         let excess = self.estimates.len().saturating_sub(keep);
-        self.estimates.drain(..excess);
+        self.estimates.drain_front(excess);
         if let BitDecoder::Clock { samples, .. } = &mut self.decoder {
             let excess = samples.len().saturating_sub(keep);
-            samples.drain(..excess);
+            samples.drain_front(excess);
         }
     }
 
@@ -373,23 +378,119 @@ impl TrackSignal {
         self.event = None;
     }
 
+    /// Heap bytes a clone of this signal holds: the clock hypotheses, the evidence, and the
+    /// per-detection and per-bit history (estimates, samples, slots, bits, their times,
+    /// recognitions), with shared segments counted in equal shares
+    /// ([`SharedVec::fair_bytes`]).
+    pub fn heap_bytes(&self) -> usize {
+        use std::mem::size_of;
+        let clock = match &self.decoder {
+            BitDecoder::Clock {
+                bank,
+                samples,
+                slots,
+                ..
+            } => bank.heap_bytes() + samples.fair_bytes() + slots.fair_bytes(),
+            BitDecoder::Schmitt { .. } => 0,
+        };
+        let offline = self
+            .offline
+            .as_ref()
+            .map_or(0, |(b, t)| b.len() + t.len() * size_of::<u64>());
+        self.estimates.fair_bytes()
+            + clock
+            + offline
+            + self.evidence.as_ref().map_or(0, Evidence::heap_bytes)
+            + self.bits.fair_bytes()
+            + self.bit_t_ns.fair_bytes()
+            + self.recognitions.fair_bytes()
+            + self.recog_times.fair_bytes()
+    }
+
+    /// Writes the clock hypotheses and the evidence to `out` and frees them here
+    /// ([`crate::checkpoint`]).
+    pub(crate) fn pack(&mut self, out: &mut Vec<u8>) {
+        use crate::checkpoint::{put_f64, put_u64};
+        if let BitDecoder::Clock {
+            bank,
+            samples,
+            slots,
+            ..
+        } = &mut self.decoder
+        {
+            bank.pack(out);
+            samples.pack_open(out, |&(t, s), o| {
+                put_u64(o, t);
+                put_f64(o, s);
+            });
+            slots.pack_open(out, |sl, o| {
+                put_u64(o, sl.index as u64);
+                put_f64(o, sl.soft);
+                put_u64(o, u64::from(sl.samples));
+                put_f64(o, sl.abs);
+                put_u64(o, sl.t_ns);
+            });
+        }
+        if let Some(ev) = self.evidence.as_mut() {
+            ev.pack(out);
+        }
+        self.estimates.pack_open(out, |&e, o| put_f64(o, e));
+        self.bits.pack_open(out, |&b, o| o.push(b));
+        self.bit_t_ns.pack_open(out, |&t, o| put_u64(o, t));
+    }
+
+    /// Reads back what [`TrackSignal::pack`] wrote.
+    pub(crate) fn unpack(&mut self, r: &mut crate::checkpoint::Reader<'_>) -> Result<(), Error> {
+        if let BitDecoder::Clock {
+            bank,
+            samples,
+            slots,
+            ..
+        } = &mut self.decoder
+        {
+            bank.unpack(r)?;
+            samples.unpack_open(r, 16, |r| Ok((r.u64()?, r.f64()?)))?;
+            slots.unpack_open(r, 40, |r| {
+                let index = r.u64()? as i64;
+                let soft = r.f64()?;
+                let samples = r.u64()?;
+                let samples = u32::try_from(samples)
+                    .map_err(|_| r.error(format!("a slot of {samples} samples")))?;
+                Ok(BitSlot {
+                    index,
+                    soft,
+                    samples,
+                    abs: r.f64()?,
+                    t_ns: r.u64()?,
+                })
+            })?;
+        }
+        if let Some(ev) = self.evidence.as_mut() {
+            ev.unpack(r)?;
+        }
+        self.estimates.unpack_open(r, 8, |r| r.f64())?;
+        self.bits.unpack_open(r, 1, |r| r.u8())?;
+        self.bit_t_ns.unpack_open(r, 8, |r| r.u64())?;
+        Ok(())
+    }
+
     /// The listed identifiers that indices in this signal refer to.
     pub fn ids(&self) -> &[Id] {
         &self.setup.ids
     }
 
     /// Bit estimate per detection, oldest first: theta (paper) or the soft value.
-    pub fn estimates(&self) -> &[f64] {
+    pub fn estimates(&self) -> &SharedVec<f64> {
         &self.estimates
     }
 
     /// Bits as `0`/`1` bytes, oldest first, as the live decoder decided them.
-    pub fn bits(&self) -> &[u8] {
+    pub fn bits(&self) -> &SharedVec<u8> {
         &self.bits
     }
 
     /// Time of the frame at which each bit was decided.
-    pub fn bit_t_ns(&self) -> &[u64] {
+    pub fn bit_t_ns(&self) -> &SharedVec<u64> {
         &self.bit_t_ns
     }
 
@@ -400,12 +501,12 @@ impl TrackSignal {
     }
 
     /// Every recognition, oldest first.
-    pub fn recognitions(&self) -> &[Recognition] {
+    pub fn recognitions(&self) -> &SharedVec<Recognition> {
         &self.recognitions
     }
 
     /// Times of the recognitions, oldest first.
-    pub fn recognition_times(&self) -> &[u64] {
+    pub fn recognition_times(&self) -> &SharedVec<u64> {
         &self.recog_times
     }
 
@@ -740,9 +841,13 @@ impl TrackSignal {
         }
         // The paper's exact match on the most recent bits, at most once a loop.
         self.since_recog = self.since_recog.saturating_add(1);
-        let n = self.bits.len();
-        let recent = &self.bits[n - self.since_recog.min(n)..];
-        if let Some(i) = exact_match(recent, &self.setup.ids) {
+        // The match looks at the last bits only (an identifier's length at most).
+        let mut last = [0u8; EXACT_MATCH_BITS];
+        let k = self.since_recog.min(self.bits.len()).min(EXACT_MATCH_BITS);
+        for (b, &v) in last.iter_mut().zip(self.bits.last_n(k)) {
+            *b = v;
+        }
+        if let Some(i) = exact_match(&last[..k], &self.setup.ids) {
             let id = self.setup.ids[i];
             self.since_recog = 0;
             self.leader = Some(Leader {
@@ -777,7 +882,8 @@ impl TrackSignal {
         let clock = bank.best();
         let origin = bank.origin().unwrap_or(0);
         // The track's own slot buffer: a finished track cuts no more live slots.
-        crate::clock::slots(samples, origin, &clock, slots);
+        slots.clear();
+        crate::clock::slots(samples.iter(), origin, &clock, |sl| slots.push(sl));
         let (mut bits, mut times) = self.offline.take().unwrap_or_else(|| {
             (
                 Vec::with_capacity(slots.len()),
@@ -808,15 +914,15 @@ impl TrackSignal {
     /// comes only once [`TrackSignal::finish`] has re-cut the whole track.
     pub fn fill_report(&self, report: &mut TrackReport) {
         let ident = self.identification();
-        report.bits = String::from_utf8_lossy(&self.bits).into_owned();
-        report.bit_t_ns.clone_from(&self.bit_t_ns);
+        report.bits = String::from_utf8_lossy(&self.bits.to_vec()).into_owned();
+        report.bit_t_ns = self.bit_t_ns.to_vec();
         if let Some((b, t)) = &self.offline {
             report.bits_offline = Some(String::from_utf8_lossy(b).into_owned());
             report.bit_t_ns_offline = Some(t.clone());
         }
         report.beacon = ident.id.map(|i| i.to_string());
         report.confidence = ident.confidence;
-        report.recognitions_t_ns.clone_from(&self.recog_times);
+        report.recognitions_t_ns = self.recog_times.to_vec();
         report.recognitions = self
             .recognitions
             .iter()
@@ -909,12 +1015,12 @@ mod tests {
                 sig.bits().len()
             );
             assert_eq!(sig.bits().len(), sig.bit_t_ns().len());
-            let wrong = wrong_bits(sig.bits(), &ids[1]);
+            let wrong = wrong_bits(&sig.bits().to_vec(), &ids[1]);
             assert_eq!(
                 wrong,
                 0,
                 "{period}: {}",
-                String::from_utf8_lossy(sig.bits())
+                String::from_utf8_lossy(&sig.bits().to_vec())
             );
             let ident = sig.identification();
             assert_eq!(ident.id, Some(ids[1]), "{period}: {ident:?}");
@@ -929,7 +1035,7 @@ mod tests {
                 "{period}: {clock:?}"
             );
             // Causal bits are stamped in order; the offline re-cut is separate.
-            assert!(sig.bit_t_ns().windows(2).all(|w| w[0] <= w[1]));
+            assert!(sig.bit_t_ns().to_vec().windows(2).all(|w| w[0] <= w[1]));
             sig.finish();
             let (off, off_t) = sig.bits_offline().unwrap();
             assert_eq!(off.len(), off_t.len());
@@ -949,7 +1055,7 @@ mod tests {
         };
         let mut sig = robust_signal(&ids);
         feed(&mut sig, 8.0, |t| symbol_at(&unlisted, &code, t).bit());
-        assert_eq!(wrong_bits(sig.bits(), &unlisted), 0);
+        assert_eq!(wrong_bits(&sig.bits().to_vec(), &unlisted), 0);
         assert!(sig.recognitions().is_empty(), "{:?}", sig.recognitions());
         assert_eq!(sig.identification().id, None);
         let mut rep = TrackReport::default();

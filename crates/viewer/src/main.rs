@@ -64,6 +64,11 @@ struct Cli {
     /// Seeks the seek bench times.
     #[arg(long, default_value_t = 200, requires = "bench_seek")]
     seeks: usize,
+    /// Frames between checkpoints in the seek bench from the start (default: the viewer's
+    /// 100; a larger spacing measures the seeks of a longer recording, whose store has thinned
+    /// to it).
+    #[arg(long, requires = "bench_seek")]
+    checkpoint_every: Option<usize>,
 }
 
 fn parse_size(s: &str) -> Result<[f32; 2], String> {
@@ -136,7 +141,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         );
     }
     if cli.bench_seek {
-        return bench_seek(&opts, cli.seeks);
+        return bench_seek(&opts, cli.seeks, cli.checkpoint_every);
     }
     if let Some(out) = cli.screenshot {
         let app = ViewerApp::open(&opts, None);
@@ -176,7 +181,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
 }
 
 /// `--bench-seek`: prints what [`viewer::seek::bench`] measured.
-fn bench_seek(opts: &ViewerOptions, seeks: usize) -> Result<ExitCode> {
+fn bench_seek(opts: &ViewerOptions, seeks: usize, every: Option<usize>) -> Result<ExitCode> {
     let info = viewer::model::CaptureInfo::open(&opts.capture, &opts.open)?;
     let ids = opts
         .ids
@@ -189,7 +194,7 @@ fn bench_seek(opts: &ViewerOptions, seeks: usize) -> Result<ExitCode> {
         opts.capture.display(),
         cfg.mode_name()
     );
-    let b = viewer::seek::bench(&info, &cfg, &ids, seeks, Some(heap::allocated))?;
+    let b = viewer::seek::bench(&info, &cfg, &ids, seeks, every, Some(heap::allocated))?;
     let mib = |b: f64| b / (1u64 << 20) as f64;
     println!(
         "forward decode: {} frames in {:.1} s ({:.2} ms a frame, timeline and checkpoints included)",
@@ -198,11 +203,14 @@ fn bench_seek(opts: &ViewerOptions, seeks: usize) -> Result<ExitCode> {
         b.decode_s * 1e3 / b.frames.max(1) as f64
     );
     println!(
-        "checkpoints: {} kept, every {} frames; the last: {:.1} KiB of heap (measured over {} checkpoints), {:.1} KiB estimated, {} live tracks",
+        "checkpoints: {} kept, every {} frames, {:.1} MiB in memory and {:.1} MiB on disk together; the last: {:.1} KiB of heap as kept (measured over {} checkpoints) and {:.1} KiB on disk, {:.1} KiB estimated in all, {} live tracks",
         b.checkpoints,
         b.every,
+        mib(b.store_bytes as f64),
+        mib(b.store_disk as f64),
         b.checkpoint_bytes / 1024.0,
         viewer::seek::CLONES,
+        b.spilled_bytes as f64 / 1024.0,
         b.estimated_bytes as f64 / 1024.0,
         b.live_tracks
     );

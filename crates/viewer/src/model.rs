@@ -794,10 +794,10 @@ fn copy_track(
     let sig = &tr.signal;
     if tr.path.len() >= m.path.len() {
         let n = m.path.len();
-        m.path.extend_from_slice(&tr.path[n..]);
+        m.path.extend(tr.path.iter_from(n));
         let ne = m.estimates.len();
         let est = sig.estimates();
-        m.estimates.extend_from_slice(&est[ne.min(est.len())..]);
+        m.estimates.extend(est.iter_from(ne));
         if tr.path.len() > n {
             if let Some((sum, state)) = sig.schmitt_state() {
                 if m.schmitt.len() >= MAX_SCHMITT {
@@ -811,7 +811,7 @@ fn copy_track(
             }
         }
     } else {
-        m.path = tr.path.clone();
+        m.path = tr.path.to_vec();
         m.estimates = sig.estimates().to_vec();
     }
     // The decoder's bits are causal (decided once, never recut while the track lives): copy
@@ -823,8 +823,8 @@ fn copy_track(
         m.bit_t_ns.clear();
     }
     let n = m.bits.len();
-    m.bits.extend_from_slice(&bits[n..]);
-    m.bit_t_ns.extend_from_slice(&times[n..]);
+    m.bits.extend(bits.iter_from(n));
+    m.bit_t_ns.extend(times.iter_from(n));
     if m.recognitions.len() != sig.recognition_times().len() {
         m.recognitions = sig.recognition_times().to_vec();
     }

@@ -7,12 +7,21 @@
 //! frames decoded; the store holds at most [`Checkpoints::max`] checkpoints and, when a long
 //! recording would need more, drops every other one (doubling the spacing), so that memory stays
 //! bounded and a seek's cost grows with the recording's length only past that point.
+//!
+//! The viewer's store spills: each checkpoint's bulk state (every track's clock hypotheses,
+//! evidence and open history segments, [`host_decoder::checkpoint`]) goes to a file in a
+//! temporary directory and only the rest stays in memory, so that a capture with hundreds of
+//! live tracks keeps a checkpoint every few hundred frames for an hour within
+//! [`MAX_CHECKPOINT_BYTES`] of memory and [`MAX_SPILL_BYTES`] of disk. A restore reads the file
+//! back.
 
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use beacon_capture::{Capture, CaptureFrames, FrameSource};
 use beacon_core::Id;
+use host_decoder::checkpoint::PackedDecoder;
 use host_decoder::pipeline::Decoder;
 
 use crate::error_chain;
@@ -24,44 +33,146 @@ pub const CHECKPOINT_EVERY: usize = 100;
 /// Checkpoints kept at most (whatever their size).
 pub const MAX_CHECKPOINTS: usize = 4096;
 
-/// Estimated bytes the checkpoints may hold together. A decoder's state is mostly its live
-/// tracks: on the 1600x1200 day drive with its junk tracks a checkpoint is about 8 MB
-/// (measured, see the README), so 1 GiB holds about 128 of them: a checkpoint every 100
-/// frames for the first 12 800 frames, the spacing doubling beyond; with a few small tracks
-/// checkpoints are far smaller and the count limit applies first.
+/// Estimated bytes of memory the checkpoints may hold together. A decoder's state is mostly
+/// its live tracks: on the 1600x1200 day drive, with about 236 live junk tracks, a checkpoint
+/// is about 16 MiB in memory, or about 0.4 MiB with its bulk state spilled to disk (measured,
+/// see the README).
 pub const MAX_CHECKPOINT_BYTES: usize = 1 << 30;
 
-/// Bytes of a live track's state besides its path, estimates and bits (clock hypotheses,
-/// evidence, motion): 64 KiB in robust mode, from the day drive's checkpoints (16 476 KiB of
-/// heap for 236 live tracks whose paths, estimates and bits are 836 KiB; with main's later
-/// tracker, 8 393 KiB for 121 tracks, estimated 8 161 KiB; see the README). Paper mode's
-/// tracks hold less: the estimate errs on the safe side there.
-const TRACK_STATE_BYTES: usize = 64 << 10;
+/// Bytes of spilled bulk state the checkpoints may hold together on disk (about 3 600
+/// checkpoints of the day drive's, compressed).
+pub const MAX_SPILL_BYTES: u64 = 16 << 30;
+
+/// zstd level of the spilled bulk state (the fastest).
+const SPILL_ZSTD_LEVEL: i32 = 1;
 
 /// The heap bytes a checkpoint of `dec` holds, estimated from what the decoder shows: each
-/// live track's path, estimates and bits plus `TRACK_STATE_BYTES`, and the kept report
-/// entries.
+/// live or lost track's path and signal ([`host_decoder::signal::TrackSignal::heap_bytes`]:
+/// clock hypotheses, evidence, history), and the kept report entries, with history segments
+/// that earlier checkpoints share counted in equal shares.
 pub fn estimated_bytes(dec: &Decoder) -> usize {
     use std::mem::{size_of, size_of_val};
-    // A bit is a byte and its time.
     let track = |t: &host_decoder::pipeline::Track| {
-        size_of_val(t.path.as_slice())
-            + size_of_val(t.signal.estimates())
-            + t.signal.bits().len() * (1 + size_of::<u64>())
-            + TRACK_STATE_BYTES
+        t.path.fair_bytes() + t.signal.heap_bytes() + size_of::<host_decoder::pipeline::Track>()
     };
     let report = |r: &host_decoder::TrackReport| {
         size_of_val(r.path.as_slice())
             + r.bits.len() * (1 + size_of::<u64>())
             + size_of::<host_decoder::TrackReport>()
     };
+    let closed = dec.closed_reports();
+    // The report entries are shared by segments too: those in sealed segments count in the
+    // shares that `fair_bytes` gives them, the open segment's in full.
+    let entries = closed.len().max(1);
+    let per_entry = closed.iter().map(report).sum::<usize>() / entries;
     dec.active_tracks()
         .iter()
         .chain(dec.lost_tracks())
         .map(track)
         .sum::<usize>()
-        + dec.closed_reports().iter().map(report).sum::<usize>()
+        + closed.fair_bytes() / size_of::<host_decoder::TrackReport>().max(1) * per_entry
         + size_of::<Decoder>()
+}
+
+/// Bytes free to an unprivileged user in the file system of `dir`, and whether that file
+/// system is in memory (tmpfs, ramfs).
+#[cfg(unix)]
+fn free_disk(dir: &std::path::Path) -> Result<(u64, bool), String> {
+    let st = rustix::fs::statvfs(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let free = st.f_bavail.saturating_mul(st.f_frsize);
+    #[cfg(any(target_os = "linux", target_os = "android"))]
+    let in_memory = {
+        const TMPFS_MAGIC: i64 = 0x0102_1994;
+        const RAMFS_MAGIC: i64 = 0x8584_58f6;
+        let fs = rustix::fs::statfs(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        matches!(fs.f_type as i64, TMPFS_MAGIC | RAMFS_MAGIC)
+    };
+    #[cfg(not(any(target_os = "linux", target_os = "android")))]
+    let in_memory = false;
+    Ok((free, in_memory))
+}
+
+/// Without a way to ask, the limit stands as given.
+#[cfg(not(unix))]
+fn free_disk(_dir: &std::path::Path) -> Result<(u64, bool), String> {
+    Ok((u64::MAX, false))
+}
+
+/// One kept decoder state: whole in memory, or packed with its bulk state in a file.
+#[derive(Debug, Clone)]
+pub enum Checkpoint {
+    /// The whole state.
+    Held(Arc<Decoder>),
+    /// The state less its bulk, which is in a file that goes when the last handle does.
+    Spilled(Arc<Spilled>),
+}
+
+/// A checkpoint whose bulk state is in a file of the store's spill directory.
+#[derive(Debug)]
+pub struct Spilled {
+    packed: PackedDecoder,
+    path: PathBuf,
+    /// Bytes of the file (compressed).
+    file_bytes: usize,
+    /// The directory lives as long as any of its files.
+    _dir: Arc<tempfile::TempDir>,
+}
+
+impl Drop for Spilled {
+    fn drop(&mut self) {
+        // Nothing to report to: a file left behind goes with its temporary directory.
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+impl Checkpoint {
+    /// The decoder state, read back from its file when spilled.
+    pub fn restore(&self) -> Result<Decoder, String> {
+        match self {
+            Checkpoint::Held(d) => Ok((**d).clone()),
+            Checkpoint::Spilled(s) => {
+                let at = |e: &dyn std::fmt::Display| {
+                    format!("checkpoint file {}: {e}", s.path.display())
+                };
+                let z = std::fs::read(&s.path).map_err(|e| at(&e))?;
+                let bulk = zstd::bulk::decompress(&z, s.packed.bulk_len()).map_err(|e| at(&e))?;
+                s.packed.unpack(&bulk).map_err(|e| at(&e))
+            }
+        }
+    }
+
+    /// Live and lost tracks in the state.
+    pub fn tracks(&self) -> usize {
+        match self {
+            Checkpoint::Held(d) => d.active_tracks().len() + d.lost_tracks().len(),
+            Checkpoint::Spilled(s) => s.packed.tracks(),
+        }
+    }
+
+    /// Bytes of its file of bulk state on disk, compressed (0 when held).
+    pub fn spilled_bytes(&self) -> usize {
+        match self {
+            Checkpoint::Held(_) => 0,
+            Checkpoint::Spilled(s) => s.file_bytes,
+        }
+    }
+}
+
+/// Where and how much a store spills.
+#[derive(Debug)]
+struct Spill {
+    dir: Arc<tempfile::TempDir>,
+    max_bytes: u64,
+    /// Files written, for unique names.
+    written: u64,
+}
+
+/// A kept checkpoint and its estimated bytes in memory and on disk.
+#[derive(Debug)]
+struct Kept {
+    state: Checkpoint,
+    memory: usize,
+    disk: u64,
 }
 
 /// The decoder states kept while decoding forward: the state before frame `i` for every `i`
@@ -72,27 +183,77 @@ pub struct Checkpoints {
     max: usize,
     max_bytes: usize,
     bytes: usize,
-    states: BTreeMap<usize, (Arc<Decoder>, usize)>,
+    disk: u64,
+    spill: Option<Spill>,
+    spill_error: Option<String>,
+    /// Packing buffer, reused.
+    bulk: Vec<u8>,
+    states: BTreeMap<usize, Kept>,
     thinned: u32,
 }
 
 impl Checkpoints {
-    /// An empty store: a checkpoint every `every` frames (at least 1), at most `max` (at least
-    /// 2) and at most `max_bytes` estimated bytes ([`estimated_bytes`]) together.
+    /// An empty store holding its checkpoints in memory: a checkpoint every `every` frames (at
+    /// least 1), at most `max` (at least 2) and at most `max_bytes` estimated bytes
+    /// ([`estimated_bytes`]) together.
     pub fn new(every: usize, max: usize, max_bytes: usize) -> Checkpoints {
         Checkpoints {
             every: every.max(1),
             max: max.max(2),
             max_bytes,
             bytes: 0,
+            disk: 0,
+            spill: None,
+            spill_error: None,
+            bulk: Vec::new(),
             states: BTreeMap::new(),
             thinned: 0,
         }
     }
 
-    /// The viewer's store: [`CHECKPOINT_EVERY`], [`MAX_CHECKPOINTS`], [`MAX_CHECKPOINT_BYTES`].
+    /// The same store spilling each checkpoint's bulk state to a new temporary directory
+    /// (in `std::env::temp_dir()`, `TMPDIR`), at most `max_disk` bytes of it. Without a
+    /// directory (it cannot be made) the store holds its checkpoints in memory and
+    /// [`Checkpoints::spill_error`] says why.
+    ///
+    /// The limit is lowered to half the space free there, and a directory in memory (tmpfs)
+    /// is not used: the checkpoints would take memory all the same.
+    pub fn spilling(mut self, max_disk: u64) -> Checkpoints {
+        let made = tempfile::Builder::new()
+            .prefix("irbeacon-checkpoints")
+            .tempdir();
+        let dir = match made {
+            Ok(dir) => dir,
+            Err(e) => {
+                self.spill_error = Some(format!("no spill directory for checkpoints: {e}"));
+                return self;
+            }
+        };
+        match free_disk(dir.path()) {
+            Ok((free, in_memory)) if !in_memory => {
+                self.spill = Some(Spill {
+                    dir: Arc::new(dir),
+                    max_bytes: max_disk.min(free / 2),
+                    written: 0,
+                });
+            }
+            Ok(_) => {
+                self.spill_error = Some(format!(
+                    "{} is in memory (tmpfs): checkpoints are held instead of spilled \
+                     (set TMPDIR to a directory on disk)",
+                    dir.path().display()
+                ));
+            }
+            Err(e) => self.spill_error = Some(e),
+        }
+        self
+    }
+
+    /// The viewer's store: [`CHECKPOINT_EVERY`], [`MAX_CHECKPOINTS`], [`MAX_CHECKPOINT_BYTES`],
+    /// spilling at most [`MAX_SPILL_BYTES`].
     pub fn viewer() -> Checkpoints {
         Checkpoints::new(CHECKPOINT_EVERY, MAX_CHECKPOINTS, MAX_CHECKPOINT_BYTES)
+            .spilling(MAX_SPILL_BYTES)
     }
 
     /// Frames between two checkpoints now.
@@ -115,9 +276,25 @@ impl Checkpoints {
         self.states.is_empty()
     }
 
-    /// Estimated bytes of the checkpoints kept ([`estimated_bytes`]).
+    /// Estimated bytes of memory the checkpoints kept hold ([`estimated_bytes`], less what
+    /// is spilled).
     pub fn bytes(&self) -> usize {
         self.bytes
+    }
+
+    /// Bytes of spilled bulk state on disk.
+    pub fn disk_bytes(&self) -> u64 {
+        self.disk
+    }
+
+    /// The spill directory, when the store spills.
+    pub fn spill_dir(&self) -> Option<&std::path::Path> {
+        self.spill.as_ref().map(|s| s.dir.path())
+    }
+
+    /// Why the store does not spill (any more), when it was asked to.
+    pub fn spill_error(&self) -> Option<&str> {
+        self.spill_error.as_deref()
     }
 
     /// How often the store was thinned (each time the spacing doubled).
@@ -131,33 +308,80 @@ impl Checkpoints {
     }
 
     /// Called with the decoder about to process frame `next`: keeps a checkpoint of its state
-    /// ([`Decoder::checkpoint`]) when `next` is a multiple of the spacing; returns whether it
-    /// did. Over the count or byte limit, every other checkpoint goes (the spacing doubles).
+    /// ([`Decoder::checkpoint`], or [`Decoder::pack`] and a file when spilling) when `next` is
+    /// a multiple of the spacing; returns whether it did. Over the count, memory or disk
+    /// limit, every other checkpoint goes (the spacing doubles). A file that cannot be written
+    /// ends spilling (the checkpoints are held in memory from then on).
     pub fn offer(&mut self, next: usize, dec: &Decoder) -> bool {
         if !next.is_multiple_of(self.every) || self.states.contains_key(&next) {
             return false;
         }
         let size = estimated_bytes(dec);
-        self.states.insert(next, (Arc::new(dec.checkpoint()), size));
-        self.bytes += size;
-        while (self.states.len() > self.max || self.bytes > self.max_bytes) && self.states.len() > 1
+        let kept = match self.spill.as_mut() {
+            Some(sp) => {
+                let packed = dec.pack(&mut self.bulk);
+                sp.written += 1;
+                let path = sp
+                    .dir
+                    .path()
+                    .join(format!("{next}-{}.bulk.zst", sp.written));
+                // The hypotheses and evidence compress about fourfold at zstd's fastest level
+                // (17.6 MB to 4.7 MB on the day drive), a few tens of milliseconds each way.
+                let written = zstd::bulk::compress(&self.bulk, SPILL_ZSTD_LEVEL)
+                    .and_then(|z| std::fs::write(&path, &z).map(|()| z.len()));
+                match written {
+                    Ok(len) => Some(Kept {
+                        memory: size.saturating_sub(self.bulk.len()),
+                        disk: len as u64,
+                        state: Checkpoint::Spilled(Arc::new(Spilled {
+                            packed,
+                            path,
+                            file_bytes: len,
+                            _dir: Arc::clone(&sp.dir),
+                        })),
+                    }),
+                    Err(e) => {
+                        let _ = std::fs::remove_file(&path);
+                        self.spill_error = Some(format!(
+                            "cannot write checkpoint file {}: {e}",
+                            path.display()
+                        ));
+                        self.spill = None;
+                        None
+                    }
+                }
+            }
+            None => None,
+        };
+        let kept = kept.unwrap_or_else(|| Kept {
+            state: Checkpoint::Held(Arc::new(dec.checkpoint())),
+            memory: size,
+            disk: 0,
+        });
+        self.bytes += kept.memory;
+        self.disk += kept.disk;
+        self.states.insert(next, kept);
+        let max_disk = self.spill.as_ref().map_or(u64::MAX, |s| s.max_bytes);
+        while (self.states.len() > self.max || self.bytes > self.max_bytes || self.disk > max_disk)
+            && self.states.len() > 1
         {
             self.every = self.every.saturating_mul(2);
             let every = self.every;
             self.states.retain(|&k, _| k.is_multiple_of(every));
-            self.bytes = self.states.values().map(|s| s.1).sum();
+            self.bytes = self.states.values().map(|s| s.memory).sum();
+            self.disk = self.states.values().map(|s| s.disk).sum();
             self.thinned += 1;
         }
         true
     }
 
     /// The checkpoint nearest at or before frame `frame`: the frame it was taken before, and
-    /// the state.
-    pub fn at_or_before(&self, frame: usize) -> Option<(usize, Arc<Decoder>)> {
+    /// the state (to [`Checkpoint::restore`] without holding the store's lock).
+    pub fn at_or_before(&self, frame: usize) -> Option<(usize, Checkpoint)> {
         self.states
             .range(..=frame)
             .next_back()
-            .map(|(&k, d)| (k, d.0.clone()))
+            .map(|(&k, d)| (k, d.state.clone()))
     }
 }
 
@@ -237,16 +461,39 @@ impl<'c> SeekEngine<'c> {
             let (at, state) = best.ok_or_else(|| {
                 format!("frame {frame}: no checkpoint yet (the decoder has not got there)")
             })?;
-            self.dec = Some((*state).clone());
+            self.dec = Some(state.restore()?);
             self.next = at;
             self.frames = Some(self.cap.frames_from(at));
             self.scratch = Timeline::new(self.total, &self.ids);
             restored = Some(at);
         }
+        let mut decoded = 0;
+        if frame + 1 - self.next > READ_AHEAD_FROM {
+            // A long way to go: read (and decompress) on another thread while decoding.
+            let Some(dec) = self.dec.as_mut() else {
+                return Err("the seek engine lost its state".into());
+            };
+            let (scratch, next) = (&mut self.scratch, &mut self.next);
+            let read = read_ahead(self.cap, *next, frame, |f| {
+                dec.process(f);
+                *next = f.index + 1;
+                decoded += 1;
+                if f.index >= frame {
+                    scratch.observe_tracks(f.t_ns, dec);
+                }
+                if frame - f.index.min(frame) < keep.max(1) {
+                    out(FrameResult::of(f.index, f.t_ns, dec));
+                }
+            });
+            if let Err(e) = read {
+                self.dec = None;
+                return Err(e);
+            }
+            self.frames = Some(self.cap.frames_from(self.next));
+        }
         let (Some(dec), Some(frames)) = (self.dec.as_mut(), self.frames.as_mut()) else {
             return Err("the seek engine lost its state".into());
         };
-        let mut decoded = 0;
         while self.next <= frame {
             match frames.next_frame() {
                 Some(Ok(f)) => {
@@ -290,6 +537,76 @@ impl<'c> SeekEngine<'c> {
     }
 }
 
+/// Frames to decode above which a seek reads ahead on another thread ([`read_ahead`]).
+const READ_AHEAD_FROM: usize = 8;
+
+/// Frames read ahead at most (owned copies waiting for the decoder).
+const READ_AHEAD_FRAMES: usize = 4;
+
+/// Calls `each` with the frames `from..=to` of `cap`, in order, while another thread reads
+/// and decompresses the next ones (copies of at most [`READ_AHEAD_FRAMES`] frames wait). On
+/// a compressed capture reading costs about as much as decoding, so a seek takes about half
+/// the time with two cores. A read error, or the capture ending before `to`, is the error.
+fn read_ahead(
+    cap: &Capture,
+    from: usize,
+    to: usize,
+    mut each: impl FnMut(&beacon_capture::Frame<'_>),
+) -> Result<(), String> {
+    use std::sync::mpsc;
+    // A frame's fields but its pixels, which travel in the buffer beside them.
+    type Meta = (usize, u64, u64, u32, u32, u32);
+    type Read = Result<(Meta, Vec<u8>), String>;
+    std::thread::scope(|scope| {
+        let (tx, rx) = mpsc::sync_channel::<Read>(READ_AHEAD_FRAMES);
+        let (back, spare) = mpsc::channel::<Vec<u8>>();
+        scope.spawn(move || {
+            let mut frames = cap.frames_from(from);
+            while let Some(r) = frames.next_frame() {
+                let sent = match r {
+                    Ok(f) if f.index > to => break,
+                    Ok(f) => {
+                        let mut buf = spare.try_recv().unwrap_or_default();
+                        buf.clear();
+                        let n = f.step as usize * f.height as usize;
+                        buf.extend_from_slice(&f.data[..n.min(f.data.len())]);
+                        let meta = (f.index, f.t_ns, f.log_time_ns, f.width, f.height, f.step);
+                        tx.send(Ok((meta, buf)))
+                    }
+                    Err(e) => {
+                        let _ = tx.send(Err(error_chain(&e)));
+                        return;
+                    }
+                };
+                if sent.is_err() {
+                    return;
+                }
+            }
+        });
+        let mut next = from;
+        for r in rx {
+            let ((index, t_ns, log_time_ns, width, height, step), buf) = r?;
+            let f = beacon_capture::Frame {
+                index,
+                t_ns,
+                log_time_ns,
+                width,
+                height,
+                step,
+                data: &buf,
+            };
+            each(&f);
+            next = f.index + 1;
+            // The reader may be done: a buffer it no longer wants is freed here.
+            let _ = back.send(buf);
+        }
+        if next <= to {
+            return Err(format!("the capture ended before frame {to}"));
+        }
+        Ok(())
+    })
+}
+
 /// Seek times of one direction, in seconds.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Times {
@@ -321,10 +638,18 @@ pub struct SeekBench {
     pub checkpoints: usize,
     /// Frames between checkpoints at the end.
     pub every: usize,
-    /// Heap bytes of the last checkpoint: what [`CLONES`] checkpoints of the same state
-    /// allocate, divided by their number (NaN without a heap counter).
+    /// Heap bytes of the last checkpoint as the store keeps it (packed when it spills): what
+    /// [`CLONES`] such checkpoints of the same state allocate, divided by their number (NaN
+    /// without a heap counter).
     pub checkpoint_bytes: f64,
-    /// The last checkpoint's size as the store estimates it ([`estimated_bytes`]).
+    /// Bytes of the last checkpoint's file of bulk state, compressed (0 when the store does
+    /// not spill).
+    pub spilled_bytes: usize,
+    /// Estimated bytes in memory of all the checkpoints kept ([`Checkpoints::bytes`]).
+    pub store_bytes: usize,
+    /// Bytes on disk of all the checkpoints kept ([`Checkpoints::disk_bytes`]).
+    pub store_disk: u64,
+    /// The last checkpoint's whole size as the store estimates it ([`estimated_bytes`]).
     pub estimated_bytes: usize,
     /// Live tracks (active and lost) in the last checkpoint.
     pub live_tracks: usize,
@@ -384,6 +709,7 @@ pub fn bench(
     cfg: &host_decoder::DecoderConfig,
     ids: &[Id],
     seeks: usize,
+    every: Option<usize>,
     heap: Option<fn() -> usize>,
 ) -> Result<SeekBench, crate::ViewerError> {
     use crate::ViewerError;
@@ -399,7 +725,13 @@ pub fn bench(
     cfg.all_tracks = false;
     let mut dec = Decoder::new(cfg, ids).map_err(|source| ViewerError::Config { source })?;
     let mut tl = Timeline::new(info.frame_count, ids);
-    let ckpts = std::sync::Mutex::new(Checkpoints::viewer());
+    let store = match every {
+        Some(every) => {
+            Checkpoints::new(every, MAX_CHECKPOINTS, MAX_CHECKPOINT_BYTES).spilling(MAX_SPILL_BYTES)
+        }
+        None => Checkpoints::viewer(),
+    };
+    let ckpts = std::sync::Mutex::new(store);
     let start = Instant::now();
     let mut frames = cap.frames();
     while let Some(f) = frames.next_frame() {
@@ -417,22 +749,44 @@ pub fn bench(
     let decode_s = start.elapsed().as_secs_f64();
     drop(frames);
     let n = tl.decoded();
-    let (checkpoints, every, estimated, last) = {
+    let (checkpoints, every, last, store_bytes, store_disk) = {
         let c = ckpts.lock().unwrap_or_else(|p| p.into_inner());
-        let last = c.at_or_before(usize::MAX);
-        let est = last.as_ref().map_or(0, |l| estimated_bytes(&l.1));
-        (c.len(), c.every(), est, last)
+        (
+            c.len(),
+            c.every(),
+            c.at_or_before(usize::MAX),
+            c.bytes(),
+            c.disk_bytes(),
+        )
     };
-    let live_tracks = last
-        .as_ref()
-        .map_or(0, |l| l.1.active_tracks().len() + l.1.lost_tracks().len());
-    let checkpoint_bytes = match (last, heap) {
-        (Some((_, state)), Some(heap)) => {
+    let restored = match &last {
+        Some((_, ck)) => Some(
+            ck.restore()
+                .map_err(|reason| ViewerError::Render { reason })?,
+        ),
+        None => None,
+    };
+    let spilled_bytes = last.as_ref().map_or(0, |l| l.1.spilled_bytes());
+    let estimated = restored.as_ref().map_or(0, estimated_bytes);
+    let live_tracks = last.as_ref().map_or(0, |l| l.1.tracks());
+    // What CLONES more checkpoints of the last state take in memory, as the store keeps them
+    // (packed when it spills: the packing buffer is left out).
+    let checkpoint_bytes = match (&restored, heap) {
+        (Some(state), Some(heap)) => {
+            let mut bulk = Vec::new();
             let before = heap();
-            let copies: Vec<Decoder> = (0..CLONES).map(|_| state.checkpoint()).collect();
+            let spills = spilled_bytes > 0;
+            let (mut packed, mut held) = (Vec::new(), Vec::new());
+            for _ in 0..CLONES {
+                if spills {
+                    packed.push(state.pack(&mut bulk));
+                } else {
+                    held.push(state.checkpoint());
+                }
+            }
             let after = heap();
-            drop(copies);
-            after.saturating_sub(before) as f64 / CLONES as f64
+            drop((packed, held));
+            after.saturating_sub(before).saturating_sub(bulk.capacity()) as f64 / CLONES as f64
         }
         _ => f64::NAN,
     };
@@ -482,6 +836,9 @@ pub fn bench(
         checkpoints,
         every,
         checkpoint_bytes,
+        spilled_bytes,
+        store_bytes,
+        store_disk,
         estimated_bytes: estimated,
         live_tracks,
         held: tl.held(),

@@ -305,6 +305,35 @@ pub struct Evidence {
 }
 
 impl Evidence {
+    /// Heap bytes it holds (the soft-value likelihoods, when it has them).
+    pub fn heap_bytes(&self) -> usize {
+        self.soft
+            .as_ref()
+            .map_or(0, |_| std::mem::size_of::<SoftEvidence>())
+    }
+
+    /// Writes the soft-value likelihoods to `out` (a flag, then the values) and frees them
+    /// here ([`crate::checkpoint`]).
+    pub(crate) fn pack(&mut self, out: &mut Vec<u8>) {
+        match self.soft.take() {
+            Some(s) => {
+                out.push(1);
+                s.write(out);
+            }
+            None => out.push(0),
+        }
+    }
+
+    /// Reads back what [`Evidence::pack`] wrote.
+    pub(crate) fn unpack(&mut self, r: &mut crate::checkpoint::Reader<'_>) -> Result<(), Error> {
+        match r.u8()? {
+            0 => self.soft = None,
+            1 => self.soft = Some(SoftEvidence::read(r)?),
+            f => return Err(r.error(format!("evidence flag {f}, not 0 or 1"))),
+        }
+        Ok(())
+    }
+
     /// Empty evidence for identifiers of `len` bits, fading by `memory` each bit slot, for
     /// hard bits: a bit's likelihood is that of a binary symmetric channel whose error rate is
     /// not known (see the module documentation).

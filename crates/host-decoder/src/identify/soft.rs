@@ -104,6 +104,25 @@ impl SoftEvidence {
         }
     }
 
+    /// Appends every value little-endian ([`crate::checkpoint`]).
+    pub(crate) fn write(&self, out: &mut Vec<u8>) {
+        use crate::checkpoint::put_f64s;
+        put_f64s(out, self.ll.as_flattened().as_flattened());
+        put_f64s(out, self.alt.as_flattened().as_flattened());
+        put_f64s(out, &self.noise);
+    }
+
+    /// Reads back what [`SoftEvidence::write`] wrote.
+    pub(crate) fn read(
+        r: &mut crate::checkpoint::Reader<'_>,
+    ) -> Result<Box<SoftEvidence>, crate::Error> {
+        let mut s = Box::new(SoftEvidence::new());
+        r.f64s(s.ll.as_flattened_mut().as_flattened_mut())?;
+        r.f64s(s.alt.as_flattened_mut().as_flattened_mut())?;
+        r.f64s(&mut s.noise)?;
+        Ok(s)
+    }
+
     /// Multiplies every log-likelihood by `m` (fading: older slots count for less).
     pub(crate) fn fade(&mut self, m: f64) {
         if m == 1.0 {

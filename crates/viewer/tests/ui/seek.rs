@@ -24,7 +24,11 @@ fn ids() -> Vec<Id> {
 
 /// Decodes `info` forward as the viewer's decoder thread does, keeping checkpoints.
 fn forward(info: &CaptureInfo, cfg: &DecoderConfig, every: usize, max: usize) -> Checkpoints {
-    let mut ck = Checkpoints::new(every, max, usize::MAX);
+    forward_into(info, cfg, Checkpoints::new(every, max, usize::MAX))
+}
+
+/// The same into the store `ck`.
+fn forward_into(info: &CaptureInfo, cfg: &DecoderConfig, mut ck: Checkpoints) -> Checkpoints {
     let mut dec = Decoder::new(cfg.clone(), &ids()).unwrap();
     let cap = open_capture(&info.path, &info.options).unwrap();
     let mut frames = cap.frames();
@@ -57,9 +61,20 @@ fn straight(info: &CaptureInfo, cfg: &DecoderConfig, frame: usize) -> (Decoder, 
 fn seeks_back_and_forth_give_what_a_straight_decode_gives() {
     let info = CaptureInfo::open(fixture::capture(), &Default::default()).unwrap();
     let cap = open_capture(&info.path, &info.options).unwrap();
-    for cfg in [DecoderConfig::paper(), DecoderConfig::robust()] {
-        let ck = Mutex::new(forward(&info, &cfg, 20, 64));
+    for (cfg, spill) in [
+        (DecoderConfig::paper(), false),
+        (DecoderConfig::robust(), false),
+        (DecoderConfig::robust(), true),
+    ] {
+        let store = Checkpoints::new(20, 64, usize::MAX);
+        let store = if spill {
+            store.spilling(u64::MAX)
+        } else {
+            store
+        };
+        let ck = Mutex::new(forward_into(&info, &cfg, store));
         assert_eq!(ck.lock().unwrap().len(), 15);
+        assert_eq!(ck.lock().unwrap().disk_bytes() > 0, spill);
         let mut engine = SeekEngine::new(&cap, &info, &ids());
         // Back, forward, one step on (no restore), far back, to the very start and end.
         for (want, restore) in [
@@ -126,6 +141,66 @@ fn checkpoints_thin_to_stay_under_their_cap() {
     let out = engine.seek(279, 1, &ck, &mut |_| {}).unwrap();
     assert_eq!((out.restored, out.decoded), (Some(240), 40));
     assert!(engine.seek(300, 1, &ck, &mut |_| {}).is_err());
+}
+
+#[test]
+fn a_spilling_store_keeps_one_file_a_checkpoint_and_refuses_a_damaged_one() {
+    let info = CaptureInfo::open(fixture::capture(), &Default::default()).unwrap();
+    let cfg = DecoderConfig::robust();
+    let files = |dir: &Path| std::fs::read_dir(dir).unwrap().count();
+    // 300 frames, one every 10, at most 8: thinned twice, the dropped ones' files gone.
+    let ck = forward_into(
+        &info,
+        &cfg,
+        Checkpoints::new(10, 8, usize::MAX).spilling(u64::MAX),
+    );
+    assert_eq!(ck.spill_error(), None);
+    assert_eq!((ck.every(), ck.len()), (40, 8));
+    let dir = ck.spill_dir().unwrap().to_path_buf();
+    assert_eq!(files(&dir), 8);
+    // A disk limit thins the same way: here to about two checkpoints' bulk state.
+    let one = ck.disk_bytes() / 8;
+    let small = forward_into(
+        &info,
+        &cfg,
+        Checkpoints::new(10, 64, usize::MAX).spilling(3 * one),
+    );
+    assert!(
+        small.disk_bytes() <= 3 * one && small.len() <= 3,
+        "{}",
+        small.len()
+    );
+    assert_eq!(files(small.spill_dir().unwrap()), small.len());
+    // A file overwritten by something else is an error naming it, never a wrong state.
+    let (at, state) = ck.at_or_before(150).unwrap();
+    assert_eq!(at, 120);
+    assert!(state.restore().is_ok());
+    let file = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.file_name().unwrap().to_string_lossy().starts_with("120-"))
+        .unwrap();
+    let good = std::fs::read(&file).unwrap();
+    let mut bulk = zstd::bulk::decompress(&good, 1 << 30).unwrap();
+    bulk[3] ^= 0xff;
+    std::fs::write(&file, zstd::bulk::compress(&bulk, 1).unwrap()).unwrap();
+    let e = state.restore().unwrap_err();
+    assert!(
+        e.contains(&file.display().to_string()) && e.contains("wrong tag"),
+        "{e}"
+    );
+    bulk.truncate(100);
+    std::fs::write(&file, zstd::bulk::compress(&bulk, 1).unwrap()).unwrap();
+    let e = state.restore().unwrap_err();
+    assert!(e.contains("bytes of bulk state"), "{e}");
+    std::fs::write(&file, &good[..good.len() / 2]).unwrap();
+    let e = state.restore().unwrap_err();
+    assert!(e.contains(&file.display().to_string()), "{e}");
+    std::fs::write(&file, &good).unwrap();
+    assert!(state.restore().is_ok());
+    // The directory goes with the store and the last handle.
+    drop((ck, state));
+    assert!(!dir.exists());
 }
 
 /// A capture of `n` frames 160x120 in which a beacon-shaped blob jumps to a new place every
