@@ -99,4 +99,18 @@ fn bench_seek_prints_seek_times_and_memory() {
     assert_eq!(count("seek forward:") + count("seek backward:"), 6, "{out}");
     assert!(out.contains("frames decoded per seek: at most"), "{out}");
     assert!(out.contains("process memory: heap"), "{out}");
+    // Another spacing from the start; the bulk state is spilled (some of it is on disk).
+    let o = viewer()
+        .arg(fixture::capture())
+        .args(["--bench-seek", "--seeks", "2", "--checkpoint-every", "150"])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let line = out.lines().find(|l| l.starts_with("checkpoints:")).unwrap();
+    assert!(
+        line.starts_with("checkpoints: 2 kept, every 150 frames"),
+        "{out}"
+    );
+    assert!(!line.contains(" and 0.0 MiB on disk"), "{line}");
 }
