@@ -586,15 +586,10 @@ fn read_ahead(
         let mut next = from;
         for r in rx {
             let ((index, t_ns, log_time_ns, width, height, step), buf) = r?;
-            let f = beacon_capture::Frame {
-                index,
-                t_ns,
-                log_time_ns,
-                width,
-                height,
-                step,
-                data: &buf,
-            };
+            // The reader's frame was checked; so is its copy.
+            let f =
+                beacon_capture::Frame::checked(index, t_ns, log_time_ns, width, height, step, &buf)
+                    .map_err(|e| error_chain(&e))?;
             each(&f);
             next = f.index + 1;
             // The reader may be done: a buffer it no longer wants is freed here.
