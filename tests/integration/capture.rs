@@ -411,6 +411,10 @@ fn round_trip_every_compression_with_padded_rows() {
         let gt = cap.json_messages("/irbeacon/ground_truth").unwrap();
         assert_eq!(gt.len(), 7);
         assert_eq!(gt[3], (times[3], "{\"frame\":3}".to_string()));
+        let first = cap
+            .first_json_messages("/irbeacon/ground_truth", 2)
+            .unwrap();
+        assert_eq!(first, gt[..2]);
         let ann = beacon_capture::ros::read_messages::<
             beacon_capture::foxglove::messages::ImageAnnotations,
         >(&cap, "/irbeacon/annotations")

@@ -243,13 +243,22 @@ impl McapCapture {
     /// (`/irbeacon/ground_truth`). A `std_msgs/msg/String` channel (what the writer makes) gives
     /// its `data`; a JSON or other channel (files of older irbeacon versions) its payload.
     pub fn json_messages(&self, topic: &str) -> Result<Vec<(u64, String)>, Error> {
+        self.first_json_messages(topic, usize::MAX)
+    }
+
+    /// The first `n` messages on `topic` as [`McapCapture::json_messages`] gives them, reading
+    /// only the chunks that hold them.
+    pub fn first_json_messages(&self, topic: &str, n: usize) -> Result<Vec<(u64, String)>, Error> {
         let ros_string = self.channels.iter().any(|c| {
             c.topic == topic
                 && c.schema_name == crate::schemas::STRING.name
                 && c.message_encoding == "cdr"
         });
         let mut out = Vec::new();
-        self.for_each_message(topic, |index, t, payload| {
+        if n == 0 {
+            return Ok(out);
+        }
+        self.for_each_message_while(topic, |index, t, payload| {
             let text = if ros_string {
                 crate::ros::decode_message::<crate::messages::StringMsg>(payload)
                     .map_err(|e| Error::BadMessage {
@@ -271,7 +280,7 @@ impl McapCapture {
                     .to_string()
             };
             out.push((t, text));
-            Ok(())
+            Ok(out.len() < n)
         })?;
         Ok(out)
     }
@@ -284,6 +293,16 @@ impl McapCapture {
         topic: &str,
         mut f: impl FnMut(usize, u64, &[u8]) -> Result<(), Error>,
     ) -> Result<(), Error> {
+        self.for_each_message_while(topic, |i, t, p| f(i, t, p).map(|()| true))
+    }
+
+    /// [`McapCapture::for_each_message`] until `f` returns `false` (chunks after that are not
+    /// read).
+    fn for_each_message_while(
+        &self,
+        topic: &str,
+        mut f: impl FnMut(usize, u64, &[u8]) -> Result<bool, Error>,
+    ) -> Result<(), Error> {
         let ids = self.channel_ids(|c| c.topic == topic);
         if ids.iter().all(Vec::is_empty) {
             return Err(Error::MissingTopic {
@@ -295,7 +314,9 @@ impl McapCapture {
         let plan = self.plan_for(&ids)?;
         let mut cursor = Cursor::new(self, &plan);
         while let Some((index, e)) = cursor.step() {
-            f(index, e.t, cursor.payload(index, e)?)?;
+            if !f(index, e.t, cursor.payload(index, e)?)? {
+                break;
+            }
         }
         Ok(())
     }

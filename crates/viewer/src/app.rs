@@ -295,6 +295,8 @@ impl ViewerApp {
             return Ok(());
         };
         l.apply_params(self.wake.clone());
+        // The ground truth's thread always ends (with the truth or its error).
+        l.info.wait_truth();
         if !l.session.wait_for(l.frame + 1, timeout) {
             return Err(format!(
                 "frame {} was not decoded within {timeout:?}",
@@ -764,11 +766,22 @@ impl Loaded {
         ui.checkbox(&mut self.layers.detections, "detections");
         ui.checkbox(&mut self.layers.tracks, "tracks");
         ui.add_enabled(
-            !self.info.truth.is_empty(),
+            self.info.has_truth(),
             egui::Checkbox::new(&mut self.layers.truth, "ground truth"),
         );
-        if let Some(e) = &self.info.truth_error {
-            ui.colored_label(REJECTED_COLOUR, format!("ground truth: {e}"));
+        match self.info.truth() {
+            Some(t) => {
+                if let Some(e) = &t.error {
+                    ui.colored_label(REJECTED_COLOUR, format!("ground truth: {e}"));
+                }
+            }
+            None if self.info.has_truth() => {
+                ui.label("ground truth: reading it…");
+                // Its thread cannot wake the window: look again shortly.
+                ui.ctx()
+                    .request_repaint_after(std::time::Duration::from_millis(250));
+            }
+            None => {}
         }
     }
 
@@ -852,7 +865,7 @@ impl Loaded {
                     t.bits.len()
                 ));
             }
-            None if !self.info.truth.is_empty() => {
+            None if self.info.truth().is_some_and(|t| !t.frames.is_empty()) => {
                 ui.label("true id: not on a beacon");
             }
             None => {}

@@ -6,6 +6,7 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
 
 use beacon_capture::Error as CaptureError;
 use beacon_capture::{open_capture, Capture, FrameSource, OpenOptions, GROUND_TRUTH_TOPIC};
@@ -306,10 +307,23 @@ pub struct CaptureInfo {
     pub topic: Option<String>,
     /// Frames in the capture.
     pub frame_count: usize,
-    /// Ground truth by frame time (empty when the capture has none).
-    pub truth: BTreeMap<u64, TruthFrame>,
-    /// A ground-truth channel that was there but could not be read.
-    pub truth_error: Option<String>,
+    /// The first ground-truth frame (the scenario's beacons), read when opening; `None` when
+    /// the capture has no ground truth.
+    pub first_truth: Option<TruthFrame>,
+    /// The whole ground truth, read on a thread of its own ([`CaptureInfo::truth`]): in a
+    /// simulated capture it is spread over every chunk, so reading it means decompressing the
+    /// whole file (minutes for an hour-long one), which the viewer does not wait for.
+    truth: Arc<OnceLock<Truth>>,
+}
+
+/// A capture's ground truth.
+#[derive(Debug, Clone, Default)]
+pub struct Truth {
+    /// By frame time (empty when the capture has none).
+    pub frames: BTreeMap<u64, TruthFrame>,
+    /// A ground-truth channel that was there but could not be read (the frames before the
+    /// bad message are kept).
+    pub error: Option<String>,
 }
 
 impl CaptureInfo {
@@ -331,33 +345,78 @@ impl CaptureInfo {
                 path: path.to_path_buf(),
             });
         }
-        let (truth, truth_error) = match &cap {
-            Capture::Mcap(c) => match c.json_messages(GROUND_TRUTH_TOPIC) {
-                Ok(msgs) => parse_truth(&msgs),
-                Err(CaptureError::MissingTopic { .. }) => (BTreeMap::new(), None),
-                Err(e) => (BTreeMap::new(), Some(e.to_string())),
+        let truth = Arc::new(OnceLock::new());
+        let first = match &cap {
+            Capture::Mcap(c) => match c.first_json_messages(GROUND_TRUTH_TOPIC, 1) {
+                Ok(msgs) => match parse_truth(&msgs) {
+                    (f, None) => Ok(f.into_values().next()),
+                    (_, Some(e)) => Err(e),
+                },
+                Err(CaptureError::MissingTopic { .. }) => Ok(None),
+                Err(e) => Err(e.to_string()),
             },
-            Capture::Folder(_) => (BTreeMap::new(), None),
+            Capture::Folder(_) => Ok(None),
+        };
+        let first_truth = match first {
+            Ok(Some(f)) => {
+                let (p, o, slot) = (path.to_path_buf(), options.clone(), Arc::clone(&truth));
+                let spawned = std::thread::Builder::new()
+                    .name("ground truth".into())
+                    .spawn(move || {
+                        let _ = slot.set(read_truth(&p, &o));
+                    });
+                if spawned.is_err() {
+                    // Without a thread it is read here.
+                    let _ = truth.set(read_truth(path, options));
+                }
+                Some(f)
+            }
+            Ok(None) => {
+                let _ = truth.set(Truth::default());
+                None
+            }
+            Err(error) => {
+                let _ = truth.set(Truth {
+                    frames: BTreeMap::new(),
+                    error: Some(error),
+                });
+                None
+            }
         };
         Ok(CaptureInfo {
             path: path.to_path_buf(),
             options: options.clone(),
             topic: cap.topic().map(str::to_string),
             frame_count,
+            first_truth,
             truth,
-            truth_error,
         })
+    }
+
+    /// The ground truth, once its thread has read it (`None` before).
+    pub fn truth(&self) -> Option<&Truth> {
+        self.truth.get()
+    }
+
+    /// The ground truth, waiting for its thread.
+    pub fn wait_truth(&self) -> &Truth {
+        self.truth.wait()
+    }
+
+    /// Whether the capture has ground truth (read or still being read).
+    pub fn has_truth(&self) -> bool {
+        self.first_truth.is_some()
     }
 
     /// Ground truth of the frame at `t_ns`.
     pub fn truth_at(&self, t_ns: u64) -> Option<&TruthFrame> {
-        self.truth.get(&t_ns)
+        self.truth()?.frames.get(&t_ns)
     }
 
     /// The distinct beacon ids of the ground truth, in scenario order.
     pub fn truth_ids(&self) -> Vec<String> {
         let mut out: Vec<String> = Vec::new();
-        if let Some(f) = self.truth.values().next() {
+        if let Some(f) = &self.first_truth {
             for b in &f.beacons {
                 if !out.contains(&b.id) {
                     out.push(b.id.clone());
@@ -368,9 +427,10 @@ impl CaptureInfo {
     }
 
     /// The true id of a track: the ground-truth beacon its detections lie on (within
-    /// `radius_px`) in at least half of its frames.
+    /// `radius_px`) in at least half of its frames (`None` while the truth is being read).
     pub fn true_id_of(&self, track: &TrackModel, radius_px: f64) -> Option<String> {
-        beacon_eval::truth::track_owner(&track.path, |t| self.truth.get(&t), radius_px)
+        let truth = &self.truth()?.frames;
+        beacon_eval::truth::track_owner(&track.path, |t| truth.get(&t), radius_px)
             .map(str::to_string)
     }
 }
@@ -383,6 +443,24 @@ fn count_frames(cap: &Capture) -> Result<usize, CaptureError> {
         n += 1;
     }
     Ok(n)
+}
+
+/// Reads the whole ground truth of the capture at `path`.
+fn read_truth(path: &Path, options: &OpenOptions) -> Truth {
+    let read = open_capture(path, options).and_then(|cap| match cap {
+        Capture::Mcap(c) => c.json_messages(GROUND_TRUTH_TOPIC),
+        Capture::Folder(_) => Ok(Vec::new()),
+    });
+    match read {
+        Ok(msgs) => {
+            let (frames, error) = parse_truth(&msgs);
+            Truth { frames, error }
+        }
+        Err(e) => Truth {
+            frames: BTreeMap::new(),
+            error: Some(e.to_string()),
+        },
+    }
 }
 
 fn parse_truth(msgs: &[(u64, String)]) -> (BTreeMap<u64, TruthFrame>, Option<String>) {

@@ -13,8 +13,10 @@ use crate::fixture;
 fn capture_info_has_frames_and_ground_truth() {
     let info = CaptureInfo::open(fixture::capture(), &Default::default()).unwrap();
     assert_eq!(info.frame_count, (fixture::SECONDS * 100.0) as usize);
-    assert_eq!(info.truth.len(), info.frame_count);
+    // The first frame's truth is there at once; the rest comes from its thread.
     assert_eq!(info.truth_ids(), vec!["000100110010".to_string()]);
+    assert_eq!(info.wait_truth().frames.len(), info.frame_count);
+    assert_eq!(info.wait_truth().error, None);
     let f = read_frame(&info, 10).unwrap();
     assert_eq!(
         (f.index, f.width, f.height, f.pixels.len()),
@@ -96,6 +98,7 @@ fn the_beacon_is_recognised_and_true_id_matches() {
         Some("000100110010")
     );
     assert!(!best.recognitions.is_empty());
+    info.wait_truth();
     assert_eq!(info.true_id_of(best, 6.0).as_deref(), Some("000100110010"));
     // Paper mode keeps the Schmitt trigger's window for every detection.
     assert_eq!(best.schmitt.len(), best.path.len());
