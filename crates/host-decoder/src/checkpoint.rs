@@ -1,7 +1,8 @@
-//! Checkpoints whose bulk numeric state is kept apart as bytes: the clock hypotheses and the
-//! soft-value evidence of every track, nine tenths of a checkpoint where many tracks live, go
-//! to a byte buffer that the caller may keep on disk, and the rest stays a small [`Decoder`]
-//! that cannot be used until the bytes are given back ([`PackedDecoder::unpack`]).
+//! Checkpoints whose bulk numeric state is kept apart as bytes: the clock hypotheses, the
+//! soft-value evidence and the open history segments of every track (nineteen twentieths of a
+//! checkpoint of the 1600x1200 day drive, with its 236 live tracks) go to a byte buffer that
+//! the caller may keep on disk, and the rest stays a small [`Decoder`] that cannot be used
+//! until the bytes are given back ([`PackedDecoder::unpack`]).
 //!
 //! The bytes are a private format of this version: a magic tag, then per track its number
 //! and its signal's state ([`crate::signal::TrackSignal`]), all little-endian. Reading them

@@ -407,8 +407,8 @@ impl TrackSignal {
             + self.recog_times.fair_bytes()
     }
 
-    /// Writes the clock hypotheses and the evidence to `out` and frees them here
-    /// ([`crate::checkpoint`]).
+    /// Writes the clock hypotheses, the evidence and the open segments of the history to
+    /// `out` and frees them here ([`crate::checkpoint`]); the sealed segments stay shared.
     pub(crate) fn pack(&mut self, out: &mut Vec<u8>) {
         use crate::checkpoint::{put_f64, put_u64};
         if let BitDecoder::Clock {

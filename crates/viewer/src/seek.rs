@@ -39,7 +39,7 @@ pub const MAX_CHECKPOINTS: usize = 4096;
 /// see the README).
 pub const MAX_CHECKPOINT_BYTES: usize = 1 << 30;
 
-/// Bytes of spilled bulk state the checkpoints may hold together on disk (about 3 600
+/// Bytes of spilled bulk state the checkpoints may hold together on disk (about 3 700
 /// checkpoints of the day drive's, compressed).
 pub const MAX_SPILL_BYTES: u64 = 16 << 30;
 
