@@ -214,6 +214,9 @@ fn bench_seek(opts: &ViewerOptions, seeks: usize, every: Option<usize>) -> Resul
         b.estimated_bytes as f64 / 1024.0,
         b.live_tracks
     );
+    if let Some(e) = &b.spill_error {
+        println!("checkpoints held in memory, not spilled: {e}");
+    }
     println!(
         "timeline: {} frame summaries ({} B each), {} full frame results, {} tracks ({} samples), {:.1} MiB",
         b.held.summaries,

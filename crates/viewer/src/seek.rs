@@ -82,10 +82,11 @@ fn free_disk(dir: &std::path::Path) -> Result<(u64, bool), String> {
     let free = st.f_bavail.saturating_mul(st.f_frsize);
     #[cfg(any(target_os = "linux", target_os = "android"))]
     let in_memory = {
-        const TMPFS_MAGIC: i64 = 0x0102_1994;
-        const RAMFS_MAGIC: i64 = 0x8584_58f6;
+        const TMPFS_MAGIC: u64 = 0x0102_1994;
+        const RAMFS_MAGIC: u64 = 0x8584_58f6;
         let fs = rustix::fs::statfs(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-        matches!(fs.f_type as i64, TMPFS_MAGIC | RAMFS_MAGIC)
+        // The magic is a 32-bit word, in a signed field of the platform's width.
+        matches!(fs.f_type as u64 & 0xffff_ffff, TMPFS_MAGIC | RAMFS_MAGIC)
     };
     #[cfg(not(any(target_os = "linux", target_os = "android")))]
     let in_memory = false;
@@ -218,10 +219,15 @@ impl Checkpoints {
     ///
     /// The limit is lowered to half the space free there, and a directory in memory (tmpfs)
     /// is not used: the checkpoints would take memory all the same.
-    pub fn spilling(mut self, max_disk: u64) -> Checkpoints {
+    pub fn spilling(self, max_disk: u64) -> Checkpoints {
+        self.spilling_in(&std::env::temp_dir(), max_disk)
+    }
+
+    /// [`Checkpoints::spilling`] to a new directory in `parent`.
+    pub fn spilling_in(mut self, parent: &std::path::Path, max_disk: u64) -> Checkpoints {
         let made = tempfile::Builder::new()
             .prefix("irbeacon-checkpoints")
-            .tempdir();
+            .tempdir_in(parent);
         let dir = match made {
             Ok(dir) => dir,
             Err(e) => {
@@ -644,6 +650,8 @@ pub struct SeekBench {
     pub store_bytes: usize,
     /// Bytes on disk of all the checkpoints kept ([`Checkpoints::disk_bytes`]).
     pub store_disk: u64,
+    /// Why the store did not spill, if it did not ([`Checkpoints::spill_error`]).
+    pub spill_error: Option<String>,
     /// The last checkpoint's whole size as the store estimates it ([`estimated_bytes`]).
     pub estimated_bytes: usize,
     /// Live tracks (active and lost) in the last checkpoint.
@@ -744,7 +752,7 @@ pub fn bench(
     let decode_s = start.elapsed().as_secs_f64();
     drop(frames);
     let n = tl.decoded();
-    let (checkpoints, every, last, store_bytes, store_disk) = {
+    let (checkpoints, every, last, store_bytes, store_disk, spill_error) = {
         let c = ckpts.lock().unwrap_or_else(|p| p.into_inner());
         (
             c.len(),
@@ -752,6 +760,7 @@ pub fn bench(
             c.at_or_before(usize::MAX),
             c.bytes(),
             c.disk_bytes(),
+            c.spill_error().map(str::to_string),
         )
     };
     let restored = match &last {
@@ -834,6 +843,7 @@ pub fn bench(
         spilled_bytes,
         store_bytes,
         store_disk,
+        spill_error,
         estimated_bytes: estimated,
         live_tracks,
         held: tl.held(),

@@ -103,6 +103,8 @@ fn bench_seek_prints_seek_times_and_memory() {
     let o = viewer()
         .arg(fixture::capture())
         .args(["--bench-seek", "--seeks", "2", "--checkpoint-every", "150"])
+        // A directory on disk: a store does not spill into a tmpfs.
+        .env("TMPDIR", env!("CARGO_TARGET_TMPDIR"))
         .output()
         .unwrap();
     let out = String::from_utf8_lossy(&o.stdout);

@@ -22,6 +22,12 @@ fn ids() -> Vec<Id> {
     vec![Id::parse_len("000100110010", 12).unwrap()]
 }
 
+/// A directory on disk for spilled checkpoints (the system's temporary directory may be a
+/// tmpfs, which a store does not spill into).
+fn on_disk() -> &'static Path {
+    Path::new(env!("CARGO_TARGET_TMPDIR"))
+}
+
 /// Decodes `info` forward as the viewer's decoder thread does, keeping checkpoints.
 fn forward(info: &CaptureInfo, cfg: &DecoderConfig, every: usize, max: usize) -> Checkpoints {
     forward_into(info, cfg, Checkpoints::new(every, max, usize::MAX))
@@ -68,7 +74,7 @@ fn seeks_back_and_forth_give_what_a_straight_decode_gives() {
     ] {
         let store = Checkpoints::new(20, 64, usize::MAX);
         let store = if spill {
-            store.spilling(u64::MAX)
+            store.spilling_in(on_disk(), u64::MAX)
         } else {
             store
         };
@@ -152,7 +158,7 @@ fn a_spilling_store_keeps_one_file_a_checkpoint_and_refuses_a_damaged_one() {
     let ck = forward_into(
         &info,
         &cfg,
-        Checkpoints::new(10, 8, usize::MAX).spilling(u64::MAX),
+        Checkpoints::new(10, 8, usize::MAX).spilling_in(on_disk(), u64::MAX),
     );
     assert_eq!(ck.spill_error(), None);
     assert_eq!((ck.every(), ck.len()), (40, 8));
@@ -163,7 +169,7 @@ fn a_spilling_store_keeps_one_file_a_checkpoint_and_refuses_a_damaged_one() {
     let small = forward_into(
         &info,
         &cfg,
-        Checkpoints::new(10, 64, usize::MAX).spilling(3 * one),
+        Checkpoints::new(10, 64, usize::MAX).spilling_in(on_disk(), 3 * one),
     );
     assert!(
         small.disk_bytes() <= 3 * one && small.len() <= 3,
@@ -201,6 +207,30 @@ fn a_spilling_store_keeps_one_file_a_checkpoint_and_refuses_a_damaged_one() {
     // The directory goes with the store and the last handle.
     drop((ck, state));
     assert!(!dir.exists());
+}
+
+#[test]
+fn a_store_does_not_spill_into_memory() {
+    // Where /dev/shm is a tmpfs (as on most Linux systems), spilling there would take memory.
+    let mounts = std::fs::read_to_string("/proc/mounts").unwrap_or_default();
+    let shm_is_tmpfs = mounts.lines().any(|l| {
+        let f: Vec<&str> = l.split_whitespace().collect();
+        f.get(1) == Some(&"/dev/shm") && f.get(2) == Some(&"tmpfs")
+    });
+    if !shm_is_tmpfs {
+        return;
+    }
+    let ck = Checkpoints::new(10, 8, usize::MAX).spilling_in(Path::new("/dev/shm"), u64::MAX);
+    assert_eq!(ck.spill_dir(), None);
+    let e = ck.spill_error().unwrap();
+    assert!(e.contains("tmpfs") && e.contains("TMPDIR"), "{e}");
+    // It still keeps checkpoints, in memory.
+    let info = CaptureInfo::open(fixture::capture(), &Default::default()).unwrap();
+    let ck = forward_into(&info, &DecoderConfig::robust(), ck);
+    assert_eq!((ck.len(), ck.disk_bytes()), (8, 0));
+    // A directory on disk is used.
+    let disk = Checkpoints::new(10, 8, usize::MAX).spilling_in(on_disk(), u64::MAX);
+    assert!(disk.spill_dir().is_some(), "{:?}", disk.spill_error());
 }
 
 /// A capture of `n` frames 160x120 in which a beacon-shaped blob jumps to a new place every
