@@ -99,6 +99,49 @@ fn free_disk(_dir: &std::path::Path) -> Result<(u64, bool), String> {
     Ok((u64::MAX, false))
 }
 
+/// Start of a spill directory's name; the process id and a random part follow.
+const SPILL_PREFIX: &str = "irbeacon-checkpoints-";
+
+/// Removes the spill directories in `parent` whose process no longer runs (on Linux, where
+/// `/proc` says; elsewhere nothing is removed): a viewer ended by a signal leaves its
+/// directory behind, up to [`MAX_SPILL_BYTES`] of it. Returns how many were removed.
+/// Directories it cannot remove (another user's) are left. A viewer in another PID namespace
+/// sharing the directory would look dead: give it a `TMPDIR` of its own.
+pub fn remove_stale_spills(parent: &std::path::Path) -> usize {
+    if !std::path::Path::new("/proc/self").exists() {
+        return 0;
+    }
+    let Ok(entries) = std::fs::read_dir(parent) else {
+        return 0;
+    };
+    let mut removed = 0;
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(rest) = name.to_str().and_then(|n| n.strip_prefix(SPILL_PREFIX)) else {
+            continue;
+        };
+        let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
+            continue;
+        };
+        if !process_runs(pid) && std::fs::remove_dir_all(e.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    removed
+}
+
+/// Whether process `pid` runs, by `/proc` (a zombie, dead but not yet reaped, does not).
+fn process_runs(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        // The state follows the parenthesised command name, which may hold anything.
+        Ok(stat) => stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().next())
+            .is_none_or(|state| state != "Z" && state != "X"),
+        Err(_) => false,
+    }
+}
+
 /// One kept decoder state: whole in memory, or packed with its bulk state in a file.
 #[derive(Debug, Clone)]
 pub enum Checkpoint {
@@ -223,10 +266,13 @@ impl Checkpoints {
         self.spilling_in(&std::env::temp_dir(), max_disk)
     }
 
-    /// [`Checkpoints::spilling`] to a new directory in `parent`.
+    /// [`Checkpoints::spilling`] to a new directory in `parent`. Directories that viewers
+    /// which no longer run left there (killed before they could remove them) are removed
+    /// first ([`remove_stale_spills`]).
     pub fn spilling_in(mut self, parent: &std::path::Path, max_disk: u64) -> Checkpoints {
+        remove_stale_spills(parent);
         let made = tempfile::Builder::new()
-            .prefix("irbeacon-checkpoints")
+            .prefix(&format!("{SPILL_PREFIX}{}-", std::process::id()))
             .tempdir_in(parent);
         let dir = match made {
             Ok(dir) => dir,

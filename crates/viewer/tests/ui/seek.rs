@@ -210,6 +210,40 @@ fn a_spilling_store_keeps_one_file_a_checkpoint_and_refuses_a_damaged_one() {
 }
 
 #[test]
+fn the_spill_directories_of_dead_viewers_are_removed() {
+    if !Path::new("/proc/self").exists() {
+        return;
+    }
+    let parent = tempfile::tempdir_in(on_disk()).unwrap();
+    // A process id that no process has now.
+    let dead = (1..4_000_000u32)
+        .rev()
+        .find(|p| !Path::new(&format!("/proc/{p}")).exists())
+        .unwrap();
+    let stale = parent
+        .path()
+        .join(format!("irbeacon-checkpoints-{dead}-x1"));
+    let live = parent
+        .path()
+        .join(format!("irbeacon-checkpoints-{}-x2", std::process::id()));
+    let other = parent.path().join("irbeacon-checkpoints-notapid");
+    for d in [&stale, &live, &other] {
+        std::fs::create_dir(d).unwrap();
+        std::fs::write(d.join("0-1.bulk.zst"), b"x").unwrap();
+    }
+    let ck = Checkpoints::new(10, 8, usize::MAX).spilling_in(parent.path(), u64::MAX);
+    assert!(!stale.exists());
+    assert!(live.exists() && other.exists());
+    let own = ck.spill_dir().unwrap();
+    let name = own.file_name().unwrap().to_string_lossy().into_owned();
+    assert!(
+        name.starts_with(&format!("irbeacon-checkpoints-{}-", std::process::id())),
+        "{name}"
+    );
+    assert_eq!(viewer::seek::remove_stale_spills(parent.path()), 0);
+}
+
+#[test]
 fn a_store_does_not_spill_into_memory() {
     // Where /dev/shm is a tmpfs (as on most Linux systems), spilling there would take memory.
     let mounts = std::fs::read_to_string("/proc/mounts").unwrap_or_default();
