@@ -52,16 +52,8 @@ pub fn observations_of(dec: &Decoder, out: &mut Vec<Observation>) {
         out.push(Observation {
             id,
             pixel: [x, y],
-            sigma_px: {
-                // The last detections, copied out of the track's segmented path.
-                let mut recent = [(0u64, 0.0f64, 0.0f64); SCATTER_WINDOW];
-                let mut n = 0;
-                for (slot, &p) in recent.iter_mut().zip(tr.path.last_n(SCATTER_WINDOW)) {
-                    *slot = p;
-                    n += 1;
-                }
-                centroid_scatter(&recent[..n])
-            },
+            // The last detections, copied out of the track's segmented path.
+            sigma_px: centroid_scatter(tr.path.copy_last(&mut [(0, 0.0, 0.0); SCATTER_WINDOW])),
             provisional,
         });
     }

@@ -446,8 +446,7 @@ pub enum DecodeEvent {
 const MAX_LOST: usize = 64;
 /// Ended tracks kept for reuse at most.
 const MAX_SPARE: usize = 64;
-/// Detections a track's path has room for when it starts (a drive past a beacon); a track
-/// whose buffers grew beyond twice this is not kept for reuse.
+/// Detections a track that has not named an identifier keeps at most ([`bound_history`]).
 const PATH_RESERVE: usize = 2048;
 
 /// The frame-by-frame decoder. A clone is a checkpoint: it decodes on exactly as the
@@ -1141,9 +1140,7 @@ impl Decoder {
                     ..young.motion
                 };
                 tr.last_t_ns = young.last_t_ns;
-                for &p in young.path.iter() {
-                    tr.path.push(p);
-                }
+                tr.path.extend(young.path.iter().copied());
                 tr.relinks += 1;
                 for &(pt, est, x, y) in &young.pending {
                     feed(tr, pt, est, x, y, &mut self.events);

@@ -88,13 +88,6 @@ impl<T: Clone> SharedVec<T> {
         }
     }
 
-    /// Appends clones of `vs`.
-    pub fn extend_from_slice(&mut self, vs: &[T]) {
-        for v in vs {
-            self.push(v.clone());
-        }
-    }
-
     /// Drops every element (the open segment keeps its room).
     pub fn clear(&mut self) {
         self.sealed.clear();
@@ -169,6 +162,17 @@ impl<T: Clone> SharedVec<T> {
     /// The last `n` elements (all of them when there are fewer), oldest first.
     pub fn last_n(&self, n: usize) -> impl Iterator<Item = &T> + '_ {
         self.iter_from(self.len().saturating_sub(n))
+    }
+
+    /// Copies the last elements into the front of `out`, as many as fit (all of them when
+    /// there are fewer), oldest first, and gives back that part of `out`: a contiguous view of
+    /// the most recent history, without allocating.
+    pub fn copy_last<'o>(&self, out: &'o mut [T]) -> &'o [T] {
+        let n = out.len().min(self.len());
+        for (slot, v) in out.iter_mut().zip(self.last_n(n)) {
+            *slot = v.clone();
+        }
+        &out[..n]
     }
 
     /// A copy as one `Vec`.
@@ -249,12 +253,18 @@ impl<T: Clone + PartialEq> PartialEq for SharedVec<T> {
     }
 }
 
-impl<T: Clone> From<Vec<T>> for SharedVec<T> {
-    fn from(v: Vec<T>) -> Self {
-        let mut s = SharedVec::reserved();
-        for x in v {
-            s.push(x);
+impl<T: Clone> Extend<T> for SharedVec<T> {
+    fn extend<I: IntoIterator<Item = T>>(&mut self, items: I) {
+        for v in items {
+            self.push(v);
         }
+    }
+}
+
+impl<T: Clone> FromIterator<T> for SharedVec<T> {
+    fn from_iter<I: IntoIterator<Item = T>>(items: I) -> Self {
+        let mut s = SharedVec::reserved();
+        s.extend(items);
         s
     }
 }
@@ -296,6 +306,8 @@ mod tests {
             let from = v.len() / 3;
             assert!(s.iter_from(from).eq(v[from..].iter()));
             assert!(s.last_n(5).eq(v[v.len().saturating_sub(5)..].iter()));
+            let mut recent = [0u32; 5];
+            assert_eq!(s.copy_last(&mut recent), &v[v.len().saturating_sub(5)..]);
             snapshots.push((s.clone(), v.clone()));
             if round == 25 {
                 s.clear();
@@ -305,7 +317,7 @@ mod tests {
         // Clones taken along the way are unaffected by later changes.
         for (s, v) in &snapshots {
             assert_eq!(&s.to_vec(), v);
-            assert_eq!(s, &SharedVec::from(v.clone()));
+            assert_eq!(s, &v.iter().copied().collect::<SharedVec<_>>());
         }
     }
 

@@ -843,11 +843,8 @@ impl TrackSignal {
         self.since_recog = self.since_recog.saturating_add(1);
         // The match looks at the last bits only (an identifier's length at most).
         let mut last = [0u8; EXACT_MATCH_BITS];
-        let k = self.since_recog.min(self.bits.len()).min(EXACT_MATCH_BITS);
-        for (b, &v) in last.iter_mut().zip(self.bits.last_n(k)) {
-            *b = v;
-        }
-        if let Some(i) = exact_match(&last[..k], &self.setup.ids) {
+        let k = self.since_recog.min(EXACT_MATCH_BITS);
+        if let Some(i) = exact_match(self.bits.copy_last(&mut last[..k]), &self.setup.ids) {
             let id = self.setup.ids[i];
             self.since_recog = 0;
             self.leader = Some(Leader {
