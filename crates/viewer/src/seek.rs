@@ -211,12 +211,12 @@ struct Spill {
     written: u64,
 }
 
-/// A kept checkpoint and its estimated bytes in memory and on disk.
+/// A kept checkpoint and its estimated bytes in memory (on disk: its file's,
+/// [`Checkpoint::spilled_bytes`]).
 #[derive(Debug)]
 struct Kept {
     state: Checkpoint,
     memory: usize,
-    disk: u64,
 }
 
 /// The decoder states kept while decoding forward: the state before frame `i` for every `i`
@@ -377,14 +377,13 @@ impl Checkpoints {
                     .dir
                     .path()
                     .join(format!("{next}-{}.bulk.zst", sp.written));
-                // The hypotheses and evidence compress about fourfold at zstd's fastest level
-                // (17.6 MB to 4.7 MB on the day drive), a few tens of milliseconds each way.
+                // The hypotheses and evidence compress about 3.5-fold at zstd's fastest level
+                // (15.2 MiB to 4.35 MiB on the day drive), a few tens of milliseconds each way.
                 let written = zstd::bulk::compress(&self.bulk, SPILL_ZSTD_LEVEL)
                     .and_then(|z| std::fs::write(&path, &z).map(|()| z.len()));
                 match written {
                     Ok(len) => Some(Kept {
                         memory: size.saturating_sub(self.bulk.len()),
-                        disk: len as u64,
                         state: Checkpoint::Spilled(Arc::new(Spilled {
                             packed,
                             path,
@@ -408,10 +407,9 @@ impl Checkpoints {
         let kept = kept.unwrap_or_else(|| Kept {
             state: Checkpoint::Held(Arc::new(dec.checkpoint())),
             memory: size,
-            disk: 0,
         });
         self.bytes += kept.memory;
-        self.disk += kept.disk;
+        self.disk += kept.state.spilled_bytes() as u64;
         self.states.insert(next, kept);
         let max_disk = self.spill.as_ref().map_or(u64::MAX, |s| s.max_bytes);
         while (self.states.len() > self.max || self.bytes > self.max_bytes || self.disk > max_disk)
@@ -421,7 +419,11 @@ impl Checkpoints {
             let every = self.every;
             self.states.retain(|&k, _| k.is_multiple_of(every));
             self.bytes = self.states.values().map(|s| s.memory).sum();
-            self.disk = self.states.values().map(|s| s.disk).sum();
+            self.disk = self
+                .states
+                .values()
+                .map(|s| s.state.spilled_bytes() as u64)
+                .sum();
             self.thinned += 1;
         }
         true
@@ -527,15 +529,9 @@ impl<'c> SeekEngine<'c> {
             };
             let (scratch, next) = (&mut self.scratch, &mut self.next);
             let read = read_ahead(self.cap, *next, frame, |f| {
-                dec.process(f);
+                decode_toward(dec, scratch, f, frame, keep, out);
                 *next = f.index + 1;
                 decoded += 1;
-                if f.index >= frame {
-                    scratch.observe_tracks(f.t_ns, dec);
-                }
-                if frame - f.index.min(frame) < keep.max(1) {
-                    out(FrameResult::of(f.index, f.t_ns, dec));
-                }
             });
             if let Err(e) = read {
                 self.dec = None;
@@ -549,17 +545,9 @@ impl<'c> SeekEngine<'c> {
         while self.next <= frame {
             match frames.next_frame() {
                 Some(Ok(f)) => {
-                    dec.process(&f);
+                    decode_toward(dec, &mut self.scratch, &f, frame, keep, out);
                     self.next = f.index + 1;
                     decoded += 1;
-                    // The tracks as they stand at the asked frame: the decoder holds their
-                    // history (models of tracks that ended on the way are swept then).
-                    if f.index >= frame {
-                        self.scratch.observe_tracks(f.t_ns, dec);
-                    }
-                    if frame - f.index.min(frame) < keep.max(1) {
-                        out(FrameResult::of(f.index, f.t_ns, dec));
-                    }
                 }
                 Some(Err(e)) => {
                     self.dec = None;
@@ -586,6 +574,26 @@ impl<'c> SeekEngine<'c> {
     /// The decoder at the position reached.
     pub fn decoder(&self) -> Option<&Decoder> {
         self.dec.as_ref()
+    }
+}
+
+/// Decodes `f` on a seek's way to `frame`: the tracks are copied at `frame` (the decoder holds
+/// their history; models of tracks that ended on the way are swept then), and the full results
+/// of the last `keep` frames go to `out`.
+fn decode_toward(
+    dec: &mut Decoder,
+    scratch: &mut Timeline,
+    f: &beacon_capture::Frame<'_>,
+    frame: usize,
+    keep: usize,
+    out: &mut dyn FnMut(FrameResult),
+) {
+    dec.process(f);
+    if f.index >= frame {
+        scratch.observe_tracks(f.t_ns, dec);
+    }
+    if frame - f.index.min(frame) < keep.max(1) {
+        out(FrameResult::of(f.index, f.t_ns, dec));
     }
 }
 
