@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use beacon_core::Id;
 use beacon_localize::LocalizerConfig;
+use host_decoder::identify::IdParams;
 use host_decoder::pipeline::{DecoderConfig, Mode, Switches};
 use host_decoder::reference::Reference;
 
@@ -52,6 +53,14 @@ pub struct DecoderArgs {
     /// Largest tolerated bit error rate of a likelihood identification.
     #[arg(long, default_value_t = 0.1)]
     pub tolerance: f64,
+    /// Smallest confidence of a likelihood identification: its posterior against every
+    /// alternative, random bits (a track that repeats no word) included.
+    #[arg(long, value_name = "P", default_value_t = IdParams::default().min_confidence)]
+    pub min_confidence: f64,
+    /// Smallest posterior of a likelihood identification against every other identifier,
+    /// listed or not, and pattern (random bits left out): the open-set margin.
+    #[arg(long, value_name = "P", default_value_t = IdParams::default().min_among_beacons)]
+    pub min_among_beacons: f64,
 }
 
 impl DecoderArgs {
@@ -121,6 +130,16 @@ impl DecoderArgs {
             bail!("--tolerance {} is outside [0, 0.5)", self.tolerance);
         }
         cfg.id.tolerance = self.tolerance;
+        for (flag, p) in [
+            ("--min-confidence", self.min_confidence),
+            ("--min-among-beacons", self.min_among_beacons),
+        ] {
+            if !(p > 0.0 && p < 1.0) {
+                bail!("{flag} {p} is outside (0, 1)");
+            }
+        }
+        cfg.id.min_confidence = self.min_confidence;
+        cfg.id.min_among_beacons = self.min_among_beacons;
         if let Some(r) = &self.reference {
             cfg.reference = Some(Reference::load(r)?);
         }

@@ -138,10 +138,18 @@ fn bad_captures_and_ids_fail_with_exit_2() {
         assert_eq!(o.status.code(), Some(2), "{ids}");
         assert!(stderr(&o).contains(needle), "{ids}: {}", stderr(&o));
     }
-    for range in ["--clock-range=60", "--clock-range=-1"] {
-        let o = irbeacon(&["decode", plain.to_str().unwrap(), range]);
-        assert_eq!(o.status.code(), Some(2), "{range}");
-        assert!(stderr(&o).contains("outside"), "{range}: {}", stderr(&o));
+    for (flag, needle) in [
+        ("--clock-range=60", "--clock-range 60 is outside"),
+        ("--clock-range=-1", "--clock-range -1 is outside"),
+        ("--min-confidence=1", "--min-confidence 1 is outside (0, 1)"),
+        (
+            "--min-among-beacons=0",
+            "--min-among-beacons 0 is outside (0, 1)",
+        ),
+    ] {
+        let o = irbeacon(&["decode", plain.to_str().unwrap(), flag]);
+        assert_eq!(o.status.code(), Some(2), "{flag}");
+        assert!(stderr(&o).contains(needle), "{flag}: {}", stderr(&o));
     }
     // A frame whose data is short is skipped and counted (the reader may end there); with
     // --strict it ends the decode.

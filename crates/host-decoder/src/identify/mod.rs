@@ -32,9 +32,24 @@
 //! The prior over hypotheses is uniform:
 //! half the mass on "random bits", half spread evenly over the phase-aligned words, so each
 //! beacon class gets the same prior whether it is listed or not. A listed identifier is named
-//! only when its class's posterior reaches `min_confidence`, which means it beats every
-//! unlisted identifier, the unconfigured pattern and "no beacon" together by that margin.
-//! Without a list every admissible identifier can be named.
+//! only when it wins by two margins. Against every other identifier, listed or not, and every
+//! pattern (the unconfigured one, steady glints), its posterior must reach
+//! `min_among_beacons` (0.999). Against everything, random bits included, it must reach
+//! `min_confidence` (0.99); that posterior is the confidence the naming reports. Without a
+//! list every admissible identifier can be named.
+//!
+//! Why two margins: the identifiers and patterns are what beacons show, so a naming must beat
+//! them by the strict one. Random bits stand for a source that shows the beacon's two symbols
+//! cleanly but repeats no word: no beacon does (the firmware loops an identifier, shows the
+//! unconfigured pattern, blinks every group or shows a fixed mask), and its prior of one half
+//! is a deliberate overstatement. Only bits after the first loop tell a word from random bits,
+//! each at most doubling the odds, so 999:1 against them takes ten such bits (22 in all, 1.54 s
+//! at 70 ms a bit) where 99:1 takes seven (19, 1.33 s). The looser margin still bounds what it
+//! guards: under random bits the odds of "some word" are a martingale of mean 1, so a clean
+//! random source is named, ever, with probability at most about 1/99 without a list (exactly
+//! so for sources drawn from the model's own mixture of noise levels;
+//! `clean_random_bits_are_seldom_named_ever`: 11 of 1000 streams of 72 bits; with the
+//! paper's three listed, none). Both margins are options (`--min-confidence`, `--min-among-beacons`).
 //!
 //! # Constants and where they come from
 //!
@@ -44,10 +59,10 @@
 //! `P_MIN` only logarithmically), and the numerics (`QUAD_NODES`, `TOP_CLASSES`, checked
 //! by the unit tests against brute force).
 //!
-//! Chosen by the user, not by the simulator: `min_confidence` (0.999: at most 0.1 % of
-//! namings wrong when the channel behaves as modelled) and `tolerance` (0.1: a limit on top
-//! of the posterior that rarely binds, since a 10 % error rate leaves a 1-bit neighbour
-//! competitive).
+//! Chosen by the user, not by the simulator: `min_among_beacons` (0.999: at most 0.1 % of
+//! namings a wrong beacon when the channel behaves as modelled), `min_confidence` (0.99, see
+//! above) and `tolerance` (0.1: a limit on top of the posterior that rarely binds, since a
+//! 10 % error rate leaves a 1-bit neighbour competitive).
 //!
 //! Chosen from simulator runs (commit 9e42e7d, the street scene): `memory` (0.98, about the
 //! last 50 bits). It should hold elsewhere because it only bounds how long old, noisy
@@ -69,10 +84,10 @@
 //! (`soft_confidence_is_calibrated_on_noisy_streams`) 1.1 % / 0.21 % / 0 / 0.
 //! The price of the open set is time. With hard bits, against the one-bit neighbours of a
 //! listed identifier a clean beacon needs about two and a half loops (about 30 bits, 2.1 s at
-//! 70 ms a bit) to reach 0.999. With soft values the neighbours fall behind within a loop and
-//! a clean beacon needs about 22 bits: the first loop reads the word, and only the bits after
-//! it show that the track repeats a word at all, each halving the odds of random bits (half
-//! the prior), so that 0.999 takes about ten of them.
+//! 70 ms a bit) to reach 0.999 among beacons. With soft values the neighbours fall behind
+//! within a loop, and a clean beacon needs about 19 bits: the first loop reads the word, and
+//! only the bits after it show that the track repeats a word at all, each halving the odds of
+//! random bits, so that 0.99 takes seven of them.
 
 use beacon_core::Id;
 
@@ -102,9 +117,16 @@ pub fn exact_match(recent: &[u8], ids: &[Id]) -> Option<usize> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IdParams {
     /// Smallest posterior probability for naming an identifier (and for calling a track
-    /// unconfigured). Calibrated: among namings at confidence `c`, at most `1 - c` are wrong
+    /// unconfigured), against every hypothesis, random bits included: the confidence a
+    /// naming reports. Calibrated: among namings at confidence `c`, at most `1 - c` are wrong
     /// when the channel behaves as modelled (see the module documentation).
     pub min_confidence: f64,
+    /// Smallest posterior probability of a naming against every other identifier, listed or
+    /// not, and every pattern (the unconfigured one included): the posterior given that the
+    /// track shows some word ([`Candidate::among_beacons`]), which leaves out random bits only.
+    /// The open-set margin against the beacons that exist, stricter than `min_confidence`,
+    /// which also covers random bits, a source no beacon is (see the module documentation).
+    pub min_among_beacons: f64,
     /// Largest fraction of (weighted) bit disagreements with a named identifier: a user limit
     /// on top of the posterior (0.1 = 10 %).
     pub tolerance: f64,
@@ -122,7 +144,8 @@ pub struct IdParams {
 impl Default for IdParams {
     fn default() -> Self {
         IdParams {
-            min_confidence: 0.999,
+            min_confidence: 0.99,
+            min_among_beacons: 0.999,
             tolerance: 0.1,
             memory: 0.98,
             bits: beacon_core::DEFAULT_BITS,
@@ -174,10 +197,12 @@ pub struct Candidate {
     pub confidence: f64,
     /// Weighted bit disagreements with its best rotation, per weighted bit.
     pub error_rate: f64,
-    /// Posterior probability of its class given that the track shows some word at all: against
-    /// every other identifier and pattern, listed or not, but not against random bits or the
-    /// unconfigured pattern. What a caller that knows from elsewhere that the track is a
-    /// beacon (a localizer that predicted one there) may use; never a naming by itself.
+    /// Posterior probability of its class given that the track shows some pattern at all:
+    /// against every other identifier, listed or not, and every pattern (the unconfigured one
+    /// included), but not against random bits. A naming needs it to reach
+    /// [`IdParams::min_among_beacons`]; a caller that knows from elsewhere that the track is a
+    /// beacon (a localizer that predicted one there) may use it alone, never a naming by
+    /// itself.
     pub among_beacons: f64,
 }
 
@@ -189,11 +214,13 @@ pub struct Decision {
     /// The most probable identifier that is not listed (`None` without a list).
     pub best_unlisted: Option<Candidate>,
     /// The identifier named: `best` when it is admissible (listed, or no list given), its
-    /// posterior reaches `min_confidence` and its error rate is within `tolerance`.
+    /// posterior reaches `min_confidence`, its posterior among beacons `min_among_beacons`,
+    /// and its error rate is within `tolerance`.
     pub named: Option<Candidate>,
     /// Posterior probability of the unconfigured pattern.
     pub unconfigured: f64,
-    /// Whether that posterior reaches `min_confidence`.
+    /// Whether that posterior reaches `min_confidence`, and the one without random bits
+    /// `min_among_beacons`.
     pub is_unconfigured: bool,
     /// Weighted bits the decision rests on (after fading).
     pub bits: f64,
@@ -472,8 +499,8 @@ struct Scan {
     top: [(f64, u16); TOP_CLASSES],
     unlisted: Option<(f64, u16)>,
     ln_z: f64,
-    /// `ln` of the words' total (prior included): the normaliser without the unconfigured
-    /// pattern and random bits.
+    /// `ln` of the patterns' total (prior included): every word and the unconfigured
+    /// pattern, the normaliser without random bits.
     ln_words: f64,
     ln_unconf: f64,
     /// `ln` likelihood of random bits (no prior).
@@ -499,13 +526,15 @@ impl IdModel {
                 reason: format!("identifier length {len} is outside 2..=16"),
             });
         }
-        if !(params.min_confidence > 0.0 && params.min_confidence < 1.0) {
-            return Err(Error::Config {
-                reason: format!(
-                    "minimum confidence {} is outside (0, 1)",
-                    params.min_confidence
-                ),
-            });
+        for (what, p) in [
+            ("minimum confidence", params.min_confidence),
+            ("minimum confidence among beacons", params.min_among_beacons),
+        ] {
+            if !(p > 0.0 && p < 1.0) {
+                return Err(Error::Config {
+                    reason: format!("{what} {p} is outside (0, 1)"),
+                });
+            }
         }
         if !(params.memory > 0.0 && params.memory <= 1.0) {
             return Err(Error::Config {
@@ -720,12 +749,13 @@ impl IdModel {
     /// The normaliser from the words' total, the unconfigured pattern and random bits.
     fn finish(&self, s: &mut Scan, ln_words: f64) {
         let words = self.ln_word_prior + ln_words;
-        s.ln_words = words;
+        // With L even the unconfigured pattern is two of the words already.
         let pattern = if self.len % 2 == 1 {
             ln_add(words, s.ln_unconf)
         } else {
             words
         };
+        s.ln_words = pattern;
         s.ln_z = ln_add(pattern, self.ln_noise_prior + s.ln_noise);
     }
 
@@ -873,15 +903,18 @@ impl IdModel {
         let named = best.filter(|b| {
             (self.listed.is_empty() || b.listed.is_some())
                 && b.confidence >= p.min_confidence
+                && b.among_beacons >= p.min_among_beacons
                 && b.error_rate <= p.tolerance
         });
         let unconfigured = (s.ln_unconf - s.ln_z).exp().min(1.0);
+        let unconfigured_among = (s.ln_unconf - s.ln_words).exp().min(1.0);
         Some(Decision {
             best,
             best_unlisted,
             named,
             unconfigured,
-            is_unconfigured: unconfigured >= p.min_confidence,
+            is_unconfigured: unconfigured >= p.min_confidence
+                && unconfigured_among >= p.min_among_beacons,
             bits: s.n,
         })
     }
@@ -1106,6 +1139,44 @@ mod tests {
         }
     }
 
+    /// The bound behind `min_confidence` for the one hypothesis it alone guards: a source that
+    /// shows the two symbols cleanly in random order (no beacon does). Under it the odds of
+    /// "some word" against random bits are a martingale of mean 1 (prior odds 1), so they
+    /// ever reach the 99:1 of a naming at 0.99 with probability at most 1/99 (Ville's
+    /// inequality), over the whole life of the track, without a list (every identifier
+    /// admissible); with a list only the listed classes count and it is rarer still.
+    #[test]
+    fn clean_random_bits_are_seldom_named_ever() {
+        let open = IdModel::new(&[], IdParams::default()).unwrap();
+        let listed = IdModel::new(&paper_ids(), IdParams::default()).unwrap();
+        let mut rng = SplitMix::new(21, 4);
+        let runs = 1000;
+        let mut named = [0usize; 2];
+        for _ in 0..runs {
+            let (mut a, mut b) = (open.soft_evidence(), listed.soft_evidence());
+            let mut ever = [false; 2];
+            for k in 0..72i64 {
+                let s = if rng.below(2) == 1 { 1.0 } else { -1.0 };
+                let x = s + 0.05 * gauss(&mut rng);
+                a.push_soft(k, x);
+                b.push_soft(k, x);
+                ever[0] |= open.decide(&a).is_some_and(|d| d.named.is_some());
+                ever[1] |= listed.decide(&b).is_some_and(|d| d.named.is_some());
+            }
+            for (n, e) in named.iter_mut().zip(ever) {
+                *n += usize::from(e);
+            }
+        }
+        eprintln!(
+            "clean random bits named within 72 bits: {} of {runs} without a list, {} with the paper's three",
+            named[0], named[1]
+        );
+        // 1/99 of the runs, with three standard deviations of sampling slack.
+        let bound = runs as f64 / 99.0;
+        assert!((named[0] as f64) <= bound + 3.0 * bound.sqrt(), "{named:?}");
+        assert!(named[1] <= named[0], "{named:?}");
+    }
+
     #[test]
     fn erased_and_weak_slots_carry_no_or_less_evidence() {
         let m = IdModel::new(&paper_ids(), IdParams::default()).unwrap();
@@ -1144,6 +1215,7 @@ mod tests {
         let mut wrong = [0usize; 4];
         let params = IdParams {
             min_confidence: 0.5,
+            min_among_beacons: 0.5,
             tolerance: 0.5,
             ..IdParams::default()
         };
@@ -1238,11 +1310,11 @@ mod tests {
         }
     }
 
-    /// Soft values: a clean beacon is named after about 22 bits instead of about 28, because
+    /// Soft values: a clean beacon is named after about 19 bits instead of about 30, because
     /// its values show that none of its bits is marginal, so its one-bit neighbours fall
     /// behind within a loop. What remains is random bits: only bits beyond the first loop show
     /// that the track repeats a word at all, each halving the odds of random bits (half the
-    /// prior), so 0.999 needs about 10 of them.
+    /// prior), so 0.99 needs 7 of them.
     #[test]
     fn soft_values_name_a_clean_beacon_sooner() {
         let ids = paper_ids();
@@ -1264,7 +1336,7 @@ mod tests {
             }
             let first = first.unwrap();
             assert!(
-                (18..=24).contains(&first),
+                (19..=22).contains(&first),
                 "sigma {sigma}: named after {first} bits"
             );
             clean = clean.max(first);
@@ -1285,6 +1357,53 @@ mod tests {
             first.is_some_and(|f| f >= clean),
             "{first:?} against {clean}"
         );
+    }
+
+    /// Each margin binds on its own: 99:1 against random bits takes 7 bits after the first loop
+    /// of a clean beacon, 999:1 takes 10; a stricter margin among beacons delays the naming
+    /// further, a looser one changes nothing (the first loop already puts the neighbours far
+    /// behind).
+    #[test]
+    fn each_margin_delays_a_naming() {
+        let ids = paper_ids();
+        let first_naming = |params: IdParams| {
+            let m = IdModel::new(&ids, params).unwrap();
+            let mut rng = SplitMix::new(4, 4);
+            let mut ev = m.soft_evidence();
+            (0..60usize).find_map(|k| {
+                let s = if ids[2].bit(7 + k) { 1.0 } else { -1.0 };
+                ev.push_soft(k as i64, s + 0.05 * gauss(&mut rng));
+                m.decide(&ev).and_then(|d| d.named).map(|n| {
+                    assert_eq!(n.id, ids[2]);
+                    k + 1
+                })
+            })
+        };
+        let default = IdParams::default();
+        assert_eq!(first_naming(default), Some(19));
+        let strict = IdParams {
+            min_confidence: 0.999,
+            ..default
+        };
+        assert_eq!(first_naming(strict), Some(22));
+        let loose_among = IdParams {
+            min_among_beacons: 0.9,
+            ..default
+        };
+        assert_eq!(first_naming(loose_among), Some(19));
+        let strict_among = IdParams {
+            min_among_beacons: 1.0 - 1e-12,
+            ..default
+        };
+        assert!(first_naming(strict_among).is_some_and(|n| n > 19));
+        assert!(IdModel::new(
+            &ids,
+            IdParams {
+                min_among_beacons: 1.0,
+                ..default
+            }
+        )
+        .is_err());
     }
 
     /// With soft values too, an unlisted one-bit neighbour of a listed beacon, shown cleanly,
