@@ -580,6 +580,15 @@ impl Localizer {
             return false;
         }
         self.predict_to(t_ns);
+        if !self.position_update(Vector2::new(position[0], position[1]), r) {
+            return false;
+        }
+        self.last_aided_ns = t_ns;
+        true
+    }
+
+    /// A gated EKF update of the position with a measurement `position` of covariance `r`.
+    fn position_update(&mut self, position: Vector2<f64>, r: Matrix2<f64>) -> bool {
         let mut h = SMatrix::<f64, 2, N>::zeros();
         h[(0, X)] = 1.0;
         h[(1, Y)] = 1.0;
@@ -598,7 +607,6 @@ impl Localizer {
         let i_kh = Cov::identity() - k * h;
         self.cov = i_kh * self.cov * i_kh.transpose() + k * r * k.transpose();
         self.symmetrize();
-        self.last_aided_ns = t_ns;
         true
     }
 
@@ -1043,6 +1051,10 @@ impl Localizer {
         ) else {
             return false;
         };
+        // The GNSS start's position where the resection agrees with it: its fixes are
+        // independent of the bearings, and a resection of far beacons is metres off along the
+        // line of sight, where GNSS is not.
+        let mut gnss_start = None;
         if self.t_ns.is_some() && policy != Policy::Fresh {
             let d = nalgebra::Vector3::new(
                 fix.x - self.state[X],
@@ -1070,6 +1082,9 @@ impl Localizer {
                 .is_some_and(|inv| (d.transpose() * inv * d)[(0, 0)] < GATE_2DOF);
             if !consistent && !self.contradiction_persists() {
                 return false;
+            }
+            if consistent {
+                gnss_start = Some((Vector2::new(g.x, g.y), g.position_cov));
             }
         }
         self.prior_rejections = 0;
@@ -1138,6 +1153,9 @@ impl Localizer {
             }
         }
         self.settle_start(&distinct);
+        if let Some((position, r)) = gnss_start {
+            self.position_update(position, r);
+        }
         self.adapt_from_ns = t_ns.saturating_add(NOISE_SCALE_SETTLE_NS);
         self.nis_window = (0.0, 0);
         self.last_used_ns = t_ns;

@@ -856,6 +856,55 @@ fn gnss_gives_a_pose_before_the_beacons_and_guards_the_first_start() {
     assert!(lat.hypot(lon) < 0.3, "{lat} {lon}");
 }
 
+/// The first start from the beacons keeps what GNSS knew: the resection and the GNSS start
+/// are independent, so the start's position covariance is at most either's, and the GNSS
+/// start's information adds to the resection's.
+#[test]
+fn the_first_start_keeps_the_gnss_position() {
+    let corruption = Corruption {
+        pixel_sigma: 0.3,
+        outage: Some((0.0, 2.0)),
+        ..Default::default()
+    };
+    let frames = drive(corruption, 9);
+    let with = run_with_gnss(&frames, (0.0, 0.0));
+    let init = with.iter().position(|(_, e)| e.mode == Mode::Init).unwrap();
+    let (i, started) = with[init];
+    let gnss = with[init - 1].1;
+    assert_eq!(gnss.mode, Mode::Gnss);
+    // The same frames without GNSS start at the same frame, from the resection alone.
+    let mut loc = Localizer::new(beacon_map(), camera(), LocalizerConfig::default()).unwrap();
+    let alone = frames
+        .iter()
+        .find_map(|f| loc.update(f.t_ns, &f.observations))
+        .unwrap();
+    assert_eq!(alone.mode, Mode::Init);
+    assert_eq!(alone.t_ns, started.t_ns);
+    let xy = |e: &PoseEstimate| {
+        let c = e.covariance;
+        nalgebra::Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1])
+    };
+    let (p_with, p_alone, p_gnss) = (xy(&started), xy(&alone), xy(&gnss));
+    // Information adds: (P_alone^-1 + R^-1)^-1, R the GNSS start's covariance (predicted one
+    // frame on, so a little wider than the frame before's).
+    let fused = (p_alone.try_inverse().unwrap() + p_gnss.try_inverse().unwrap())
+        .try_inverse()
+        .unwrap();
+    for (a, b) in p_with.iter().zip(fused.iter()) {
+        assert!(
+            (a - b).abs() <= 0.05 * fused.norm(),
+            "{p_with} against {fused}"
+        );
+    }
+    assert!(started.position_sigma() < alone.position_sigma());
+    assert!(started.position_sigma() < gnss.position_sigma());
+    let (lat, lon, _) = errors(&frames[i], &started);
+    assert!(
+        lat.hypot(lon) < 4.0 * started.position_sigma(),
+        "{lat} {lon}"
+    );
+}
+
 #[test]
 fn provisional_observations_count_only_where_the_map_expects_a_beacon() {
     let frames = drive(
