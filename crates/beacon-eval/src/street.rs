@@ -706,10 +706,13 @@ mod tests {
         for r in &run.runs {
             let m = &r.metrics;
             assert_eq!((m.frames, m.fixes), (50, 50), "{:?}", r.calibration);
-            // Perfect: centimetres; off: about half a metre on these first metres (measured
-            // 0.52 m: the pitch and height errors bias the range to the beacons).
+            // The first fix joins a resection of beacons up to 150 m away (a sigma of 1.3 m
+            // with the perfect calibration) and the GNSS start (about 1 m), so the error of
+            // these first half second is that of the two together, a sigma of 0.5 to 0.8 m
+            // (measured 0.59 m); the off calibration's pitch and height errors bias the range
+            // to the beacons on top.
             let limit = match r.calibration {
-                Calibration::Perfect => 0.2,
+                Calibration::Perfect => 1.0,
                 Calibration::Off => 1.5,
             };
             assert!(
@@ -717,6 +720,12 @@ mod tests {
                 "{:?} {:?}",
                 r.calibration,
                 m.position
+            );
+            assert!(
+                m.mean_nees < 4.0,
+                "{:?} NEES {}",
+                r.calibration,
+                m.mean_nees
             );
             assert_eq!(r.observations.wrong_id + r.observations.spurious, 0);
             // 0.5 s of odometry (25), IMU (100, not used: the odometry has a yaw rate) and
