@@ -2,7 +2,9 @@
 //! constant velocity and yaw rate vehicle model, chi-square gating, resection to start and to
 //! recover, and optional wheel-speed, yaw-rate and position (GNSS) inputs. Before the first
 //! beacon fix, GNSS fixes (and wheel speed) give a metre-level pose of their own
-//! ([`Mode::Gnss`]).
+//! ([`Mode::Gnss`]); the beacons take over once a resection that agrees with it knows the
+//! position better, and the start keeps the GNSS position as one more measurement (a
+//! resection of two far beacons may be metres off along the line of sight).
 //!
 //! State: `x, y` (m, map frame), `heading` (rad, counter-clockwise from the map's x axis),
 //! `speed` (m/s along the heading), `yaw_rate` (rad/s), and the body's `pitch` and `roll`
@@ -1084,6 +1086,14 @@ impl Localizer {
                 return false;
             }
             if consistent {
+                // The beacons take over once they know the position better than GNSS does:
+                // a resection of two far beacons may know it to metres only.
+                let sigma = |m: Matrix2<f64>| m.symmetric_eigenvalues().max().max(0.0).sqrt();
+                if sigma(fix.covariance.fixed_view::<2, 2>(0, 0).into_owned())
+                    > sigma(g.position_cov)
+                {
+                    return false;
+                }
                 gnss_start = Some((Vector2::new(g.x, g.y), g.position_cov));
             }
         }

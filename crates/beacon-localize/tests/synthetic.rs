@@ -784,16 +784,27 @@ fn the_odometer_scale_error_is_learnt() {
 /// Runs the localizer with GNSS fixes at 5 Hz (the truth moved by `offset` plus 0.3 m of
 /// noise, stated as 1 m) and odometry.
 fn run_with_gnss(frames: &[Frame], offset: (f64, f64)) -> Vec<(usize, PoseEstimate)> {
+    run_with_gnss_noise(frames, offset, 0.3, 1.0)
+}
+
+/// [`run_with_gnss`] with fixes of `noise` metres, stated as `sigma`.
+fn run_with_gnss_noise(
+    frames: &[Frame],
+    offset: (f64, f64),
+    noise: f64,
+    sigma: f64,
+) -> Vec<(usize, PoseEstimate)> {
     let mut loc = Localizer::new(beacon_map(), camera(), LocalizerConfig::default()).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let mut out = Vec::new();
+    let var = sigma * sigma;
     for (i, f) in frames.iter().enumerate() {
         if i % 20 == 0 {
             let xy = [
-                f.truth.0 + offset.0 + 0.3 * gauss(&mut rng),
-                f.truth.1 + offset.1 + 0.3 * gauss(&mut rng),
+                f.truth.0 + offset.0 + noise * gauss(&mut rng),
+                f.truth.1 + offset.1 + noise * gauss(&mut rng),
             ];
-            loc.update_position(f.t_ns, xy, [[1.0, 0.0], [0.0, 1.0]]);
+            loc.update_position(f.t_ns, xy, [[var, 0.0], [0.0, var]]);
         }
         loc.update_speed(f.t_ns, f.speed, 0.05);
         loc.update_yaw_rate(f.t_ns, f.yaw_rate, 0.005);
@@ -903,6 +914,48 @@ fn the_first_start_keeps_the_gnss_position() {
         lat.hypot(lon) < 4.0 * started.position_sigma(),
         "{lat} {lon}"
     );
+}
+
+/// The beacons take over from GNSS once their resection knows the position better: with a
+/// GNSS of a few centimetres the first start waits for beacons near enough, and GNSS gives
+/// the pose until then.
+#[test]
+fn beacons_take_over_from_gnss_once_they_know_more() {
+    let corruption = Corruption {
+        pixel_sigma: 0.3,
+        outage: Some((0.0, 2.0)),
+        ..Default::default()
+    };
+    let frames = drive(corruption, 9);
+    let metre = run_with_gnss(&frames, (0.0, 0.0));
+    let precise = run_with_gnss_noise(&frames, (0.0, 0.0), 0.02, 0.05);
+    let init = |est: &[(usize, PoseEstimate)]| {
+        est.iter()
+            .find(|(_, e)| e.mode == Mode::Init)
+            .map(|(i, e)| (*i, *e))
+    };
+    // A metre-level GNSS: the beacons start the filter as soon as they come (2 s).
+    let (i_metre, _) = init(&metre).unwrap();
+    assert_eq!(i_metre, 200);
+    // GNSS of 5 cm: the first resections know less (measured: the start came at frame 279,
+    // 0.8 s later), and GNSS gives the pose, honestly, until then.
+    let (i_precise, start) = init(&precise).unwrap();
+    assert!(i_precise > i_metre + 20, "started at frame {i_precise}");
+    let waited: Vec<_> = precise
+        .iter()
+        .filter(|(i, _)| (i_metre..i_precise).contains(i))
+        .collect();
+    assert_eq!(waited.len(), i_precise - i_metre);
+    for (i, e) in waited {
+        assert_eq!(e.mode, Mode::Gnss, "frame {i}");
+        let (lat, lon, _) = errors(&frames[*i], e);
+        assert!(
+            lat.hypot(lon) < 4.0 * e.position_sigma(),
+            "{lat} {lon} {e:?}"
+        );
+    }
+    let (lat, lon, _) = errors(&frames[i_precise], &start);
+    assert!(lat.hypot(lon) < 0.2, "{lat} {lon}");
 }
 
 #[test]
