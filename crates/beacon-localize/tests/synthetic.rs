@@ -781,6 +781,16 @@ fn the_odometer_scale_error_is_learnt() {
     );
 }
 
+/// The drive with the beacons out of sight for its first 2 s (GNSS alone until then).
+fn drive_beacons_from_2s() -> Vec<Frame> {
+    let corruption = Corruption {
+        pixel_sigma: 0.3,
+        outage: Some((0.0, 2.0)),
+        ..Default::default()
+    };
+    drive(corruption, 9)
+}
+
 /// Runs the localizer with GNSS fixes at 5 Hz (the truth moved by `offset` plus 0.3 m of
 /// noise, stated as 1 m) and odometry.
 fn run_with_gnss(frames: &[Frame], offset: (f64, f64)) -> Vec<(usize, PoseEstimate)> {
@@ -817,12 +827,7 @@ fn run_with_gnss_noise(
 
 #[test]
 fn gnss_gives_a_pose_before_the_beacons_and_guards_the_first_start() {
-    let corruption = Corruption {
-        pixel_sigma: 0.3,
-        outage: Some((0.0, 2.0)),
-        ..Default::default()
-    };
-    let frames = drive(corruption, 9);
+    let frames = drive_beacons_from_2s();
     let est = run_with_gnss(&frames, (0.0, 0.0));
     // A pose from the first frame on: GNSS until the beacons come at 2 s.
     assert_eq!(est[0].0, 0);
@@ -872,12 +877,7 @@ fn gnss_gives_a_pose_before_the_beacons_and_guards_the_first_start() {
 /// start's information adds to the resection's.
 #[test]
 fn the_first_start_keeps_the_gnss_position() {
-    let corruption = Corruption {
-        pixel_sigma: 0.3,
-        outage: Some((0.0, 2.0)),
-        ..Default::default()
-    };
-    let frames = drive(corruption, 9);
+    let frames = drive_beacons_from_2s();
     let with = run_with_gnss(&frames, (0.0, 0.0));
     let init = with.iter().position(|(_, e)| e.mode == Mode::Init).unwrap();
     let (i, started) = with[init];
@@ -921,12 +921,7 @@ fn the_first_start_keeps_the_gnss_position() {
 /// the pose until then.
 #[test]
 fn beacons_take_over_from_gnss_once_they_know_more() {
-    let corruption = Corruption {
-        pixel_sigma: 0.3,
-        outage: Some((0.0, 2.0)),
-        ..Default::default()
-    };
-    let frames = drive(corruption, 9);
+    let frames = drive_beacons_from_2s();
     let metre = run_with_gnss(&frames, (0.0, 0.0));
     let precise = run_with_gnss_noise(&frames, (0.0, 0.0), 0.02, 0.05);
     let init = |est: &[(usize, PoseEstimate)]| {
