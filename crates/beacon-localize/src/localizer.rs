@@ -176,8 +176,7 @@ impl PoseEstimate {
     /// Standard deviation of the position along its worst direction, metres.
     pub fn position_sigma(&self) -> f64 {
         let c = &self.covariance;
-        let m = Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]);
-        m.symmetric_eigenvalues().max().max(0.0).sqrt()
+        largest_sigma(Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]))
     }
 }
 
@@ -334,6 +333,11 @@ impl LocalizerConfig {
         }
         Ok(())
     }
+}
+
+/// The standard deviation along the most uncertain direction of a position covariance.
+fn largest_sigma(m: Matrix2<f64>) -> f64 {
+    m.symmetric_eigenvalues().max().max(0.0).sqrt()
 }
 
 /// When a resection may replace the estimate.
@@ -661,8 +665,7 @@ impl Localizer {
     }
 
     fn position_sigma(&self) -> f64 {
-        let m = self.cov.fixed_view::<2, 2>(X, X).into_owned();
-        m.symmetric_eigenvalues().max().max(0.0).sqrt()
+        largest_sigma(self.cov.fixed_view::<2, 2>(X, X).into_owned())
     }
 
     fn collect_candidates(&mut self, observations: &[Observation]) {
@@ -1088,9 +1091,8 @@ impl Localizer {
             if consistent {
                 // The beacons take over once they know the position better than GNSS does:
                 // a resection of two far beacons may know it to metres only.
-                let sigma = |m: Matrix2<f64>| m.symmetric_eigenvalues().max().max(0.0).sqrt();
-                if sigma(fix.covariance.fixed_view::<2, 2>(0, 0).into_owned())
-                    > sigma(g.position_cov)
+                if largest_sigma(fix.covariance.fixed_view::<2, 2>(0, 0).into_owned())
+                    > largest_sigma(g.position_cov)
                 {
                     return false;
                 }

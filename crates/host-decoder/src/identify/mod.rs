@@ -501,7 +501,7 @@ struct Scan {
     ln_z: f64,
     /// `ln` of the patterns' total (prior included): every word and the unconfigured
     /// pattern, the normaliser without random bits.
-    ln_words: f64,
+    ln_patterns: f64,
     ln_unconf: f64,
     /// `ln` likelihood of random bits (no prior).
     ln_noise: f64,
@@ -755,7 +755,7 @@ impl IdModel {
         } else {
             words
         };
-        s.ln_words = pattern;
+        s.ln_patterns = pattern;
         s.ln_z = ln_add(pattern, self.ln_noise_prior + s.ln_noise);
     }
 
@@ -766,7 +766,7 @@ impl IdModel {
             top: [(f64::INFINITY, u16::MAX); TOP_CLASSES],
             unlisted: None,
             ln_z: 0.0,
-            ln_words: 0.0,
+            ln_patterns: 0.0,
             ln_unconf: 0.0,
             ln_noise: 0.0,
             n: ev.weight,
@@ -866,7 +866,7 @@ impl IdModel {
             listed,
             confidence: (mass - s.ln_z).exp().min(1.0),
             error_rate: if s.n > 0.0 { emin / s.n } else { 0.0 },
-            among_beacons: (mass - s.ln_words).exp().min(1.0),
+            among_beacons: (mass - s.ln_patterns).exp().min(1.0),
         })
     }
 
@@ -907,7 +907,7 @@ impl IdModel {
                 && b.error_rate <= p.tolerance
         });
         let unconfigured = (s.ln_unconf - s.ln_z).exp().min(1.0);
-        let unconfigured_among = (s.ln_unconf - s.ln_words).exp().min(1.0);
+        let unconfigured_among = (s.ln_unconf - s.ln_patterns).exp().min(1.0);
         Some(Decision {
             best,
             best_unlisted,
