@@ -49,7 +49,11 @@
 //! random source is named, ever, with probability at most about 1/99 without a list (exactly
 //! so for sources drawn from the model's own mixture of noise levels;
 //! `clean_random_bits_are_seldom_named_ever`: 11 of 1000 streams of 72 bits; with the
-//! paper's three listed, none). Both margins are options (`--min-confidence`, `--min-among-beacons`).
+//! paper's three listed, none). A beacon configured with a longer identifier (13 to 16 bits)
+//! shows random bits until its own loop closes: 3 of 400 were named at some moment without a
+//! list, none with the paper's three or with 0.999 against random bits
+//! (`longer_identifiers_are_seldom_named_ever`). Both margins are options
+//! (`--min-confidence`, `--min-among-beacons`).
 //!
 //! # Constants and where they come from
 //!
@@ -1172,6 +1176,47 @@ mod tests {
             named[0], named[1]
         );
         // 1/99 of the runs, with three standard deviations of sampling slack.
+        let bound = runs as f64 / 99.0;
+        assert!((named[0] as f64) <= bound + 3.0 * bound.sqrt(), "{named:?}");
+        assert!(named[1] <= named[0], "{named:?}");
+    }
+
+    /// A beacon configured with a longer identifier (13 to 16 bits) shows a 12-bit decoder
+    /// random bits until its own loop closes, and contradicts every 12-bit word after: the
+    /// bound of random bits covers it, and a list makes it rarer still. It is the price of the
+    /// looser margin: with 0.999 against random bits none of these was named.
+    #[test]
+    fn longer_identifiers_are_seldom_named_ever() {
+        let mut rng = SplitMix::new(8, 8);
+        let runs = 400;
+        let open = IdModel::new(&[], IdParams::default()).unwrap();
+        let listed = IdModel::new(&paper_ids(), IdParams::default()).unwrap();
+        let mut named = [0usize; 2];
+        for r in 0..runs {
+            let len = 13 + (r % 4) as u8;
+            let word = loop {
+                if let Ok(id) = Id::new(rng.below(1 << len) as u16, len) {
+                    break id;
+                }
+            };
+            let (mut a, mut b) = (open.soft_evidence(), listed.soft_evidence());
+            let mut ever = [false; 2];
+            for k in 0..72usize {
+                let s = if word.bit(k) { 1.0 } else { -1.0 };
+                let x = s + 0.05 * gauss(&mut rng);
+                a.push_soft(k as i64, x);
+                b.push_soft(k as i64, x);
+                ever[0] |= open.decide(&a).is_some_and(|d| d.named.is_some());
+                ever[1] |= listed.decide(&b).is_some_and(|d| d.named.is_some());
+            }
+            for (n, e) in named.iter_mut().zip(ever) {
+                *n += usize::from(e);
+            }
+        }
+        eprintln!(
+            "13- to 16-bit identifiers named within 72 bits: {} of {runs} without a list, {} with the paper's three",
+            named[0], named[1]
+        );
         let bound = runs as f64 / 99.0;
         assert!((named[0] as f64) <= bound + 3.0 * bound.sqrt(), "{named:?}");
         assert!(named[1] <= named[0], "{named:?}");
