@@ -40,8 +40,9 @@
 //!
 //! Why two margins: the identifiers and patterns are what beacons show, so a naming must beat
 //! them by the strict one. Random bits stand for a source that shows the beacon's two symbols
-//! cleanly but repeats no word: no beacon does (the firmware loops an identifier, shows the
-//! unconfigured pattern, blinks every group or shows a fixed mask), and its prior of one half
+//! cleanly but repeats no word: no beacon does for long (the firmware loops an identifier,
+//! shows the unconfigured pattern, blinks every group or shows a fixed mask; only a longer
+//! identifier than the model's looks random until its loop closes), and its prior of one half
 //! is a deliberate overstatement. Only bits after the first loop tell a word from random bits,
 //! each at most doubling the odds, so 999:1 against them takes ten such bits (22 in all, 1.54 s
 //! at 70 ms a bit) where 99:1 takes seven (19, 1.33 s). The looser margin still bounds what it
@@ -1144,7 +1145,7 @@ mod tests {
     }
 
     /// The bound behind `min_confidence` for the one hypothesis it alone guards: a source that
-    /// shows the two symbols cleanly in random order (no beacon does). Under it the odds of
+    /// shows the two symbols cleanly in random order (no beacon does for long). Under it the odds of
     /// "some word" against random bits are a martingale of mean 1 (prior odds 1), so they
     /// ever reach the 99:1 of a naming at 0.99 with probability at most 1/99 (Ville's
     /// inequality), over the whole life of the track, without a list (every identifier
