@@ -1144,66 +1144,24 @@ mod tests {
         }
     }
 
-    /// The bound behind `min_confidence` for the one hypothesis it alone guards: a source that
-    /// shows the two symbols cleanly in random order (no beacon does for long). Under it the odds of
-    /// "some word" against random bits are a martingale of mean 1 (prior odds 1), so they
-    /// ever reach the 99:1 of a naming at 0.99 with probability at most 1/99 (Ville's
-    /// inequality), over the whole life of the track, without a list (every identifier
-    /// admissible); with a list only the listed classes count and it is rarer still.
-    #[test]
-    fn clean_random_bits_are_seldom_named_ever() {
+    /// Over `runs` soft streams of 72 clean values whose bits `bit(rng, run, k)` gives, how
+    /// many were named at some moment: without a list, and with the paper's three listed. Each
+    /// is checked against the bound of random bits, 1/99 of the runs (Ville's inequality), with
+    /// three standard deviations of sampling slack; the list can only make it rarer.
+    fn named_ever(
+        seed: (u64, u64),
+        runs: usize,
+        mut bit: impl FnMut(&mut SplitMix, usize, usize) -> bool,
+    ) -> [usize; 2] {
         let open = IdModel::new(&[], IdParams::default()).unwrap();
         let listed = IdModel::new(&paper_ids(), IdParams::default()).unwrap();
-        let mut rng = SplitMix::new(21, 4);
-        let runs = 1000;
+        let mut rng = SplitMix::new(seed.0, seed.1);
         let mut named = [0usize; 2];
-        for _ in 0..runs {
-            let (mut a, mut b) = (open.soft_evidence(), listed.soft_evidence());
-            let mut ever = [false; 2];
-            for k in 0..72i64 {
-                let s = if rng.below(2) == 1 { 1.0 } else { -1.0 };
-                let x = s + 0.05 * gauss(&mut rng);
-                a.push_soft(k, x);
-                b.push_soft(k, x);
-                ever[0] |= open.decide(&a).is_some_and(|d| d.named.is_some());
-                ever[1] |= listed.decide(&b).is_some_and(|d| d.named.is_some());
-            }
-            for (n, e) in named.iter_mut().zip(ever) {
-                *n += usize::from(e);
-            }
-        }
-        eprintln!(
-            "clean random bits named within 72 bits: {} of {runs} without a list, {} with the paper's three",
-            named[0], named[1]
-        );
-        // 1/99 of the runs, with three standard deviations of sampling slack.
-        let bound = runs as f64 / 99.0;
-        assert!((named[0] as f64) <= bound + 3.0 * bound.sqrt(), "{named:?}");
-        assert!(named[1] <= named[0], "{named:?}");
-    }
-
-    /// A beacon configured with a longer identifier (13 to 16 bits) shows a 12-bit decoder
-    /// random bits until its own loop closes, and contradicts every 12-bit word after: the
-    /// bound of random bits covers it, and a list makes it rarer still. It is the price of the
-    /// looser margin: with 0.999 against random bits none of these was named.
-    #[test]
-    fn longer_identifiers_are_seldom_named_ever() {
-        let mut rng = SplitMix::new(8, 8);
-        let runs = 400;
-        let open = IdModel::new(&[], IdParams::default()).unwrap();
-        let listed = IdModel::new(&paper_ids(), IdParams::default()).unwrap();
-        let mut named = [0usize; 2];
-        for r in 0..runs {
-            let len = 13 + (r % 4) as u8;
-            let word = loop {
-                if let Ok(id) = Id::new(rng.below(1 << len) as u16, len) {
-                    break id;
-                }
-            };
+        for run in 0..runs {
             let (mut a, mut b) = (open.soft_evidence(), listed.soft_evidence());
             let mut ever = [false; 2];
             for k in 0..72usize {
-                let s = if word.bit(k) { 1.0 } else { -1.0 };
+                let s = if bit(&mut rng, run, k) { 1.0 } else { -1.0 };
                 let x = s + 0.05 * gauss(&mut rng);
                 a.push_soft(k as i64, x);
                 b.push_soft(k as i64, x);
@@ -1214,13 +1172,52 @@ mod tests {
                 *n += usize::from(e);
             }
         }
+        let bound = runs as f64 / 99.0;
+        assert!(
+            (named[0] as f64) <= bound + 3.0 * bound.sqrt(),
+            "{named:?} of {runs}"
+        );
+        assert!(named[1] <= named[0], "{named:?}");
+        named
+    }
+
+    /// The bound behind `min_confidence` for the one hypothesis it alone guards: a source that
+    /// shows the two symbols cleanly in random order (no beacon does for long). Under it the
+    /// odds of "some word" against random bits are a martingale of mean 1 (prior odds 1), so
+    /// they ever reach the 99:1 of a naming at 0.99 with probability at most 1/99 (Ville's
+    /// inequality), over the whole life of the track, without a list (every identifier
+    /// admissible); with a list only the listed classes count and it is rarer still.
+    #[test]
+    fn clean_random_bits_are_seldom_named_ever() {
+        let named = named_ever((21, 4), 1000, |rng, _, _| rng.below(2) == 1);
         eprintln!(
-            "13- to 16-bit identifiers named within 72 bits: {} of {runs} without a list, {} with the paper's three",
+            "clean random bits named within 72 bits: {} of 1000 without a list, {} with the paper's three",
             named[0], named[1]
         );
-        let bound = runs as f64 / 99.0;
-        assert!((named[0] as f64) <= bound + 3.0 * bound.sqrt(), "{named:?}");
-        assert!(named[1] <= named[0], "{named:?}");
+    }
+
+    /// A beacon configured with a longer identifier (13 to 16 bits) shows a 12-bit decoder
+    /// random bits until its own loop closes, and contradicts every 12-bit word after: the
+    /// bound of random bits covers it, and a list makes it rarer still. It is the price of the
+    /// looser margin: with 0.999 against random bits none of these was named.
+    #[test]
+    fn longer_identifiers_are_seldom_named_ever() {
+        let mut word = Id::new(1, 13).unwrap();
+        let named = named_ever((8, 8), 400, |rng, run, k| {
+            if k == 0 {
+                let len = 13 + (run % 4) as u8;
+                word = loop {
+                    if let Ok(id) = Id::new(rng.below(1 << len) as u16, len) {
+                        break id;
+                    }
+                };
+            }
+            word.bit(k)
+        });
+        eprintln!(
+            "13- to 16-bit identifiers named within 72 bits: {} of 400 without a list, {} with the paper's three",
+            named[0], named[1]
+        );
     }
 
     #[test]
