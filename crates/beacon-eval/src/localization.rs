@@ -9,7 +9,7 @@ use beacon_localize::{
     BeaconMap, Camera, Distortion, Intrinsics, MapBeacon, MapOptions, Mount, Observation, Outcome,
 };
 use beacon_sim::Scenario;
-use host_decoder::identify::Decision;
+use host_decoder::identify::{Decision, IdParams};
 use host_decoder::pipeline::Decoder;
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -36,7 +36,7 @@ pub fn observations_of(dec: &Decoder, out: &mut Vec<Observation>) {
         }
         let (id, provisional) = match tr.signal.identification().id {
             Some(id) => (id, false),
-            None => match provisional_id(tr.signal.decision(), dec.config().id.tolerance) {
+            None => match provisional_id(tr.signal.decision(), &dec.config().id) {
                 Some(id) => (id, true),
                 None => continue,
             },
@@ -59,23 +59,19 @@ pub fn observations_of(dec: &Decoder, out: &mut Vec<Observation>) {
     }
 }
 
-/// Smallest posterior among beacons ([`host_decoder::identify::Candidate::among_beacons`]) of a provisional
-/// observation.
-pub const PROVISIONAL_MIN_AMONG_BEACONS: f64 = 0.999;
-
 /// The listed identifier a track not yet named points at among beacons: its most probable
-/// identifier, listed, within the decoder's error `tolerance` (`IdParams::tolerance`, as for a
-/// naming), with a posterior of at least
-/// [`PROVISIONAL_MIN_AMONG_BEACONS`] against every other identifier (listed or not) and
-/// pattern. Only the hypothesis that the track is no beacon at all is left open: the
-/// localizer closes it with the map ([`Observation::provisional`]).
-pub fn provisional_id(decision: Option<&Decision>, tolerance: f64) -> Option<Id> {
+/// identifier, listed, within the decoder's error `tolerance` (as for a naming), with a
+/// posterior of at least the decoder's `min_among_beacons` (the naming's strict margin,
+/// [`host_decoder::identify::Candidate::among_beacons`]) against every other identifier
+/// (listed or not) and pattern. Only the hypothesis that the track is no beacon at all is left
+/// open: the localizer closes it with the map ([`Observation::provisional`]).
+pub fn provisional_id(decision: Option<&Decision>, params: &IdParams) -> Option<Id> {
     let d = decision?;
     let best = d.best?;
     (best.listed.is_some()
         && !d.is_unconfigured
-        && best.among_beacons >= PROVISIONAL_MIN_AMONG_BEACONS
-        && best.error_rate <= tolerance)
+        && best.among_beacons >= params.min_among_beacons
+        && best.error_rate <= params.tolerance)
         .then_some(best.id)
 }
 

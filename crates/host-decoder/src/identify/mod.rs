@@ -146,6 +146,14 @@ pub struct IdParams {
     pub bits: u8,
 }
 
+impl IdParams {
+    /// Whether a posterior `confidence` (against everything) and `among_beacons` (against
+    /// every identifier and pattern) pass both margins.
+    pub fn passes(&self, confidence: f64, among_beacons: f64) -> bool {
+        confidence >= self.min_confidence && among_beacons >= self.min_among_beacons
+    }
+}
+
 impl Default for IdParams {
     fn default() -> Self {
         IdParams {
@@ -907,8 +915,7 @@ impl IdModel {
         let p = &self.params;
         let named = best.filter(|b| {
             (self.listed.is_empty() || b.listed.is_some())
-                && b.confidence >= p.min_confidence
-                && b.among_beacons >= p.min_among_beacons
+                && p.passes(b.confidence, b.among_beacons)
                 && b.error_rate <= p.tolerance
         });
         let unconfigured = (s.ln_unconf - s.ln_z).exp().min(1.0);
@@ -918,8 +925,7 @@ impl IdModel {
             best_unlisted,
             named,
             unconfigured,
-            is_unconfigured: unconfigured >= p.min_confidence
-                && unconfigured_among >= p.min_among_beacons,
+            is_unconfigured: p.passes(unconfigured, unconfigured_among),
             bits: s.n,
         })
     }
