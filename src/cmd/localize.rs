@@ -328,7 +328,17 @@ pub fn run(a: Args, out: &mut dyn Write) -> Result<ExitCode> {
         };
         count += 1;
         bar.inc(1);
-        let Some(row) = session.process(&f) else {
+        let row = match session.process(&f) {
+            Ok(row) => row,
+            Err(e) => {
+                failure = Some(
+                    anyhow::Error::new(e)
+                        .context(format!("while decoding {}", a.capture.display())),
+                );
+                break;
+            }
+        };
+        let Some(row) = row else {
             continue;
         };
         if let Some(w) = csv.as_mut() {

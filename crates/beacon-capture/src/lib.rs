@@ -64,6 +64,7 @@ pub mod messages;
 mod metadata_yaml;
 pub mod outfile;
 mod pixels;
+pub mod read_ahead;
 pub mod ros;
 pub mod schemas;
 mod source;

@@ -9,7 +9,8 @@ use std::time::Instant;
 use beacon_capture::{CaptureWriter, Compression, WriterOptions};
 use beacon_core::Id;
 use beacon_sim::{Lighting, Scenario, Simulator};
-use host_decoder::pipeline::{Decoder, DecoderConfig};
+use host_decoder::pipeline::DecoderConfig;
+use host_decoder::session::DecodeSession;
 use host_decoder::Report;
 
 use crate::error::{Error, Result};
@@ -89,8 +90,9 @@ impl Demo {
 
     /// Simulates, decodes (and saves) every frame; `done` is called after each.
     pub fn run(self, done: &dyn Fn()) -> Result<DemoResult> {
-        let mut robust = Decoder::new(DecoderConfig::robust(), &self.ids)?;
-        let mut paper = Decoder::new(DecoderConfig::paper(), &self.ids)?;
+        let session = |cfg| DecodeSession::new("demo-drive", cfg, &self.ids, Default::default());
+        let mut robust = session(DecoderConfig::robust())?;
+        let mut paper = session(DecoderConfig::paper())?;
         let mut writer = match &self.options.save {
             Some(p) => Some(CaptureWriter::create(
                 p,
@@ -103,14 +105,19 @@ impl Demo {
         };
         let start = Instant::now();
         let mut truth = Vec::with_capacity(self.sim.frame_count());
-        let mut write_err: Option<beacon_capture::Error> = None;
+        let mut write_err: Option<Error> = None;
         stream(&self.sim, |frame, t| {
-            robust.process(frame);
-            paper.process(frame);
+            let decoded = robust
+                .feed(Ok(*frame), &mut ())
+                .and_then(|_| paper.feed(Ok(*frame), &mut ()));
+            if let Err(e) = decoded {
+                write_err = Some(e.into());
+                return false;
+            }
             truth.push(TruthFrame::from_sim(t));
             done();
             if let Some(w) = writer.as_mut() {
-                let ann = host_decoder::annotate::frame_annotations(&robust, frame.t_ns);
+                let ann = host_decoder::annotate::frame_annotations(robust.decoder(), frame.t_ns);
                 let r = w
                     .write_frame(
                         frame.t_ns,
@@ -127,21 +134,21 @@ impl Demo {
                     })
                     .and_then(|_| w.write_annotations(frame.t_ns, &ann));
                 if let Err(e) = r {
-                    write_err = Some(e);
+                    write_err = Some(Error::Capture(e));
                     return false;
                 }
             }
             true
         });
         if let Some(e) = write_err {
-            return Err(Error::Capture(e));
+            return Err(e);
         }
         if let Some(w) = writer {
             w.finish()?;
         }
         let seconds = start.elapsed().as_secs_f64();
-        let robust_report = robust.report("demo-drive");
-        let paper_report = paper.report("demo-drive");
+        let robust_report = robust.report();
+        let paper_report = paper.report();
         Ok(DemoResult {
             frames: truth.len(),
             seconds,

@@ -14,7 +14,8 @@ use beacon_core::Id;
 use beacon_localize::{
     BeaconMap, Camera, EnuFrame, Localizer, LocalizerConfig, Observation, PoseEstimate,
 };
-use host_decoder::pipeline::{Decoder, DecoderConfig};
+use host_decoder::pipeline::DecoderConfig;
+use host_decoder::session::{DecodeSession, SessionOptions};
 use nalgebra::Vector3;
 use serde::Serialize;
 
@@ -72,7 +73,7 @@ pub struct PoseReport<'a> {
 /// Decoder and localizer over the frames of one capture.
 #[derive(Debug)]
 pub struct CaptureLocalizer {
-    decoder: Decoder,
+    session: DecodeSession,
     localizer: Localizer,
     geo: Option<EnuFrame>,
     truth: Vec<TruthFrame>,
@@ -95,7 +96,7 @@ impl CaptureLocalizer {
         let ids: Vec<Id> = map.ids().collect();
         let geo = map.frame().copied();
         Ok(CaptureLocalizer {
-            decoder: Decoder::new(decoder, &ids)?,
+            session: DecodeSession::new("capture", decoder, &ids, SessionOptions::default())?,
             localizer: Localizer::new(map, camera, filter)?,
             geo,
             truth,
@@ -129,9 +130,9 @@ impl CaptureLocalizer {
     }
 
     /// Decodes one frame and updates the localizer: the pose, if there is an estimate.
-    pub fn process(&mut self, frame: &Frame<'_>) -> Option<PoseRow> {
-        self.decoder.process(frame);
-        observations_of(&self.decoder, &mut self.observations);
+    pub fn process(&mut self, frame: &Frame<'_>) -> Result<Option<PoseRow>> {
+        self.session.feed(Ok(*frame), &mut ())?;
+        observations_of(self.session.decoder(), &mut self.observations);
         if let Some(s) = self.sensors.as_mut() {
             s.feed_until(&mut self.localizer, frame.t_ns);
         }
@@ -151,11 +152,13 @@ impl CaptureLocalizer {
             self.evaluator
                 .add(&t.pose(), t.any_in_view(), estimate.as_ref());
         }
-        let pose = estimate?;
+        let Some(pose) = estimate else {
+            return Ok(None);
+        };
         let geo = self
             .geo
             .map(|g| g.to_geodetic(&Vector3::new(pose.x, pose.y, 0.0)));
-        Some(PoseRow {
+        Ok(Some(PoseRow {
             pose,
             latitude: geo.map(|g| g.lat_deg),
             longitude: geo.map(|g| g.lon_deg),
@@ -166,7 +169,7 @@ impl CaptureLocalizer {
                 .iter()
                 .map(Id::to_string)
                 .collect(),
-        })
+        }))
     }
 
     /// Accuracy against the ground truth (`None` when the capture has none).
@@ -356,8 +359,8 @@ mod tests {
         let mut rows = Vec::new();
         for (i, px) in frames.iter().enumerate() {
             let f = Frame::new_checked(i, truth[i].t_ns, 640, 360, 640, px).unwrap();
-            let a = session.process(&f);
-            let b = scored.process(&f);
+            let a = session.process(&f).unwrap();
+            let b = scored.process(&f).unwrap();
             assert_eq!(a.is_some(), b.is_some());
             rows.extend(b);
         }

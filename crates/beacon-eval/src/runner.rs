@@ -5,7 +5,8 @@
 use beacon_capture::Frame;
 use beacon_core::Id;
 use beacon_sim::{FrameTruth, Scenario, Simulator};
-use host_decoder::pipeline::{Decoder, DecoderConfig};
+use host_decoder::pipeline::DecoderConfig;
+use host_decoder::session::{DecodeSession, SessionOptions};
 use host_decoder::Report;
 use rayon::prelude::*;
 
@@ -116,20 +117,27 @@ pub fn decode_simulation(
     ids: &[Id],
 ) -> Result<Decoded> {
     let sim = Simulator::new(scenario, seed)?;
-    let mut decoders: Vec<Decoder> = configs
+    let mut sessions: Vec<DecodeSession> = configs
         .iter()
-        .map(|c| Decoder::new(c.clone(), ids))
+        .map(|c| DecodeSession::new("simulation", c.clone(), ids, SessionOptions::default()))
         .collect::<Result<_, _>>()?;
     let mut truth = Vec::with_capacity(sim.frame_count());
+    let mut failed = None;
     stream(&sim, |frame, t| {
-        for d in &mut decoders {
-            d.process(frame);
+        for s in &mut sessions {
+            if let Err(e) = s.feed(Ok(*frame), &mut ()) {
+                failed = Some(e);
+                return false;
+            }
         }
         truth.push(TruthFrame::from_sim(t));
         true
     });
+    if let Some(e) = failed {
+        return Err(e.into());
+    }
     Ok(Decoded {
-        reports: decoders.iter().map(|d| d.report("simulation")).collect(),
+        reports: sessions.iter().map(DecodeSession::report).collect(),
         truth,
     })
 }

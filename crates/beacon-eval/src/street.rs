@@ -22,7 +22,8 @@ use beacon_localize::{
 };
 use beacon_sim::rng::SplitMix;
 use beacon_sim::{Lighting, Scenario, Simulator};
-use host_decoder::pipeline::{Decoder, DecoderConfig};
+use host_decoder::pipeline::DecoderConfig;
+use host_decoder::session::{DecodeSession, SessionOptions};
 use serde::Serialize;
 
 use crate::accuracy::{Evaluator, Metrics, PoseError};
@@ -381,7 +382,7 @@ const PIXEL_NOISE_TAG: u64 = 0x7069_7865_6c73;
 
 /// The source of the observations while the street runs.
 enum Observer {
-    Decoder(Box<Decoder>),
+    Decoder(Box<DecodeSession>),
     TruthPixels {
         noise_px: f64,
         range_m: f64,
@@ -390,11 +391,16 @@ enum Observer {
 }
 
 impl Observer {
-    fn observe(&mut self, frame: &Frame<'_>, truth: &TruthFrame, out: &mut Vec<Observation>) {
+    fn observe(
+        &mut self,
+        frame: &Frame<'_>,
+        truth: &TruthFrame,
+        out: &mut Vec<Observation>,
+    ) -> Result<()> {
         match self {
-            Observer::Decoder(dec) => {
-                dec.process(frame);
-                observations_of(dec, out);
+            Observer::Decoder(session) => {
+                session.feed(Ok(*frame), &mut ())?;
+                observations_of(session.decoder(), out);
             }
             Observer::TruthPixels {
                 noise_px,
@@ -418,6 +424,7 @@ impl Observer {
                 }
             }
         }
+        Ok(())
     }
 }
 
@@ -567,9 +574,12 @@ impl Street {
         let opts = &opts;
         let ids: Vec<Id> = map.ids().collect();
         let mut observer = match &opts.source {
-            Source::Decoder(cfg) => {
-                Observer::Decoder(Box::new(Decoder::new((**cfg).clone(), &ids)?))
-            }
+            Source::Decoder(cfg) => Observer::Decoder(Box::new(DecodeSession::new(
+                "street",
+                (**cfg).clone(),
+                &ids,
+                SessionOptions::default(),
+            )?)),
             &Source::TruthPixels { noise_px, range_m } => Observer::TruthPixels {
                 noise_px,
                 range_m,
@@ -621,7 +631,10 @@ impl Street {
         stream(&sim, |frame, sim_truth| {
             done();
             let truth = TruthFrame::from_sim(sim_truth);
-            observer.observe(frame, &truth, &mut observations);
+            if let Err(e) = observer.observe(frame, &truth, &mut observations) {
+                failure = Some(e);
+                return false;
+            }
             for (k, lane) in lanes.iter_mut().enumerate() {
                 lane.sensors.feed_until(&mut lane.loc, truth.t_ns);
                 let estimate = lane.loc.update(truth.t_ns, &observations);

@@ -34,4 +34,38 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+
+    /// A decode window that cannot be ([`crate::session::TimeWindow`]).
+    #[error("invalid time window: {reason}")]
+    Window {
+        /// What is wrong.
+        reason: String,
+    },
+
+    /// A frame that could not be read or decoded, in a strict run.
+    #[error("frame {index} (t {t_ns} ns): {reason}")]
+    BadFrame {
+        /// Its index in the capture.
+        index: usize,
+        /// Its time.
+        t_ns: u64,
+        /// Why it could not be decoded.
+        reason: String,
+    },
+
+    /// An input of which every frame was skipped.
+    #[error("none of the {skipped} frames could be decoded (the first: {first})")]
+    NothingDecoded {
+        /// Frames skipped.
+        skipped: u64,
+        /// Why the first was.
+        first: String,
+    },
+
+    /// A caller's hook of a decode session failed.
+    #[error(transparent)]
+    Hook {
+        /// The hook's error.
+        source: crate::session::HookError,
+    },
 }

@@ -21,6 +21,9 @@
 //! - [`annotate`]: Foxglove image annotations of decoded frames.
 //! - [`checkpoint`]: checkpoints whose bulk numeric state is kept apart as bytes (on disk).
 //! - [`report`]: the decode report of `contracts.md` section 3.
+//! - [`events`]: the events stream's lines (contracts section 4) as serde types.
+//! - [`session`]: one decode run for every caller ([`session::DecodeSession`]): a frame source
+//!   read ahead, the time window, strictness, skipped frames, hooks, the report.
 //! - [`shared`]: append-mostly buffers whose clones share their filled segments (cheap
 //!   checkpoints of long tracks).
 #![deny(missing_docs)]
@@ -31,6 +34,7 @@ pub mod clock;
 pub mod defects;
 pub mod detect;
 pub mod error;
+pub mod events;
 pub mod identify;
 pub mod label;
 pub mod matched;
@@ -41,6 +45,7 @@ pub mod pipeline;
 pub mod psf;
 pub mod reference;
 pub mod report;
+pub mod session;
 pub mod shared;
 pub mod signal;
 pub mod tracking;
@@ -48,3 +53,4 @@ pub mod tracking;
 pub use error::Error;
 pub use pipeline::{DecodeEvent, Decoder, DecoderConfig, Mode, Switches};
 pub use report::{Report, SkippedFrame, TrackReport};
+pub use session::{DecodeSession, SessionHooks, SessionOptions, TimeWindow};

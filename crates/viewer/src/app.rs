@@ -19,7 +19,7 @@ use crate::error_chain;
 use crate::model::{
     load_report, rotation_of, CaptureInfo, FrameResult, OwnedFrame, Timeline, TrackModel,
 };
-use crate::session::{DecodeSession, FrameLoader, Waker};
+use crate::session::{BackgroundDecode, FrameLoader, Waker};
 
 /// What to open and how to start.
 #[derive(Debug, Clone, Default)]
@@ -168,7 +168,7 @@ struct Loaded {
     info: CaptureInfo,
     ids: Vec<Id>,
     loader: FrameLoader,
-    session: DecodeSession,
+    session: BackgroundDecode,
     /// The decoder parameters as edited (a change restarts the session).
     edit: DecoderConfig,
     report_tracks: Option<BTreeMap<u64, TrackModel>>,
@@ -267,7 +267,7 @@ impl ViewerApp {
     }
 
     /// The session decoding now.
-    pub fn session(&self) -> Option<&DecodeSession> {
+    pub fn session(&self) -> Option<&BackgroundDecode> {
         self.state.as_ref().ok().map(|l| &l.session)
     }
 
@@ -386,7 +386,7 @@ fn open_loaded(opts: &ViewerOptions, wake: Option<Waker>) -> Result<Loaded, Stri
         None => default_ids(&info, report_ids),
     };
     let cfg = DecoderConfig::for_mode(opts.mode);
-    let session = DecodeSession::start(&info, cfg.clone(), ids.clone(), wake.clone());
+    let session = BackgroundDecode::start(&info, cfg.clone(), ids.clone(), wake.clone());
     let loader = FrameLoader::new(&info, wake);
     let show_report = report_tracks.is_some();
     Ok(Loaded {
@@ -424,7 +424,7 @@ impl Loaded {
     fn apply_params(&mut self, wake: Option<Waker>) {
         if &self.edit != self.session.config() {
             self.session =
-                DecodeSession::start(&self.info, self.edit.clone(), self.ids.clone(), wake);
+                BackgroundDecode::start(&self.info, self.edit.clone(), self.ids.clone(), wake);
         }
     }
 

@@ -39,6 +39,13 @@ pub enum ViewerError {
         #[source]
         source: beacon_capture::Error,
     },
+    /// Decoding a capture failed.
+    #[error("decoding failed")]
+    Decode {
+        /// Why.
+        #[source]
+        source: host_decoder::Error,
+    },
     /// The capture has no frames.
     #[error("capture {path} has no image frames")]
     Empty {

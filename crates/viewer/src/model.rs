@@ -13,6 +13,7 @@ use beacon_capture::{open_capture, Capture, FrameSource, OpenOptions, GROUND_TRU
 use beacon_core::Id;
 use host_decoder::detect::{Background, Rejection};
 use host_decoder::pipeline::Decoder;
+use host_decoder::session::{DecodeSession, HookError, SessionHooks};
 use host_decoder::{DecoderConfig, Report};
 
 use crate::ViewerError;
@@ -924,27 +925,50 @@ pub fn decode_capture(
     let mut tl = Timeline::new(info.frame_count, ids);
     // The full results kept are those of the last frames decoded.
     tl.focus = until.unwrap_or(usize::MAX);
-    let mut dec =
-        Decoder::new(cfg.clone(), ids).map_err(|source| ViewerError::Config { source })?;
+    let mut session =
+        DecodeSession::new(&file_name(&info.path), cfg.clone(), ids, Default::default())
+            .map_err(|source| ViewerError::Config { source })?;
     let cap = open_capture(&info.path, &info.options).map_err(|source| ViewerError::Open {
         path: info.path.clone(),
         source,
     })?;
     let mut frames = cap.frames();
-    while let Some(f) = frames.next_frame() {
-        let f = f.map_err(|source| ViewerError::Read {
-            path: info.path.clone(),
-            source,
-        })?;
-        dec.process(&f);
-        tl.observe(f.index, f.t_ns, &dec);
-        if until.is_some_and(|u| f.index >= u) {
-            return Ok(tl);
-        }
+    let mut hooks = Observe {
+        tl: &mut tl,
+        until,
+        reached: false,
+    };
+    let decoded = session.run(&mut frames, &mut hooks);
+    let reached = hooks.reached;
+    decoded.map_err(|source| ViewerError::Decode { source })?;
+    if reached {
+        return Ok(tl);
     }
+    session
+        .finish(&mut ())
+        .map_err(|source| ViewerError::Decode { source })?;
     tl.done = true;
-    tl.report = Some(dec.report(&file_name(&info.path)));
+    tl.report = Some(session.into_report());
     Ok(tl)
+}
+
+/// Each decoded frame into the timeline, up to frame `until`.
+struct Observe<'a> {
+    tl: &'a mut Timeline,
+    until: Option<usize>,
+    reached: bool,
+}
+
+impl SessionHooks for Observe<'_> {
+    fn decoded(&mut self, f: &beacon_capture::Frame<'_>, dec: &Decoder) -> Result<(), HookError> {
+        self.tl.observe(f.index, f.t_ns, dec);
+        self.reached = self.until.is_some_and(|u| f.index >= u);
+        Ok(())
+    }
+
+    fn stop(&self) -> bool {
+        self.reached
+    }
 }
 
 /// The file name of `path` (for reports).

@@ -19,10 +19,12 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use beacon_capture::read_ahead::for_each_frame_overlapped;
 use beacon_capture::{Capture, CaptureFrames, FrameSource};
 use beacon_core::Id;
 use host_decoder::checkpoint::PackedDecoder;
 use host_decoder::pipeline::Decoder;
+use host_decoder::session::DecodeSession;
 
 use crate::error_chain;
 use crate::model::{CaptureInfo, FrameResult, Timeline, TrackModel};
@@ -456,7 +458,7 @@ pub struct SeekOutcome {
 pub struct SeekEngine<'c> {
     cap: &'c Capture,
     frames: Option<CaptureFrames<'c>>,
-    dec: Option<Decoder>,
+    dec: Option<DecodeSession>,
     /// The next frame the decoder would process.
     next: usize,
     scratch: Timeline,
@@ -515,7 +517,11 @@ impl<'c> SeekEngine<'c> {
             let (at, state) = best.ok_or_else(|| {
                 format!("frame {frame}: no checkpoint yet (the decoder has not got there)")
             })?;
-            self.dec = Some(state.restore()?);
+            self.dec = Some(DecodeSession::from_decoder(
+                "seek",
+                state.restore()?,
+                Default::default(),
+            ));
             self.next = at;
             self.frames = Some(self.cap.frames_from(at));
             self.scratch = Timeline::new(self.total, &self.ids);
@@ -529,9 +535,10 @@ impl<'c> SeekEngine<'c> {
             };
             let (scratch, next) = (&mut self.scratch, &mut self.next);
             let read = read_ahead(self.cap, *next, frame, |f| {
-                decode_toward(dec, scratch, f, frame, keep, out);
+                decode_toward(dec, scratch, f, frame, keep, out)?;
                 *next = f.index + 1;
                 decoded += 1;
+                Ok(())
             });
             if let Err(e) = read {
                 self.dec = None;
@@ -545,7 +552,10 @@ impl<'c> SeekEngine<'c> {
         while self.next <= frame {
             match frames.next_frame() {
                 Some(Ok(f)) => {
-                    decode_toward(dec, &mut self.scratch, &f, frame, keep, out);
+                    if let Err(e) = decode_toward(dec, &mut self.scratch, &f, frame, keep, out) {
+                        self.dec = None;
+                        return Err(e);
+                    }
                     self.next = f.index + 1;
                     decoded += 1;
                 }
@@ -573,7 +583,7 @@ impl<'c> SeekEngine<'c> {
 
     /// The decoder at the position reached.
     pub fn decoder(&self) -> Option<&Decoder> {
-        self.dec.as_ref()
+        self.dec.as_ref().map(DecodeSession::decoder)
     }
 }
 
@@ -581,85 +591,49 @@ impl<'c> SeekEngine<'c> {
 /// their history; models of tracks that ended on the way are swept then), and the full results
 /// of the last `keep` frames go to `out`.
 fn decode_toward(
-    dec: &mut Decoder,
+    session: &mut DecodeSession,
     scratch: &mut Timeline,
     f: &beacon_capture::Frame<'_>,
     frame: usize,
     keep: usize,
     out: &mut dyn FnMut(FrameResult),
-) {
-    dec.process(f);
+) -> Result<(), String> {
+    session.feed(Ok(*f), &mut ()).map_err(|e| error_chain(&e))?;
+    let dec = session.decoder();
     if f.index >= frame {
         scratch.observe_tracks(f.t_ns, dec);
     }
     if frame - f.index.min(frame) < keep.max(1) {
         out(FrameResult::of(f.index, f.t_ns, dec));
     }
+    Ok(())
 }
 
 /// Frames to decode above which a seek reads ahead on another thread ([`read_ahead`]).
 const READ_AHEAD_FROM: usize = 8;
 
-/// Frames read ahead at most (owned copies waiting for the decoder).
-const READ_AHEAD_FRAMES: usize = 4;
-
 /// Calls `each` with the frames `from..=to` of `cap`, in order, while another thread reads
-/// and decompresses the next ones (copies of at most [`READ_AHEAD_FRAMES`] frames wait). On
-/// a compressed capture reading costs about as much as decoding, so a seek takes about half
-/// the time with two cores. A read error, or the capture ending before `to`, is the error.
+/// and decompresses the next ones ([`for_each_frame_overlapped`]). On a compressed capture
+/// reading costs about as much as decoding, so a seek takes about half the time with two
+/// cores. A read error, or the capture ending before `to`, is the error.
 fn read_ahead(
     cap: &Capture,
     from: usize,
     to: usize,
-    mut each: impl FnMut(&beacon_capture::Frame<'_>),
+    mut each: impl FnMut(&beacon_capture::Frame<'_>) -> Result<(), String>,
 ) -> Result<(), String> {
-    use std::sync::mpsc;
-    // A frame's fields but its pixels, which travel in the buffer beside them.
-    type Meta = (usize, u64, u64, u32, u32, u32);
-    type Read = Result<(Meta, Vec<u8>), String>;
-    std::thread::scope(|scope| {
-        let (tx, rx) = mpsc::sync_channel::<Read>(READ_AHEAD_FRAMES);
-        let (back, spare) = mpsc::channel::<Vec<u8>>();
-        scope.spawn(move || {
-            let mut frames = cap.frames_from(from);
-            while let Some(r) = frames.next_frame() {
-                let sent = match r {
-                    Ok(f) if f.index > to => break,
-                    Ok(f) => {
-                        let mut buf = spare.try_recv().unwrap_or_default();
-                        buf.clear();
-                        let n = f.step as usize * f.height as usize;
-                        buf.extend_from_slice(&f.data[..n.min(f.data.len())]);
-                        let meta = (f.index, f.t_ns, f.log_time_ns, f.width, f.height, f.step);
-                        tx.send(Ok((meta, buf)))
-                    }
-                    Err(e) => {
-                        let _ = tx.send(Err(error_chain(&e)));
-                        return;
-                    }
-                };
-                if sent.is_err() {
-                    return;
-                }
-            }
-        });
-        let mut next = from;
-        for r in rx {
-            let ((index, t_ns, log_time_ns, width, height, step), buf) = r?;
-            // The reader's frame was checked; so is its copy.
-            let f =
-                beacon_capture::Frame::checked(index, t_ns, log_time_ns, width, height, step, &buf)
-                    .map_err(|e| error_chain(&e))?;
-            each(&f);
-            next = f.index + 1;
-            // The reader may be done: a buffer it no longer wants is freed here.
-            let _ = back.send(buf);
-        }
-        if next <= to {
-            return Err(format!("the capture ended before frame {to}"));
-        }
-        Ok(())
-    })
+    let mut next = from;
+    let mut frames = cap.frames_from(from);
+    for_each_frame_overlapped(&mut frames, |f| {
+        let f = f.map_err(|e| error_chain(&e))?;
+        each(f)?;
+        next = f.index + 1;
+        Ok::<bool, String>(f.index < to)
+    })?;
+    if next <= to {
+        return Err(format!("the capture ended before frame {to}"));
+    }
+    Ok(())
 }
 
 /// Seek times of one direction, in seconds.
@@ -780,7 +754,8 @@ pub fn bench(
     // As the viewer's decoder thread runs it.
     let mut cfg = cfg.clone();
     cfg.all_tracks = false;
-    let mut dec = Decoder::new(cfg, ids).map_err(|source| ViewerError::Config { source })?;
+    let mut session = DecodeSession::new("bench", cfg, ids, Default::default())
+        .map_err(|source| ViewerError::Config { source })?;
     let mut tl = Timeline::new(info.frame_count, ids);
     let store = match every {
         Some(every) => {
@@ -799,9 +774,11 @@ pub fn bench(
         ckpts
             .lock()
             .unwrap_or_else(|p| p.into_inner())
-            .offer(f.index, &dec);
-        dec.process(&f);
-        tl.observe(f.index, f.t_ns, &dec);
+            .offer(f.index, session.decoder());
+        session
+            .feed(Ok(f), &mut ())
+            .map_err(|source| ViewerError::Decode { source })?;
+        tl.observe(f.index, f.t_ns, session.decoder());
     }
     let decode_s = start.elapsed().as_secs_f64();
     drop(frames);

@@ -12,9 +12,10 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use beacon_capture::{open_capture, FrameSource};
+use beacon_capture::{open_capture, Frame, FrameSource};
 use beacon_core::Id;
 use host_decoder::pipeline::Decoder;
+use host_decoder::session::{DecodeSession, HookError, SessionHooks};
 use host_decoder::DecoderConfig;
 
 use crate::error_chain;
@@ -32,7 +33,7 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 }
 
 /// The decoder running over a capture in a worker thread, or the tracks of a loaded report.
-pub struct DecodeSession {
+pub struct BackgroundDecode {
     shared: Shared<Timeline>,
     cancel: Arc<AtomicBool>,
     handle: Option<JoinHandle<()>>,
@@ -41,15 +42,15 @@ pub struct DecodeSession {
     seeker: Option<Seeker>,
 }
 
-impl std::fmt::Debug for DecodeSession {
+impl std::fmt::Debug for BackgroundDecode {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("DecodeSession")
+        f.debug_struct("BackgroundDecode")
             .field("mode", &self.cfg.mode_name())
             .finish()
     }
 }
 
-impl DecodeSession {
+impl BackgroundDecode {
     /// Starts decoding `info`'s capture from its first frame with `cfg` and the known `ids`.
     /// A configuration the decoder refuses gives a finished timeline with that error.
     pub fn start(
@@ -57,7 +58,7 @@ impl DecodeSession {
         cfg: DecoderConfig,
         ids: Vec<Id>,
         wake: Option<Waker>,
-    ) -> DecodeSession {
+    ) -> BackgroundDecode {
         let shared: Shared<Timeline> = Arc::new((
             Mutex::new(Timeline::new(info.frame_count, &ids)),
             Condvar::new(),
@@ -91,7 +92,7 @@ impl DecodeSession {
             tl.done = true;
             tl.error = Some("cannot start the decoder thread".into());
         }
-        DecodeSession {
+        BackgroundDecode {
             shared,
             cancel,
             handle,
@@ -102,8 +103,8 @@ impl DecodeSession {
     }
 
     /// A session showing a loaded report's tracks (nothing is decoded).
-    pub fn from_timeline(timeline: Timeline, cfg: DecoderConfig) -> DecodeSession {
-        DecodeSession {
+    pub fn from_timeline(timeline: Timeline, cfg: DecoderConfig) -> BackgroundDecode {
+        BackgroundDecode {
             shared: Arc::new((Mutex::new(timeline), Condvar::new())),
             cancel: Arc::new(AtomicBool::new(false)),
             handle: None,
@@ -192,7 +193,7 @@ impl TimelineHandle {
     }
 }
 
-impl Drop for DecodeSession {
+impl Drop for BackgroundDecode {
     fn drop(&mut self) {
         self.seeker = None;
         self.cancel.store(true, Ordering::Relaxed);
@@ -229,7 +230,8 @@ fn decode_worker(
     // does): the decoder's memory, and so each checkpoint's, stays bounded on long recordings.
     let mut cfg = cfg;
     cfg.all_tracks = false;
-    let mut dec = match Decoder::new(cfg, ids) {
+    let name = file_name(&info.path);
+    let mut session = match DecodeSession::new(&name, cfg, ids, Default::default()) {
         Ok(d) => d,
         Err(e) => {
             return finish(
@@ -252,32 +254,56 @@ fn decode_worker(
         }
     };
     let mut frames = cap.frames();
-    let mut last_wake = Instant::now();
-    while let Some(f) = frames.next_frame() {
-        if cancel.load(Ordering::Relaxed) {
-            return;
-        }
-        let f = match f {
-            Ok(f) => f,
-            Err(e) => {
-                return finish(
-                    Some(error_chain(&e)),
-                    Some(dec.report(&file_name(&info.path))),
-                )
-            }
-        };
-        lock(ckpts).offer(f.index, &dec);
-        dec.process(&f);
-        lock(&shared.0).observe(f.index, f.t_ns, &dec);
-        shared.1.notify_all();
-        if let Some(w) = wake {
-            if last_wake.elapsed() >= WAKE_EVERY {
-                w();
-                last_wake = Instant::now();
-            }
-        }
+    let mut hooks = WorkerHooks {
+        shared,
+        ckpts,
+        cancel,
+        wake,
+        last_wake: Instant::now(),
+    };
+    // As `decode` does: a frame that cannot be read is skipped and counted in the report.
+    let ran = session.run(&mut frames, &mut hooks);
+    if cancel.load(Ordering::Relaxed) {
+        return;
     }
-    finish(None, Some(dec.report(&file_name(&info.path))));
+    if let Err(e) = ran {
+        return finish(Some(error_chain(&e)), Some(session.report()));
+    }
+    match session.finish(&mut ()) {
+        Ok(()) => finish(None, Some(session.into_report())),
+        Err(e) => finish(Some(error_chain(&e)), Some(session.report())),
+    }
+}
+
+/// The decoder thread's work per frame: checkpoints before it, the timeline after it.
+struct WorkerHooks<'a> {
+    shared: &'a Shared<Timeline>,
+    ckpts: &'a Mutex<Checkpoints>,
+    cancel: &'a AtomicBool,
+    wake: Option<&'a Waker>,
+    last_wake: Instant,
+}
+
+impl SessionHooks for WorkerHooks<'_> {
+    fn before(&mut self, f: &Frame<'_>, dec: &Decoder) {
+        lock(self.ckpts).offer(f.index, dec);
+    }
+
+    fn decoded(&mut self, f: &Frame<'_>, dec: &Decoder) -> Result<(), HookError> {
+        lock(&self.shared.0).observe(f.index, f.t_ns, dec);
+        self.shared.1.notify_all();
+        if let Some(w) = self.wake {
+            if self.last_wake.elapsed() >= WAKE_EVERY {
+                w();
+                self.last_wake = Instant::now();
+            }
+        }
+        Ok(())
+    }
+
+    fn stop(&self) -> bool {
+        self.cancel.load(Ordering::Relaxed)
+    }
 }
 
 struct SeekState {

@@ -22,7 +22,6 @@ use host_decoder::pipeline::{Decoder, DecoderConfig, Mode};
 
 use super::{render, Args};
 use crate::cmd::decode::input::RawFrames;
-use crate::cmd::decode::output::event_json;
 
 /// Frame period of the live stream: 100 Hz.
 const PERIOD_NS: u64 = 10_000_000;
@@ -110,7 +109,7 @@ pub fn run(a: &Args, out: &mut dyn Write) -> Result<ExitCode> {
             if !ev.is_empty() {
                 line.clear();
                 for e in ev {
-                    serde_json::to_writer(&mut line, &event_json(e))?;
+                    serde_json::to_writer(&mut line, e)?;
                     line.push(b'\n');
                 }
                 sink.write_all(&line)?;

@@ -26,8 +26,6 @@ use beacon_capture::Frame;
 use host_decoder::pipeline::Decoder;
 use host_decoder::DecodeEvent;
 
-use super::output::event_json;
-
 /// Topic of the published frames.
 pub const IMAGE_TOPIC: &str = "/irbeacon/live/image";
 /// Topic of the overlays of the published frames.
@@ -149,7 +147,7 @@ impl LiveView {
             };
             self.line.clear();
             // Serialising a JSON value into a Vec cannot fail.
-            if serde_json::to_writer(&mut self.line, &event_json(e)).is_ok() {
+            if serde_json::to_writer(&mut self.line, e).is_ok() {
                 self.events
                     .log_with_meta(&self.line, PartialMetadata { log_time: Some(t) });
             }

@@ -1,7 +1,6 @@
 //! `irbeacon decode`: captures to identified beacons, a summary table and the JSON report.
 //!
-//! - [`input`]: frames read ahead on a second thread; raw frames from standard input; which
-//!   reader errors concern one frame only.
+//! - [`input`]: raw frames from standard input.
 //! - `device` (Linux): frames from a V4L2 camera (`--device /dev/videoN`).
 //! - [`interrupt`]: Ctrl-C and SIGTERM end a live run (`-`, `--device`) like the end of its
 //!   input, so the outputs are still written.
@@ -9,7 +8,9 @@
 //! - [`live_view`]: frames, overlays and events on the Foxglove SDK's WebSocket server
 //!   (`--live-view`).
 //!
-//! A frame that cannot be read or decoded is skipped, counted in the report
+//! The decoding itself is a [`DecodeSession`] (frames read ahead, window, strictness); this
+//! module gives it its source and outputs. A frame that cannot be read or decoded is skipped,
+//! counted in the report
 //! (`frames_skipped`, `skipped_frames`) and warned about on stderr; `--strict` stops at the
 //! first one instead. Outputs are checked against the inputs and each other before anything
 //! is written ([`super::output::check_outputs`]); the report is written whole or not at all.
@@ -28,14 +29,14 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
-use beacon_capture::{open_capture, CaptureWriter, FrameSource, OpenOptions, WriterOptions};
+use beacon_capture::{open_capture, CaptureWriter, Frame, FrameSource, OpenOptions, WriterOptions};
 use beacon_core::Id;
 use host_decoder::pipeline::{Decoder, DecoderConfig};
+use host_decoder::session::{DecodeSession, HookError, SessionHooks, SessionOptions, TimeWindow};
 use host_decoder::Report;
 use rayon::prelude::*;
 
-pub use self::input::for_each_frame_overlapped;
-use self::input::{frame_error, RawFrames};
+use self::input::RawFrames;
 use self::live_view::LiveView;
 pub use self::output::print_summary;
 use self::output::{EventSink, Warnings};
@@ -333,8 +334,8 @@ fn decode_device(
     )
 }
 
-/// Decodes every frame of `frames`: skipped frames counted and warned about (or, with
-/// `--strict`, the end), events streamed, overlays written.
+/// Decodes every frame of `frames` in a [`DecodeSession`]: skipped frames counted and warned
+/// about (or, with `--strict`, the end), events streamed, overlays written.
 fn decode_frames<S: FrameSource + Send>(
     frames: &mut S,
     name: &str,
@@ -342,95 +343,92 @@ fn decode_frames<S: FrameSource + Send>(
     cfg: &DecoderConfig,
     ids: &[Id],
     multi: &indicatif::MultiProgress,
-    mut events: Option<&mut EventSink>,
+    events: Option<&mut EventSink>,
 ) -> Result<Report> {
-    let mut dec = Decoder::new(cfg.clone(), ids)?;
-    let bar = multi.add(super::progress_bar(frames.len_hint(), name));
-    let mut writer = match &a.annotate {
-        Some(p) => Some(CaptureWriter::create(p, &WriterOptions::default())?),
-        None => None,
+    let opts = SessionOptions {
+        window: TimeWindow::new(a.from, a.to)?,
+        strict: a.strict,
     };
-    let mut live = match a.live_view {
-        Some(addr) => Some(LiveView::start(addr, a.live_view_fps)?),
-        None => None,
+    let mut session = DecodeSession::new(name, cfg.clone(), ids, opts)?;
+    let mut hooks = Outputs {
+        bar: multi.add(super::progress_bar(frames.len_hint(), name)),
+        warnings: Warnings::new(name),
+        events,
+        live: match a.live_view {
+            Some(addr) => Some(LiveView::start(addr, a.live_view_fps)?),
+            None => None,
+        },
+        writer: match &a.annotate {
+            Some(p) => Some(CaptureWriter::create(p, &WriterOptions::default())?),
+            None => None,
+        },
     };
-    let mut warnings = Warnings::new(name);
-    let mut t0 = None;
-    let decoded = for_each_frame_overlapped(frames, |frame| {
-        bar.inc(1);
-        let frame = match frame {
-            Ok(f) => f,
-            Err(e) => {
-                let Some((index, t_ns)) = frame_error(&e) else {
-                    return Err(e.into());
-                };
-                if a.strict {
-                    return Err(anyhow::Error::new(e).context("stopped at a bad frame (--strict)"));
-                }
-                warnings.skipped(index, t_ns, &e);
-                dec.skip_frame(index, t_ns, &e);
-                return Ok(true);
-            }
-        };
-        let start = *t0.get_or_insert(frame.t_ns);
-        let rel = (frame.t_ns.saturating_sub(start)) as f64 * 1e-9;
-        if a.from.is_some_and(|f| rel < f) {
-            return Ok(true);
-        }
-        if a.to.is_some_and(|t| rel > t) {
-            return Ok(false);
-        }
-        let stats = dec.process(frame);
-        if let Some(problem) = stats.skipped {
-            if a.strict {
-                bail!(
-                    "frame {} (t {} ns): {problem}; stopped at a bad frame (--strict)",
-                    frame.index,
-                    frame.t_ns
-                );
-            }
-            warnings.skipped(frame.index, frame.t_ns, &problem);
-            return Ok(true);
-        }
-        if let Some(sink) = events.as_deref_mut() {
-            sink.write(dec.events())?;
-        }
-        if let Some(lv) = live.as_mut() {
-            lv.publish(frame, &dec);
-        }
-        if let Some(w) = writer.as_mut() {
-            let ann = host_decoder::annotate::frame_annotations(&dec, frame.t_ns);
-            w.write_annotations(frame.t_ns, &ann)?;
-        }
-        Ok(true)
-    });
-    bar.finish_and_clear();
+    let ran = session.run(frames, &mut hooks);
+    hooks.bar.finish_and_clear();
     if interrupt::requested() {
+        let d = session.decoder();
         note!(
             "{name}: stopped by a signal after {} frames; writing the outputs",
-            dec.frames() + dec.frames_skipped()
+            d.frames() + d.frames_skipped()
         );
     }
     // The overlays of the frames decoded so far are kept even when decoding stopped early.
-    if let Some(w) = writer {
+    if let Some(w) = hooks.writer.take() {
         w.finish()?;
     }
-    decoded?;
-    if dec.frames() == 0 && dec.frames_skipped() > 0 {
-        let rep = dec.report(name);
-        let first = rep.skipped_frames.first().map_or("", |s| s.reason.as_str());
-        bail!(
-            "none of the {} frames could be decoded (the first: {first})",
-            rep.frames_skipped
-        );
-    }
-    dec.finish();
-    if let Some(sink) = events {
-        sink.write(dec.events())?;
-    }
-    if let Some(mut lv) = live {
-        lv.publish_events(&dec);
+    ran.map_err(|e| match e {
+        e @ host_decoder::Error::BadFrame { .. } => {
+            anyhow::Error::new(e).context("stopped at a bad frame (--strict)")
+        }
+        e => e.into(),
+    })?;
+    session.finish(&mut hooks)?;
+    if let Some(lv) = hooks.live.take() {
         lv.stop();
     }
-    Ok(dec.into_report(name))
+    Ok(session.into_report())
+}
+
+/// What `decode` does with each decoded frame besides decoding it: progress, warnings, the
+/// events stream, the live view and the overlays.
+struct Outputs<'a> {
+    bar: indicatif::ProgressBar,
+    warnings: Warnings,
+    events: Option<&'a mut EventSink>,
+    live: Option<LiveView>,
+    writer: Option<CaptureWriter>,
+}
+
+impl SessionHooks for Outputs<'_> {
+    fn read(&mut self) {
+        self.bar.inc(1);
+    }
+
+    fn decoded(&mut self, frame: &Frame<'_>, dec: &Decoder) -> Result<(), HookError> {
+        if let Some(sink) = self.events.as_deref_mut() {
+            sink.write(dec.events())?;
+        }
+        if let Some(lv) = self.live.as_mut() {
+            lv.publish(frame, dec);
+        }
+        if let Some(w) = self.writer.as_mut() {
+            let ann = host_decoder::annotate::frame_annotations(dec, frame.t_ns);
+            w.write_annotations(frame.t_ns, &ann)?;
+        }
+        Ok(())
+    }
+
+    fn skipped(&mut self, index: usize, t_ns: u64, reason: &dyn std::fmt::Display) {
+        self.warnings.skipped(index, t_ns, reason);
+    }
+
+    fn finished(&mut self, dec: &Decoder) -> Result<(), HookError> {
+        if let Some(sink) = self.events.as_deref_mut() {
+            sink.write(dec.events())?;
+        }
+        if let Some(lv) = self.live.as_mut() {
+            lv.publish_events(dec);
+        }
+        Ok(())
+    }
 }

@@ -79,43 +79,10 @@ impl EventSink {
         }
         let what = || format!("cannot write the events file {}", self.name.display());
         for e in events {
-            serde_json::to_writer(&mut self.out, &event_json(e)).with_context(what)?;
+            serde_json::to_writer(&mut self.out, e).with_context(what)?;
             self.out.write_all(b"\n").with_context(what)?;
         }
         self.out.flush().with_context(what)
-    }
-}
-
-/// One event as its JSON line (contracts §4).
-pub fn event_json(e: &DecodeEvent) -> serde_json::Value {
-    let round2 = |v: f64| (v * 100.0).round() / 100.0;
-    match *e {
-        DecodeEvent::Recognition {
-            t_ns,
-            track,
-            beacon,
-            confidence,
-            x,
-            y,
-        } => serde_json::json!({
-            "type": "recognition",
-            "t_ns": t_ns,
-            "track": track,
-            "beacon": beacon.to_string(),
-            "confidence": confidence,
-            "x": round2(x),
-            "y": round2(y),
-        }),
-        DecodeEvent::TrackEnd {
-            t_ns,
-            track,
-            beacon,
-        } => serde_json::json!({
-            "type": "track_end",
-            "t_ns": t_ns,
-            "track": track,
-            "beacon": beacon.map(|b| b.to_string()),
-        }),
     }
 }
 
@@ -234,41 +201,4 @@ pub fn print_summary(rep: &Report, out: &mut dyn Write) -> std::io::Result<()> {
         )?;
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use beacon_core::Id;
-
-    #[test]
-    fn events_are_the_json_lines_of_the_contract() {
-        let b = Id::parse("000100110010").unwrap();
-        let r = event_json(&DecodeEvent::Recognition {
-            t_ns: 840_000_000,
-            track: 7,
-            beacon: b,
-            confidence: 0.999,
-            x: 812.4049,
-            y: 604.1,
-        });
-        let line: serde_json::Value = serde_json::from_str(&r.to_string()).unwrap();
-        assert_eq!(line["type"], "recognition");
-        assert_eq!(line["t_ns"], 840_000_000u64);
-        assert_eq!(line["track"], 7);
-        assert_eq!(line["beacon"], "000100110010");
-        assert_eq!(line["confidence"], 0.999);
-        assert_eq!(
-            (line["x"].as_f64(), line["y"].as_f64()),
-            (Some(812.4), Some(604.1))
-        );
-        assert!(!r.to_string().contains('\n'));
-        let e = event_json(&DecodeEvent::TrackEnd {
-            t_ns: 3,
-            track: 7,
-            beacon: None,
-        });
-        assert_eq!(e["type"], "track_end");
-        assert!(e["beacon"].is_null());
-    }
 }

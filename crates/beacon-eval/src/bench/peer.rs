@@ -10,7 +10,8 @@ use beacon_capture::{
     CaptureWriter, Compression, FrameSource, McapCapture, OpenOptions, WriterOptions,
 };
 use beacon_core::Id;
-use host_decoder::pipeline::{Decoder, DecoderConfig};
+use host_decoder::pipeline::DecoderConfig;
+use host_decoder::session::{DecodeSession, SessionOptions};
 
 use super::Frames;
 use crate::error::{Error, Result};
@@ -136,13 +137,17 @@ fn peer_in(
     // Ours on the same file, reading included (single-threaded).
     let t0 = Instant::now();
     let cap = McapCapture::open(&mcap, &OpenOptions::default())?;
-    let mut dec = Decoder::new(DecoderConfig::paper(), ids)?;
+    let strict = SessionOptions {
+        strict: true,
+        ..SessionOptions::default()
+    };
+    let mut session = DecodeSession::new("frames.mcap", DecoderConfig::paper(), ids, strict)?;
     let mut src = cap.frames();
     while let Some(f) = src.next_frame() {
-        dec.process(&f?);
+        session.feed(f, &mut ())?;
     }
     let ours_mcap_fps = frames.count as f64 / t0.elapsed().as_secs_f64();
-    let ours_mcap_detections = dec.report("frames.mcap").detections;
+    let ours_mcap_detections = session.report().detections;
 
     let json = dir.join("peer.json");
     let id_list: Vec<String> = ids.iter().map(|i| i.to_string()).collect();

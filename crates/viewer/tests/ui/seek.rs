@@ -12,7 +12,7 @@ use host_decoder::pipeline::Decoder;
 use host_decoder::DecoderConfig;
 use viewer::model::{decode_capture, CaptureInfo, FrameResult, Timeline, DETAIL_FRAMES};
 use viewer::seek::{Checkpoints, SeekEngine};
-use viewer::session::DecodeSession;
+use viewer::session::BackgroundDecode;
 
 use egui_kittest::kittest::Queryable;
 
@@ -315,7 +315,7 @@ fn the_timeline_holds_bounded_memory_over_a_long_capture_and_seeks_anywhere() {
     write_jumping(&path, n);
     let info = CaptureInfo::open(&path, &Default::default()).unwrap();
     let cfg = DecoderConfig::robust();
-    let session = DecodeSession::start(&info, cfg.clone(), ids(), None);
+    let session = BackgroundDecode::start(&info, cfg.clone(), ids(), None);
     assert!(session.wait_done(Duration::from_secs(120)));
     {
         let tl = session.timeline();
