@@ -499,6 +499,114 @@ pub enum Error {
         /// The writer's error.
         source: mcap::McapError,
     },
+
+    /// A camera device path where there is nothing.
+    #[error("{path}: no such device ({})", video_devices(.present))]
+    NoDevice {
+        /// The path given.
+        path: PathBuf,
+        /// The video devices (`/dev/video*`) this machine has.
+        present: Vec<PathBuf>,
+    },
+
+    /// A camera device path that is no character device (a file, a folder).
+    #[error(
+        "{path}: not a V4L2 device: it is {what} (cameras are character devices such as \
+         /dev/video0; {})", video_devices(.present)
+    )]
+    NotACharDevice {
+        /// The path given.
+        path: PathBuf,
+        /// What it is instead (`a regular file`, `a folder`, ...).
+        what: &'static str,
+        /// The video devices (`/dev/video*`) this machine has.
+        present: Vec<PathBuf>,
+    },
+
+    /// A character device that does not answer V4L2's `VIDIOC_QUERYCAP`.
+    #[error("{path}: not a V4L2 device (it does not answer VIDIOC_QUERYCAP: {cause})")]
+    NotV4l2 {
+        /// The device.
+        path: PathBuf,
+        /// The error of the query.
+        cause: std::io::Error,
+    },
+
+    /// A camera device this user may not open.
+    #[error(
+        "{path}: cannot open the device: permission denied (cameras usually belong to the \
+         `video` group: add the user to it)"
+    )]
+    DevicePermission {
+        /// The device.
+        path: PathBuf,
+    },
+
+    /// A camera device held by another program.
+    #[error("{path}: {what}: the device is busy (another program is using the camera?)")]
+    DeviceBusy {
+        /// The device.
+        path: PathBuf,
+        /// What could not be done.
+        what: &'static str,
+    },
+
+    /// A request to a camera device (an ioctl, opening it) that failed.
+    #[error("{path}: {what}: {cause}")]
+    DeviceIo {
+        /// The device.
+        path: PathBuf,
+        /// What could not be done (`cannot set the capture format`, `VIDIOC_QUERYCAP`, ...).
+        what: &'static str,
+        /// The error of the request.
+        cause: std::io::Error,
+    },
+
+    /// A camera device that works but whose capture cannot be read (not a single-planar
+    /// streaming capture device, a format or geometry the driver granted that is unusable).
+    #[error("{path}: {detail}")]
+    DeviceUnusable {
+        /// The device.
+        path: PathBuf,
+        /// What is wrong.
+        detail: String,
+    },
+
+    /// A camera device that offers none of the pixel formats frames can be read in.
+    #[error(
+        "{path}: the device offers none of the pixel formats decode reads ({}); it offers: {}. \
+         Convert with ffmpeg instead: ffmpeg -f v4l2 -i {path} -pix_fmt gray -f rawvideo - | \
+         irbeacon decode - --size WxH --fps F",
+        fourcc_list(.readable), if .offered.is_empty() { "no format at all".into() }
+        else { fourcc_list(.offered) }
+    )]
+    NoPixelFormat {
+        /// The device.
+        path: PathBuf,
+        /// The four-character codes the device offers.
+        offered: Vec<[u8; 4]>,
+        /// The codes that could be read, most preferred first.
+        readable: Vec<[u8; 4]>,
+    },
+
+    /// A frame rate to ask of a camera outside what can be asked.
+    #[error("{path}: --fps {fps} is not a frame rate from 0.001 to 10000")]
+    DeviceFps {
+        /// The device.
+        path: PathBuf,
+        /// The rate asked for.
+        fps: f64,
+    },
+
+    /// A camera device that failed while streaming (unplugged, or only bad buffers): the end
+    /// of its frames.
+    #[error("{path}: the device failed: {detail}")]
+    DeviceFailed {
+        /// The device.
+        path: PathBuf,
+        /// What failed (the request and the system's error).
+        detail: String,
+    },
 }
 
 impl Error {
@@ -532,4 +640,32 @@ fn list_or_none(items: &[String]) -> String {
     } else {
         items.join(", ")
     }
+}
+
+/// The video devices of a machine, for messages.
+fn video_devices(found: &[PathBuf]) -> String {
+    if found.is_empty() {
+        "this machine has no /dev/video* device".into()
+    } else {
+        let names: Vec<String> = found.iter().map(|p| p.display().to_string()).collect();
+        format!("video devices here: {}", names.join(", "))
+    }
+}
+
+/// A four-character code as text, trailing blanks dropped and other bytes escaped.
+pub(crate) fn fourcc_text(code: [u8; 4]) -> String {
+    let s: String = code
+        .iter()
+        .flat_map(|&b| std::ascii::escape_default(b))
+        .map(char::from)
+        .collect();
+    s.trim_end().to_string()
+}
+
+fn fourcc_list(codes: &[[u8; 4]]) -> String {
+    codes
+        .iter()
+        .map(|&c| fourcc_text(c))
+        .collect::<Vec<_>>()
+        .join(", ")
 }

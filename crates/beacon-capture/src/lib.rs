@@ -64,11 +64,14 @@ pub mod messages;
 mod metadata_yaml;
 pub mod outfile;
 mod pixels;
+mod raw;
 pub mod ros;
 pub mod schemas;
 mod source;
 mod sqlite;
 mod unpack;
+#[cfg(all(feature = "v4l2", target_os = "linux"))]
+pub mod v4l2;
 
 /// The Foxglove SDK this crate encodes (`foxglove::messages` are the overlay, pose and fix
 /// types of the writer): use this re-export to get the same version.
@@ -81,6 +84,7 @@ pub use folder::{FolderCapture, FolderFrames, FolderHeaders};
 pub use mcap_read::{ChannelInfo, McapCapture, McapFrames, McapHeaders};
 pub use mcap_write::{CaptureWriter, Compression, WriterOptions};
 pub use pixels::Mono16Scale;
+pub use raw::RawFrames;
 
 pub use error::Error;
 

@@ -1228,11 +1228,6 @@ impl McapFrames<'_> {
     pub fn time_order(&self) -> TimeOrder {
         self.order
     }
-
-    /// The 16-bit scaling state (see [`Mono16Scale`]).
-    pub fn mono16_scale(&self) -> Mono16Scale {
-        self.scale
-    }
 }
 
 impl FrameSource for McapFrames<'_> {

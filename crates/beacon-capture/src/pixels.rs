@@ -1,5 +1,7 @@
 //! Image encodings turned into 8-bit grey frames: `mono8`/`8UC1` borrowed as they are,
-//! `mono16`/`16UC1` scaled to 8 bit, PNG/JPEG (`sensor_msgs/msg/CompressedImage`) decoded.
+//! `mono16`/`16UC1` scaled to 8 bit, PNG/JPEG (`sensor_msgs/msg/CompressedImage`) decoded;
+//! for cameras also 10- and 12-bit grey in 16-bit words scaled by their depth and the luma of
+//! packed YUV 4:2:2 ([`grey16_to_8`], [`luma_of_yuv422`]).
 //!
 //! # The 16-bit rule
 //! A 16-bit pixel `v` becomes `v >> s`, where `s` is the smallest shift that makes the largest
@@ -147,8 +149,8 @@ impl Mono16Scale {
     ) -> u16 {
         let shift = self.shift;
         let mut bits = 0u16;
-        for (y, dst) in out[..w * h].chunks_exact_mut(w).enumerate().take(h) {
-            let src = &data[y * step..y * step + 2 * w];
+        let rows = two_byte_rows(data, w, h, step);
+        for (dst, src) in out[..w * h].chunks_exact_mut(w).zip(rows) {
             if big_endian {
                 for (d, s) in dst.iter_mut().zip(src.chunks_exact(2)) {
                     let v = u16::from_be_bytes([s[0], s[1]]);
@@ -164,6 +166,62 @@ impl Mono16Scale {
             }
         }
         bits
+    }
+}
+
+/// The first `2 * w` bytes of each of `h` rows `step` bytes apart: the two-byte pixels of a
+/// frame without its row padding.
+fn two_byte_rows(data: &[u8], w: usize, h: usize, step: usize) -> impl Iterator<Item = &[u8]> {
+    (0..h).map(move |y| &data[y * step..y * step + 2 * w])
+}
+
+/// Copies the luma of packed YUV 4:2:2 rows (`YUYV`: `luma` = 0, `UYVY`: 1) of a `width` x
+/// `height` frame whose rows are `step` bytes apart into `out` (packed, `width * height`
+/// bytes; `out` is cleared first). The caller has checked that `data` holds the rows.
+///
+/// ```text
+/// YUYV  Y0 U Y1 V | Y2 U Y3 V   ->  Y0 Y1 Y2 Y3
+/// UYVY  U Y0 V Y1 | U Y2 V Y3   ->  Y0 Y1 Y2 Y3
+/// ```
+// Only camera sources read these formats.
+#[cfg_attr(not(all(feature = "v4l2", target_os = "linux")), allow(dead_code))]
+pub(crate) fn luma_of_yuv422(
+    data: &[u8],
+    width: u32,
+    height: u32,
+    step: u32,
+    luma: usize,
+    out: &mut Vec<u8>,
+) {
+    out.clear();
+    for row in two_byte_rows(data, width as usize, height as usize, step as usize) {
+        out.extend(row.iter().skip(luma).step_by(2));
+    }
+}
+
+/// Converts rows of `bits`-bit grey stored in 16-bit little-endian words (V4L2 `Y10 `,
+/// `Y12 `; 16 for full-range words) to 8 bit by the stated depth: `v >> (bits - 8)`, values
+/// above the depth (a driver that breaks its format) clipped to 255. Unlike [`Mono16Scale`]
+/// the shift is fixed: the format states the depth. Rows are `step` bytes apart; `out` is
+/// cleared and gets `width * height` packed bytes. The caller has checked that `data` holds
+/// the rows.
+// Only camera sources read these formats.
+#[cfg_attr(not(all(feature = "v4l2", target_os = "linux")), allow(dead_code))]
+pub(crate) fn grey16_to_8(
+    data: &[u8],
+    width: u32,
+    height: u32,
+    step: u32,
+    bits: u32,
+    out: &mut Vec<u8>,
+) {
+    let shift = bits.clamp(8, 16) - 8;
+    out.clear();
+    for row in two_byte_rows(data, width as usize, height as usize, step as usize) {
+        out.extend(
+            row.chunks_exact(2)
+                .map(|p| (u16::from_le_bytes([p[0], p[1]]) >> shift).min(255) as u8),
+        );
     }
 }
 
@@ -297,6 +355,61 @@ mod tests {
         let data = [0, 1, 0, 2, 0xEE, 0xEE, 0, 3, 0, 4, 0xEE, 0xEE];
         s.convert(&data, 2, 2, 6, true, &mut out);
         assert_eq!(&out[..4], &[1, 2, 3, 4]);
+    }
+
+    #[test]
+    fn yuyv_and_uyvy_give_their_luma_skipping_row_padding() {
+        // 2x2 pixels, rows of 4 bytes padded to 6.
+        let yuyv = [1, 0x80, 2, 0x81, 0xee, 0xee, 3, 0x82, 4, 0x83, 0xee, 0xee];
+        let mut out = Vec::new();
+        luma_of_yuv422(&yuyv, 2, 2, 6, 0, &mut out);
+        assert_eq!(out, [1, 2, 3, 4]);
+        let uyvy = [0x80, 5, 0x81, 6, 0xee, 0xee, 0x82, 7, 0x83, 8, 0xee, 0xee];
+        luma_of_yuv422(&uyvy, 2, 2, 6, 1, &mut out);
+        assert_eq!(out, [5, 6, 7, 8]);
+        // Unpadded, 4 pixels a row; `out` is reused (cleared, not appended to).
+        let row = [9, 0, 10, 0, 11, 0, 12, 0];
+        luma_of_yuv422(&row, 4, 1, 8, 0, &mut out);
+        assert_eq!(out, [9, 10, 11, 12]);
+    }
+
+    fn le_padded(v: &[u16], pad: usize) -> Vec<u8> {
+        let mut b = le(v);
+        b.extend(std::iter::repeat_n(0xff, pad));
+        b
+    }
+
+    #[test]
+    fn ten_and_twelve_bit_grey_scale_by_their_depth() {
+        let mut out = Vec::new();
+        // Y10: 0, 4, 1023 (full scale), a stray 1024 clipped; rows of two pixels padded.
+        let mut y10 = le_padded(&[0, 4], 2);
+        y10.extend(le_padded(&[1023, 1024], 2));
+        grey16_to_8(&y10, 2, 2, 6, 10, &mut out);
+        assert_eq!(out, [0, 1, 255, 255]);
+        // Y12: 16 -> 1, 4095 -> 255, 2048 -> 128.
+        grey16_to_8(&le(&[16, 4095, 2048]), 3, 1, 6, 12, &mut out);
+        assert_eq!(out, [1, 255, 128]);
+        // Full 16-bit words: the high byte.
+        grey16_to_8(&le(&[0x1234, 0xff00]), 2, 1, 4, 16, &mut out);
+        assert_eq!(out, [0x12, 0xff]);
+    }
+
+    #[test]
+    fn y16_holding_10_12_or_16_bit_data_is_scaled_by_the_running_rule() {
+        // A Y16 camera filling 10, 12 or all 16 bits: the running-maximum shift is 2, 4 or 8,
+        // so full scale is 255 in each case (a fixed 8-bit shift would leave a 10-bit camera
+        // 4 levels); rows padded by 2 bytes.
+        for (bits, shift) in [(10u32, 2u32), (12, 4), (16, 8)] {
+            let full = ((1u32 << bits) - 1) as u16;
+            let mut px = le_padded(&[full, 64 << (bits - 8)], 2);
+            px.extend(le_padded(&[0, 1 << (bits - 8)], 2));
+            let mut s = Mono16Scale::default();
+            let mut out = Vec::new();
+            s.convert(&px, 2, 2, 6, false, &mut out);
+            assert_eq!(s.shift(), shift, "{bits} bits");
+            assert_eq!(&out[..4], &[255, 64, 0, 1], "{bits} bits");
+        }
     }
 
     #[test]

@@ -17,11 +17,10 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use beacon_capture::FrameSource;
+use beacon_capture::{FrameSource, RawFrames};
 use host_decoder::pipeline::{Decoder, DecoderConfig, Mode};
 
 use super::{render, Args};
-use crate::cmd::decode::input::RawFrames;
 use crate::cmd::decode::output::event_json;
 
 /// Frame period of the live stream: 100 Hz.

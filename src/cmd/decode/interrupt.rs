@@ -22,6 +22,11 @@ pub fn requested() -> bool {
     stop_flag().load(Ordering::Relaxed)
 }
 
+/// The flag a signal sets, for live sources to end at.
+pub fn flag() -> Arc<AtomicBool> {
+    Arc::clone(stop_flag())
+}
+
 /// Installs the handlers of SIGINT and SIGTERM: each sets the stop flag; a SIGINT that finds
 /// it set already exits at once with status 130.
 #[cfg(unix)]

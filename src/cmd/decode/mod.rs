@@ -1,8 +1,11 @@
 //! `irbeacon decode`: captures to identified beacons, a summary table and the JSON report.
 //!
-//! - [`input`]: frames read ahead on a second thread; raw frames from standard input; which
-//!   reader errors concern one frame only.
-//! - `device` (Linux): frames from a V4L2 camera (`--device /dev/videoN`).
+//! - [`input`]: frames read ahead on a second thread; which reader errors concern one frame
+//!   only.
+//!
+//! The frame sources are `beacon-capture`'s: captures, raw grey frames from standard input
+//! ([`beacon_capture::RawFrames`]) and V4L2 cameras (`beacon_capture::v4l2`, Linux,
+//! `--device /dev/videoN`).
 //! - [`interrupt`]: Ctrl-C and SIGTERM end a live run (`-`, `--device`) like the end of its
 //!   input, so the outputs are still written.
 //! - [`output`]: the events stream (`--events`), warnings, the summary table.
@@ -14,8 +17,6 @@
 //! first one instead. Outputs are checked against the inputs and each other before anything
 //! is written ([`super::output::check_outputs`]); the report is written whole or not at all.
 
-#[cfg(target_os = "linux")]
-pub mod device;
 pub mod input;
 pub mod interrupt;
 pub mod live_view;
@@ -28,14 +29,16 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
-use beacon_capture::{open_capture, CaptureWriter, FrameSource, OpenOptions, WriterOptions};
+use beacon_capture::{
+    open_capture, CaptureWriter, FrameSource, OpenOptions, RawFrames, WriterOptions,
+};
 use beacon_core::Id;
 use host_decoder::pipeline::{Decoder, DecoderConfig};
 use host_decoder::Report;
 use rayon::prelude::*;
 
 pub use self::input::for_each_frame_overlapped;
-use self::input::{frame_error, RawFrames};
+use self::input::frame_error;
 use self::live_view::LiveView;
 pub use self::output::print_summary;
 use self::output::{EventSink, Warnings};
@@ -254,7 +257,7 @@ fn decode_one(
             bail!("--fps {fps} is not a positive frame rate");
         }
         let stdin = interrupt::StoppableStdin::new().context("cannot read standard input")?;
-        let mut frames = RawFrames::new(stdin, path, w, h, fps);
+        let mut frames = RawFrames::new(stdin, path, w, h, fps).with_stop(interrupt::flag());
         let rep = decode_frames(&mut frames, "standard input", a, cfg, ids, multi, events)?;
         return Ok((rep, None));
     }
@@ -282,11 +285,13 @@ fn decode_device(
     multi: &indicatif::MultiProgress,
     events: Option<&mut EventSink>,
 ) -> Result<Decoded> {
-    let req = device::Request {
+    use beacon_capture::v4l2::{DeviceFrames, Request};
+    let req = Request {
         size: a.size,
         fps: a.fps,
     };
-    let mut frames = device::DeviceFrames::open(path, &req)?;
+    let notes = Box::new(|m: &str| note!("{m}"));
+    let mut frames = DeviceFrames::open(path, &req, notes)?.with_stop(interrupt::flag());
     let name = path.display().to_string();
     let decoded = decode_frames(&mut frames, &name, a, cfg, ids, multi, events);
     let st = frames.stats();
@@ -307,9 +312,9 @@ fn decode_device(
         st.dropped,
         st.stamped
     );
-    let failure = frames.take_failure().map(|e| {
-        anyhow::Error::new(e).context(format!("the device {name} failed; the run ended there"))
-    });
+    let failure = frames
+        .take_failure()
+        .map(|e| anyhow::Error::new(e).context("the run ended there"));
     // A device that failed before it gave a single frame fails the run with nothing written.
     match (decoded?, failure) {
         (rep, Some(e)) if rep.frames == 0 => Err(e),

@@ -1,6 +1,6 @@
 //! V4L2 streaming I/O with memory-mapped buffers, each dequeued with its timestamp, flags and
-//! sequence number (`linuxvideo` 0.3 negotiates the format but its stream hides those), and
-//! the monotonic clock that camera timestamps are on.
+//! sequence number (`linuxvideo` 0.3 negotiates the format but its stream hides those), the
+//! wait for a filled buffer, and the monotonic clock that camera timestamps are on.
 //!
 //! The structures mirror `linux/videodev2.h`; their sizes (so the ioctl numbers, which encode
 //! them) and field offsets are checked against the kernel ABI in the tests.
@@ -114,6 +114,23 @@ const VIDIOC_DQBUF: Ioctl<*mut Buffer> = _IOWR(b'V', 17);
 const VIDIOC_STREAMON: Ioctl<*const libc::c_int> = _IOW(b'V', 18);
 const VIDIOC_STREAMOFF: Ioctl<*const libc::c_int> = _IOW(b'V', 19);
 
+/// Waits up to `timeout_ms` for `fd` to have data (or an error: a dequeue then tells which);
+/// `false` after the timeout or a signal.
+pub(super) fn wait_readable(fd: BorrowedFd<'_>, timeout_ms: i32) -> io::Result<bool> {
+    use rustix::event::{poll, PollFd, PollFlags, Timespec};
+    let ms = i64::from(timeout_ms.max(0));
+    let timeout = Timespec {
+        tv_sec: ms / 1000,
+        tv_nsec: (ms % 1000) * 1_000_000,
+    };
+    let mut fds = [PollFd::new(&fd, PollFlags::IN)];
+    match poll(&mut fds, Some(&timeout)) {
+        Ok(n) => Ok(n > 0),
+        Err(rustix::io::Errno::INTR) => Ok(false),
+        Err(e) => Err(e.into()),
+    }
+}
+
 /// One buffer mapped into this process.
 struct Mapping {
     ptr: *mut c_void,
@@ -140,6 +157,15 @@ pub struct Dequeued {
 pub struct MmapStream<F: AsFd> {
     device: F,
     maps: Vec<Mapping>,
+}
+
+impl<F: AsFd> std::fmt::Debug for MmapStream<F> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MmapStream")
+            .field("device", &self.device.as_fd())
+            .field("buffers", &self.maps.len())
+            .finish()
+    }
 }
 
 // SAFETY: the mappings are plain memory owned by this stream (nothing else unmaps them), and
@@ -388,9 +414,20 @@ mod tests {
     }
 
     #[test]
+    fn a_pipe_is_readable_once_written_and_at_its_end() {
+        use std::io::Write;
+        let (r, mut w) = std::io::pipe().unwrap();
+        assert!(!wait_readable(r.as_fd(), 10).unwrap());
+        w.write_all(b"x").unwrap();
+        assert!(wait_readable(r.as_fd(), 10).unwrap());
+        drop(w);
+        assert!(wait_readable(r.as_fd(), 10).unwrap());
+    }
+
+    #[test]
     fn streaming_on_a_file_that_is_not_a_device_is_an_error() {
         let f = tempfile::tempfile().unwrap();
-        let e = MmapStream::start(f, 4).err().expect("not a device");
+        let e = MmapStream::start(f, 4).expect_err("not a device");
         assert!(e.to_string().contains("VIDIOC_REQBUFS"), "{e}");
     }
 }
