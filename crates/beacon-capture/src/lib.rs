@@ -13,6 +13,11 @@
 //! Foxglove SDK's overlays, poses and fixes as `foxglove_msgs` ([`foxglove_msgs`]));
 //! [`ros::read_messages`] reads a topic back decoded.
 //!
+//! Live sources are [`FrameSource`]s too: [`RawFrames`] cuts raw 8-bit grey frames of a known
+//! size and rate from a byte stream (`decode -`), and `v4l2::DeviceFrames` (Linux, feature
+//! `v4l2`, on by default) streams a V4L2 camera, its 16-bit and YUV 4:2:2 formats converted
+//! by the same pixel rules as captures. Both end at a stop flag their caller sets.
+//!
 //! # Time
 //! A frame's time ([`Frame::t_ns`]) is the image's `header.stamp` when it is non-zero, else the
 //! MCAP `log_time` ([`TimeSource::Stamp`], the default); [`TimeSource::Log`] (`--time log`)

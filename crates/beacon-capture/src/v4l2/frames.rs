@@ -124,8 +124,8 @@ impl<S: BufferStream> DeviceFrames<S> {
         }
     }
 
-    /// Ends the frames once `stop` is set (looked at every [`super::POLL_MS`] while waiting
-    /// for a buffer), as the end of a file does: a stop asked for by a signal.
+    /// Ends the frames once `stop` is set (looked at every 100 ms while waiting for a
+    /// buffer), as the end of a file does: a stop asked for by a signal.
     pub fn with_stop(mut self, stop: Arc<AtomicBool>) -> DeviceFrames<S> {
         self.stop = Some(stop);
         self

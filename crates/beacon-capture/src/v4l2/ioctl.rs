@@ -140,7 +140,7 @@ struct Mapping {
 /// A dequeued buffer: which one, what the driver said about it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Dequeued {
-    /// The buffer's index (for [`MmapStream::data`] and [`MmapStream::queue`]).
+    /// The buffer's index (to read its data and to queue it again).
     pub index: u32,
     /// Bytes of frame data the driver wrote.
     pub bytes_used: usize,
@@ -154,6 +154,7 @@ pub struct Dequeued {
 
 /// A capture stream: buffers requested, mapped and queued, streaming on; off again, unmapped
 /// and released on drop.
+/// Started by [`super::DeviceFrames::open`]; read through [`super::BufferStream`].
 pub struct MmapStream<F: AsFd> {
     device: F,
     maps: Vec<Mapping>,
@@ -176,7 +177,7 @@ impl<F: AsFd> MmapStream<F> {
     /// Requests `count` mmap buffers of `device` (a capture device whose format is set; the
     /// driver may grant more or fewer, at least two are needed), maps and queues them all,
     /// and starts streaming.
-    pub fn start(device: F, count: u32) -> io::Result<MmapStream<F>> {
+    pub(crate) fn start(device: F, count: u32) -> io::Result<MmapStream<F>> {
         let mut req = RequestBuffers {
             count,
             type_: BUF_TYPE_VIDEO_CAPTURE,
@@ -242,17 +243,17 @@ impl<F: AsFd> MmapStream<F> {
     }
 
     /// The device.
-    pub fn device(&self) -> BorrowedFd<'_> {
+    pub(crate) fn device(&self) -> BorrowedFd<'_> {
         self.device.as_fd()
     }
 
     /// Buffers in the stream.
-    pub fn buffers(&self) -> usize {
+    pub(crate) fn buffers(&self) -> usize {
         self.maps.len()
     }
 
     /// Hands buffer `index` back to the driver to fill.
-    pub fn queue(&mut self, index: u32) -> io::Result<()> {
+    pub(crate) fn queue(&mut self, index: u32) -> io::Result<()> {
         let mut b = Buffer::mmap_capture(index);
         let fd = self.device.as_fd().as_raw_fd();
         // SAFETY: VIDIOC_QBUF takes a `struct v4l2_buffer`, mirrored by `Buffer`.
@@ -263,7 +264,7 @@ impl<F: AsFd> MmapStream<F> {
     /// Takes the oldest filled buffer from the driver (blocks until one is filled unless the
     /// device was opened non-blocking; wait with poll first). Its data stays valid and
     /// untouched by the driver until it is queued again.
-    pub fn dequeue(&mut self) -> io::Result<Dequeued> {
+    pub(crate) fn dequeue(&mut self) -> io::Result<Dequeued> {
         let mut b = Buffer::mmap_capture(0);
         let fd = self.device.as_fd().as_raw_fd();
         // SAFETY: VIDIOC_DQBUF takes a `struct v4l2_buffer`, mirrored by `Buffer`.
@@ -288,7 +289,7 @@ impl<F: AsFd> MmapStream<F> {
 
     /// The whole mapped memory of buffer `index` (a dequeued one: a queued buffer may be
     /// written by the device while it is read).
-    pub fn data(&self, index: u32) -> &[u8] {
+    pub(crate) fn data(&self, index: u32) -> &[u8] {
         match self.maps.get(index as usize) {
             // SAFETY: the mapping is `len` readable bytes for as long as `self` lives (it is
             // unmapped only on drop), and the returned slice borrows `self`.

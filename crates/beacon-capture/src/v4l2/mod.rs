@@ -25,9 +25,10 @@ mod open;
 
 pub use self::frames::{BufferStream, DeviceFrames};
 pub use self::ioctl::{Dequeued, MmapStream};
+use crate::error::fourcc_text;
 
 /// How long a device source waits for a buffer before it looks at its stop flag again, ms.
-pub const POLL_MS: i32 = 100;
+const POLL_MS: i32 = 100;
 /// Mapped buffers asked of the driver: one held while its frame is read, the rest for the
 /// driver to fill meanwhile.
 const BUFFERS: u32 = 4;
@@ -92,15 +93,10 @@ impl Pixels {
 }
 
 /// The preferred format among those a device offers (four-character codes), if any.
-pub fn choose_format(offered: &[[u8; 4]]) -> Option<Pixels> {
+fn choose_format(offered: &[[u8; 4]]) -> Option<Pixels> {
     Pixels::PREFERENCE
         .into_iter()
         .find(|p| offered.contains(&p.fourcc()))
-}
-
-/// A four-character code as text, trailing blanks dropped and other bytes escaped.
-pub fn fourcc_text(code: [u8; 4]) -> String {
-    crate::error::fourcc_text(code)
 }
 
 /// The size and rate to ask of a device.
