@@ -1,6 +1,6 @@
 //! V4L2 streaming I/O with memory-mapped buffers, each dequeued with its timestamp, flags and
-//! sequence number (`linuxvideo` 0.3 negotiates the format but its stream hides those), and
-//! the monotonic clock that camera timestamps are on.
+//! sequence number (`linuxvideo` 0.3 negotiates the format but its stream hides those), the
+//! wait for a filled buffer, and the monotonic clock that camera timestamps are on.
 //!
 //! The structures mirror `linux/videodev2.h`; their sizes (so the ioctl numbers, which encode
 //! them) and field offsets are checked against the kernel ABI in the tests.
@@ -114,6 +114,23 @@ const VIDIOC_DQBUF: Ioctl<*mut Buffer> = _IOWR(b'V', 17);
 const VIDIOC_STREAMON: Ioctl<*const libc::c_int> = _IOW(b'V', 18);
 const VIDIOC_STREAMOFF: Ioctl<*const libc::c_int> = _IOW(b'V', 19);
 
+/// Waits up to `timeout_ms` for `fd` to have data (or an error: a dequeue then tells which);
+/// `false` after the timeout or a signal.
+pub(super) fn wait_readable(fd: BorrowedFd<'_>, timeout_ms: i32) -> io::Result<bool> {
+    use rustix::event::{poll, PollFd, PollFlags, Timespec};
+    let ms = i64::from(timeout_ms.max(0));
+    let timeout = Timespec {
+        tv_sec: ms / 1000,
+        tv_nsec: (ms % 1000) * 1_000_000,
+    };
+    let mut fds = [PollFd::new(&fd, PollFlags::IN)];
+    match poll(&mut fds, Some(&timeout)) {
+        Ok(n) => Ok(n > 0),
+        Err(rustix::io::Errno::INTR) => Ok(false),
+        Err(e) => Err(e.into()),
+    }
+}
+
 /// One buffer mapped into this process.
 struct Mapping {
     ptr: *mut c_void,
@@ -123,7 +140,7 @@ struct Mapping {
 /// A dequeued buffer: which one, what the driver said about it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Dequeued {
-    /// The buffer's index (for [`MmapStream::data`] and [`MmapStream::queue`]).
+    /// The buffer's index (to read its data and to queue it again).
     pub index: u32,
     /// Bytes of frame data the driver wrote.
     pub bytes_used: usize,
@@ -137,9 +154,19 @@ pub struct Dequeued {
 
 /// A capture stream: buffers requested, mapped and queued, streaming on; off again, unmapped
 /// and released on drop.
+/// Started by [`super::DeviceFrames::open`]; read through [`super::BufferStream`].
 pub struct MmapStream<F: AsFd> {
     device: F,
     maps: Vec<Mapping>,
+}
+
+impl<F: AsFd> std::fmt::Debug for MmapStream<F> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MmapStream")
+            .field("device", &self.device.as_fd())
+            .field("buffers", &self.maps.len())
+            .finish()
+    }
 }
 
 // SAFETY: the mappings are plain memory owned by this stream (nothing else unmaps them), and
@@ -150,7 +177,7 @@ impl<F: AsFd> MmapStream<F> {
     /// Requests `count` mmap buffers of `device` (a capture device whose format is set; the
     /// driver may grant more or fewer, at least two are needed), maps and queues them all,
     /// and starts streaming.
-    pub fn start(device: F, count: u32) -> io::Result<MmapStream<F>> {
+    pub(crate) fn start(device: F, count: u32) -> io::Result<MmapStream<F>> {
         let mut req = RequestBuffers {
             count,
             type_: BUF_TYPE_VIDEO_CAPTURE,
@@ -216,17 +243,17 @@ impl<F: AsFd> MmapStream<F> {
     }
 
     /// The device.
-    pub fn device(&self) -> BorrowedFd<'_> {
+    pub(crate) fn device(&self) -> BorrowedFd<'_> {
         self.device.as_fd()
     }
 
     /// Buffers in the stream.
-    pub fn buffers(&self) -> usize {
+    pub(crate) fn buffers(&self) -> usize {
         self.maps.len()
     }
 
     /// Hands buffer `index` back to the driver to fill.
-    pub fn queue(&mut self, index: u32) -> io::Result<()> {
+    pub(crate) fn queue(&mut self, index: u32) -> io::Result<()> {
         let mut b = Buffer::mmap_capture(index);
         let fd = self.device.as_fd().as_raw_fd();
         // SAFETY: VIDIOC_QBUF takes a `struct v4l2_buffer`, mirrored by `Buffer`.
@@ -237,7 +264,7 @@ impl<F: AsFd> MmapStream<F> {
     /// Takes the oldest filled buffer from the driver (blocks until one is filled unless the
     /// device was opened non-blocking; wait with poll first). Its data stays valid and
     /// untouched by the driver until it is queued again.
-    pub fn dequeue(&mut self) -> io::Result<Dequeued> {
+    pub(crate) fn dequeue(&mut self) -> io::Result<Dequeued> {
         let mut b = Buffer::mmap_capture(0);
         let fd = self.device.as_fd().as_raw_fd();
         // SAFETY: VIDIOC_DQBUF takes a `struct v4l2_buffer`, mirrored by `Buffer`.
@@ -262,7 +289,7 @@ impl<F: AsFd> MmapStream<F> {
 
     /// The whole mapped memory of buffer `index` (a dequeued one: a queued buffer may be
     /// written by the device while it is read).
-    pub fn data(&self, index: u32) -> &[u8] {
+    pub(crate) fn data(&self, index: u32) -> &[u8] {
         match self.maps.get(index as usize) {
             // SAFETY: the mapping is `len` readable bytes for as long as `self` lives (it is
             // unmapped only on drop), and the returned slice borrows `self`.
@@ -388,9 +415,20 @@ mod tests {
     }
 
     #[test]
+    fn a_pipe_is_readable_once_written_and_at_its_end() {
+        use std::io::Write;
+        let (r, mut w) = std::io::pipe().unwrap();
+        assert!(!wait_readable(r.as_fd(), 10).unwrap());
+        w.write_all(b"x").unwrap();
+        assert!(wait_readable(r.as_fd(), 10).unwrap());
+        drop(w);
+        assert!(wait_readable(r.as_fd(), 10).unwrap());
+    }
+
+    #[test]
     fn streaming_on_a_file_that_is_not_a_device_is_an_error() {
         let f = tempfile::tempfile().unwrap();
-        let e = MmapStream::start(f, 4).err().expect("not a device");
+        let e = MmapStream::start(f, 4).expect_err("not a device");
         assert!(e.to_string().contains("VIDIOC_REQBUFS"), "{e}");
     }
 }
