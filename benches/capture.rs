@@ -42,7 +42,7 @@ fn write_mono16(path: &Path, frames: &[(u64, Vec<u8>)], w: u32, h: u32) {
                 .iter()
                 .flat_map(|&v| (u16::from(v) << 4).to_le_bytes()),
         );
-        encode_image(&mut msg, *t, "cam", h, w, "mono16", 2 * w, &px);
+        encode_image(&mut msg, *t, "cam", h, w, "mono16", 2 * w, &px).unwrap();
         let header = mcap::records::MessageHeader {
             channel_id: ch,
             sequence: k as u32,

@@ -283,7 +283,8 @@ fn small_capture(path: &std::path::Path, compression: Option<beacon_capture::Com
                     .iter()
                     .flat_map(|&v| (u16::from(v) << 4).to_le_bytes())
                     .collect();
-                beacon_capture::encode_image(&mut msg, 1, "cam", h, w, "mono16", 2 * w, &px);
+                beacon_capture::encode_image(&mut msg, 1, "cam", h, w, "mono16", 2 * w, &px)
+                    .unwrap();
                 let t = u64::from(k) * 10_000_000 + 1;
                 let header = mcap::records::MessageHeader {
                     channel_id: ch,
@@ -315,7 +316,7 @@ fn small_db3(path: &std::path::Path) {
     let mut msg = Vec::new();
     for k in 0..12u32 {
         let px: Vec<u8> = (0..w * h).map(|i| ((i * 7 + k * 13) % 251) as u8).collect();
-        beacon_capture::encode_image(&mut msg, 1, "cam", h, w, "mono8", w, &px);
+        beacon_capture::encode_image(&mut msg, 1, "cam", h, w, "mono8", w, &px).unwrap();
         db.execute(
             "INSERT INTO messages (topic_id, timestamp, data) VALUES (1, ?1, ?2)",
             rusqlite::params![

@@ -65,7 +65,8 @@ pub fn cdr() -> Vec<Vec<u8>> {
         "mono8",
         16,
         &blob(0),
-    );
+    )
+    .expect("seed image");
     let mut out = vec![image];
     let mut push = |r: Result<(), ros::CdrError>, v: &mut Vec<u8>| {
         r.expect("seed message");

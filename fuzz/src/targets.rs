@@ -140,8 +140,13 @@ pub fn cdr(data: &[u8]) {
         // What the MCAP reader makes of a parsed image: a checked frame or an error.
         let _ = Frame::new_checked(0, img.stamp_ns, img.width, img.height, img.step, img.data)
             .map(|f| f.pixel_sum());
-        if let Ok(enc) = std::str::from_utf8(img.encoding) {
-            if let Ok(frame_id) = std::str::from_utf8(img.frame_id) {
+        // The writer refuses a NUL inside a string (C readers would cut it there), which the
+        // reader passes through as bytes; such an image is not re-encoded.
+        fn text(b: &[u8]) -> Option<&str> {
+            std::str::from_utf8(b).ok().filter(|s| !s.contains('\0'))
+        }
+        if let Some(enc) = text(img.encoding) {
+            if let Some(frame_id) = text(img.frame_id) {
                 let mut out = Vec::new();
                 beacon_capture::encode_image(
                     &mut out,
@@ -152,7 +157,8 @@ pub fn cdr(data: &[u8]) {
                     enc,
                     img.step,
                     img.data,
-                );
+                )
+                .expect("encoding a parsed image");
                 let back = beacon_capture::parse_image(&out).expect("re-parsing an encoded image");
                 assert_eq!(
                     (back.height, back.width, back.step, back.data, back.encoding),

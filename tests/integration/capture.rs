@@ -805,7 +805,7 @@ fn write_schema_payloads(path: &Path, schema: &str, msgs: &[(u64, Vec<u8>)], per
 #[allow(clippy::too_many_arguments)]
 fn image_msg(stamp: u64, w: u32, h: u32, encoding: &str, step: u32, data: &[u8]) -> Vec<u8> {
     let mut m = Vec::new();
-    beacon_capture::encode_image(&mut m, stamp, "cam", h, w, encoding, step, data);
+    beacon_capture::encode_image(&mut m, stamp, "cam", h, w, encoding, step, data).unwrap();
     m
 }
 

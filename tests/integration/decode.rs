@@ -351,7 +351,7 @@ fn write_payloads(path: &std::path::Path, msgs: &[(u64, Vec<u8>)]) {
 /// A CDR Image message of `w`x`h` mono8 pixels with row step `step`.
 fn image_msg(t_ns: u64, w: u32, h: u32, step: u32, data: &[u8]) -> Vec<u8> {
     let mut m = Vec::new();
-    beacon_capture::encode_image(&mut m, t_ns, "cam", h, w, "mono8", step, data);
+    beacon_capture::encode_image(&mut m, t_ns, "cam", h, w, "mono8", step, data).unwrap();
     m
 }
 

@@ -50,7 +50,8 @@ fn zero_frame_bomb(path: &Path, chunks: u64, per_chunk: u64) {
     for c in 0..chunks {
         for j in 0..per_chunk {
             let t = 1_000_000_000 + (c + chunks * j) * 10_000_000;
-            beacon_capture::encode_image(&mut msg, t, "cam", side, side, "mono8", side, &zeros);
+            beacon_capture::encode_image(&mut msg, t, "cam", side, side, "mono8", side, &zeros)
+                .unwrap();
             let h = mcap::records::MessageHeader {
                 channel_id: ch,
                 sequence: (c * per_chunk + j) as u32,

@@ -1,388 +1,667 @@
-//! ROS 2 CDR (XCDR1) encoding and decoding of `sensor_msgs/msg/Image` and
-//! `sensor_msgs/msg/CompressedImage`, borrowing the pixel data.
+//! The CDR (XCDR1) wire codec of every ROS 2 message irbeacon writes and reads: the 4-byte
+//! encapsulation header, aligned writes, checked reads whose errors name the field, the byte
+//! offset and what is short or wrong, the one conversion between ns since the epoch and
+//! `builtin_interfaces/Time`, and the [`RosMessage`] trait that message types implement.
 //!
-//! Image layout after the 4-byte encapsulation header (`00 01 00 00` little endian,
-//! `00 00 00 00` big endian): `header.stamp.sec: i32`, `header.stamp.nanosec: u32`,
-//! `header.frame_id: string`, `height: u32`, `width: u32`, `encoding: string`,
-//! `is_bigendian: u8`, `step: u32`, `data: sequence<u8>`. CompressedImage: the same header, then
-//! `format: string`, `data: sequence<u8>`. Primitives are aligned to their size relative to the first byte after
-//! the encapsulation header; a string is a `u32` length that counts its terminating NUL, then the
-//! bytes and the NUL; a sequence is a `u32` element count, then the elements.
+//! The wire format is plain CDR, as ROS 2's default middleware writes it: a 4-byte
+//! encapsulation header (`00 01 00 00` little endian, `00 00 00 00` big endian), then the fields
+//! in definition order, each primitive aligned to its own size (1, 2, 4 or 8 bytes) counted from
+//! the first byte after the header. A string is a `u32` length that counts its terminating NUL,
+//! the bytes and the NUL; a sequence (`T[]`) is a `u32` element count and the elements; a fixed
+//! array (`T[N]`) is just the elements. Nested messages add no alignment of their own.
 
-/// A parsed `sensor_msgs/msg/Image` whose strings and pixel data borrow the message bytes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ImageMsg<'a> {
-    /// `header.stamp` in nanoseconds (seconds may be negative in ROS; such stamps saturate at 0).
-    pub stamp_ns: u64,
-    /// `header.frame_id`.
-    pub frame_id: &'a [u8],
-    /// Rows.
-    pub height: u32,
-    /// Columns.
-    pub width: u32,
-    /// The pixel encoding (`mono8`, `rgb8`, ...), without its NUL.
-    pub encoding: &'a [u8],
-    /// `is_bigendian` (irrelevant for 8-bit data).
-    pub is_bigendian: u8,
-    /// Row stride in bytes.
-    pub step: u32,
-    /// All bytes of the `data` sequence (may be shorter than `step * height` in bad files).
-    pub data: &'a [u8],
+use std::fmt;
+
+use crate::schemas::MsgDef;
+
+/// The encapsulation header irbeacon writes: plain CDR, little endian.
+pub const ENCAPSULATION_LE: [u8; 4] = [0, 1, 0, 0];
+
+const NS_PER_S: u64 = 1_000_000_000;
+
+/// Splits ns since the epoch into whole seconds and the nanoseconds below a second.
+pub fn split_ns(t_ns: u64) -> (u64, u32) {
+    // The remainder is below 10^9, so it fits a u32.
+    (t_ns / NS_PER_S, (t_ns % NS_PER_S) as u32)
 }
 
-/// Reads CDR primitives with alignment relative to the body start.
-struct Reader<'a> {
+/// Why a time does not convert to or from `builtin_interfaces/Time`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum TimeError {
+    /// The seconds do not fit the message's `int32 sec` (the time is past 2038-01-19).
+    #[error("time {t_ns} ns is past 2038: does not fit int32 seconds")]
+    PastInt32Seconds {
+        /// The time, ns since the epoch.
+        t_ns: u64,
+    },
+    /// The message's seconds are negative (before the epoch; irbeacon times are unsigned).
+    #[error("negative time ({sec} s)")]
+    Negative {
+        /// The seconds read.
+        sec: i32,
+    },
+    /// The message's `nanosec` is a second or more.
+    #[error("nanosec {nanosec} is a second or more")]
+    NanosecOverflow {
+        /// The nanoseconds read.
+        nanosec: u32,
+    },
+}
+
+/// A `builtin_interfaces/msg/Time` as it is on the wire.
+///
+/// The one conversion rule of the crate: [`RosTime::from_ns`] refuses a time whose seconds do
+/// not fit `int32` (ROS 2's own conversion throws there too) rather than wrapping or
+/// saturating it, and [`RosTime::to_ns`] refuses negative seconds and a `nanosec` of a second
+/// or more, so every time that converts comes back unchanged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RosTime {
+    /// `sec`.
+    pub sec: i32,
+    /// `nanosec`, below 10^9.
+    pub nanosec: u32,
+}
+
+impl RosTime {
+    /// The time `t_ns` ns after the epoch; an error past `i32::MAX` seconds.
+    pub fn from_ns(t_ns: u64) -> Result<Self, TimeError> {
+        let (sec, nanosec) = split_ns(t_ns);
+        let sec = i32::try_from(sec).map_err(|_| TimeError::PastInt32Seconds { t_ns })?;
+        Ok(RosTime { sec, nanosec })
+    }
+
+    /// Ns since the epoch; an error for negative seconds or `nanosec` of a second or more.
+    pub fn to_ns(self) -> Result<u64, TimeError> {
+        let sec = u64::try_from(self.sec).map_err(|_| TimeError::Negative { sec: self.sec })?;
+        if u64::from(self.nanosec) >= NS_PER_S {
+            return Err(TimeError::NanosecOverflow {
+                nanosec: self.nanosec,
+            });
+        }
+        // At most i32::MAX * 10^9 + 10^9 - 1, far below u64::MAX.
+        Ok(sec * NS_PER_S + u64::from(self.nanosec))
+    }
+}
+
+/// A type with a ROS 2 definition and a CDR encoding: a message, or a part of one.
+pub trait RosMessage: Sized {
+    /// The type's definition.
+    const DEF: &'static MsgDef;
+
+    /// Appends the fields to `w`.
+    fn write_cdr(&self, w: &mut CdrWriter<'_>) -> Result<(), CdrError>;
+
+    /// Reads the fields from `r`.
+    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError>;
+
+    /// `header.stamp` in ns, for types with a header: what [`read_messages`] orders by.
+    fn stamp_ns(&self) -> Option<u64> {
+        None
+    }
+}
+
+/// What is wrong with a CDR message: the type, the field, the byte offset (after the
+/// encapsulation header) and the problem.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CdrError {
+    /// The message type being encoded or decoded (set by [`encode_message`]/[`decode_message`]).
+    pub msg_type: &'static str,
+    /// The field (a dotted path from the outermost type that named it).
+    pub field: &'static str,
+    /// Byte offset in the body (after the 4-byte encapsulation header).
+    pub offset: usize,
+    /// What is wrong.
+    pub problem: String,
+}
+
+impl fmt::Display for CdrError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{}: {} (field `{}`, byte {} of the CDR body)",
+            if self.msg_type.is_empty() {
+                "CDR"
+            } else {
+                self.msg_type
+            },
+            self.problem,
+            self.field,
+            self.offset
+        )
+    }
+}
+
+impl std::error::Error for CdrError {}
+
+pub(crate) fn cdr_err(field: &'static str, offset: usize, problem: impl Into<String>) -> CdrError {
+    CdrError {
+        msg_type: "",
+        field,
+        offset,
+        problem: problem.into(),
+    }
+}
+
+/// Writes little-endian CDR into a byte vector, aligning each primitive to its size.
+#[derive(Debug)]
+pub struct CdrWriter<'a> {
+    out: &'a mut Vec<u8>,
+    start: usize,
+}
+
+impl<'a> CdrWriter<'a> {
+    /// A writer that appends the encapsulation header `00 01 00 00` and then the body to `out`.
+    pub fn new(out: &'a mut Vec<u8>) -> Self {
+        out.extend_from_slice(&ENCAPSULATION_LE);
+        let start = out.len();
+        CdrWriter { out, start }
+    }
+
+    fn pos(&self) -> usize {
+        self.out.len() - self.start
+    }
+
+    fn aligned(&mut self, bytes: &[u8]) {
+        let n = bytes.len();
+        let pad = (n - self.pos() % n) % n;
+        self.out.extend(std::iter::repeat_n(0, pad));
+        self.out.extend_from_slice(bytes);
+    }
+
+    /// `uint8`/`byte`/`char`.
+    pub fn u8(&mut self, v: u8) {
+        self.out.push(v);
+    }
+    /// `int8`.
+    pub fn i8(&mut self, v: i8) {
+        self.out.push(v as u8);
+    }
+    /// `bool` (one byte, 0 or 1).
+    pub fn bool(&mut self, v: bool) {
+        self.out.push(u8::from(v));
+    }
+    /// `uint16`.
+    pub fn u16(&mut self, v: u16) {
+        self.aligned(&v.to_le_bytes());
+    }
+    /// `int16`.
+    pub fn i16(&mut self, v: i16) {
+        self.aligned(&v.to_le_bytes());
+    }
+    /// `uint32`.
+    pub fn u32(&mut self, v: u32) {
+        self.aligned(&v.to_le_bytes());
+    }
+    /// `int32`.
+    pub fn i32(&mut self, v: i32) {
+        self.aligned(&v.to_le_bytes());
+    }
+    /// `uint64`.
+    pub fn u64(&mut self, v: u64) {
+        self.aligned(&v.to_le_bytes());
+    }
+    /// `int64`.
+    pub fn i64(&mut self, v: i64) {
+        self.aligned(&v.to_le_bytes());
+    }
+    /// `float32`.
+    pub fn f32(&mut self, v: f32) {
+        self.aligned(&v.to_le_bytes());
+    }
+    /// `float64`.
+    pub fn f64(&mut self, v: f64) {
+        self.aligned(&v.to_le_bytes());
+    }
+
+    /// A fixed-size `float64[N]` array (no count).
+    pub fn f64_array(&mut self, v: &[f64]) {
+        for &x in v {
+            self.f64(x);
+        }
+    }
+
+    /// A sequence count; fails if `n` does not fit a `u32`.
+    pub fn seq_len(&mut self, field: &'static str, n: usize) -> Result<(), CdrError> {
+        let n = u32::try_from(n)
+            .map_err(|_| cdr_err(field, self.pos(), format!("{n} elements overflow u32")))?;
+        self.u32(n);
+        Ok(())
+    }
+
+    /// A `float64[]` sequence.
+    pub fn f64_seq(&mut self, field: &'static str, v: &[f64]) -> Result<(), CdrError> {
+        self.seq_len(field, v.len())?;
+        self.f64_array(v);
+        Ok(())
+    }
+
+    /// A `uint8[]` sequence.
+    pub fn byte_seq(&mut self, field: &'static str, v: &[u8]) -> Result<(), CdrError> {
+        self.seq_len(field, v.len())?;
+        self.out.extend_from_slice(v);
+        Ok(())
+    }
+
+    /// A `string`; fails on a NUL inside it (C readers would cut it there) or a length past
+    /// `u32`.
+    pub fn string(&mut self, field: &'static str, s: &str) -> Result<(), CdrError> {
+        if s.as_bytes().contains(&0) {
+            return Err(cdr_err(field, self.pos(), "string contains a NUL byte"));
+        }
+        let n = u32::try_from(s.len() + 1)
+            .map_err(|_| cdr_err(field, self.pos(), "string longer than u32"))?;
+        self.u32(n);
+        self.out.extend_from_slice(s.as_bytes());
+        self.out.push(0);
+        Ok(())
+    }
+
+    /// A `builtin_interfaces/Time` from ns since the epoch (by [`RosTime::from_ns`]: fails past
+    /// 2038, `sec` is `int32`).
+    pub fn time_ns(&mut self, field: &'static str, t_ns: u64) -> Result<(), CdrError> {
+        let t = RosTime::from_ns(t_ns).map_err(|e| cdr_err(field, self.pos(), e.to_string()))?;
+        self.i32(t.sec);
+        self.u32(t.nanosec);
+        Ok(())
+    }
+
+    /// A nested message or part.
+    pub fn message<M: RosMessage>(&mut self, m: &M) -> Result<(), CdrError> {
+        m.write_cdr(self)
+    }
+
+    /// A sequence of nested messages.
+    pub fn seq<M: RosMessage>(&mut self, field: &'static str, v: &[M]) -> Result<(), CdrError> {
+        self.seq_len(field, v.len())?;
+        for m in v {
+            m.write_cdr(self)?;
+        }
+        Ok(())
+    }
+}
+
+/// Reads CDR of either byte order, checking every length against the bytes present.
+#[derive(Debug)]
+pub struct CdrReader<'a> {
     body: &'a [u8],
     pos: usize,
     little: bool,
 }
 
-impl<'a> Reader<'a> {
-    fn align(&mut self, n: usize) -> Result<(), &'static str> {
-        let pad = (n - self.pos % n) % n;
-        if self.pos + pad > self.body.len() {
-            return Err("message ends inside alignment padding");
+macro_rules! read_prim {
+    ($name:ident, $t:ty, $doc:literal) => {
+        #[doc = $doc]
+        pub fn $name(&mut self, field: &'static str) -> Result<$t, CdrError> {
+            const N: usize = std::mem::size_of::<$t>();
+            let b: [u8; N] = self.take_aligned::<N>(field)?;
+            Ok(if self.little {
+                <$t>::from_le_bytes(b)
+            } else {
+                <$t>::from_be_bytes(b)
+            })
         }
-        self.pos += pad;
-        Ok(())
-    }
+    };
+}
 
-    fn u32(&mut self) -> Result<u32, &'static str> {
-        self.align(4)?;
-        let bytes: [u8; 4] = self
-            .body
-            .get(self.pos..self.pos + 4)
-            .and_then(|b| b.try_into().ok())
-            .ok_or("message ends inside a 32-bit field")?;
-        self.pos += 4;
-        Ok(if self.little {
-            u32::from_le_bytes(bytes)
-        } else {
-            u32::from_be_bytes(bytes)
+impl<'a> CdrReader<'a> {
+    /// A reader over a whole message: checks the encapsulation header.
+    pub fn new(msg: &'a [u8]) -> Result<Self, CdrError> {
+        let (header, body) = msg.split_first_chunk::<4>().ok_or_else(|| {
+            cdr_err(
+                "(encapsulation)",
+                0,
+                "message shorter than the 4-byte encapsulation header",
+            )
+        })?;
+        let little = match [header[0], header[1]] {
+            [0, 0] => false,
+            [0, 1] => true,
+            [0, 2] | [0, 3] => {
+                return Err(cdr_err(
+                    "(encapsulation)",
+                    0,
+                    "parameter-list CDR encapsulation is not supported",
+                ))
+            }
+            [a, b] => {
+                return Err(cdr_err(
+                    "(encapsulation)",
+                    0,
+                    format!("unknown CDR encapsulation {a:02x} {b:02x} (expected 00 01 or 00 00)"),
+                ))
+            }
+        };
+        Ok(CdrReader {
+            body,
+            pos: 0,
+            little,
         })
     }
 
-    fn u8(&mut self) -> Result<u8, &'static str> {
-        let b = *self
-            .body
-            .get(self.pos)
-            .ok_or("message ends inside an 8-bit field")?;
-        self.pos += 1;
-        Ok(b)
+    /// Bytes not read yet.
+    pub fn remaining(&self) -> usize {
+        self.body.len() - self.pos
     }
 
-    fn bytes(&mut self, n: usize) -> Result<&'a [u8], &'static str> {
-        let end = self.pos.checked_add(n).ok_or("length overflows")?;
+    /// The offset of the next byte in the body (after the encapsulation header).
+    pub fn position(&self) -> usize {
+        self.pos
+    }
+
+    fn take_aligned<const N: usize>(&mut self, field: &'static str) -> Result<[u8; N], CdrError> {
+        let pad = (N - self.pos % N) % N;
+        let at = self.pos + pad;
         let b = self
             .body
-            .get(self.pos..end)
-            .ok_or("message ends inside a string")?;
-        self.pos = end;
+            .get(at..at + N)
+            .and_then(|b| b.try_into().ok())
+            .ok_or_else(|| {
+                cdr_err(
+                    field,
+                    self.pos,
+                    format!("message ends inside a {}-byte field", N),
+                )
+            })?;
+        self.pos = at + N;
         Ok(b)
     }
 
-    fn string(&mut self) -> Result<&'a [u8], &'static str> {
-        let n = self.u32()? as usize;
+    read_prim!(u16, u16, "`uint16`.");
+    read_prim!(i16, i16, "`int16`.");
+    read_prim!(u32, u32, "`uint32`.");
+    read_prim!(i32, i32, "`int32`.");
+    read_prim!(u64, u64, "`uint64`.");
+    read_prim!(i64, i64, "`int64`.");
+    read_prim!(f32, f32, "`float32`.");
+    read_prim!(f64, f64, "`float64`.");
+
+    /// `uint8`/`byte`/`char`.
+    pub fn u8(&mut self, field: &'static str) -> Result<u8, CdrError> {
+        Ok(self.take_aligned::<1>(field)?[0])
+    }
+
+    /// `int8`.
+    pub fn i8(&mut self, field: &'static str) -> Result<i8, CdrError> {
+        Ok(self.u8(field)? as i8)
+    }
+
+    /// `bool`: 0 or 1; anything else is an error.
+    pub fn bool(&mut self, field: &'static str) -> Result<bool, CdrError> {
+        let at = self.pos;
+        match self.u8(field)? {
+            0 => Ok(false),
+            1 => Ok(true),
+            v => Err(cdr_err(field, at, format!("bool is {v}, not 0 or 1"))),
+        }
+    }
+
+    /// A fixed-size `float64[N]` array.
+    pub fn f64_array<const N: usize>(&mut self, field: &'static str) -> Result<[f64; N], CdrError> {
+        let mut a = [0.0; N];
+        for x in &mut a {
+            *x = self.f64(field)?;
+        }
+        Ok(a)
+    }
+
+    /// A sequence count, checked against the bytes left (each element takes at least
+    /// `min_elem_bytes`), so that a corrupt count cannot make the caller allocate.
+    pub fn seq_len(
+        &mut self,
+        field: &'static str,
+        min_elem_bytes: usize,
+    ) -> Result<usize, CdrError> {
+        let at = self.pos;
+        let n = self.u32(field)? as usize;
+        if n.saturating_mul(min_elem_bytes.max(1)) > self.remaining() {
+            return Err(cdr_err(
+                field,
+                at,
+                format!(
+                    "sequence count {n} needs more than the {} bytes left",
+                    self.remaining()
+                ),
+            ));
+        }
+        Ok(n)
+    }
+
+    /// A `float64[]` sequence.
+    pub fn f64_seq(&mut self, field: &'static str) -> Result<Vec<f64>, CdrError> {
+        let n = self.seq_len(field, 8)?;
+        (0..n).map(|_| self.f64(field)).collect()
+    }
+
+    /// A `string`'s bytes without its NUL, borrowed and not checked for UTF-8 (the length
+    /// counts the NUL, which must be there).
+    pub fn string_bytes(&mut self, field: &'static str) -> Result<&'a [u8], CdrError> {
+        let at = self.pos;
+        let n = self.u32(field)? as usize;
         if n == 0 {
-            return Err("string of length 0 (a CDR string counts its NUL)");
+            return Err(cdr_err(
+                field,
+                at,
+                "string of length 0 (a CDR string counts its NUL)",
+            ));
         }
-        let b = self.bytes(n)?;
-        match b.split_last() {
-            Some((0, s)) => Ok(s),
-            _ => Err("string not terminated by NUL"),
-        }
+        let b = self
+            .body
+            .get(self.pos..self.pos.saturating_add(n))
+            .ok_or_else(|| cdr_err(field, at, format!("string of {n} bytes runs past the end")))?;
+        let Some((0, s)) = b.split_last() else {
+            return Err(cdr_err(field, at, "string not terminated by NUL"));
+        };
+        self.pos += n;
+        Ok(s)
+    }
+
+    /// A `string` (UTF-8, NUL-terminated, the length counting the NUL).
+    pub fn string(&mut self, field: &'static str) -> Result<String, CdrError> {
+        let at = self.pos;
+        let s = self.string_bytes(field)?;
+        let s = std::str::from_utf8(s).map_err(|e| {
+            self.pos = at;
+            cdr_err(field, at, format!("string is not UTF-8 ({e})"))
+        })?;
+        Ok(s.to_string())
+    }
+
+    /// A `uint8[]` sequence, borrowed; a count past the bytes present is an error.
+    pub fn byte_seq(&mut self, field: &'static str) -> Result<&'a [u8], CdrError> {
+        let n = self.seq_len(field, 1)?;
+        let b = &self.body[self.pos..self.pos + n];
+        self.pos += n;
+        Ok(b)
+    }
+
+    /// A `builtin_interfaces/Time` as ns since the epoch (by [`RosTime::to_ns`]: negative
+    /// seconds and `nanosec` of a second or more are errors).
+    pub fn time_ns(&mut self, field: &'static str) -> Result<u64, CdrError> {
+        let at = self.pos;
+        let t = RosTime {
+            sec: self.i32(field)?,
+            nanosec: self.u32(field)?,
+        };
+        t.to_ns().map_err(|e| cdr_err(field, at, e.to_string()))
+    }
+
+    /// A nested message or part.
+    pub fn message<M: RosMessage>(&mut self) -> Result<M, CdrError> {
+        M::read_cdr(self)
+    }
+
+    /// A sequence of nested messages; each element is taken to need at least
+    /// `min_elem_bytes`.
+    pub fn seq<M: RosMessage>(
+        &mut self,
+        field: &'static str,
+        min_elem_bytes: usize,
+    ) -> Result<Vec<M>, CdrError> {
+        let n = self.seq_len(field, min_elem_bytes)?;
+        (0..n).map(|_| M::read_cdr(self)).collect()
     }
 }
 
-/// The fields of an Image before its pixel data, from a message or a prefix of one.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) struct ImageHeader<'a> {
-    pub stamp_ns: u64,
-    pub frame_id: &'a [u8],
-    pub height: u32,
-    pub width: u32,
-    pub encoding: &'a [u8],
-    pub is_bigendian: u8,
-    pub step: u32,
-    /// Where the pixel data starts in the message.
-    pub data_at: usize,
-    /// The `data` sequence's element count as stated (not checked against the message).
-    pub data_count: u32,
-}
-
-/// A reader positioned after the encapsulation header of `msg`.
-fn body_reader(msg: &[u8]) -> Result<Reader<'_>, &'static str> {
-    let (header, body) = msg
-        .split_first_chunk::<4>()
-        .ok_or("message shorter than the 4-byte encapsulation header")?;
-    let little = match header[..2] {
-        [0, 0] => false,
-        [0, 1] => true,
-        [0, 2] | [0, 3] => return Err("parameter-list CDR encapsulation is not supported"),
-        _ => return Err("unknown CDR encapsulation (expected 00 01 or 00 00)"),
-    };
-    Ok(Reader {
-        body,
-        pos: 0,
-        little,
-    })
-}
-
-/// `std_msgs/msg/Header`: the stamp in ns (0 for negative seconds) and the frame id.
-fn std_header<'a>(r: &mut Reader<'a>) -> Result<(u64, &'a [u8]), &'static str> {
-    let sec = r.u32()? as i32;
-    let nanosec = r.u32()?;
-    let frame_id = r.string()?;
-    let stamp_ns = if sec < 0 {
-        0
-    } else {
-        (sec as u64) * 1_000_000_000 + u64::from(nanosec)
-    };
-    Ok((stamp_ns, frame_id))
-}
-
-/// Parses an Image's fields up to its pixel data, which need not be in `msg` (a prefix of
-/// the message is enough).
-pub(crate) fn parse_image_header(msg: &[u8]) -> Result<ImageHeader<'_>, &'static str> {
-    let mut r = body_reader(msg)?;
-    let (stamp_ns, frame_id) = std_header(&mut r)?;
-    let height = r.u32()?;
-    let width = r.u32()?;
-    let encoding = r.string()?;
-    let is_bigendian = r.u8()?;
-    let step = r.u32()?;
-    let data_count = r.u32()?;
-    Ok(ImageHeader {
-        stamp_ns,
-        frame_id,
-        height,
-        width,
-        encoding,
-        is_bigendian,
-        step,
-        data_at: 4 + r.pos,
-        data_count,
-    })
-}
-
-/// Parses a CDR `sensor_msgs/msg/Image`; the error says what is malformed.
-///
-/// `data` is the `data` sequence as far as the message holds it: a count larger than the bytes
-/// present is an error here, and `data.len() < step * height` is left to the caller to report.
-pub fn parse_image(msg: &[u8]) -> Result<ImageMsg<'_>, &'static str> {
-    let h = parse_image_header(msg)?;
-    let data = msg
-        .get(h.data_at..)
-        .and_then(|rest| rest.get(..h.data_count as usize))
-        .ok_or("data sequence count exceeds the message length")?;
-    Ok(ImageMsg {
-        stamp_ns: h.stamp_ns,
-        frame_id: h.frame_id,
-        height: h.height,
-        width: h.width,
-        encoding: h.encoding,
-        is_bigendian: h.is_bigendian,
-        step: h.step,
-        data,
-    })
-}
-
-/// A parsed `sensor_msgs/msg/CompressedImage`, borrowing the message bytes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct CompressedImageMsg<'a> {
-    /// `header.stamp` in nanoseconds (negative seconds saturate at 0).
-    pub stamp_ns: u64,
-    /// `header.frame_id`.
-    pub frame_id: &'a [u8],
-    /// The format (`png`, `jpeg`, or image_transport's `mono8; jpeg compressed mono8`).
-    pub format: &'a [u8],
-    /// The compressed image.
-    pub data: &'a [u8],
-}
-
-/// Parses a CDR `sensor_msgs/msg/CompressedImage`; the error says what is malformed.
-pub fn parse_compressed_image(msg: &[u8]) -> Result<CompressedImageMsg<'_>, &'static str> {
-    let mut r = body_reader(msg)?;
-    let (stamp_ns, frame_id) = std_header(&mut r)?;
-    let format = r.string()?;
-    let count = r.u32()? as usize;
-    if count > r.body.len() - r.pos {
-        return Err("data sequence count exceeds the message length");
-    }
-    let data = r.bytes(count)?;
-    Ok(CompressedImageMsg {
-        stamp_ns,
-        frame_id,
-        format,
-        data,
-    })
-}
-
-/// Appends `v` to `out` after padding to `align` relative to byte 4 (the body start).
-fn put_aligned(out: &mut Vec<u8>, bytes: &[u8]) {
-    let align = bytes.len();
-    while !(out.len() - 4).is_multiple_of(align) {
-        out.push(0);
-    }
-    out.extend_from_slice(bytes);
-}
-
-fn put_string(out: &mut Vec<u8>, s: &str) {
-    put_aligned(out, &(s.len() as u32 + 1).to_le_bytes());
-    out.extend_from_slice(s.as_bytes());
-    out.push(0);
-}
-
-/// Serialises a little-endian CDR `sensor_msgs/msg/Image` into `out` (cleared first).
-///
-/// `pixels` must be `step * height` bytes; the caller checks that.
-#[allow(clippy::too_many_arguments)]
-pub fn encode_image(
-    out: &mut Vec<u8>,
-    stamp_ns: u64,
-    frame_id: &str,
-    height: u32,
-    width: u32,
-    encoding: &str,
-    step: u32,
-    pixels: &[u8],
-) {
+/// Serialises `msg` as a whole CDR message (encapsulation header first) into `out` (cleared
+/// first).
+pub fn encode_message<M: RosMessage>(msg: &M, out: &mut Vec<u8>) -> Result<(), CdrError> {
     out.clear();
-    out.extend_from_slice(&[0, 1, 0, 0]);
-    let sec = (stamp_ns / 1_000_000_000) as i32;
-    let nanosec = (stamp_ns % 1_000_000_000) as u32;
-    put_aligned(out, &sec.to_le_bytes());
-    put_aligned(out, &nanosec.to_le_bytes());
-    put_string(out, frame_id);
-    put_aligned(out, &height.to_le_bytes());
-    put_aligned(out, &width.to_le_bytes());
-    put_string(out, encoding);
-    out.push(0);
-    put_aligned(out, &step.to_le_bytes());
-    put_aligned(out, &(pixels.len() as u32).to_le_bytes());
-    out.extend_from_slice(pixels);
+    let mut w = CdrWriter::new(out);
+    msg.write_cdr(&mut w).map_err(|mut e| {
+        e.msg_type = M::DEF.name;
+        e
+    })
+}
+
+/// Parses a whole CDR message of type `M` (either byte order). Up to 3 trailing bytes (the
+/// padding some middlewares add to a multiple of 4) are allowed; more are an error.
+pub fn decode_message<M: RosMessage>(bytes: &[u8]) -> Result<M, CdrError> {
+    let name = M::DEF.name;
+    let tag = |mut e: CdrError| {
+        e.msg_type = name;
+        e
+    };
+    let mut r = CdrReader::new(bytes).map_err(tag)?;
+    let m = M::read_cdr(&mut r).map_err(tag)?;
+    if r.remaining() > 3 {
+        return Err(tag(cdr_err(
+            "(end)",
+            r.pos,
+            format!("{} bytes left after the message", r.remaining()),
+        )));
+    }
+    Ok(m)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// A 3x2 mono8 image, step 4, stamp 1.5 s, frame_id "cam", little endian, written out by
-    /// hand from the CDR rules (the padding byte after `is_bigendian` included).
-    static LE_IMAGE: [u8; 56] = [
-        0x00, 0x01, 0x00, 0x00, // encapsulation: CDR little endian
-        0x01, 0x00, 0x00, 0x00, // sec = 1
-        0x00, 0x65, 0xcd, 0x1d, // nanosec = 500_000_000
-        0x04, 0x00, 0x00, 0x00, b'c', b'a', b'm', 0x00, // frame_id "cam"
-        0x02, 0x00, 0x00, 0x00, // height 2
-        0x03, 0x00, 0x00, 0x00, // width 3
-        0x06, 0x00, 0x00, 0x00, b'm', b'o', b'n', b'o', b'8', 0x00, // encoding
-        0x00, // is_bigendian
-        0x00, // pad to 4 (body offset 35 -> 36)
-        0x04, 0x00, 0x00, 0x00, // step 4
-        0x08, 0x00, 0x00, 0x00, // data count 8
-        1, 2, 3, 0, 4, 5, 6, 0,
-    ];
-
-    /// The same image, big-endian encapsulation.
-    static BE_IMAGE: [u8; 56] = [
-        0x00, 0x00, 0x00, 0x00, //
-        0x00, 0x00, 0x00, 0x01, //
-        0x1d, 0xcd, 0x65, 0x00, //
-        0x00, 0x00, 0x00, 0x04, b'c', b'a', b'm', 0x00, //
-        0x00, 0x00, 0x00, 0x02, //
-        0x00, 0x00, 0x00, 0x03, //
-        0x00, 0x00, 0x00, 0x06, b'm', b'o', b'n', b'o', b'8', 0x00, //
-        0x00, 0x00, //
-        0x00, 0x00, 0x00, 0x04, //
-        0x00, 0x00, 0x00, 0x08, //
-        1, 2, 3, 0, 4, 5, 6, 0,
-    ];
-
     #[test]
-    fn parses_both_endiannesses() {
-        for bytes in [&LE_IMAGE, &BE_IMAGE] {
-            let m = parse_image(bytes).unwrap();
-            assert_eq!(m.stamp_ns, 1_500_000_000);
-            assert_eq!(m.frame_id, b"cam");
-            assert_eq!((m.width, m.height, m.step), (3, 2, 4));
-            assert_eq!(m.encoding, b"mono8");
-            assert_eq!(m.data, &[1, 2, 3, 0, 4, 5, 6, 0]);
-        }
-    }
-
-    #[test]
-    fn encoder_matches_the_hand_written_vector() {
+    fn writer_aligns_to_each_primitive_size_after_the_header() {
         let mut out = Vec::new();
-        encode_image(
-            &mut out,
-            1_500_000_000,
-            "cam",
-            2,
-            3,
-            "mono8",
-            4,
-            &[1, 2, 3, 0, 4, 5, 6, 0],
-        );
-        assert_eq!(out, LE_IMAGE);
-    }
-
-    #[test]
-    fn every_truncation_is_an_error() {
-        for n in 0..LE_IMAGE.len() {
-            assert!(
-                parse_image(&LE_IMAGE[..n]).is_err(),
-                "prefix of {n} bytes parsed"
-            );
-        }
-    }
-
-    /// A CompressedImage, stamp 2 s + 7 ns, frame_id "ir", format "png", data [9, 8, 7],
-    /// little endian, written out by hand.
-    static LE_COMPRESSED: [u8; 31] = [
-        0x00, 0x01, 0x00, 0x00, //
-        0x02, 0x00, 0x00, 0x00, // sec 2
-        0x07, 0x00, 0x00, 0x00, // nanosec 7
-        0x03, 0x00, 0x00, 0x00, b'i', b'r', 0x00, // frame_id
-        0x00, // pad to 4 (body offset 15 -> 16)
-        0x04, 0x00, 0x00, 0x00, b'p', b'n', b'g', 0x00, // format
-        0x03, 0x00, 0x00, // data count 3 (continues)
-    ];
-
-    #[test]
-    fn compressed_image() {
-        let mut bytes = LE_COMPRESSED.to_vec();
-        bytes.extend_from_slice(&[0x00, 9, 8, 7]);
-        let m = parse_compressed_image(&bytes).unwrap();
-        assert_eq!(m.stamp_ns, 2_000_000_007);
+        let mut w = CdrWriter::new(&mut out);
+        w.u8(7);
+        w.f64(1.0);
+        w.u16(3);
+        w.string("s", "ab").unwrap();
+        w.i8(-1);
+        w.u32(5);
         assert_eq!(
-            (m.frame_id, m.format, m.data),
-            (&b"ir"[..], &b"png"[..], &[9, 8, 7][..])
+            out,
+            [
+                0, 1, 0, 0, // header
+                7, 0, 0, 0, 0, 0, 0, 0, // u8, pad to 8
+                0, 0, 0, 0, 0, 0, 0xf0, 0x3f, // 1.0
+                3, 0, 0, 0, // u16, pad to 4
+                3, 0, 0, 0, b'a', b'b', 0,    // "ab"
+                0xff, // i8
+                5, 0, 0, 0, // u32 (already aligned: body offset 28)
+            ]
         );
-        for n in 0..bytes.len() {
-            assert!(parse_compressed_image(&bytes[..n]).is_err(), "prefix {n}");
-        }
+        let mut r = CdrReader::new(&out).unwrap();
+        assert_eq!(r.u8("").unwrap(), 7);
+        assert_eq!(r.f64("").unwrap(), 1.0);
+        assert_eq!(r.u16("").unwrap(), 3);
+        assert_eq!(r.string("").unwrap(), "ab");
+        assert_eq!(r.i8("").unwrap(), -1);
+        assert_eq!(r.u32("").unwrap(), 5);
+        assert_eq!(r.remaining(), 0);
     }
 
     #[test]
-    fn header_of_a_prefix() {
-        let h = parse_image_header(&LE_IMAGE[..48]).unwrap();
-        assert_eq!((h.width, h.height, h.step, h.data_count), (3, 2, 4, 8));
-        assert_eq!(h.data_at, 48);
-        assert_eq!(h.encoding, b"mono8");
-        assert!(parse_image_header(&LE_IMAGE[..47]).is_err());
+    fn reader_reads_big_endian() {
+        let be = [
+            0, 0, 0, 0, 0, 0, 0, 9, 0, 0, 0, 0, 0x3f, 0xf0, 0, 0, 0, 0, 0, 0,
+        ];
+        let mut r = CdrReader::new(&be).unwrap();
+        assert_eq!(r.u32("a").unwrap(), 9);
+        assert_eq!(r.f64("b").unwrap(), 1.0);
     }
 
     #[test]
-    fn rejects_bad_encapsulation_and_strings() {
-        let mut b = LE_IMAGE;
-        b[1] = 7;
-        assert!(parse_image(&b).unwrap_err().contains("encapsulation"));
-        let mut b = LE_IMAGE;
-        b[19] = b'x'; // frame_id loses its NUL
-        assert!(parse_image(&b).unwrap_err().contains("NUL"));
-        let mut b = LE_IMAGE;
-        b[44] = 9; // data count 9 > 8 bytes present
-        assert!(parse_image(&b).unwrap_err().contains("count"));
+    fn reader_errors_name_the_field_and_offset() {
+        let msg = [0, 1, 0, 0, 2, 0, 0, 0];
+        let mut r = CdrReader::new(&msg).unwrap();
+        let e = r.f64("speed").unwrap_err();
+        assert_eq!((e.field, e.offset), ("speed", 0));
+        assert!(e.problem.contains("8-byte"), "{e}");
+
+        // A count far beyond the bytes present is refused before anything is allocated.
+        let msg = [0, 1, 0, 0, 0xff, 0xff, 0xff, 0x7f, 1, 2];
+        let mut r = CdrReader::new(&msg).unwrap();
+        let e = r.f64_seq("d").unwrap_err();
+        assert!(e.problem.contains("sequence count"), "{e}");
+
+        let msg = [0, 1, 0, 0, 3, 0, 0, 0, b'a', b'b', b'c'];
+        let e = CdrReader::new(&msg).unwrap().string("id").unwrap_err();
+        assert!(e.problem.contains("NUL"), "{e}");
+
+        let msg = [0, 1, 0, 0, 2, 0, 0, 0, 0xc3, 0];
+        let e = CdrReader::new(&msg).unwrap().string("id").unwrap_err();
+        assert!(e.problem.contains("UTF-8"), "{e}");
+
+        let msg = [0, 1, 0, 0, 2];
+        let e = CdrReader::new(&msg).unwrap().bool("flag").unwrap_err();
+        assert!(e.problem.contains("not 0 or 1"), "{e}");
+
+        assert!(CdrReader::new(&[0, 2, 0, 0]).is_err());
+        assert!(CdrReader::new(&[0, 1]).is_err());
+    }
+
+    #[test]
+    fn times_are_checked_both_ways() {
+        let mut out = Vec::new();
+        let mut w = CdrWriter::new(&mut out);
+        assert!(w
+            .time_ns("stamp", (i32::MAX as u64 + 1) * 1_000_000_000)
+            .is_err());
+        w.time_ns("stamp", 1_700_000_000_123_456_789).unwrap();
+        let mut r = CdrReader::new(&out).unwrap();
+        assert_eq!(r.time_ns("stamp").unwrap(), 1_700_000_000_123_456_789);
+
+        let neg = [0, 1, 0, 0, 0xff, 0xff, 0xff, 0xff, 0, 0, 0, 0];
+        assert!(CdrReader::new(&neg).unwrap().time_ns("t").is_err());
+        let big_ns = [0, 1, 0, 0, 1, 0, 0, 0, 0x00, 0xca, 0x9a, 0x3b];
+        assert!(CdrReader::new(&big_ns).unwrap().time_ns("t").is_err());
+    }
+
+    #[test]
+    fn ros_time_converts_exactly_or_not_at_all() {
+        let last = i32::MAX as u64 * 1_000_000_000 + 999_999_999;
+        let t = RosTime::from_ns(last).unwrap();
+        assert_eq!((t.sec, t.nanosec), (i32::MAX, 999_999_999));
+        assert_eq!(t.to_ns().unwrap(), last);
+        assert_eq!(
+            RosTime::from_ns(last + 1),
+            Err(TimeError::PastInt32Seconds { t_ns: last + 1 })
+        );
+        assert_eq!(
+            RosTime::from_ns(u64::MAX).unwrap_err().to_string(),
+            "time 18446744073709551615 ns is past 2038: does not fit int32 seconds"
+        );
+        let neg = RosTime {
+            sec: -1,
+            nanosec: 0,
+        };
+        assert_eq!(neg.to_ns(), Err(TimeError::Negative { sec: -1 }));
+        let big = RosTime {
+            sec: 0,
+            nanosec: 1_000_000_000,
+        };
+        assert_eq!(
+            big.to_ns(),
+            Err(TimeError::NanosecOverflow {
+                nanosec: 1_000_000_000
+            })
+        );
+        assert_eq!(RosTime::from_ns(0).unwrap(), RosTime::default());
+    }
+
+    #[test]
+    fn writer_refuses_nul_in_strings() {
+        let mut out = Vec::new();
+        let mut w = CdrWriter::new(&mut out);
+        assert!(w.string("frame_id", "a\0b").is_err());
     }
 }

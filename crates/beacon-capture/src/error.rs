@@ -285,8 +285,8 @@ pub enum Error {
         index: usize,
         /// Its log time.
         t_ns: u64,
-        /// What is wrong.
-        detail: &'static str,
+        /// What is wrong: the field, its byte offset and the problem.
+        detail: String,
     },
 
     /// A frame view whose geometry is invalid (zero or above the limits of

@@ -39,15 +39,20 @@ use foxglove::messages::{
     Pose, PoseInFrame, PosesInFrame, Quaternion, TextAnnotation, Timestamp, Vector3,
 };
 
-use crate::ros::{CdrError, CdrReader, CdrWriter, MsgDef, RosMessage};
+use crate::cdr::{split_ns, CdrError, CdrReader, CdrWriter, RosMessage};
+use crate::messages;
 use crate::schemas;
+use crate::schemas::MsgDef;
 
-/// The SDK timestamp of `t_ns` ns since the epoch (seconds saturate at `u32::MAX`, the year
-/// 2106; the ROS encoders refuse anything past 2038 anyway).
+/// The SDK timestamp of `t_ns` ns since the epoch. The SDK's seconds are a `u32`, which
+/// saturates at `u32::MAX` (the year 2106); in a ROS message a time goes through [`RosTime`](crate::ros::RosTime),
+/// which refuses anything past 2038.
 pub fn timestamp(t_ns: u64) -> Timestamp {
-    let sec = u32::try_from(t_ns / 1_000_000_000).unwrap_or(u32::MAX);
-    // nsec < 10^9: nothing carries into the seconds, so this cannot panic.
-    Timestamp::new(sec, (t_ns % 1_000_000_000) as u32)
+    let (sec, nsec) = split_ns(t_ns);
+    // A saturated time is still past 2038, so the ROS encoders refuse it ([`RosTime`](crate::ros::RosTime)) rather
+    // than writing a wrong one. nsec < 10^9: nothing carries into the seconds, so this cannot
+    // panic.
+    Timestamp::new(u32::try_from(sec).unwrap_or(u32::MAX), nsec)
 }
 
 fn write_stamp(
@@ -225,64 +230,82 @@ impl RosMessage for ImageAnnotations {
     }
 }
 
-impl RosMessage for Vector3 {
-    const DEF: &'static MsgDef = &schemas::VECTOR3;
-    fn write_cdr(&self, w: &mut CdrWriter<'_>) -> Result<(), CdrError> {
-        w.f64(self.x);
-        w.f64(self.y);
-        w.f64(self.z);
-        Ok(())
-    }
-    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
-        Ok(Vector3 {
-            x: r.f64("x")?,
-            y: r.f64("y")?,
-            z: r.f64("z")?,
-        })
+// The geometry_msgs types are encoded once, in [`crate::messages`]; the SDK's structs convert to
+// and from those (an absent part is the ROS default there: zero, the identity orientation).
+
+impl From<&Vector3> for messages::Vector3 {
+    fn from(v: &Vector3) -> Self {
+        messages::Vector3::new(v.x, v.y, v.z)
     }
 }
 
-impl RosMessage for Quaternion {
-    const DEF: &'static MsgDef = &schemas::QUATERNION;
-    fn write_cdr(&self, w: &mut CdrWriter<'_>) -> Result<(), CdrError> {
-        for c in [self.x, self.y, self.z, self.w] {
-            w.f64(c);
+impl From<messages::Vector3> for Vector3 {
+    fn from(v: messages::Vector3) -> Self {
+        Vector3 {
+            x: v.x,
+            y: v.y,
+            z: v.z,
         }
-        Ok(())
-    }
-    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
-        Ok(Quaternion {
-            x: r.f64("orientation.x")?,
-            y: r.f64("orientation.y")?,
-            z: r.f64("orientation.z")?,
-            w: r.f64("orientation.w")?,
-        })
     }
 }
 
-impl RosMessage for Pose {
-    const DEF: &'static MsgDef = &schemas::POSE;
-    fn write_cdr(&self, w: &mut CdrWriter<'_>) -> Result<(), CdrError> {
-        write_opt(w, &self.position)?;
-        match &self.orientation {
-            Some(q) => q.write_cdr(w),
+impl From<&Quaternion> for messages::Quaternion {
+    fn from(q: &Quaternion) -> Self {
+        messages::Quaternion {
+            x: q.x,
+            y: q.y,
+            z: q.z,
+            w: q.w,
+        }
+    }
+}
+
+impl From<messages::Quaternion> for Quaternion {
+    fn from(q: messages::Quaternion) -> Self {
+        Quaternion {
+            x: q.x,
+            y: q.y,
+            z: q.z,
+            w: q.w,
+        }
+    }
+}
+
+impl From<&Pose> for messages::Pose {
+    fn from(p: &Pose) -> Self {
+        messages::Pose {
+            position: p.position.as_ref().map(Into::into).unwrap_or_default(),
             // An absent orientation is no rotation, not the (invalid) zero quaternion.
-            None => Quaternion {
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-                w: 1.0,
-            }
-            .write_cdr(w),
+            orientation: p.orientation.as_ref().map(Into::into).unwrap_or_default(),
         }
     }
-    fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
-        Ok(Pose {
-            position: Some(r.message()?),
-            orientation: Some(r.message()?),
-        })
+}
+
+impl From<messages::Pose> for Pose {
+    fn from(p: messages::Pose) -> Self {
+        Pose {
+            position: Some(p.position.into()),
+            orientation: Some(p.orientation.into()),
+        }
     }
 }
+
+/// `geometry_msgs` in the SDK's structs: the ROS encoding of `$ros`, through the conversions.
+macro_rules! encoded_as {
+    ($($sdk:ty => $ros:ty),*) => {$(
+        impl RosMessage for $sdk {
+            const DEF: &'static MsgDef = <$ros as RosMessage>::DEF;
+            fn write_cdr(&self, w: &mut CdrWriter<'_>) -> Result<(), CdrError> {
+                <$ros>::from(self).write_cdr(w)
+            }
+            fn read_cdr(r: &mut CdrReader<'_>) -> Result<Self, CdrError> {
+                <$ros as RosMessage>::read_cdr(r).map(Into::into)
+            }
+        }
+    )*};
+}
+
+encoded_as!(Vector3 => messages::Vector3, Quaternion => messages::Quaternion, Pose => messages::Pose);
 
 impl RosMessage for PoseInFrame {
     const DEF: &'static MsgDef = &schemas::FOXGLOVE_POSE_IN_FRAME;
@@ -374,7 +397,7 @@ impl RosMessage for LocationFix {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ros::{decode_message, encode_message};
+    use crate::cdr::{decode_message, encode_message};
 
     fn roundtrip<M: RosMessage + PartialEq + std::fmt::Debug>(m: &M) {
         let mut bytes = Vec::new();

@@ -54,10 +54,12 @@ mod cdr;
 mod error;
 mod folder;
 pub mod foxglove_msgs;
+mod image_msg;
 pub mod limits;
 mod lz4;
 mod mcap_index;
 mod mcap_read;
+mod mcap_records;
 mod mcap_write;
 mod message_zstd;
 pub mod messages;
@@ -76,8 +78,10 @@ pub use foxglove;
 
 use std::path::Path;
 
-pub use cdr::{encode_image, parse_compressed_image, parse_image, CompressedImageMsg, ImageMsg};
 pub use folder::{FolderCapture, FolderFrames, FolderHeaders};
+pub use image_msg::{
+    encode_image, parse_compressed_image, parse_image, CompressedImageMsg, ImageMsg,
+};
 pub use mcap_read::{ChannelInfo, McapCapture, McapFrames, McapHeaders};
 pub use mcap_write::{CaptureWriter, Compression, WriterOptions};
 pub use pixels::Mono16Scale;

@@ -11,23 +11,16 @@ use std::path::Path;
 use mcap::records::{op, Record};
 
 use crate::limits::MAX_RECORD_BYTES;
+use crate::mcap_records::{
+    le_u32, le_u64, malformed, message_body, walk, ChunkInfo, Codec, CutRecord, CHUNK_FIXED_LEN,
+    MAGIC, MESSAGE_HEADER_LEN, RECORD_PREFIX,
+};
 use crate::source::FileSource;
-use crate::unpack::{for_each_record, Unpacker};
+use crate::unpack::{for_each_record, read_chunk_header, Unpacker};
 use crate::Error;
 
-/// The MCAP magic, at the start and at the end of every complete file.
-pub(crate) const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 /// Opcode, length and the three footer fields.
 const FOOTER_RECORD_LEN: u64 = 1 + 8 + 8 + 8 + 4;
-/// Opcode and length before every record body.
-pub(crate) const RECORD_PREFIX: u64 = 1 + 8;
-/// channel_id, sequence, log_time, publish_time.
-pub(crate) const MESSAGE_HEADER_LEN: usize = 2 + 4 + 8 + 8;
-/// message_start_time, message_end_time, uncompressed_size, uncompressed_crc, compression
-/// length: the chunk body before the compression name.
-pub(crate) const CHUNK_FIXED_LEN: u64 = 8 + 8 + 8 + 4 + 4;
-/// A chunk's compression name is a short word; more is a corrupt length.
-const MAX_COMPRESSION_NAME: u64 = 64;
 /// The message location of a message outside any chunk.
 pub(crate) const TOP_LEVEL: u32 = u32::MAX;
 
@@ -47,59 +40,6 @@ pub struct ChannelInfo {
     /// Messages on this channel: from the Statistics record, else counted from the message
     /// indexes (or the records themselves in files without indexes).
     pub message_count: Option<u64>,
-}
-
-/// How a chunk's records are stored.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum Codec {
-    None,
-    Lz4,
-    Zstd,
-    /// A compression this reader does not support (named in the error when it is loaded).
-    Other,
-}
-
-impl Codec {
-    pub(crate) fn from_name(name: &[u8]) -> Codec {
-        match name {
-            b"" => Codec::None,
-            b"lz4" => Codec::Lz4,
-            b"zstd" => Codec::Zstd,
-            _ => Codec::Other,
-        }
-    }
-
-    pub(crate) fn name(self) -> &'static str {
-        match self {
-            Codec::None => "uncompressed",
-            Codec::Lz4 => "lz4",
-            Codec::Zstd => "zstd",
-            Codec::Other => "unsupported",
-        }
-    }
-}
-
-/// Where a chunk record lies.
-#[derive(Debug, Clone)]
-pub(crate) struct ChunkInfo {
-    /// The file (index into the capture's files).
-    pub file: u16,
-    /// File offset of the chunk record (its opcode byte).
-    pub offset: u64,
-    /// Length of the record body.
-    pub body_len: u64,
-    /// From the chunk index or the chunk header; the header is checked when the chunk is read.
-    pub codec: Codec,
-    /// From the chunk index: the message index record of each channel; empty when the file has
-    /// none for this chunk.
-    pub message_index_offsets: BTreeMap<u16, u64>,
-}
-
-impl ChunkInfo {
-    /// File offset of the records of an uncompressed chunk (empty compression name).
-    pub(crate) fn uncompressed_records_at(&self) -> u64 {
-        self.offset + RECORD_PREFIX + CHUNK_FIXED_LEN + 8
-    }
 }
 
 /// A message location: channel, log time, chunk (global index, or [`TOP_LEVEL`]) and the
@@ -123,99 +63,6 @@ pub(crate) struct IndexedFile {
     pub scanned: Vec<Located>,
     /// Where the records stop, for a truncated file opened with `allow_truncated`.
     pub truncated_at: Option<u64>,
-}
-
-pub(crate) fn malformed(
-    path: &Path,
-    what: &'static str,
-    offset: u64,
-    detail: impl ToString,
-) -> Error {
-    Error::Malformed {
-        path: path.to_path_buf(),
-        what,
-        offset,
-        detail: detail.to_string(),
-    }
-}
-
-pub(crate) fn le_u64(b: &[u8], at: usize) -> Option<u64> {
-    b.get(at..at.checked_add(8)?)?
-        .try_into()
-        .ok()
-        .map(u64::from_le_bytes)
-}
-
-pub(crate) fn le_u32(b: &[u8], at: usize) -> Option<u32> {
-    b.get(at..at.checked_add(4)?)?
-        .try_into()
-        .ok()
-        .map(u32::from_le_bytes)
-}
-
-/// Walks the records of a buffer; each item is (offset of the record, opcode, body).
-pub(crate) struct RecordWalker<'b> {
-    buf: &'b [u8],
-    pos: usize,
-}
-
-/// A record whose length runs past the end of its buffer, at this offset.
-pub(crate) struct CutRecord(pub usize);
-
-impl<'b> Iterator for RecordWalker<'b> {
-    type Item = Result<(usize, u8, &'b [u8]), CutRecord>;
-
-    fn next(&mut self) -> Option<Self::Item> {
-        if self.pos >= self.buf.len() {
-            return None;
-        }
-        let at = self.pos;
-        let item = (|| {
-            let opcode = *self.buf.get(at)?;
-            let len = usize::try_from(le_u64(self.buf, at + 1)?).ok()?;
-            let start = at + RECORD_PREFIX as usize;
-            let stop = start.checked_add(len).filter(|&s| s <= self.buf.len())?;
-            Some((opcode, start..stop))
-        })();
-        match item {
-            Some((opcode, body)) => {
-                self.pos = body.end;
-                Some(Ok((at, opcode, &self.buf[body])))
-            }
-            None => {
-                self.pos = self.buf.len();
-                Some(Err(CutRecord(at)))
-            }
-        }
-    }
-}
-
-pub(crate) fn walk(buf: &[u8]) -> RecordWalker<'_> {
-    RecordWalker { buf, pos: 0 }
-}
-
-/// A message record body's channel and log time, and its payload.
-pub(crate) fn message_body(body: &[u8]) -> Result<(u16, u64, &[u8]), &'static str> {
-    if body.len() < MESSAGE_HEADER_LEN {
-        return Err("message record shorter than its header");
-    }
-    let channel = u16::from_le_bytes([body[0], body[1]]);
-    let t = le_u64(body, 6).ok_or("message record shorter than its header")?;
-    Ok((channel, t, &body[MESSAGE_HEADER_LEN..]))
-}
-
-/// The message record at `offset` of a chunk's records: channel, log time, payload.
-pub(crate) fn message_at(buf: &[u8], offset: usize) -> Result<(u16, u64, &[u8]), &'static str> {
-    if buf.get(offset) != Some(&op::MESSAGE) {
-        return Err("the message index points at a record that is not a message");
-    }
-    let len = le_u64(buf, offset + 1).ok_or("message record cut short")?;
-    let start = offset + RECORD_PREFIX as usize;
-    let body = usize::try_from(len)
-        .ok()
-        .and_then(|l| buf.get(start..start.checked_add(l)?))
-        .ok_or("message record runs past the end of its chunk")?;
-    message_body(body)
 }
 
 /// `mcap::parse_record` of the records this reader parses with it, after checking that every
@@ -280,70 +127,6 @@ fn parse_record(opcode: u8, body: &[u8]) -> Result<Record<'_>, String> {
 /// the caller needs).
 fn is_definition(opcode: u8) -> bool {
     opcode == op::SCHEMA || opcode == op::CHANNEL
-}
-
-/// The header of a chunk record, parsed from the first bytes of its body.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct ChunkHeader {
-    pub uncompressed_size: u64,
-    pub uncompressed_crc: u32,
-    pub codec: Codec,
-    /// Offset of the stored records in the body.
-    pub data_at: u64,
-    pub compressed_size: u64,
-}
-
-/// Reads and checks the header of the chunk record at `record_at` whose body is `body_len`
-/// bytes long; also returns the compression name when it is not one this reader supports.
-/// `scratch` is a reused buffer.
-pub(crate) fn read_chunk_header(
-    src: &FileSource,
-    record_at: u64,
-    body_len: u64,
-    scratch: &mut Vec<u8>,
-) -> Result<(ChunkHeader, String), Error> {
-    let path = src.path();
-    let bad = |d: String| malformed(path, "chunk", record_at, d);
-    let body_at = record_at + RECORD_PREFIX;
-    let head_len = body_len.min(CHUNK_FIXED_LEN + MAX_COMPRESSION_NAME + 8);
-    let head = src.read_into(body_at, head_len as usize, scratch)?;
-    let short = || bad(format!("chunk header cut short ({body_len} byte record)"));
-    let uncompressed_size = le_u64(head, 16).ok_or_else(short)?;
-    let uncompressed_crc = le_u32(head, 24).ok_or_else(short)?;
-    let name_len = u64::from(le_u32(head, 28).ok_or_else(short)?);
-    if name_len > MAX_COMPRESSION_NAME {
-        return Err(bad(format!("compression name of {name_len} bytes")));
-    }
-    let name_at = CHUNK_FIXED_LEN as usize;
-    let name = head
-        .get(name_at..name_at + name_len as usize)
-        .ok_or_else(short)?;
-    let codec = Codec::from_name(name);
-    // The name is kept only for the error about it (no allocation per chunk otherwise).
-    let compression = if codec == Codec::Other {
-        String::from_utf8_lossy(name).into_owned()
-    } else {
-        String::new()
-    };
-    let size_at = name_at + name_len as usize;
-    let compressed_size = le_u64(head, size_at).ok_or_else(short)?;
-    let data_at = size_at as u64 + 8;
-    if compressed_size > body_len - data_at {
-        return Err(bad(format!(
-            "compressed size {compressed_size} exceeds the {} bytes in the record",
-            body_len - data_at
-        )));
-    }
-    Ok((
-        ChunkHeader {
-            uncompressed_size,
-            uncompressed_crc,
-            codec,
-            data_at,
-            compressed_size,
-        },
-        compression,
-    ))
 }
 
 /// Reads the record at file offset `at`: its opcode and body length, checked against the file.

@@ -36,19 +36,20 @@ use std::sync::Arc;
 
 use mcap::records::op;
 
-use crate::cdr;
+use crate::image_msg;
 use crate::limits::{check_size, MAX_CHUNK_CACHE_BYTES, MAX_RECORD_BYTES};
 pub use crate::mcap_index::ChannelInfo;
-use crate::mcap_index::{
-    index_file, message_at, message_body, message_index, read_chunk_header, ChunkInfo, Codec,
-    IndexedFile, Located, MESSAGE_HEADER_LEN, RECORD_PREFIX, TOP_LEVEL,
+use crate::mcap_index::{index_file, message_index, IndexedFile, Located, TOP_LEVEL};
+use crate::mcap_records::{
+    message_at, message_body, ChunkHeader, ChunkInfo, Codec, CHUNK_FIXED_LEN, MESSAGE_HEADER_LEN,
+    RECORD_PREFIX,
 };
 use crate::message_zstd::{is_zstd, MessageZstd};
 use crate::pixels::{
     check_claim, decode_compressed, decode_limits, CompressedFormat, Mono16Scale, RawEncoding,
 };
 use crate::source::FileSource;
-use crate::unpack::{held_bytes, holdable, ChunkStream, Unpacker};
+use crate::unpack::{held_bytes, holdable, read_chunk_header, ChunkStream, Unpacker};
 use crate::{
     Error, Frame, FrameHeader, FrameSource, OpenOptions, PixelEncoding, TimeOrder, TimeSource,
     COMPRESSED_IMAGE_SCHEMA_NAME, DEFAULT_IMAGE_TOPIC, IMAGE_SCHEMA_NAME,
@@ -315,7 +316,7 @@ impl McapCapture {
         }
         self.for_each_message_while(topic, |index, t, payload| {
             let text = if ros_string {
-                crate::ros::decode_message::<crate::messages::StringMsg>(payload)
+                crate::cdr::decode_message::<crate::messages::StringMsg>(payload)
                     .map_err(|e| Error::BadMessage {
                         path: self.path.clone(),
                         topic: topic.to_string(),
@@ -908,9 +909,7 @@ impl<'a> Cursor<'a> {
             return Ok((p, p.len()));
         }
         // Records of an uncompressed chunk start right after its fixed header.
-        let records_len = c
-            .body_len
-            .saturating_sub(crate::mcap_index::CHUNK_FIXED_LEN + 8);
+        let records_len = c.body_len.saturating_sub(CHUNK_FIXED_LEN + 8);
         let src = &self.cap.files[e.file as usize].src;
         let mut prefix = [0u8; RECORD_PREFIX as usize];
         if e.offset
@@ -1082,7 +1081,7 @@ impl<'a> Cursor<'a> {
     /// Frees memory until reading the chunk with header `h` into slot `keep` keeps everything
     /// held within the budget: first the buffers of chunks not needed again, then the held
     /// chunks needed latest (read again when their turn comes).
-    fn make_room(&mut self, keep: usize, h: &crate::mcap_index::ChunkHeader) {
+    fn make_room(&mut self, keep: usize, h: &ChunkHeader) {
         let records = h.uncompressed_size;
         let stored = held_bytes(h) - records;
         loop {
@@ -1351,12 +1350,12 @@ fn checked_raw_header<'p>(
     t_ns: u64,
     payload: &'p [u8],
     full: usize,
-) -> Result<(cdr::ImageHeader<'p>, RawEncoding), Error> {
-    let bad_cdr = |detail| Error::BadCdr {
+) -> Result<(image_msg::ImageHeader<'p>, RawEncoding), Error> {
+    let bad_cdr = |detail: crate::cdr::CdrError| Error::BadCdr {
         path: path.to_path_buf(),
         index,
         t_ns,
-        detail,
+        detail: detail.to_string(),
     };
     let bad_image = |detail| Error::BadImage {
         path: path.to_path_buf(),
@@ -1364,7 +1363,7 @@ fn checked_raw_header<'p>(
         t_ns,
         detail,
     };
-    let h = cdr::parse_image_header(payload).map_err(bad_cdr)?;
+    let h = image_msg::parse_image_header(payload).map_err(bad_cdr)?;
     let enc = RawEncoding::from_name(h.encoding, h.is_bigendian).ok_or_else(|| {
         Error::UnsupportedEncoding {
             path: path.to_path_buf(),
@@ -1374,7 +1373,7 @@ fn checked_raw_header<'p>(
         }
     })?;
     if h.data_count as usize > full.saturating_sub(h.data_at) {
-        return Err(bad_cdr("data sequence count exceeds the message length"));
+        return Err(bad_cdr(image_msg::data_count_error(&h, full)));
     }
     check_size(h.width, h.height).map_err(bad_image)?;
     let row = u64::from(h.width) * u64::from(enc.bytes_per_pixel());
@@ -1453,12 +1452,12 @@ fn compressed<'p>(
     index: usize,
     t_ns: u64,
     payload: &'p [u8],
-) -> Result<(cdr::CompressedImageMsg<'p>, CompressedFormat), Error> {
-    let m = cdr::parse_compressed_image(payload).map_err(|detail| Error::BadCdr {
+) -> Result<(image_msg::CompressedImageMsg<'p>, CompressedFormat), Error> {
+    let m = image_msg::parse_compressed_image(payload).map_err(|e| Error::BadCdr {
         path: path.to_path_buf(),
         index,
         t_ns,
-        detail,
+        detail: e.to_string(),
     })?;
     let format =
         CompressedFormat::from_format(m.format).ok_or_else(|| Error::UnsupportedEncoding {
@@ -1584,7 +1583,8 @@ mod tests {
             .unwrap();
         let mut msg = Vec::new();
         for (k, &t) in times.iter().enumerate() {
-            cdr::encode_image(&mut msg, t, "cam", 4, 5, "mono8", 8, &pixels(k, 5, 4, 8));
+            image_msg::encode_image(&mut msg, t, "cam", 4, 5, "mono8", 8, &pixels(k, 5, 4, 8))
+                .unwrap();
             let h = |channel_id| MessageHeader {
                 channel_id,
                 sequence: k as u32,
@@ -1716,7 +1716,7 @@ mod tests {
                 let j = if reversed { per_chunk - 1 - j } else { j };
                 let t = c + chunks * j;
                 let px = pixels(t as usize, 5, 4, 8);
-                cdr::encode_image(&mut msg, t, "cam", 4, 5, "mono8", 8, &px);
+                image_msg::encode_image(&mut msg, t, "cam", 4, 5, "mono8", 8, &px).unwrap();
                 let h = MessageHeader {
                     channel_id: ch,
                     sequence: t as u32,
@@ -1815,7 +1815,7 @@ mod tests {
 
     fn cdr_len(width: u32, height: u32, step: u32) -> usize {
         let mut msg = Vec::new();
-        cdr::encode_image(
+        image_msg::encode_image(
             &mut msg,
             0,
             "cam",
@@ -1824,7 +1824,8 @@ mod tests {
             "mono8",
             step,
             &vec![0; (step * height) as usize],
-        );
+        )
+        .unwrap();
         msg.len()
     }
 

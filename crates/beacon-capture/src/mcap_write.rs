@@ -15,12 +15,12 @@ use std::path::{Path, PathBuf};
 use foxglove::messages::{ImageAnnotations, LocationFix, PoseInFrame};
 use mcap::records::MessageHeader;
 
+use crate::cdr::{encode_message, RosMessage, RosTime};
 use crate::messages::StringMsg;
 use crate::outfile::OutFile;
-use crate::ros::{encode_message, MsgDef, RosMessage};
-use crate::schemas::IMAGE;
+use crate::schemas::{MsgDef, IMAGE};
 use crate::{
-    cdr, Error, ANNOTATIONS_TOPIC, DEFAULT_IMAGE_TOPIC, GROUND_TRUTH_TOPIC, LOCATION_TOPIC,
+    image_msg, Error, ANNOTATIONS_TOPIC, DEFAULT_IMAGE_TOPIC, GROUND_TRUTH_TOPIC, LOCATION_TOPIC,
     POSE_TOPIC,
 };
 
@@ -251,11 +251,8 @@ impl CaptureWriter {
                 data.len()
             )));
         }
-        if t_ns / 1_000_000_000 > i32::MAX as u64 {
-            return Err(bad(
-                "time past the year 2038 does not fit header.stamp.sec".into()
-            ));
-        }
+        // Refused before a channel is made for it; encode_image would refuse it too.
+        RosTime::from_ns(t_ns).map_err(|e| bad(format!("header.stamp: {e}")))?;
         let channel = match self.image_channel {
             Some(c) => c,
             None => {
@@ -265,7 +262,7 @@ impl CaptureWriter {
             }
         };
         let mut msg = std::mem::take(&mut self.scratch);
-        cdr::encode_image(
+        image_msg::encode_image(
             &mut msg,
             t_ns,
             &self.opts.frame_id,
@@ -274,7 +271,12 @@ impl CaptureWriter {
             "mono8",
             step,
             &data[..need as usize],
-        );
+        )
+        .map_err(|e| Error::BadWriteFrame {
+            path: self.path.clone(),
+            t_ns,
+            detail: e.to_string(),
+        })?;
         let topic = std::mem::take(&mut self.opts.topic);
         let r = self.put(&topic, channel, t_ns, &msg);
         self.opts.topic = topic;

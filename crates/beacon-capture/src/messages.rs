@@ -7,8 +7,9 @@
 //! radians, seconds, row-major covariances), except that a `builtin_interfaces/Time` is a `u64`
 //! of nanoseconds since the epoch, as everywhere in irbeacon.
 
-use crate::ros::{CdrError, CdrReader, CdrWriter, MsgDef, RosMessage};
+use crate::cdr::{CdrError, CdrReader, CdrWriter, RosMessage};
 use crate::schemas;
+use crate::schemas::MsgDef;
 
 /// `std_msgs/msg/Header`.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
@@ -609,7 +610,7 @@ impl RosMessage for PoseWithCovarianceStamped {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ros::{decode_message, encode_message};
+    use crate::cdr::{decode_message, encode_message};
 
     fn roundtrip<M: RosMessage + PartialEq + std::fmt::Debug>(m: &M) -> Vec<u8> {
         let mut bytes = Vec::new();

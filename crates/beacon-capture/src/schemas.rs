@@ -8,7 +8,60 @@
 //! recognise by these names. Types referenced inside a text are written fully qualified
 //! (`geometry_msgs/Point`), which every `.msg` parser resolves.
 
-use crate::ros::MsgDef;
+/// A ROS 2 message type: its name, its `.msg` text and the types that text refers to.
+#[derive(Debug, PartialEq, Eq)]
+pub struct MsgDef {
+    /// The full type name, e.g. `sensor_msgs/msg/Imu` (the MCAP schema name).
+    pub name: &'static str,
+    /// The `.msg` text of this type alone (field lines, constants, comments).
+    pub text: &'static str,
+    /// The message types the fields name directly (not builtin primitives).
+    pub deps: &'static [&'static MsgDef],
+}
+
+impl MsgDef {
+    /// The name as `.msg` texts and `MSG:` lines write it: `sensor_msgs/Imu`.
+    pub fn short_name(&self) -> String {
+        self.name.replacen("/msg/", "/", 1)
+    }
+
+    /// The schema data of an MCAP `ros2msg` schema: this type's text, then every type it
+    /// depends on (transitively, each once, depth first) after a line of 80 `=` and a
+    /// `MSG: package/Type` line, the form `ros2 bag record` writes.
+    pub fn definition(&self) -> String {
+        let mut seen: Vec<&'static str> = vec![self.name];
+        let mut order: Vec<&MsgDef> = Vec::new();
+        fn visit(d: &'static MsgDef, seen: &mut Vec<&'static str>, order: &mut Vec<&MsgDef>) {
+            for dep in d.deps {
+                if !seen.contains(&dep.name) {
+                    seen.push(dep.name);
+                    order.push(dep);
+                    visit(dep, seen, order);
+                }
+            }
+        }
+        for dep in self.deps {
+            if !seen.contains(&dep.name) {
+                seen.push(dep.name);
+                order.push(dep);
+                visit(dep, &mut seen, &mut order);
+            }
+        }
+        let mut out = String::from(self.text);
+        for d in order {
+            if !out.ends_with('\n') {
+                out.push('\n');
+            }
+            out.push('\n');
+            out.push_str(&"=".repeat(80));
+            out.push_str("\nMSG: ");
+            out.push_str(&d.short_name());
+            out.push('\n');
+            out.push_str(d.text);
+        }
+        out
+    }
+}
 
 /// `sensor_msgs/msg/Image` with `std_msgs/Header` and `builtin_interfaces/Time` appended.
 pub const IMAGE_MSG_DEF: &str = "\
@@ -327,6 +380,34 @@ pub static ALL: &[&MsgDef] = &[
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    static LEAF: MsgDef = MsgDef {
+        name: "pkg/msg/Leaf",
+        text: "int32 a\n",
+        deps: &[],
+    };
+    static MID: MsgDef = MsgDef {
+        name: "pkg/msg/Mid",
+        text: "pkg/Leaf l\n",
+        deps: &[&LEAF],
+    };
+    static TOP: MsgDef = MsgDef {
+        name: "pkg/msg/Top",
+        text: "pkg/Mid m\npkg/Leaf l",
+        deps: &[&MID, &LEAF],
+    };
+
+    #[test]
+    fn definition_lists_each_dependency_once_depth_first() {
+        let sep = "=".repeat(80);
+        assert_eq!(
+            TOP.definition(),
+            format!(
+                "pkg/Mid m\npkg/Leaf l\n\n{sep}\nMSG: pkg/Mid\npkg/Leaf l\n\n{sep}\nMSG: pkg/Leaf\nint32 a\n"
+            )
+        );
+        assert_eq!(LEAF.definition(), "int32 a\n");
+    }
 
     #[test]
     fn image_definition_has_its_dependencies() {

@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 use std::time::SystemTime;
 
 use crate::limits::{MAX_SPOOL_BYTES, MAX_STREAM_BYTES, SPOOL_RESERVE_BYTES};
-use crate::mcap_index::MAGIC;
+use crate::mcap_records::MAGIC;
 use crate::Error;
 
 /// Reads until `buf` is full or the stream ends; returns the bytes read.

@@ -9,7 +9,10 @@ use std::path::Path;
 use zstd::stream::raw::{Decoder, InBuffer, Operation, OutBuffer};
 
 use crate::limits::{MAX_CHUNK_CACHE_BYTES, MAX_RECORD_BYTES};
-use crate::mcap_index::{read_chunk_header, ChunkHeader, ChunkInfo, Codec, RECORD_PREFIX};
+use crate::mcap_records::{
+    le_u32, le_u64, malformed, walk, ChunkHeader, ChunkInfo, Codec, CHUNK_FIXED_LEN,
+    MAX_COMPRESSION_NAME, RECORD_PREFIX,
+};
 use crate::source::FileSource;
 use crate::{lz4, Error};
 
@@ -118,7 +121,7 @@ impl<'s> ChunkStream<'s> {
         let reader: Box<dyn Read + Send + 's> = match h.codec {
             Codec::None => {
                 if h.compressed_size != h.uncompressed_size {
-                    return Err(crate::mcap_index::malformed(
+                    return Err(malformed(
                         path,
                         "chunk",
                         c.offset,
@@ -194,7 +197,7 @@ impl<'s> ChunkStream<'s> {
     /// Fills `buf` with the next bytes; they must lie within the chunk's stated size.
     pub(crate) fn read_exact(&mut self, buf: &mut [u8]) -> Result<(), Error> {
         if self.pos + buf.len() as u64 > self.len {
-            return Err(crate::mcap_index::malformed(
+            return Err(malformed(
                 self.path,
                 "chunk",
                 self.chunk_at,
@@ -285,12 +288,11 @@ pub(crate) fn for_each_record(
     mut f: impl FnMut(u64, u8, &[u8], u64) -> Result<(), Error>,
 ) -> Result<(), Error> {
     let path = src.path();
-    let cut =
-        || crate::mcap_index::malformed(path, "chunk", c.offset, "chunk ends inside a record");
+    let cut = || malformed(path, "chunk", c.offset, "chunk ends inside a record");
     let (h, _) = read_chunk_header(src, c.offset, c.body_len, &mut unpacker.head)?;
     if holdable(&h, MAX_CHUNK_CACHE_BYTES) {
         let n = unpacker.load(src, c, buf)?;
-        for item in crate::mcap_index::walk(&buf[..n]) {
+        for item in walk(&buf[..n]) {
             let (at, opcode, body) = item.map_err(|_| cut())?;
             f(at as u64, opcode, body, body.len() as u64)?;
         }
@@ -401,7 +403,7 @@ impl Unpacker {
         match h.codec {
             Codec::None => {
                 if h.compressed_size != h.uncompressed_size {
-                    return Err(crate::mcap_index::malformed(
+                    return Err(malformed(
                         path,
                         "chunk",
                         c.offset,
@@ -529,6 +531,59 @@ fn zstd_into(
             return Err("zstd data ends before its frame does".into());
         }
     }
+}
+
+/// Reads and checks the header of the chunk record at `record_at` whose body is `body_len`
+/// bytes long; also returns the compression name when it is not one this reader supports.
+/// `scratch` is a reused buffer.
+pub(crate) fn read_chunk_header(
+    src: &FileSource,
+    record_at: u64,
+    body_len: u64,
+    scratch: &mut Vec<u8>,
+) -> Result<(ChunkHeader, String), Error> {
+    let path = src.path();
+    let bad = |d: String| malformed(path, "chunk", record_at, d);
+    let body_at = record_at + RECORD_PREFIX;
+    let head_len = body_len.min(CHUNK_FIXED_LEN + MAX_COMPRESSION_NAME + 8);
+    let head = src.read_into(body_at, head_len as usize, scratch)?;
+    let short = || bad(format!("chunk header cut short ({body_len} byte record)"));
+    let uncompressed_size = le_u64(head, 16).ok_or_else(short)?;
+    let uncompressed_crc = le_u32(head, 24).ok_or_else(short)?;
+    let name_len = u64::from(le_u32(head, 28).ok_or_else(short)?);
+    if name_len > MAX_COMPRESSION_NAME {
+        return Err(bad(format!("compression name of {name_len} bytes")));
+    }
+    let name_at = CHUNK_FIXED_LEN as usize;
+    let name = head
+        .get(name_at..name_at + name_len as usize)
+        .ok_or_else(short)?;
+    let codec = Codec::from_name(name);
+    // The name is kept only for the error about it (no allocation per chunk otherwise).
+    let compression = if codec == Codec::Other {
+        String::from_utf8_lossy(name).into_owned()
+    } else {
+        String::new()
+    };
+    let size_at = name_at + name_len as usize;
+    let compressed_size = le_u64(head, size_at).ok_or_else(short)?;
+    let data_at = size_at as u64 + 8;
+    if compressed_size > body_len - data_at {
+        return Err(bad(format!(
+            "compressed size {compressed_size} exceeds the {} bytes in the record",
+            body_len - data_at
+        )));
+    }
+    Ok((
+        ChunkHeader {
+            uncompressed_size,
+            uncompressed_crc,
+            codec,
+            data_at,
+            compressed_size,
+        },
+        compression,
+    ))
 }
 
 #[cfg(test)]
