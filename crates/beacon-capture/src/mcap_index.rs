@@ -431,27 +431,7 @@ fn read_summary(
     }
     chunk_indexes.sort_by_key(|(_, ci)| ci.chunk_start_offset);
     let first_chunk = chunks.len();
-    let mut wanted = BTreeSet::new();
-    for (at, ci) in &chunk_indexes {
-        let bad = |d: &str| malformed(path, "chunk index", *at, d);
-        if ci.chunk_start_offset < MAGIC.len() as u64
-            || ci.chunk_length < RECORD_PREFIX + CHUNK_FIXED_LEN + 8
-            || ci
-                .chunk_start_offset
-                .checked_add(ci.chunk_length)
-                .is_none_or(|e| e > summary_start)
-        {
-            return Err(bad("chunk outside the data section"));
-        }
-        wanted.extend(ci.message_index_offsets.keys().copied());
-        chunks.push(ChunkInfo {
-            file,
-            offset: ci.chunk_start_offset,
-            body_len: ci.chunk_length - RECORD_PREFIX,
-            codec: Codec::from_name(ci.compression.as_bytes()),
-            message_index_offsets: ci.message_index_offsets.clone(),
-        });
-    }
+    let wanted = push_chunks(path, file, summary_start, &chunk_indexes, chunks)?;
 
     // Schemas (and channels) that the summary does not repeat: look for them in the data
     // section, where they come before the first message that uses them.
@@ -499,6 +479,44 @@ fn read_summary(
         catalog.counts = counts;
     }
     Ok(Some((catalog.into_channels(), scanned)))
+}
+
+/// Appends the chunks of a summary's chunk indexes (`(record offset, index)`, in file order) to
+/// `chunks`, each checked to lie in the data section before `summary_start`; returns the
+/// channels that have message indexes.
+fn push_chunks(
+    path: &Path,
+    file: u16,
+    summary_start: u64,
+    chunk_indexes: &[(u64, mcap::records::ChunkIndex)],
+    chunks: &mut Vec<ChunkInfo>,
+) -> Result<BTreeSet<u16>, Error> {
+    let mut wanted = BTreeSet::new();
+    for (at, ci) in chunk_indexes {
+        if ci.chunk_start_offset < MAGIC.len() as u64
+            || ci.chunk_length < RECORD_PREFIX + CHUNK_FIXED_LEN + 8
+            || ci
+                .chunk_start_offset
+                .checked_add(ci.chunk_length)
+                .is_none_or(|e| e > summary_start)
+        {
+            return Err(malformed(
+                path,
+                "chunk index",
+                *at,
+                "chunk outside the data section",
+            ));
+        }
+        wanted.extend(ci.message_index_offsets.keys().copied());
+        chunks.push(ChunkInfo {
+            file,
+            offset: ci.chunk_start_offset,
+            body_len: ci.chunk_length - RECORD_PREFIX,
+            codec: Codec::from_name(ci.compression.as_bytes()),
+            message_index_offsets: ci.message_index_offsets.clone(),
+        });
+    }
+    Ok(wanted)
 }
 
 /// The number of entries of the MessageIndex record at `at`, from its header alone.
