@@ -17,6 +17,21 @@ pub enum SimError {
         /// What is wrong with it.
         reason: &'static str,
     },
+    /// A scenario number is outside the values its field allows.
+    #[error(
+        "scenario field `{field}` = {value}: must be {allowed}{}",
+        why_suffix(why)
+    )]
+    OutOfRange {
+        /// Dotted path of the field (`camera.fps`, `beacons[2].position[0]`).
+        field: String,
+        /// The offending value.
+        value: f64,
+        /// The values allowed (`a positive number`, `within 0 ..= 1000`).
+        allowed: String,
+        /// What the value means or why its limits are there (may be empty).
+        why: &'static str,
+    },
     /// A beacon identifier is not a valid identifier.
     #[error("scenario field `beacons[{index}].id` = \"{id}\": {source}")]
     BadId {
@@ -40,5 +55,13 @@ impl SimError {
             value: value.to_string(),
             reason,
         }
+    }
+}
+
+fn why_suffix(why: &str) -> String {
+    if why.is_empty() {
+        String::new()
+    } else {
+        format!(" ({why})")
     }
 }

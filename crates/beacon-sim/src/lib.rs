@@ -20,7 +20,8 @@
 //! - [`render`]: the [`Simulator`] itself (global or rolling shutter, motion blur, defect
 //!   pixels, blooming);
 //! - [`sensors`]: odometry, IMU and GNSS samples and the camera calibration for a writer;
-//! - [`stress`]: the stress cases of `irbeacon eval stress`.
+//! - [`stress`]: the stress cases of `irbeacon eval stress`;
+//! - `validate`: the scenario's checks (one table of allowed ranges per section).
 //!
 //! ```
 //! use beacon_sim::{Lighting, Scenario, Simulator};
@@ -51,6 +52,7 @@ pub mod scene;
 pub mod sensor;
 pub mod sensors;
 pub mod stress;
+mod validate;
 
 pub use error::SimError;
 pub use render::{
