@@ -24,28 +24,14 @@ use serde::Serialize;
 use crate::camera::Camera;
 use crate::error::LocalizeError;
 use crate::map::BeaconMap;
-use crate::model::{wrap_angle, BodyPose, Geometry};
+use crate::model::{
+    wrap_angle, Geometry, Jacobian, Measurement, State, CAM_HEIGHT, FOCAL, HEADING, N, ODO_SCALE,
+    PITCH, ROLL, SPEED, X, Y, YAW_RATE,
+};
 use crate::resection::{resect, Bearing};
 use crate::start::GnssStart;
 
-const N: usize = 10;
-type State = SVector<f64, N>;
 type Cov = SMatrix<f64, N, N>;
-const X: usize = 0;
-const Y: usize = 1;
-const HEADING: usize = 2;
-const SPEED: usize = 3;
-const YAW_RATE: usize = 4;
-const PITCH: usize = 5;
-const ROLL: usize = 6;
-/// Relative scale error of the wheel-speed sensor: it reads `speed * (1 + scale)`.
-const ODO_SCALE: usize = 7;
-/// Relative error of the focal length the localizer was given: the camera's true focal length
-/// is `(1 + focal) f`, so points come out `1 + focal` times too far from the centre (before
-/// the given camera undoes the lens distortion, which it then undoes at the wrong radius).
-const FOCAL: usize = 8;
-/// Error of the camera's mounting height as given, metres (positive: the camera is higher).
-const CAM_HEIGHT: usize = 9;
 /// The states that are properties of the vehicle, not of its motion (in state order): a
 /// restart from a resection keeps their estimates.
 const VEHICLE_STATES: [usize; 3] = [ODO_SCALE, FOCAL, CAM_HEIGHT];
@@ -723,16 +709,6 @@ impl Localizer {
         self.cov = (self.cov + self.cov.transpose()) * 0.5;
     }
 
-    fn body_pose(state: &State) -> BodyPose {
-        BodyPose {
-            x: state[X],
-            y: state[Y],
-            heading: state[HEADING],
-            pitch: state[PITCH],
-            roll: state[ROLL],
-        }
-    }
-
     /// The constant velocity and yaw rate motion over `dt` seconds.
     fn transition(&self, s: &State, dt: f64) -> State {
         let (th, v, w) = (s[HEADING], s[SPEED], s[YAW_RATE]);
@@ -813,67 +789,18 @@ impl Localizer {
         self.symmetrize();
     }
 
-    /// The undistorted normalized point at which `world` is seen from `state` moved on by
-    /// `dt_s` (rolling shutter), with the calibration errors of the state applied.
-    fn predict_point(
-        &self,
-        state: &State,
-        world: &nalgebra::Vector3<f64>,
-        dt_s: f64,
-    ) -> Option<Vector2<f64>> {
-        let mut moved = *state;
-        if dt_s != 0.0 {
-            // A few milliseconds: the straight-line step of the motion model is enough.
-            let th = state[HEADING];
-            moved[X] += state[SPEED] * dt_s * th.cos();
-            moved[Y] += state[SPEED] * dt_s * th.sin();
-            moved[HEADING] = th + state[YAW_RATE] * dt_s;
+    /// The measurement model at the filter's camera.
+    fn measurement(&self) -> Measurement<'_> {
+        Measurement {
+            geometry: &self.geometry,
+            camera: &self.camera,
         }
-        // A camera higher by `h` sees every point `h` lower.
-        let p = world - nalgebra::Vector3::new(0.0, 0.0, state[CAM_HEIGHT]);
-        // The body's pitch turns the camera about its own centre: it moves the camera by
-        // millimetres too (its height times the angle), but a constant mounting-pitch error,
-        // which this state also absorbs, does not, and a filter that moved the camera with
-        // it would carry that error as a position bias (7 mm for 0.3 deg at 1.4 m).
-        let mut pose = Self::body_pose(&moved);
-        let tilt = std::mem::take(&mut pose.pitch);
-        let n = self.geometry.project_tilted(&pose, &p, tilt)?;
-        let scale = 1.0 + state[FOCAL];
-        if self.camera.distortion().is_pinhole() {
-            return Some(n * scale);
-        }
-        // The lens distorts before the focal length scales: the pixel is where the true
-        // focal length puts the distorted point, and the given camera undoes the distortion
-        // at a radius off by the focal length's error.
-        let d = self.camera.distortion().apply(n.x, n.y);
-        let k = self.camera.intrinsics();
-        let pixel = [k.fx * scale * d[0] + k.cx, k.fy * scale * d[1] + k.cy];
-        let seen = self.camera.undistort(pixel)?;
-        Some(Vector2::new(seen[0], seen[1]))
     }
 
     /// Innovation and measurement Jacobian of one bearing seen `dt_s` after the state's time.
-    fn innovation(&self, b: &Bearing, dt_s: f64) -> Option<(Vector2<f64>, SMatrix<f64, 2, N>)> {
-        let predicted = self.predict_point(&self.state, &b.world, dt_s)?;
-        let mut h = SMatrix::<f64, 2, N>::zeros();
-        let moving: &[usize] = if dt_s != 0.0 { &[SPEED, YAW_RATE] } else { &[] };
-        for &k in [X, Y, HEADING, PITCH, ROLL, FOCAL, CAM_HEIGHT]
-            .iter()
-            .chain(moving)
-        {
-            let step = if matches!(k, X | Y | CAM_HEIGHT) {
-                1e-5
-            } else {
-                1e-7
-            };
-            let (mut a, mut c) = (self.state, self.state);
-            a[k] += step;
-            c[k] -= step;
-            let pa = self.predict_point(&a, &b.world, dt_s)?;
-            let pc = self.predict_point(&c, &b.world, dt_s)?;
-            h.set_column(k, &((pa - pc) / (2.0 * step)));
-        }
-        Some((b.seen - predicted, h))
+    fn innovation(&self, b: &Bearing, dt_s: f64) -> Option<(Vector2<f64>, Jacobian)> {
+        self.measurement()
+            .innovation(&self.state, &b.world, &b.seen, dt_s)
     }
 
     fn nis(&self, b: &Bearing, dt_s: f64, covariance: &Matrix2<f64>) -> Option<f64> {

@@ -4,10 +4,38 @@
 //!
 //! The vehicle moves on the ground plane `z = 0` of the map frame; its body may pitch and roll
 //! slightly (suspension, road camber), which the filter carries as two small extra angles.
+//!
+//! The filter's measurement model is here too ([`Measurement`]): the point at which a beacon
+//! is seen from a filter state (its layout, [`State`], with it), with the state's calibration
+//! errors applied, and the innovation of a bearing with its Jacobian.
 
-use nalgebra::{Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector2, Vector3};
 
 use crate::camera::{rotation_zyx, Camera};
+
+/// Length of the localizer's state vector.
+pub(crate) const N: usize = 10;
+/// The localizer's state: `x, y` (m, map frame), `heading`, `speed`, `yaw_rate`, the body's
+/// `pitch` and `roll`, the odometer's scale error, the focal length's relative error and the
+/// camera height's error, at the indices below.
+pub(crate) type State = SVector<f64, N>;
+/// Jacobian of one bearing (undistorted normalized image point) by the state.
+pub(crate) type Jacobian = SMatrix<f64, 2, N>;
+pub(crate) const X: usize = 0;
+pub(crate) const Y: usize = 1;
+pub(crate) const HEADING: usize = 2;
+pub(crate) const SPEED: usize = 3;
+pub(crate) const YAW_RATE: usize = 4;
+pub(crate) const PITCH: usize = 5;
+pub(crate) const ROLL: usize = 6;
+/// Relative scale error of the wheel-speed sensor: it reads `speed * (1 + scale)`.
+pub(crate) const ODO_SCALE: usize = 7;
+/// Relative error of the focal length the localizer was given: the camera's true focal length
+/// is `(1 + focal) f`, so points come out `1 + focal` times too far from the centre (before
+/// the given camera undoes the lens distortion, which it then undoes at the wrong radius).
+pub(crate) const FOCAL: usize = 8;
+/// Error of the camera's mounting height as given, metres (positive: the camera is higher).
+pub(crate) const CAM_HEIGHT: usize = 9;
 
 /// The vehicle pose the measurement model depends on.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -101,6 +129,92 @@ impl Geometry {
     /// normalized; its forward component is positive for points in front of the camera).
     pub fn ray_in_vehicle(&self, n: &Vector2<f64>) -> Vector3<f64> {
         self.vehicle_to_optical.transpose() * Vector3::new(n.x, n.y, 1.0)
+    }
+}
+
+/// The filter's measurement model: the camera (its intrinsics and distortion as given) and
+/// its geometry on the vehicle.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Measurement<'a> {
+    pub geometry: &'a Geometry,
+    pub camera: &'a Camera,
+}
+
+/// The body pose of a filter state.
+fn body_pose(state: &State) -> BodyPose {
+    BodyPose {
+        x: state[X],
+        y: state[Y],
+        heading: state[HEADING],
+        pitch: state[PITCH],
+        roll: state[ROLL],
+    }
+}
+
+impl Measurement<'_> {
+    /// The undistorted normalized point at which `world` is seen from `state` moved on by
+    /// `dt_s` (rolling shutter), with the calibration errors of the state applied.
+    pub fn predict(&self, state: &State, world: &Vector3<f64>, dt_s: f64) -> Option<Vector2<f64>> {
+        let mut moved = *state;
+        if dt_s != 0.0 {
+            // A few milliseconds: the straight-line step of the motion model is enough.
+            let th = state[HEADING];
+            moved[X] += state[SPEED] * dt_s * th.cos();
+            moved[Y] += state[SPEED] * dt_s * th.sin();
+            moved[HEADING] = th + state[YAW_RATE] * dt_s;
+        }
+        // A camera higher by `h` sees every point `h` lower.
+        let p = world - Vector3::new(0.0, 0.0, state[CAM_HEIGHT]);
+        // The body's pitch turns the camera about its own centre: it moves the camera by
+        // millimetres too (its height times the angle), but a constant mounting-pitch error,
+        // which this state also absorbs, does not, and a filter that moved the camera with
+        // it would carry that error as a position bias (7 mm for 0.3 deg at 1.4 m).
+        let mut pose = body_pose(&moved);
+        let tilt = std::mem::take(&mut pose.pitch);
+        let n = self.geometry.project_tilted(&pose, &p, tilt)?;
+        let scale = 1.0 + state[FOCAL];
+        if self.camera.distortion().is_pinhole() {
+            return Some(n * scale);
+        }
+        // The lens distorts before the focal length scales: the pixel is where the true
+        // focal length puts the distorted point, and the given camera undoes the distortion
+        // at a radius off by the focal length's error.
+        let d = self.camera.distortion().apply(n.x, n.y);
+        let k = self.camera.intrinsics();
+        let pixel = [k.fx * scale * d[0] + k.cx, k.fy * scale * d[1] + k.cy];
+        let seen = self.camera.undistort(pixel)?;
+        Some(Vector2::new(seen[0], seen[1]))
+    }
+
+    /// Innovation and measurement Jacobian (central differences) of the beacon at `world`
+    /// seen at `seen`, `dt_s` after the time of `state`.
+    pub fn innovation(
+        &self,
+        state: &State,
+        world: &Vector3<f64>,
+        seen: &Vector2<f64>,
+        dt_s: f64,
+    ) -> Option<(Vector2<f64>, Jacobian)> {
+        let predicted = self.predict(state, world, dt_s)?;
+        let mut h = Jacobian::zeros();
+        let moving: &[usize] = if dt_s != 0.0 { &[SPEED, YAW_RATE] } else { &[] };
+        for &k in [X, Y, HEADING, PITCH, ROLL, FOCAL, CAM_HEIGHT]
+            .iter()
+            .chain(moving)
+        {
+            let step = if matches!(k, X | Y | CAM_HEIGHT) {
+                1e-5
+            } else {
+                1e-7
+            };
+            let (mut a, mut c) = (*state, *state);
+            a[k] += step;
+            c[k] -= step;
+            let pa = self.predict(&a, world, dt_s)?;
+            let pc = self.predict(&c, world, dt_s)?;
+            h.set_column(k, &((pa - pc) / (2.0 * step)));
+        }
+        Some((seen - predicted, h))
     }
 }
 
