@@ -6,9 +6,9 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use beacon_core::Id;
 use beacon_localize::LocalizerConfig;
-use host_decoder::identify::IdParams;
-use host_decoder::pipeline::{DecoderConfig, Mode, Switches};
+use host_decoder::pipeline::{DecoderConfig, Mode};
 use host_decoder::reference::Reference;
+use host_decoder::{parse_id_list, DecoderOptions};
 
 /// Decoder options shared by the commands that decode.
 #[derive(Debug, Clone, clap::Args)]
@@ -31,36 +31,43 @@ pub struct DecoderArgs {
     /// Turn one improvement off (repeatable).
     #[arg(long = "disable", value_name = "SWITCH")]
     pub disable: Vec<String>,
-    /// Binarisation threshold of the paper's detector (pixels above it are foreground).
-    #[arg(long, default_value_t = 5)]
-    pub threshold: u8,
-    /// Largest Hu-moment shape distance of the paper's detector.
-    #[arg(long, default_value_t = 0.2)]
-    pub max_shape_distance: f64,
-    /// Reference crop (8-bit grayscale PNG/PGM) for the Hu shape test.
+    /// Binarisation threshold of the paper's detector (pixels above it are foreground; default
+    /// 5). Only without adaptive-threshold (paper mode).
+    #[arg(long)]
+    pub threshold: Option<u8>,
+    /// Largest Hu-moment shape distance of the paper's detector (default 0.2). Only without
+    /// adaptive-threshold (paper mode).
+    #[arg(long)]
+    pub max_shape_distance: Option<f64>,
+    /// Reference crop (8-bit grayscale PNG/PGM) for the Hu shape test. Only without
+    /// adaptive-threshold (paper mode).
     #[arg(long, value_name = "PNG")]
     pub reference: Option<PathBuf>,
-    /// Largest centroid distance of the tracker, pixels.
-    #[arg(long, default_value_t = 20.0)]
-    pub max_distance: f64,
-    /// Nominal bit period in milliseconds.
-    #[arg(long, alias = "bit-period", default_value_t = 70.0)]
-    pub bit_period_ms: f64,
+    /// Largest centroid distance of the paper's tracker, pixels (default 20). Only without
+    /// predictive-tracker (paper mode).
+    #[arg(long)]
+    pub max_distance: Option<f64>,
+    /// Nominal bit period in milliseconds (default 70).
+    #[arg(long, alias = "bit-period")]
+    pub bit_period_ms: Option<f64>,
     /// How far each beacon's bit period may be from the nominal one, in percent (clock
-    /// recovery searches this range).
-    #[arg(long, value_name = "PERCENT", default_value_t = host_decoder::clock::DEFAULT_RANGE * 100.0)]
-    pub clock_range: f64,
-    /// Largest tolerated bit error rate of a likelihood identification.
-    #[arg(long, default_value_t = 0.1)]
-    pub tolerance: f64,
+    /// recovery searches this range; default 6). Only with clock-recovery (robust mode).
+    #[arg(long, value_name = "PERCENT")]
+    pub clock_range: Option<f64>,
+    /// Largest tolerated bit error rate of a likelihood identification (default 0.1). Only
+    /// with likelihood-id (robust mode).
+    #[arg(long)]
+    pub tolerance: Option<f64>,
     /// Smallest confidence of a likelihood identification: its posterior against every
-    /// alternative, random bits (a track that repeats no word) included.
-    #[arg(long, value_name = "P", default_value_t = IdParams::default().min_confidence)]
-    pub min_confidence: f64,
+    /// alternative, random bits (a track that repeats no word) included (default 0.99). Only
+    /// with likelihood-id (robust mode).
+    #[arg(long, value_name = "P")]
+    pub min_confidence: Option<f64>,
     /// Smallest posterior of a likelihood identification against every other identifier,
-    /// listed or not, and pattern (random bits left out): the open-set margin.
-    #[arg(long, value_name = "P", default_value_t = IdParams::default().min_among_beacons)]
-    pub min_among_beacons: f64,
+    /// listed or not, and pattern (random bits left out): the open-set margin (default
+    /// 0.999). Only with likelihood-id (robust mode).
+    #[arg(long, value_name = "P")]
+    pub min_among_beacons: Option<f64>,
 }
 
 impl DecoderArgs {
@@ -82,77 +89,49 @@ impl DecoderArgs {
                 .map(|l| l.split('#').next().unwrap_or("").trim())
                 .filter(|l| !l.is_empty())
                 .collect();
-            return super::parse_id_list(&list.join(","))
+            return parse_id_list(&list.join(","))
                 .with_context(|| format!("in identifier file {}", f.display()));
         }
         match &self.ids {
-            Some(s) => super::parse_id_list(s),
-            None => super::parse_id_list(&beacon_core::PAPER_IDS.join(",")),
+            Some(s) => Ok(parse_id_list(s)?),
+            None => Ok(parse_id_list(&beacon_core::PAPER_IDS.join(","))?),
         }
     }
 
-    /// The decoder configuration.
+    /// The decoder configuration (the library checks the options: [`DecoderOptions::config`]).
     pub fn config(&self) -> Result<DecoderConfig> {
         let mode: Mode = self.mode.parse().map_err(anyhow::Error::msg)?;
-        let mut switches = match mode {
-            Mode::Paper => Switches::default(),
-            Mode::Robust => Switches::ALL,
+        let reference = match &self.reference {
+            Some(r) => {
+                // The loader reads what it is given: only a regular file of a sensible size.
+                let m = std::fs::metadata(r)
+                    .with_context(|| format!("cannot read the reference patch {}", r.display()))?;
+                if !m.is_file() || m.len() > super::MAX_REFERENCE_BYTES {
+                    bail!(
+                        "--reference {}: a reference patch is a PNG or PGM file of at most {} bytes",
+                        r.display(),
+                        super::MAX_REFERENCE_BYTES
+                    );
+                }
+                Some(Reference::load(r)?)
+            }
+            None => None,
         };
-        for s in &self.enable {
-            switches.set(s, true)?;
-        }
-        for s in &self.disable {
-            switches.set(s, false)?;
-        }
-        let mut cfg = DecoderConfig::with_switches(switches);
-        cfg.threshold = self.threshold;
-        cfg.max_shape_distance = self.max_shape_distance;
-        cfg.track.max_distance = self.max_distance;
-        if !(self.bit_period_ms > 0.0 && self.bit_period_ms < 10_000.0) {
-            bail!(
-                "--bit-period-ms {} is outside (0, 10000)",
-                self.bit_period_ms
-            );
-        }
-        cfg.schmitt.bit_period_ns = (self.bit_period_ms * 1e6).round() as u64;
-        if !(0.0..50.0).contains(&self.clock_range) {
-            bail!(
-                "--clock-range {} is outside [0, 50) percent",
-                self.clock_range
-            );
-        }
-        cfg.clock = host_decoder::clock::ClockParams::with_range(
-            cfg.schmitt.bit_period_ns,
-            self.clock_range / 100.0,
-        );
-        if !(0.0..0.5).contains(&self.tolerance) {
-            bail!("--tolerance {} is outside [0, 0.5)", self.tolerance);
-        }
-        cfg.id.tolerance = self.tolerance;
-        for (flag, p) in [
-            ("--min-confidence", self.min_confidence),
-            ("--min-among-beacons", self.min_among_beacons),
-        ] {
-            if !(p > 0.0 && p < 1.0) {
-                bail!("{flag} {p} is outside (0, 1)");
-            }
-        }
-        cfg.id.min_confidence = self.min_confidence;
-        cfg.id.min_among_beacons = self.min_among_beacons;
-        if let Some(r) = &self.reference {
-            // The loader reads what it is given: only a regular file of a sensible size.
-            let m = std::fs::metadata(r)
-                .with_context(|| format!("cannot read the reference patch {}", r.display()))?;
-            if !m.is_file() || m.len() > super::MAX_REFERENCE_BYTES {
-                bail!(
-                    "--reference {}: a reference patch is a PNG or PGM file of at most {} bytes",
-                    r.display(),
-                    super::MAX_REFERENCE_BYTES
-                );
-            }
-            cfg.reference = Some(Reference::load(r)?);
-        }
-        Ok(cfg)
+        let options = DecoderOptions {
+            mode,
+            enable: self.enable.clone(),
+            disable: self.disable.clone(),
+            threshold: self.threshold,
+            max_shape_distance: self.max_shape_distance,
+            reference,
+            max_distance: self.max_distance,
+            bit_period_ms: self.bit_period_ms,
+            clock_range_percent: self.clock_range,
+            tolerance: self.tolerance,
+            min_confidence: self.min_confidence,
+            min_among_beacons: self.min_among_beacons,
+        };
+        Ok(options.config()?)
     }
 }
 

@@ -42,7 +42,6 @@ pub mod simulate;
 pub mod view;
 
 use anyhow::{bail, Context, Result};
-use beacon_core::Id;
 
 /// Largest identifier file read (`--ids-file`): 1 MiB, some 80 000 identifiers.
 pub const MAX_IDS_FILE_BYTES: u64 = 1 << 20;
@@ -70,29 +69,6 @@ pub fn read_side_file(path: &std::path::Path, what: &str, max: u64) -> Result<St
     }
     String::from_utf8(bytes)
         .with_context(|| format!("the {what} {} is not UTF-8 text", path.display()))
-}
-
-/// Parses a comma-separated identifier list (`--ids`), rejecting duplicates of one rotation
-/// class, with the position of each bad entry in the message.
-pub fn parse_id_list(list: &str) -> Result<Vec<Id>> {
-    let mut ids: Vec<Id> = Vec::new();
-    for (i, s) in list
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .enumerate()
-    {
-        let id = Id::parse_len(s, beacon_core::DEFAULT_BITS)
-            .with_context(|| format!("identifier {} ('{s}') is invalid", i + 1))?;
-        if let Some(prev) = ids.iter().find(|p| p.same_beacon(&id)) {
-            bail!("identifiers '{prev}' and '{s}' are rotations of each other (the same beacon)");
-        }
-        ids.push(id);
-    }
-    if ids.is_empty() {
-        bail!("the identifier list is empty");
-    }
-    Ok(ids)
 }
 
 /// A progress bar on stderr for `len` frames (a spinner when the length is unknown).

@@ -139,17 +139,40 @@ fn bad_captures_and_ids_fail_with_exit_2() {
         assert!(stderr(&o).contains(needle), "{ids}: {}", stderr(&o));
     }
     for (flag, needle) in [
-        ("--clock-range=60", "--clock-range 60 is outside"),
-        ("--clock-range=-1", "--clock-range -1 is outside"),
-        ("--min-confidence=1", "--min-confidence 1 is outside (0, 1)"),
-        (
-            "--min-among-beacons=0",
-            "--min-among-beacons 0 is outside (0, 1)",
-        ),
+        ("--clock-range=60", "--clock-range 60: "),
+        ("--clock-range=-1", "--clock-range -1: "),
+        ("--min-confidence=1", "--min-confidence 1: "),
+        ("--min-among-beacons=0", "--min-among-beacons 0: "),
+        ("--tolerance=0.5", "--tolerance 0.5: "),
     ] {
         let o = irbeacon(&["decode", plain.to_str().unwrap(), flag]);
         assert_eq!(o.status.code(), Some(2), "{flag}");
-        assert!(stderr(&o).contains(needle), "{flag}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(
+            e.contains(needle) && e.contains("is outside"),
+            "{flag}: {e}"
+        );
+    }
+    // An option that the mode ignores is an error naming the mode, not silently dropped.
+    for (args, needle) in [
+        (
+            &["--threshold", "40"][..],
+            "--threshold has no effect in robust mode",
+        ),
+        (
+            &["--max-distance", "9"][..],
+            "--max-distance has no effect in robust mode",
+        ),
+        (
+            &["--mode", "paper", "--tolerance", "0.2"][..],
+            "--tolerance has no effect in paper mode",
+        ),
+    ] {
+        let mut all = vec!["decode", plain.to_str().unwrap()];
+        all.extend_from_slice(args);
+        let o = irbeacon(&all);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
     }
     // A frame whose data is short is skipped and counted (the reader may end there); with
     // --strict it ends the decode.

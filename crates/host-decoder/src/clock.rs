@@ -31,6 +31,14 @@ pub const PERIOD_RESOLUTION: f64 = 0.001;
 pub const PHASE_STEPS: usize = 14;
 
 impl ClockParams {
+    /// Checks a clock range (a fraction, as [`ClockParams::with_range`] takes it, which
+    /// clamps): `[0, 0.5)`.
+    pub fn check_range(range: f64) -> Result<(), crate::Error> {
+        crate::options::check("clock.max_error", range, "[0, 0.5)", |r| {
+            (0.0..0.5).contains(&r)
+        })
+    }
+
     /// Periods within `±range` (a fraction: 0.05 = 5 %) of `nominal_period_ns`, on the
     /// [`PERIOD_RESOLUTION`] grid.
     pub fn with_range(nominal_period_ns: u64, range: f64) -> ClockParams {

@@ -17,6 +17,72 @@ pub enum Error {
         reason: String,
     },
 
+    /// A configuration value outside the range that the decoder accepts.
+    #[error("invalid decoder configuration: {field} {value} is outside {range}")]
+    OutOfRange {
+        /// The configuration field ([`crate::DecoderConfig`]'s path to it).
+        field: &'static str,
+        /// The value given.
+        value: f64,
+        /// The accepted range.
+        range: &'static str,
+    },
+
+    /// A user option ([`crate::options::DecoderOptions`]) whose value the decoder refuses.
+    #[error("{option} {value}: {reason}")]
+    BadOption {
+        /// The option, as the command line spells it.
+        option: &'static str,
+        /// The value given, as given.
+        value: String,
+        /// Why the decoder refuses it.
+        reason: Box<Error>,
+    },
+
+    /// A user option that the chosen switches make the decoder ignore.
+    #[error(
+        "{option} has no effect in {mode} mode ({switch} {}), {why}; use {} or drop it",
+        if *switch_on { "on" } else { "off" },
+        crate::options::fix_for(*switch_on, switch)
+    )]
+    IgnoredOption {
+        /// The option, as the command line spells it.
+        option: &'static str,
+        /// The mode: `paper`, `robust` or `custom` ([`crate::DecoderConfig::mode_name`]).
+        mode: &'static str,
+        /// The switch that makes the decoder ignore it.
+        switch: &'static str,
+        /// Whether the switch is on (the option is ignored with it on) or off.
+        switch_on: bool,
+        /// What the decoder does instead.
+        why: &'static str,
+    },
+
+    /// An entry of an identifier list that is not an identifier.
+    #[error("identifier {position} ('{text}') is invalid")]
+    BadId {
+        /// One-based position in the list.
+        position: usize,
+        /// The entry as given.
+        text: String,
+        /// Why it is not an identifier.
+        #[source]
+        source: beacon_core::IdError,
+    },
+
+    /// Two entries of an identifier list that are rotations of each other.
+    #[error("identifiers '{first}' and '{second}' are rotations of each other (the same beacon)")]
+    RotatedIds {
+        /// The entry listed first.
+        first: String,
+        /// The later entry, a rotation of the first.
+        second: String,
+    },
+
+    /// An identifier list without identifiers.
+    #[error("the identifier list is empty")]
+    EmptyIdList,
+
     /// Bulk state given back to a packed checkpoint that is not what it wrote.
     #[error("checkpoint bulk state, byte {at}: {reason}")]
     Checkpoint {

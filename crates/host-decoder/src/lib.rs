@@ -18,6 +18,8 @@
 //! - [`parking`]: the cheap test that keeps clutter from running a track's signal.
 //! - [`pipeline`]: the frame-by-frame [`pipeline::Decoder`]: detection, tracking, each
 //!   track's signal, events, and the report, orchestrated.
+//! - [`options`]: the user's decoder options made into a checked configuration, and the
+//!   identifier-list parser.
 //! - [`annotate`]: Foxglove image annotations of decoded frames.
 //! - [`checkpoint`]: checkpoints whose bulk numeric state is kept apart as bytes (on disk).
 //! - [`report`]: the decode report of `contracts.md` section 3.
@@ -35,6 +37,7 @@ pub mod identify;
 pub mod label;
 pub mod matched;
 pub mod moments;
+pub mod options;
 pub mod orientation;
 pub mod parking;
 pub mod pipeline;
@@ -46,5 +49,6 @@ pub mod signal;
 pub mod tracking;
 
 pub use error::Error;
+pub use options::{parse_id_list, DecoderOptions};
 pub use pipeline::{DecodeEvent, Decoder, DecoderConfig, Mode, Switches};
 pub use report::{Report, SkippedFrame, TrackReport};

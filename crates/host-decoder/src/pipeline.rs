@@ -233,6 +233,27 @@ impl DecoderConfig {
         }
     }
 
+    /// Checks every range of the configuration (each check is written once, in the
+    /// parameters' own `validate`); [`Decoder::new`] refuses a configuration that fails.
+    pub fn validate(&self) -> Result<(), Error> {
+        if self.box_area.0 > self.box_area.1 {
+            return Err(Error::Config {
+                reason: format!(
+                    "box area range {}..{} is empty",
+                    self.box_area.0, self.box_area.1
+                ),
+            });
+        }
+        crate::options::check(
+            "max_shape_distance",
+            self.max_shape_distance,
+            "[0, inf]",
+            |d| d >= 0.0,
+        )?;
+        self.track.validate()?;
+        self.signal_params().validate()
+    }
+
     /// Signal-reconstruction and identification parameters implied by the switches.
     pub fn signal_params(&self) -> SignalParams {
         let sw = self.switches;
@@ -542,30 +563,8 @@ impl std::fmt::Debug for Decoder {
 impl Decoder {
     /// A decoder for the known identifiers `ids` (may be empty: nothing is identified).
     pub fn new(cfg: DecoderConfig, ids: &[Id]) -> Result<Decoder, Error> {
+        cfg.validate()?;
         let signal = SignalSetup::new(cfg.signal_params(), ids)?;
-        let positive = |v: f64| v > 0.0;
-        if !positive(cfg.track.max_distance) || !positive(cfg.track.gate_px) {
-            return Err(Error::Config {
-                reason: "tracking distances must be positive".into(),
-            });
-        }
-        if cfg.track.max_gap_ns == 0 || cfg.track.coast_ns > cfg.track.relink_ns {
-            return Err(Error::Config {
-                reason: format!(
-                    "tracking times: the gap limit must be positive and coasting ({} ns) must \
-                     not exceed the re-link horizon ({} ns)",
-                    cfg.track.coast_ns, cfg.track.relink_ns
-                ),
-            });
-        }
-        if cfg.box_area.0 > cfg.box_area.1 {
-            return Err(Error::Config {
-                reason: format!(
-                    "box area range {}..{} is empty",
-                    cfg.box_area.0, cfg.box_area.1
-                ),
-            });
-        }
         let reference = cfg
             .reference
             .clone()

@@ -48,6 +48,21 @@ pub struct SignalParams {
     pub id: IdParams,
 }
 
+impl SignalParams {
+    /// Checks the ranges of the bit period, the clock range and the identification
+    /// parameters.
+    pub fn validate(&self) -> Result<(), Error> {
+        crate::options::check(
+            "schmitt.bit_period_ns",
+            self.schmitt.bit_period_ns as f64,
+            "(0, 1e10)",
+            |ns| ns > 0.0 && ns < 1e10,
+        )?;
+        ClockParams::check_range(self.clock.max_error)?;
+        self.id.validate()
+    }
+}
+
 /// What the signals of one decoder's tracks share: the parameters, the listed identifiers,
 /// the identification model and a validated Schmitt decoder to copy. Built once, handed to
 /// every track as an [`Arc`].
@@ -70,11 +85,7 @@ impl SignalSetup {
             reason: e.to_string(),
         })?;
         params.clock.nominal_period_ns = params.schmitt.bit_period_ns;
-        if !(params.clock.max_error >= 0.0 && params.clock.max_error < 0.5) {
-            return Err(Error::Config {
-                reason: format!("clock range {} is outside [0, 0.5)", params.clock.max_error),
-            });
-        }
+        params.validate()?;
         let model = if params.likelihood_id {
             Some(IdModel::new(ids, params.id)?)
         } else {

@@ -70,6 +70,36 @@ pub struct TrackParams {
     pub max_gap_ns: u64,
 }
 
+impl TrackParams {
+    /// Checks the distances and times.
+    pub fn validate(&self) -> Result<(), crate::Error> {
+        use crate::options::check;
+        let positive = |v: f64| v > 0.0;
+        check(
+            "track.max_distance",
+            self.max_distance,
+            "(0, inf)",
+            positive,
+        )?;
+        check("track.gate_px", self.gate_px, "(0, inf)", positive)?;
+        check(
+            "track.max_gap_ns",
+            self.max_gap_ns as f64,
+            "(0, inf)",
+            positive,
+        )?;
+        if self.coast_ns > self.relink_ns {
+            return Err(crate::Error::Config {
+                reason: format!(
+                    "tracking times: coasting ({} ns) must not exceed the re-link horizon ({} ns)",
+                    self.coast_ns, self.relink_ns
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
 impl Default for TrackParams {
     fn default() -> Self {
         TrackParams {

@@ -102,19 +102,7 @@ fn parse_point(s: &str) -> Result<[f64; 2], String> {
 }
 
 fn parse_ids(list: &str) -> Result<Vec<Id>> {
-    let mut ids = Vec::new();
-    for (i, s) in list
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .enumerate()
-    {
-        let id = Id::parse_len(s, beacon_core::DEFAULT_BITS)
-            .with_context(|| format!("identifier {} ('{s}') is invalid", i + 1))?;
-        ids.push(id);
-    }
-    anyhow::ensure!(!ids.is_empty(), "the identifier list is empty");
-    Ok(ids)
+    Ok(host_decoder::parse_id_list(list)?)
 }
 
 fn run(cli: Cli) -> Result<ExitCode> {

@@ -147,6 +147,24 @@ pub struct IdParams {
 }
 
 impl IdParams {
+    /// Checks every parameter's range.
+    pub fn validate(&self) -> Result<(), Error> {
+        use crate::options::check;
+        check("id.min_confidence", self.min_confidence, "(0, 1)", |p| {
+            p > 0.0 && p < 1.0
+        })?;
+        check(
+            "id.min_among_beacons",
+            self.min_among_beacons,
+            "(0, 1)",
+            |p| p > 0.0 && p < 1.0,
+        )?;
+        check("id.tolerance", self.tolerance, "[0, 0.5)", |p| {
+            (0.0..0.5).contains(&p)
+        })?;
+        check("id.memory", self.memory, "(0, 1]", |p| p > 0.0 && p <= 1.0)
+    }
+
     /// Whether a posterior `confidence` (against everything) and `among_beacons` (against
     /// every identifier and pattern) pass both margins.
     pub fn passes(&self, confidence: f64, among_beacons: f64) -> bool {
@@ -539,21 +557,7 @@ impl IdModel {
                 reason: format!("identifier length {len} is outside 2..=16"),
             });
         }
-        for (what, p) in [
-            ("minimum confidence", params.min_confidence),
-            ("minimum confidence among beacons", params.min_among_beacons),
-        ] {
-            if !(p > 0.0 && p < 1.0) {
-                return Err(Error::Config {
-                    reason: format!("{what} {p} is outside (0, 1)"),
-                });
-            }
-        }
-        if !(params.memory > 0.0 && params.memory <= 1.0) {
-            return Err(Error::Config {
-                reason: format!("evidence memory {} is outside (0, 1]", params.memory),
-            });
-        }
+        params.validate()?;
         let words = 1usize << len;
         let mut class_of = vec![u16::MAX; words];
         let mut classes = Vec::new();
