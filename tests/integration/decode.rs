@@ -143,7 +143,7 @@ fn bad_captures_and_ids_fail_with_exit_2() {
         ("--clock-range=-1", "--clock-range -1: "),
         ("--min-confidence=1", "--min-confidence 1: "),
         ("--min-among-beacons=0", "--min-among-beacons 0: "),
-        ("--tolerance=0.5", "--tolerance 0.5: "),
+        ("--tolerance=0.6", "--tolerance 0.6: "),
     ] {
         let o = irbeacon(&["decode", plain.to_str().unwrap(), flag]);
         assert_eq!(o.status.code(), Some(2), "{flag}");

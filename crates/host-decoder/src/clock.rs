@@ -34,7 +34,7 @@ impl ClockParams {
     /// Checks a clock range (a fraction, as [`ClockParams::with_range`] takes it, which
     /// clamps): `[0, 0.5)`.
     pub fn check_range(range: f64) -> Result<(), crate::Error> {
-        crate::options::check("clock.max_error", range, "[0, 0.5)", |r| {
+        crate::error::check("clock.max_error", range, "[0, 0.5)", |r| {
             (0.0..0.5).contains(&r)
         })
     }
@@ -164,16 +164,13 @@ impl ClockBank {
     /// Writes the per-hypothesis state to `out` and frees it here ([`crate::checkpoint`]).
     pub(crate) fn pack(&mut self, out: &mut Vec<u8>) {
         for v in [&mut self.end, &mut self.acc, &mut self.score] {
-            crate::checkpoint::put_f64s(out, v);
+            crate::bytes::put_f64s(out, v);
             *v = Vec::new();
         }
     }
 
     /// Reads back what [`ClockBank::pack`] wrote.
-    pub(crate) fn unpack(
-        &mut self,
-        r: &mut crate::checkpoint::Reader<'_>,
-    ) -> Result<(), crate::Error> {
+    pub(crate) fn unpack(&mut self, r: &mut crate::bytes::Reader<'_>) -> Result<(), crate::Error> {
         let n = self.periods.len() * self.phases;
         for v in [&mut self.end, &mut self.acc, &mut self.score] {
             v.resize(n, 0.0);

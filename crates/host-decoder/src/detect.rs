@@ -159,7 +159,8 @@ impl Detection {
     }
 
     /// The hard bit estimate, `None` when the detection has no orientation estimate.
-    pub fn oriented_bit(&self) -> Option<bool> {
+    #[cfg(test)]
+    pub(crate) fn oriented_bit(&self) -> Option<bool> {
         self.oriented.then(|| self.bit())
     }
 }

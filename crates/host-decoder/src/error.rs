@@ -43,7 +43,7 @@ pub enum Error {
     #[error(
         "{option} has no effect in {mode} mode ({switch} {}), {why}; use {} or drop it",
         if *switch_on { "on" } else { "off" },
-        crate::options::fix_for(*switch_on, switch)
+        fix_for(*switch_on, switch)
     )]
     IgnoredOption {
         /// The option, as the command line spells it.
@@ -100,4 +100,31 @@ pub enum Error {
         /// What is wrong.
         reason: String,
     },
+}
+
+/// What to do about an option that a switch in state `on` makes the decoder ignore.
+pub(crate) fn fix_for(on: bool, switch: &str) -> String {
+    if on {
+        format!("--mode paper or --disable {switch}")
+    } else {
+        format!("--mode robust or --enable {switch}")
+    }
+}
+
+/// [`Error::OutOfRange`] unless `ok(value)`.
+pub(crate) fn check(
+    field: &'static str,
+    value: f64,
+    range: &'static str,
+    ok: impl Fn(f64) -> bool,
+) -> Result<(), Error> {
+    if ok(value) {
+        Ok(())
+    } else {
+        Err(Error::OutOfRange {
+            field,
+            value,
+            range,
+        })
+    }
 }

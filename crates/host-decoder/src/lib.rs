@@ -11,8 +11,10 @@
 //! - [`detect`]: per-frame beacon detection: threshold, size and shape tests (paper and robust).
 //! - [`clock`]: per-beacon bit-clock recovery and bit slots.
 //! - [`identify`]: exact (paper) and likelihood identification.
-//! - [`signal`]: one track's signal: bit decoder (Schmitt trigger or clock), bits,
-//!   recognitions and identification.
+//! - [`signal`]: one track's signal: bit decoder (Schmitt trigger or clock), bits and the
+//!   evidence they give.
+//! - [`naming`]: the naming rule: when a track's bits or posterior name an identifier,
+//!   when that is a recognition, and what the track is identified as.
 //! - [`tracking`]: prediction, gating, association and re-linking of tracks.
 //! - [`psf`]: the point-spread function measured on the blobs of named beacons.
 //! - [`parking`]: the cheap test that keeps clutter from running a track's signal.
@@ -21,6 +23,7 @@
 //! - [`options`]: the user's decoder options made into a checked configuration, and the
 //!   identifier-list parser.
 //! - [`annotate`]: Foxglove image annotations of decoded frames.
+//! - `bytes`: the little-endian byte helpers of packed checkpoints.
 //! - [`checkpoint`]: checkpoints whose bulk numeric state is kept apart as bytes (on disk).
 //! - [`report`]: the decode report of `contracts.md` section 3.
 //! - [`shared`]: append-mostly buffers whose clones share their filled segments (cheap
@@ -28,6 +31,7 @@
 #![deny(missing_docs)]
 
 pub mod annotate;
+mod bytes;
 pub mod checkpoint;
 pub mod clock;
 pub mod defects;
@@ -37,6 +41,7 @@ pub mod identify;
 pub mod label;
 pub mod matched;
 pub mod moments;
+pub mod naming;
 pub mod options;
 pub mod orientation;
 pub mod parking;

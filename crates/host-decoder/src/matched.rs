@@ -255,7 +255,8 @@ impl MatchedFilter {
 
     /// `sum k^2` of the normalised kernel: a point source of flux `A` matched by the kernel
     /// gives the response `A sum k^2`.
-    pub fn kernel_energy(&self) -> f64 {
+    #[cfg(test)]
+    pub(crate) fn kernel_energy(&self) -> f64 {
         self.k2
     }
 
@@ -307,7 +308,8 @@ impl MatchedFilter {
 
     /// The response's `z` at pixel `(x, y)` of `frame` (the frame last run, whose background
     /// and noise it uses), computed directly; `None` within the kernel's radius of the border.
-    pub fn z_at(&self, frame: &Frame<'_>, x: u32, y: u32) -> Option<f64> {
+    #[cfg(test)]
+    pub(crate) fn z_at(&self, frame: &Frame<'_>, x: u32, y: u32) -> Option<f64> {
         let r = self.radius();
         let (xu, yu) = (x as usize, y as usize);
         if xu < r || yu < r || xu + r >= frame.width as usize || yu + r >= frame.height as usize {

@@ -218,33 +218,6 @@ fn bad(option: &'static str, value: Option<f64>, reason: Error) -> Error {
     }
 }
 
-/// What to do about an option that a switch in state `on` makes the decoder ignore.
-pub(crate) fn fix_for(on: bool, switch: &str) -> String {
-    if on {
-        format!("--mode paper or --disable {switch}")
-    } else {
-        format!("--mode robust or --enable {switch}")
-    }
-}
-
-/// [`Error::OutOfRange`] unless `ok(value)`.
-pub(crate) fn check(
-    field: &'static str,
-    value: f64,
-    range: &'static str,
-    ok: impl Fn(f64) -> bool,
-) -> Result<(), Error> {
-    if ok(value) {
-        Ok(())
-    } else {
-        Err(Error::OutOfRange {
-            field,
-            value,
-            range,
-        })
-    }
-}
-
 /// Parses a comma-separated list of 12-bit identifiers (`--ids`; empty entries skipped),
 /// refusing an entry that is not an identifier, two entries that are rotations of each other
 /// (the same beacon) and an empty list. Errors name the entry's position.
@@ -428,10 +401,10 @@ mod tests {
             ),
             (
                 DecoderOptions {
-                    tolerance: Some(0.5),
+                    tolerance: Some(0.6),
                     ..robust()
                 },
-                "--tolerance 0.5: ",
+                "--tolerance 0.6: ",
             ),
             (
                 DecoderOptions {

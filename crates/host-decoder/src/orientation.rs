@@ -157,6 +157,15 @@ pub struct WindowContext<'a> {
     pub ceiling: u8,
 }
 
+/// A window of a frame's pixels: `h` rows of `w` from `data`, `step` bytes apart.
+#[derive(Clone, Copy)]
+struct Patch<'a> {
+    data: &'a [u8],
+    step: usize,
+    w: usize,
+    h: usize,
+}
+
 impl WindowEstimator {
     /// An estimator with empty buffers.
     pub fn new() -> WindowEstimator {
@@ -244,6 +253,75 @@ impl WindowEstimator {
         self.value.clear();
         self.value.resize(n, 0.0);
 
+        let (mixed, own_defects) = self.mark_kinds(blob, index, ctx, (x0, y0, x1, y1))?;
+        let (bw, bh) = self.own_extent(blob, own_defects, w, h);
+        let step = frame.step as usize;
+        let patch = Patch {
+            data: &frame.data[y0 as usize * step + x0 as usize..],
+            step,
+            w,
+            h,
+        };
+        let given_background = point.and_then(|pt| pt.background);
+        let local = self.local_background(&patch, mixed, given_background, ctx.level);
+        let (m00, m10, m01, plateau) = self.first_moments(
+            &patch,
+            local,
+            !mixed && given_background.is_none(),
+            ctx.ceiling,
+        );
+        if m00 <= 0.0 {
+            return Err(NoEstimate::Empty);
+        }
+        let centroid = (m10 / m00, m01 / m00);
+        let (cx, cy) = match point {
+            Some(pt) => (
+                (pt.x - f64::from(x0)).clamp(0.0, (w - 1) as f64),
+                (pt.y - f64::from(y0)).clamp(0.0, (h - 1) as f64),
+            ),
+            None => centroid,
+        };
+        // The position reported: the centroid of a blob's pixels, which localization has
+        // always used (the filter's peak of a small blob centres the weights below, where it
+        // sharpens the symbol, but shifted the bearings of small beacons: 0.79 m against
+        // 0.5 m RMSE in the street test); only a point source without a blob of its own
+        // takes the peak.
+        let (px, py) = match point {
+            Some(pt) if pt.background.is_some() => (cx, cy),
+            _ => centroid,
+        };
+        let s2 = ((bw * bw + bh * bh) / 24.0).max(0.6);
+        let (m20, m11, m02, sum) = self.weighted_moments(w, h, (cx, cy), s2);
+        let sigma = ctx.sigma.max(0.5);
+        let snr = sum.max(0.0) / (sigma * (2.0 * std::f64::consts::PI * s2).sqrt());
+        let (theta, aniso) = if clipped {
+            (0.0, 0.0)
+        } else {
+            (orientation(m20, m11, m02), anisotropy(m20, m11, m02))
+        };
+        Ok(Estimate {
+            x: f64::from(x0) + px,
+            y: f64::from(y0) + py,
+            theta,
+            anisotropy: aniso,
+            oriented: !clipped,
+            saturated: plateau >= 3,
+            snr,
+            moments: Moments::default(),
+        })
+    }
+
+    /// Marks the window's pixels (`x0, y0, x1, y1`, inclusive) that are the blob's own,
+    /// another component's or a defect: whether any are not the blob's own or background,
+    /// and how many of the blob's own are defects.
+    fn mark_kinds(
+        &mut self,
+        blob: &Blob,
+        index: usize,
+        ctx: &WindowContext<'_>,
+        (x0, y0, x1, y1): (u32, u32, u32, u32),
+    ) -> Result<(bool, u32), NoEstimate> {
+        let w = (x1 - x0 + 1) as usize;
         // Above-threshold pixels: the blob's own or another component's.
         let mut mixed = false;
         for r in ctx.labeller.runs_in_rows(y0, y1) {
@@ -271,8 +349,12 @@ impl WindowEstimator {
                 return Err(NoEstimate::Defect);
             }
         }
-        // The blob's extent without its defects sets the width of the weighting below.
-        let (bw, bh) = if own_defects > 0 {
+        Ok((mixed, own_defects))
+    }
+
+    /// The blob's extent without its defects, which sets the width of the moments' weighting.
+    fn own_extent(&self, blob: &Blob, own_defects: u32, w: usize, h: usize) -> (f64, f64) {
+        if own_defects > 0 {
             let (mut lo, mut hi) = ((w, h), (0, 0));
             for (i, _) in self.kind.iter().enumerate().filter(|(_, &k)| k == OWN) {
                 let (x, y) = (i % w, i / w);
@@ -285,12 +367,24 @@ impl WindowEstimator {
             )
         } else {
             (f64::from(blob.width()), f64::from(blob.height()))
-        };
+        }
+    }
 
-        // Local background: median of the window's border ring, of the pixels that are
-        // neither another component nor a defect.
-        let step = frame.step as usize;
-        let patch = &frame.data[y0 as usize * step + x0 as usize..];
+    /// Local background: `given`, else the median of the window's border ring, of the
+    /// pixels that are neither another component nor a defect (`level` where none are).
+    fn local_background(
+        &mut self,
+        patch: &Patch<'_>,
+        mixed: bool,
+        given: Option<f64>,
+        level: f64,
+    ) -> f64 {
+        let Patch {
+            data: patch,
+            step,
+            w,
+            h,
+        } = *patch;
         self.ring.clear();
         for y in 0..h {
             let row = &patch[y * step..y * step + w];
@@ -311,20 +405,36 @@ impl WindowEstimator {
                 }
             }
         }
-        let local = if let Some(b) = point.and_then(|pt| pt.background) {
+        if let Some(b) = given {
             b
         } else if self.ring.is_empty() {
-            ctx.level
+            level
         } else {
             let mid = self.ring.len() / 2;
             f64::from(*self.ring.select_nth_unstable(mid).1)
-        };
+        }
+    }
 
-        // Background-removed values; other components count as background, defects take
-        // the mean of their usable edge neighbours. The centroid takes the positive part.
+    /// Background-removed values (other components count as background, defects take the
+    /// mean of their usable edge neighbours) and their positive part's moments `m00, m10,
+    /// m01`, with the count of pixels at the ceiling. `exact`: only the blob's own pixels
+    /// and background, with a pixel value as the local background.
+    fn first_moments(
+        &mut self,
+        patch: &Patch<'_>,
+        local: f64,
+        exact: bool,
+        ceiling: u8,
+    ) -> (f64, f64, f64, u32) {
+        let Patch {
+            data: patch,
+            step,
+            w,
+            h,
+        } = *patch;
         let (mut m00, mut m10, mut m01) = (0.0f64, 0.0f64, 0.0f64);
         let mut plateau = 0u32;
-        if !mixed && point.and_then(|pt| pt.background).is_none() {
+        if exact {
             // Only the blob's own pixels and background: integer sums, exact and fast (the
             // local background is a pixel value here, the ring being the whole border).
             let base = local as i32;
@@ -339,7 +449,7 @@ impl WindowEstimator {
                     let p = i64::from(d.max(0));
                     r0 += p;
                     r1 += p * x as i64;
-                    plateau += u32::from(raw >= ctx.ceiling);
+                    plateau += u32::from(raw >= ceiling);
                 }
                 s0 += r0;
                 s1 += r1;
@@ -347,7 +457,7 @@ impl WindowEstimator {
             }
             (m00, m10, m01) = (s0 as f64, s1 as f64, s2 as f64);
         } else {
-            self.mixed_values(patch, step, w, h, local, ctx.ceiling, &mut plateau);
+            self.mixed_values(patch, step, w, h, local, ceiling, &mut plateau);
             for y in 0..h {
                 for (x, &v) in self.value[y * w..(y + 1) * w].iter().enumerate() {
                     let p = v.max(0.0);
@@ -357,32 +467,21 @@ impl WindowEstimator {
                 }
             }
         }
-        if m00 <= 0.0 {
-            return Err(NoEstimate::Empty);
-        }
-        let centroid = (m10 / m00, m01 / m00);
-        let (cx, cy) = match point {
-            Some(pt) => (
-                (pt.x - f64::from(x0)).clamp(0.0, (w - 1) as f64),
-                (pt.y - f64::from(y0)).clamp(0.0, (h - 1) as f64),
-            ),
-            None => centroid,
-        };
-        // The position reported: the centroid of a blob's pixels, which localization has
-        // always used (the filter's peak of a small blob centres the weights below, where it
-        // sharpens the symbol, but shifted the bearings of small beacons: 0.79 m against
-        // 0.5 m RMSE in the street test); only a point source without a blob of its own
-        // takes the peak.
-        let (px, py) = match point {
-            Some(pt) if pt.background.is_some() => (cx, cy),
-            _ => centroid,
-        };
+        (m00, m10, m01, plateau)
+    }
 
-        // Second moments weighted by a Gaussian around the centroid, as wide as the blob: the
-        // diagonal signal of a far beacon sits within a pixel or two of its centre, while noise
-        // in the window's corners would dominate unweighted moments (its lever arm grows as
-        // r^2). The weight is separable, so it costs w + h exponentials, not w * h.
-        let s2 = ((bw * bw + bh * bh) / 24.0).max(0.6);
+    /// Second moments `m20, m11, m02` and the sum of the values, weighted by a Gaussian of
+    /// variance `s2` around `(cx, cy)`: the diagonal signal of a far beacon sits within a
+    /// pixel or two of its centre, while noise in the window's corners would dominate
+    /// unweighted moments (its lever arm grows as r^2). The weight is separable, so it costs
+    /// w + h exponentials, not w * h.
+    fn weighted_moments(
+        &mut self,
+        w: usize,
+        h: usize,
+        (cx, cy): (f64, f64),
+        s2: f64,
+    ) -> (f64, f64, f64, f64) {
         let inv = -0.5 / s2;
         self.gx.clear();
         self.gx
@@ -407,22 +506,6 @@ impl WindowEstimator {
             m02 += gy * r0 * dy * dy;
             sum += gy * r0;
         }
-        let sigma = ctx.sigma.max(0.5);
-        let snr = sum.max(0.0) / (sigma * (2.0 * std::f64::consts::PI * s2).sqrt());
-        let (theta, aniso) = if clipped {
-            (0.0, 0.0)
-        } else {
-            (orientation(m20, m11, m02), anisotropy(m20, m11, m02))
-        };
-        Ok(Estimate {
-            x: f64::from(x0) + px,
-            y: f64::from(y0) + py,
-            theta,
-            anisotropy: aniso,
-            oriented: !clipped,
-            saturated: plateau >= 3,
-            snr,
-            moments: Moments::default(),
-        })
+        (m20, m11, m02, sum)
     }
 }

@@ -244,7 +244,7 @@ impl DecoderConfig {
                 ),
             });
         }
-        crate::options::check(
+        crate::error::check(
             "max_shape_distance",
             self.max_shape_distance,
             "[0, inf]",
@@ -630,7 +630,7 @@ impl Decoder {
     /// Writes the bulk state of every live and lost track to `bulk` and frees it here
     /// ([`crate::checkpoint`]).
     pub(crate) fn pack_tracks(&mut self, bulk: &mut Vec<u8>) {
-        use crate::checkpoint::{put_f64, put_u64};
+        use crate::bytes::{put_f64, put_u64};
         for tr in self.active.iter_mut().chain(self.lost.iter_mut()) {
             put_u64(bulk, tr.number);
             tr.path.pack_open(bulk, |&(t, x, y), o| {
@@ -643,10 +643,7 @@ impl Decoder {
     }
 
     /// Reads back what [`Decoder::pack_tracks`] wrote.
-    pub(crate) fn unpack_tracks(
-        &mut self,
-        r: &mut crate::checkpoint::Reader<'_>,
-    ) -> Result<(), Error> {
+    pub(crate) fn unpack_tracks(&mut self, r: &mut crate::bytes::Reader<'_>) -> Result<(), Error> {
         for tr in self.active.iter_mut().chain(self.lost.iter_mut()) {
             let number = r.u64()?;
             if number != tr.number {
@@ -1239,11 +1236,7 @@ impl Decoder {
                 tr.path.extend(young.path.iter().copied());
                 tr.relinks += 1;
                 for &(pt, est, x, y) in &young.pending {
-                    if tr.parked {
-                        park(tr, pt, est, x, y, &mut self.events);
-                    } else {
-                        feed(tr, pt, est, x, y, &mut self.events);
-                    }
+                    take_sample(tr, pt, est, x, y, &mut self.events);
                 }
                 let (from, to) = (young.number, tr.number);
                 for d in self.det_track.iter_mut().filter(|d| **d == Some(from)) {
@@ -1279,12 +1272,27 @@ fn take_detection(tr: &mut Track, t: u64, d: &Detection, events: &mut Vec<Decode
     tr.last_t_ns = t;
     tr.path.push((t, d.x, d.y));
     let est = BitEstimate::from(d);
-    if tr.parked {
-        park(tr, t, est, d.x, d.y, events);
-    } else if tr.settled {
-        feed(tr, t, est, d.x, d.y, events);
+    if tr.parked || tr.settled {
+        take_sample(tr, t, est, d.x, d.y, events);
     } else {
         tr.pending.push((t, est, d.x, d.y));
+    }
+}
+
+/// One sample of a track whose signal may run: to the parking test while it is parked, else
+/// to its signal.
+fn take_sample(
+    tr: &mut Track,
+    t: u64,
+    est: BitEstimate,
+    x: f64,
+    y: f64,
+    events: &mut Vec<DecodeEvent>,
+) {
+    if tr.parked {
+        park(tr, t, est, x, y, events);
+    } else {
+        feed(tr, t, est, x, y, events);
     }
 }
 

@@ -196,7 +196,7 @@ impl<T: Clone> SharedVec<T> {
     /// Writes the open segment to `out` (its length, then each element by `put`) and frees it
     /// here; the sealed segments stay ([`crate::checkpoint`]).
     pub(crate) fn pack_open(&mut self, out: &mut Vec<u8>, put: impl Fn(&T, &mut Vec<u8>)) {
-        crate::checkpoint::put_u64(out, self.tail.len() as u64);
+        crate::bytes::put_u64(out, self.tail.len() as u64);
         for v in &self.tail {
             put(v, out);
         }
@@ -207,9 +207,9 @@ impl<T: Clone> SharedVec<T> {
     /// element.
     pub(crate) fn unpack_open(
         &mut self,
-        r: &mut crate::checkpoint::Reader<'_>,
+        r: &mut crate::bytes::Reader<'_>,
         bytes: usize,
-        get: impl Fn(&mut crate::checkpoint::Reader<'_>) -> Result<T, crate::Error>,
+        get: impl Fn(&mut crate::bytes::Reader<'_>) -> Result<T, crate::Error>,
     ) -> Result<(), crate::Error> {
         let n = r.len(bytes)?;
         if n >= SEGMENT {

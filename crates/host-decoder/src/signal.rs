@@ -1,5 +1,6 @@
-//! Signal reconstruction and identification of one track: from the orientation estimate of
-//! each detection to bits, recognitions and an identification.
+//! Signal reconstruction of one track: from the orientation estimate of each detection to
+//! bits and identification evidence; the naming rule that turns them into recognitions and
+//! an identification is [`crate::naming`]'s.
 //!
 //! The tracker hands each track's detections to its [`TrackSignal`] with
 //! [`TrackSignal::push`]; the signal turns them into bits (the paper's sliding-window
@@ -22,7 +23,11 @@ use beacon_core::{Id, SchmittDecoder, SchmittParams};
 
 use crate::clock::{BitSlot, Clock, ClockBank, ClockParams, SlotCutter};
 use crate::detect::Detection;
-use crate::identify::{exact_match, Decision, Evidence, IdModel, IdParams};
+use crate::identify::{Decision, Evidence, IdModel, IdParams};
+use crate::naming::{
+    exact_identification, exact_naming, likelihood_identification, recognition_due,
+};
+pub use crate::naming::{Identification, Leader, Recognition, SignalEvent};
 use crate::report::{Candidate as ReportCandidate, Recognition as ReportRecognition, TrackReport};
 use crate::shared::SharedVec;
 use crate::Error;
@@ -52,7 +57,7 @@ impl SignalParams {
     /// Checks the ranges of the bit period, the clock range and the identification
     /// parameters.
     pub fn validate(&self) -> Result<(), Error> {
-        crate::options::check(
+        crate::error::check(
             "schmitt.bit_period_ns",
             self.schmitt.bit_period_ns as f64,
             "(0, 1e10)",
@@ -204,59 +209,6 @@ enum BitDecoder {
         emitted_until: f64,
     },
 }
-
-/// The leading identifier of a track and its posterior: a best guess for displays, not an
-/// identification (see [`TrackSignal::identification`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Leader {
-    /// The identifier (as listed, or its least rotation).
-    pub id: Id,
-    /// Its index in the listed identifiers.
-    pub listed: Option<usize>,
-    /// Its posterior (1 for the paper's exact match).
-    pub confidence: f64,
-}
-
-/// What a track is identified as now.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Identification {
-    /// The identifier named, when the identification criterion is met.
-    pub id: Option<Id>,
-    /// Its index in the listed identifiers.
-    pub listed: Option<usize>,
-    /// Confidence of the identification (of the leading identifier when none is named).
-    pub confidence: f64,
-}
-
-/// One recognition: a full identifier recognised on the track, and what was decided then.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Recognition {
-    /// Frame time.
-    pub t_ns: u64,
-    /// The identifier named (as listed, or its least rotation without a list).
-    pub id: Id,
-    /// Its index in the listed identifiers.
-    pub listed: Option<usize>,
-    /// Posterior probability of the identification (1 for the paper's exact match).
-    pub confidence: f64,
-}
-
-/// Something a [`TrackSignal::push`] decided.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum SignalEvent {
-    /// An identifier was recognised.
-    Recognition(Recognition),
-    /// The track was first found to show the unconfigured pattern.
-    Unconfigured {
-        /// Frame time.
-        t_ns: u64,
-        /// Posterior probability of the unconfigured pattern.
-        confidence: f64,
-    },
-}
-
-/// Most recent bits the paper's exact match looks at (longer than any identifier).
-const EXACT_MATCH_BITS: usize = 64;
 
 /// The signal of one track: its bit decoder, bits, recognitions and identification.
 #[derive(Debug, Clone)]
@@ -421,7 +373,7 @@ impl TrackSignal {
     /// Writes the clock hypotheses, the evidence and the open segments of the history to
     /// `out` and frees them here ([`crate::checkpoint`]); the sealed segments stay shared.
     pub(crate) fn pack(&mut self, out: &mut Vec<u8>) {
-        use crate::checkpoint::{put_f64, put_u64};
+        use crate::bytes::{put_f64, put_u64};
         if let BitDecoder::Clock {
             bank,
             samples,
@@ -451,7 +403,7 @@ impl TrackSignal {
     }
 
     /// Reads back what [`TrackSignal::pack`] wrote.
-    pub(crate) fn unpack(&mut self, r: &mut crate::checkpoint::Reader<'_>) -> Result<(), Error> {
+    pub(crate) fn unpack(&mut self, r: &mut crate::bytes::Reader<'_>) -> Result<(), Error> {
         if let BitDecoder::Clock {
             bank,
             samples,
@@ -574,42 +526,9 @@ impl TrackSignal {
     /// first in the list).
     pub fn identification(&self) -> Identification {
         if self.setup.params.likelihood_id {
-            match self.decision {
-                Some(d) => match d.named {
-                    Some(c) => Identification {
-                        id: Some(c.id),
-                        listed: c.listed,
-                        confidence: c.confidence,
-                    },
-                    None => Identification {
-                        id: None,
-                        listed: None,
-                        confidence: d.best.map_or(0.0, |b| b.confidence),
-                    },
-                },
-                None => Identification::default(),
-            }
+            likelihood_identification(self.decision)
         } else {
-            let ids = &self.setup.ids;
-            let mut best: Option<(usize, usize)> = None;
-            for i in 0..ids.len() {
-                let c = self
-                    .recognitions
-                    .iter()
-                    .filter(|r| r.listed == Some(i))
-                    .count();
-                if c > 0 && best.is_none_or(|(_, bc)| c > bc) {
-                    best = Some((i, c));
-                }
-            }
-            match best {
-                Some((i, _)) => Identification {
-                    id: Some(ids[i]),
-                    listed: Some(i),
-                    confidence: 1.0,
-                },
-                None => Identification::default(),
-            }
+            exact_identification(&self.recognitions, &self.setup.ids)
         }
     }
 
@@ -823,12 +742,7 @@ impl TrackSignal {
             return;
         };
         let period = self.setup.params.schmitt.bit_period_ns;
-        let loop_ns = period.saturating_mul(u64::from(named.id.len()));
-        let due = self
-            .recognitions
-            .last()
-            .is_none_or(|r| now >= r.t_ns + loop_ns - period / 2 || !r.id.same_beacon(&named.id));
-        if due {
+        if recognition_due(self.recognitions.last(), &named.id, now, period) {
             self.record(Recognition {
                 t_ns: now,
                 id: named.id,
@@ -852,10 +766,7 @@ impl TrackSignal {
         }
         // The paper's exact match on the most recent bits, at most once a loop.
         self.since_recog = self.since_recog.saturating_add(1);
-        // The match looks at the last bits only (an identifier's length at most).
-        let mut last = [0u8; EXACT_MATCH_BITS];
-        let k = self.since_recog.min(EXACT_MATCH_BITS);
-        if let Some(i) = exact_match(self.bits.copy_last(&mut last[..k]), &self.setup.ids) {
+        if let Some(i) = exact_naming(&self.bits, self.since_recog, &self.setup.ids) {
             let id = self.setup.ids[i];
             self.since_recog = 0;
             self.leader = Some(Leader {

@@ -73,7 +73,7 @@ pub struct TrackParams {
 impl TrackParams {
     /// Checks the distances and times.
     pub fn validate(&self) -> Result<(), crate::Error> {
-        use crate::options::check;
+        use crate::error::check;
         let positive = |v: f64| v > 0.0;
         check(
             "track.max_distance",

@@ -149,7 +149,7 @@ pub struct IdParams {
 impl IdParams {
     /// Checks every parameter's range.
     pub fn validate(&self) -> Result<(), Error> {
-        use crate::options::check;
+        use crate::error::check;
         check("id.min_confidence", self.min_confidence, "(0, 1)", |p| {
             p > 0.0 && p < 1.0
         })?;
@@ -159,8 +159,8 @@ impl IdParams {
             "(0, 1)",
             |p| p > 0.0 && p < 1.0,
         )?;
-        check("id.tolerance", self.tolerance, "[0, 0.5)", |p| {
-            (0.0..0.5).contains(&p)
+        check("id.tolerance", self.tolerance, "[0, 0.5]", |p| {
+            (0.0..=0.5).contains(&p)
         })?;
         check("id.memory", self.memory, "(0, 1]", |p| p > 0.0 && p <= 1.0)
     }
@@ -383,7 +383,7 @@ impl Evidence {
     }
 
     /// Reads back what [`Evidence::pack`] wrote.
-    pub(crate) fn unpack(&mut self, r: &mut crate::checkpoint::Reader<'_>) -> Result<(), Error> {
+    pub(crate) fn unpack(&mut self, r: &mut crate::bytes::Reader<'_>) -> Result<(), Error> {
         match r.u8()? {
             0 => self.soft = None,
             1 => self.soft = Some(SoftEvidence::read(r)?),
@@ -418,7 +418,8 @@ impl Evidence {
     }
 
     /// Whether this evidence takes soft values.
-    pub fn is_soft(&self) -> bool {
+    #[cfg(test)]
+    pub(crate) fn is_soft(&self) -> bool {
         self.soft.is_some()
     }
 

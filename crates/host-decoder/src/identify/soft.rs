@@ -106,7 +106,7 @@ impl SoftEvidence {
 
     /// Appends every value little-endian ([`crate::checkpoint`]).
     pub(crate) fn write(&self, out: &mut Vec<u8>) {
-        use crate::checkpoint::put_f64s;
+        use crate::bytes::put_f64s;
         put_f64s(out, self.ll.as_flattened().as_flattened());
         put_f64s(out, self.alt.as_flattened().as_flattened());
         put_f64s(out, &self.noise);
@@ -114,7 +114,7 @@ impl SoftEvidence {
 
     /// Reads back what [`SoftEvidence::write`] wrote.
     pub(crate) fn read(
-        r: &mut crate::checkpoint::Reader<'_>,
+        r: &mut crate::bytes::Reader<'_>,
     ) -> Result<Box<SoftEvidence>, crate::Error> {
         let mut s = Box::new(SoftEvidence::new());
         r.f64s(s.ll.as_flattened_mut().as_flattened_mut())?;
