@@ -31,6 +31,14 @@ pub const PERIOD_RESOLUTION: f64 = 0.001;
 pub const PHASE_STEPS: usize = 14;
 
 impl ClockParams {
+    /// Checks a clock range (a fraction, as [`ClockParams::with_range`] takes it, which
+    /// clamps): `[0, 0.5)`.
+    pub fn check_range(range: f64) -> Result<(), crate::Error> {
+        crate::error::check("clock.max_error", range, "[0, 0.5)", |r| {
+            (0.0..0.5).contains(&r)
+        })
+    }
+
     /// Periods within `±range` (a fraction: 0.05 = 5 %) of `nominal_period_ns`, on the
     /// [`PERIOD_RESOLUTION`] grid.
     pub fn with_range(nominal_period_ns: u64, range: f64) -> ClockParams {
@@ -156,16 +164,13 @@ impl ClockBank {
     /// Writes the per-hypothesis state to `out` and frees it here ([`crate::checkpoint`]).
     pub(crate) fn pack(&mut self, out: &mut Vec<u8>) {
         for v in [&mut self.end, &mut self.acc, &mut self.score] {
-            crate::checkpoint::put_f64s(out, v);
+            crate::bytes::put_f64s(out, v);
             *v = Vec::new();
         }
     }
 
     /// Reads back what [`ClockBank::pack`] wrote.
-    pub(crate) fn unpack(
-        &mut self,
-        r: &mut crate::checkpoint::Reader<'_>,
-    ) -> Result<(), crate::Error> {
+    pub(crate) fn unpack(&mut self, r: &mut crate::bytes::Reader<'_>) -> Result<(), crate::Error> {
         let n = self.periods.len() * self.phases;
         for v in [&mut self.end, &mut self.acc, &mut self.score] {
             v.resize(n, 0.0);

@@ -11,14 +11,19 @@
 //! - [`detect`]: per-frame beacon detection: threshold, size and shape tests (paper and robust).
 //! - [`clock`]: per-beacon bit-clock recovery and bit slots.
 //! - [`identify`]: exact (paper) and likelihood identification.
-//! - [`signal`]: one track's signal: bit decoder (Schmitt trigger or clock), bits,
-//!   recognitions and identification.
+//! - [`signal`]: one track's signal: bit decoder (Schmitt trigger or clock), bits and the
+//!   evidence they give.
+//! - [`naming`]: the naming rule: when a track's bits or posterior name an identifier,
+//!   when that is a recognition, and what the track is identified as.
 //! - [`tracking`]: prediction, gating, association and re-linking of tracks.
 //! - [`psf`]: the point-spread function measured on the blobs of named beacons.
 //! - [`parking`]: the cheap test that keeps clutter from running a track's signal.
 //! - [`pipeline`]: the frame-by-frame [`pipeline::Decoder`]: detection, tracking, each
 //!   track's signal, events, and the report, orchestrated.
+//! - [`options`]: the user's decoder options made into a checked configuration, and the
+//!   identifier-list parser.
 //! - [`annotate`]: Foxglove image annotations of decoded frames.
+//! - `bytes`: the little-endian byte helpers of packed checkpoints.
 //! - [`checkpoint`]: checkpoints whose bulk numeric state is kept apart as bytes (on disk).
 //! - [`report`]: the decode report of `contracts.md` section 3.
 //! - [`events`]: the events stream's lines (contracts section 4) as serde types.
@@ -29,6 +34,7 @@
 #![deny(missing_docs)]
 
 pub mod annotate;
+mod bytes;
 pub mod checkpoint;
 pub mod clock;
 pub mod defects;
@@ -39,6 +45,8 @@ pub mod identify;
 pub mod label;
 pub mod matched;
 pub mod moments;
+pub mod naming;
+pub mod options;
 pub mod orientation;
 pub mod parking;
 pub mod pipeline;
@@ -51,6 +59,7 @@ pub mod signal;
 pub mod tracking;
 
 pub use error::Error;
+pub use options::{parse_id_list, DecoderOptions};
 pub use pipeline::{DecodeEvent, Decoder, DecoderConfig, Mode, Switches};
 pub use report::{Report, SkippedFrame, TrackReport};
 pub use session::{DecodeSession, SessionHooks, SessionOptions, TimeWindow};
