@@ -4,18 +4,22 @@
 //! ([`beacon_capture::RawFrames`]) and V4L2 cameras (`beacon_capture::v4l2`, Linux,
 //! `--device /dev/videoN`).
 //!
+//! - `frames`: one source's frames decoded in a [`DecodeSession`](host_decoder::DecodeSession) with the outputs as hooks.
+//! - `device`: `--device`, a V4L2 camera until Ctrl-C.
 //! - [`interrupt`]: Ctrl-C and SIGTERM end a live run (`-`, `--device`) like the end of its
 //!   input, so the outputs are still written.
 //! - [`output`]: the events stream (`--events`), warnings, the summary table.
 //! - [`live_view`]: frames, overlays and events on the Foxglove SDK's WebSocket server
 //!   (`--live-view`).
 //!
-//! The decoding itself is a [`DecodeSession`] (frames read ahead, window, strictness); this
+//! The decoding itself is a [`DecodeSession`](host_decoder::DecodeSession) (frames read ahead, window, strictness); this
 //! module gives it its source and outputs. A frame that cannot be read or decoded is skipped,
 //! counted in the report (`frames_skipped`, `skipped_frames`) and warned about on stderr;
 //! `--strict` stops at the first one instead. Outputs are checked against the inputs and each other before anything
 //! is written ([`super::output::check_outputs`]); the report is written whole or not at all.
 
+mod device;
+mod frames;
 pub mod interrupt;
 pub mod live_view;
 pub mod output;
@@ -27,18 +31,14 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
-use beacon_capture::{
-    open_capture, CaptureWriter, Frame, FrameSource, OpenOptions, RawFrames, WriterOptions,
-};
+use beacon_capture::{open_capture, OpenOptions, RawFrames};
 use beacon_core::Id;
-use host_decoder::pipeline::{Decoder, DecoderConfig};
-use host_decoder::session::{DecodeSession, HookError, SessionHooks, SessionOptions, TimeWindow};
+use host_decoder::pipeline::DecoderConfig;
 use host_decoder::Report;
 use rayon::prelude::*;
 
-use self::live_view::LiveView;
 pub use self::output::print_summary;
-use self::output::{EventSink, Warnings};
+use self::output::EventSink;
 pub use super::args::DecoderArgs;
 pub use super::output::write_json_atomic;
 
@@ -272,164 +272,5 @@ fn decode_one(
     Ok((rep, None))
 }
 
-/// Decodes a V4L2 camera until Ctrl-C (or the device fails), then says what it delivered.
-#[cfg(target_os = "linux")]
-fn decode_device(
-    path: &Path,
-    a: &Args,
-    cfg: &DecoderConfig,
-    ids: &[Id],
-    multi: &indicatif::MultiProgress,
-    events: Option<&mut EventSink>,
-) -> Result<Decoded> {
-    use beacon_capture::v4l2::{DeviceFrames, Request};
-    let req = Request {
-        size: a.size,
-        fps: a.fps,
-    };
-    let notes = Box::new(|m: &str| note!("{m}"));
-    let mut frames = DeviceFrames::open(path, &req, notes)?.with_stop(interrupt::flag());
-    let name = path.display().to_string();
-    let decoded = decode_frames(&mut frames, &name, a, cfg, ids, multi, events);
-    let st = frames.stats();
-    let seconds = st
-        .first_t_ns
-        .map_or(0.0, |f| st.last_t_ns.saturating_sub(f) as f64 * 1e-9);
-    let measured = if seconds > 0.0 && st.frames > 1 {
-        format!(" ({:.2} fps)", (st.frames - 1) as f64 / seconds)
-    } else {
-        String::new()
-    };
-    note!(
-        "{name}: {} good frames of {} buffers received in {seconds:.2} s{measured}, {} frames \
-         dropped by the driver, {} timed by the driver's timestamp (the rest by the receive \
-         time)",
-        st.frames,
-        st.received,
-        st.dropped,
-        st.stamped
-    );
-    let failure = frames
-        .take_failure()
-        .map(|e| anyhow::Error::new(e).context("the run ended there"));
-    // A device that failed before it gave a single frame fails the run with nothing written.
-    match (decoded?, failure) {
-        (rep, Some(e)) if rep.frames == 0 => Err(e),
-        (rep, failure) => Ok((rep, failure)),
-    }
-}
-
-#[cfg(not(target_os = "linux"))]
-fn decode_device(
-    path: &Path,
-    _: &Args,
-    _: &DecoderConfig,
-    _: &[Id],
-    _: &indicatif::MultiProgress,
-    _: Option<&mut EventSink>,
-) -> Result<Decoded> {
-    bail!(
-        "--device {} reads V4L2 cameras, which only Linux has; elsewhere pipe the camera \
-         through ffmpeg into `decode -` (see the README)",
-        path.display()
-    )
-}
-
-/// Decodes every frame of `frames` in a [`DecodeSession`]: skipped frames counted and warned
-/// about (or, with `--strict`, the end), events streamed, overlays written.
-fn decode_frames<S: FrameSource + Send>(
-    frames: &mut S,
-    name: &str,
-    a: &Args,
-    cfg: &DecoderConfig,
-    ids: &[Id],
-    multi: &indicatif::MultiProgress,
-    events: Option<&mut EventSink>,
-) -> Result<Report> {
-    let opts = SessionOptions {
-        window: TimeWindow::new(a.from, a.to)?,
-        strict: a.strict,
-    };
-    let mut session = DecodeSession::new(name, cfg.clone(), ids, opts)?;
-    let mut hooks = Outputs {
-        bar: multi.add(super::progress_bar(frames.len_hint(), name)),
-        warnings: Warnings::new(name),
-        events,
-        live: match a.live_view {
-            Some(addr) => Some(LiveView::start(addr, a.live_view_fps)?),
-            None => None,
-        },
-        writer: match &a.annotate {
-            Some(p) => Some(CaptureWriter::create(p, &WriterOptions::default())?),
-            None => None,
-        },
-    };
-    let ran = session.run(frames, &mut hooks);
-    hooks.bar.finish_and_clear();
-    if interrupt::requested() {
-        let d = session.decoder();
-        note!(
-            "{name}: stopped by a signal after {} frames; writing the outputs",
-            d.frames() + d.frames_skipped()
-        );
-    }
-    // The overlays of the frames decoded so far are kept even when decoding stopped early.
-    if let Some(w) = hooks.writer.take() {
-        w.finish()?;
-    }
-    ran.map_err(|e| match e {
-        e @ host_decoder::Error::BadFrame { .. } => {
-            anyhow::Error::new(e).context("stopped at a bad frame (--strict)")
-        }
-        e => e.into(),
-    })?;
-    session.finish(&mut hooks)?;
-    if let Some(lv) = hooks.live.take() {
-        lv.stop();
-    }
-    Ok(session.into_report())
-}
-
-/// What `decode` does with each decoded frame besides decoding it: progress, warnings, the
-/// events stream, the live view and the overlays.
-struct Outputs<'a> {
-    bar: indicatif::ProgressBar,
-    warnings: Warnings,
-    events: Option<&'a mut EventSink>,
-    live: Option<LiveView>,
-    writer: Option<CaptureWriter>,
-}
-
-impl SessionHooks for Outputs<'_> {
-    fn read(&mut self) {
-        self.bar.inc(1);
-    }
-
-    fn decoded(&mut self, frame: &Frame<'_>, dec: &Decoder) -> Result<(), HookError> {
-        if let Some(sink) = self.events.as_deref_mut() {
-            sink.write(dec.events())?;
-        }
-        if let Some(lv) = self.live.as_mut() {
-            lv.publish(frame, dec);
-        }
-        if let Some(w) = self.writer.as_mut() {
-            let ann = host_decoder::annotate::frame_annotations(dec, frame.t_ns);
-            w.write_annotations(frame.t_ns, &ann)?;
-        }
-        Ok(())
-    }
-
-    fn skipped(&mut self, index: usize, t_ns: u64, reason: &dyn std::fmt::Display) {
-        self.warnings.skipped(index, t_ns, reason);
-    }
-
-    fn finished(&mut self, dec: &Decoder) -> Result<(), HookError> {
-        if let Some(sink) = self.events.as_deref_mut() {
-            sink.write(dec.events())?;
-        }
-        if let Some(lv) = self.live.as_mut() {
-            lv.publish_events(dec);
-        }
-        Ok(())
-    }
-}
+use self::device::decode_device;
+use self::frames::decode_frames;
