@@ -43,12 +43,8 @@ pub mod view;
 
 use anyhow::{bail, Context, Result};
 
-/// Largest identifier file read (`--ids-file`): 1 MiB, some 80 000 identifiers.
-pub const MAX_IDS_FILE_BYTES: u64 = 1 << 20;
 /// Largest scenario file read (`simulate --scenario`): 16 MiB.
 pub const MAX_SCENARIO_BYTES: u64 = 16 << 20;
-/// Largest reference patch read (`--reference`): 16 MiB (a crop is a few KB).
-pub const MAX_REFERENCE_BYTES: u64 = 16 << 20;
 
 /// Reads the text file `path` (`what` it is) of at most `max` bytes. A larger file, or a
 /// stream that does not end (`/dev/zero`, a FIFO), is an error once `max + 1` bytes have

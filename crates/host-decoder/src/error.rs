@@ -101,6 +101,15 @@ pub enum Error {
         reason: String,
     },
 
+    /// An identifier file (`--ids-file`) that cannot be used.
+    #[error("identifier file {path}: {reason}")]
+    IdsFile {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+
     /// A decode window that cannot be ([`crate::session::TimeWindow`]).
     #[error("invalid time window: {reason}")]
     Window {

@@ -22,6 +22,8 @@
 //!   track's signal, events, and the report, orchestrated.
 //! - [`options`]: the user's decoder options made into a checked configuration, and the
 //!   identifier-list parser.
+//! - `args` (feature `cli`): the decoder's command-line options, shared by every program that
+//!   decodes.
 //! - [`annotate`]: Foxglove image annotations of decoded frames.
 //! - `bytes`: the little-endian byte helpers of packed checkpoints.
 //! - [`checkpoint`]: checkpoints whose bulk numeric state is kept apart as bytes (on disk).
@@ -34,6 +36,8 @@
 #![deny(missing_docs)]
 
 pub mod annotate;
+#[cfg(feature = "cli")]
+pub mod args;
 mod bytes;
 pub mod checkpoint;
 pub mod clock;

@@ -185,6 +185,13 @@ pub struct DecoderConfig {
     pub all_tracks: bool,
 }
 
+impl Default for DecoderConfig {
+    /// The default mode's configuration.
+    fn default() -> DecoderConfig {
+        DecoderConfig::for_mode(Mode::default())
+    }
+}
+
 impl DecoderConfig {
     /// The paper's pipeline.
     pub fn paper() -> DecoderConfig {

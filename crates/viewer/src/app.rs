@@ -13,7 +13,7 @@ use egui::{
     Align2, Color32, FontId, Pos2, Rect, Sense, Stroke, TextureHandle, TextureOptions, Ui, Vec2,
 };
 use egui_plot::{HLine, Line, MarkerShape, Plot, PlotPoints, Points, VLine};
-use host_decoder::{DecoderConfig, Mode};
+use host_decoder::DecoderConfig;
 
 use crate::error_chain;
 use crate::model::{
@@ -30,10 +30,11 @@ pub struct ViewerOptions {
     pub report: Option<PathBuf>,
     /// How to open the capture.
     pub open: OpenOptions,
-    /// Known identifiers (default: the ground truth's, else the paper's).
+    /// Known identifiers (default: the report's, else the ground truth's, else the paper's;
+    /// the viewer's command line passes `decode`'s: [`host_decoder::args::DecoderArgs::ids_for`]).
     pub ids: Option<Vec<Id>>,
-    /// Decoder mode to start with.
-    pub mode: Mode,
+    /// The decoder configuration to start with (`decode`'s options).
+    pub decoder: DecoderConfig,
     /// Frame to show first.
     pub frame: usize,
     /// Track to select first.
@@ -385,7 +386,7 @@ fn open_loaded(opts: &ViewerOptions, wake: Option<Waker>) -> Result<Loaded, Stri
         Some(ids) => ids.clone(),
         None => default_ids(&info, report_ids),
     };
-    let cfg = DecoderConfig::for_mode(opts.mode);
+    let cfg = opts.decoder.clone();
     let session = BackgroundDecode::start(&info, cfg.clone(), ids.clone(), wake.clone());
     let loader = FrameLoader::new(&info, wake);
     let show_report = report_tracks.is_some();

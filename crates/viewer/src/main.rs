@@ -6,9 +6,8 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use beacon_capture::OpenOptions;
-use beacon_core::Id;
 use clap::Parser;
-use host_decoder::Mode;
+use host_decoder::args::DecoderArgs;
 use viewer::{ViewerApp, ViewerOptions};
 
 /// Inspect a capture: frames, proposals, detections, tracks and the decoder's state over time.
@@ -29,12 +28,10 @@ struct Cli {
     /// Frame rate of a frame folder.
     #[arg(long)]
     fps: Option<f64>,
-    /// Known identifiers, comma separated (default: the ground truth's, else the paper's).
-    #[arg(long)]
-    ids: Option<String>,
-    /// Decoder mode to start with.
-    #[arg(long, default_value = "robust")]
-    mode: Mode,
+    /// The decoder's options, as `irbeacon decode` takes them (so the viewer decodes as the
+    /// decode it inspects did).
+    #[command(flatten)]
+    decoder: DecoderArgs,
     /// Frame to show first.
     #[arg(long, default_value_t = 0)]
     frame: usize,
@@ -101,11 +98,8 @@ fn parse_point(s: &str) -> Result<[f64; 2], String> {
     }
 }
 
-fn parse_ids(list: &str) -> Result<Vec<Id>> {
-    Ok(host_decoder::parse_id_list(list)?)
-}
-
 fn run(cli: Cli) -> Result<ExitCode> {
+    let decoder = cli.decoder.config()?;
     let opts = ViewerOptions {
         capture: cli.capture,
         report: cli.report,
@@ -115,8 +109,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
             fps: cli.fps,
             ..OpenOptions::default()
         },
-        ids: cli.ids.as_deref().map(parse_ids).transpose()?,
-        mode: cli.mode,
+        ids: Some(cli.decoder.ids_for(&decoder)?),
+        decoder,
         frame: cli.frame,
         track: cli.track,
         recognised_only: cli.recognised_only,
@@ -175,7 +169,7 @@ fn bench_seek(opts: &ViewerOptions, seeks: usize, every: Option<usize>) -> Resul
         .ids
         .clone()
         .unwrap_or_else(|| viewer::app::default_ids(&info, Vec::new()));
-    let cfg = host_decoder::DecoderConfig::for_mode(opts.mode);
+    let cfg = opts.decoder.clone();
     eprintln!(
         "decoding {} frames of {} forward ({} mode), then {seeks} seeks",
         info.frame_count,

@@ -7,7 +7,6 @@ use std::time::Duration;
 
 use beacon_capture::{CaptureWriter, WriterOptions};
 use beacon_sim::{Lighting, Scenario, Simulator};
-use host_decoder::Mode;
 use viewer::{ViewerApp, ViewerOptions};
 
 /// Seconds simulated: enough for two loops of the 0.84 s identifier after the trigger settles.
@@ -51,7 +50,7 @@ pub fn capture() -> &'static Path {
 pub fn options(frame: usize) -> ViewerOptions {
     ViewerOptions {
         capture: capture().to_path_buf(),
-        mode: Mode::Paper,
+        decoder: host_decoder::DecoderConfig::paper(),
         frame,
         ..ViewerOptions::default()
     }
@@ -145,7 +144,7 @@ pub fn synthetic() -> &'static Path {
 pub fn synthetic_app(frame: usize) -> ViewerApp {
     let opts = ViewerOptions {
         capture: synthetic().to_path_buf(),
-        mode: Mode::Paper,
+        decoder: host_decoder::DecoderConfig::paper(),
         frame,
         ..ViewerOptions::default()
     };

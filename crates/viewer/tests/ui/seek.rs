@@ -371,7 +371,7 @@ fn the_viewer_shows_a_dropped_frame_after_decoding_it_again() {
     write_jumping(&path, 3000);
     let opts = viewer::ViewerOptions {
         capture: path,
-        mode: host_decoder::Mode::Robust,
+        decoder: host_decoder::DecoderConfig::robust(),
         frame: 2900,
         ..viewer::ViewerOptions::default()
     };

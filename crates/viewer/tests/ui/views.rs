@@ -205,7 +205,7 @@ fn a_truncated_capture_is_refused_or_shown_up_to_the_cut_with_the_flag() {
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
     let opts = ViewerOptions {
         capture: cut.clone(),
-        mode: host_decoder::Mode::Paper,
+        decoder: host_decoder::DecoderConfig::paper(),
         ..ViewerOptions::default()
     };
     let app = ViewerApp::open(&opts, None);
