@@ -1,8 +1,8 @@
 //! Radiometry (watts to electrons) and the point-spread function, integrated over pixels
-//! (the Gaussian model here, the tabulated Airy and defocus models in [`crate::psf`]).
+//! (the Gaussian model here; the tabulated Airy and defocus models, and the choice among them, in
+//! `crate::psf`).
 
-use crate::psf::TablePsf;
-use crate::scenario::{CameraConfig, OpticsConfig, PsfKind};
+use crate::scenario::{CameraConfig, OpticsConfig};
 
 /// Planck constant times the speed of light (J m).
 const HC: f64 = 6.626_070_15e-34 * 299_792_458.0;
@@ -32,67 +32,6 @@ impl Radiometry {
         Radiometry {
             point_e,
             extended_e,
-        }
-    }
-}
-
-/// The point-spread function of the scenario: the Gaussian model or a tabulated one (Airy,
-/// defocus).
-#[derive(Debug, Clone)]
-pub enum Psf {
-    /// Gaussian core + halo + glare wing.
-    Gaussian(GaussianPsf),
-    /// A tabulated, pixel-integrated PSF.
-    Table(Box<TablePsf>),
-}
-
-impl Psf {
-    /// From the optics and camera configuration (the Airy pattern's scale is the
-    /// wavelength times the f-number over the pixel pitch).
-    pub fn new(o: &OpticsConfig, cam: &CameraConfig) -> Psf {
-        match o.psf {
-            PsfKind::Gaussian => Psf::Gaussian(GaussianPsf::new(o)),
-            PsfKind::Airy { obstruction } => {
-                Psf::Table(Box::new(TablePsf::airy(airy_lambda_n_px(cam), obstruction)))
-            }
-            PsfKind::Defocus {
-                radius_px,
-                sigma_px,
-            } => Psf::Table(Box::new(TablePsf::defocus(radius_px, sigma_px))),
-        }
-    }
-
-    /// Half-size of the box outside which the source adds less than [`NEGLIGIBLE_E`] per pixel.
-    pub fn radius(&self, p: &PointSource) -> f64 {
-        match self {
-            Psf::Gaussian(g) => g.radius(p),
-            Psf::Table(t) => t.radius(p.electrons, p.spread_px),
-        }
-    }
-
-    /// Adds the source's electrons to `acc`, a row-major buffer covering `rect`, on the pixels
-    /// inside `clip` only (the whole source: `clip = rect`; a rolling-shutter band: its rows);
-    /// `tmp` is scratch, grown as needed.
-    pub fn add(
-        &self,
-        p: &PointSource,
-        clip: Rect,
-        rect: Rect,
-        acc: &mut [f32],
-        tmp: &mut Vec<f32>,
-    ) {
-        match self {
-            Psf::Gaussian(g) => g.add(p, clip, rect, acc, tmp),
-            Psf::Table(t) => {
-                let r = t.radius(p.electrons, p.spread_px);
-                let Some(own) = Rect::around(p.u, p.v, r, r)
-                    .intersect(clip)
-                    .and_then(|o| o.intersect(rect))
-                else {
-                    return;
-                };
-                t.add(p, own, rect, acc);
-            }
         }
     }
 }

@@ -11,7 +11,69 @@
 //! width serves. A source's own geometric spread (an LED group's image at close range) is a
 //! Gaussian, folded in by Gauss-Hermite quadrature over a few shifted copies.
 
-use crate::optics::{PointSource, Rect, NEGLIGIBLE_E};
+use crate::optics::{airy_lambda_n_px, GaussianPsf, PointSource, Rect, NEGLIGIBLE_E};
+use crate::scenario::{CameraConfig, OpticsConfig, PsfKind};
+
+/// The point-spread function of the scenario: the Gaussian model or a tabulated one (Airy,
+/// defocus).
+#[derive(Debug, Clone)]
+pub enum Psf {
+    /// Gaussian core + halo + glare wing.
+    Gaussian(GaussianPsf),
+    /// A tabulated, pixel-integrated PSF.
+    Table(Box<TablePsf>),
+}
+
+impl Psf {
+    /// From the optics and camera configuration (the Airy pattern's scale is the
+    /// wavelength times the f-number over the pixel pitch).
+    pub fn new(o: &OpticsConfig, cam: &CameraConfig) -> Psf {
+        match o.psf {
+            PsfKind::Gaussian => Psf::Gaussian(GaussianPsf::new(o)),
+            PsfKind::Airy { obstruction } => {
+                Psf::Table(Box::new(TablePsf::airy(airy_lambda_n_px(cam), obstruction)))
+            }
+            PsfKind::Defocus {
+                radius_px,
+                sigma_px,
+            } => Psf::Table(Box::new(TablePsf::defocus(radius_px, sigma_px))),
+        }
+    }
+
+    /// Half-size of the box outside which the source adds less than [`NEGLIGIBLE_E`] per pixel.
+    pub fn radius(&self, p: &PointSource) -> f64 {
+        match self {
+            Psf::Gaussian(g) => g.radius(p),
+            Psf::Table(t) => t.radius(p.electrons, p.spread_px),
+        }
+    }
+
+    /// Adds the source's electrons to `acc`, a row-major buffer covering `rect`, on the pixels
+    /// inside `clip` only (the whole source: `clip = rect`; a rolling-shutter band: its rows);
+    /// `tmp` is scratch, grown as needed.
+    pub fn add(
+        &self,
+        p: &PointSource,
+        clip: Rect,
+        rect: Rect,
+        acc: &mut [f32],
+        tmp: &mut Vec<f32>,
+    ) {
+        match self {
+            Psf::Gaussian(g) => g.add(p, clip, rect, acc, tmp),
+            Psf::Table(t) => {
+                let r = t.radius(p.electrons, p.spread_px);
+                let Some(own) = Rect::around(p.u, p.v, r, r)
+                    .intersect(clip)
+                    .and_then(|o| o.intersect(rect))
+                else {
+                    return;
+                };
+                t.add(p, own, rect, acc);
+            }
+        }
+    }
+}
 
 /// Table steps per pixel.
 const SUB: usize = 8;

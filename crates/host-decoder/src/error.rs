@@ -2,6 +2,9 @@
 
 use std::path::PathBuf;
 
+/// An error from a caller's hook of a decode session, passed through [`Error::Hook`].
+pub type HookError = Box<dyn std::error::Error + Send + Sync>;
+
 /// Everything that can go wrong in the host decoder.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -141,7 +144,7 @@ pub enum Error {
     #[error(transparent)]
     Hook {
         /// The hook's error.
-        source: crate::session::HookError,
+        source: HookError,
     },
 }
 

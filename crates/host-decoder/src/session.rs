@@ -29,8 +29,7 @@ use crate::error::Error;
 use crate::pipeline::{DecodeEvent, Decoder, DecoderConfig, FrameStats};
 use crate::report::Report;
 
-/// An error from a caller's hook, passed through [`Error::Hook`].
-pub type HookError = Box<dyn std::error::Error + Send + Sync>;
+pub use crate::error::HookError;
 
 /// Which part of the input is decoded, in seconds after the first frame's time.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
