@@ -130,6 +130,17 @@ pub const HOT_PIXEL_OFFSET_75M_PX: [f64; 2] = [4.0, -4.0];
 
 /// The stress cases, in a fixed order.
 pub fn cases() -> Vec<StressCase> {
+    let mut out = beacon_clock_cases();
+    out.extend(sensor_cases());
+    out.extend(scene_cases());
+    out.extend(optics_cases());
+    out.extend(frame_rate_cases());
+    out.extend(second_look());
+    out
+}
+
+/// Beacons whose clock is off, drifting or set to another bit period.
+fn beacon_clock_cases() -> Vec<StressCase> {
     let mut out = Vec::new();
     for pct in [-5.0, -3.0, 3.0, 5.0] {
         let mut sc = standstill(80.0, Lighting::Day);
@@ -171,6 +182,12 @@ pub fn cases() -> Vec<StressCase> {
         c.bit_period_ms = 50.0;
         out.push(c);
     }
+    out
+}
+
+/// Sensor nuisances: a hot pixel beside the blob and a saturated blob.
+fn sensor_cases() -> Vec<StressCase> {
+    let mut out = Vec::new();
     {
         let mut sc = standstill(75.0, Lighting::Day);
         sc.sensor.defects.push(DefectConfig {
@@ -200,6 +217,12 @@ pub fn cases() -> Vec<StressCase> {
             Expectation::error_free(),
         ));
     }
+    out
+}
+
+/// Beacons in the scene that must not be named (unlisted, unconfigured) or are hidden for a while.
+fn scene_cases() -> Vec<StressCase> {
+    let mut out = Vec::new();
     {
         let listed = Id::parse(PAPER_IDS[0]).expect("paper id");
         let paper: Vec<Id> = PAPER_IDS.iter().filter_map(|s| Id::parse(s).ok()).collect();
@@ -264,6 +287,12 @@ pub fn cases() -> Vec<StressCase> {
             Expectation::base(),
         ));
     }
+    out
+}
+
+/// The paper's drive through imperfect optics: rolling shutter, motion blur, lens distortion.
+fn optics_cases() -> Vec<StressCase> {
+    let mut out = Vec::new();
     {
         let mut sc = Scenario::drive(Lighting::Day);
         sc.camera.line_time_us = 8.0;
@@ -305,6 +334,12 @@ pub fn cases() -> Vec<StressCase> {
             Expectation::base(),
         ));
     }
+    out
+}
+
+/// Cameras slower than the nominal 100 Hz.
+fn frame_rate_cases() -> Vec<StressCase> {
+    let mut out = Vec::new();
     for fps in [30.0, 60.0] {
         let mut sc = standstill(60.0, Lighting::Day);
         sc.camera.fps = fps;
@@ -325,7 +360,6 @@ pub fn cases() -> Vec<StressCase> {
             Expectation::base(),
         ));
     }
-    out.extend(second_look());
     out
 }
 
