@@ -28,7 +28,7 @@ use crate::model::{
     wrap_angle, Geometry, Jacobian, Measurement, State, CAM_HEIGHT, FOCAL, HEADING, N, ODO_SCALE,
     PITCH, ROLL, SPEED, X, Y, YAW_RATE,
 };
-use crate::resection::{resect, Bearing};
+use crate::resection::{resect, Bearing, Fix};
 use crate::start::GnssStart;
 
 type Cov = SMatrix<f64, N, N>;
@@ -324,6 +324,15 @@ impl LocalizerConfig {
 /// The standard deviation along the most uncertain direction of a position covariance.
 fn largest_sigma(m: Matrix2<f64>) -> f64 {
     m.symmetric_eigenvalues().max().max(0.0).sqrt()
+}
+
+/// How many distinct beacons `cands` hold.
+fn distinct_beacons(cands: &[Candidate]) -> usize {
+    let mut n = 0;
+    for (i, a) in cands.iter().enumerate() {
+        n += usize::from(!cands[..i].iter().any(|b| b.beacon == a.beacon));
+    }
+    n
 }
 
 /// When a resection may replace the estimate.
@@ -940,20 +949,69 @@ impl Localizer {
         ok
     }
 
+    /// Starts the estimate from a resection of this frame's candidates, if the resection
+    /// holds enough distinct beacons and `policy` lets it replace what the filter knows.
     fn resect_candidates(&mut self, t_ns: u64, policy: Policy) -> bool {
         let c = self.config;
-        let distinct = |cands: &[Candidate]| {
-            let mut n = 0;
-            for (i, a) in cands.iter().enumerate() {
-                n += usize::from(!cands[..i].iter().any(|b| b.beacon == a.beacon));
-            }
-            n
-        };
-        if distinct(&self.candidates) < c.min_resection_beacons {
+        if distinct_beacons(&self.candidates) < c.min_resection_beacons {
             return false;
         }
+        if !self.widen_bearings_by_attitude() {
+            return false;
+        }
+        self.inliers.clear();
+        self.inliers.resize(self.bearings.len(), false);
+        let Some(fix) = resect(
+            &self.geometry,
+            &self.bearings,
+            c.gate_chi2,
+            c.min_resection_beacons,
+            &mut self.inliers,
+        ) else {
+            return false;
+        };
+        let Some(gnss_start) = self.check_start(&fix, t_ns, policy) else {
+            return false;
+        };
+        self.prior_rejections = 0;
+        let agreeing: Vec<Candidate> = self
+            .candidates
+            .iter()
+            .zip(&self.inliers)
+            .filter(|(_, &ok)| ok)
+            .map(|(c, _)| *c)
+            .collect();
+        let provisional = agreeing.iter().any(|a| a.provisional);
+        if distinct_beacons(&agreeing) < c.min_resection_beacons
+            || (provisional && distinct_beacons(&agreeing) < PROVISIONAL_MIN_RESECTION)
+        {
+            return false;
+        }
+        self.restart_state(&fix, t_ns);
+        // One bearing per beacon (the first, as the outcomes below count it).
+        let mut distinct: Vec<Candidate> = Vec::with_capacity(agreeing.len());
+        for a in agreeing {
+            if !distinct.iter().any(|d| d.beacon == a.beacon) {
+                distinct.push(a);
+            }
+        }
+        self.settle_start(&distinct);
+        if let Some((position, r)) = gnss_start {
+            self.position_update(position, r);
+        }
+        self.adapt_from_ns = t_ns.saturating_add(NOISE_SCALE_SETTLE_NS);
+        self.nis_window = (0.0, 0);
+        self.last_used_ns = t_ns;
+        self.rejected_streak = 0;
+        self.record_resection_outcomes(&fix);
+        true
+    }
+
+    /// Fills `bearings` from the candidates with the body attitude's spread added to each
+    /// one's noise; false if a candidate's covariance cannot be inverted.
+    fn widen_bearings_by_attitude(&mut self) -> bool {
         // Without a prior on the body attitude, its spread adds to the bearing noise.
-        let att = c.attitude_sigma * c.attitude_sigma;
+        let att = self.config.attitude_sigma * self.config.attitude_sigma;
         self.bearings.clear();
         for cand in &self.candidates {
             let mut b = cand.bearing;
@@ -969,20 +1027,18 @@ impl Localizer {
             b.information = information;
             self.bearings.push(b);
         }
-        if self.bearings.len() != self.candidates.len() {
-            return false;
-        }
-        self.inliers.clear();
-        self.inliers.resize(self.bearings.len(), false);
-        let Some(fix) = resect(
-            &self.geometry,
-            &self.bearings,
-            c.gate_chi2,
-            c.min_resection_beacons,
-            &mut self.inliers,
-        ) else {
-            return false;
-        };
+        self.bearings.len() == self.candidates.len()
+    }
+
+    /// Whether `policy` lets the resection `fix` (re)start the estimate: `None` if it may
+    /// not, else the GNSS start's position and covariance to fold in when the first start
+    /// agrees with GNSS.
+    fn check_start(
+        &mut self,
+        fix: &Fix,
+        t_ns: u64,
+        policy: Policy,
+    ) -> Option<Option<(Vector2<f64>, Matrix2<f64>)>> {
         // The GNSS start's position where the resection agrees with it: its fixes are
         // independent of the bearings, and a resection of far beacons is metres off along the
         // line of sight, where GNSS is not.
@@ -998,13 +1054,13 @@ impl Localizer {
                 .try_inverse()
                 .is_some_and(|inv| (d.transpose() * inv * d)[(0, 0)] < CONSISTENT_3DOF);
             match policy {
-                Policy::ContradictFilter if consistent => return false,
+                Policy::ContradictFilter if consistent => return None,
                 Policy::AgreeWithPrediction if !consistent && !self.contradiction_persists() => {
-                    return false;
+                    return None;
                 }
                 _ => {}
             }
-        } else if let Some(g) = self.start.pose(t_ns, c.accel_sigma) {
+        } else if let Some(g) = self.start.pose(t_ns, self.config.accel_sigma) {
             // The first start, with GNSS: the same guard, on the position (the GNSS heading
             // may still be unknown).
             let d = Vector2::new(fix.x - g.x, fix.y - g.y);
@@ -1013,7 +1069,7 @@ impl Localizer {
                 .try_inverse()
                 .is_some_and(|inv| (d.transpose() * inv * d)[(0, 0)] < GATE_2DOF);
             if !consistent && !self.contradiction_persists() {
-                return false;
+                return None;
             }
             if consistent {
                 // The beacons take over once they know the position better than GNSS does:
@@ -1021,25 +1077,19 @@ impl Localizer {
                 if largest_sigma(fix.covariance.fixed_view::<2, 2>(0, 0).into_owned())
                     > largest_sigma(g.position_cov)
                 {
-                    return false;
+                    return None;
                 }
                 gnss_start = Some((Vector2::new(g.x, g.y), g.position_cov));
             }
         }
-        self.prior_rejections = 0;
-        let agreeing: Vec<Candidate> = self
-            .candidates
-            .iter()
-            .zip(&self.inliers)
-            .filter(|(_, &ok)| ok)
-            .map(|(c, _)| *c)
-            .collect();
-        let provisional = agreeing.iter().any(|a| a.provisional);
-        if distinct(&agreeing) < c.min_resection_beacons
-            || (provisional && distinct(&agreeing) < PROVISIONAL_MIN_RESECTION)
-        {
-            return false;
-        }
+        Some(gnss_start)
+    }
+
+    /// Resets the state and covariance to the resection `fix` at `t_ns`, keeping the motion
+    /// as a guess and the vehicle's calibration states with their estimates.
+    fn restart_state(&mut self, fix: &Fix, t_ns: u64) {
+        let c = self.config;
+        let att = c.attitude_sigma * c.attitude_sigma;
         // Speed and yaw rate survive a restart as a guess; the odometer's scale and the
         // camera's calibration are properties of the vehicle and keep their estimates (from
         // their priors at the first start).
@@ -1084,21 +1134,11 @@ impl Localizer {
             }
         }
         self.t_ns = Some(t_ns);
-        // One bearing per beacon (the first, as the outcomes below count it).
-        let mut distinct: Vec<Candidate> = Vec::with_capacity(agreeing.len());
-        for a in agreeing {
-            if !distinct.iter().any(|d| d.beacon == a.beacon) {
-                distinct.push(a);
-            }
-        }
-        self.settle_start(&distinct);
-        if let Some((position, r)) = gnss_start {
-            self.position_update(position, r);
-        }
-        self.adapt_from_ns = t_ns.saturating_add(NOISE_SCALE_SETTLE_NS);
-        self.nis_window = (0.0, 0);
-        self.last_used_ns = t_ns;
-        self.rejected_streak = 0;
+    }
+
+    /// Records each candidate's outcome after a resection start: the first inlier of each
+    /// beacon used, later ones superseded, the outliers rejected with their NIS at `fix`.
+    fn record_resection_outcomes(&mut self, fix: &Fix) {
         self.used_ids.clear();
         for (k, cand) in self.candidates.iter().enumerate() {
             if self.inliers[k] && !self.used_ids.contains(&self.map.beacons()[cand.beacon].id) {
@@ -1115,7 +1155,6 @@ impl Localizer {
                 self.outcomes[cand.observation] = Outcome::Rejected { nis };
             }
         }
-        true
     }
 
     /// Re-solves a resection's pose, with the body attitude, under the filter's own
