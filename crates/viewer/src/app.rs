@@ -959,6 +959,8 @@ impl Loaded {
         });
     }
 
+    /// Draws the central frame view: the status line, the frame with its overlays, and the
+    /// pan, zoom, hover and track-selection interaction.
     fn frame_view(
         &mut self,
         ui: &mut Ui,
@@ -967,6 +969,65 @@ impl Loaded {
         tracks: &BTreeMap<u64, &TrackModel>,
         now_t: Option<u64>,
     ) {
+        self.frame_status_line(ui, result, seeking);
+        let rect = ui.available_rect_before_wrap();
+        let response = ui.allocate_rect(rect, Sense::click_and_drag());
+        let painter = ui.painter_at(rect);
+        painter.rect_filled(rect, 0.0, Color32::from_gray(12));
+        let Some(frame) = self.shown.clone() else {
+            let msg = self
+                .loader
+                .error_for(self.frame)
+                .unwrap_or_else(|| format!("loading frame {}…", self.frame));
+            centred_message(&painter, rect, msg, Color32::LIGHT_GRAY);
+            return;
+        };
+        if frame.width == 0 || frame.height == 0 {
+            let msg = format!(
+                "frame {} is empty ({}x{})",
+                frame.index, frame.width, frame.height
+            );
+            centred_message(&painter, rect, msg, REJECTED_COLOUR);
+            return;
+        }
+        let size = Vec2::new(frame.width as f32, frame.height as f32);
+        self.update_view(ui, rect, &response, &frame);
+        self.update_auto_contrast(&frame);
+        let tex = self.frame_texture(ui, &frame);
+        let origin = rect.min + self.offset;
+        self.view_origin = Some(origin);
+        let zoom = self.zoom;
+        let view = ScreenMap { origin, zoom };
+        let img_rect = Rect::from_min_size(origin, size * zoom);
+        painter.image(
+            tex.id(),
+            img_rect,
+            Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0)),
+            Color32::WHITE,
+        );
+        if let Some(r) = result.filter(|r| r.index == frame.index) {
+            self.draw_blobs(&painter, view, r);
+        }
+        let now = now_t.unwrap_or(frame.t_ns);
+        let click = response
+            .clicked()
+            .then(|| response.interact_pointer_pos())
+            .flatten();
+        let click_target = self.draw_tracks(&painter, view, tracks, now, click);
+        if let Some((_, n)) = click_target {
+            self.selected = Some(n);
+        }
+        self.draw_truth(&painter, view, &frame);
+        self.hover = response.hover_pos().map(|p| {
+            let img = (p - origin) / zoom;
+            let (x, y) = (img.x.floor() as i64, img.y.floor() as i64);
+            (x, y, frame.value(x, y))
+        });
+    }
+
+    /// The line above the frame: the decoder's numbers for it, the pixel under the pointer,
+    /// the zoom and the contrast.
+    fn frame_status_line(&self, ui: &mut Ui, result: Option<&FrameResult>, seeking: bool) {
         // The paper's fixed threshold estimates no background.
         let adaptive = self.session.config().switches.adaptive_threshold;
         let info_line = match result {
@@ -1001,38 +1062,11 @@ impl Loaded {
                 self.zoom, self.contrast.low, self.contrast.high
             ));
         });
-        let rect = ui.available_rect_before_wrap();
-        let response = ui.allocate_rect(rect, Sense::click_and_drag());
-        let painter = ui.painter_at(rect);
-        painter.rect_filled(rect, 0.0, Color32::from_gray(12));
-        let Some(frame) = self.shown.clone() else {
-            let msg = self
-                .loader
-                .error_for(self.frame)
-                .unwrap_or_else(|| format!("loading frame {}…", self.frame));
-            painter.text(
-                rect.center(),
-                Align2::CENTER_CENTER,
-                msg,
-                FontId::proportional(16.0),
-                Color32::LIGHT_GRAY,
-            );
-            return;
-        };
-        if frame.width == 0 || frame.height == 0 {
-            let msg = format!(
-                "frame {} is empty ({}x{})",
-                frame.index, frame.width, frame.height
-            );
-            painter.text(
-                rect.center(),
-                Align2::CENTER_CENTER,
-                msg,
-                FontId::proportional(16.0),
-                REJECTED_COLOUR,
-            );
-            return;
-        }
+    }
+
+    /// Applies the initial view, fits the frame when asked, and zooms (about the pointer),
+    /// pans and refits from the pointer's input on the view.
+    fn update_view(&mut self, ui: &Ui, rect: Rect, response: &egui::Response, frame: &OwnedFrame) {
         let size = Vec2::new(frame.width as f32, frame.height as f32);
         if let Some((zoom, centre)) = self.initial_view.take() {
             let half = [f64::from(frame.width) / 2.0, f64::from(frame.height) / 2.0];
@@ -1067,6 +1101,10 @@ impl Loaded {
         if response.double_clicked() {
             self.fit = true;
         }
+    }
+
+    /// With automatic contrast, stretches the contrast to a new frame's values.
+    fn update_auto_contrast(&mut self, frame: &OwnedFrame) {
         if self.auto_contrast && self.auto_for != Some(frame.index) {
             // Median to near the top: the background goes dark grey, faint halos stay visible.
             let lo = frame.percentile(0.5);
@@ -1075,7 +1113,12 @@ impl Loaded {
             self.contrast.high = hi;
             self.auto_for = Some(frame.index);
         }
-        let tex = match &self.texture {
+    }
+
+    /// The frame's texture under the current contrast, uploaded again only when the frame or
+    /// the contrast changed.
+    fn frame_texture(&mut self, ui: &Ui, frame: &OwnedFrame) -> TextureHandle {
+        match &self.texture {
             Some(t) if t.index == frame.index && t.contrast == self.contrast => t.handle.clone(),
             _ => {
                 // One colour per pixel value, looked up: the map runs 256 times, not per pixel.
@@ -1098,177 +1141,213 @@ impl Loaded {
                 });
                 handle
             }
-        };
-        let origin = rect.min + self.offset;
-        self.view_origin = Some(origin);
-        let zoom = self.zoom;
-        let to_screen = move |x: f64, y: f64| origin + Vec2::new(x as f32, y as f32) * zoom;
-        let img_rect = Rect::from_min_size(origin, size * zoom);
-        painter.image(
-            tex.id(),
-            img_rect,
-            Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0)),
-            Color32::WHITE,
-        );
+        }
+    }
+
+    /// Draws the decoder's blobs of this frame, by layer: every proposal's box, the rejected
+    /// ones with their reason, the detections with their orientation.
+    fn draw_blobs(&self, painter: &egui::Painter, view: ScreenMap, r: &FrameResult) {
         let font = FontId::monospace(12.0);
         // Per-blob text only where it fits: zoomed in, or few blobs.
-        let detail = zoom >= 2.0;
-        let box_rect = |b: &crate::model::PixelBox| {
-            Rect::from_min_max(
-                to_screen(f64::from(b.x0), f64::from(b.y0)),
-                to_screen(f64::from(b.x1) + 1.0, f64::from(b.y1) + 1.0),
-            )
-            .expand(1.0)
-        };
-        // Pixel centres are at integer coordinates: the centre of pixel i is at i + 0.5 on screen.
-        let centre = |x: f64, y: f64| to_screen(x + 0.5, y + 0.5);
-        if let Some(r) = result.filter(|r| r.index == frame.index) {
-            if self.layers.proposals {
-                for b in r
-                    .detections
-                    .iter()
-                    .map(|d| &d.bbox)
-                    .chain(r.rejected.iter().map(|x| &x.bbox))
-                {
-                    painter.rect_stroke(
-                        box_rect(b),
-                        0.0,
-                        Stroke::new(1.0, PROPOSAL_COLOUR),
-                        egui::StrokeKind::Outside,
-                    );
-                }
+        let detail = view.zoom >= 2.0;
+        if self.layers.proposals {
+            for b in r
+                .detections
+                .iter()
+                .map(|d| &d.bbox)
+                .chain(r.rejected.iter().map(|x| &x.bbox))
+            {
+                painter.rect_stroke(
+                    view.box_rect(b),
+                    0.0,
+                    Stroke::new(1.0, PROPOSAL_COLOUR),
+                    egui::StrokeKind::Outside,
+                );
             }
-            if self.layers.rejected {
-                for x in &r.rejected {
-                    let br = box_rect(&x.bbox);
-                    painter.rect_stroke(
-                        br,
-                        0.0,
-                        Stroke::new(1.0, REJECTED_COLOUR),
-                        egui::StrokeKind::Outside,
-                    );
-                    if detail || r.rejected.len() < FEW_LABELS {
-                        painter.text(
-                            br.left_bottom(),
-                            Align2::LEFT_TOP,
-                            x.reason.to_string(),
-                            font.clone(),
-                            REJECTED_COLOUR,
-                        );
-                    }
-                }
-            }
-            if self.layers.detections {
-                for d in &r.detections {
-                    let c = centre(d.x, d.y);
-                    let br = box_rect(&d.bbox);
-                    painter.rect_stroke(
-                        br,
-                        0.0,
-                        Stroke::new(1.5, DETECTION_COLOUR),
-                        egui::StrokeKind::Outside,
-                    );
-                    // Orientation: theta is measured in image axes (y down).
-                    let len = (br.width().max(br.height()) * 0.8).max(12.0);
-                    let dir = Vec2::new(d.theta.cos() as f32, d.theta.sin() as f32) * len;
-                    painter.line_segment([c - dir, c + dir], Stroke::new(1.5, DETECTION_COLOUR));
-                    let bit = if d.theta > 0.0 { '1' } else { '0' };
-                    if !(detail || r.detections.len() < FEW_LABELS) {
-                        continue;
-                    }
+        }
+        if self.layers.rejected {
+            for x in &r.rejected {
+                let br = view.box_rect(&x.bbox);
+                painter.rect_stroke(
+                    br,
+                    0.0,
+                    Stroke::new(1.0, REJECTED_COLOUR),
+                    egui::StrokeKind::Outside,
+                );
+                if detail || r.rejected.len() < FEW_LABELS {
                     painter.text(
-                        br.right_top() + Vec2::new(3.0, 0.0),
+                        br.left_bottom(),
                         Align2::LEFT_TOP,
-                        // The paper's detector has no noise estimate: no SNR to show.
-                        if d.snr.is_finite() {
-                            format!("bit {bit} theta {:+.2} snr {:.0}", d.theta, d.snr)
-                        } else {
-                            format!("bit {bit} theta {:+.2}", d.theta)
-                        },
+                        x.reason.to_string(),
                         font.clone(),
-                        DETECTION_COLOUR,
+                        REJECTED_COLOUR,
                     );
                 }
             }
         }
-        let now = now_t.unwrap_or(frame.t_ns);
-        let mut click_target: Option<(f32, u64)> = None;
-        let click = response
-            .clicked()
-            .then(|| response.interact_pointer_pos())
-            .flatten();
-        if self.layers.tracks {
-            for t in tracks.values() {
-                let from = t.path.partition_point(|p| p.0 + TRAIL_NS < now);
-                let to = t.path.partition_point(|p| p.0 <= now);
-                if from >= to {
+        if self.layers.detections {
+            for d in &r.detections {
+                let c = view.centre(d.x, d.y);
+                let br = view.box_rect(&d.bbox);
+                painter.rect_stroke(
+                    br,
+                    0.0,
+                    Stroke::new(1.5, DETECTION_COLOUR),
+                    egui::StrokeKind::Outside,
+                );
+                // Orientation: theta is measured in image axes (y down).
+                let len = (br.width().max(br.height()) * 0.8).max(12.0);
+                let dir = Vec2::new(d.theta.cos() as f32, d.theta.sin() as f32) * len;
+                painter.line_segment([c - dir, c + dir], Stroke::new(1.5, DETECTION_COLOUR));
+                let bit = if d.theta > 0.0 { '1' } else { '0' };
+                if !(detail || r.detections.len() < FEW_LABELS) {
                     continue;
                 }
-                let selected = self.selected == Some(t.number);
-                if self.recognised_only && t.recognitions.is_empty() && !selected {
-                    continue;
-                }
-                let colour = if selected {
-                    SELECTED_COLOUR
-                } else {
-                    TRACK_COLOUR
-                };
-                let pts: Vec<Pos2> = t.path[from..to].iter().map(|p| centre(p.1, p.2)).collect();
-                painter.add(egui::Shape::line(
-                    pts.clone(),
-                    Stroke::new(if selected { 2.0 } else { 1.0 }, colour),
-                ));
-                let last = t.path[to - 1];
-                // Only tracks seen in this frame get a marker and a label.
-                if last.0 != now {
-                    continue;
-                }
-                let c = centre(last.1, last.2);
-                painter.circle_stroke(c, 8.0, Stroke::new(1.5, colour));
-                let recognised = t.recognitions.first().is_some_and(|&r| r <= now);
-                if recognised || selected || zoom >= 4.0 {
-                    painter.text(
-                        c + Vec2::new(10.0, -18.0),
-                        Align2::LEFT_BOTTOM,
-                        format!("T{} {}", t.number, id_text(t, now)),
-                        font.clone(),
-                        colour,
-                    );
-                }
-                if let Some(p) = click {
-                    let d = p.distance(c);
-                    if d < 20.0 && click_target.is_none_or(|(bd, _)| d < bd) {
-                        click_target = Some((d, t.number));
-                    }
-                }
+                painter.text(
+                    br.right_top() + Vec2::new(3.0, 0.0),
+                    Align2::LEFT_TOP,
+                    // The paper's detector has no noise estimate: no SNR to show.
+                    if d.snr.is_finite() {
+                        format!("bit {bit} theta {:+.2} snr {:.0}", d.theta, d.snr)
+                    } else {
+                        format!("bit {bit} theta {:+.2}", d.theta)
+                    },
+                    font.clone(),
+                    DETECTION_COLOUR,
+                );
             }
         }
-        if let Some((_, n)) = click_target {
-            self.selected = Some(n);
-        }
-        if self.layers.truth {
-            if let Some(f) = self.info.truth_at(frame.t_ns) {
-                for b in f.beacons.iter().filter(|b| b.in_view) {
-                    let Some(p) = b.pixel else { continue };
-                    let c = centre(p[0], p[1]);
-                    painter.circle_stroke(c, 12.0, Stroke::new(1.0, TRUTH_COLOUR));
-                    let bit = b.bit.map_or("dark".to_string(), |x| format!("bit {x}"));
-                    painter.text(
-                        c + Vec2::new(14.0, 14.0),
-                        Align2::LEFT_TOP,
-                        format!("truth {} {bit} {:.0} m", b.id, b.distance_m),
-                        font.clone(),
-                        TRUTH_COLOUR,
-                    );
-                }
-            }
-        }
-        self.hover = response.hover_pos().map(|p| {
-            let img = (p - origin) / zoom;
-            let (x, y) = (img.x.floor() as i64, img.y.floor() as i64);
-            (x, y, frame.value(x, y))
-        });
     }
+
+    /// Draws the tracks' trails up to `now`, with a marker and label on those seen now;
+    /// returns the distance and number of the marker nearest a `click`, if one is near.
+    fn draw_tracks(
+        &self,
+        painter: &egui::Painter,
+        view: ScreenMap,
+        tracks: &BTreeMap<u64, &TrackModel>,
+        now: u64,
+        click: Option<Pos2>,
+    ) -> Option<(f32, u64)> {
+        let mut click_target: Option<(f32, u64)> = None;
+        if !self.layers.tracks {
+            return click_target;
+        }
+        let font = FontId::monospace(12.0);
+        for t in tracks.values() {
+            let from = t.path.partition_point(|p| p.0 + TRAIL_NS < now);
+            let to = t.path.partition_point(|p| p.0 <= now);
+            if from >= to {
+                continue;
+            }
+            let selected = self.selected == Some(t.number);
+            if self.recognised_only && t.recognitions.is_empty() && !selected {
+                continue;
+            }
+            let colour = if selected {
+                SELECTED_COLOUR
+            } else {
+                TRACK_COLOUR
+            };
+            let pts: Vec<Pos2> = t.path[from..to]
+                .iter()
+                .map(|p| view.centre(p.1, p.2))
+                .collect();
+            painter.add(egui::Shape::line(
+                pts.clone(),
+                Stroke::new(if selected { 2.0 } else { 1.0 }, colour),
+            ));
+            let last = t.path[to - 1];
+            // Only tracks seen in this frame get a marker and a label.
+            if last.0 != now {
+                continue;
+            }
+            let c = view.centre(last.1, last.2);
+            painter.circle_stroke(c, 8.0, Stroke::new(1.5, colour));
+            let recognised = t.recognitions.first().is_some_and(|&r| r <= now);
+            if recognised || selected || view.zoom >= 4.0 {
+                painter.text(
+                    c + Vec2::new(10.0, -18.0),
+                    Align2::LEFT_BOTTOM,
+                    format!("T{} {}", t.number, id_text(t, now)),
+                    font.clone(),
+                    colour,
+                );
+            }
+            if let Some(p) = click {
+                let d = p.distance(c);
+                if d < 20.0 && click_target.is_none_or(|(bd, _)| d < bd) {
+                    click_target = Some((d, t.number));
+                }
+            }
+        }
+        click_target
+    }
+
+    /// Draws the simulator's ground truth for the frame: each beacon in view with its id,
+    /// bit and distance.
+    fn draw_truth(&self, painter: &egui::Painter, view: ScreenMap, frame: &OwnedFrame) {
+        if !self.layers.truth {
+            return;
+        }
+        let font = FontId::monospace(12.0);
+        if let Some(f) = self.info.truth_at(frame.t_ns) {
+            for b in f.beacons.iter().filter(|b| b.in_view) {
+                let Some(p) = b.pixel else { continue };
+                let c = view.centre(p[0], p[1]);
+                painter.circle_stroke(c, 12.0, Stroke::new(1.0, TRUTH_COLOUR));
+                let bit = b.bit.map_or("dark".to_string(), |x| format!("bit {x}"));
+                painter.text(
+                    c + Vec2::new(14.0, 14.0),
+                    Align2::LEFT_TOP,
+                    format!("truth {} {bit} {:.0} m", b.id, b.distance_m),
+                    font.clone(),
+                    TRUTH_COLOUR,
+                );
+            }
+        }
+    }
+}
+
+/// Where image coordinates land on the screen: the image's top-left corner and the zoom
+/// (screen points per pixel).
+#[derive(Debug, Clone, Copy)]
+struct ScreenMap {
+    origin: Pos2,
+    zoom: f32,
+}
+
+impl ScreenMap {
+    /// The screen point of image point `(x, y)`.
+    fn to_screen(self, x: f64, y: f64) -> Pos2 {
+        self.origin + Vec2::new(x as f32, y as f32) * self.zoom
+    }
+
+    /// The screen point of the centre of pixel `(x, y)`.
+    fn centre(self, x: f64, y: f64) -> Pos2 {
+        // Pixel centres are at integer coordinates: the centre of pixel i is at i + 0.5 on screen.
+        self.to_screen(x + 0.5, y + 0.5)
+    }
+
+    /// The screen rectangle around the pixels of `b`, one point outside them.
+    fn box_rect(self, b: &crate::model::PixelBox) -> Rect {
+        Rect::from_min_max(
+            self.to_screen(f64::from(b.x0), f64::from(b.y0)),
+            self.to_screen(f64::from(b.x1) + 1.0, f64::from(b.y1) + 1.0),
+        )
+        .expand(1.0)
+    }
+}
+
+/// Writes `msg` in the middle of the view, in place of a frame.
+fn centred_message(painter: &egui::Painter, rect: Rect, msg: String, colour: Color32) {
+    painter.text(
+        rect.center(),
+        Align2::CENTER_CENTER,
+        msg,
+        FontId::proportional(16.0),
+        colour,
+    );
 }
 
 #[cfg(test)]
