@@ -744,13 +744,74 @@ pub fn bench(
     heap: Option<fn() -> usize>,
 ) -> Result<SeekBench, crate::ViewerError> {
     use crate::ViewerError;
-    use std::time::Instant;
     let cap = beacon_capture::open_capture(&info.path, &info.options).map_err(|source| {
         ViewerError::Open {
             path: info.path.clone(),
             source,
         }
     })?;
+    let (tl, ckpts, decode_s) = decode_forward(&cap, info, cfg, ids, every)?;
+    let n = tl.decoded();
+    let (checkpoints, every, last, store_bytes, store_disk, spill_error) = {
+        let c = ckpts.lock().unwrap_or_else(|p| p.into_inner());
+        (
+            c.len(),
+            c.every(),
+            c.at_or_before(usize::MAX),
+            c.bytes(),
+            c.disk_bytes(),
+            c.spill_error().map(str::to_string),
+        )
+    };
+    let restored = match &last {
+        Some((_, ck)) => Some(
+            ck.restore()
+                .map_err(|reason| ViewerError::Render { reason })?,
+        ),
+        None => None,
+    };
+    let spilled_bytes = last.as_ref().map_or(0, |l| l.1.spilled_bytes());
+    let estimated = restored.as_ref().map_or(0, estimated_bytes);
+    let live_tracks = last.as_ref().map_or(0, |l| l.1.tracks());
+    let checkpoint_bytes = match (&restored, heap) {
+        (Some(state), Some(heap)) => measured_checkpoint_bytes(state, spilled_bytes > 0, heap),
+        _ => f64::NAN,
+    };
+    let (forward, backward, max_decoded) = time_seeks(&cap, info, ids, &ckpts, n, seeks)?;
+    Ok(SeekBench {
+        frames: n,
+        decode_s,
+        checkpoints,
+        every,
+        checkpoint_bytes,
+        spilled_bytes,
+        store_bytes,
+        store_disk,
+        spill_error,
+        estimated_bytes: estimated,
+        live_tracks,
+        held: tl.held(),
+        summary_bytes: std::mem::size_of::<crate::model::FrameSummary>(),
+        forward,
+        backward,
+        max_decoded,
+        memory: process_memory(),
+        heap: heap.map(|h| h()),
+    })
+}
+
+/// Decodes all of `cap` forward as the viewer's decoder thread does, filling a timeline and a
+/// checkpoint store (checkpoints `every` frames, else the viewer's store); gives them with the
+/// decode's seconds.
+fn decode_forward(
+    cap: &Capture,
+    info: &CaptureInfo,
+    cfg: &host_decoder::DecoderConfig,
+    ids: &[Id],
+    every: Option<usize>,
+) -> Result<(Timeline, std::sync::Mutex<Checkpoints>, f64), crate::ViewerError> {
+    use crate::ViewerError;
+    use std::time::Instant;
     // As the viewer's decoder thread runs it.
     let mut cfg = cfg.clone();
     cfg.all_tracks = false;
@@ -782,50 +843,41 @@ pub fn bench(
     }
     let decode_s = start.elapsed().as_secs_f64();
     drop(frames);
-    let n = tl.decoded();
-    let (checkpoints, every, last, store_bytes, store_disk, spill_error) = {
-        let c = ckpts.lock().unwrap_or_else(|p| p.into_inner());
-        (
-            c.len(),
-            c.every(),
-            c.at_or_before(usize::MAX),
-            c.bytes(),
-            c.disk_bytes(),
-            c.spill_error().map(str::to_string),
-        )
-    };
-    let restored = match &last {
-        Some((_, ck)) => Some(
-            ck.restore()
-                .map_err(|reason| ViewerError::Render { reason })?,
-        ),
-        None => None,
-    };
-    let spilled_bytes = last.as_ref().map_or(0, |l| l.1.spilled_bytes());
-    let estimated = restored.as_ref().map_or(0, estimated_bytes);
-    let live_tracks = last.as_ref().map_or(0, |l| l.1.tracks());
-    // What CLONES more checkpoints of the last state take in memory, as the store keeps them
-    // (packed when it spills: the packing buffer is left out).
-    let checkpoint_bytes = match (&restored, heap) {
-        (Some(state), Some(heap)) => {
-            let mut bulk = Vec::new();
-            let before = heap();
-            let spills = spilled_bytes > 0;
-            let (mut packed, mut held) = (Vec::new(), Vec::new());
-            for _ in 0..CLONES {
-                if spills {
-                    packed.push(state.pack(&mut bulk));
-                } else {
-                    held.push(state.checkpoint());
-                }
-            }
-            let after = heap();
-            drop((packed, held));
-            after.saturating_sub(before).saturating_sub(bulk.capacity()) as f64 / CLONES as f64
+    Ok((tl, ckpts, decode_s))
+}
+
+/// What [`CLONES`] more checkpoints of `state` take in memory each, by the `heap` counter, as
+/// the store keeps them (packed when it `spills`: the packing buffer is left out).
+fn measured_checkpoint_bytes(state: &Decoder, spills: bool, heap: fn() -> usize) -> f64 {
+    let mut bulk = Vec::new();
+    let before = heap();
+    let (mut packed, mut held) = (Vec::new(), Vec::new());
+    for _ in 0..CLONES {
+        if spills {
+            packed.push(state.pack(&mut bulk));
+        } else {
+            held.push(state.checkpoint());
         }
-        _ => f64::NAN,
-    };
-    let mut engine = SeekEngine::new(&cap, info, ids);
+    }
+    let after = heap();
+    drop((packed, held));
+    after.saturating_sub(before).saturating_sub(bulk.capacity()) as f64 / CLONES as f64
+}
+
+/// Times `seeks` seeks over the `n` decoded frames of `cap` in a golden-ratio sequence, each
+/// restoring from `ckpts`, decoding to the frame and reading its pixels; gives the forward and
+/// backward seeks' times and the most frames a seek decoded.
+fn time_seeks(
+    cap: &Capture,
+    info: &CaptureInfo,
+    ids: &[Id],
+    ckpts: &std::sync::Mutex<Checkpoints>,
+    n: usize,
+    seeks: usize,
+) -> Result<(Times, Times, usize), crate::ViewerError> {
+    use crate::ViewerError;
+    use std::time::Instant;
+    let mut engine = SeekEngine::new(cap, info, ids);
     let (mut forward, mut backward) = (Times::default(), Times::default());
     let mut max_decoded = 0;
     let mut at = 0usize;
@@ -834,7 +886,7 @@ pub fn bench(
         let want = ((frac * n as f64) as usize).min(n.saturating_sub(1));
         let t = Instant::now();
         let out = engine
-            .seek(want, 1, &ckpts, &mut |_| {})
+            .seek(want, 1, ckpts, &mut |_| {})
             .map_err(|reason| ViewerError::Render { reason })?;
         let pixels = cap
             .frames_from(want)
@@ -865,24 +917,5 @@ pub fn bench(
         }
         at = want;
     }
-    Ok(SeekBench {
-        frames: n,
-        decode_s,
-        checkpoints,
-        every,
-        checkpoint_bytes,
-        spilled_bytes,
-        store_bytes,
-        store_disk,
-        spill_error,
-        estimated_bytes: estimated,
-        live_tracks,
-        held: tl.held(),
-        summary_bytes: std::mem::size_of::<crate::model::FrameSummary>(),
-        forward,
-        backward,
-        max_decoded,
-        memory: process_memory(),
-        heap: heap.map(|h| h()),
-    })
+    Ok((forward, backward, max_decoded))
 }
