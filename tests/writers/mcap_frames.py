@@ -5,8 +5,8 @@
 
 Frames in log-time order, each `width * height` bytes (row padding dropped), back to back:
 what `ffmpeg -f rawvideo -pix_fmt gray` reads and `irbeacon decode -` reads. It uses the
-`mcap` and `mcap-ros2-support` packages of tests/writers/requirements.txt. The README's
-measurement of which video codecs keep the beacons starts here.
+`mcap` and `mcap-ros2-support` packages of tests/writers/requirements.txt. The measurement
+of which video codecs keep the beacons (docs/results.md) starts here.
 """
 
 import sys
