@@ -212,7 +212,7 @@ mod tests {
         std::fs::write(&f, "# ours\n000100110010\n001001100101 # second\n").unwrap();
         let a = args(&["--ids-file", f.to_str().unwrap()]);
         assert_eq!(a.ids().unwrap().len(), 2);
-        std::fs::write(&f, "000100110010\n100010011000\n").unwrap();
+        std::fs::write(&f, "000100110010\n100110010000\n").unwrap();
         let e = a.ids().unwrap_err().to_string();
         assert!(e.contains("ids.txt") && e.contains("rotations"), "{e}");
         std::fs::write(&f, vec![b'0'; (MAX_IDS_FILE_BYTES + 5) as usize]).unwrap();
