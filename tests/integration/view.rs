@@ -79,19 +79,51 @@ fn the_viewer_decodes_a_capture_as_decode_does_with_the_same_options() {
         args.extend_from_slice(opts);
         let o = irbeacon(&args);
         assert!(o.status.success(), "{opts:?}: {}", stderr(&o));
-        let decoded: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+        let written = std::fs::read_to_string(&json).unwrap();
+        let decoded: serde_json::Value = serde_json::from_str(&written).unwrap();
         let a = Options::try_parse_from(std::iter::once("viewer").chain(opts.iter().copied()))
             .unwrap()
             .decoder;
-        let cfg = a.config().unwrap();
+        let mut cfg = a.config().unwrap();
+        // As `decode` without `--all-tracks`, and as the viewer's decode thread: tracks that
+        // named nothing are counted, not listed.
+        cfg.all_tracks = false;
         let ids = a.ids_for(&cfg).unwrap();
         let tl = viewer::model::decode_capture(&info, &cfg, &ids, None).unwrap();
-        let shown = serde_json::to_value(tl.report.as_ref().unwrap()).unwrap();
+        // Compared as the text `decode` writes: parsing the file back may round the last
+        // digit of a float differently.
+        let shown = serde_json::to_string(tl.report.as_ref().unwrap()).unwrap() + "\n";
         assert!(
             decoded["tracks"].as_array().is_some_and(|t| !t.is_empty()),
             "{opts:?}"
         );
-        assert_eq!(shown, decoded, "{opts:?}");
+        if shown != written {
+            let shown: serde_json::Value = serde_json::from_str(&shown).unwrap();
+            panic!("{opts:?}: {:?}", first_difference(&shown, &decoded, ""));
+        }
+    }
+}
+
+/// The path of the first place where `a` and `b` differ, with both values there.
+fn first_difference(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> Option<String> {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+            keys.into_iter().find_map(|k| {
+                let (u, v) = (
+                    x.get(k).unwrap_or(&Value::Null),
+                    y.get(k).unwrap_or(&Value::Null),
+                );
+                first_difference(u, v, &format!("{at}.{k}"))
+            })
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => x
+            .iter()
+            .zip(y)
+            .enumerate()
+            .find_map(|(i, (u, v))| first_difference(u, v, &format!("{at}[{i}]"))),
+        _ if a == b => None,
+        _ => Some(format!("{at}: {a} against {b}")),
     }
 }
